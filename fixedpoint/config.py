@@ -1,0 +1,526 @@
+"""Configurations of the integer models: the float parameters plus one format per stage.
+
+A config is the single source of truth for the integer model *and* the hardware: every constant
+(thresholds, FIR taps, recursion coefficients, Gaussian weights, the Lipetz power table) is
+quantised here, once, from the golden parameters, and both models read it from here.
+
+``PixelEMDConfig.default()`` / ``ESTMDConfig.default()`` give the formats the accuracy tests are
+run with; ``.from_toml()`` / ``.to_toml()`` round-trip exactly; ``.replace_format(stage, **kw)``
+and ``.widen(bits)`` derive variants for the bit-width studies. A format too narrow for the known
+range of its stage is refused on construction with a message naming the stage.
+"""
+
+import dataclasses
+import math
+import tomllib
+from functools import cached_property
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+
+import golden
+from golden.errors import InputError, ParameterError
+from golden.lowpass import alpha as lowpass_alpha
+
+from .formats import Format
+
+__all__ = ["PixelEMDConfig", "ESTMDConfig", "Constant"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Constant:
+    """A quantised constant: its float value, its integer word and the format that holds it."""
+
+    name: str
+    value: float
+    word: int
+    format: str
+
+    def error(self, fmt):
+        """Quantisation error in golden units."""
+        return self.word * fmt.lsb - self.value
+
+
+class _Config:
+    """Shared machinery: format table, validation, TOML round trip, derived variants."""
+
+    PIPELINE = ""
+    PARAMS = None
+    STAGES = ()  # format names, in pipeline order
+    DESCRIPTIONS = {}
+
+    def _setup(self, params, formats):
+        if params is None:
+            params = self.PARAMS()
+        if not isinstance(params, self.PARAMS):
+            raise ParameterError(f"{self.PIPELINE} config: params must be {self.PARAMS.__name__}, got {type(params).__name__}")
+        self._check_params(params)
+        object.__setattr__(self, "params", params)
+        base = self.default_formats(params)
+        if formats is not None:
+            unknown = set(formats) - set(self.STAGES)
+            if unknown:
+                raise ParameterError(f"{self.PIPELINE} config: unknown stage(s) {sorted(unknown)}; stages are {list(self.STAGES)}")
+            for name, fmt in formats.items():
+                if isinstance(fmt, dict):
+                    fmt = Format.from_dict(fmt, name=f"stage {name!r}")
+                if not isinstance(fmt, Format):
+                    raise ParameterError(f"stage {name!r}: expected a Format, got {type(fmt).__name__}")
+                base[name] = fmt
+        object.__setattr__(self, "formats", MappingProxyType(dict(base)))
+        self._validate()
+
+    def __eq__(self, other):
+        return type(self) is type(other) and self.params == other.params and dict(self.formats) == dict(other.formats)
+
+    def __hash__(self):
+        return hash((self.params, tuple(sorted(self.formats.items()))))
+
+    def __repr__(self):
+        return f"{type(self).__name__}({self.params!r}, formats={{{', '.join(f'{k}: {v.describe()}' for k, v in self.formats.items())}}})"
+
+    def __setattr__(self, name, value):
+        raise dataclasses.FrozenInstanceError(f"{type(self).__name__} is immutable; use replace_format() or replace_params()")
+
+    def _check_params(self, params):
+        pass
+
+    # -- validation ----------------------------------------------------------------------
+    def _validate(self):
+        for stage, (lo, hi) in self.stage_ranges().items():
+            fmt = self.formats[stage]
+            if not fmt.holds(lo, hi):
+                vlo, vhi = fmt.value_range()
+                raise ParameterError(
+                    f"stage {stage!r}: format {fmt.label()} holds [{vlo:.6g}, {vhi:.6g}] but the stage reaches "
+                    f"[{lo:.6g}, {hi:.6g}]; widen its int_bits (or lower its gain)")
+        self.constants  # quantise now so a constant that does not fit is refused here
+
+    def stage_ranges(self):
+        """Known range of every signal stage in golden units: ``{stage: (lo, hi)}``.
+
+        Stages that hold only constants (taps, coefficients, weights, the power table) are not
+        listed: :meth:`Format.quantize_const` refuses a constant that does not fit. The Lipetz
+        table address saturates by design and is not listed either.
+        """
+        raise NotImplementedError
+
+    # -- derived variants ----------------------------------------------------------------
+    def replace_format(self, stage, **changes):
+        """A copy with one stage's format changed (``frac_bits=..., rounding=...``)."""
+        if stage not in self.formats:
+            raise ParameterError(f"unknown stage {stage!r}; stages are {list(self.STAGES)}")
+        formats = dict(self.formats)
+        formats[stage] = dataclasses.replace(formats[stage], **changes)
+        return type(self)(self.params, formats)
+
+    def replace_params(self, **changes):
+        """A copy with float parameters changed and the same formats."""
+        return type(self)(dataclasses.replace(self.params, **changes), dict(self.formats))
+
+    def widen(self, bits):
+        """A copy with every stage's ``frac_bits`` changed by ``bits`` (negative narrows)."""
+        formats = {k: dataclasses.replace(f, frac_bits=max(0, f.frac_bits + bits)) for k, f in self.formats.items()}
+        return type(self)(self.params, formats)
+
+    # -- TOML ----------------------------------------------------------------------------
+    def to_toml(self, path=None):
+        """TOML text of the config (written atomically to ``path`` when given)."""
+        lines = [f"# emdfx {self.PIPELINE} integer-model configuration", f'pipeline = "{self.PIPELINE}"', "", "[params]"]
+        for f in dataclasses.fields(self.params):
+            lines.append(f"{f.name} = {_toml_value(getattr(self.params, f.name))}")
+        for stage in self.STAGES:
+            lines.append("")
+            lines.append(f"[formats.{stage}]")
+            for k, v in self.formats[stage].to_dict().items():
+                lines.append(f"{k} = {_toml_value(v)}")
+        text = "\n".join(lines) + "\n"
+        if path is not None:
+            path = Path(path)
+            tmp = path.with_name(f".{path.name}.tmp")
+            tmp.write_text(text)
+            tmp.replace(path)
+        return text
+
+    @classmethod
+    def from_toml(cls, source):
+        """Load from a TOML file path or TOML text."""
+        text = source
+        if isinstance(source, Path) or (isinstance(source, str) and "\n" not in source and "=" not in source):
+            path = Path(source)
+            try:
+                text = path.read_text()
+            except OSError as exc:
+                raise InputError(f"config {path}: cannot read ({exc.strerror or exc})") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"config: not valid TOML ({exc})") from None
+        pipeline = data.get("pipeline", cls.PIPELINE)
+        if pipeline != cls.PIPELINE:
+            raise ParameterError(f"config is for pipeline {pipeline!r}, not {cls.PIPELINE!r}")
+        raw = data.get("params", {})
+        names = {f.name for f in dataclasses.fields(cls.PARAMS)}
+        unknown = set(raw) - names
+        if unknown:
+            raise ParameterError(f"config [params]: unknown parameter(s) {sorted(unknown)}")
+        try:
+            params = cls.PARAMS(**raw)
+        except TypeError as exc:
+            raise ParameterError(f"config [params]: {exc}") from None
+        formats = data.get("formats", {})
+        if not isinstance(formats, dict):
+            raise ParameterError("config [formats] must be a table")
+        return cls(params, {k: Format.from_dict(v, name=f"stage {k!r}") for k, v in formats.items()})
+
+    # -- report --------------------------------------------------------------------------
+    def format_rows(self):
+        """Rows for ``emdfx formats``: stage, format, range, LSB in golden units."""
+        ranges = self.stage_ranges()
+        rows = []
+        for stage in self.STAGES:
+            fmt = self.formats[stage]
+            lo, hi = ranges.get(stage, (None, None))
+            rows.append({
+                "stage": stage, "format": fmt.label(), "width": fmt.width, "rounding": fmt.rounding,
+                "overflow": fmt.overflow, "gain": fmt.gain, "range": (lo, hi), "lsb": fmt.lsb,
+                "what": self.DESCRIPTIONS.get(stage, ""),
+            })
+        return rows
+
+    def constant_rows(self):
+        rows = []
+        for c in self.constants.values():
+            fmt = self.formats[c.format]
+            rows.append({"name": c.name, "value": c.value, "word": c.word, "format": c.format,
+                         "error": c.error(fmt)})
+        return rows
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isinf(v) or math.isnan(v):
+            raise ParameterError(f"cannot write {v!r} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if v is None:
+        raise ParameterError("cannot write None to TOML")
+    raise ParameterError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _alpha_word(fmt, tau, fps, name):
+    a = lowpass_alpha(tau, fps)
+    return Constant(name, a, fmt.quantize_const(a, name), "alpha")
+
+
+# ====================================================================================
+# pixelEMD
+# ====================================================================================
+
+class PixelEMDConfig(_Config):
+    """Integer pixelEMD: the streaming golden parameters plus a format per stage.
+
+    Stages (format names), in pipeline order, with the arithmetic of ``fixedpoint.pixel_emd``:
+
+    ``temporal_derivative``  ``dp = p[t] - p[t-1]`` exact (9-bit signed), ``dp[0] = 0``
+    ``hysteresis``           ``|dp| > T``, ``T = floor(255 t)`` (no format: exact)
+    ``taps``                 FIR taps H and G (constants)
+    ``alpha``, ``lp_state``  recursive filters: coefficients and state words
+    ``hx``, ``gx``           filter outputs (FIR: sum of the taps the mask selects)
+    ``y``                    ``yr, yl, yd, yu = hx * gx[shifted]`` re-quantised
+    ``direction``            ``dh = yr - yl``, ``dv = yd - yu``
+    ``correlation``          ``ch = yl * yr``, ``cv = yu * yd`` re-quantised
+    ``d``                    ``isqrt(dh^2 + dv^2)`` (sum re-quantised to ``2 * frac_bits(d)``)
+    ``c``                    vector: ``isqrt(ch^2 + cv^2)``; sum: ``ch + cv``; product: ``ch * cv``
+    """
+
+    PIPELINE = "pixel-emd"
+    PARAMS = golden.PixelEMDParams
+    STAGES = ("taps", "alpha", "lp_state", "hx", "gx", "y", "direction", "correlation", "d", "c")
+    DESCRIPTIONS = {
+        "taps": "FIR tap constants H, G",
+        "alpha": "recursive filter coefficients",
+        "lp_state": "recursive filter state",
+        "hx": "direct arm hx",
+        "gx": "delayed arm gx",
+        "y": "products yr yl yd yu",
+        "direction": "dh, dv",
+        "correlation": "ch, cv",
+        "d": "direction pooling d",
+        "c": "correlation pooling c",
+    }
+
+    def __init__(self, params=None, formats=None):
+        self._setup(params, formats)
+
+    @classmethod
+    def default(cls, params=None):
+        return cls(params)
+
+    def _check_params(self, params):
+        if params.preset != "streaming":
+            raise ParameterError(
+                "the integer model implements the streaming preset only (the thesis preset needs whole-clip "
+                "relative thresholds and 26-connected labelling); use PixelEMDParams.streaming()")
+        if params.display_blur or params.histeq:
+            raise ParameterError("histeq and display_blur are golden-only display options; turn them off for the integer model")
+
+    @staticmethod
+    def default_formats(params):
+        c_int = {"vector": 1, "sum": 2, "product": 1}[params.c_pool]
+        return {
+            "taps": Format(False, 0, 16),
+            "alpha": Format(False, 0, 16),
+            "lp_state": Format(False, 1, 20),
+            "hx": Format(False, 1, 16),
+            "gx": Format(False, 1, 16),
+            "y": Format(False, 1, 16),
+            "direction": Format(True, 1, 16),
+            "correlation": Format(False, 1, 16),
+            "d": Format(False, 1, 16, rounding="floor"),
+            "c": Format(False, c_int, 16, rounding="floor"),
+        }
+
+    # -- constants -------------------------------------------------------------------------
+    @cached_property
+    def constants(self):
+        p = self.params
+        fmt_taps, fmt_alpha = self.formats["taps"], self.formats["alpha"]
+        out = {}
+        # floor(255 t) makes |dp| > T select exactly the voxels |dp| / 255 > t (SPEC section 4).
+        out["t_low"] = Constant("t_low", p.tl, _threshold_word(p.tl), "")
+        out["t_high"] = Constant("t_high", p.th, _threshold_word(p.th), "")
+        H, G = _fir_taps(p)
+        for k, v in enumerate(H):
+            out[f"H[{k}]"] = Constant(f"H[{k}]", float(v), fmt_taps.quantize_const(float(v), f"H[{k}]"), "taps")
+        for k, v in enumerate(G):
+            out[f"G[{k}]"] = Constant(f"G[{k}]", float(v), fmt_taps.quantize_const(float(v), f"G[{k}]"), "taps")
+        for name, tau in (("a_l", p.tau_l), ("a_h", p.tau_h), ("a_lp", p.tau_lp)):
+            out[name] = _alpha_word(fmt_alpha, tau, p.fps, name)
+        return MappingProxyType(out)
+
+    @property
+    def thresholds(self):
+        """``(T_low, T_high)``: integer thresholds on ``|dp|``."""
+        return self.constants["t_low"].word, self.constants["t_high"].word
+
+    @property
+    def taps(self):
+        """``(H, G)`` as int64 arrays of words in the ``taps`` format."""
+        c = self.constants
+        H = np.array([c[f"H[{k}]"].word for k in range(self.params.h_len)], dtype=np.int64)
+        n_g = self.params.g_delay + self.params.g_len
+        G = np.array([c[f"G[{k}]"].word for k in range(n_g)], dtype=np.int64)
+        return H, G
+
+    @property
+    def alphas(self):
+        """``(a_l, a_h, a_lp)`` words in the ``alpha`` format."""
+        c = self.constants
+        return c["a_l"].word, c["a_h"].word, c["a_lp"].word
+
+    def stage_ranges(self):
+        p = self.params
+        H, G = self.taps
+        lsb = self.formats["taps"].lsb
+        if p.filters == "fir":
+            hx_hi, gx_hi = float(H.sum()) * lsb, float(G.sum()) * lsb
+        else:
+            hx_hi = gx_hi = 1.0
+        y_hi = hx_hi * gx_hi
+        c_hi = {"vector": math.sqrt(2) * y_hi * y_hi, "sum": 2 * y_hi * y_hi, "product": y_hi ** 4}[p.c_pool]
+        return {
+            "lp_state": (0.0, 1.0),
+            "hx": (0.0, hx_hi),
+            "gx": (0.0, gx_hi),
+            "y": (0.0, y_hi),
+            "direction": (-y_hi, y_hi),
+            "correlation": (0.0, y_hi * y_hi),
+            "d": (0.0, math.sqrt(2) * y_hi),
+            "c": (0.0, c_hi),
+        }
+
+
+def _threshold_word(t):
+    """``floor(255 t)``, computed as the largest ``n`` with ``n / 255 <= t`` in float64.
+
+    That is the exact integer twin of the golden comparison ``|dp| / 255 > t``, including the
+    thresholds where ``255 t`` is an integer up to rounding (0.2, 0.4, ...).
+    """
+    n = np.arange(256)
+    return int(np.count_nonzero(n / 255.0 <= t)) - 1
+
+
+def _fir_taps(p):
+    from golden.pixel_emd import fir_taps
+    return fir_taps(p)
+
+
+# ====================================================================================
+# ESTMD
+# ====================================================================================
+
+class ESTMDConfig(_Config):
+    """Integer ESTMD: the golden parameters plus a format per stage.
+
+    Stages (format names), in pipeline order, with the arithmetic of ``fixedpoint.estmd``:
+
+    ``gauss``          Gaussian weights, quantised to sum exactly ``2**frac_bits``
+    ``retina``         ``I``: blurred receptor sums in grey levels (``unit = 1/(255 k^2)``)
+    ``alpha``          every recursion coefficient (adapt, delay, lmc, fast, slow, lobula)
+    ``adapt_state``    ``L = LP(I, tau_adapt)``, grey levels
+    ``pow_addr``       the Lipetz table address: ``I`` or ``L`` re-quantised (saturating)
+    ``pow_data``       table words ``(a / 2**width(pow_addr))**u``
+    ``photoreceptor``  ``P = floor(Iu * 2**F / (Iu + Lu))``, ``0/0 -> 1/2``
+    ``lamina_state``   ``X = LP(P, tau_delay)``, ``Lc = LP(X, tau_lmc)``
+    ``lmc``            ``Y = X - Lc``
+    ``fdsr_state``     ``S`` per channel
+    ``abar``           the constant ``1 - alpha(tau_fast)``, with the FDSR gain
+    ``fdsr``           ``f = (1 - a_fast) (v - S[n-1])`` where ``v > S[n-1]``, else 0
+    ``li``             ``g = max(conv2(f, K), 0)``
+    ``lobula_state``   ``D = LP(g, tau_lobula)``
+    ``output``         ``g_on * D_off`` (dark), ``g_off * D_on`` (light), or their sum
+    """
+
+    PIPELINE = "estmd"
+    PARAMS = golden.ESTMDParams
+    STAGES = ("gauss", "retina", "alpha", "adapt_state", "pow_addr", "pow_data", "photoreceptor",
+              "lamina_state", "lmc", "fdsr_state", "abar", "fdsr", "li", "lobula_state", "output")
+    DESCRIPTIONS = {
+        "gauss": "Gaussian weights", "retina": "blurred intensity I", "alpha": "recursion coefficients",
+        "adapt_state": "adaptation state L", "pow_addr": "Lipetz table address", "pow_data": "Lipetz table I^u",
+        "photoreceptor": "photoreceptor P", "lamina_state": "lamina states X, Lc", "lmc": "LMC highpass Y",
+        "fdsr_state": "FDSR state S", "abar": "constant 1 - a_fast", "fdsr": "FDSR output f_on, f_off",
+        "li": "lateral inhibition li_on, li_off", "lobula_state": "lobula delay D", "output": "output",
+    }
+
+    def __init__(self, params=None, formats=None):
+        self._setup(params, formats)
+
+    @classmethod
+    def default(cls, params=None):
+        return cls(params)
+
+    def _check_params(self, params):
+        if params.lateral_inhibition != "kernel":
+            raise ParameterError("lateral_inhibition='velocity' is golden-only; the integer model implements the fixed 5x5 kernel")
+
+    @staticmethod
+    def fdsr_gain(params):
+        """Stage gain of the FDSR and after: the largest ``g`` with ``(1 - a_fast) 2**g < 1``."""
+        abar = 1.0 - lowpass_alpha(params.tau_fast, params.fps)
+        return max(0, int(math.floor(-math.log2(abar)))) if abar > 0 else 0
+
+    @staticmethod
+    def default_formats(params):
+        k2 = params.subsample ** 2
+        grey = max(1, math.ceil(math.log2(255 * k2 + 1)))  # integer bits of a receptor sum
+        unit = 1.0 / (255.0 * k2)
+        g = ESTMDConfig.fdsr_gain(params)
+        out_int = 3 if params.polarity == "both" else 2
+        return {
+            "gauss": Format(False, 0, 12),
+            "retina": Format(False, grey, 4, unit=unit),
+            "alpha": Format(False, 0, 24),
+            "adapt_state": Format(False, grey, 16, unit=unit),
+            "pow_addr": Format(False, grey, 12 - grey if grey < 12 else 0, rounding="half_up", unit=unit),
+            "pow_data": Format(False, 0, 16),
+            "photoreceptor": Format(False, 1, 15, rounding="floor"),
+            "lamina_state": Format(False, 1, 24),
+            "lmc": Format(True, 1, 20),
+            "fdsr_state": Format(False, 1, 24),
+            "abar": Format(False, 0, 24, gain=g),
+            "fdsr": Format(False, 0, 16, gain=g),
+            "li": Format(False, 1, 16, gain=g),
+            "lobula_state": Format(False, 1, 20, gain=g),
+            "output": Format(False, out_int, 16, gain=2 * g),
+        }
+
+    @cached_property
+    def constants(self):
+        p = self.params
+        out = {}
+        kern = _gaussian_kernel(p.blur_size, p.blur_sigma)
+        words = _weights_summing_to(kern, self.formats["gauss"].scale)
+        fmt = self.formats["gauss"]
+        for idx, (v, w) in enumerate(zip(kern.ravel(), words.ravel())):
+            if not (fmt.lo <= w <= fmt.hi):
+                raise ParameterError(f"stage 'gauss': weight {v!r} needs word {w}, outside {fmt.label()}")
+            out[f"w[{idx // p.blur_size},{idx % p.blur_size}]"] = Constant(
+                f"w[{idx // p.blur_size},{idx % p.blur_size}]", float(v), int(w), "gauss")
+        fa = self.formats["alpha"]
+        for name, tau in (("a_adapt", p.tau_adapt), ("a_delay", p.tau_delay), ("a_lmc", p.tau_lmc),
+                          ("a_fast", p.tau_fast), ("a_slow", p.tau_slow), ("a_lobula", p.tau_lobula)):
+            out[name] = _alpha_word(fa, tau, p.fps, name)
+        abar = 1.0 - lowpass_alpha(p.tau_fast, p.fps)
+        out["abar"] = Constant("abar", abar, self.formats["abar"].quantize_const(abar, "abar"), "abar")
+        return MappingProxyType(out)
+
+    @property
+    def gauss_weights(self):
+        """Gaussian weights as an int64 ``(blur_size, blur_size)`` array summing to ``2**scale``."""
+        n = self.params.blur_size
+        c = self.constants
+        return np.array([[c[f"w[{i},{j}]"].word for j in range(n)] for i in range(n)], dtype=np.int64)
+
+    @property
+    def alphas(self):
+        """Dict of the recursion coefficient words in the ``alpha`` format."""
+        return {k: self.constants[k].word for k in ("a_adapt", "a_delay", "a_lmc", "a_fast", "a_slow", "a_lobula")}
+
+    @cached_property
+    def power_table(self):
+        """Lipetz table: int64 words of ``(a / 2**width)**u`` for every address ``a``."""
+        addr, data = self.formats["pow_addr"], self.formats["pow_data"]
+        n = 1 << addr.width
+        a = np.arange(n, dtype=np.float64) / n
+        table = np.array([data.quantize_const(float(v), "pow_data") if v < data.value_range()[1] else data.hi
+                          for v in a ** self.params.u], dtype=np.int64)
+        return table
+
+    def stage_ranges(self):
+        p = self.params
+        fr = self.formats["retina"]
+        grey_max = 255.0 * p.subsample ** 2 * fr.unit  # = 1.0 in golden units
+        abar_q = self.constants["abar"].word * self.formats["abar"].lsb
+        f_hi = abar_q  # v - S <= 1
+        g_hi = 2.0 * f_hi  # K: centre weight 2
+        out_hi = (2 if p.polarity == "both" else 1) * g_hi * g_hi
+        return {
+            "retina": (0.0, grey_max),
+            "adapt_state": (0.0, grey_max),
+            "photoreceptor": (0.0, 1.0),
+            "lamina_state": (0.0, 1.0),
+            "lmc": (-1.0, 1.0),
+            "fdsr_state": (0.0, 1.0),
+            "fdsr": (0.0, f_hi),
+            "li": (0.0, g_hi),
+            "lobula_state": (0.0, g_hi),
+            "output": (0.0, out_hi),
+        }
+
+
+def _gaussian_kernel(n, sigma):
+    from golden.estmd import gaussian_kernel
+    return gaussian_kernel(n, sigma)
+
+
+def _weights_summing_to(kernel, bits):
+    """Quantise non-negative weights so that their words sum to exactly ``2**bits``.
+
+    Largest-remainder rounding: floor every weight, then give the missing LSBs to the weights with
+    the largest remainders (ties in raster order), so the blur has unit DC gain exactly.
+    """
+    total = 1 << bits
+    scaled = np.asarray(kernel, dtype=np.float64).ravel() * total
+    words = np.floor(scaled).astype(np.int64)
+    missing = int(total - words.sum())
+    order = np.argsort(-(scaled - words), kind="stable")
+    words[order[:missing]] += 1
+    return words.reshape(np.shape(kernel))

@@ -1,0 +1,5 @@
+"""Placeholder until the integer estmd lands (being written now)."""
+
+
+def estmd(frames_u8, config=None):
+    raise NotImplementedError

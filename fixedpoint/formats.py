@@ -1,0 +1,295 @@
+"""Fixed-point formats and the exact integer rules that the integer model and the hardware share.
+
+A :class:`Format` says how one stage stores its samples: an integer word of
+``signed + int_bits + frac_bits`` bits that represents ``word * unit / 2**(frac_bits + gain)`` in
+golden units. ``gain`` is the power-of-two stage gain of SPEC section 3 (a stage whose values are
+tiny stores them multiplied by ``2**gain``); ``unit`` is a non-power-of-two input scale (the ESTMD
+retina works in grey levels, ``unit = 1/255``). Both are free in hardware: they only move the
+binary point.
+
+Re-quantisation from ``s`` to ``t`` fractional bits (``s > t``) is a right shift by ``s - t`` with
+the format's rounding, then the format's overflow rule:
+
+``floor``      (AP_TRN)       ``v >> n``
+``half_up``    (AP_RND)       ``(v + 2**(n-1)) >> n``          ties toward +inf
+``half_even``  (AP_RND_CONV)  ties to the even result
+
+``saturate`` clips to the word's range, ``wrap`` keeps the low ``width`` bits (two's complement
+when signed). Both are counted: overflow is never silent.
+
+The scalar functions :func:`round_shift` and :func:`fit` are numba-compiled and are the definition
+used by every integer kernel; :meth:`Format.convert` is the same rule vectorised over numpy arrays.
+"""
+
+from dataclasses import dataclass
+from fractions import Fraction
+import math
+
+import numba
+import numpy as np
+
+from golden.errors import ParameterError
+
+__all__ = [
+    "Format", "ROUNDINGS", "OVERFLOWS", "FLOOR", "HALF_UP", "HALF_EVEN",
+    "round_shift", "fit", "requantize", "isqrt", "bits_for",
+]
+
+ROUNDINGS = ("floor", "half_up", "half_even")
+OVERFLOWS = ("wrap", "saturate")
+FLOOR, HALF_UP, HALF_EVEN = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Format:
+    """One stage's fixed-point format.
+
+    Parameters
+    ----------
+    signed : bool
+        Two's complement when true (one sign bit on top of ``int_bits``).
+    int_bits : int
+        Integer bits, not counting the sign bit. May be negative for values known to be small.
+    frac_bits : int
+        Fractional bits.
+    rounding : {"floor", "half_up", "half_even"}
+        Rounding used when this stage drops fractional bits.
+    overflow : {"wrap", "saturate"}
+        What happens to values outside the word's range.
+    gain : int
+        Power-of-two stage gain: the word holds ``value * 2**gain``.
+    unit : float
+        Golden value of one integer unit at gain 0 (1.0 except for grey-level stages).
+    """
+
+    signed: bool
+    int_bits: int
+    frac_bits: int
+    rounding: str = "half_up"
+    overflow: str = "saturate"
+    gain: int = 0
+    unit: float = 1.0
+
+    def __post_init__(self):
+        for name in ("int_bits", "frac_bits", "gain"):
+            if not isinstance(getattr(self, name), (int, np.integer)) or isinstance(getattr(self, name), bool):
+                raise ParameterError(f"format {name} must be an integer, got {getattr(self, name)!r}")
+        if self.frac_bits < 0:
+            raise ParameterError(f"format frac_bits must be >= 0, got {self.frac_bits}")
+        if self.width < 1:
+            raise ParameterError(f"format {self.label()} has a word width of {self.width} bits; it needs at least 1")
+        if self.width > 62:
+            raise ParameterError(f"format {self.label()} is {self.width} bits wide; at most 62 are supported")
+        if self.rounding not in ROUNDINGS:
+            raise ParameterError(f"format rounding must be one of {ROUNDINGS}, got {self.rounding!r}")
+        if self.overflow not in OVERFLOWS:
+            raise ParameterError(f"format overflow must be one of {OVERFLOWS}, got {self.overflow!r}")
+        if not (self.unit > 0 and math.isfinite(self.unit)):
+            raise ParameterError(f"format unit must be positive and finite, got {self.unit!r}")
+
+    # -- geometry -------------------------------------------------------------------------
+    @property
+    def width(self):
+        """Word width in bits."""
+        return int(self.signed) + self.int_bits + self.frac_bits
+
+    @property
+    def scale(self):
+        """Binary exponent of one LSB: ``word = value * 2**scale / unit``."""
+        return self.frac_bits + self.gain
+
+    @property
+    def lo(self):
+        """Smallest word."""
+        return -(1 << (self.width - 1)) if self.signed else 0
+
+    @property
+    def hi(self):
+        """Largest word."""
+        return (1 << (self.width - 1)) - 1 if self.signed else (1 << self.width) - 1
+
+    @property
+    def lsb(self):
+        """Value of one LSB in golden units."""
+        return self.unit * 2.0 ** -self.scale
+
+    @property
+    def round_code(self):
+        return ROUNDINGS.index(self.rounding)
+
+    @property
+    def wrap(self):
+        return self.overflow == "wrap"
+
+    def code(self):
+        """``(lo, hi, width, signed, wrap)``: what a numba kernel needs for :func:`fit`."""
+        return (self.lo, self.hi, self.width, self.signed, self.wrap)
+
+    def label(self):
+        """Short text form, e.g. ``s1.16`` or ``u0.16*2^16``."""
+        text = f"{'s' if self.signed else 'u'}{self.int_bits}.{self.frac_bits}"
+        if self.gain:
+            text += f"*2^{self.gain}"
+        return text
+
+    def describe(self):
+        return f"{self.label()} {self.rounding} {self.overflow}"
+
+    def value_range(self):
+        """``(min, max)`` representable, in golden units."""
+        return self.lo * self.lsb, self.hi * self.lsb
+
+    def holds(self, lo, hi):
+        """True when golden values in ``[lo, hi]`` fit without overflow."""
+        vlo, vhi = self.value_range()
+        return vlo <= lo + 1e-300 and hi <= vhi
+
+    # -- conversions ----------------------------------------------------------------------
+    def quantize_const(self, value, name="constant"):
+        """Integer word of a constant, rounded exactly with this format's rounding.
+
+        Constants never wrap or saturate: one that does not fit is a configuration error.
+        """
+        if not math.isfinite(value):
+            raise ParameterError(f"{name}: constant {value!r} is not finite")
+        exact = Fraction(value) / Fraction(self.unit) * Fraction(2) ** self.scale
+        word = _round_fraction(exact, self.rounding)
+        if not (self.lo <= word <= self.hi):
+            raise ParameterError(
+                f"{name}: constant {value!r} needs word {word}, outside format {self.label()} "
+                f"[{self.lo}, {self.hi}]; widen its integer bits")
+        return word
+
+    def to_float(self, words):
+        """Golden-unit float view of integer words."""
+        return np.asarray(words, dtype=np.float64) * self.lsb
+
+    def convert(self, words, from_scale):
+        """Vectorised re-quantisation of ``words`` (LSB ``2**-from_scale``) into this format.
+
+        Returns ``(out, overflow_count)``; ``out`` is int64.
+        """
+        v = np.asarray(words, dtype=np.int64)
+        shift = from_scale - self.scale
+        if shift > 0:
+            q = v >> shift
+            r = v - (q << shift)
+            half = np.int64(1) << (shift - 1)
+            if self.rounding == "half_up":
+                q = q + (r >= half)
+            elif self.rounding == "half_even":
+                q = q + ((r > half) | ((r == half) & ((q & 1) == 1)))
+            v = q
+        elif shift < 0:
+            v = v << (-shift)
+        bad = (v < self.lo) | (v > self.hi)
+        count = int(np.count_nonzero(bad))
+        if count:
+            if self.wrap:
+                m = np.int64((1 << self.width) - 1)
+                v = v & m
+                if self.signed:
+                    v = np.where(v > self.hi, v - (np.int64(1) << self.width), v)
+            else:
+                v = np.clip(v, self.lo, self.hi)
+        return v.astype(np.int64), count
+
+    # -- TOML -----------------------------------------------------------------------------
+    def to_dict(self):
+        d = {"signed": self.signed, "int_bits": self.int_bits, "frac_bits": self.frac_bits,
+             "rounding": self.rounding, "overflow": self.overflow}
+        if self.gain:
+            d["gain"] = self.gain
+        if self.unit != 1.0:
+            d["unit"] = self.unit
+        return d
+
+    @classmethod
+    def from_dict(cls, d, name="format"):
+        known = {"signed", "int_bits", "frac_bits", "rounding", "overflow", "gain", "unit"}
+        extra = set(d) - known
+        if extra:
+            raise ParameterError(f"{name}: unknown format keys {sorted(extra)}; known: {sorted(known)}")
+        missing = {"signed", "int_bits", "frac_bits"} - set(d)
+        if missing:
+            raise ParameterError(f"{name}: format needs {sorted(missing)}")
+        try:
+            return cls(**d)
+        except ParameterError as exc:
+            raise ParameterError(f"{name}: {exc}") from None
+        except TypeError as exc:
+            raise ParameterError(f"{name}: {exc}") from None
+
+
+def _round_fraction(x, rounding):
+    """Round an exact rational with one of the three rounding rules."""
+    fl = math.floor(x)
+    rem = x - fl
+    if rounding == "floor":
+        return int(fl)
+    if rem > Fraction(1, 2):
+        return int(fl) + 1
+    if rem < Fraction(1, 2):
+        return int(fl)
+    if rounding == "half_up":
+        return int(fl) + 1
+    return int(fl) + (int(fl) & 1)  # half_even
+
+
+def bits_for(n):
+    """Unsigned bits needed to hold integers 0..n."""
+    return max(1, int(n).bit_length())
+
+
+@numba.njit(cache=True, inline="always")
+def round_shift(v, shift, rounding):
+    """``v * 2**-shift`` rounded to an integer (``shift <= 0`` is an exact left shift)."""
+    if shift <= 0:
+        return v << (-shift)
+    q = v >> shift
+    if rounding == FLOOR:
+        return q
+    r = v - (q << shift)
+    half = np.int64(1) << (shift - 1)
+    if r > half or (r == half and (rounding == HALF_UP or (q & 1) == 1)):
+        q += 1
+    return q
+
+
+@numba.njit(cache=True, inline="always")
+def fit(v, lo, hi, width, signed, wrap):
+    """Apply a format's overflow rule. Returns ``(word, overflowed)``."""
+    if lo <= v <= hi:
+        return v, False
+    if wrap:
+        m = (np.int64(1) << width) - 1
+        v = v & m
+        if signed and v > hi:
+            v -= np.int64(1) << width
+        return v, True
+    return (lo if v < lo else hi), True
+
+
+@numba.njit(cache=True, inline="always")
+def requantize(v, shift, rounding, lo, hi, width, signed, wrap):
+    """:func:`round_shift` then :func:`fit`: the one re-quantisation step of every stage."""
+    return fit(round_shift(v, shift, rounding), lo, hi, width, signed, wrap)
+
+
+@numba.njit(cache=True, inline="always")
+def isqrt(n):
+    """Floor of the square root of a non-negative int64, exactly (bit-by-bit, as the hardware)."""
+    if n <= 0:
+        return np.int64(0)
+    root = np.int64(0)
+    bit = np.int64(1) << 62
+    while bit > n:
+        bit >>= 2
+    while bit != 0:
+        if n >= root + bit:
+            n -= root + bit
+            root = (root >> 1) + bit
+        else:
+            root >>= 1
+        bit >>= 2
+    return root

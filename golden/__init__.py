@@ -1,0 +1,15 @@
+"""The float golden models: the reference every other model is checked against.
+
+``pixel_emd`` (Funni 2019, SPEC section 2) and ``estmd`` (Wang et al.'s layers with Wiederman's
+adaptation, SPEC section 3), each with a frozen parameter dataclass. Float64 throughout.
+"""
+
+from .errors import InputError, ParameterError
+from .estmd import ESTMDParams, ESTMDResult, estmd
+from .pixel_emd import PixelEMDParams, PixelEMDResult, pixel_emd
+
+__all__ = [
+    "InputError", "ParameterError",
+    "PixelEMDParams", "PixelEMDResult", "pixel_emd",
+    "ESTMDParams", "ESTMDResult", "estmd",
+]

@@ -1,0 +1,349 @@
+"""Float golden ESTMD: Wang et al.'s retina, lamina, medulla and lobula with Wiederman's
+adaptation (SPEC section 3).
+
+Every stage is a plain function over a ``(T, H, W)`` float64 array, time on axis 0, named as the
+stage; the integer model (``fixedpoint/``) and the hardware (``hdl/``) reuse these names.
+:func:`estmd` chains them::
+
+    x --receptor_sampling--> --retina_blur--> I --photoreceptor--> P --lamina--> Y (lmc)
+    on = max(Y, 0), off = max(-Y, 0) --fdsr--> f --lateral_inhibition--> g --lobula--> output
+
+The output is tiny (of order 1e-8..1e-13 at 30 fps): with ``tau_fast = 3 ms`` at 33 ms frames,
+``alpha(tau_fast)`` is within 1.5e-5 of 1, so the FDSR passes only that fraction of a rising
+edge, and the lobula multiplies two such signals. The float model does not care; everything
+after the photoreceptor is positively homogeneous, so the integer model may apply power-of-two
+gains there.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy import ndimage
+
+from . import velocity
+from .clip import check_clip, to_unit
+from .errors import InputError, ParameterError
+from .lowpass import alpha, lowpass
+
+__all__ = [
+    "ESTMDParams", "ESTMDResult", "estmd",
+    "receptor_sampling", "gaussian_kernel", "retina_blur", "photoreceptor", "lamina",
+    "medulla_split", "fdsr", "LI_KERNEL", "lateral_inhibition", "lobula", "peak_position",
+]
+
+POLARITIES = ("dark", "light", "both")
+LATERAL_INHIBITIONS = ("kernel", "velocity")
+
+_TAUS = ("tau_adapt", "tau_delay", "tau_lmc", "tau_fast", "tau_slow", "tau_lobula")
+
+
+def _is_int(n):
+    return isinstance(n, (int, np.integer)) and not isinstance(n, bool)
+
+
+def _is_real(x):
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+
+
+@dataclasses.dataclass(frozen=True)
+class ESTMDParams:
+    """Parameters of the ESTMD (SPEC section 3). Time constants in ms, sizes in pixels.
+
+    Attributes
+    ----------
+    subsample : int
+        Receptor sampling: average each ``k x k`` block into one receptor (1 = off).
+    blur_size, blur_sigma : int, float
+        Retina Gaussian: odd side and standard deviation (px).
+    tau_adapt : float
+        Photoreceptor adaptation lowpass, the Lipetz mid-level ``L``.
+    u : float
+        Lipetz exponent.
+    tau_delay, tau_lmc : float
+        Lamina delay lowpass and LMC highpass.
+    tau_fast, tau_slow : float
+        FDSR rise (depolarisation) and fall (repolarisation).
+    tau_lobula : float
+        Lobula delay of the correlated channel.
+    fps : float
+        Frame rate; the CLI replaces it with the clip's own rate.
+    polarity : {"dark", "light", "both"}
+        Target contrast the lobula correlates for.
+    lateral_inhibition : {"kernel", "velocity"}
+        The fixed 5x5 kernel (all models) or Wang's velocity inhibition (golden only).
+    block, search, surround, k1, k2
+        Velocity inhibition: SAD block side, search range, centre-surround kernel side, gains.
+    """
+
+    subsample: int = 1
+    blur_size: int = 3
+    blur_sigma: float = 1.0
+    tau_adapt: float = 750.0
+    u: float = 0.7
+    tau_delay: float = 3.0
+    tau_lmc: float = 40.0
+    tau_fast: float = 3.0
+    tau_slow: float = 70.0
+    tau_lobula: float = 25.0
+    fps: float = 30.0
+    polarity: str = "dark"
+    lateral_inhibition: str = "kernel"
+    block: int = 5
+    search: int = 4
+    surround: int = 7
+    k1: float = 1.0
+    k2: float = 1.0
+
+    def __post_init__(self):
+        if not _is_int(self.subsample) or self.subsample < 1:
+            raise ParameterError(f"subsample must be an integer >= 1 (pixels per receptor side), got {self.subsample!r}")
+        if not _is_int(self.blur_size) or self.blur_size < 1 or self.blur_size % 2 == 0:
+            raise ParameterError(f"blur_size must be an odd integer >= 1 so the kernel has a centre, got {self.blur_size!r}")
+        if not _is_real(self.blur_sigma) or not (self.blur_sigma > 0 and math.isfinite(self.blur_sigma)):
+            raise ParameterError(f"blur_sigma must be a positive finite number of pixels, got {self.blur_sigma!r}")
+        for name in _TAUS:
+            tau = getattr(self, name)
+            if not _is_real(tau) or not (tau > 0 and math.isfinite(tau)):
+                raise ParameterError(f"{name} must be a positive finite time constant in ms, got {tau!r}")
+        if not _is_real(self.u) or not (self.u > 0 and math.isfinite(self.u)):
+            raise ParameterError(f"u (Lipetz exponent) must be a positive finite number, got {self.u!r}")
+        if not _is_real(self.fps) or not (self.fps > 0 and math.isfinite(self.fps)):
+            raise ParameterError(f"fps must be a positive finite frame rate, got {self.fps!r}")
+        if self.polarity not in POLARITIES:
+            raise ParameterError(f"polarity must be one of {POLARITIES}, got {self.polarity!r}")
+        if self.lateral_inhibition not in LATERAL_INHIBITIONS:
+            raise ParameterError(
+                f"lateral_inhibition must be one of {LATERAL_INHIBITIONS}, got {self.lateral_inhibition!r}")
+        for name in ("block", "surround"):
+            n = getattr(self, name)
+            if not _is_int(n) or n < 3 or n % 2 == 0:
+                raise ParameterError(f"{name} must be an odd integer >= 3 so the window has a centre, got {n!r}")
+        if not _is_int(self.search) or self.search < 0:
+            raise ParameterError(f"search must be an integer >= 0 (pixels), got {self.search!r}")
+        for name in ("k1", "k2"):
+            k = getattr(self, name)
+            if not _is_real(k) or not math.isfinite(k):
+                raise ParameterError(f"{name} must be a finite number, got {k!r}")
+
+    def alphas(self):
+        """Recursion coefficients of the six lowpass stages at ``fps``, keyed by the tau's name.
+
+        These are the values the integer model quantises.
+        """
+        return {name: alpha(getattr(self, name), self.fps) for name in _TAUS}
+
+
+@dataclasses.dataclass
+class ESTMDResult:
+    """Float64 ``(T, H', W')`` stage outputs of :func:`estmd` (``H' = H // subsample``).
+
+    ``photoreceptor`` is the Lipetz output ``P``; ``lmc`` is the LMC highpass ``Y``; ``f_on``,
+    ``f_off`` the FDSR outputs; ``li_on``, ``li_off`` the lateral-inhibition outputs ``g``;
+    ``output`` the lobula output.
+    """
+
+    photoreceptor: np.ndarray
+    lmc: np.ndarray
+    f_on: np.ndarray
+    f_off: np.ndarray
+    li_on: np.ndarray
+    li_off: np.ndarray
+    output: np.ndarray
+    params: ESTMDParams
+
+    FIELDS = ("photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output")
+
+    def arrays(self):
+        """The seven stage arrays by name, e.g. for ``np.savez``."""
+        return {name: getattr(self, name) for name in self.FIELDS}
+
+
+# --- stages -----------------------------------------------------------------------------------
+
+def receptor_sampling(x, k):
+    """Average each ``k x k`` block into one receptor, dropping partial blocks.
+
+    Parameters
+    ----------
+    x : ndarray, shape (T, H, W)
+    k : int
+        Block side (>= 1); 1 returns ``x`` as float64.
+
+    Returns
+    -------
+    ndarray, shape (T, H // k, W // k)
+    """
+    if not _is_int(k) or k < 1:
+        raise ParameterError(f"subsample must be an integer >= 1, got {k!r}")
+    x = np.asarray(x, dtype=np.float64)
+    T, H, W = x.shape
+    if H < k or W < k:
+        raise InputError(f"frames of {H}x{W} pixels are smaller than one {k}x{k} receptor block (subsample={k})")
+    if k == 1:
+        return x
+    h, w = H // k, W // k
+    return x[:, :h * k, :w * k].reshape(T, h, k, w, k).mean(axis=(2, 4))
+
+
+def gaussian_kernel(blur_size=3, blur_sigma=1.0):
+    """``blur_size x blur_size`` Gaussian ``exp(-(i^2 + j^2) / (2 sigma^2))``, normalised to sum 1.
+
+    ``i, j`` run over ``-(blur_size // 2) .. blur_size // 2``.
+    """
+    if not _is_int(blur_size) or blur_size < 1 or blur_size % 2 == 0:
+        raise ParameterError(f"blur_size must be an odd integer >= 1, got {blur_size!r}")
+    if not (blur_sigma > 0 and math.isfinite(blur_sigma)):
+        raise ParameterError(f"blur_sigma must be a positive finite number, got {blur_sigma!r}")
+    r = blur_size // 2
+    i = np.arange(-r, r + 1, dtype=np.float64)
+    g = np.exp(-(i[:, None] ** 2 + i[None, :] ** 2) / (2.0 * blur_sigma ** 2))
+    return g / g.sum()
+
+
+def _conv2(x, kernel):
+    """2-D 'same' convolution of every frame of ``x`` with ``kernel``, zero padding."""
+    kernel = np.asarray(kernel, dtype=np.float64)
+    return ndimage.convolve(np.asarray(x, dtype=np.float64), kernel[None], mode="constant", cval=0.0)
+
+
+def retina_blur(x, kernel):
+    """Optical blur: 2-D convolution of every frame with ``kernel`` (zero padding, same size)."""
+    return _conv2(x, kernel)
+
+
+def photoreceptor(I, params):
+    """Lipetz transform with adaptation: ``P = I^u / (I^u + L^u)``, ``L = LP(I, tau_adapt)``.
+
+    ``P = 0.5`` where ``I = L = 0`` (the limit along ``I = L``), so a black start stays defined.
+    """
+    I = np.asarray(I, dtype=np.float64)
+    L = lowpass(I, alpha(params.tau_adapt, params.fps))
+    # In place: these are whole-clip arrays, and allocation dominates at video sizes.
+    P = I ** params.u
+    den = np.power(L, params.u, out=L)
+    den += P
+    dark = den == 0
+    np.divide(P, den, out=P, where=~dark)
+    P[dark] = 0.5
+    return P
+
+
+def lamina(P, a_delay, a_lmc):
+    """LMC output ``Y = X - LP(X, a_lmc)`` with the delayed photoreceptor ``X = LP(P, a_delay)``."""
+    X = lowpass(P, a_delay)
+    Lc = lowpass(X, a_lmc)
+    return np.subtract(X, Lc, out=Lc)
+
+
+def medulla_split(Y):
+    """Half-wave ON and OFF channels of the LMC output: ``(max(Y, 0), max(-Y, 0))``."""
+    Y = np.asarray(Y, dtype=np.float64)
+    return np.maximum(Y, 0.0), np.maximum(-Y, 0.0)
+
+
+def fdsr(v, a_fast, a_slow):
+    """Fast-depolarisation slow-repolarisation adaptation, returning ``f = max(v - S, 0)``.
+
+    ``S[n] = S[n-1] + a_n (v[n] - S[n-1])`` with ``a_n = a_fast`` where ``v[n] > S[n-1]``,
+    else ``a_slow``; ``S[0] = v[0]`` (so ``f[0] = 0``). Time on axis 0.
+    """
+    v = np.asarray(v, dtype=np.float64)
+    f = np.zeros_like(v)
+    S = v[0].copy()
+    for n in range(1, v.shape[0]):
+        d = v[n] - S
+        S += np.where(d > 0, a_fast, a_slow) * d
+        np.maximum(v[n] - S, 0.0, out=f[n])
+    return f
+
+
+# Medulla lateral inhibition: centre 2, the eight inner neighbours 0, the outer ring -1.
+LI_KERNEL = np.array([
+    [-1, -1, -1, -1, -1],
+    [-1, 0, 0, 0, -1],
+    [-1, 0, 2, 0, -1],
+    [-1, 0, 0, 0, -1],
+    [-1, -1, -1, -1, -1],
+], dtype=np.float64)
+LI_KERNEL.flags.writeable = False  # a shared constant: the integer model reads it too
+
+
+def lateral_inhibition(f):
+    """``g = max(conv2(f, LI_KERNEL), 0)`` per frame, zero padding."""
+    g = _conv2(f, LI_KERNEL)
+    return np.maximum(g, 0.0, out=g)
+
+
+def lobula(g_on, g_off, a_lobula, polarity="dark"):
+    """Correlate one channel with the delayed other.
+
+    ``"dark"``: ``g_on * LP(g_off, a_lobula)`` (a dark target's OFF leading edge, delayed, meets
+    its ON trailing edge); ``"light"``: ``g_off * LP(g_on, a_lobula)``; ``"both"``: their sum.
+    """
+    if polarity not in POLARITIES:
+        raise ParameterError(f"polarity must be one of {POLARITIES}, got {polarity!r}")
+    g_on = np.asarray(g_on, dtype=np.float64)
+    g_off = np.asarray(g_off, dtype=np.float64)
+    if polarity == "light":
+        g_on, g_off = g_off, g_on
+    out = lowpass(g_off, a_lobula)
+    out *= g_on
+    if polarity == "both":
+        light = lowpass(g_on, a_lobula)
+        light *= g_off
+        out += light
+    return out
+
+
+def peak_position(output_frame):
+    """``(y, x)`` of the maximum of one output frame; ties go to the first in raster order."""
+    a = np.asarray(output_frame)
+    if a.ndim != 2 or a.size == 0:
+        raise InputError(f"peak_position needs a non-empty 2-D frame, got shape {a.shape}")
+    y, x = np.unravel_index(int(np.argmax(a)), a.shape)
+    return int(y), int(x)
+
+
+# --- pipeline ---------------------------------------------------------------------------------
+
+def estmd(frames, params=None):
+    """Run the ESTMD on a clip.
+
+    Parameters
+    ----------
+    frames : array_like, shape (T, H, W)
+        uint8 grey levels or floats in [0, 1]; at least two frames.
+    params : ESTMDParams, optional
+        Defaults to ``ESTMDParams()``.
+
+    Returns
+    -------
+    ESTMDResult
+        Float64 stage outputs of shape ``(T, H // subsample, W // subsample)``.
+    """
+    if params is None:
+        params = ESTMDParams()
+    elif not isinstance(params, ESTMDParams):
+        raise ParameterError(f"params must be an ESTMDParams, got {type(params).__name__}")
+    frames = check_clip(frames)
+    a = params.alphas()
+
+    x = receptor_sampling(to_unit(frames), params.subsample)
+    I = retina_blur(x, gaussian_kernel(params.blur_size, params.blur_sigma))
+    P = photoreceptor(I, params)
+    Y = lamina(P, a["tau_delay"], a["tau_lmc"])
+    on, off = medulla_split(Y)
+    f_on = fdsr(on, a["tau_fast"], a["tau_slow"])
+    f_off = fdsr(off, a["tau_fast"], a["tau_slow"])
+    if params.lateral_inhibition == "kernel":
+        g_on = lateral_inhibition(f_on)
+        g_off = lateral_inhibition(f_off)
+    else:
+        U, V = velocity.motion_field(I, params.block, params.search)
+        w = velocity.velocity_difference(U, V, params.surround)
+        g_on = velocity.velocity_inhibition(f_on, w, params.k1, params.k2)
+        g_off = velocity.velocity_inhibition(f_off, w, params.k1, params.k2)
+    out = lobula(g_on, g_off, a["tau_lobula"], params.polarity)
+    return ESTMDResult(photoreceptor=P, lmc=Y, f_on=f_on, f_off=f_off, li_on=g_on, li_off=g_off,
+                       output=out, params=params)

@@ -1,0 +1,56 @@
+"""Re-quantisation in hardware: the exact twin of ``fixedpoint.formats.round_shift`` and ``fit``.
+
+These are plain functions that build combinational logic from a :class:`~fixedpoint.formats.Format`
+(elaboration-time Python, no state), so every stage rounds and overflows exactly like the integer
+model. Each returns the result and a one-bit "overflowed" value for the stage's status/counters.
+"""
+
+from amaranth.hdl import Const, Mux, Value, signed, unsigned
+
+from fixedpoint.formats import Format
+
+__all__ = ["round_shift", "fit", "requantize", "shape_of"]
+
+
+def shape_of(fmt: Format):
+    """Amaranth shape of a format's word."""
+    return signed(fmt.width) if fmt.signed else unsigned(fmt.width)
+
+
+def round_shift(value, shift, rounding):
+    """``value * 2**-shift`` rounded by ``rounding`` ("floor", "half_up", "half_even").
+
+    ``shift <= 0`` is an exact left shift. The result is one bit wider than the shifted value so
+    that rounding up can never wrap.
+    """
+    value = Value.cast(value)
+    if shift <= 0:
+        return value << (-shift)
+    q = value >> shift  # arithmetic for signed values: floor
+    if rounding == "floor":
+        return q
+    half = value[shift - 1]
+    if rounding == "half_up":
+        up = half
+    elif rounding == "half_even":
+        below = value[:shift - 1].any() if shift > 1 else Const(0)
+        up = half & (below | q[0])
+    else:
+        raise ValueError(f"unknown rounding {rounding!r}")
+    return q + up  # Amaranth widens the sum by one bit, so rounding up never wraps
+
+
+def fit(value, fmt: Format):
+    """Apply ``fmt``'s overflow rule. Returns ``(word, overflowed)``; ``word`` has ``shape_of(fmt)``."""
+    value = Value.cast(value)
+    lo, hi = fmt.lo, fmt.hi
+    over = (value < lo) | (value > hi)
+    if not fmt.wrap:
+        value = Mux(value < lo, lo, Mux(value > hi, hi, value))
+    word = value[:fmt.width]  # wrap keeps the low bits; a saturated value fits them exactly
+    return (word.as_signed() if fmt.signed else word.as_unsigned()), over
+
+
+def requantize(value, from_scale, fmt: Format):
+    """Re-quantise a word of scale ``from_scale`` into ``fmt``: round, then overflow rule."""
+    return fit(round_shift(value, from_scale - fmt.scale, fmt.rounding), fmt)

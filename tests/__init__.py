@@ -1,0 +1,1 @@
+"""The pytest suite; test modules mirror the modules they test."""
