@@ -8,8 +8,10 @@
 - :func:`animation`: writes RGB frames as MP4 (H.264, via the ffmpeg of ``imageio-ffmpeg``), or
   as a GIF when ffmpeg fails; odd sizes are padded to even ones, as yuv420p needs.
 
-Colour scales are fixed over the whole clip (``0`` to the clip's maximum) so panels of different
-frames compare directly. matplotlib is used through its object API with the Agg canvas: no
+Colour scales run from 0 to the maximum given by the caller: ``emdfx run`` uses the clip's
+maximum for the pixelEMD (panels of different frames compare directly) and each frame's own
+maximum for the ESTMD panels (its output is sparse and its peak varies by orders of magnitude
+between frames); the movies use the clip's maximum throughout. matplotlib is used through its object API with the Agg canvas: no
 display, no global ``pyplot`` state. Every file is written atomically.
 """
 
@@ -258,7 +260,7 @@ def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None
         for img in (left, right):
             if truth is not None and np.all(np.isfinite(truth[t])):
                 _draw_ring(img, (truth[t][0] + 0.5) * k - 0.5, (truth[t][1] + 0.5) * k - 0.5, TRUTH_COLOUR, 3 * k)
-            if peaks is not None:
+            if peaks is not None and np.all(np.isfinite(peaks[t])):
                 _draw_cross(img, (peaks[t][0] + 0.5) * k - 0.5, (peaks[t][1] + 0.5) * k - 0.5, PEAK_COLOUR, 2 * k)
         yield _hstack([left, right])
 

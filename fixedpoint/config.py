@@ -113,16 +113,20 @@ class _Config:
             raise ParameterError(f"unknown stage {stage!r}; stages are {list(self.STAGES)}")
         formats = dict(self.formats)
         formats[stage] = dataclasses.replace(formats[stage], **changes)
-        return type(self)(self.params, formats)
+        return self._derive(self.params, formats)
 
     def replace_params(self, **changes):
         """A copy with float parameters changed and the same formats."""
-        return type(self)(dataclasses.replace(self.params, **changes), dict(self.formats))
+        return self._derive(dataclasses.replace(self.params, **changes), dict(self.formats))
 
     def widen(self, bits):
         """A copy with every stage's ``frac_bits`` changed by ``bits`` (negative narrows)."""
         formats = {k: dataclasses.replace(f, frac_bits=max(0, f.frac_bits + bits)) for k, f in self.formats.items()}
-        return type(self)(self.params, formats)
+        return self._derive(self.params, formats)
+
+    def _derive(self, params, formats):
+        """Build a derived variant (subclasses pass their own options through)."""
+        return type(self)(params, formats)
 
     # -- TOML ----------------------------------------------------------------------------
     def to_toml(self, path=None):
@@ -157,10 +161,15 @@ class _Config:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"config: not valid TOML ({exc})") from None
+        extra = set(data) - {"pipeline", "params", "formats"}
+        if extra:
+            raise ParameterError(f"config: unknown top-level key(s) {sorted(extra)}; known: pipeline, [params], [formats]")
         pipeline = data.get("pipeline", cls.PIPELINE)
         if pipeline != cls.PIPELINE:
             raise ParameterError(f"config is for pipeline {pipeline!r}, not {cls.PIPELINE!r}")
         raw = data.get("params", {})
+        if not isinstance(raw, dict):
+            raise ParameterError("config [params] must be a table")
         names = {f.name for f in dataclasses.fields(cls.PARAMS)}
         unknown = set(raw) - names
         if unknown:
@@ -256,14 +265,82 @@ class PixelEMDConfig(_Config):
         "c": "correlation pooling c",
     }
 
-    def __init__(self, params=None, formats=None):
+    #: Longest FIR the kernels take: the per-pixel mask history is one 62-bit shift register.
+    MAX_FIR_TAPS = 62
+
+    def __init__(self, params=None, formats=None, *, check_ranges=True):
+        # check_ranges=False keeps formats narrower than their stage's worst-case range (bit-width
+        # studies, overflow tests): such a run may overflow, and counts it. It is not written to
+        # TOML, so a config loaded from a file (the one the hardware is built from) is always checked.
+        object.__setattr__(self, "check_ranges", bool(check_ranges))
         self._setup(params, formats)
 
     @classmethod
     def default(cls, params=None):
         return cls(params)
 
+    def _derive(self, params, formats):
+        return type(self)(params, formats, check_ranges=self.check_ranges)
+
+    def _validate(self):
+        for stage, fmt in self.formats.items():
+            if fmt.unit != 1.0:
+                raise ParameterError(f"stage {stage!r}: unit must be 1 in the pixelEMD (its values are fractions "
+                                     f"of full scale), got {fmt.unit!r}")
+        if self.check_ranges:
+            super()._validate()
+        else:
+            self.constants
+        self._check_intermediates()
+
+    def _check_intermediates(self):
+        """Refuse formats whose intermediate words would not fit the kernels' 62 bits.
+
+        Bounds are taken from the word ranges (not the golden ranges), so they hold for unchecked
+        configs too; a left shift (a destination finer than its source) counts before the fit.
+        """
+        f = self.formats
+        p = self.params
+
+        def mag(fmt):
+            return max(-fmt.lo, fmt.hi)
+
+        def shifted(v, from_scale, fmt):
+            return v << max(0, fmt.scale - from_scale)
+
+        checks = []
+        if p.filters == "fir":
+            H, G = self.taps
+            checks += [("hx", shifted(int(np.abs(H).sum()), f["taps"].scale, f["hx"])),
+                       ("gx", shifted(int(np.abs(G).sum()), f["taps"].scale, f["gx"]))]
+        else:
+            lp = f["lp_state"]
+            x = max(1 << lp.scale, mag(lp))
+            checks += [("lp_state", mag(f["alpha"]) * (x + mag(lp))),
+                       ("hx", shifted(mag(lp), lp.scale, f["hx"])),
+                       ("gx", shifted(mag(lp), lp.scale, f["gx"]))]
+        checks.append(("y", shifted(mag(f["hx"]) * mag(f["gx"]), f["hx"].scale + f["gx"].scale, f["y"])))
+        y, ys = mag(f["y"]), f["y"].scale
+        checks.append(("direction", shifted(2 * y, ys, f["direction"])))
+        checks.append(("correlation", shifted(y * y, 2 * ys, f["correlation"])))
+        dr, ds = mag(f["direction"]), f["direction"].scale
+        checks.append(("d", (2 * dr * dr) << max(0, 2 * (f["d"].scale - ds))))
+        cr, cs = mag(f["correlation"]), f["correlation"].scale
+        checks.append(("c", {"vector": (2 * cr * cr) << max(0, 2 * (f["c"].scale - cs)),
+                             "sum": shifted(2 * cr, cs, f["c"]),
+                             "product": shifted(cr * cr, 2 * cs, f["c"])}[p.c_pool]))
+        for stage, v in checks:
+            if v >= 1 << 62:
+                raise ParameterError(
+                    f"stage {stage!r}: an intermediate value reaches {v.bit_length()} bits; the integer model "
+                    f"keeps every intermediate within 62 bits; narrow the formats feeding this stage")
+
     def _check_params(self, params):
+        n_fir = max(params.h_len, params.g_delay + params.g_len)
+        if params.filters == "fir" and n_fir > self.MAX_FIR_TAPS:
+            raise ParameterError(
+                f"FIR filters of {n_fir} taps: the integer model keeps the mask history in a "
+                f"{self.MAX_FIR_TAPS}-bit word per pixel; use at most {self.MAX_FIR_TAPS} taps or filters='recursive'")
         if params.preset != "streaming":
             raise ParameterError(
                 "the integer model implements the streaming preset only (the thesis preset needs whole-clip "

@@ -206,6 +206,8 @@ class Format:
 
     @classmethod
     def from_dict(cls, d, name="format"):
+        if not isinstance(d, dict):
+            raise ParameterError(f"{name}: a format must be a table of keys, got {d!r}")
         known = {"signed", "int_bits", "frac_bits", "rounding", "overflow", "gain", "unit"}
         extra = set(d) - known
         if extra:

@@ -1,5 +1,302 @@
-"""Placeholder until the integer pixel_emd lands (being written now)."""
+"""Bit-exact integer pixelEMD: the streaming arithmetic of ``docs/integer-model.md``, in numba.
+
+One pass over the frames with per-pixel state, as the hardware does it:
+
+- the previous pixel (for ``dp``), the strong/weak bits of the frame waiting for its hysteresis
+  decision, and a ring of three 3x3-dilated strong maps (frames t-1, t, t+1);
+- for ``filters="fir"``, the mask history as a shift register (bit ``k`` = ``mask[t-k]``), whose
+  tap sums are read from per-byte tables of tap words (a sum of the selected taps, exactly);
+- for ``filters="recursive"``, the three lowpass state words ``l1, l2, l3``.
+
+With ``neighborhood=26`` the mask of frame ``t`` needs the strong voxels of frame ``t+1``: it is
+finalised when frame ``t+1`` arrives, and the last frame with an all-zero frame ``T`` (no strong
+voxel after the clip). Every re-quantisation is :func:`fixedpoint.formats.requantize` with the
+stage's format, and every fit that changes a value is counted for its stage.
+"""
+
+import numba
+import numpy as np
+
+from golden.clip import check_clip
+from golden.errors import ParameterError
+
+from .config import PixelEMDConfig
+from .formats import fit, isqrt, requantize, round_shift
+from .result import IntResult
+
+__all__ = ["pixel_emd", "OUTPUTS", "OVERFLOW_STAGES"]
+
+#: Output arrays, under the golden model's names, in the order the kernel fills them.
+OUTPUTS = ("mask", "hx", "gx", "yr", "yl", "yd", "yu", "dh", "dv", "ch", "cv", "c", "d")
+#: Stages with an overflow counter, in the order of the kernel's counter array.
+OVERFLOW_STAGES = ("lp_state", "hx", "gx", "y", "direction", "correlation", "d", "c")
+_LP, _HX, _GX, _Y, _DIR, _CORR, _D, _C = range(8)
+
+_NEIGHBORHOOD_CODE = {26: 0, 18: 1, 8: 2}
+_C_POOL_CODE = {"vector": 0, "sum": 1, "product": 2}
+
+# A format travels into the kernels as (lo, hi, width, signed, wrap, scale, rounding).
+_LO, _HI, _WIDTH, _SIGNED, _WRAP, _SCALE, _ROUND = range(7)
+
+
+def _fmt(fmt):
+    return fmt.code() + (fmt.scale, fmt.round_code)
+
+
+@numba.njit(cache=True, inline="always")
+def _q(v, from_scale, f):
+    """``q_F(v, s)``: re-quantise a word of scale ``from_scale`` into format ``f``."""
+    return requantize(v, from_scale - f[_SCALE], f[_ROUND], f[_LO], f[_HI], f[_WIDTH], f[_SIGNED], f[_WRAP])
+
+
+@numba.njit(cache=True, inline="always")
+def _fit(v, f):
+    return fit(v, f[_LO], f[_HI], f[_WIDTH], f[_SIGNED], f[_WRAP])
+
+
+@numba.njit(cache=True, inline="always")
+def _root(n, shift, f):
+    """``fit_F(isqrt(rs(N, shift, F.rounding)))``: the pooling square root."""
+    return _fit(isqrt(round_shift(n, shift, f[_ROUND])), f)
+
+
+@numba.njit(cache=True, inline="always")
+def _lp(z, x, a, a_scale, f):
+    """One lowpass update ``z + rs(a (x - z), A)`` with ``x`` already at the state's scale."""
+    return _fit(z + round_shift(a * (x - z), a_scale, f[_ROUND]), f)
+
+
+@numba.njit(cache=True)
+def _strong_weak(frames, t, t_low, t_high, sw, dil, tmp):
+    """Stages 1-2 of input frame ``t``: strong/weak bits into ``sw``, 3x3-dilated strong into ``dil``."""
+    H, W = frames.shape[1], frames.shape[2]
+    for y in range(H):
+        for x in range(W):
+            if t == 0:
+                a = 0  # dp = 0 on frame 0
+            else:
+                a = abs(np.int64(frames[t, y, x]) - np.int64(frames[t - 1, y, x]))
+            s = 1 if a > t_high else 0
+            w = 1 if a > t_low else 0
+            sw[y, x] = s | (w << 1)
+    # Separable 3x3 OR with zero padding: along the row, then across rows.
+    for y in range(H):
+        for x in range(W):
+            v = sw[y, x] & 1
+            if x > 0:
+                v |= sw[y, x - 1] & 1
+            if x < W - 1:
+                v |= sw[y, x + 1] & 1
+            tmp[y, x] = v
+    for y in range(H):
+        for x in range(W):
+            v = tmp[y, x]
+            if y > 0:
+                v |= tmp[y - 1, x]
+            if y < H - 1:
+                v |= tmp[y + 1, x]
+            dil[y, x] = v
+
+
+@numba.njit(cache=True)
+def _kernel(frames, t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, taps_scale,
+            a_l, a_h, a_lp, alpha_scale, shift, c_pool,
+            f_lp, f_hx, f_gx, f_y, f_dir, f_corr, f_d, f_c,
+            mask_o, hx_o, gx_o, yr_o, yl_o, yd_o, yu_o, dh_o, dv_o, ch_o, cv_o, c_o, d_o, ovf):
+    T, H, W = frames.shape
+    lag = 1 if nb_code == 0 else 0  # 26: output frame t is decided when input frame t+1 arrives
+    sw = np.zeros((2, H, W), np.uint8)     # bit 0 strong, bit 1 weak; slot = frame & 1
+    dil = np.zeros((3, H, W), np.uint8)    # 3x3-dilated strong; slot = frame % 3
+    tmp = np.zeros((H, W), np.uint8)
+    hist = np.zeros((H, W), np.int64)      # FIR: bit k = mask[t-k]
+    l1 = np.zeros((H, W), np.int64)        # recursive states
+    l2 = np.zeros((H, W), np.int64)
+    l3 = np.zeros((H, W), np.int64)
+    n_h, n_g = h_lut.shape[0], g_lut.shape[0]
+    lp_s, hx_s, gx_s = f_lp[_SCALE], f_hx[_SCALE], f_gx[_SCALE]
+    prod_s = hx_s + gx_s
+    y_s = f_y[_SCALE]
+    d_shift = 2 * f_dir[_SCALE] - 2 * f_d[_SCALE]
+    corr_s = f_corr[_SCALE]
+    c_shift = 2 * corr_s - 2 * f_c[_SCALE]
+    n_lp = n_hx = n_gx = n_y = n_dir = n_corr = n_d = n_c = 0
+
+    for t in range(T + lag):
+        if t < T:
+            _strong_weak(frames, t, t_low, t_high, sw[t & 1], dil[t % 3], tmp)
+        else:
+            dil[t % 3, :, :] = 0  # frame T: no strong voxel after the clip
+        tau = t - lag  # the output frame decided now
+        if tau < 0:
+            continue
+        swf = sw[tau & 1]
+        d_now = dil[tau % 3]
+        d_prev = dil[(tau - 1) % 3]
+        d_next = dil[(tau + 1) % 3]
+        use_prev = nb_code <= 1 and tau >= 1
+        use_next = nb_code == 0
+
+        # -- hysteresis and the temporal filters ---------------------------------------------
+        for y in range(H):
+            for x in range(W):
+                code = swf[y, x]
+                win = d_now[y, x]
+                if use_prev:
+                    win |= d_prev[y, x]
+                if use_next:
+                    win |= d_next[y, x]
+                m = 1 if ((code & 1) != 0 or ((code & 2) != 0 and win != 0)) else 0
+                mask_o[tau, y, x] = m
+                if not recursive:
+                    h = ((hist[y, x] << 1) | m) & hist_mask
+                    hist[y, x] = h
+                    acc_h = np.int64(0)
+                    for j in range(n_h):
+                        acc_h += h_lut[j, (h >> (8 * j)) & 255]
+                    acc_g = np.int64(0)
+                    for j in range(n_g):
+                        acc_g += g_lut[j, (h >> (8 * j)) & 255]
+                    hv, o = _q(acc_h, taps_scale, f_hx)
+                    n_hx += o
+                    gv, o = _q(acc_g, taps_scale, f_gx)
+                    n_gx += o
+                else:
+                    xin = np.int64(m) << lp_s  # the mask at the state's scale
+                    if tau == 0:  # load: y[0] = x[0]
+                        z1, o = _fit(xin, f_lp)
+                        n_lp += o
+                        z2, o = _fit(z1, f_lp)
+                        n_lp += o
+                        z3, o = _fit(z2, f_lp)
+                        n_lp += o
+                    else:
+                        z1, o = _lp(l1[y, x], xin, a_l, alpha_scale, f_lp)
+                        n_lp += o
+                        z2, o = _lp(l2[y, x], z1, a_h, alpha_scale, f_lp)
+                        n_lp += o
+                        z3, o = _lp(l3[y, x], z2, a_lp, alpha_scale, f_lp)
+                        n_lp += o
+                    l1[y, x] = z1
+                    l2[y, x] = z2
+                    l3[y, x] = z3
+                    hv, o = _q(z2, lp_s, f_hx)
+                    n_hx += o
+                    gv, o = _q(z3, lp_s, f_gx)
+                    n_gx += o
+                hx_o[tau, y, x] = hv
+                gx_o[tau, y, x] = gv
+
+        # -- neighbour shift, products, pooling ----------------------------------------------
+        gxf = gx_o[tau]
+        for y in range(H):
+            for x in range(W):
+                hv = hx_o[tau, y, x]
+                if hv == 0:
+                    continue  # every product is 0 and 0 fits every format; outputs are pre-zeroed
+                g_r = gxf[y, x - shift] if x - shift >= 0 else 0      # for yr: gx[y, x-s]
+                g_l = gxf[y, x + shift] if x + shift < W else 0       # for yl: gx[y, x+s]
+                g_d = gxf[y - shift, x] if y - shift >= 0 else 0      # for yd: gx[y-s, x]
+                g_u = gxf[y + shift, x] if y + shift < H else 0       # for yu: gx[y+s, x]
+                yr, o = _q(hv * g_r, prod_s, f_y)
+                n_y += o
+                yl, o = _q(hv * g_l, prod_s, f_y)
+                n_y += o
+                yd, o = _q(hv * g_d, prod_s, f_y)
+                n_y += o
+                yu, o = _q(hv * g_u, prod_s, f_y)
+                n_y += o
+                dh, o = _q(yr - yl, y_s, f_dir)
+                n_dir += o
+                dv, o = _q(yd - yu, y_s, f_dir)
+                n_dir += o
+                ch, o = _q(yl * yr, 2 * y_s, f_corr)
+                n_corr += o
+                cv, o = _q(yu * yd, 2 * y_s, f_corr)
+                n_corr += o
+                dd, o = _root(dh * dh + dv * dv, d_shift, f_d)
+                n_d += o
+                if c_pool == 0:
+                    cc, o = _root(ch * ch + cv * cv, c_shift, f_c)
+                elif c_pool == 1:
+                    cc, o = _q(ch + cv, corr_s, f_c)
+                else:
+                    cc, o = _q(ch * cv, 2 * corr_s, f_c)
+                n_c += o
+                yr_o[tau, y, x] = yr
+                yl_o[tau, y, x] = yl
+                yd_o[tau, y, x] = yd
+                yu_o[tau, y, x] = yu
+                dh_o[tau, y, x] = dh
+                dv_o[tau, y, x] = dv
+                ch_o[tau, y, x] = ch
+                cv_o[tau, y, x] = cv
+                c_o[tau, y, x] = cc
+                d_o[tau, y, x] = dd
+
+    ovf[_LP] += n_lp
+    ovf[_HX] += n_hx
+    ovf[_GX] += n_gx
+    ovf[_Y] += n_y
+    ovf[_DIR] += n_dir
+    ovf[_CORR] += n_corr
+    ovf[_D] += n_d
+    ovf[_C] += n_c
+
+
+def _byte_tables(taps, n_bytes):
+    """``lut[j, b]`` = sum of the tap words ``taps[8 j + i]`` whose bit ``i`` is set in byte ``b``.
+
+    Summing ``lut[j, (hist >> 8 j) & 255]`` over ``j`` is exactly ``sum_k taps[k] * mask[t-k]``.
+    """
+    padded = np.zeros(8 * n_bytes, dtype=np.int64)
+    padded[:len(taps)] = taps
+    bits = (np.arange(256)[:, None] >> np.arange(8)[None, :]) & 1  # (256, 8)
+    return np.ascontiguousarray(np.stack([bits @ padded[8 * j:8 * j + 8] for j in range(n_bytes)]))
 
 
 def pixel_emd(frames_u8, config=None):
-    raise NotImplementedError
+    """Run the bit-exact integer pixelEMD on a uint8 clip.
+
+    Parameters
+    ----------
+    frames_u8 : ndarray, uint8, (T, H, W)
+        Grey levels; anything else (float, int16, NaN, wrong ndim) is refused with
+        :class:`golden.errors.InputError`.
+    config : PixelEMDConfig, optional
+        Float parameters and stage formats; ``PixelEMDConfig.default()`` when omitted.
+
+    Returns
+    -------
+    IntResult
+        int64 ``(T, H, W)`` arrays ``mask`` (0/1), ``hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d``
+        in their formats (``formats[name]``), and overflow counts per stage.
+    """
+    if config is None:
+        config = PixelEMDConfig.default()
+    if not isinstance(config, PixelEMDConfig):
+        raise ParameterError(f"config must be a PixelEMDConfig, got {type(config).__name__}")
+    frames = np.ascontiguousarray(check_clip(frames_u8, allow_float=False))
+    p, f = config.params, config.formats
+    t_low, t_high = config.thresholds
+    H_taps, G_taps = config.taps
+    n_hist = max(len(H_taps), len(G_taps))  # bits of mask history the filters read
+    h_lut = _byte_tables(H_taps, (len(H_taps) + 7) // 8)
+    g_lut = _byte_tables(G_taps, (len(G_taps) + 7) // 8)
+    a_l, a_h, a_lp = config.alphas
+
+    T, Hh, Ww = frames.shape
+    out = {name: np.zeros((T, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
+    ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)
+    _kernel(frames, np.int64(t_low), np.int64(t_high), _NEIGHBORHOOD_CODE[p.neighborhood],
+            p.filters == "recursive", h_lut, g_lut, np.int64((1 << n_hist) - 1), f["taps"].scale,
+            np.int64(a_l), np.int64(a_h), np.int64(a_lp), f["alpha"].scale, p.shift,
+            _C_POOL_CODE[p.c_pool],
+            _fmt(f["lp_state"]), _fmt(f["hx"]), _fmt(f["gx"]), _fmt(f["y"]), _fmt(f["direction"]),
+            _fmt(f["correlation"]), _fmt(f["d"]), _fmt(f["c"]),
+            *(out[name] for name in OUTPUTS), ovf)
+
+    formats = {"mask": None, "hx": f["hx"], "gx": f["gx"], "dh": f["direction"], "dv": f["direction"],
+               "ch": f["correlation"], "cv": f["correlation"], "c": f["c"], "d": f["d"]}
+    formats.update({name: f["y"] for name in ("yr", "yl", "yd", "yu")})
+    overflow = {stage: int(n) for stage, n in zip(OVERFLOW_STAGES, ovf)}
+    return IntResult(out, {name: formats[name] for name in OUTPUTS}, overflow, config)

@@ -285,14 +285,17 @@ def lobula(g_on, g_off, a_lobula, polarity="dark"):
         raise ParameterError(f"polarity must be one of {POLARITIES}, got {polarity!r}")
     g_on = np.asarray(g_on, dtype=np.float64)
     g_off = np.asarray(g_off, dtype=np.float64)
+    if polarity == "dark":
+        return _correlate(g_on, g_off, a_lobula)
     if polarity == "light":
-        g_on, g_off = g_off, g_on
-    out = lowpass(g_off, a_lobula)
-    out *= g_on
-    if polarity == "both":
-        light = lowpass(g_on, a_lobula)
-        light *= g_off
-        out += light
+        return _correlate(g_off, g_on, a_lobula)
+    return _correlate(g_on, g_off, a_lobula) + _correlate(g_off, g_on, a_lobula)
+
+
+def _correlate(direct, delayed, a):
+    """``direct * LP(delayed, a)``, in place on the lowpass output."""
+    out = lowpass(delayed, a)
+    out *= direct
     return out
 
 

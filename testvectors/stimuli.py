@@ -151,8 +151,8 @@ def moving_bar(T=16, H=32, W=32, *, speed=1.0, width=3, direction="right", contr
 
     The simplest motion stimulus: the pixelEMD's direction outputs must take the sign of
     ``direction`` (SPEC section 1) and the ESTMD must answer it weakly (a bar is not a small
-    target). Used by tests/test_testvectors_stimuli.py (centroid advances by ``speed``) and by the
-    pipeline tests as the basic direction-selectivity input.
+    target). Used by tests/test_testvectors_stimuli.py (centroid advances by ``speed``); meant as the
+    pipelines' basic direction-selectivity input.
 
     Parameters
     ----------
@@ -325,7 +325,7 @@ def small_target(T=40, H=64, W=96, *, size=2, height=None, polarity="dark", back
     frame edges so that it is always fully inside. The background is a 1/f^2 texture of mean 0.5
     and peak excursion ``clutter_contrast`` panning at ``background_velocity`` ("clutter"), or flat
     grey 0.5 ("uniform"). Used by tests/test_testvectors_stimuli.py (track against the rendered
-    blob), by :func:`target_size_series`, and by the ESTMD detection tests and studies.
+    blob) and by :func:`target_size_series`; meant for the ESTMD detection tests and studies.
 
     Parameters
     ----------
@@ -419,7 +419,7 @@ def target_size_series(heights=range(1, 21), **kwargs) -> list[Stimulus]:
     Same seed (same clutter), same motion, same contrast and width (``size``, default 2 px);
     only the target's height changes. The ESTMD's size selectivity (SPEC section 3: strong for
     1-3 px, weak above about 10 px) is read off the peak response across the series. Used by
-    tests/test_testvectors_stimuli.py and the ESTMD size-tuning test and study.
+    tests/test_testvectors_stimuli.py; meant for the ESTMD size-tuning test and study.
 
     Parameters
     ----------
@@ -500,7 +500,7 @@ def looming_boxes(T=30, H=90, W=160, *, depths=(3.0, 6.0, 12.0), approach_speed=
     whose contrast fades where its cells shrink below about 2 px (a mip-map in spirit, so the
     horizon does not alias); the sky is flat grey 0.75. Rendering is a z-buffer ray cast with
     4 x 4 supersamples per pixel. Used by tests/test_testvectors_stimuli.py (growth with
-    distance) and the pixelEMD depth-ranking tests and demo.
+    distance, floor geometry); meant for the pixelEMD depth-ranking tests and demo.
 
     Parameters
     ----------

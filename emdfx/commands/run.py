@@ -31,7 +31,7 @@ from ..atomic import atomic_dir, atomic_write, check_out_dir
 from ..io import parse_frames, read_clip
 from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, run_model
 
-__all__ = ["add_parser", "run", "write_run", "estmd_peaks", "summarize"]
+__all__ = ["add_parser", "run", "write_run", "save_npz", "estmd_peaks", "summarize"]
 
 DESCRIPTION = """\
 Run the pixelEMD or the ESTMD on a clip and write result.npz, jet-colormap panel PNGs and an
@@ -121,6 +121,29 @@ def summarize(pipeline, arrays, info, peaks=None):
     return lines
 
 
+def save_npz(path, arrays):
+    """``np.savez``-compatible archive, deflating (level 1) only the mostly-zero arrays.
+
+    Model outputs are often sparse (the pixelEMD mask and everything after it, the ESTMD after the
+    LMC): deflate makes them ~70x smaller at no cost in time. Dense arrays (photoreceptor, LMC) hardly
+    compress and deflate would take several times longer than storing them, so they are stored.
+    ``np.load`` reads the file as any ``.npz``.
+    """
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as zf:
+        for name, value in arrays.items():
+            value = np.asanyarray(value)
+            sparse = value.size > 0 and np.count_nonzero(value) < value.size // 2
+            # A name opens a member with the archive's deflate level; a ZipInfo sets "stored".
+            member = f"{name}.npy"
+            if not sparse:
+                member = zipfile.ZipInfo(member, date_time=time.localtime()[:6])
+                member.compress_type = zipfile.ZIP_STORED
+            with zf.open(member, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, value, allow_pickle=False)
+
+
 def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=None, truth=None,
               animate=True, summary_lines=(), extra=None, progress=True):
     """Write ``result.npz``, panels, animation and ``summary.txt`` into ``out`` atomically.
@@ -187,8 +210,10 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
                 name = f"panel_{t:04d}.png"
                 pk = None if np.isnan(peaks[t, 0]) else peaks[t]
                 tr = None if truth is None else truth[t]
+                # Scaled to the frame's own maximum: the output is sparse and its peak varies by
+                # orders of magnitude between frames, so a clip-wide scale often shows nothing.
                 pictures.estmd_panel(os.path.join(stage, name), frames[t], o[t], t=t, peak=pk, truth=tr,
-                                     scale=k, out_max=o_max, title=f"ESTMD ({info['model']} model)")
+                                     scale=k, out_max=None, title=f"ESTMD ({info['model']} model)")
                 written["panels"].append(name)
                 bar.update(1)
 
@@ -206,7 +231,7 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
         save["frames"] = frames
         save["metadata"] = np.array(json.dumps(meta, sort_keys=True))
         # The commit marker: written last, and atomic_dir moves it into place last.
-        np.savez(os.path.join(stage, "result.npz"), **save)
+        save_npz(os.path.join(stage, "result.npz"), save)
     final = os.path.abspath(out)
     return {
         "result": os.path.join(final, "result.npz"),

@@ -1,0 +1,219 @@
+"""``emdfx demo``: both pipelines on embedded synthetic clips, pictures and a checked summary.
+
+The demo is a list of :class:`Step` objects (:data:`STEPS`); each runs something, writes its files
+into its own sub-folder and returns summary lines. Later work appends steps (integer model,
+hardware check, test vectors) with :func:`add_step`, without touching the ones here.
+
+Steps:
+
+1. ``pixel-emd-bar``: a bar moving right; where ``c`` and ``d`` peak and whether the mean ``dh``
+   / ``dv`` signs match the true motion (+x, 0).
+2. ``pixel-emd-looming``: the looming-boxes scene (the thesis's seq12 kind); the left half should
+   move left (``dh < 0``) and the right half right (``dh > 0``): expansion.
+3. ``estmd-target``: a small dark target over panning clutter; the output peak per frame against
+   the true target position, and the hit rate (peak within 3 px of the target, after a 10-frame
+   warm-up; SPEC section 6).
+
+Everything is written atomically into ``--out`` (default ``./emdfx-demo``), ``summary.txt`` last.
+"""
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from typing import Callable
+
+import numpy as np
+
+from golden.errors import ParameterError
+
+from ..atomic import atomic_dir, atomic_write
+from ..models import run_model
+from .run import estmd_peaks, summarize, write_run
+
+__all__ = ["Step", "STEPS", "add_step", "add_parser", "run", "HIT_RADIUS", "WARM_UP"]
+
+HIT_RADIUS = 3.0   # px: a detection counts when the output peak is this close to the target
+WARM_UP = 10       # frames ignored at the start while the ESTMD's filters settle
+
+
+@dataclasses.dataclass(frozen=True)
+class Step:
+    """One demo step.
+
+    Parameters
+    ----------
+    name : str
+        Sub-folder the step writes into (also its label in the summary).
+    title : str
+        One line saying what the step shows.
+    fn : callable
+        ``fn(ctx)``: does the work, writes into ``ctx.folder(name)``, and returns summary lines
+        (printed and saved), or a pair ``(lines, detail)`` whose ``detail`` lines go to
+        ``summary.txt`` only. Raising InputError/ParameterError stops the demo with exit code 2.
+    """
+
+    name: str
+    title: str
+    fn: Callable
+
+
+@dataclasses.dataclass
+class Context:
+    """What a step gets: the staging root, a place to share results between steps, options."""
+
+    root: str
+    progress: bool = True
+    shared: dict = dataclasses.field(default_factory=dict)
+
+    def folder(self, name):
+        return os.path.join(self.root, name)
+
+
+def _run_stimulus(ctx, name, pipeline, stim, *, model="golden", truth=None, panels=4):
+    """Run one pipeline on a stimulus and write its result folder; returns ``(arrays, info)``."""
+    arrays, info = run_model(pipeline, model, stim.frames, fps=stim.fps)
+    info.update(input=f"stimulus {stim.name}", stimulus=stim.name, stimulus_params=_jsonable(stim.params),
+                shape=list(stim.frames.shape), command="emdfx demo")
+    lines = [f"{pipeline} ({model}) on {stim.name}: {stim.description}"] + summarize(pipeline, arrays, info)
+    write_run(ctx.folder(name), pipeline, stim.frames, arrays, info, panels=panels, truth=truth,
+              summary_lines=lines, progress=ctx.progress)
+    ctx.shared[name] = (stim, arrays, info)
+    return arrays, info
+
+
+def _jsonable(d):
+    return {k: (v if isinstance(v, (bool, int, float, str)) or v is None else repr(v)) for k, v in d.items()}
+
+
+def _sign_word(v, pos, neg):
+    return pos if v > 0 else neg if v < 0 else "zero"
+
+
+def _peak(a):
+    t, y, x = np.unravel_index(int(np.argmax(a)), a.shape)
+    return int(t), int(y), int(x)
+
+
+def step_pixel_emd_bar(ctx):
+    from testvectors import stimuli
+
+    stim = stimuli.moving_bar(T=24, H=48, W=64, direction="right", speed=1.0, width=3)
+    arrays, _ = _run_stimulus(ctx, "pixel-emd-bar", "pixel-emd", stim)
+    dh, dv = float(arrays["dh"].mean()), float(arrays["dv"].mean())
+    ok = dh > 0 and abs(dv) < 1e-3 * abs(dh)
+    tc, yc, xc = _peak(arrays["c"])
+    td, yd, xd = _peak(arrays["d"])
+    return [
+        f"stimulus: {stim.description}; true motion +x (rightward)",
+        f"c peaks at frame {tc} (y {yc}, x {xc}); d peaks at frame {td} (y {yd}, x {xd})",
+        f"mean dh {dh:+.3g} ({_sign_word(dh, 'rightward', 'leftward')}), mean dv {dv:+.3g}: "
+        + ("matches the true motion" if ok else "DOES NOT match the true motion (+x)"),
+    ]
+
+
+def step_pixel_emd_looming(ctx):
+    from testvectors import stimuli
+
+    stim = stimuli.looming_boxes()
+    arrays, _ = _run_stimulus(ctx, "pixel-emd-looming", "pixel-emd", stim)
+    W = stim.frames.shape[2]
+    left, right = float(arrays["dh"][..., : W // 2].mean()), float(arrays["dh"][..., W // 2:].mean())
+    ok = left < 0 < right
+    tc, yc, xc = _peak(arrays["c"])
+    td, yd, xd = _peak(arrays["d"])
+    return [
+        f"stimulus: {stim.description}; the camera moves forward, so the image expands",
+        f"c peaks at frame {tc} (y {yc}, x {xc}); d peaks at frame {td} (y {yd}, x {xd})",
+        f"mean dh: left half {left:+.3g} ({_sign_word(left, 'rightward', 'leftward')}), right half "
+        f"{right:+.3g} ({_sign_word(right, 'rightward', 'leftward')}): "
+        + ("expansion, as the true motion" if ok else "NOT the expansion of the true motion"),
+    ]
+
+
+def step_estmd_target(ctx):
+    from testvectors import stimuli
+
+    stim = stimuli.small_target(T=60, H=64, W=128, size=2, polarity="dark", background="clutter",
+                                target_velocity=(0.3, 1.2), background_velocity=(0.0, -1.0))
+    arrays, info = _run_stimulus(ctx, "estmd-target", "estmd", stim, truth=stim.track)
+    peaks = estmd_peaks(arrays["output"], int(info["params"]["subsample"]))
+    dist = np.hypot(*(peaks - stim.track).T)
+    valid = dist[WARM_UP:]
+    hits = np.nan_to_num(valid, nan=np.inf) <= HIT_RADIUS
+    lines = [f"stimulus: {stim.description}",
+             f"hit rate: {hits.mean() * 100:.0f}% of frames {WARM_UP}..{len(dist) - 1} have the output peak within "
+             f"{HIT_RADIUS:g} px of the target (median distance {np.nanmedian(valid):.2f} px)",
+             "per-frame target and peak positions: in summary.txt"]
+    detail = [f"{'frame':>5}  {'target (y, x)':>14}  {'peak (y, x)':>14}  {'distance':>8}"]
+    for t in range(len(dist)):
+        target = f"({stim.track[t, 0]:5.1f}, {stim.track[t, 1]:5.1f})"
+        peak = "(none)" if np.isnan(peaks[t, 0]) else f"({peaks[t, 0]:5.1f}, {peaks[t, 1]:5.1f})"
+        far = "-" if not np.isfinite(dist[t]) else f"{dist[t]:.2f}"
+        mark = "" if t < WARM_UP else ("  hit" if np.isfinite(dist[t]) and dist[t] <= HIT_RADIUS else "  miss")
+        detail.append(f"{t:5d}  {target:>14}  {peak:>14}  {far:>8}{mark}")
+    ctx.shared["estmd_hit_rate"] = float(hits.mean())
+    return lines, detail
+
+
+STEPS = [
+    Step("pixel-emd-bar", "pixelEMD: a bar moving right", step_pixel_emd_bar),
+    Step("pixel-emd-looming", "pixelEMD: looming boxes (expansion)", step_pixel_emd_looming),
+    Step("estmd-target", "ESTMD: a small target over moving clutter", step_estmd_target),
+]
+
+
+def add_step(step, before=None):
+    """Append ``step`` to :data:`STEPS` (or insert it before the step named ``before``)."""
+    names = [s.name for s in STEPS]
+    if step.name in names:
+        raise ParameterError(f"demo step {step.name!r} exists already")
+    STEPS.insert(names.index(before) if before in names else len(STEPS), step)
+
+
+DESCRIPTION = """\
+Run both pipelines on embedded synthetic clips (no files needed) and write results, pictures
+and a summary.txt that checks them: the pixelEMD's direction outputs against the true motion of a
+moving bar and of a looming scene, and the ESTMD's output peak against the true position of a
+small target over moving clutter (hit rate within 3 px after a 10-frame warm-up)."""
+
+EPILOG = """\
+examples:
+  emdfx demo
+  emdfx demo --out /tmp/emdfx-demo
+
+each step writes a folder (result.npz, panel PNGs, animation.mp4, summary.txt);
+the overall summary.txt is written last."""
+
+
+def add_parser(sub):
+    p = sub.add_parser("demo", help="both pipelines on built-in synthetic clips, with pictures",
+                       description=DESCRIPTION, epilog=EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="emdfx-demo", metavar="DIR", help="output folder (default ./emdfx-demo)")
+    return p
+
+
+def run(args):
+    start = time.perf_counter()
+    out = os.path.abspath(args.out)
+    lines = [f"emdfx demo: {len(STEPS)} steps, output in {out}", ""]
+    detail = list(lines)  # summary.txt: the printed lines plus the steps' detail tables
+    with atomic_dir(out, last=("result.npz", "summary.txt")) as stage:
+        ctx = Context(root=stage)
+        for i, step in enumerate(STEPS, 1):
+            print(f"[{i}/{len(STEPS)}] {step.title}", file=sys.stderr)
+            t0 = time.perf_counter()
+            body = step.fn(ctx)
+            body, extra = body if isinstance(body, tuple) else (body, [])
+            head = [f"[{i}] {step.title}  ({step.name}/, {time.perf_counter() - t0:.1f} s)"]
+            lines += head + [f"    {ln}" for ln in body] + [""]
+            detail += head + [f"    {ln}" for ln in body + extra] + [""]
+        tail = f"done in {time.perf_counter() - start:.1f} s; wrote {out}"
+        lines.append(tail)
+        detail.append(tail)
+        with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
+            fh.write("\n".join(detail) + "\n")
+    print("\n".join(lines))
+    return 0
