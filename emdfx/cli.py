@@ -13,7 +13,7 @@ import sys
 from golden.errors import InputError, ParameterError
 
 # Order is the order of ``emdfx --help``.
-COMMANDS = ["run", "demo"]
+COMMANDS = ["run", "demo", "sweep"]
 
 
 def build_parser():

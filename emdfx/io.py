@@ -116,8 +116,8 @@ def read_clip(path, *, frames=None, progress=False):
         For every problem with the input, with the file and the problem named.
     """
     rng = parse_frames(frames) if not isinstance(frames, slice) else frames
-    if rng is not None and rng.step not in (None, 1):
-        raise ParameterError("frame ranges take no step")
+    if rng is not None and (rng.step not in (None, 1) or any(v is not None and v < 0 for v in (rng.start, rng.stop))):
+        raise ParameterError(f"frame range {rng}: non-negative start and stop only, no step")
     path = os.fspath(path)
     if any(ch in path for ch in "*?[") and not os.path.exists(path):
         clip, fps = _read_images(_glob_files(path), path, rng, progress), None
@@ -138,6 +138,8 @@ def read_clip(path, *, frames=None, progress=False):
                 f"{path}: unsupported file type {ext or '(no extension)'!r}; expected a video "
                 f"({' '.join(VIDEO_EXTENSIONS)}), a folder or glob of images, or a .npy array")
     if clip.shape[0] == 0:
+        if rng is None or (rng.start is None and rng.stop is None):
+            raise InputError(f"{path}: empty clip of shape {clip.shape} (no frames)")
         raise InputError(f"{path}: the frame range {_fmt_range(rng)} selects no frames")
     return check_clip(clip, allow_float=False, name=path), fps
 
@@ -212,6 +214,8 @@ def _glob_files(pattern):
 
 
 def _image_to_grey(img, path):
+    if img.dtype == np.bool_:  # 1-bit images: black and white
+        img = img.astype(np.uint8) * 255
     if img.dtype != np.uint8:
         raise InputError(f"{path}: {img.dtype} image refused; only 8-bit images are read")
     if img.ndim == 2:
@@ -235,7 +239,8 @@ def _read_images(files, source, rng, progress):
     for t, f in enumerate(tqdm(files, desc="read", unit="frame", disable=None if progress else True)):
         _check_readable(f)
         try:
-            img = np.asarray(iio.imread(f))
+            # Pillow for every format (first page of a multi-page TIFF); it needs no extra package.
+            img = np.asarray(iio.imread(f, plugin="pillow", index=0))
         except Exception as exc:
             raise InputError(f"{f}: cannot read image ({_short(exc)})") from None
         grey = _image_to_grey(img, f)

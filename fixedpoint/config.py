@@ -351,17 +351,23 @@ class PixelEMDConfig(_Config):
     @staticmethod
     def default_formats(params):
         c_int = {"vector": 1, "sum": 2, "product": 1}[params.c_pool]
+        # ch, cv are squares of y (typically 1e-4..1e-2): 8 more fraction bits keep their relative
+        # precision; a product-pooled c (a fourth power) gets 8 more again.
+        c_frac = 32 if params.c_pool == "product" else 24
+        # A constant that rounds to 1.0 (a one-tap FIR, a very short tau) needs an integer bit.
+        top_tap = max(2.0 / (params.h_len + 1), 2.0 / (params.g_len + 1))  # first tap n / S(n)
+        top_alpha = max(lowpass_alpha(t, params.fps) for t in (params.tau_l, params.tau_h, params.tau_lp))
         return {
-            "taps": Format(False, 0, 16),
-            "alpha": Format(False, 0, 16),
+            "taps": Format(False, int(top_tap * 2 ** 16 >= 2 ** 16 - 0.5), 16),
+            "alpha": Format(False, int(top_alpha * 2 ** 16 >= 2 ** 16 - 0.5), 16),
             "lp_state": Format(False, 1, 20),
             "hx": Format(False, 1, 16),
             "gx": Format(False, 1, 16),
             "y": Format(False, 1, 16),
             "direction": Format(True, 1, 16),
-            "correlation": Format(False, 1, 16),
+            "correlation": Format(False, 1, 24),
             "d": Format(False, 1, 16, rounding="floor"),
-            "c": Format(False, c_int, 16, rounding="floor"),
+            "c": Format(False, c_int, c_frac, rounding="floor"),
         }
 
     # -- constants -------------------------------------------------------------------------
@@ -375,9 +381,9 @@ class PixelEMDConfig(_Config):
         out["t_high"] = Constant("t_high", p.th, _threshold_word(p.th), "")
         H, G = _fir_taps(p)
         for k, v in enumerate(H):
-            out[f"H[{k}]"] = Constant(f"H[{k}]", float(v), fmt_taps.quantize_const(float(v), f"H[{k}]"), "taps")
+            out[f"H[{k}]"] = Constant(f"H[{k}]", float(v), fmt_taps.quantize_const(float(v), f"stage 'taps': H[{k}]"), "taps")
         for k, v in enumerate(G):
-            out[f"G[{k}]"] = Constant(f"G[{k}]", float(v), fmt_taps.quantize_const(float(v), f"G[{k}]"), "taps")
+            out[f"G[{k}]"] = Constant(f"G[{k}]", float(v), fmt_taps.quantize_const(float(v), f"stage 'taps': G[{k}]"), "taps")
         for name, tau in (("a_l", p.tau_l), ("a_h", p.tau_h), ("a_lp", p.tau_lp)):
             out[name] = _alpha_word(fmt_alpha, tau, p.fps, name)
         return MappingProxyType(out)
@@ -494,29 +500,49 @@ class ESTMDConfig(_Config):
         abar = 1.0 - lowpass_alpha(params.tau_fast, params.fps)
         return max(0, int(math.floor(-math.log2(abar)))) if abar > 0 else 0
 
+    #: Lipetz table address width of the default formats (a 2**14-entry ROM).
+    POW_ADDR_BITS = 14
+    #: Largest table the config accepts (2**20 entries of pow_data).
+    MAX_POW_ADDR_BITS = 20
+
     @staticmethod
     def default_formats(params):
+        """Formats the accuracy tests run with (output SQNR >= 40 dB on the synthetic stimuli).
+
+        The photoreceptor is the precision bottleneck: ``I`` and ``L`` read the Lipetz table at a
+        14-bit address (``POW_ADDR_BITS``; 6 fraction bits of a grey level at ``subsample = 1``),
+        so ``retina`` keeps those 6 bits. After it the FDSR gain ``g`` (16 at 30 fps) brings the
+        tiny medulla signals into the words. Multiplier operands (widest): gauss 17 x R 8 + 2
+        log2(k), alpha 24 x state difference 26, abar 24 x d 26, li 21 x lobula_state 25; the
+        divider makes a 20-bit quotient from a 37-bit numerator.
+        """
         k2 = params.subsample ** 2
         grey = max(1, math.ceil(math.log2(255 * k2 + 1)))  # integer bits of a receptor sum
         unit = 1.0 / (255.0 * k2)
         g = ESTMDConfig.fdsr_gain(params)
         out_int = 3 if params.polarity == "both" else 2
+        # A blur whose centre weight rounds to 1 (blur_size 1, tiny sigma) needs an integer bit.
+        kern = _gaussian_kernel(params.blur_size, params.blur_sigma)
+        gauss_int = 1 if _weights_summing_to(kern, 16).max() >= 1 << 16 else 0
+        # Address: POW_ADDR_BITS wide; a wide receptor sum (k >= 8) drops LSBs by a negative gain.
+        na = ESTMDConfig.POW_ADDR_BITS
+        addr_frac, addr_gain = max(0, na - grey), min(0, na - grey)
         return {
-            "gauss": Format(False, 0, 12),
-            "retina": Format(False, grey, 4, unit=unit),
+            "gauss": Format(False, gauss_int, 16),
+            "retina": Format(False, grey, 6, unit=unit),
             "alpha": Format(False, 0, 24),
             "adapt_state": Format(False, grey, 16, unit=unit),
-            "pow_addr": Format(False, grey, 12 - grey if grey < 12 else 0, rounding="half_up", unit=unit),
-            "pow_data": Format(False, 0, 16),
-            "photoreceptor": Format(False, 1, 15, rounding="floor"),
+            "pow_addr": Format(False, grey + addr_gain, addr_frac, rounding="half_up", gain=addr_gain, unit=unit),
+            "pow_data": Format(False, 0, 18),
+            "photoreceptor": Format(False, 1, 19, rounding="floor"),
             "lamina_state": Format(False, 1, 24),
             "lmc": Format(True, 1, 20),
             "fdsr_state": Format(False, 1, 24),
             "abar": Format(False, 0, 24, gain=g),
-            "fdsr": Format(False, 0, 16, gain=g),
-            "li": Format(False, 1, 16, gain=g),
-            "lobula_state": Format(False, 1, 20, gain=g),
-            "output": Format(False, out_int, 16, gain=2 * g),
+            "fdsr": Format(False, 0, 20, gain=g),
+            "li": Format(False, 1, 20, gain=g),
+            "lobula_state": Format(False, 1, 24, gain=g),
+            "output": Format(False, out_int, 32, gain=2 * g),
         }
 
     @cached_property
@@ -557,9 +583,84 @@ class ESTMDConfig(_Config):
         addr, data = self.formats["pow_addr"], self.formats["pow_data"]
         n = 1 << addr.width
         a = np.arange(n, dtype=np.float64) / n
-        table = np.array([data.quantize_const(float(v), "pow_data") if v < data.value_range()[1] else data.hi
-                          for v in a ** self.params.u], dtype=np.int64)
-        return table
+        values = a ** self.params.u
+        if data.unit != 1.0:
+            return np.array([data.quantize_const(float(v), "pow_data") if v < data.value_range()[1] else data.hi
+                             for v in values], dtype=np.int64)
+        # Vectorised Format.quantize_const: scaling by 2**scale is exact in float64, and so are
+        # floor and the remainder, so this rounds every exact value as the Fraction path does.
+        x = values * 2.0 ** data.scale
+        fl = np.floor(x)
+        rem = x - fl
+        if data.rounding == "floor":
+            up = np.zeros(n, dtype=bool)
+        elif data.rounding == "half_up":
+            up = rem >= 0.5
+        else:
+            up = (rem > 0.5) | ((rem == 0.5) & (np.fmod(fl, 2.0) == 1.0))
+        words = fl.astype(np.int64) + up
+        return np.minimum(words, data.hi)  # (a/n)**u above the top word reads the top word
+
+    def _validate(self):
+        fm = self.formats
+        if fm["pow_addr"].signed:
+            raise ParameterError("stage 'pow_addr': the table address must be unsigned")
+        if fm["pow_addr"].width > self.MAX_POW_ADDR_BITS:
+            raise ParameterError(
+                f"stage 'pow_addr': {fm['pow_addr'].width} address bits make a table of 2**{fm['pow_addr'].width} "
+                f"entries; at most {self.MAX_POW_ADDR_BITS} bits are accepted")
+        if fm["photoreceptor"].scale < 1:
+            raise ParameterError(
+                f"stage 'photoreceptor': scale {fm['photoreceptor'].scale} < 1 cannot hold the 0/0 result 1/2; "
+                "give it fraction bits")
+        super()._validate()
+        for name, bound in self.intermediate_bounds().items():
+            if bound >= 1 << 62:
+                raise ParameterError(
+                    f"intermediate {name!r} of this ESTMD config reaches {bound.bit_length()} bits; the integer "
+                    "model keeps every intermediate below 2**62: narrow the formats that feed it")
+
+    def intermediate_bounds(self):
+        """Largest magnitude of every intermediate the integer ESTMD forms: ``{name: int}``.
+
+        Computed from the word ranges and the actual constant words, step by step as in
+        ``docs/integer-model.md``; the config refuses any bound ``>= 2**62``.
+        """
+        fm = self.formats
+        m = {k: max(-f.lo, f.hi) for k, f in fm.items()}
+
+        def sh(v, n):  # magnitude bound after rs(v, n): a left shift grows, a right shift does not
+            return v << -n if n < 0 else v
+
+        a = self.alphas
+        p = self.params
+        R = 255 * p.subsample ** 2
+        table_max = int(self.power_table.max())
+        n_prod = 2 if p.polarity == "both" else 1
+        out = {}
+        out["retina_sum"] = int(self.gauss_weights.sum()) * R
+        out["retina_shifted"] = sh(out["retina_sum"], fm["gauss"].scale - fm["retina"].scale)
+        xl = sh(m["retina"], fm["retina"].scale - fm["adapt_state"].scale)
+        out["adapt_product"] = a["a_adapt"] * (xl + m["adapt_state"])
+        out["pow_addr_shifted"] = max(sh(m["retina"], fm["retina"].scale - fm["pow_addr"].scale),
+                                      sh(m["adapt_state"], fm["adapt_state"].scale - fm["pow_addr"].scale))
+        out["divide_numerator"] = table_max << fm["photoreceptor"].scale
+        xp = sh(m["photoreceptor"], fm["photoreceptor"].scale - fm["lamina_state"].scale)
+        out["lamina_product"] = max(a["a_delay"] * (xp + m["lamina_state"]), a["a_lmc"] * 2 * m["lamina_state"])
+        out["lmc_shifted"] = sh(2 * m["lamina_state"], fm["lamina_state"].scale - fm["lmc"].scale)
+        d = sh(m["lmc"], fm["lmc"].scale - fm["fdsr_state"].scale) + m["fdsr_state"]
+        abar = self.constants["abar"].word
+        out["fdsr_product"] = max(abar * d, max(a["a_fast"], a["a_slow"]) * d)
+        out["fdsr_shifted"] = sh(abar * d, fm["abar"].scale + fm["fdsr_state"].scale - fm["fdsr"].scale)
+        li_acc = 18 * m["fdsr"]  # centre 2 plus sixteen ring cells of weight 1
+        out["li_sum"] = li_acc
+        out["li_shifted"] = sh(li_acc, fm["fdsr"].scale - fm["li"].scale)
+        xd = sh(m["li"], fm["li"].scale - fm["lobula_state"].scale)
+        out["lobula_product"] = a["a_lobula"] * (xd + m["lobula_state"])
+        out["output_product"] = n_prod * m["li"] * m["lobula_state"]
+        out["output_shifted"] = sh(out["output_product"],
+                                   fm["li"].scale + fm["lobula_state"].scale - fm["output"].scale)
+        return out
 
     def stage_ranges(self):
         p = self.params
@@ -591,13 +692,14 @@ def _gaussian_kernel(n, sigma):
 def _weights_summing_to(kernel, bits):
     """Quantise non-negative weights so that their words sum to exactly ``2**bits``.
 
-    Largest-remainder rounding: floor every weight, then give the missing LSBs to the weights with
-    the largest remainders (ties in raster order), so the blur has unit DC gain exactly.
+    Every weight but the centre is rounded to nearest (half up); the centre takes what is left,
+    so the blur has unit DC gain exactly and the words keep the kernel's symmetry (mirror and
+    transpose), which makes convolution and correlation the same operation in every model.
     """
     total = 1 << bits
-    scaled = np.asarray(kernel, dtype=np.float64).ravel() * total
-    words = np.floor(scaled).astype(np.int64)
-    missing = int(total - words.sum())
-    order = np.argsort(-(scaled - words), kind="stable")
-    words[order[:missing]] += 1
-    return words.reshape(np.shape(kernel))
+    k = np.asarray(kernel, dtype=np.float64)
+    words = np.floor(k * total + 0.5).astype(np.int64)
+    centre = (k.shape[0] // 2, k.shape[1] // 2)
+    words[centre] = 0
+    words[centre] = total - int(words.sum())
+    return words

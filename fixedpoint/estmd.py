@@ -86,14 +86,55 @@ def lp_update(z, x, a, a_scale, Z):
 
 @numba.njit(cache=True, inline="always")
 def lipetz_divide(iu, lu, scale):
-    """``floor(Iu 2**scale / (Iu + Lu))`` for ``Iu, Lu >= 0``; ``0/0`` gives one half."""
+    """``floor(Iu 2**scale / (Iu + Lu))`` for ``Iu, Lu >= 0``; ``0/0`` gives one half.
+
+    Restoring long division, one quotient bit per step as the hardware divider does it: since
+    ``Iu <= Iu + Lu`` the quotient has ``scale + 1`` bits, the top one set only when ``Lu = 0``.
+    (It is also several times faster than a 64-bit ``//`` on common CPUs.)
+    """
     den = iu + lu
     if den == 0:
         return np.int64(1) << (scale - 1)
-    return (iu << scale) // den
+    q = np.int64(1) if iu >= den else np.int64(0)
+    rem = iu - den * q
+    for _ in range(scale):
+        rem <<= 1
+        q <<= 1
+        if rem >= den:
+            rem -= den
+            q |= 1
+    return q
+
+
+@numba.njit(cache=True)
+def _lipetz_divide_row(iu, lu, scale, q, rem, den):
+    """:func:`lipetz_divide` of every pixel of a row into ``q`` (``rem``, ``den``: scratch).
+
+    The same restoring division, bit step outermost so that the loop over pixels is a plain
+    vectorisable loop (a 64-bit divide, or one pixel's dependent bit chain, costs ~30 ns).
+    """
+    w = iu.shape[0]
+    for x in range(w):
+        d = iu[x] + lu[x]
+        top = np.int64(iu[x] >= d)
+        den[x] = d
+        q[x] = top
+        rem[x] = iu[x] - d * top
+    for _ in range(scale):
+        for x in range(w):
+            r = rem[x] << 1
+            ge = r >= den[x]
+            rem[x] = r - den[x] if ge else r
+            q[x] = (q[x] << 1) | np.int64(ge)
+    half = np.int64(1) << (scale - 1)
+    for x in range(w):
+        if den[x] == 0:
+            q[x] = half
 
 
 # --- the streaming kernel ----------------------------------------------------------------------
+# Counters are kept in local scalars inside each loop (returned, then added to ``counts``) so the
+# compiler keeps them in registers.
 
 @numba.njit(cache=True)
 def _receptor_sampling(frame, k, R):
@@ -113,76 +154,196 @@ def _receptor_sampling(frame, k, R):
 
 
 @numba.njit(cache=True)
-def _retina_blur(R, wts, gauss_scale, FR, I, counts):
+def _retina_blur(R, wts, gauss_scale, FR, I):
+    """``I = q_retina(sum w[i,j] R[y+i-c, x+j-c], gauss.scale)``, zero padding. Returns overflows."""
     h, w = R.shape
     n = wts.shape[0]
     c = n // 2
+    count = 0
     for y in range(h):
+        inner_y = c <= y < h - c
         for x in range(w):
             acc = np.int64(0)
-            for i in range(n):
-                yy = y + i - c
-                if yy < 0 or yy >= h:
-                    continue
-                for j in range(n):
-                    xx = x + j - c
-                    if 0 <= xx < w:
-                        acc += wts[i, j] * R[yy, xx]
+            if inner_y and c <= x < w - c:
+                for i in range(n):
+                    for j in range(n):
+                        acc += wts[i, j] * R[y + i - c, x + j - c]
+            else:
+                for i in range(n):
+                    yy = y + i - c
+                    if 0 <= yy < h:
+                        for j in range(n):
+                            xx = x + j - c
+                            if 0 <= xx < w:
+                                acc += wts[i, j] * R[yy, xx]
             v, o = _q(acc, gauss_scale, FR)
             I[y, x] = v
-            counts[_RETINA] += o
+            count += o
+    return count
 
 
-@numba.njit(cache=True)
-def _fdsr(v, first, S, y, x, a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF, counts):
-    """FDSR of one channel sample ``v`` (an lmc word) at pixel (y, x); returns ``f``."""
+@numba.njit(cache=True, inline="always")
+def _fdsr(v, first, s_prev, a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF):
+    """FDSR of one channel sample ``v`` (an lmc word) with state ``s_prev``.
+
+    Returns ``(f, S, fdsr_state overflows, fdsr overflows)``.
+    """
     vs = round_shift(v, FL[5] - FS[5], FS[6])
     if first:
         s, o = _fit(vs, FS)
-        S[y, x] = s
-        counts[_FDSR_STATE] += o
-        return np.int64(0)
-    d = vs - S[y, x]
+        return np.int64(0), s, int(o), 0
+    d = vs - s_prev
     f = np.int64(0)
+    of = False
     if d > 0:
         a = a_fast
-        f, o = _q(abar * d, abar_scale + FS[5], FF)
-        counts[_FDSR] += o
+        f, of = _q(abar * d, abar_scale + FS[5], FF)
     else:
         a = a_slow
-    s, o = _fit(S[y, x] + round_shift(a * d, a_scale, FS[6]), FS)
-    S[y, x] = s
-    counts[_FDSR_STATE] += o
-    return f
+    s, o = _fit(s_prev + round_shift(a * d, a_scale, FS[6]), FS)
+    return f, s, int(o), int(of)
 
 
 @numba.njit(cache=True)
-def _lateral_inhibition(f, centre, ring, FF, FLI, g, counts):
-    h, w = f.shape
+def _temporal(I, first, table, alphas, a_scale, abar, abar_scale, FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF,
+              L, X, Lc, S_on, S_off, out_L, out_P, out_Y, f_on, f_off, counts):
+    """Per-pixel stages of one frame, photoreceptor to FDSR, updating the state words in place.
+
+    Each row goes through three loops (adapt and table, divide, lamina to FDSR) so that the
+    divider runs on a whole row at once.
+    """
+    a_adapt, a_delay, a_lmc, a_fast, a_slow, a_lobula = alphas
+    h, w = I.shape
+    iu = np.empty(w, np.int64)
+    lu = np.empty(w, np.int64)
+    q = np.empty(w, np.int64)
+    rem = np.empty(w, np.int64)
+    den = np.empty(w, np.int64)
+    n_adapt = n_addr = n_photo = n_lamina = n_lmc = n_state = n_f = 0
     for y in range(h):
         for x in range(w):
-            acc = centre * f[y, x]
+            # photoreceptor: adapt, then the power by table
+            xl = round_shift(I[y, x], FR[5] - FA[5], FA[6])
+            if first:
+                l, o = _fit(xl, FA)
+            else:
+                l, o = lp_update(L[y, x], xl, a_adapt, a_scale, FA)
+            L[y, x] = l
+            out_L[y, x] = l
+            n_adapt += o
+            ai, o1 = _q(I[y, x], FR[5], FP_ADDR)
+            al, o2 = _q(l, FA[5], FP_ADDR)
+            n_addr += o1 + o2
+            iu[x] = table[ai]
+            lu[x] = table[al]
+        # photoreceptor: divide
+        _lipetz_divide_row(iu, lu, FP[5], q, rem, den)
+        for x in range(w):
+            p, o = _fit(q[x], FP)
+            out_P[y, x] = p
+            n_photo += o
+        for x in range(w):
+            # lamina: delay lowpass, then the LMC highpass against a slower lowpass of it
+            xp = round_shift(out_P[y, x], FP[5] - FLAM[5], FLAM[6])
+            if first:
+                xv, o1 = _fit(xp, FLAM)
+                lc, o2 = _fit(xv, FLAM)
+            else:
+                xv, o1 = lp_update(X[y, x], xp, a_delay, a_scale, FLAM)
+                lc, o2 = lp_update(Lc[y, x], xv, a_lmc, a_scale, FLAM)
+            X[y, x] = xv
+            Lc[y, x] = lc
+            n_lamina += o1 + o2
+            yv, o = _q(xv - lc, FLAM[5], FL)
+            out_Y[y, x] = yv
+            n_lmc += o
+            # medulla_split, then the FDSR of each channel
+            on = yv if yv > 0 else np.int64(0)
+            off, o = _fit(-yv if yv < 0 else np.int64(0), FL)
+            n_lmc += o
+            f, s, o1, o2 = _fdsr(on, first, S_on[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+            f_on[y, x] = f
+            S_on[y, x] = s
+            n_state += o1
+            n_f += o2
+            f, s, o1, o2 = _fdsr(off, first, S_off[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+            f_off[y, x] = f
+            S_off[y, x] = s
+            n_state += o1
+            n_f += o2
+    counts[_ADAPT] += n_adapt
+    counts[_ADDR] += n_addr
+    counts[_PHOTO] += n_photo
+    counts[_LAMINA] += n_lamina
+    counts[_LMC] += n_lmc
+    counts[_FDSR_STATE] += n_state
+    counts[_FDSR] += n_f
+
+
+@numba.njit(cache=True)
+def _lateral_inhibition(f, centre, ring, FF, FLI, g):
+    """``g = q_li(max(centre f + ring * (sum of the 5x5 outer ring), 0), fdsr.scale)``. Returns overflows."""
+    h, w = f.shape
+    count = 0
+    for y in range(h):
+        inner_y = 2 <= y < h - 2
+        for x in range(w):
             ring_sum = np.int64(0)
-            for i in range(-2, 3):
-                yy = y + i
-                if yy < 0 or yy >= h:
-                    continue
-                if i == -2 or i == 2:
+            if inner_y and 2 <= x < w - 2:
+                for j in range(-2, 3):
+                    ring_sum += f[y - 2, x + j] + f[y + 2, x + j]
+                for i in range(-1, 2):
+                    ring_sum += f[y + i, x - 2] + f[y + i, x + 2]
+            else:
+                for i in range(-2, 3):
+                    yy = y + i
+                    if yy < 0 or yy >= h:
+                        continue
                     for j in range(-2, 3):
                         xx = x + j
-                        if 0 <= xx < w:
+                        if 0 <= xx < w and (i == -2 or i == 2 or j == -2 or j == 2):
                             ring_sum += f[yy, xx]
-                else:
-                    if x - 2 >= 0:
-                        ring_sum += f[yy, x - 2]
-                    if x + 2 < w:
-                        ring_sum += f[yy, x + 2]
-            acc += ring * ring_sum
+            acc = centre * f[y, x] + ring * ring_sum
             if acc < 0:
                 acc = 0
             v, o = _q(acc, FF[5], FLI)
             g[y, x] = v
-            counts[_LI] += o
+            count += o
+    return count
+
+
+@numba.njit(cache=True)
+def _lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D_off, out, counts):
+    """``D = LP(D, g_delayed)``, then ``output = q_output(product(s), li.scale + lobula_state.scale)``."""
+    h, w = g_on.shape
+    prod_scale = FLI[5] + FD[5]
+    n_state = n_out = 0
+    for y in range(h):
+        for x in range(w):
+            acc = np.int64(0)
+            if polarity != 1:  # dark or both: g_on * LP(g_off)
+                xd = round_shift(g_off[y, x], FLI[5] - FD[5], FD[6])
+                if first:
+                    dv, o = _fit(xd, FD)
+                else:
+                    dv, o = lp_update(D_off[y, x], xd, a_lobula, a_scale, FD)
+                D_off[y, x] = dv
+                n_state += o
+                acc += g_on[y, x] * dv
+            if polarity != 0:  # light or both: g_off * LP(g_on)
+                xd = round_shift(g_on[y, x], FLI[5] - FD[5], FD[6])
+                if first:
+                    dv, o = _fit(xd, FD)
+                else:
+                    dv, o = lp_update(D_on[y, x], xd, a_lobula, a_scale, FD)
+                D_on[y, x] = dv
+                n_state += o
+                acc += g_off[y, x] * dv
+            v, o = _q(acc, prod_scale, FO)
+            out[y, x] = v
+            n_out += o
+    counts[_LOBULA] += n_state
+    counts[_OUTPUT] += n_out
 
 
 @numba.njit(cache=True)
@@ -191,7 +352,6 @@ def _estmd_kernel(frames, k, wts, gauss_scale, table, alphas, a_scale, abar, aba
                   FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
                   out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
                   counts):
-    a_adapt, a_delay, a_lmc, a_fast, a_slow, a_lobula = alphas
     T = frames.shape[0]
     h, w = out_I.shape[1], out_I.shape[2]
     R = np.empty((h, w), np.int64)
@@ -206,78 +366,14 @@ def _estmd_kernel(frames, k, wts, gauss_scale, table, alphas, a_scale, abar, aba
     for t in range(T):
         first = t == 0
         _receptor_sampling(frames[t], k, R)
-        I = out_I[t]
-        _retina_blur(R, wts, gauss_scale, FR, I, counts)
-        for y in range(h):
-            for x in range(w):
-                # photoreceptor: adapt
-                xl = round_shift(I[y, x], FR[5] - FA[5], FA[6])
-                if first:
-                    l, o = _fit(xl, FA)
-                else:
-                    l, o = lp_update(L[y, x], xl, a_adapt, a_scale, FA)
-                L[y, x] = l
-                counts[_ADAPT] += o
-                out_L[t, y, x] = l
-                # photoreceptor: power by table, then divide
-                ai, o1 = _q(I[y, x], FR[5], FP_ADDR)
-                al, o2 = _q(l, FA[5], FP_ADDR)
-                counts[_ADDR] += o1 + o2
-                p, o = _fit(lipetz_divide(table[ai], table[al], FP[5]), FP)
-                counts[_PHOTO] += o
-                out_P[t, y, x] = p
-                # lamina: delay lowpass, then the LMC highpass against a slower lowpass
-                xp = round_shift(p, FP[5] - FLAM[5], FLAM[6])
-                if first:
-                    xv, o1 = _fit(xp, FLAM)
-                    lc, o2 = _fit(xv, FLAM)
-                else:
-                    xv, o1 = lp_update(X[y, x], xp, a_delay, a_scale, FLAM)
-                    lc, o2 = lp_update(Lc[y, x], xv, a_lmc, a_scale, FLAM)
-                X[y, x] = xv
-                Lc[y, x] = lc
-                counts[_LAMINA] += o1 + o2
-                yv, o = _q(xv - lc, FLAM[5], FL)
-                counts[_LMC] += o
-                out_Y[t, y, x] = yv
-                # medulla_split, then the FDSR of each channel
-                on = yv if yv > 0 else np.int64(0)
-                off, o = _fit(-yv if yv < 0 else np.int64(0), FL)
-                counts[_LMC] += o
-                out_fon[t, y, x] = _fdsr(on, first, S_on, y, x, a_fast, a_slow, a_scale, abar,
-                                         abar_scale, FL, FS, FF, counts)
-                out_foff[t, y, x] = _fdsr(off, first, S_off, y, x, a_fast, a_slow, a_scale, abar,
-                                          abar_scale, FL, FS, FF, counts)
-        g_on = out_gon[t]
-        g_off = out_goff[t]
-        _lateral_inhibition(out_fon[t], li_centre, li_ring, FF, FLI, g_on, counts)
-        _lateral_inhibition(out_foff[t], li_centre, li_ring, FF, FLI, g_off, counts)
-        # lobula: delay the correlated channel, multiply, re-quantise once
-        prod_scale = FLI[5] + FD[5]
-        for y in range(h):
-            for x in range(w):
-                acc = np.int64(0)
-                if polarity != 1:  # dark or both: g_on * LP(g_off)
-                    xd = round_shift(g_off[y, x], FLI[5] - FD[5], FD[6])
-                    if first:
-                        dv, o = _fit(xd, FD)
-                    else:
-                        dv, o = lp_update(D_off[y, x], xd, a_lobula, a_scale, FD)
-                    D_off[y, x] = dv
-                    counts[_LOBULA] += o
-                    acc += g_on[y, x] * dv
-                if polarity != 0:  # light or both: g_off * LP(g_on)
-                    xd = round_shift(g_on[y, x], FLI[5] - FD[5], FD[6])
-                    if first:
-                        dv, o = _fit(xd, FD)
-                    else:
-                        dv, o = lp_update(D_on[y, x], xd, a_lobula, a_scale, FD)
-                    D_on[y, x] = dv
-                    counts[_LOBULA] += o
-                    acc += g_off[y, x] * dv
-                v, o = _q(acc, prod_scale, FO)
-                out_out[t, y, x] = v
-                counts[_OUTPUT] += o
+        counts[_RETINA] += _retina_blur(R, wts, gauss_scale, FR, out_I[t])
+        _temporal(out_I[t], first, table, alphas, a_scale, abar, abar_scale,
+                  FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF,
+                  L, X, Lc, S_on, S_off, out_L[t], out_P[t], out_Y[t], out_fon[t], out_foff[t], counts)
+        counts[_LI] += _lateral_inhibition(out_fon[t], li_centre, li_ring, FF, FLI, out_gon[t])
+        counts[_LI] += _lateral_inhibition(out_foff[t], li_centre, li_ring, FF, FLI, out_goff[t])
+        _lobula(out_gon[t], out_goff[t], first, polarity, alphas[5], a_scale, FLI, FD, FO,
+                D_on, D_off, out_out[t], counts)
 
 
 # --- public entry point ------------------------------------------------------------------------

@@ -27,6 +27,7 @@ import math
 
 import numba
 import numpy as np
+from numba.cpython.unsafe.numbers import leading_zeros
 
 from golden.errors import ParameterError
 
@@ -283,15 +284,14 @@ def isqrt(n):
     """Floor of the square root of a non-negative int64, exactly (bit-by-bit, as the hardware)."""
     if n <= 0:
         return np.int64(0)
+    # Start at the highest power of four <= n (a count-leading-zeros, as a priority encoder would).
+    bit = np.int64(1) << ((63 - leading_zeros(n)) & ~1)
     root = np.int64(0)
-    bit = np.int64(1) << 62
-    while bit > n:
-        bit >>= 2
     while bit != 0:
-        if n >= root + bit:
-            n -= root + bit
-            root = (root >> 1) + bit
-        else:
-            root >>= 1
+        # One result bit per step; written without a branch (take = all ones when the bit is set).
+        trial = root + bit
+        take = -np.int64(n >= trial)
+        n -= trial & take
+        root = (root >> 1) + (bit & take)
         bit >>= 2
     return root

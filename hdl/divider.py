@@ -69,7 +69,7 @@ class Divider(wiring.Component):
         self._data = data
         self._out = out
         self.quotient_bits = out.scale + 1
-        self.latency = self.quotient_bits + 2
+        self.latency = self.latency_for(config)
         super().__init__({
             "en": In(1),
             "valid": In(1),
@@ -79,6 +79,11 @@ class Divider(wiring.Component):
             "p": Out(shape_of(out)),
             "overflow_photoreceptor": Out(1),
         })
+
+    @staticmethod
+    def latency_for(config):
+        """Latency of the divider built from ``config`` (without building it)."""
+        return config.formats["photoreceptor"].scale + 3
 
     def elaborate(self, platform):
         m = Module()
@@ -113,12 +118,14 @@ class Divider(wiring.Component):
             take = ~diff[-1]  # shifted >= div
             rem_k = Signal(unsigned(w + 1), name=f"rem_{k}")
             quo_k = Signal(unsigned(k + 1), name=f"quo_{k}")
+            div_k = Signal(unsigned(w + 1), name=f"div_{k}")
             with m.If(en):
                 m.d.sync += [
                     rem_k.eq(Mux(take, diff, shifted)),
                     quo_k.eq(take if quo is None else (quo << 1) | take),
+                    div_k.eq(div),
                 ]
-            rem, quo = rem_k, quo_k
+            rem, quo, div = rem_k, quo_k, div_k
         zero = delay(m, en, zero, nq, name="zero")
         valid = delay(m, en, valid, nq, name="valid_q")
 

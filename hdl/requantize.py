@@ -25,7 +25,7 @@ def round_shift(value, shift, rounding):
     """
     value = Value.cast(value)
     if shift <= 0:
-        return value << (-shift)
+        return value.shift_left(-shift)  # constant shift: exact width (a `<<` by an int widens by 2**bits - 1)
     q = value >> shift  # arithmetic for signed values: floor
     if rounding == "floor":
         return q

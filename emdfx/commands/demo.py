@@ -77,8 +77,9 @@ def _run_stimulus(ctx, name, pipeline, stim, *, model="golden", truth=None, pane
     info.update(input=f"stimulus {stim.name}", stimulus=stim.name, stimulus_params=_jsonable(stim.params),
                 shape=list(stim.frames.shape), command="emdfx demo")
     lines = [f"{pipeline} ({model}) on {stim.name}: {stim.description}"] + summarize(pipeline, arrays, info)
+    extra = None if truth is None else {"track": np.asarray(truth, dtype=np.float64)}
     write_run(ctx.folder(name), pipeline, stim.frames, arrays, info, panels=panels, truth=truth,
-              summary_lines=lines, progress=ctx.progress)
+              summary_lines=lines, extra=extra, progress=ctx.progress)
     ctx.shared[name] = (stim, arrays, info)
     return arrays, info
 

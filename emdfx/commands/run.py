@@ -29,7 +29,7 @@ from golden.errors import ParameterError
 from .. import pictures
 from ..atomic import atomic_dir, atomic_write, check_out_dir
 from ..io import parse_frames, read_clip
-from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, run_model
+from ..models import MODELS, PIPELINES, PRESETS, run_model
 
 __all__ = ["add_parser", "run", "write_run", "save_npz", "estmd_peaks", "summarize"]
 
@@ -226,8 +226,8 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
             written["animation"] = os.path.basename(path)
         with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
             fh.write("\n".join(summary_lines) + "\n")
-        meta = dict(info, panels=chosen, files=sorted(written["panels"] + [written["animation"] or ""] + ["summary.txt"]))
-        meta["files"] = [f for f in meta["files"] if f]
+        listed = written["panels"] + ([written["animation"]] if written["animation"] else []) + ["summary.txt"]
+        meta = dict(info, panels=chosen, files=sorted(listed))
         save["frames"] = frames
         save["metadata"] = np.array(json.dumps(meta, sort_keys=True))
         # The commit marker: written last, and atomic_dir moves it into place last.

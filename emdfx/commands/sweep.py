@@ -1,0 +1,168 @@
+"""``emdfx sweep``: accuracy of the integer model against the float model, over bit widths.
+
+Builds the configurations (``--vary STAGE=LIST`` one stage at a time, or ``--frac-bits LIST`` for
+every stage at once), runs :func:`testvectors.sweep.run_sweep` on one clip and writes
+:func:`testvectors.sweep.write_report`'s ``results.csv``, ``results.json``, plots and
+``report.md`` into ``--out`` atomically. Configurations the config class refuses are listed with
+their error instead of stopping the sweep.
+"""
+
+import argparse
+import math
+
+from golden.errors import ParameterError
+
+from ..atomic import check_out_dir
+from ..io import parse_frames, read_clip
+from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
+
+__all__ = ["add_parser", "run", "DEFAULT_STIMULUS", "DEFAULT_FRAC_BITS"]
+
+#: Clip used when neither INPUT nor --stimulus is given.
+DEFAULT_STIMULUS = {"pixel-emd": "moving_bar", "estmd": "small_target"}
+#: --frac-bits default when neither --vary nor --frac-bits is given.
+DEFAULT_FRAC_BITS = "-8,-4,0,4"
+
+DESCRIPTION = """\
+Run the bit-exact integer model once per fixed-point configuration and compare it with the float
+golden model on the same clip: SQNR per output, maximum error in output LSBs, mask agreement
+(pixel-emd), mutual information float/integer in bits (pixel-emd: d, c; estmd: output), detection
+hit rate (estmd on a stimulus with a known target), overflow counts, and frame-store memory bits
+per pixel as the hardware cost (synthesis LUT/FF/DSP/BRAM are not part of the sweep yet).
+
+Configurations:
+  --vary STAGE=LIST   set that stage's frac_bits to each value (repeat --vary for several
+                      stages: each is swept on its own from the base config, not as a grid)
+  --frac-bits LIST    shift every stage's frac_bits by each value relative to the base config
+                      (a stage stops at 0 fraction bits); with --absolute, set every stage's
+                      frac_bits to the value
+  LIST is comma-separated integers and inclusive ranges A:B[:STEP], e.g. 8,10,12 or 8:16:2.
+  A LIST that starts with a minus sign needs the = form: --frac-bits=-8,-4,0,4.
+  Without either, --frac-bits={default}. The base config is the default formats, or --config.
+
+The clip is INPUT (video, image folder or glob, .npy) or a synthetic --stimulus (default: {pix}
+for pixel-emd, {est} for estmd) of --width x --height x --length.
+
+Writes into --out: results.csv, results.json, one PNG per metric against bit width, a cost versus
+accuracy PNG with the Pareto front, and report.md embedding them (written last).""".format(
+    default=DEFAULT_FRAC_BITS, pix=DEFAULT_STIMULUS["pixel-emd"], est=DEFAULT_STIMULUS["estmd"])
+
+EPILOG = """\
+examples:
+  emdfx sweep pixel-emd --out out/sweep-y --vary y=6,8,10,12,14,16
+  emdfx sweep pixel-emd clip.mp4 --frames 0:60 --out out/sweep --frac-bits=-8,-4,0,4 --jobs 2
+  emdfx sweep estmd --stimulus small_target --out out/estmd --vary lmc=8:20:4 --vary output=8,12,16
+  emdfx sweep estmd --out out/estmd --frac-bits 12,16,20 --absolute
+  emdfx sweep estmd --out out/estmd --frac-bits=-8:4:2 --scheduler tcp://10.0.0.5:8786
+
+exit status: 0 on success (refused configurations included), 2 on bad input or parameters."""
+
+
+def add_parser(sub):
+    from testvectors.stimuli import STIMULI
+    p = sub.add_parser(
+        "sweep", help="accuracy versus bit width of the integer model (csv, json, plots, report)",
+        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
+    p.add_argument("input", metavar="INPUT", nargs="?", default=None,
+                   help="video file, image folder or glob, or .npy clip (instead of --stimulus)")
+    p.add_argument("--stimulus", choices=list(STIMULI), default=None, metavar="NAME",
+                   help=f"synthetic clip: {', '.join(STIMULI)}")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; files of the same name replaced)")
+    p.add_argument("--vary", action="append", default=[], metavar="STAGE=LIST",
+                   help="sweep one stage's frac_bits (repeatable)")
+    p.add_argument("--frac-bits", metavar="LIST", default=None,
+                   help=f"shift every stage's frac_bits (default {DEFAULT_FRAC_BITS} when no --vary)")
+    p.add_argument("--absolute", action="store_true", help="--frac-bits values are absolute frac_bits, not shifts")
+    p.add_argument("--config", metavar="FILE", default=None, help="base configuration (TOML, as to_toml writes)")
+    p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
+    p.add_argument("--frames", metavar="A:B", default=None, help="frame range, half-open (e.g. 0:60)")
+    p.add_argument("--width", type=int, default=None, metavar="W", help="stimulus width in pixels")
+    p.add_argument("--height", type=int, default=None, metavar="H", help="stimulus height in pixels")
+    p.add_argument("--length", type=int, default=None, metavar="T", help="stimulus length in frames")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="stimulus seed")
+    p.add_argument("--jobs", type=int, default=1, metavar="N", help="worker processes (default 1)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="Dask scheduler, e.g. tcp://host:8786 (needs the 'sweep' extra); overrides --jobs")
+    p.add_argument("--warmup", type=int, default=10, metavar="N", help="estmd hit rate: frames skipped at the start (10)")
+    p.add_argument("--radius", type=float, default=3.0, metavar="PX", help="estmd hit rate: hit distance in px (3)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _clip(args):
+    """``(frames, track, clip_fps, description)`` from INPUT or the stimulus."""
+    from testvectors import stimuli
+    if args.input is not None:
+        if args.stimulus is not None:
+            raise ParameterError("give INPUT or --stimulus, not both")
+        for opt in ("width", "height", "length", "seed"):
+            if getattr(args, opt) is not None:
+                raise ParameterError(f"--{opt} applies to --stimulus only")
+        frames, fps = read_clip(args.input, frames=args.frames, progress=not args.no_progress)
+        return frames, None, fps, str(args.input)
+    name = args.stimulus or DEFAULT_STIMULUS[args.pipeline]
+    kwargs = {k: v for k, v in (("W", args.width), ("H", args.height), ("T", args.length), ("seed", args.seed))
+              if v is not None}
+    stim = stimuli.make(name, **kwargs)
+    frames, track = stim.frames, stim.track
+    rng = parse_frames(args.frames)
+    if rng is not None:
+        frames = frames[rng]
+        track = None if track is None else track[rng]
+        if frames.shape[0] < 2:
+            raise ParameterError(f"--frames {args.frames}: selects {frames.shape[0]} frame(s) of {stim.frames.shape[0]}")
+    return frames, track, stim.fps, f"stimulus {name}: {stim.description}"
+
+
+def _variants(args, base):
+    from testvectors import sweep
+    variants = []
+    for text in args.vary:
+        stage, values = sweep.parse_vary(text)
+        variants.extend(sweep.vary_stage(base, stage, values))
+    if args.frac_bits is not None or not args.vary:
+        values = sweep.parse_int_list(args.frac_bits or DEFAULT_FRAC_BITS, "--frac-bits")
+        variants.extend(sweep.vary_frac_bits(base, values, absolute=args.absolute))
+    elif args.absolute:
+        raise ParameterError("--absolute applies to --frac-bits")
+    return variants
+
+
+def _fmt(v):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if math.isinf(v) and v > 0 else f"{v:.3g}")
+    return str(v)
+
+
+def run(args):
+    from testvectors import sweep
+    if args.jobs < 1:
+        raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
+    out = check_out_dir(args.out)
+    fp = _fixedpoint()
+    frames, track, clip_fps, source = _clip(args)
+    params, fps_source = golden_params(args.pipeline, config_path=args.config, fps=args.fps, clip_fps=clip_fps)
+    base = _fixed_config(fp, args.pipeline, params, args.config, None, fps_source)
+    variants = _variants(args, base)
+    rows = sweep.run_sweep(args.pipeline, frames, variants, track=track, jobs=args.jobs, scheduler=args.scheduler,
+                           progress=not args.no_progress, warmup=args.warmup, radius=args.radius)
+    meta = {"pipeline": args.pipeline, "clip": source, "shape": "x".join(map(str, frames.shape)),
+            "fps": base.params.fps,
+            # golden_params calls any clip's own rate "video"; a stimulus carries its rate too.
+            "fps_source": "stimulus" if fps_source == "video" and args.input is None else fps_source, "base_config": args.config or "default formats",
+            "base_formats": " ".join(f"{k}={f.label()}" for k, f in base.formats.items())}
+    paths = sweep.write_report(rows, out, meta=meta)
+    main = sweep.MI_OUTPUTS[args.pipeline][0]
+    print(f"{'config':<22} {'SQNR ' + main + ' dB':>12} {'MI ' + main + ' bits':>12} {'overflow':>9} {'mem b/px':>9}")
+    for r in rows:
+        if r["error"]:
+            print(f"{r['label']:<22} refused: {r['error']}")
+        else:
+            print(f"{r['label']:<22} {_fmt(r.get('sqnr_db_' + main)):>12} {_fmt(r.get('mi_bits_' + main)):>12} "
+                  f"{_fmt(r.get('overflow_total')):>9} {_fmt(r.get('memory_bits_per_pixel')):>9}")
+    n_err = sum(1 for r in rows if r["error"])
+    print(f"{len(rows)} configurations ({n_err} refused); report: {paths['report.md']}")
+    return 0

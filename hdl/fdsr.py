@@ -1,0 +1,158 @@
+"""The fast-depolarisation slow-repolarisation (FDSR) stage of one medulla channel.
+
+``docs/integer-model.md``, stage "fdsr (per channel v)"::
+
+    v' = rs(v, lmc.scale - fdsr_state.scale, fdsr_state.rounding)
+    frame 0:   S = fit_fdsr_state(v'),  f = 0
+    otherwise: d = v' - S
+               d > 0:  a = a_fast,  f = q_fdsr(abar * d, abar.scale + fdsr_state.scale)
+               else:   a = a_slow,  f = 0
+               S = fit_fdsr_state(S + rs(a * d, alpha.scale, fdsr_state.rounding))
+
+The comparator ``d > 0`` selects the coefficient of the one state multiplier; the second
+multiplier makes the output ``f = (1 - a_fast) (v - S[n-1])`` with the FDSR gain in ``abar``.
+The per-pixel state ``S`` enters and leaves as ports. The ON and OFF channels are two instances.
+"""
+
+from amaranth.hdl import Module, Mux, Signal
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from .delay import delay
+from .requantize import fit, requantize, round_shift, shape_of
+
+__all__ = ["FDSR"]
+
+
+class FDSR(wiring.Component):
+    """FDSR of one channel, one pixel per enabled clock.
+
+    Latency: 3 enabled cycles for ``f`` and for ``s_out`` (``state_latency = latency``): (1)
+    ``v'`` and ``d = v' - S``, (2) both products, (3) rounding, fits and the selects. Widths
+    (default ESTMD config): ``v`` 22 (s1.20 lmc word), ``S`` 25 (u1.24), ``d`` 26 signed,
+    ``f`` 20 (u0.20 with gain 16). Two multipliers: ``a_fast``/``a_slow`` (24 bits, one of two
+    constants) x ``d`` (26 bits signed), and ``abar`` (24-bit constant) x ``d`` (25 bits, used only
+    where ``d > 0``).
+
+    Parameters
+    ----------
+    config : fixedpoint.ESTMDConfig
+        Formats ``lmc, alpha, fdsr_state, abar, fdsr`` and the constants ``a_fast``, ``a_slow``,
+        ``abar``.
+
+    Attributes
+    ----------
+    latency, state_latency : int
+        3 and 3.
+    multipliers : dict
+        ``name -> (bits, bits)`` of every multiplier's operands.
+    state_bits : int
+        Per-pixel state bits (``S``).
+
+    Members
+    -------
+    en : In(1)
+        Clock enable of every register.
+    valid : In(1)
+        The inputs hold a sample.
+    first : In(1)
+        Frame 0: load ``S = fit(v')`` and output ``f = 0``.
+    v : In(lmc)
+        Channel input (``on`` or ``off`` of the medulla split; never negative).
+    s_in : In(fdsr_state)
+        ``S`` of this pixel from the previous frame.
+    state_valid : Out(1)
+        ``s_out`` holds the new state (same cycle as ``valid_out``).
+    s_out : Out(fdsr_state)
+        Updated ``S``.
+    valid_out : Out(1)
+        ``f`` and the flags hold a sample.
+    f : Out(fdsr)
+        FDSR output.
+    overflow_fdsr_state : Out(1)
+        The update (or frame-0 load) of ``S`` saturated or wrapped.
+    overflow_fdsr : Out(1)
+        The re-quantisation of ``f`` saturated or wrapped.
+    """
+
+    latency = 3
+    state_latency = 3
+
+    def __init__(self, config):
+        f = config.formats
+        self._lmc, self._S, self._alpha, self._abar, self._F = (
+            f["lmc"], f["fdsr_state"], f["alpha"], f["abar"], f["fdsr"])
+        self._a_fast = config.alphas["a_fast"]
+        self._a_slow = config.alphas["a_slow"]
+        self._abar_word = config.constants["abar"].word
+        self._d_shape = self._diff_shape()
+        self.multipliers = {"S: a_fast|a_slow x d": (self._alpha.width, self._d_shape.width),
+                            "f: abar x d (d > 0)": (self._abar.width, self._d_shape.width - 1)}
+        self.state_bits = self._S.width
+        super().__init__({
+            "en": In(1),
+            "valid": In(1),
+            "first": In(1),
+            "v": In(shape_of(self._lmc)),
+            "s_in": In(shape_of(self._S)),
+            "state_valid": Out(1),
+            "s_out": Out(shape_of(self._S)),
+            "valid_out": Out(1),
+            "f": Out(shape_of(self._F)),
+            "overflow_fdsr_state": Out(1),
+            "overflow_fdsr": Out(1),
+        })
+
+    def _v_scaled(self, v):
+        return round_shift(v, self._lmc.scale - self._S.scale, self._S.rounding)
+
+    def _diff_shape(self):
+        return (self._v_scaled(Signal(shape_of(self._lmc))) - Signal(shape_of(self._S))).shape()
+
+    def elaborate(self, platform):
+        m = Module()
+        en = self.en
+        S = self._S
+
+        # (1) the input at the state's scale, its difference with the state, the frame-0 load
+        vs = self._v_scaled(self.v)
+        load, load_over = fit(vs, S)
+        d = Signal(self._d_shape)
+        s1 = Signal.like(self.s_in, name="s1")
+        load1 = Signal.like(self.s_in, name="load1")
+        with m.If(en):
+            m.d.sync += [d.eq(vs - self.s_in), s1.eq(self.s_in), load1.eq(load)]
+        first1 = delay(m, en, self.first, 1, name="first")
+        valid1 = delay(m, en, self.valid, 1, name="valid")
+        load_over1 = delay(m, en, load_over, 1, name="load_over")
+
+        # (2) the comparator picks the state coefficient; abar scales the positive difference
+        rising = d > 0
+        d_pos = d.as_unsigned()[:len(d) - 1]  # d itself where rising (its sign bit is 0 there)
+        step = d * Mux(rising, self._a_fast, self._a_slow)
+        out = d_pos * self._abar_word
+        prod_s = Signal(step.shape())
+        prod_f = Signal(out.shape())
+        with m.If(en):
+            m.d.sync += [prod_s.eq(step), prod_f.eq(out)]
+        rising2 = delay(m, en, rising, 1, name="rising")
+        s2 = delay(m, en, s1, 1, name="s")
+        load2 = delay(m, en, load1, 1, name="load")
+        first2 = delay(m, en, first1, 1, name="first1")
+        valid2 = delay(m, en, valid1, 1, name="valid1")
+        load_over2 = delay(m, en, load_over1, 1, name="load_over1")
+
+        # (3) the state step and the output, each with its stage's rounding and overflow rule
+        upd, upd_over = fit(s2 + round_shift(prod_s, self._alpha.scale, S.rounding), S)
+        f_word, f_over = requantize(prod_f, self._abar.scale + S.scale, self._F)
+        emit = rising2 & ~first2
+        with m.If(en):
+            m.d.sync += [
+                self.s_out.eq(Mux(first2, load2, upd)),
+                self.f.eq(Mux(emit, f_word, 0)),
+                self.overflow_fdsr_state.eq(valid2 & Mux(first2, load_over2, upd_over)),
+                self.overflow_fdsr.eq(valid2 & emit & f_over),
+                self.valid_out.eq(valid2),
+            ]
+        m.d.comb += self.state_valid.eq(self.valid_out)
+        return m

@@ -1,0 +1,84 @@
+"""Per-pixel temporal state: one word per pixel behind a documented read/write port.
+
+A pipeline keeps what it must remember from one frame to the next (the previous pixel, earlier
+hysteresis bits, the mask history or the recursive filter states) in a *frame store*: one word
+per pixel, addressed by the linear position ``y * width + x``.
+
+The port (:class:`FrameStorePort`, members seen from the pipeline):
+
+``read_addr``, ``read_en`` (out)  on a clock edge where ``read_en`` is high, the store samples the
+                                  word at ``read_addr``
+``read_data`` (in)                that word, from the cycle after the edge until the next read
+                                  (held while ``read_en`` is low); a write of the same address on
+                                  the same edge is *not* seen (read-before-write)
+``write_addr``, ``write_data``,   on a clock edge where ``write_en`` is high, the word at
+``write_en`` (out)                ``write_addr`` becomes ``write_data``
+
+Access pattern, which an external memory may rely on: the pipeline reads every address exactly
+once per frame, in raster order ``0, 1, ..., width * height - 1``, and writes them in the same
+order a fixed number of beats later (at least one), so the read of an address always precedes
+its write and the next read of it comes a whole frame cycle after. Enables are high only on
+beats, never for addresses outside the frame. A DRAM-backed store can therefore be a read
+prefetch FIFO plus a write FIFO, as long as ``read_data`` is there one cycle after ``read_en``
+(stall the pipeline's beat otherwise).
+
+:class:`FrameStore` is the on-chip implementation: a :class:`~amaranth.lib.memory.Memory` with
+one synchronous read port and one write port. Its contents are not reset: the pipelines never
+use a stored word before they have written it in the current run (the first frame after a
+(re)start ignores ``read_data``).
+"""
+
+from amaranth.hdl import Module
+from amaranth.lib import memory, wiring
+from amaranth.lib.wiring import In, Out
+
+__all__ = ["FrameStorePort", "FrameStore"]
+
+
+class FrameStorePort(wiring.Signature):
+    """Port of a frame store of ``depth`` words of ``shape``, as seen from the pipeline."""
+
+    def __init__(self, shape, depth):
+        self.shape, self.depth = shape, depth
+        super().__init__({
+            "read_addr": Out(range(depth)),
+            "read_en": Out(1),
+            "read_data": In(shape),
+            "write_addr": Out(range(depth)),
+            "write_data": Out(shape),
+            "write_en": Out(1),
+        })
+
+    def __eq__(self, other):
+        return type(other) is type(self) and other.shape == self.shape and other.depth == self.depth
+
+    def __repr__(self):
+        return f"FrameStorePort({self.shape!r}, {self.depth})"
+
+
+class FrameStore(wiring.Component):
+    """On-chip frame store: ``depth`` words of ``shape`` in one :class:`~amaranth.lib.memory.Memory`.
+
+    Members
+    -------
+    port : In(FrameStorePort(shape, depth))
+        The pipeline's port (see the module docstring for its timing).
+    """
+
+    def __init__(self, shape, depth):
+        if depth < 2:
+            raise ValueError(f"a frame store needs depth >= 2, got {depth}")
+        self.shape, self.depth = shape, depth
+        super().__init__({"port": In(FrameStorePort(shape, depth))})
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.words = words = memory.Memory(shape=self.shape, depth=self.depth, init=[])
+        rd = words.read_port()
+        wr = words.write_port()
+        p = self.port
+        m.d.comb += [
+            rd.addr.eq(p.read_addr), rd.en.eq(p.read_en), p.read_data.eq(rd.data),
+            wr.addr.eq(p.write_addr), wr.data.eq(p.write_data), wr.en.eq(p.write_en),
+        ]
+        return m

@@ -1,0 +1,224 @@
+"""Raster bookkeeping of a streaming pipeline: position counters and the frame controller.
+
+The hardware pipelines are *beat* machines: one beat is one raster position, and every register,
+memory read and memory write of the pipeline is gated by one enable, ``step``. A frame cycle is
+``width * height`` input beats (one per input pixel, taken when the pixel is valid) followed by
+``flush`` internal beats (no input consumed) that drain the delayed outputs of the last rows.
+Because nothing moves without ``step``, input gaps and output back-pressure never change a result.
+
+A pipeline stage that lags the input by ``lag`` beats knows its own raster position from a
+:class:`RasterCounter` of that lag: all counters restart together when the controller rewinds
+(end of a frame cycle, or a framing error), so a stage's position is exactly the input position
+minus its lag, and positions outside ``[0, width * height)`` are "not a pixel" (no output, no
+memory write). With ``flush >= lag`` of the last stage, every position of a frame is processed
+inside that frame's cycle, so the frame index and the first-frame flag are global.
+
+:class:`FrameController` owns the input handshake. It checks the framing bits of each pixel
+against its expected position and reports errors as sticky bits (:data:`FramingStatus`, cleared
+only by reset):
+
+``short_line``    ``eol`` on a pixel before the last column
+``long_line``     no ``eol`` on the last column
+``short_frame``   ``sof`` at the start of a line before ``height`` lines were received
+``long_frame``    a pixel without ``sof`` where the next frame should start (more than ``height`` lines)
+``sof_mid_line``  ``sof`` inside a line
+
+On an error the broken frame is dropped: the controller *restarts* (frame index 0, all counters
+rewound, as after reset) and consumes pixels without processing them until the next ``sof``; an
+early ``sof`` is not consumed in the error cycle and starts the new frame on the next cycle.
+After reset the controller likewise waits for a ``sof`` (silently: joining a stream mid-frame is
+not an error).
+"""
+
+from amaranth.hdl import Module, Mux, Signal
+from amaranth.lib import data, wiring
+from amaranth.lib.wiring import In, Out
+
+from .stream import frame_signature
+
+__all__ = ["FramingStatus", "RasterCounter", "FrameController"]
+
+FramingStatus = data.StructLayout({
+    "short_line": 1, "long_line": 1, "short_frame": 1, "long_frame": 1, "sof_mid_line": 1,
+})
+"""Sticky framing-error bits (one per kind, see the module docstring)."""
+
+
+class RasterCounter(wiring.Component):
+    """Raster position of a pipeline stage that lags the input by ``lag`` beats.
+
+    Parameters
+    ----------
+    width, height : int
+        Frame size in pixels.
+    lag : int
+        Beats between the input beat of a pixel and the beat where this stage handles it.
+    period : int
+        Beats per frame cycle (``width * height + flush``); default ``width * height``.
+
+    Members
+    -------
+    en : In(1)
+        The pipeline's ``step``: advance by one position.
+    rewind : In(1)
+        Load the frame-cycle start (position ``-lag``) instead; has priority over ``en``.
+    pos : Out(signed)
+        Linear position ``y * width + x`` of the current beat, from ``-lag`` to ``period - 1 - lag``.
+    y, x : Out
+        The same position as row and column (``0 <= x < width``; ``y`` negative before the frame).
+    valid : Out(1)
+        The position is a pixel of the frame (``0 <= pos < width * height``).
+    sof, eol : Out(1)
+        The position is ``(0, 0)``; the position is in the last column.
+    """
+
+    def __init__(self, width, height, *, lag=0, period=None):
+        if period is None:
+            period = width * height
+        if width < 1 or height < 1 or period < width * height or lag < 0:
+            raise ValueError(f"bad raster geometry: width={width} height={height} lag={lag} period={period}")
+        self.width, self.height, self.lag, self.period = width, height, lag, period
+        lo, hi = -lag, period - 1 - lag
+        y0, x0 = divmod(lo, width)
+        self.start = (lo, y0, x0)
+        super().__init__({
+            "en": In(1),
+            "rewind": In(1),
+            "pos": Out(range(min(lo, 0), max(hi, 0) + 1), init=lo),
+            "y": Out(range(min(y0, 0), max(hi // width, 0) + 1), init=y0),
+            "x": Out(range(width), init=x0),
+            "valid": Out(1),
+            "sof": Out(1),
+            "eol": Out(1),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        lo, y0, x0 = self.start
+        with m.If(self.rewind):
+            m.d.sync += [self.pos.eq(lo), self.y.eq(y0), self.x.eq(x0)]
+        with m.Elif(self.en):
+            m.d.sync += self.pos.eq(self.pos + 1)
+            with m.If(self.x == self.width - 1):
+                m.d.sync += [self.x.eq(0), self.y.eq(self.y + 1)]
+            with m.Else():
+                m.d.sync += self.x.eq(self.x + 1)
+        m.d.comb += [
+            self.valid.eq((self.pos >= 0) & (self.pos < self.width * self.height)),
+            self.sof.eq(self.pos == 0),
+            self.eol.eq(self.x == self.width - 1),
+        ]
+        return m
+
+
+class FrameController(wiring.Component):
+    """Input handshake, beat enable and frame bookkeeping of a streaming pipeline.
+
+    Parameters
+    ----------
+    data_shape : shape-like
+        Shape of the input sample (``data`` of the :func:`~hdl.stream.frame_layout` payload).
+    width, height : int
+        Frame size in pixels.
+    flush : int
+        Internal beats after the last input pixel of each frame (the lag of the pipeline's last
+        stage). A frame cycle is ``width * height + flush`` beats.
+    max_frame : int
+        Saturation value of the ``frame`` index (default 2).
+
+    Members
+    -------
+    i : In(stream)
+        The pixel stream (payload ``{data, sof, eol}``).
+    free : In(1)
+        The pipeline can take a beat (its output register is empty or being read).
+    step : Out(1)
+        A beat happens in this cycle: an accepted, well-framed input pixel or a flush beat.
+    data : Out(data_shape)
+        The sample of this beat (0 on flush beats).
+    pos, x, y, valid : Out
+        Raster position of this beat (lag 0); ``valid`` on input beats.
+    rewind : Out(1)
+        The next beat is the first of a frame cycle (end of a cycle, or a restart). Drive every
+        :class:`RasterCounter`'s ``rewind`` with it.
+    restart : Out(1)
+        A framing error restarts the pipeline's temporal state in this cycle.
+    frame : Out(range(max_frame + 1))
+        Frames started since the last (re)start, saturating: 0 during the first frame cycle.
+    status : Out(FramingStatus)
+        Sticky framing-error bits.
+    """
+
+    def __init__(self, data_shape, width, height, *, flush=0, max_frame=2):
+        if width < 2 or height < 1:
+            raise ValueError(f"frames need width >= 2 and height >= 1, got {width}x{height}")
+        self.width, self.height, self.flush = width, height, flush
+        self.period = width * height + flush
+        self.max_frame = max_frame
+        self._counter = RasterCounter(width, height, lag=0, period=self.period)
+        super().__init__({
+            "i": In(frame_signature(data_shape)),
+            "free": In(1),
+            "step": Out(1),
+            "data": Out(data_shape),
+            "pos": Out(self._counter.pos.shape()),
+            "x": Out(self._counter.x.shape()),
+            "y": Out(self._counter.y.shape()),
+            "valid": Out(1),
+            "rewind": Out(1),
+            "restart": Out(1),
+            "frame": Out(range(max_frame + 1)),
+            "status": Out(FramingStatus),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.counter = at = self._counter
+        width, pixels = self.width, self.width * self.height
+
+        synced = Signal()            # 0 after reset and after an error: waiting for a sof
+        p = self.i.p
+        in_frame = at.pos < pixels   # input beats; the rest of the cycle is flush beats
+        first_pos = at.pos == 0
+        last_col = at.x == width - 1
+
+        with m.If(~in_frame):
+            m.d.comb += self.step.eq(self.free)
+        with m.Elif(self.i.valid):
+            with m.If(~synced & ~p.sof):
+                m.d.comb += self.i.ready.eq(1)                 # resynchronising: drop silently
+            with m.Elif(p.sof & ~first_pos):
+                # The pixel starts a new frame: restart now, accept it on the next cycle.
+                m.d.comb += self.restart.eq(1)
+                with m.If(at.x == 0):
+                    m.d.sync += self.status.short_frame.eq(1)
+                with m.Else():
+                    m.d.sync += self.status.sof_mid_line.eq(1)
+            with m.Elif(~p.sof & first_pos):
+                m.d.comb += [self.i.ready.eq(1), self.restart.eq(1)]
+                m.d.sync += self.status.long_frame.eq(1)
+            with m.Elif(p.eol != last_col):
+                m.d.comb += [self.i.ready.eq(1), self.restart.eq(1)]
+                with m.If(p.eol):
+                    m.d.sync += self.status.short_line.eq(1)
+                with m.Else():
+                    m.d.sync += self.status.long_line.eq(1)
+            with m.Else():
+                m.d.comb += [self.i.ready.eq(self.free), self.step.eq(self.free)]
+
+        cycle_end = at.pos == self.period - 1
+        m.d.comb += [
+            self.rewind.eq(self.restart | (self.step & cycle_end)),
+            at.en.eq(self.step),
+            at.rewind.eq(self.rewind),
+            self.data.eq(Mux(in_frame, p.data, 0)),
+            self.pos.eq(at.pos), self.x.eq(at.x), self.y.eq(at.y),
+            self.valid.eq(at.valid),
+        ]
+        with m.If(self.restart):
+            m.d.sync += [synced.eq(0), self.frame.eq(0)]
+        with m.Elif(self.step):
+            m.d.sync += synced.eq(1)
+            with m.If(cycle_end & (self.frame != self.max_frame)):
+                m.d.sync += self.frame.eq(self.frame + 1)
+        return m

@@ -1,0 +1,84 @@
+"""Integer square root, floor: the exact twin of ``fixedpoint.formats.isqrt``.
+
+Digit-by-digit (restoring) square root, two input bits per step, as the integer model's
+bit-by-bit loop: for an ``n``-bit input the root has ``ceil(n / 2)`` bits and takes that many
+steps, each a compare and a subtract of at most ``root + 2`` bits. Every floor square root gives
+the same integer, so the twin is exact for every input.
+
+With ``steps_per_stage`` the steps are split into groups with a beat register between groups
+(lag ``ceil(steps / steps_per_stage) - 1``); without it the unit is combinational (lag 0).
+"""
+
+import math
+
+from amaranth.hdl import Cat, Const, Module, Mux, Signal
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+__all__ = ["Isqrt"]
+
+
+class Isqrt(wiring.Component):
+    """``root = floor(sqrt(n))`` of an unsigned ``width``-bit word.
+
+    Parameters
+    ----------
+    width : int
+        Input bits.
+    steps_per_stage : int, optional
+        Steps between beat registers; combinational when omitted.
+
+    Members
+    -------
+    en : In(1)
+        Beat enable (unused when combinational).
+    n : In(unsigned(width))
+    root : Out(unsigned(ceil(width / 2)))
+        :attr:`lag` beats after ``n``.
+    """
+
+    def __init__(self, width, *, steps_per_stage=None):
+        if width < 1:
+            raise ValueError(f"isqrt width must be >= 1, got {width}")
+        if steps_per_stage is not None and steps_per_stage < 1:
+            raise ValueError(f"steps_per_stage must be >= 1, got {steps_per_stage}")
+        self.width = width
+        self.steps = (width + 1) // 2
+        self.steps_per_stage = steps_per_stage
+        self.lag = 0 if steps_per_stage is None else math.ceil(self.steps / steps_per_stage) - 1
+        super().__init__({"en": In(1), "n": In(width), "root": Out(self.steps)})
+
+    def elaborate(self, platform):
+        m = Module()
+        k = self.steps
+        n = Signal(2 * k, name="n_even")
+        m.d.comb += n.eq(self.n)
+        rem = Const(0, k + 2)
+        root = Const(0, k)
+        rest = n                     # input bits not consumed yet (top pair first)
+        for step in range(k):
+            idx = k - 1 - step
+            pair = rest[2 * idx:2 * idx + 2]
+            shifted = Signal(k + 2, name=f"s{step}_rem2")
+            m.d.comb += shifted.eq(Cat(pair, rem))
+            trial = Cat(Const(1, 2), root)
+            ge = Signal(name=f"s{step}_ge")
+            m.d.comb += ge.eq(shifted >= trial)
+            rem_next = Signal(k + 2, name=f"s{step}_rem")
+            root_next = Signal(k, name=f"s{step}_root")
+            m.d.comb += [
+                rem_next.eq(Mux(ge, shifted - trial, shifted)),
+                root_next.eq(Cat(ge, root)),
+            ]
+            rem, root = rem_next, root_next
+            last = step == k - 1
+            if self.steps_per_stage is not None and not last and (step + 1) % self.steps_per_stage == 0:
+                regs = []
+                for s, nm in ((rem, "rem"), (root, "root"), (rest, "rest")):
+                    r = Signal.like(s, name=f"q{step}_{nm}")
+                    with m.If(self.en):
+                        m.d.sync += r.eq(s)
+                    regs.append(r)
+                rem, root, rest = regs
+        m.d.comb += self.root.eq(root)
+        return m

@@ -1,0 +1,140 @@
+"""The lamina: a delay lowpass, then the LMC highpass against a slower lowpass.
+
+``docs/integer-model.md``, stage "lamina"::
+
+    X  = LP(X, P, a_delay)        Lc = LP(Lc, X, a_lmc)   (the new X; both format lamina_state)
+    Y  = q_lmc(X - Lc, lamina_state.scale)
+    frame 0: X = fit(P'), Lc = fit(X), so Y = 0
+
+The per-pixel states ``X`` and ``Lc`` enter and leave as ports (the frame store is the top's).
+"""
+
+from amaranth.hdl import Module
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from .delay import delay
+from .lp_update import LPUpdate
+from .requantize import requantize, shape_of
+
+__all__ = ["Lamina"]
+
+
+class Lamina(wiring.Component):
+    """Lamina of one pixel per enabled clock.
+
+    Latency: ``y`` leaves 7 enabled cycles after ``p`` (``X`` update 3, ``Lc`` update 3, ``Y``
+    re-quantisation 1); ``x_out`` and ``lc_out`` leave ``state_latency = 6`` cycles after ``p``.
+    Widths (default ESTMD config): ``p`` 20 (u1.19), ``X, Lc`` 25 (u1.24), ``y`` 22 (s1.20).
+    Two multipliers by constants: ``a_delay`` and ``a_lmc`` (24 bits) x a 26-bit signed
+    difference.
+
+    Parameters
+    ----------
+    config : fixedpoint.ESTMDConfig
+        Formats ``photoreceptor, alpha, lamina_state, lmc`` and the coefficients ``a_delay``,
+        ``a_lmc``.
+
+    Attributes
+    ----------
+    latency, state_latency : int
+        Enabled cycles from ``p`` to ``y``, and from ``p`` / ``x_in`` / ``lc_in`` to the new states.
+    multipliers : dict
+        ``name -> (bits, bits)`` of every multiplier's operands.
+    state_bits : int
+        Per-pixel state bits (``X`` and ``Lc``).
+
+    Members
+    -------
+    en : In(1)
+        Clock enable of every register.
+    valid : In(1)
+        The inputs hold a sample.
+    first : In(1)
+        Frame 0: load the states instead of updating them.
+    p : In(photoreceptor)
+        Photoreceptor output ``P``.
+    x_in, lc_in : In(lamina_state)
+        ``X`` and ``Lc`` of this pixel from the previous frame.
+    state_valid : Out(1)
+        ``x_out`` and ``lc_out`` hold the new states of the sample that entered
+        ``state_latency`` enabled cycles before.
+    x_out, lc_out : Out(lamina_state)
+        Updated ``X`` and ``Lc``.
+    valid_out : Out(1)
+        ``y`` and the flags hold a sample.
+    y : Out(lmc)
+        LMC output ``Y = X - Lc``.
+    overflow_lamina_x, overflow_lamina_lc : Out(1)
+        The ``X`` / ``Lc`` update saturated or wrapped (two samples of the ``lamina_state`` stage).
+    overflow_lmc : Out(1)
+        The re-quantisation of ``Y`` saturated or wrapped.
+    """
+
+    latency = 2 * LPUpdate.latency + 1
+    state_latency = 2 * LPUpdate.latency
+
+    def __init__(self, config):
+        f = config.formats
+        self._config = config
+        st = f["lamina_state"]
+        diff_x = LPUpdate.diff_shape(shape_of(f["photoreceptor"]), f["photoreceptor"].scale, st)
+        diff_lc = LPUpdate.diff_shape(shape_of(st), st.scale, st)
+        self.multipliers = {"X: a_delay x (P' - X)": (f["alpha"].width, diff_x.width),
+                            "Lc: a_lmc x (X - Lc)": (f["alpha"].width, diff_lc.width)}
+        self.state_bits = 2 * st.width
+        super().__init__({
+            "en": In(1),
+            "valid": In(1),
+            "first": In(1),
+            "p": In(shape_of(f["photoreceptor"])),
+            "x_in": In(shape_of(st)),
+            "lc_in": In(shape_of(st)),
+            "state_valid": Out(1),
+            "x_out": Out(shape_of(st)),
+            "lc_out": Out(shape_of(st)),
+            "valid_out": Out(1),
+            "y": Out(shape_of(f["lmc"])),
+            "overflow_lamina_x": Out(1),
+            "overflow_lamina_lc": Out(1),
+            "overflow_lmc": Out(1),
+        })
+
+    def elaborate(self, platform):
+        m = Module()
+        en = self.en
+        c = self._config
+        f = c.formats
+        st, A, aw = f["lamina_state"], f["alpha"].scale, f["alpha"].width
+        m.submodules.delay_lp = lp_x = LPUpdate(shape_of(f["photoreceptor"]), f["photoreceptor"].scale, st,
+                                                c.alphas["a_delay"], A, aw)
+        m.submodules.lmc_lp = lp_lc = LPUpdate(shape_of(st), st.scale, st, c.alphas["a_lmc"], A, aw)
+        n = LPUpdate.latency
+
+        m.d.comb += [
+            lp_x.en.eq(en), lp_x.valid.eq(self.valid), lp_x.first.eq(self.first),
+            lp_x.x.eq(self.p), lp_x.z_in.eq(self.x_in),
+            # Lc follows the new X; its own state and the frame-0 flag wait for it
+            lp_lc.en.eq(en), lp_lc.valid.eq(lp_x.valid_out),
+            lp_lc.first.eq(delay(m, en, self.first, n, name="first")),
+            lp_lc.x.eq(lp_x.z_out), lp_lc.z_in.eq(delay(m, en, self.lc_in, n, name="lc_in")),
+        ]
+        x_new = delay(m, en, lp_x.z_out, n, name="x_new")
+        m.d.comb += [
+            self.state_valid.eq(lp_lc.valid_out),
+            self.x_out.eq(x_new),
+            self.lc_out.eq(lp_lc.z_out),
+        ]
+
+        y, over_y = requantize(x_new - lp_lc.z_out, st.scale, f["lmc"])
+        with m.If(en):
+            m.d.sync += [
+                self.y.eq(y),
+                self.overflow_lmc.eq(over_y & lp_lc.valid_out),
+                self.valid_out.eq(lp_lc.valid_out),
+            ]
+        m.d.comb += [
+            self.overflow_lamina_x.eq(delay(m, en, lp_x.overflow, n + 1, name="over_x")),
+            self.overflow_lamina_lc.eq(delay(m, en, lp_lc.overflow, 1, name="over_lc")),
+        ]
+        return m

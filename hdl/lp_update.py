@@ -1,0 +1,140 @@
+"""One first-order lowpass update of a per-pixel state word: the ESTMD recursions' shared step.
+
+``docs/integer-model.md``, "LP update" (``fixedpoint.estmd.lp_update``): with the state ``z`` in
+format ``Z`` and the input ``x`` of scale ``s_x``::
+
+    x' = rs(x, s_x - Z.scale, Z.rounding)
+    z  = fit_Z(z + rs(a * (x' - z), A, Z.rounding))     (frame 0: z = fit_Z(x'))
+
+The adaptation ``L``, the lamina ``X`` and ``Lc`` and the lobula ``D`` are this step with their own
+coefficient word ``a`` (format ``alpha``, scale ``A``). The unit is a building block of
+``hdl/photoreceptor.py``, ``hdl/lamina.py`` and ``hdl/lobula.py``; they pass it the formats and
+the coefficient from their :class:`~fixedpoint.ESTMDConfig`. (The pixelEMD's recursive filters
+have their own LP unit in ``hdl/lowpass.py``.)
+"""
+
+from amaranth.hdl import Module, Mux, Signal
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from .delay import delay
+from .requantize import fit, round_shift, shape_of
+
+__all__ = ["LPUpdate"]
+
+
+class LPUpdate(wiring.Component):
+    """Pipelined lowpass state update, one pixel per enabled clock.
+
+    Latency: 3 enabled cycles: (1) ``x'`` and ``x' - z``, and the frame-0 load ``fit_Z(x')``;
+    (2) the product ``a * (x' - z)`` (a DSP with its output register); (3) rounding, sum and
+    ``fit_Z``.
+
+    Parameters
+    ----------
+    x_shape : ShapeLike
+        Shape of the input word.
+    x_scale : int
+        Scale (binary exponent of one LSB) of the input word.
+    state : fixedpoint.Format
+        State format ``Z``.
+    a : int
+        Coefficient word (unsigned).
+    a_scale : int
+        Scale ``A`` of the coefficient word.
+    a_width : int
+        Width of the coefficient word's format (the multiplier operand width).
+
+    Attributes
+    ----------
+    latency : int
+        3.
+    multiplier : tuple of int
+        ``(coefficient bits, difference bits)`` of the one multiplier (difference signed).
+
+    Members
+    -------
+    en : In(1)
+        Clock enable of every register.
+    valid : In(1)
+        The inputs hold a sample.
+    first : In(1)
+        Frame 0: load the state with ``fit_Z(x')`` instead of updating it.
+    x : In(x_shape)
+        Input word.
+    z_in : In(Z)
+        State word of this pixel from the previous frame.
+    valid_out : Out(1)
+        ``z_out`` holds a result.
+    z_out : Out(Z)
+        Updated state word.
+    overflow : Out(1)
+        The fit of this result changed it (qualified by ``valid_out``).
+    """
+
+    latency = 3
+
+    def __init__(self, x_shape, x_scale, state, a, a_scale, a_width):
+        if a < 0:
+            raise ValueError(f"lowpass coefficient word must be >= 0, got {a}")
+        self._x_scale = x_scale
+        self._state = state
+        self._a = int(a)
+        self._a_scale = a_scale
+        self._a_width = a_width
+        super().__init__({
+            "en": In(1),
+            "valid": In(1),
+            "first": In(1),
+            "x": In(x_shape),
+            "z_in": In(shape_of(state)),
+            "valid_out": Out(1),
+            "z_out": Out(shape_of(state)),
+            "overflow": Out(1),
+        })
+        self._diff_shape = self.diff_shape(x_shape, x_scale, state)
+        self.multiplier = (a_width, self._diff_shape.width)
+
+    @staticmethod
+    def diff_shape(x_shape, x_scale, state):
+        """Shape of ``x' - z``, the multiplier's signed operand (without building the unit)."""
+        xs = round_shift(Signal(x_shape), x_scale - state.scale, state.rounding)
+        return (xs - Signal(shape_of(state))).shape()
+
+    def elaborate(self, platform):
+        m = Module()
+        en = self.en
+        Z = self._state
+
+        # (1) the input at the state's scale, its difference with the state, the frame-0 load
+        xs = round_shift(self.x, self._x_scale - Z.scale, Z.rounding)
+        load, load_over = fit(xs, Z)
+        diff = Signal(self._diff_shape)
+        z1 = Signal.like(self.z_in, name="z1")
+        load1 = Signal.like(self.z_in, name="load1")
+        with m.If(en):
+            m.d.sync += [diff.eq(xs - self.z_in), z1.eq(self.z_in), load1.eq(load)]
+        first1 = delay(m, en, self.first, 1, name="first")
+        valid1 = delay(m, en, self.valid, 1, name="valid")
+        load_over1 = delay(m, en, load_over, 1, name="load_over")
+
+        # (2) the product with the coefficient (a constant: the word from the config)
+        prod = Signal((diff * self._a).shape())
+        with m.If(en):
+            m.d.sync += prod.eq(diff * self._a)
+        z2 = delay(m, en, z1, 1, name="z")
+        load2 = delay(m, en, load1, 1, name="load")
+        first2 = delay(m, en, first1, 1, name="first1")
+        valid2 = delay(m, en, valid1, 1, name="valid1")
+        load_over2 = delay(m, en, load_over1, 1, name="load_over1")
+
+        # (3) round the step, add it, apply the state's overflow rule
+        step = round_shift(prod, self._a_scale, Z.rounding)
+        upd, upd_over = fit(z2 + step, Z)
+        with m.If(en):
+            m.d.sync += [
+                self.z_out.eq(Mux(first2, load2, upd)),
+                self.overflow.eq(valid2 & Mux(first2, load_over2, upd_over)),
+                self.valid_out.eq(valid2),
+            ]
+        return m

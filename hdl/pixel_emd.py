@@ -1,0 +1,290 @@
+"""``PixelEMD``: the streaming pixelEMD, bit-exact with ``fixedpoint.pixel_emd``.
+
+One pixel per clock sustained. Elaborated from a :class:`fixedpoint.PixelEMDConfig` (every
+option: FIR or recursive filters, neighbourhood 26/18/8, any shift, any c_pool, any formats) and
+the frame size.
+
+Interfaces
+----------
+``i``        In(stream): payload ``{data: 8-bit pixel, sof, eol}`` (:mod:`hdl.stream`)
+``o``        Out(stream): payload ``{data: {mask, dh, dv, c, d}, sof, eol}`` (:attr:`result_layout`;
+             ``dh, dv`` in the ``direction`` format, ``c``, ``d`` in theirs)
+``status``   sticky framing-error bits (:data:`hdl.framing.FramingStatus`), cleared by reset
+``overflow`` sticky per-stage overflow bits (``lp_state, hx, gx, y, direction, correlation, d,
+             c``): set when a sample of an emitted pixel saturated or wrapped, the hardware
+             counterpart of ``IntResult.overflow`` (cleared by reset)
+``pixel_store``, ``filter_store``  only with ``external_stores=True``: the two frame-store ports
+             (:class:`hdl.frame_store.FrameStorePort`) for an external memory
+
+Output frame ``t`` of the 26-neighbourhood is emitted while input frame ``t + 1`` arrives (N
+input frames give N - 1 output frames; nothing is emitted during the first frame after a
+(re)start); the other neighbourhoods emit frame ``t`` during frame ``t``.
+
+Architecture
+------------
+A single stall-able pipeline (see :mod:`hdl.framing`): every register and memory access moves
+only on a *beat*, ``step = (input pixel valid and well framed, or flush beat) and (output
+register empty or being read)``. So results are bit-exact under any pattern of input gaps and
+output back-pressure. Stages, with their lag in beats after the input beat of a pixel
+(``W`` = width, ``s`` = shift)::
+
+    0              input; read pixel_store (previous pixel, hysteresis bits)
+    1              temporal_derivative, strong/weak bits, write pixel_store; 3x3 window in
+    W + 3          hysteresis mask at the window centre; read filter_store
+    W + 4          hg_filters (FIR: combinational; recursive: one LowPass per beat, +2)
+    W + 4 + h      write filter_store; hx/gx windows in (h = 0 FIR, 2 recursive)
+    (s+1)W + s + 7 + h          dh, dv, ch, cv (products registered twice after the windows)
+    (s+1)W + s + 8 + h + q      c, d (q = square-root stages, see hdl.pooling); output register
+
+Borders are zero-padded inside the design (:class:`hdl.window.Window`), from each stage's own
+raster position (:class:`hdl.framing.RasterCounter`).
+
+Numbers (all exact, from the properties of an instance)
+-------------------------------------------------------
+- flush beats per frame (:attr:`flush`) = lag of the last stage =
+  ``(s + 1) W + s + 8 + h + q``, with ``q = ceil(steps / 4) - 1`` and ``steps = ceil(n / 2)``
+  for the ``n``-bit rounded sum of squares (default formats: ``n = 35``, ``q = 4``). A frame
+  takes ``W * H + flush`` cycles without stalls: default FIR config at 480x270, s = 1:
+  ``flush = 973``, 0.75 % over one pixel per clock.
+- latency (:attr:`latency`): ``flush + 1`` beats from a pixel's input beat to its result on
+  ``o`` (26: from the same pixel of the *next* frame; ``W * H + flush`` more from its own).
+- frame stores, bits per pixel (:attr:`store_bits`): ``pixel_store`` = 8 + (0, 1, 3) for
+  neighbourhood (8, 18, 26); ``filter_store`` = FIR ``max(h_len, g_delay + g_len) - 1`` (10 with
+  the thesis lengths) or recursive ``3 * width(lp_state)`` (63 by default).
+- line buffers and delay lines (:attr:`line_buffer_bits`): ``3 * 2W`` (hysteresis) +
+  ``2s W * width(gx)`` + ``s W * width(hx)`` + the mask delay ``(s W + s + 4 + q)`` bits (+2 for
+  recursive) + ``2 * width(direction) * (q + 0)`` bits when ``q + 1 >= 3``.
+"""
+
+from amaranth.hdl import Module, Mux, Signal, Shape
+from amaranth.lib import data, wiring
+from amaranth.lib.wiring import In, Out
+
+from fixedpoint import PixelEMDConfig
+from golden.errors import ParameterError
+
+from ._signals import register
+from .derivative import TemporalDerivative
+from .frame_store import FrameStore, FrameStorePort
+from .framing import FrameController, FramingStatus, RasterCounter
+from .hg_filters import HGFilters
+from .hysteresis import Hysteresis, history_layout
+from .line_buffer import Delay
+from .pooling import STEPS_PER_STAGE, Pooling
+from .products import EMDProducts
+from .requantize import shape_of
+from .stream import frame_signature
+
+__all__ = ["PixelEMD", "OverflowStatus", "result_layout"]
+
+OverflowStatus = data.StructLayout({
+    name: 1 for name in ("lp_state", "hx", "gx", "y", "direction", "correlation", "d", "c")})
+"""Sticky overflow bits, one per stage with a format that can saturate or wrap."""
+
+
+def result_layout(config):
+    """Layout of one output sample: ``{mask, dh, dv, c, d}`` in the config's formats."""
+    f = config.formats
+    return data.StructLayout({
+        "mask": 1,
+        "dh": shape_of(f["direction"]),
+        "dv": shape_of(f["direction"]),
+        "c": shape_of(f["c"]),
+        "d": shape_of(f["d"]),
+    })
+
+
+class PixelEMD(wiring.Component):
+    """Streaming pixelEMD (see the module docstring).
+
+    Parameters
+    ----------
+    config : PixelEMDConfig
+        Formats and constants; the single source of truth shared with ``fixedpoint``.
+    width, height : int
+        Frame size (``width >= 2``).
+    external_stores : bool
+        Expose the two frame-store ports instead of building on-chip stores.
+    steps_per_stage : int or None
+        Square-root steps per pipeline stage (None: combinational roots).
+    """
+
+    def __init__(self, config, width, height, *, external_stores=False, steps_per_stage=STEPS_PER_STAGE):
+        if not isinstance(config, PixelEMDConfig):
+            raise ParameterError(f"config must be a PixelEMDConfig, got {type(config).__name__}")
+        for name, v, lo in (("width", width, 2), ("height", height, 1)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ParameterError(f"{name} must be an integer >= {lo}, got {v!r}")
+        self.config, self.width, self.height = config, width, height
+        self.external_stores = external_stores
+        p = config.params
+        self.neighborhood = p.neighborhood
+        self.frame_delay = 1 if p.neighborhood == 26 else 0
+        self.result_layout = result_layout(config)
+        # Row range of every stage counter: positions run up to `flush` beats before and after
+        # the frame, and flush <= (s + 1) W + s + 40 for every config (checked below).
+        margin = p.shift + 2 + (p.shift + 40) // width + 1
+        y_shape = Shape.cast(range(-margin, height + margin))
+
+        self._hysteresis = Hysteresis(p.neighborhood, config.thresholds, width, height, y_shape=y_shape)
+        self._filters = HGFilters(config)
+        self._products = EMDProducts(config, width, height, y_shape=y_shape)
+        self._pooling = Pooling(config, steps_per_stage=steps_per_stage)
+
+        self.lags = {
+            "input": 0,
+            "derivative": 1,
+            "mask": 1 + self._hysteresis.lag,
+            "filters_in": 2 + self._hysteresis.lag,
+        }
+        self.lags["filters_out"] = self.lags["filters_in"] + self._filters.lag
+        self.lags["products"] = self.lags["filters_out"] + self._products.lag
+        self.lags["pooling"] = self.lags["products"] + self._pooling.lag
+        self.flush = self.lags["pooling"]
+        self.period = width * height + self.flush
+        self.latency = self.flush + 1
+        if -(-self.flush // width) > margin or (self.period - 1) // width >= height + margin:
+            raise AssertionError("stage positions exceed the window row range")  # design invariant
+
+        self.pixel_store_shape = data.StructLayout({"prev": 8, "past": history_layout(p.neighborhood)})
+        self.filter_store_shape = self._filters.state_shape
+        self._mask_delay = Delay(1, self.lags["pooling"] - self.lags["filters_in"])
+        self._dir_delay = Delay(data.ArrayLayout(shape_of(config.formats["direction"]), 2), self._pooling.lag)
+
+        members = {
+            "i": In(frame_signature(8)),
+            "o": Out(frame_signature(self.result_layout)),
+            "status": Out(FramingStatus),
+            "overflow": Out(OverflowStatus),
+        }
+        if external_stores:
+            members["pixel_store"] = Out(FrameStorePort(self.pixel_store_shape, width * height))
+            members["filter_store"] = Out(FrameStorePort(self.filter_store_shape, width * height))
+        super().__init__(members)
+
+    # -- documented numbers -------------------------------------------------------------
+    @property
+    def store_bits(self):
+        """Frame-store bits per pixel: ``{"pixel_store": n, "filter_store": n}``."""
+        return {"pixel_store": Shape.cast(self.pixel_store_shape).width,
+                "filter_store": Shape.cast(self.filter_store_shape).width}
+
+    @property
+    def line_buffer_bits(self):
+        """Bits in line buffers and delay-line memories (whole design, not per pixel)."""
+        return (self._hysteresis.memory_bits + self._products.memory_bits
+                + self._mask_delay.memory_bits + self._dir_delay.memory_bits)
+
+    def elaborate(self, platform):
+        m = Module()
+        W, H = self.width, self.height
+        lags = self.lags
+
+        m.submodules.framing = ctrl = FrameController(8, W, H, flush=self.flush, max_frame=2)
+        wiring.connect(m, wiring.flipped(self.i), ctrl.i)
+        step = ctrl.step
+        m.d.comb += self.status.eq(ctrl.status)
+
+        def counter(name):
+            c = RasterCounter(W, H, lag=lags[name], period=self.period)
+            m.submodules[f"at_{name}"] = c
+            m.d.comb += [c.en.eq(step), c.rewind.eq(ctrl.rewind)]
+            return c
+
+        at_1, at_mask, at_fout, at_prod, at_out = (
+            counter(n) for n in ("derivative", "mask", "filters_out", "products", "pooling"))
+
+        # Frame flags; the frame index is global because every stage of a frame finishes inside
+        # that frame's cycle (flush = lag of the last stage).
+        first_in = ctrl.frame == 0
+        first_out = ctrl.frame == self.frame_delay
+        emit = ctrl.frame >= self.frame_delay
+
+        # Frame stores: on chip, or the external ports.
+        if self.external_stores:
+            pixel_store, filter_store = self.pixel_store, self.filter_store
+        else:
+            pixel_store = FrameStorePort(self.pixel_store_shape, W * H).create(path=("pixel_store",))
+            filter_store = FrameStorePort(self.filter_store_shape, W * H).create(path=("filter_store",))
+            m.submodules.pixel_store = ps = FrameStore(self.pixel_store_shape, W * H)
+            m.submodules.filter_store = fs = FrameStore(self.filter_store_shape, W * H)
+            wiring.connect(m, pixel_store, ps.port)
+            wiring.connect(m, filter_store, fs.port)
+
+        # lag 0: input pixel, read what this pixel left in the previous frame.
+        m.d.comb += [pixel_store.read_addr.eq(Mux(ctrl.valid, ctrl.pos, 0)),
+                     pixel_store.read_en.eq(step & ctrl.valid)]
+        pixel = register(m, step, ctrl.data, "pixel")
+
+        # lag 1: derivative and hysteresis voxel; store this frame's pixel and bits.
+        m.submodules.derivative = deriv = TemporalDerivative()
+        m.submodules.hysteresis = hyst = self._hysteresis
+        stored = pixel_store.read_data
+        m.d.comb += [
+            deriv.p.eq(pixel), deriv.prev.eq(stored.prev), deriv.first.eq(first_in),
+            hyst.en.eq(step), hyst.y.eq(at_1.y), hyst.x.eq(at_1.x),
+            hyst.dp.eq(deriv.dp), hyst.past.eq(stored.past), hyst.first.eq(first_in),
+            pixel_store.write_addr.eq(Mux(at_1.valid, at_1.pos, 0)),
+            pixel_store.write_data.prev.eq(pixel),
+            pixel_store.write_data.past.eq(hyst.past_next),
+            pixel_store.write_en.eq(step & at_1.valid),
+        ]
+
+        # lag W + 3: the mask at the window centre; read this pixel's filter state.
+        m.d.comb += [filter_store.read_addr.eq(Mux(at_mask.valid, at_mask.pos, 0)),
+                     filter_store.read_en.eq(step & at_mask.valid)]
+        mask = register(m, step, hyst.mask, "mask")
+
+        # lag W + 4 (+2 recursive at the outputs): H and G filters; store the new state.
+        m.submodules.hg_filters = hg = self._filters
+        m.d.comb += [
+            hg.en.eq(step), hg.mask.eq(mask), hg.first.eq(first_out), hg.state.eq(filter_store.read_data),
+            filter_store.write_addr.eq(Mux(at_fout.valid, at_fout.pos, 0)),
+            filter_store.write_data.eq(hg.state_next),
+            filter_store.write_en.eq(step & at_fout.valid),
+        ]
+
+        # Products and pooling.
+        m.submodules.products = prod = self._products
+        m.d.comb += [prod.en.eq(step), prod.y.eq(at_fout.y), prod.x.eq(at_fout.x),
+                     prod.hx.eq(hg.hx), prod.gx.eq(hg.gx)]
+        m.submodules.pooling = pool = self._pooling
+        m.d.comb += [pool.en.eq(step), pool.dh.eq(prod.dh), pool.dv.eq(prod.dv),
+                     pool.ch.eq(prod.ch), pool.cv.eq(prod.cv)]
+
+        # Outputs that skip stages are delayed to the last stage.
+        m.submodules.mask_delay = mask_delay = self._mask_delay
+        m.submodules.direction_delay = dir_delay = self._dir_delay
+        m.d.comb += [mask_delay.en.eq(step), mask_delay.i.eq(mask),
+                     dir_delay.en.eq(step), dir_delay.i[0].eq(prod.dh), dir_delay.i[1].eq(prod.dv)]
+
+        # Output register: holds its beat until read; a beat needs it free.
+        o = self.o
+        m.d.comb += ctrl.free.eq(~o.valid | o.ready)
+        with m.If(o.valid & o.ready):
+            m.d.sync += o.valid.eq(0)
+        with m.If(step):
+            m.d.sync += [
+                o.valid.eq(at_out.valid & emit),
+                o.p.sof.eq(at_out.sof), o.p.eol.eq(at_out.eol),
+                o.p.data.mask.eq(mask_delay.o),
+                o.p.data.dh.eq(dir_delay.o[0]), o.p.data.dv.eq(dir_delay.o[1]),
+                o.p.data.c.eq(pool.c), o.p.data.d.eq(pool.d),
+            ]
+
+        # Sticky overflow bits of emitted pixels.
+        ov = self.overflow
+        with m.If(step & emit):
+            with m.If(at_fout.valid):
+                for name in ("lp_state", "hx", "gx"):
+                    with m.If(hg.overflow[name]):
+                        m.d.sync += ov[name].eq(1)
+            with m.If(at_prod.valid):
+                for name in ("y", "direction", "correlation"):
+                    with m.If(prod.overflow[name]):
+                        m.d.sync += ov[name].eq(1)
+            with m.If(at_out.valid):
+                for name in ("d", "c"):
+                    with m.If(pool.overflow[name]):
+                        m.d.sync += ov[name].eq(1)
+        return m

@@ -1,0 +1,123 @@
+"""Stage ``pooling``: ``d`` from ``dh, dv`` and ``c`` from ``ch, cv`` (``config.params.c_pool``).
+
+::
+
+    d = fit_d(isqrt(rs(dh^2 + dv^2, 2 direction.scale - 2 d.scale, d.rounding)))
+    c = vector:  fit_c(isqrt(rs(ch^2 + cv^2, 2 correlation.scale - 2 c.scale, c.rounding)))
+        sum:     q_c(ch + cv, correlation.scale)
+        product: q_c(ch * cv, 2 correlation.scale)
+
+Beat 0 forms the (rounded) sums of squares or the sum/product and registers them; the
+:class:`~hdl.isqrt.Isqrt` units follow (a sum/product ``c`` is delayed alongside), so the outputs
+come :attr:`Pooling.lag` beats after the inputs.
+"""
+
+from amaranth.hdl import Module, Shape
+from amaranth.lib import data, wiring
+from amaranth.lib.wiring import In, Out
+
+from ._signals import register, wire
+from .isqrt import Isqrt
+from .requantize import fit, requantize, round_shift, shape_of
+
+__all__ = ["Pooling", "OVERFLOW", "STEPS_PER_STAGE"]
+
+OVERFLOW = data.StructLayout({"d": 1, "c": 1})
+"""Overflow bits of the stage."""
+
+STEPS_PER_STAGE = 4
+"""Square-root steps between beat registers (timing/latency trade-off)."""
+
+
+class Pooling(wiring.Component):
+    """Pooling of the pixelEMD, elaborated from a :class:`~fixedpoint.PixelEMDConfig`.
+
+    Parameters
+    ----------
+    config : PixelEMDConfig
+    steps_per_stage : int or None
+        Square-root steps per beat (None: combinational square roots).
+
+    Members
+    -------
+    en : In(1)
+        Beat enable.
+    dh, dv : In(direction)
+    ch, cv : In(correlation)
+    d : Out(d)
+    c : Out(c)
+        Outputs for the inputs of :attr:`lag` beats earlier.
+    overflow : Out(OVERFLOW)
+    """
+
+    def __init__(self, config, *, steps_per_stage=STEPS_PER_STAGE):
+        self.config = config
+        f = config.formats
+        self.c_pool = config.params.c_pool
+        direction, correlation = shape_of(f["direction"]), shape_of(f["correlation"])
+        self._d_shift = 2 * f["direction"].scale - 2 * f["d"].scale
+        self._c_shift = 2 * f["correlation"].scale - 2 * f["c"].scale
+        # Widths of the largest rounded sums of squares (non-negative).
+        self._d_width = self._sum_squares_width(direction, self._d_shift)
+        self._d_sqrt = Isqrt(self._d_width, steps_per_stage=steps_per_stage)
+        if self.c_pool == "vector":
+            self._c_width = self._sum_squares_width(correlation, self._c_shift)
+            self._c_sqrt = Isqrt(self._c_width, steps_per_stage=steps_per_stage)
+            if self._c_sqrt.lag != self._d_sqrt.lag:
+                # Keep c and d aligned: both roots take the larger number of stages.
+                width = max(self._c_width, self._d_width)
+                self._d_width = self._c_width = width
+                self._d_sqrt = Isqrt(width, steps_per_stage=steps_per_stage)
+                self._c_sqrt = Isqrt(width, steps_per_stage=steps_per_stage)
+        self.lag = 1 + self._d_sqrt.lag
+        super().__init__({
+            "en": In(1),
+            "dh": In(direction), "dv": In(direction),
+            "ch": In(correlation), "cv": In(correlation),
+            "d": Out(shape_of(f["d"])),
+            "c": Out(shape_of(f["c"])),
+            "overflow": Out(OVERFLOW),
+        })
+
+    @staticmethod
+    def _sum_squares_width(shape, shift):
+        """Bits of the largest ``rs(a^2 + b^2, shift)`` for words ``a, b`` of ``shape``."""
+        shape = Shape.cast(shape)
+        lo = -(1 << (shape.width - 1)) if shape.signed else 0
+        hi = (1 << (shape.width - 1)) - 1 if shape.signed else (1 << shape.width) - 1
+        top = 2 * max(-lo, hi) ** 2
+        top = (top >> shift) + 1 if shift > 0 else top << -shift
+        return max(1, top.bit_length())
+
+    def _rounded_sum_squares(self, m, a, b, shift, fmt, width, name):
+        total = wire(m, a * a + b * b, f"{name}_squares")
+        rounded = wire(m, round_shift(total, shift, fmt.rounding), f"{name}_rounded")
+        return register(m, self.en, rounded.as_unsigned()[:width], f"{name}_n")
+
+    def elaborate(self, platform):
+        m = Module()
+        f = self.config.formats
+        m.submodules.d_sqrt = d_sqrt = self._d_sqrt
+        n_d = self._rounded_sum_squares(m, self.dh, self.dv, self._d_shift, f["d"], self._d_width, "d")
+        m.d.comb += [d_sqrt.en.eq(self.en), d_sqrt.n.eq(n_d)]
+        d, d_over = fit(d_sqrt.root, f["d"])
+        m.d.comb += [self.d.eq(d), self.overflow.d.eq(d_over)]
+
+        if self.c_pool == "vector":
+            m.submodules.c_sqrt = c_sqrt = self._c_sqrt
+            n_c = self._rounded_sum_squares(m, self.ch, self.cv, self._c_shift, f["c"], self._c_width, "c")
+            m.d.comb += c_sqrt.en.eq(self.en)
+            m.d.comb += c_sqrt.n.eq(n_c)
+            c, c_over = fit(c_sqrt.root, f["c"])
+        else:
+            corr = f["correlation"].scale
+            if self.c_pool == "sum":
+                word, over = requantize(wire(m, self.ch + self.cv, "c_full"), corr, f["c"])
+            else:
+                word, over = requantize(wire(m, self.ch * self.cv, "c_full"), 2 * corr, f["c"])
+            c, c_over = word, over
+            for k in range(self.lag):
+                c = register(m, self.en, c, f"c_q{k}")
+                c_over = register(m, self.en, c_over, f"c_over_q{k}")
+        m.d.comb += [self.c.eq(c), self.overflow.c.eq(c_over)]
+        return m

@@ -1,0 +1,117 @@
+"""Stages ``neighbour_shift`` and ``emd_products``: correlate ``hx`` with the shifted ``gx``.
+
+With ``s = config.params.shift`` and zero padding outside the frame::
+
+    yr = q_y(hx * gx[y, x-s], hx.scale + gx.scale)     yl: gx[y, x+s]   yd: gx[y-s, x]   yu: gx[y+s, x]
+    dh = q_direction(yr - yl, y.scale)                  dv = q_direction(yd - yu, y.scale)
+    ch = q_correlation(yl * yr, 2 y.scale)              cv = q_correlation(yu * yd, 2 y.scale)
+
+The shifted ``gx`` come from a ``(2s + 1)`` square :class:`~hdl.window.Window` of which only the
+cross taps are built; ``hx`` is delayed to the window centre by an ``(s + 1)`` square window
+built for its top-left tap only. Two beat registers follow: after the four ``y`` products and
+after ``dh, dv, ch, cv``.
+"""
+
+from amaranth.hdl import Module, signed
+from amaranth.lib import data, wiring
+from amaranth.lib.wiring import In, Out
+
+from ._signals import register, wire
+from .requantize import requantize, shape_of
+from .window import Window, cross_taps
+
+__all__ = ["EMDProducts", "OVERFLOW"]
+
+OVERFLOW = data.StructLayout({"y": 1, "direction": 1, "correlation": 1})
+"""Overflow bits of the stage."""
+
+
+class EMDProducts(wiring.Component):
+    """Neighbour shifts and correlator products of the pixelEMD.
+
+    Parameters
+    ----------
+    config : PixelEMDConfig
+    width, height : int
+        Frame size.
+    y_shape : shape-like
+        Shape of the ``y`` position input.
+
+    Members
+    -------
+    en : In(1)
+        Beat enable.
+    y, x : In
+        Position of the input words.
+    hx, gx : In
+        Filter outputs at ``(y, x)``.
+    dh, dv : Out(direction)
+    ch, cv : Out(correlation)
+        Outputs for the pixel that entered :attr:`lag` beats earlier.
+    overflow : Out(OVERFLOW)
+        Overflow of the same pixel.
+    """
+
+    def __init__(self, config, width, height, *, y_shape=signed(16)):
+        self.config = config
+        f = config.formats
+        s = config.params.shift
+        self.shift = s
+        self.taps = cross_taps(s)
+        self._gx_window = Window(shape_of(f["gx"]), width, height, 2 * s + 1, 2 * s + 1,
+                                 taps=self.taps.values(), y_shape=y_shape)
+        self._hx_window = Window(shape_of(f["hx"]), width, height, s + 1, s + 1,
+                                 taps=[(0, 0)], y_shape=y_shape)
+        assert self._gx_window.lag(s, s) == self._hx_window.lag(0, 0)
+        self.lag = self._gx_window.lag(s, s) + 2
+        super().__init__({
+            "en": In(1),
+            "y": In(y_shape),
+            "x": In(range(width)),
+            "hx": In(shape_of(f["hx"])),
+            "gx": In(shape_of(f["gx"])),
+            "dh": Out(shape_of(f["direction"])),
+            "dv": Out(shape_of(f["direction"])),
+            "ch": Out(shape_of(f["correlation"])),
+            "cv": Out(shape_of(f["correlation"])),
+            "overflow": Out(OVERFLOW),
+        })
+
+    @property
+    def memory_bits(self):
+        return self._gx_window.memory_bits + self._hx_window.memory_bits
+
+    def elaborate(self, platform):
+        m = Module()
+        f = self.config.formats
+        m.submodules.gx_window = gw = self._gx_window
+        m.submodules.hx_window = hw = self._hx_window
+        for w, word in ((gw, self.gx), (hw, self.hx)):
+            m.d.comb += [w.en.eq(self.en), w.y.eq(self.y), w.x.eq(self.x), w.i.eq(word)]
+
+        # Beat 1: the four correlator products.
+        hx = hw.taps[0][0]
+        t = self.taps
+        neighbour = {"yr": t["left"], "yl": t["right"], "yd": t["up"], "yu": t["down"]}
+        scale = f["hx"].scale + f["gx"].scale
+        y, y_over = {}, 0
+        for name, (i, j) in neighbour.items():
+            word, over = requantize(wire(m, hx * gw.taps[i][j], f"{name}_full"), scale, f["y"])
+            y[name] = register(m, self.en, word, name)
+            y_over = y_over | over
+        y_over = register(m, self.en, y_over, "y_over")
+
+        # Beat 2: per-axis direction and correlation.
+        ys = f["y"].scale
+        dh, dh_over = requantize(wire(m, y["yr"] - y["yl"], "dh_full"), ys, f["direction"])
+        dv, dv_over = requantize(wire(m, y["yd"] - y["yu"], "dv_full"), ys, f["direction"])
+        ch, ch_over = requantize(wire(m, y["yl"] * y["yr"], "ch_full"), 2 * ys, f["correlation"])
+        cv, cv_over = requantize(wire(m, y["yu"] * y["yd"], "cv_full"), 2 * ys, f["correlation"])
+        with m.If(self.en):
+            m.d.sync += [
+                self.dh.eq(dh), self.dv.eq(dv), self.ch.eq(ch), self.cv.eq(cv),
+                self.overflow.y.eq(y_over),
+                self.overflow.direction.eq(dh_over | dv_over),
+                self.overflow.correlation.eq(ch_over | cv_over),
+            ]
+        return m

@@ -1,0 +1,267 @@
+"""Tests of the emdfx command line: run, demo, --help, exit codes and atomic outputs."""
+
+import json
+import os
+import subprocess
+import sys
+
+import imageio_ffmpeg
+import numpy as np
+import pytest
+
+import golden
+from emdfx import cli
+from emdfx.commands import run as run_cmd
+from testvectors import stimuli
+
+PIXEL = ("mask", "hx", "gx", "dh", "dv", "ch", "cv", "c", "d")
+ESTMD = ("photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output")
+
+
+@pytest.fixture(scope="module")
+def bar_clip(tmp_path_factory):
+    stim = stimuli.moving_bar(T=12, H=20, W=24, direction="right")
+    path = tmp_path_factory.mktemp("clips") / "bar.npy"
+    np.save(path, stim.frames)
+    return path, stim.frames
+
+
+@pytest.fixture(scope="module")
+def target_clip(tmp_path_factory):
+    stim = stimuli.small_target(T=16, H=24, W=32)
+    path = tmp_path_factory.mktemp("clips") / "target.npy"
+    np.save(path, stim.frames)
+    return path, stim.frames
+
+
+def load(out):
+    with np.load(os.path.join(out, "result.npz")) as z:
+        data = {k: z[k] for k in z.files}
+    data["metadata"] = json.loads(str(data["metadata"]))
+    return data
+
+
+def files(out):
+    return sorted(os.listdir(out))
+
+
+def test_run_pixel_emd_equals_golden(tmp_path, bar_clip, capsys):
+    path, frames = bar_clip
+    out = tmp_path / "out"
+    assert cli.main(["run", "pixel-emd", str(path), "--out", str(out)]) == 0
+    data = load(out)
+    ref = golden.pixel_emd(frames, golden.PixelEMDParams.streaming())
+    for name in PIXEL:
+        assert data[name].shape == frames.shape and data[name].dtype == np.float64
+        np.testing.assert_array_equal(data[name], getattr(ref, name))
+    np.testing.assert_array_equal(data["frames"], frames)
+    meta = data["metadata"]
+    assert meta["model"] == "golden" and meta["params"]["preset"] == "streaming"
+    assert meta["fps"] == 30.0 and meta["fps_source"] == "default"
+    assert files(out) == ["animation.mp4", "panel_0001.png", "panel_0004.png", "panel_0007.png",
+                          "panel_0010.png", "result.npz", "summary.txt"]
+    for name in files(out):
+        assert os.path.getsize(out / name) > 0
+    printed = capsys.readouterr().out
+    assert "mean dh +" in printed and "(rightward)" in printed  # the bar moves right
+    assert f"wrote {out}" in printed
+
+
+def test_run_thesis_preset_frames_and_panel_frames(tmp_path, bar_clip):
+    path, frames = bar_clip
+    out = tmp_path / "thesis"
+    args = ["run", "pixel-emd", str(path), "--out", str(out), "--preset", "thesis", "--frames", "2:10",
+            "--panel-frames", "1,3", "--no-animation"]
+    assert cli.main(args) == 0
+    data = load(out)
+    ref = golden.pixel_emd(frames[2:10], golden.PixelEMDParams.thesis())
+    for name in PIXEL:
+        np.testing.assert_array_equal(data[name], getattr(ref, name))
+    np.testing.assert_array_equal(data["frames"], frames[2:10])
+    assert data["metadata"]["frame_range"] == "2:10"
+    assert files(out) == ["panel_0001.png", "panel_0003.png", "result.npz", "summary.txt"]
+
+
+def test_run_estmd_equals_golden(tmp_path, target_clip):
+    path, frames = target_clip
+    out = tmp_path / "estmd"
+    assert cli.main(["run", "estmd", str(path), "--out", str(out), "--fps", "60", "--panels", "2"]) == 0
+    data = load(out)
+    ref = golden.estmd(frames, golden.ESTMDParams(fps=60.0))
+    for name in ESTMD:
+        assert data[name].shape == frames.shape
+        np.testing.assert_array_equal(data[name], getattr(ref, name))
+    # peak: argmax per frame, NaN while the output is still all zero
+    for t in range(frames.shape[0]):
+        o = ref.output[t]
+        if o.max() > 0:
+            assert tuple(data["peak"][t]) == np.unravel_index(np.argmax(o), o.shape)
+        else:
+            assert np.isnan(data["peak"][t]).all()
+    assert data["metadata"]["fps_source"] == "--fps"
+    assert files(out) == ["animation.mp4", "panel_0004.png", "panel_0012.png", "result.npz", "summary.txt"]
+
+
+def test_run_config_and_video_fps(tmp_path, bar_clip):
+    _, frames = bar_clip
+    video = tmp_path / "bar.mp4"
+    h, w = frames.shape[1:]
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "gray",
+           "-s", f"{w}x{h}", "-r", "25", "-i", "-", "-c:v", "libx264", "-pix_fmt", "yuv420p", str(video)]
+    subprocess.run(cmd, input=frames.tobytes(), check=True)
+    cfg = tmp_path / "rec.toml"
+    cfg.write_text('pipeline = "pixel-emd"\n[params]\nfilters = "recursive"\n')
+    out = tmp_path / "video"
+    assert cli.main(["run", "pixel-emd", str(video), "--out", str(out), "--config", str(cfg), "--panels", "0",
+                     "--no-animation"]) == 0
+    data = load(out)
+    assert data["metadata"]["fps"] == 25.0 and data["metadata"]["fps_source"] == "video"
+    ref = golden.pixel_emd(data["frames"], golden.PixelEMDParams.streaming(filters="recursive", fps=25.0))
+    np.testing.assert_array_equal(data["hx"], ref.hx)
+    out2 = tmp_path / "video2"
+    assert cli.main(["run", "pixel-emd", str(video), "--out", str(out2), "--config", str(cfg), "--fps", "50",
+                     "--panels", "0", "--no-animation"]) == 0
+    data2 = load(out2)
+    assert data2["metadata"]["fps"] == 50.0 and data2["metadata"]["fps_source"] == "--fps"
+    assert not np.array_equal(data2["hx"], data["hx"])  # the recursive filters follow the rate
+
+
+def test_existing_out_folder_keeps_other_files(tmp_path, bar_clip):
+    path, _ = bar_clip
+    out = tmp_path / "exists"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    assert cli.main(["run", "pixel-emd", str(path), "--out", str(out), "--panels", "1", "--no-animation"]) == 0
+    assert (out / "notes.txt").read_text() == "mine"
+    assert (out / "result.npz").exists()
+    assert sorted(os.listdir(tmp_path)) == ["exists"]  # no staging folder left
+
+
+def _bad_inputs(tmp_path):
+    np.save(tmp_path / "ndim.npy", np.zeros((4, 5), np.uint8))
+    np.save(tmp_path / "int32.npy", np.zeros((3, 4, 5), np.int32))
+    np.save(tmp_path / "nan.npy", np.full((3, 4, 5), np.nan))
+    np.save(tmp_path / "empty.npy", np.zeros((0, 4, 5), np.uint8))
+    np.save(tmp_path / "one.npy", np.zeros((1, 4, 5), np.uint8))
+    (tmp_path / "junk.npy").write_bytes(b"\x93NUMPY garbage")
+    (tmp_path / "corrupt.mp4").write_bytes(np.random.default_rng(0).bytes(3000))
+    return {
+        "ndim.npy": "expected a \\(T, H, W\\)", "int32.npy": "dtype int32", "nan.npy": "NaN",
+        "empty.npy": "empty clip", "one.npy": "at least 2", "missing.npy": "no such file",
+        "junk.npy": "not a readable .npy", "corrupt.mp4": "corrupt",
+    }
+
+
+@pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, pipeline):
+    import re
+
+    for name, match in _bad_inputs(tmp_path).items():
+        out = tmp_path / f"out-{name}"
+        code = cli.main(["run", pipeline, str(tmp_path / name), "--out", str(out)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2, name
+        assert err[-1].startswith("emdfx run: error: ") and re.search(match, err[-1]), (name, err)
+        assert name in err[-1]
+        assert not out.exists(), name
+
+
+def test_bad_parameters_exit_2(tmp_path, bar_clip, capsys):
+    path, _ = bar_clip
+    cases = [
+        (["run", "estmd", str(path), "--preset", "thesis"], "pixel-emd only"),
+        (["run", "pixel-emd", str(path), "--fps", "-5"], "fps"),
+        (["run", "pixel-emd", str(path), "--frames", "5:2"], "empty range"),
+        (["run", "pixel-emd", str(path), "--panel-frames", "3,99"], "outside the clip"),
+        (["run", "pixel-emd", str(path), "--config", str(tmp_path / "none.toml")], "no such file"),
+    ]
+    for args, match in cases:
+        out = tmp_path / "o"
+        assert cli.main(args + ["--out", str(out)]) == 2, args
+        assert match in capsys.readouterr().err
+        assert not (out / "result.npz").exists()
+
+
+def test_failure_while_writing_leaves_no_result(tmp_path, bar_clip, monkeypatch):
+    path, _ = bar_clip
+    out = tmp_path / "crash"
+
+    def boom(*a, **k):
+        raise RuntimeError("ffmpeg and GIF both failed")
+
+    monkeypatch.setattr(run_cmd.pictures, "animation", boom)
+    with pytest.raises(RuntimeError, match="both failed"):
+        cli.main(["run", "pixel-emd", str(path), "--out", str(out)])
+    assert not out.exists()
+    assert os.listdir(tmp_path) == []  # the staging folder is gone too
+
+
+def test_help_of_every_command(capsys):
+    for argv in [["--help"]] + [[name, "--help"] for name in cli.COMMANDS]:
+        with pytest.raises(SystemExit) as info:
+            cli.main(argv)
+        assert info.value.code == 0, argv
+        text = capsys.readouterr().out
+        assert text.startswith("usage: emdfx" + ("" if argv == ["--help"] else f" {argv[0]}")), argv
+        if argv[0] in ("run", "demo"):
+            assert "examples:" in text
+    assert {"run", "demo"} <= set(cli.COMMANDS)
+
+
+def test_entry_point_subprocess(tmp_path, target_clip):
+    exe = os.path.join(os.path.dirname(sys.executable), "emdfx")
+    path, frames = target_clip
+    out = tmp_path / "sub"
+    ok = subprocess.run([exe, "run", "estmd", str(path), "--out", str(out), "--panels", "1"],
+                        capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert ok.returncode == 0, ok.stderr
+    assert "output: max" in ok.stdout
+    data = load(out)
+    np.testing.assert_array_equal(data["output"], golden.estmd(frames).output)
+    bad = subprocess.run([exe, "run", "estmd", str(tmp_path / "nope.npy"), "--out", str(tmp_path / "x")],
+                         capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines()[-1].startswith("emdfx run: error: ")
+    assert "Traceback" not in bad.stderr
+
+
+def test_demo_end_to_end(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert cli.main(["demo", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    summary = (out / "summary.txt").read_text()
+    assert f"wrote {out}" in printed
+    assert "target" in summary and "hit rate" in summary
+    assert "matches the true motion" in summary and "expansion, as the true motion" in summary
+    for step in ("pixel-emd-bar", "pixel-emd-looming", "estmd-target"):
+        names = files(out / step)
+        assert "result.npz" in names and "animation.mp4" in names
+        assert sum(n.endswith(".png") for n in names) == 4
+    # The hit rate, recomputed from result.npz (peak and true track, both in input pixels).
+    data = load(out / "estmd-target")
+    assert data["peak"].shape == data["track"].shape == (data["frames"].shape[0], 2)
+    dist = np.hypot(*(data["peak"][10:] - data["track"][10:]).T)
+    rate = np.mean(np.nan_to_num(dist, nan=np.inf) <= 3.0)
+    assert f"hit rate: {rate * 100:.0f}%" in summary
+    assert sum(ln.rstrip().endswith(("hit", "miss")) for ln in summary.splitlines()) == len(dist)
+
+
+@pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
+def test_run_fixed_model_equals_direct_call(tmp_path, bar_clip, target_clip, pipeline):
+    import fixedpoint
+
+    path, frames = bar_clip if pipeline == "pixel-emd" else target_clip
+    out = tmp_path / "fixed"
+    assert cli.main(["run", pipeline, str(path), "--out", str(out), "--model", "fixed", "--panels", "1",
+                     "--no-animation"]) == 0
+    data = load(out)
+    if pipeline == "pixel-emd":
+        ref = fixedpoint.pixel_emd(frames, fixedpoint.PixelEMDConfig.default())
+    else:
+        ref = fixedpoint.estmd(frames, fixedpoint.ESTMDConfig.default())
+    view = ref.to_float()
+    for name in PIXEL if pipeline == "pixel-emd" else ESTMD:
+        np.testing.assert_array_equal(data[f"{name}_int"], getattr(ref, name))  # the integer words
+        np.testing.assert_array_equal(data[name], getattr(view, name))          # their golden-unit view
+    assert data["metadata"]["overflow"] == dict(ref.overflow)
+    assert data["metadata"]["model"] == "fixed"

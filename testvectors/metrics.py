@@ -1,0 +1,229 @@
+"""Accuracy and cost metrics of an integer configuration against the float model (SPEC section 6).
+
+Plain functions over arrays: the sweep (:mod:`testvectors.sweep`) calls them per configuration,
+and so can anyone comparing two runs.
+
+- :func:`sqnr_db`: signal-to-quantisation-noise ratio of one output.
+- :func:`max_abs_error_lsb`: worst error in units of the output format's LSB.
+- :func:`mask_agreement`: fraction of equal samples (the pixelEMD hysteresis mask).
+- :func:`hit_rate`: ESTMD detection, the output peak within ``radius`` px of the true target.
+- :func:`memory_bits_per_pixel` (and :func:`memory_breakdown`): the frame-store cost of a config.
+  This is the single definition of that number in the project; the hardware documentation is
+  expected to state the same figures and to change this function, not copy it, if its real frame
+  stores differ.
+
+The mutual information between float and integer outputs is in
+:mod:`testvectors.mutual_information`.
+"""
+
+import math
+
+import numpy as np
+
+from golden.errors import InputError, ParameterError
+
+__all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "memory_breakdown",
+           "memory_bits_per_pixel", "HYSTERESIS_HISTORY_BITS"]
+
+#: Hysteresis bits stored per pixel, per neighbourhood. 26: output frame ``t`` is made while
+#: input ``t + 1`` arrives (its ``strong`` is computed on the fly), so ``strong[t-1]``,
+#: ``strong[t]`` and ``weak[t]`` are kept; 18: only ``strong[t-1]`` (frame ``t`` is the current
+#: one); 8: nothing (frame ``t`` alone). The 3x3 spatial window itself lives in line buffers,
+#: which are not per-pixel frame storage and are not counted.
+HYSTERESIS_HISTORY_BITS = {26: 3, 18: 1, 8: 0}
+
+
+def _pair(ref, test, what):
+    ref = np.asarray(ref)
+    test = np.asarray(test)
+    if ref.shape != test.shape:
+        raise InputError(f"{what}: reference and test have different shapes {ref.shape} and {test.shape}")
+    if ref.size == 0:
+        raise InputError(f"{what}: empty arrays")
+    return ref, test
+
+
+def _finite(v, what, name):
+    v = np.asarray(v, dtype=np.float64)
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"{what}: {name} has NaN or infinite samples")
+    return v
+
+
+def sqnr_db(ref, test):
+    """Signal-to-quantisation-noise ratio ``10 log10(sum ref^2 / sum (ref - test)^2)`` in dB.
+
+    Parameters
+    ----------
+    ref : array_like
+        The float (golden) output.
+    test : array_like
+        The integer model's output in the same (golden) units, same shape.
+
+    Returns
+    -------
+    float
+        ``+inf`` when ``test`` equals ``ref`` exactly (no noise, whatever the signal, including
+        an all-zero ``ref``); ``-inf`` when ``ref`` is all zero and ``test`` is not (no signal,
+        some noise). A finite value otherwise.
+
+    Raises
+    ------
+    InputError
+        Different shapes, empty arrays, NaN or infinite samples.
+    """
+    ref, test = _pair(ref, test, "sqnr_db")
+    r = _finite(ref, "sqnr_db", "ref")
+    t = _finite(test, "sqnr_db", "test")
+    noise = float(np.sum((r - t) ** 2))
+    signal = float(np.sum(r ** 2))
+    if noise == 0.0:
+        return math.inf
+    if signal == 0.0:
+        return -math.inf
+    return 10.0 * math.log10(signal / noise)
+
+
+def max_abs_error_lsb(ref, test, fmt):
+    """Largest ``|ref - test|`` in LSBs of the integer output's format.
+
+    Parameters
+    ----------
+    ref, test : array_like
+        Float output and integer output in golden units, same shape.
+    fmt : Format or float
+        The output's :class:`fixedpoint.Format` (its ``lsb`` in golden units, stage gain
+        included), or the LSB itself as a positive number.
+
+    Returns
+    -------
+    float
+    """
+    ref, test = _pair(ref, test, "max_abs_error_lsb")
+    lsb = getattr(fmt, "lsb", fmt)
+    if isinstance(lsb, bool) or not isinstance(lsb, (int, float, np.integer, np.floating)) \
+            or not (math.isfinite(lsb) and lsb > 0):
+        raise ParameterError(f"max_abs_error_lsb: fmt must be a Format or a positive LSB, got {fmt!r}")
+    r = _finite(ref, "max_abs_error_lsb", "ref")
+    t = _finite(test, "max_abs_error_lsb", "test")
+    return float(np.max(np.abs(r - t)) / float(lsb))
+
+
+def mask_agreement(a, b):
+    """Fraction of samples where ``a == b`` (1.0 for identical masks).
+
+    Values are compared as numbers, so a float 0/1 mask and an integer 0/1 mask compare as equal.
+    """
+    a, b = _pair(a, b, "mask_agreement")
+    return float(np.count_nonzero(a == b)) / a.size
+
+
+def hit_rate(output, track, *, radius=3, warmup=10, subsample=1):
+    """Fraction of frames whose output peak lies within ``radius`` px of the true target.
+
+    Parameters
+    ----------
+    output : array_like, shape (T, H', W')
+        ESTMD output (any units: only the position of the maximum matters).
+    track : array_like, shape (T, 2)
+        True target centre ``(y, x)`` per frame in input pixels, NaN where there is no target.
+    radius : float
+        Hit when the Euclidean distance between peak and target is ``<= radius`` px (SPEC: 3).
+    warmup : int
+        Frames ignored at the start, while the filters settle.
+    subsample : int
+        The ESTMD's receptor sampling ``k``: a peak at receptor ``i`` is at input pixel
+        ``k i + (k - 1) / 2``, the centre of its block.
+
+    Returns
+    -------
+    float
+        Hits / frames scored; frames before ``warmup`` and frames with a NaN track are not scored.
+        A frame whose output is all zero (or negative) has no peak and counts as a miss. NaN when
+        no frame is scored.
+
+    Notes
+    -----
+    The peak is the first maximum in raster order, as :func:`golden.estmd.peak_position`.
+    """
+    out = np.asarray(output)
+    track = np.asarray(track, dtype=np.float64)
+    if out.ndim != 3 or out.size == 0:
+        raise InputError(f"hit_rate: output must be a non-empty (T, H, W) array, got shape {out.shape}")
+    if track.shape != (out.shape[0], 2):
+        raise InputError(f"hit_rate: track must have shape ({out.shape[0]}, 2), got {track.shape}")
+    if isinstance(warmup, bool) or not isinstance(warmup, (int, np.integer)) or warmup < 0:
+        raise ParameterError(f"hit_rate: warmup must be an integer >= 0, got {warmup!r}")
+    if isinstance(radius, bool) or not isinstance(radius, (int, float, np.integer, np.floating)) or not radius >= 0:
+        raise ParameterError(f"hit_rate: radius must be a number >= 0, got {radius!r}")
+    if isinstance(subsample, bool) or not isinstance(subsample, (int, np.integer)) or subsample < 1:
+        raise ParameterError(f"hit_rate: subsample must be an integer >= 1, got {subsample!r}")
+    T = out.shape[0]
+    flat = out.reshape(T, -1)
+    idx = np.argmax(flat, axis=1)
+    peak_value = flat[np.arange(T), idx]
+    py, px = np.unravel_index(idx, out.shape[1:])
+    k = float(subsample)
+    peak = np.stack([py * k + (k - 1) / 2, px * k + (k - 1) / 2], axis=1)
+    scored = (np.arange(T) >= warmup) & np.all(np.isfinite(track), axis=1)
+    if not scored.any():
+        return math.nan
+    dist = np.hypot(peak[:, 0] - track[:, 0], peak[:, 1] - track[:, 1])
+    hits = scored & (peak_value > 0) & (dist <= radius)
+    return float(np.count_nonzero(hits)) / float(np.count_nonzero(scored))
+
+
+def memory_breakdown(config):
+    """Frame-store bits per pixel of a configuration, item by item.
+
+    Parameters
+    ----------
+    config : PixelEMDConfig or ESTMDConfig
+
+    Returns
+    -------
+    dict of str -> int
+        What each per-pixel store holds and its bits. The assumptions, from
+        ``docs/integer-model.md``:
+
+        pixelEMD
+            ``previous_pixel`` 8 (``p[t-1]`` for ``dp``); ``hysteresis`` per
+            :data:`HYSTERESIS_HISTORY_BITS`; FIR filters: ``mask_history``
+            ``max(h_len, g_delay + g_len) - 1`` bits (the current mask is computed on the fly,
+            the older ones are read back); recursive filters: ``lp_state`` three words
+            ``l1, l2, l3`` of the ``lp_state`` format.
+        ESTMD, per receptor (per input pixel when ``subsample = 1``)
+            ``adapt_state`` one word (``L``); ``lamina_state`` two (``X``, ``Lc``);
+            ``fdsr_state`` two (``S`` of ON and OFF); ``lobula_state`` one (``D`` of the delayed
+            channel), two for ``polarity = "both"``.
+
+        Line buffers of the spatial windows (3x3 hysteresis, neighbour shifts, blur, 5x5
+        inhibition) are per line, not per pixel, and are not counted.
+    """
+    fmts = config.formats
+    pipeline = getattr(config, "PIPELINE", None)
+    p = config.params
+    if pipeline == "pixel-emd":
+        out = {"previous_pixel": 8, "hysteresis": HYSTERESIS_HISTORY_BITS[p.neighborhood]}
+        if p.filters == "fir":
+            out["mask_history"] = max(p.h_len, p.g_delay + p.g_len) - 1
+        else:
+            out["lp_state"] = 3 * fmts["lp_state"].width
+        return out
+    if pipeline == "estmd":
+        return {
+            "adapt_state": fmts["adapt_state"].width,
+            "lamina_state": 2 * fmts["lamina_state"].width,
+            "fdsr_state": 2 * fmts["fdsr_state"].width,
+            "lobula_state": (2 if p.polarity == "both" else 1) * fmts["lobula_state"].width,
+        }
+    raise ParameterError(f"memory_bits_per_pixel: expected a PixelEMDConfig or ESTMDConfig, got {type(config).__name__}")
+
+
+def memory_bits_per_pixel(config):
+    """Total frame-store bits per pixel (per receptor for the ESTMD): ``sum(memory_breakdown(config))``.
+
+    The one definition of this cost in the project (see :func:`memory_breakdown` for what is
+    counted).
+    """
+    return int(sum(memory_breakdown(config).values()))

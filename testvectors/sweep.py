@@ -1,0 +1,780 @@
+"""Accuracy versus bit width: run the integer model over many configurations (SPEC section 6).
+
+:func:`run_sweep` runs the float golden model once on a clip, then the integer model once per
+configuration, and records for each configuration one flat row (a dict) of metrics against the
+golden model. :func:`write_report` turns the rows into ``results.csv``, ``results.json``, PNG plots
+and ``report.md``. ``emdfx sweep`` (:mod:`emdfx.commands.sweep`) is the command-line front end.
+
+Configurations
+    :func:`vary_stage` sets one stage's ``frac_bits`` to each value of a list (``--vary y=8,10,12``);
+    :func:`vary_frac_bits` shifts every stage's ``frac_bits`` by each value of a list relative to
+    the base config (``config.widen(bits)``, which stops at 0 fraction bits), or with
+    ``absolute=True`` sets every stage's ``frac_bits`` to the value. A configuration the config
+    class refuses (a format too narrow for its stage's range, a constant that does not fit, a word
+    wider than 62 bits) becomes a :class:`Variant` with an ``error`` and, in the sweep, a row with
+    that message and no metrics, instead of aborting the sweep.
+
+Row fields (``None`` where a metric does not apply or the configuration was refused)
+    ``index, label, pipeline, stage, mode, bits, width, error, formats``: what was varied
+    (``stage`` is ``"*"`` for every stage; ``mode`` is ``frac_bits``, ``shift``, ``absolute`` or
+    ``given``; ``bits`` is the value of the list; ``width`` the varied stage's word width);
+    ``sqnr_db_<out>`` and ``max_err_lsb_<out>`` per output (pixelEMD ``dh, dv, c, d``; ESTMD
+    ``output`` and the extras ``lmc, li_on``; LSB of the integer output's format, stage gain
+    included); ``mask_agreement`` (pixelEMD); ``mi_bits_<out>``, ``mi_b_<out>`` and the reference
+    ``mi_ref_bits_<out>`` (the golden output with itself: the most the estimator can find) for the
+    main outputs (pixelEMD ``d, c``; ESTMD ``output``), on at most :data:`MI_MAX_SAMPLES` samples
+    drawn once with a fixed seed; ``hit_rate`` and ``hit_rate_golden`` (ESTMD, when a track is
+    given); ``overflow_total`` and ``overflow_<stage>``; ``memory_bits_per_pixel``
+    (:func:`testvectors.metrics.memory_bits_per_pixel`); and ``cost_<key>`` for every key the
+    optional ``cost_fn(config) -> dict`` returns.
+
+Hardware cost hook
+    LUT/FF/DSP/BRAM from synthesis (SPEC section 6) are not computed here: pass ``cost_fn`` (a
+    module-level function, so that it can be sent to worker processes) and its numbers appear as
+    ``cost_*`` columns and get their own cost-versus-accuracy plot. Without it the only cost is
+    the memory bits per pixel.
+
+Parallelism
+    ``jobs=N`` evaluates configurations in ``N`` spawned worker processes (spawn, not fork: numba
+    and threads do not survive a fork reliably); ``scheduler="tcp://host:port"`` (or a
+    ``dask.distributed.Client``) evaluates them on a Dask cluster. The clip and the golden arrays
+    are sent once per worker (process initialiser / ``scatter(broadcast=True)``), the configs as
+    their TOML text. Rows come back in configuration order and are identical whichever way they
+    are computed.
+"""
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+
+import numpy as np
+
+import fixedpoint
+import golden
+from golden.clip import check_clip
+from golden.errors import InputError, ParameterError
+
+from . import metrics
+from .mutual_information import MIN_SAMPLES, mutual_information
+
+__all__ = ["Variant", "PIPELINES", "MI_MAX_SAMPLES", "vary_stage", "vary_frac_bits", "parse_int_list",
+           "parse_vary", "evaluate_config", "run_sweep", "pareto_front", "write_report"]
+
+PIPELINES = ("pixel-emd", "estmd")
+
+#: Outputs compared by SQNR and max error, per pipeline (ESTMD extras: lmc, li_on).
+SQNR_OUTPUTS = {"pixel-emd": ("dh", "dv", "c", "d"), "estmd": ("output", "lmc", "li_on")}
+#: Main outputs: mutual information, and the accuracy axis of the cost plots (first one).
+MI_OUTPUTS = {"pixel-emd": ("d", "c"), "estmd": ("output",)}
+#: Most samples the MI estimator sees per output (drawn without replacement, fixed seed).
+MI_MAX_SAMPLES = 200_000
+_MI_SEED = 0
+
+_CONFIG_CLASS = {"pixel-emd": fixedpoint.PixelEMDConfig, "estmd": fixedpoint.ESTMDConfig}
+_INT_MODEL = {"pixel-emd": fixedpoint.pixel_emd, "estmd": fixedpoint.estmd}
+_GOLDEN_MODEL = {"pixel-emd": golden.pixel_emd, "estmd": golden.estmd}
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """One configuration of a sweep, or the reason it could not be built.
+
+    Attributes
+    ----------
+    label : str
+        Short name used in tables and plots, e.g. ``"y.frac_bits=10"``, ``"shift -4"``.
+    stage : str
+        The varied stage, ``"*"`` when every stage was changed, ``""`` for a given config.
+    mode : {"frac_bits", "shift", "absolute", "given"}
+    bits : int or None
+        The value from the sweep list (frac bits, or the shift).
+    config : PixelEMDConfig or ESTMDConfig or None
+        ``None`` when the config class refused it.
+    error : str
+        The refusal message (empty when ``config`` is set).
+    """
+
+    label: str
+    stage: str
+    mode: str
+    bits: object
+    config: object = None
+    error: str = ""
+
+
+def _check_pipeline(pipeline):
+    if pipeline not in PIPELINES:
+        raise ParameterError(f"pipeline must be one of {', '.join(PIPELINES)}; got {pipeline!r}")
+    return pipeline
+
+
+def _check_base(base):
+    if not isinstance(base, (fixedpoint.PixelEMDConfig, fixedpoint.ESTMDConfig)):
+        raise ParameterError(f"base must be a PixelEMDConfig or ESTMDConfig, got {type(base).__name__}")
+    return base
+
+
+def _int_value(v, what):
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+        raise ParameterError(f"{what}: expected integers, got {v!r}")
+    return int(v)
+
+
+def vary_stage(base, stage, values):
+    """One :class:`Variant` per value: ``base`` with ``stage``'s ``frac_bits`` set to it.
+
+    Raises
+    ------
+    ParameterError
+        For an unknown stage (the whole sweep is wrong, not one configuration).
+    """
+    _check_base(base)
+    if stage not in base.formats:
+        raise ParameterError(f"--vary: unknown stage {stage!r}; stages of {base.PIPELINE}: {', '.join(base.STAGES)}")
+    out = []
+    for v in values:
+        v = _int_value(v, f"--vary {stage}")
+        label = f"{stage}.frac_bits={v}"
+        try:
+            cfg = base.replace_format(stage, frac_bits=v)
+        except ParameterError as exc:
+            out.append(Variant(label, stage, "frac_bits", v, None, str(exc)))
+        else:
+            out.append(Variant(label, stage, "frac_bits", v, cfg))
+    return out
+
+
+def vary_frac_bits(base, values, *, absolute=False):
+    """One :class:`Variant` per value, changing every stage's ``frac_bits`` at once.
+
+    Parameters
+    ----------
+    base : PixelEMDConfig or ESTMDConfig
+    values : sequence of int
+        Shifts relative to ``base`` (``base.widen(v)``: negative narrows, a stage stops at 0
+        fraction bits), or with ``absolute`` the fraction bits every stage gets.
+    absolute : bool
+    """
+    _check_base(base)
+    out = []
+    for v in values:
+        v = _int_value(v, "--frac-bits")
+        if absolute:
+            label, mode = f"frac_bits={v}", "absolute"
+        else:
+            label, mode = f"shift {v:+d}", "shift"
+        try:
+            if absolute:
+                formats = {k: dataclasses.replace(f, frac_bits=v) for k, f in base.formats.items()}
+                cfg = type(base)(base.params, formats)
+            else:
+                cfg = base.widen(v)
+        except ParameterError as exc:
+            out.append(Variant(label, "*", mode, v, None, str(exc)))
+        else:
+            out.append(Variant(label, "*", mode, v, cfg))
+    return out
+
+
+def parse_int_list(text, what="list"):
+    """``"8,10,12"`` -> ``[8, 10, 12]``; ``"8:16:2"`` -> ``[8, 10, 12, 14, 16]`` (inclusive).
+
+    Items combine: ``"-8,-4:4:4"`` -> ``[-8, -4, 0, 4]``.
+    """
+    values = []
+    for item in str(text).split(","):
+        item = item.strip()
+        if not item:
+            raise ParameterError(f"{what}: empty item in {text!r}")
+        try:
+            parts = [int(p) for p in item.split(":")] if ":" in item[1:] else [int(item)]
+        except ValueError:
+            raise ParameterError(f"{what}: {item!r} is not an integer or an A:B[:STEP] range") from None
+        if len(parts) == 1:
+            values.append(parts[0])
+            continue
+        if len(parts) not in (2, 3):
+            raise ParameterError(f"{what}: range {item!r} must be A:B or A:B:STEP")
+        lo, hi = parts[0], parts[1]
+        step = parts[2] if len(parts) == 3 else 1
+        if step <= 0 or hi < lo:
+            raise ParameterError(f"{what}: range {item!r} needs A <= B and STEP > 0")
+        values.extend(range(lo, hi + 1, step))
+    return values
+
+
+def parse_vary(text):
+    """``"y=8,10,12"`` -> ``("y", [8, 10, 12])`` (values as :func:`parse_int_list`)."""
+    stage, sep, rest = str(text).partition("=")
+    if not sep or not stage.strip() or not rest.strip():
+        raise ParameterError(f"--vary: expected STAGE=LIST (e.g. y=8,10,12), got {text!r}")
+    return stage.strip(), parse_int_list(rest, f"--vary {stage.strip()}")
+
+
+# --------------------------------------------------------------------------------------------
+# One configuration
+
+
+def _mi_index(size):
+    """Fixed sample of at most MI_MAX_SAMPLES flat indices (all of them when fewer)."""
+    if size <= MI_MAX_SAMPLES:
+        return None
+    rng = np.random.default_rng(_MI_SEED)
+    return np.sort(rng.choice(size, MI_MAX_SAMPLES, replace=False))
+
+
+def _mi_samples(a, index):
+    flat = np.asarray(a, dtype=np.float64).ravel()
+    return flat if index is None else flat[index]
+
+
+def _mi(ref, test, index):
+    if ref.size < MIN_SAMPLES:
+        return None
+    return mutual_information(_mi_samples(ref, index), _mi_samples(test, index))
+
+
+def golden_arrays(pipeline, result):
+    """The golden arrays a sweep compares, as a dict of float64 arrays (from a golden result)."""
+    names = ("mask",) + SQNR_OUTPUTS[pipeline] if pipeline == "pixel-emd" else SQNR_OUTPUTS[pipeline]
+    out = {}
+    for name in names:
+        if not hasattr(result, name):
+            raise ParameterError(f"golden_result has no attribute {name!r}; it must be a golden {pipeline} result")
+        out[name] = np.asarray(getattr(result, name), dtype=np.float64)
+    return out
+
+
+def _reference(pipeline, gold, track, subsample, warmup, radius):
+    """Per-clip numbers that do not depend on the configuration."""
+    ref = {}
+    for name in MI_OUTPUTS[pipeline]:
+        r = gold[name]
+        mi = _mi(r, r, _mi_index(r.size))
+        ref[f"mi_ref_bits_{name}"] = None if mi is None else mi.bits
+    if pipeline == "estmd" and track is not None:
+        ref["hit_rate_golden"] = metrics.hit_rate(gold["output"], track, radius=radius, warmup=warmup,
+                                                  subsample=subsample)
+    return ref
+
+
+def evaluate_config(pipeline, config, frames, gold, *, track=None, warmup=10, radius=3, cost_fn=None):
+    """Metrics of one configuration against the golden arrays (the config-dependent row fields).
+
+    Parameters
+    ----------
+    pipeline : {"pixel-emd", "estmd"}
+    config : PixelEMDConfig or ESTMDConfig
+    frames : ndarray of uint8, shape (T, H, W)
+    gold : dict of str -> ndarray
+        From :func:`golden_arrays`.
+    track : ndarray (T, 2) or None
+        True target centre (ESTMD hit rate).
+    warmup, radius : see :func:`testvectors.metrics.hit_rate`
+    cost_fn : callable, optional
+        ``cost_fn(config) -> dict``; its items become ``cost_<key>`` fields.
+
+    Returns
+    -------
+    dict
+        Metric fields; on a ParameterError or InputError of the integer model, ``{"error": msg}``.
+    """
+    try:
+        result = _INT_MODEL[pipeline](frames, config)
+    except (ParameterError, InputError) as exc:
+        return {"error": f"integer model refused the configuration: {exc}"}
+    view = result.to_float()
+    row = {}
+    for name in SQNR_OUTPUTS[pipeline]:
+        ref, test = gold[name], getattr(view, name)
+        if ref.shape != test.shape:
+            return {"error": f"output {name}: golden shape {ref.shape} differs from integer shape {test.shape}"}
+        row[f"sqnr_db_{name}"] = metrics.sqnr_db(ref, test)
+        row[f"max_err_lsb_{name}"] = metrics.max_abs_error_lsb(ref, test, result.formats[name])
+    if pipeline == "pixel-emd":
+        row["mask_agreement"] = metrics.mask_agreement(gold["mask"], result.mask)
+    for name in MI_OUTPUTS[pipeline]:
+        ref = gold[name]
+        mi = _mi(ref, getattr(view, name), _mi_index(ref.size))
+        row[f"mi_bits_{name}"] = None if mi is None else mi.bits
+        row[f"mi_b_{name}"] = None if mi is None else mi.b
+    if pipeline == "estmd" and track is not None:
+        row["hit_rate"] = metrics.hit_rate(view.output, track, radius=radius, warmup=warmup,
+                                           subsample=config.params.subsample)
+    row["overflow_total"] = int(sum(result.overflow.values()))
+    for stage, n in result.overflow.items():
+        row[f"overflow_{stage}"] = int(n)
+    row["memory_bits_per_pixel"] = metrics.memory_bits_per_pixel(config)
+    if cost_fn is not None:
+        for key, value in dict(cost_fn(config)).items():
+            row[f"cost_{key}"] = value
+    return row
+
+
+# --------------------------------------------------------------------------------------------
+# Workers (module level so that spawned processes and Dask workers can import them)
+
+_WORKER = {}
+
+
+def _init_worker(payload):
+    _WORKER.clear()
+    _WORKER.update(payload)
+
+
+def _evaluate_payload(payload, toml_text):
+    pipeline = payload["pipeline"]
+    config = _CONFIG_CLASS[pipeline].from_toml(toml_text)
+    return evaluate_config(pipeline, config, payload["frames"], payload["gold"], track=payload["track"],
+                           warmup=payload["warmup"], radius=payload["radius"], cost_fn=payload["cost_fn"])
+
+
+def _process_task(toml_text):
+    return _evaluate_payload(_WORKER, toml_text)
+
+
+def _dask_task(toml_text, payload):
+    return _evaluate_payload(payload, toml_text)
+
+
+def _progress_bar(total, enabled, pipeline):
+    from tqdm import tqdm
+    # disable=None hides the bar when stderr is not a terminal (CI logs, pipes).
+    return tqdm(total=total, desc=f"sweep {pipeline}", unit="config", disable=None if enabled else True)
+
+
+def _run_serial(tasks, payload, bar):
+    out = {}
+    for i, config in tasks:
+        out[i] = evaluate_config(payload["pipeline"], config, payload["frames"], payload["gold"],
+                                 track=payload["track"], warmup=payload["warmup"], radius=payload["radius"],
+                                 cost_fn=payload["cost_fn"])
+        bar.update(1)
+    return out
+
+
+def _run_processes(tasks, payload, jobs, bar):
+    import concurrent.futures
+    import multiprocessing
+    ctx = multiprocessing.get_context("spawn")
+    out = {}
+    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
+                                                initargs=(payload,)) as pool:
+        futures = {pool.submit(_process_task, cfg.to_toml()): i for i, cfg in tasks}
+        for fut in concurrent.futures.as_completed(futures):
+            out[futures[fut]] = fut.result()
+            bar.update(1)
+    return out
+
+
+def _run_dask(tasks, payload, scheduler, bar):
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError as exc:
+        raise ParameterError(f"--scheduler needs dask.distributed (pip install 'emdfx[sweep]'): {exc}") from None
+    own = isinstance(scheduler, str)
+    if own:
+        try:
+            client = Client(scheduler, timeout="20s", set_as_default=False)
+        except (OSError, TimeoutError) as exc:
+            raise ParameterError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+    else:
+        client = scheduler
+    try:
+        [shared] = client.scatter([payload], broadcast=True)
+        futures = {client.submit(_dask_task, cfg.to_toml(), shared, pure=False): i for i, cfg in tasks}
+        out = {}
+        for fut in as_completed(list(futures), loop=client.loop):
+            out[futures[fut]] = fut.result()
+            bar.update(1)
+        return out
+    finally:
+        if own:
+            client.close()
+
+
+def _as_variants(configs):
+    out = []
+    for i, c in enumerate(configs):
+        if isinstance(c, Variant):
+            out.append(c)
+        elif isinstance(c, (fixedpoint.PixelEMDConfig, fixedpoint.ESTMDConfig)):
+            out.append(Variant(f"config {i}", "", "given", None, c))
+        else:
+            raise ParameterError(f"configs[{i}]: expected a Variant or a config, got {type(c).__name__}")
+    return out
+
+
+def _formats_text(config):
+    return " ".join(f"{k}={f.label()}" for k, f in config.formats.items())
+
+
+def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs=1, scheduler=None,
+              progress=True, cost_fn=None, warmup=10, radius=3):
+    """Evaluate integer-model configurations against the golden model on one clip.
+
+    Parameters
+    ----------
+    pipeline : {"pixel-emd", "estmd"}
+    frames : ndarray of uint8, shape (T, H, W)
+    configs : sequence of Variant or config
+        From :func:`vary_stage` / :func:`vary_frac_bits`, or plain configs. All valid ones must
+        share the same float parameters (a sweep changes formats only).
+    golden_result : golden result, optional
+        ``golden.pixel_emd`` / ``golden.estmd`` of ``frames`` with those parameters; computed
+        here when not given.
+    track : array_like (T, 2), optional
+        True target centre per frame (ESTMD hit rate).
+    jobs : int
+        Worker processes (1: in this process).
+    scheduler : str or dask.distributed.Client, optional
+        Dask scheduler address (``"tcp://host:8786"``) or a client; overrides ``jobs``.
+    progress : bool
+        tqdm bar on stderr (hidden when stderr is not a terminal).
+    cost_fn : callable, optional
+        Hardware-cost hook ``cost_fn(config) -> dict`` (module docstring).
+    warmup, radius : see :func:`testvectors.metrics.hit_rate`
+
+    Returns
+    -------
+    list of dict
+        One row per configuration, in order (fields: module docstring).
+    """
+    _check_pipeline(pipeline)
+    frames = check_clip(frames, allow_float=False)
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise ParameterError(f"jobs must be an integer >= 1, got {jobs!r}")
+    if track is not None:
+        track = np.asarray(track, dtype=np.float64)
+        if track.shape != (frames.shape[0], 2):
+            raise InputError(f"track must have shape ({frames.shape[0]}, 2), got {track.shape}")
+    variants = _as_variants(configs)
+    cls = _CONFIG_CLASS[pipeline]
+    valid = [(i, v.config) for i, v in enumerate(variants) if v.config is not None]
+    for i, cfg in valid:
+        if not isinstance(cfg, cls):
+            raise ParameterError(f"configs[{i}] is a {type(cfg).__name__}; the {pipeline} sweep needs {cls.__name__}")
+        if cfg.params != valid[0][1].params:
+            raise ParameterError(f"configs[{i}] has other float parameters than configs[{valid[0][0]}]; "
+                                 "a sweep varies formats only")
+        if jobs > 1 or scheduler is not None:
+            # Workers rebuild configs from TOML: make sure that is the same config.
+            if cls.from_toml(cfg.to_toml()) != cfg:
+                raise ParameterError(f"configs[{i}] does not round-trip through TOML; cannot send it to a worker")
+
+    results, reference = {}, {}
+    if valid:
+        params = valid[0][1].params
+        if golden_result is None:
+            golden_result = _GOLDEN_MODEL[pipeline](frames, params)
+        gold = golden_arrays(pipeline, golden_result)
+        for name, a in gold.items():
+            if a.shape[0] != frames.shape[0]:
+                raise InputError(f"golden_result.{name} has {a.shape[0]} frames; the clip has {frames.shape[0]}")
+        subsample = getattr(params, "subsample", 1)
+        reference = _reference(pipeline, gold, track, subsample, warmup, radius)
+        payload = {"pipeline": pipeline, "frames": frames, "gold": gold, "track": track, "warmup": warmup,
+                   "radius": radius, "cost_fn": cost_fn}
+        bar = _progress_bar(len(valid), progress, pipeline)
+        try:
+            if scheduler is not None:
+                results = _run_dask(valid, payload, scheduler, bar)
+            elif jobs > 1:
+                results = _run_processes(valid, payload, min(jobs, len(valid)), bar)
+            else:
+                results = _run_serial(valid, payload, bar)
+        finally:
+            bar.close()
+
+    rows = []
+    for i, v in enumerate(variants):
+        row = {"index": i, "label": v.label, "pipeline": pipeline, "stage": v.stage, "mode": v.mode,
+               "bits": v.bits, "width": None, "error": v.error, "formats": None}
+        if v.config is not None:
+            if v.stage in v.config.formats:
+                row["width"] = v.config.formats[v.stage].width
+            row["formats"] = _formats_text(v.config)
+            metrics_row = dict(results[i])
+            row["error"] = metrics_row.pop("error", "")
+            if not row["error"]:
+                row.update(reference)
+                row.update(metrics_row)
+        rows.append(row)
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# Report
+
+
+def pareto_front(cost, value):
+    """Indices of the Pareto-optimal points: no other point is as cheap and more accurate.
+
+    Minimises ``cost``, maximises ``value`` (``+inf`` counts as best); points with a NaN or None
+    are ignored. Returned in increasing cost.
+    """
+    pts = []
+    for i, (c, v) in enumerate(zip(cost, value)):
+        if c is None or v is None:
+            continue
+        c, v = float(c), float(v)
+        if math.isnan(c) or math.isnan(v):
+            continue
+        pts.append((c, -v, i))
+    pts.sort()
+    front, best = [], -math.inf
+    for c, negv, i in pts:
+        if -negv > best:
+            front.append(i)
+            best = -negv
+    return front
+
+
+def _columns(rows):
+    cols = []
+    for row in rows:
+        for k in row:
+            if k not in cols:
+                cols.append(k)
+    return cols
+
+
+def _json_value(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, np.generic):
+        return _json_value(v.item())
+    return v
+
+
+def _csv_value(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+    return v
+
+
+def _num(v):
+    if v is None or isinstance(v, str):
+        return math.nan
+    return float(v)
+
+
+def _groups(rows):
+    """Valid rows grouped by what was varied, in first-appearance order."""
+    groups = {}
+    for r in rows:
+        if r.get("error"):
+            continue
+        key = (r["stage"], r["mode"])
+        groups.setdefault(key, []).append(r)
+    return groups
+
+
+def _group_name(key):
+    stage, mode = key
+    return {"frac_bits": f"{stage} frac_bits", "shift": "all stages, frac_bits shift",
+            "absolute": "all stages, frac_bits", "given": "given configs"}[mode]
+
+
+def _new_figure(size=(6.4, 4.2)):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=size, dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, fig.add_subplot(1, 1, 1)
+
+
+def _metric_plot(path, rows, family, columns, ylabel, *, log=False):
+    """One metric family (e.g. every sqnr_db_* column) against bit width, one line per group and output."""
+    fig, ax = _new_figure()
+    groups = _groups(rows)
+    finite = [_num(r.get(c)) for g in groups.values() for r in g for c in columns]
+    finite = [v for v in finite if math.isfinite(v)]
+    cap = (max(finite) + 6.0) if finite else 1.0  # where exact (+inf) points are drawn
+    drew_inf = False
+    for key, grp in groups.items():
+        x = np.array([_num(r["bits"]) if r["bits"] is not None else float(r["index"]) for r in grp])
+        for col in columns:
+            y = np.array([_num(r.get(col)) for r in grp])
+            if np.all(np.isnan(y)):
+                continue
+            inf = np.isposinf(y)
+            name = col[len(family) + 1:] if col.startswith(family + "_") else col
+            label = f"{name} ({_group_name(key)})" if len(groups) > 1 else name
+            line, = ax.plot(x, np.where(inf, cap, np.where(np.isneginf(y), np.nan, y)), marker="o", label=label)
+            if inf.any():
+                ax.plot(x[inf], np.full(int(inf.sum()), cap), linestyle="none", marker="^", markersize=10,
+                        color=line.get_color())
+                drew_inf = True
+    if log and finite and min(finite) > 0:
+        ax.set_yscale("log")
+    xlabels = {_group_name(k) for k in groups}
+    ax.set_xlabel("fraction bits" + (f" ({', '.join(sorted(xlabels))})" if xlabels else ""))
+    ax.set_ylabel(ylabel)
+    title = ylabel + " against bit width"
+    if drew_inf:
+        title += "\n(triangles: exact, +inf)"
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    fig.savefig(path)
+
+
+def _pareto_plot(path, rows, cost_col, acc_col):
+    fig, ax = _new_figure()
+    ok = [r for r in rows if not r.get("error") and r.get(cost_col) is not None and r.get(acc_col) is not None]
+    cost = np.array([_num(r[cost_col]) for r in ok])
+    acc = np.array([_num(r[acc_col]) for r in ok])
+    finite = acc[np.isfinite(acc)]
+    cap = (finite.max() + 6.0) if finite.size else 1.0
+    shown = np.where(np.isposinf(acc), cap, np.where(np.isneginf(acc), np.nan, acc))
+    ax.scatter(cost, shown, color="0.5", label="configurations", zorder=2)
+    front = pareto_front(cost.tolist(), acc.tolist())
+    if front:
+        pos = np.array(front)
+        ax.plot(cost[pos], shown[pos], color="tab:red", marker="o", drawstyle="steps-post", label="Pareto front", zorder=3)
+        for i in pos:
+            ax.annotate(ok[i]["label"], (cost[i], shown[i]), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    ax.set_xlabel(cost_col.replace("_", " "))
+    ax.set_ylabel(acc_col.replace("_", " ") + (" (exact drawn at top)" if np.isposinf(acc).any() else ""))
+    ax.set_title(f"cost against accuracy: {cost_col} vs {acc_col}", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path)
+    return [ok[i]["label"] for i in front]
+
+
+_FAMILIES = (
+    ("sqnr_db", "SQNR (dB)", False),
+    ("max_err_lsb", "max |error| (output LSBs)", True),
+    ("mi_bits", "mutual information float/integer (bits)", False),
+    ("mask_agreement", "mask agreement (fraction)", False),
+    ("hit_rate", "hit rate (fraction of frames)", False),
+    ("overflow_total", "overflowed samples (all stages)", False),
+    ("memory_bits_per_pixel", "frame store (bits per pixel)", False),
+)
+
+
+def _fmt_cell(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return f"{v:.4g}"
+    return str(v).replace("|", "\\|")
+
+
+def write_report(rows, out_dir, *, meta=None):
+    """Write ``results.csv``, ``results.json``, the PNG plots and ``report.md`` into ``out_dir``.
+
+    Everything is staged in a temporary sibling folder and moved in when complete, ``report.md``
+    last (:func:`emdfx.atomic.atomic_dir`). Non-finite numbers are written as ``inf``, ``-inf``,
+    ``nan`` (strings in the JSON, which has no such numbers).
+
+    Parameters
+    ----------
+    rows : list of dict
+        From :func:`run_sweep`.
+    out_dir : str or os.PathLike
+    meta : dict, optional
+        JSON-able description of the sweep (clip, base config, ...), stored in ``results.json``
+        and listed at the top of the report.
+
+    Returns
+    -------
+    dict
+        File name -> final path.
+    """
+    from emdfx.atomic import atomic_dir
+
+    if not rows:
+        raise ParameterError("write_report: no rows")
+    meta = dict(meta or {})
+    pipeline = rows[0].get("pipeline")
+    cols = _columns(rows)
+    written = []
+    with atomic_dir(out_dir, last=("report.md",)) as stage:
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({c: _csv_value(r.get(c)) for c in cols})
+        with open(os.path.join(stage, "results.csv"), "w", newline="") as fh:
+            fh.write(buf.getvalue())
+        written.append("results.csv")
+        doc = {"meta": {k: _json_value(v) for k, v in meta.items()},
+               "columns": cols, "rows": [{c: _json_value(r.get(c)) for c in cols} for r in rows]}
+        with open(os.path.join(stage, "results.json"), "w") as fh:
+            json.dump(doc, fh, indent=1, allow_nan=False)
+            fh.write("\n")
+        written.append("results.json")
+
+        pictures = []
+        for family, ylabel, log in _FAMILIES:
+            fam_cols = [c for c in cols if c == family or (c.startswith(family + "_") and family != "hit_rate")]
+            fam_cols = [c for c in fam_cols if not c.startswith("mi_ref_") and c != "hit_rate_golden"]
+            if not any(not math.isnan(_num(r.get(c))) for r in rows for c in fam_cols if not r.get("error")):
+                continue
+            name = f"{family}.png"
+            _metric_plot(os.path.join(stage, name), rows, family, fam_cols, ylabel, log=log)
+            pictures.append((name, ylabel + " against bit width"))
+        acc_col = f"sqnr_db_{MI_OUTPUTS.get(pipeline, ('d',))[0]}"
+        cost_cols = ["memory_bits_per_pixel"] + [c for c in cols if c.startswith("cost_")]
+        fronts = {}
+        for cost_col in cost_cols:
+            if not any(not r.get("error") and r.get(cost_col) is not None for r in rows):
+                continue
+            name = f"pareto_{cost_col}.png"
+            fronts[cost_col] = _pareto_plot(os.path.join(stage, name), rows, cost_col, acc_col)
+            pictures.append((name, f"cost ({cost_col}) against accuracy ({acc_col}), Pareto front in red"))
+        written.extend(p for p, _ in pictures)
+
+        lines = [f"# Accuracy versus bit width: {pipeline}", ""]
+        for k, v in meta.items():
+            lines.append(f"- {k}: {_fmt_cell(_json_value(v)) if not isinstance(v, str) else v}")
+        n_err = sum(1 for r in rows if r.get("error"))
+        lines.append(f"- configurations: {len(rows)} ({n_err} refused)")
+        ref_cols = [c for c in cols if c.startswith("mi_ref_bits_") or c == "hit_rate_golden"]
+        for c in ref_cols:
+            vals = [r[c] for r in rows if r.get(c) is not None]
+            if vals:
+                lines.append(f"- {c} (golden reference): {_fmt_cell(vals[0])}")
+        lines.append("")
+        table_cols = ["label", "bits", "width"] + [c for c in cols if c.startswith("sqnr_db_")] + \
+                     [c for c in cols if c.startswith("mi_bits_")] + \
+                     [c for c in ("mask_agreement", "hit_rate", "overflow_total", "memory_bits_per_pixel") if c in cols] + \
+                     [c for c in cols if c.startswith("cost_")] + ["error"]
+        lines.append("| " + " | ".join(table_cols) + " |")
+        lines.append("|" + "---|" * len(table_cols))
+        for r in rows:
+            lines.append("| " + " | ".join(_fmt_cell(r.get(c)) for c in table_cols) + " |")
+        lines.append("")
+        lines.append("Full columns (max error in LSBs, per-stage overflow, MI interpolation weights, formats) "
+                     "are in `results.csv` and `results.json`.")
+        lines.append("")
+        for cost_col, front in fronts.items():
+            lines.append(f"Pareto front for {cost_col} against {acc_col}: {', '.join(front) if front else '(none)'}.")
+        if not any(c.startswith("cost_") for c in cols):
+            lines.append("")
+            lines.append("Synthesis cost (LUT/FF/DSP/BRAM) is not part of this report yet: the cost axis is the "
+                         "frame-store memory per pixel only (`run_sweep(..., cost_fn=...)` adds synthesis columns).")
+        lines.append("")
+        for name, caption in pictures:
+            lines.append(f"## {caption}")
+            lines.append("")
+            lines.append(f"![{caption}]({name})")
+            lines.append("")
+        with open(os.path.join(stage, "report.md"), "w") as fh:
+            fh.write("\n".join(lines))
+        written.append("report.md")
+    final = os.path.abspath(os.fspath(out_dir))
+    return {name: os.path.join(final, name) for name in written}
