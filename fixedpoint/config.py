@@ -247,6 +247,18 @@ class PixelEMDConfig(_Config):
     ``correlation``          ``ch = yl * yr``, ``cv = yu * yd`` re-quantised
     ``d``                    ``isqrt(dh^2 + dv^2)`` (sum re-quantised to ``2 * frac_bits(d)``)
     ``c``                    vector: ``isqrt(ch^2 + cv^2)``; sum: ``ch + cv``; product: ``ch * cv``
+
+    Parameters
+    ----------
+    params : golden.PixelEMDParams, optional
+        The streaming preset only (default ``PixelEMDParams.streaming()``).
+    formats : dict, optional
+        Stage name -> :class:`Format` (or a dict of its keys), overriding ``default_formats``.
+    check_ranges : bool
+        Refuse (default) a format that cannot hold its stage's worst-case range. ``False`` keeps
+        it, for bit-width studies and overflow tests; derived copies (``widen``, ...) keep the
+        choice, TOML does not (a loaded config is always checked). The 62-bit limit on every
+        intermediate word is checked either way.
     """
 
     PIPELINE = "pixel-emd"
@@ -388,6 +400,16 @@ class PixelEMDConfig(_Config):
             out[name] = _alpha_word(fmt_alpha, tau, p.fps, name)
         return MappingProxyType(out)
 
+    def constant_rows(self):
+        """Rows for ``emdfx formats``. A threshold word ``T`` compares with ``|dp|`` in grey levels
+        and selects exactly the voxels the golden ``|dp| / 255 > t`` does: its error is 0."""
+        rows = []
+        for c in self.constants.values():
+            error = c.error(self.formats[c.format]) if c.format else 0.0
+            rows.append({"name": c.name, "value": c.value, "word": c.word, "format": c.format or "grey levels",
+                         "error": error})
+        return rows
+
     @property
     def thresholds(self):
         """``(T_low, T_high)``: integer thresholds on ``|dp|``."""
@@ -502,7 +524,8 @@ class ESTMDConfig(_Config):
 
     #: Lipetz table address width of the default formats (a 2**14-entry ROM).
     POW_ADDR_BITS = 14
-    #: Largest table the config accepts (2**20 entries of pow_data).
+    #: Largest table the config accepts: 2**20 entries, the default widened by 6 bits (at +7
+    #: the lamina product would also reach 2**62).
     MAX_POW_ADDR_BITS = 20
 
     @staticmethod
@@ -512,7 +535,7 @@ class ESTMDConfig(_Config):
         The photoreceptor is the precision bottleneck: ``I`` and ``L`` read the Lipetz table at a
         14-bit address (``POW_ADDR_BITS``; 6 fraction bits of a grey level at ``subsample = 1``),
         so ``retina`` keeps those 6 bits. After it the FDSR gain ``g`` (16 at 30 fps) brings the
-        tiny medulla signals into the words. Multiplier operands (widest): gauss 17 x R 8 + 2
+        tiny medulla signals into the words. Multiplier operands (widest): gauss 16 x R 8 + 2
         log2(k), alpha 24 x state difference 26, abar 24 x d 26, li 21 x lobula_state 25; the
         divider makes a 20-bit quotient from a 37-bit numerator.
         """
@@ -629,8 +652,8 @@ class ESTMDConfig(_Config):
         fm = self.formats
         m = {k: max(-f.lo, f.hi) for k, f in fm.items()}
 
-        def sh(v, n):  # magnitude bound after rs(v, n): a left shift grows, a right shift does not
-            return v << -n if n < 0 else v
+        def sh(v, n):  # magnitude bound after rs(v, n): exact left shift, or rounded right shift
+            return v << -n if n <= 0 else (v >> n) + 1
 
         a = self.alphas
         p = self.params

@@ -26,7 +26,10 @@ from .config import ESTMDConfig
 from .formats import fit, requantize, round_shift
 from .result import IntResult
 
-__all__ = ["estmd", "COUNTERS", "OUTPUT_FORMATS", "format_code", "lp_update", "lipetz_divide"]
+__all__ = [
+    "estmd", "COUNTERS", "OUTPUT_FORMATS", "format_code", "lp_update", "lipetz_divide",
+    "receptor_sampling", "retina_blur", "fdsr_step", "lateral_inhibition", "lobula",
+]
 
 #: Overflow counters, in pipeline order (the stage names of ``ESTMDConfig``).
 COUNTERS = ("retina", "adapt_state", "pow_addr", "photoreceptor", "lamina_state", "lmc",
@@ -90,7 +93,8 @@ def lipetz_divide(iu, lu, scale):
 
     Restoring long division, one quotient bit per step as the hardware divider does it: since
     ``Iu <= Iu + Lu`` the quotient has ``scale + 1`` bits, the top one set only when ``Lu = 0``.
-    (It is also several times faster than a 64-bit ``//`` on common CPUs.)
+    Equal to ``(Iu << scale) // (Iu + Lu)``; the kernel runs it a row at a time
+    (:func:`_lipetz_divide_row`).
     """
     den = iu + lu
     if den == 0:
@@ -137,7 +141,8 @@ def _lipetz_divide_row(iu, lu, scale, q, rem, den):
 # compiler keeps them in registers.
 
 @numba.njit(cache=True)
-def _receptor_sampling(frame, k, R):
+def receptor_sampling(frame, k, R):
+    """``R = sum of each k x k block`` of one uint8 frame (partial blocks dropped); k = 1 copies."""
     h, w = R.shape
     if k == 1:
         for y in range(h):
@@ -154,7 +159,7 @@ def _receptor_sampling(frame, k, R):
 
 
 @numba.njit(cache=True)
-def _retina_blur(R, wts, gauss_scale, FR, I):
+def retina_blur(R, wts, gauss_scale, FR, I):
     """``I = q_retina(sum w[i,j] R[y+i-c, x+j-c], gauss.scale)``, zero padding. Returns overflows."""
     h, w = R.shape
     n = wts.shape[0]
@@ -164,7 +169,13 @@ def _retina_blur(R, wts, gauss_scale, FR, I):
         inner_y = c <= y < h - c
         for x in range(w):
             acc = np.int64(0)
-            if inner_y and c <= x < w - c:
+            if n == 3 and inner_y and 1 <= x < w - 1:  # the default blur, unrolled
+                acc = (wts[0, 0] * R[y - 1, x - 1] + wts[0, 1] * R[y - 1, x]
+                       + wts[0, 2] * R[y - 1, x + 1] + wts[1, 0] * R[y, x - 1]
+                       + wts[1, 1] * R[y, x] + wts[1, 2] * R[y, x + 1]
+                       + wts[2, 0] * R[y + 1, x - 1] + wts[2, 1] * R[y + 1, x]
+                       + wts[2, 2] * R[y + 1, x + 1])
+            elif inner_y and c <= x < w - c:
                 for i in range(n):
                     for j in range(n):
                         acc += wts[i, j] * R[y + i - c, x + j - c]
@@ -183,7 +194,7 @@ def _retina_blur(R, wts, gauss_scale, FR, I):
 
 
 @numba.njit(cache=True, inline="always")
-def _fdsr(v, first, s_prev, a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF):
+def fdsr_step(v, first, s_prev, a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF):
     """FDSR of one channel sample ``v`` (an lmc word) with state ``s_prev``.
 
     Returns ``(f, S, fdsr_state overflows, fdsr overflows)``.
@@ -193,13 +204,12 @@ def _fdsr(v, first, s_prev, a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, F
         s, o = _fit(vs, FS)
         return np.int64(0), s, int(o), 0
     d = vs - s_prev
-    f = np.int64(0)
-    of = False
-    if d > 0:
-        a = a_fast
-        f, of = _q(abar * d, abar_scale + FS[5], FF)
-    else:
-        a = a_slow
+    # The comparator: d > 0 selects the fast coefficient and passes (1 - a_fast) d; otherwise
+    # the slow one and f = q(0) = 0. Written as selects (the sign of d is data: a branch on it
+    # would be mispredicted half of the time).
+    rising = d > 0
+    a = a_fast if rising else a_slow
+    f, of = _q(abar * (d if rising else np.int64(0)), abar_scale + FS[5], FF)
     s, o = _fit(s_prev + round_shift(a * d, a_scale, FS[6]), FS)
     return f, s, int(o), int(of)
 
@@ -261,12 +271,14 @@ def _temporal(I, first, table, alphas, a_scale, abar, abar_scale, FR, FA, FP_ADD
             on = yv if yv > 0 else np.int64(0)
             off, o = _fit(-yv if yv < 0 else np.int64(0), FL)
             n_lmc += o
-            f, s, o1, o2 = _fdsr(on, first, S_on[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+            f, s, o1, o2 = fdsr_step(on, first, S_on[y, x], a_fast, a_slow, a_scale, abar, abar_scale,
+                                     FL, FS, FF)
             f_on[y, x] = f
             S_on[y, x] = s
             n_state += o1
             n_f += o2
-            f, s, o1, o2 = _fdsr(off, first, S_off[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+            f, s, o1, o2 = fdsr_step(off, first, S_off[y, x], a_fast, a_slow, a_scale, abar, abar_scale,
+                                     FL, FS, FF)
             f_off[y, x] = f
             S_off[y, x] = s
             n_state += o1
@@ -281,7 +293,7 @@ def _temporal(I, first, table, alphas, a_scale, abar, abar_scale, FR, FA, FP_ADD
 
 
 @numba.njit(cache=True)
-def _lateral_inhibition(f, centre, ring, FF, FLI, g):
+def lateral_inhibition(f, centre, ring, FF, FLI, g):
     """``g = q_li(max(centre f + ring * (sum of the 5x5 outer ring), 0), fdsr.scale)``. Returns overflows."""
     h, w = f.shape
     count = 0
@@ -313,8 +325,13 @@ def _lateral_inhibition(f, centre, ring, FF, FLI, g):
 
 
 @numba.njit(cache=True)
-def _lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D_off, out, counts):
-    """``D = LP(D, g_delayed)``, then ``output = q_output(product(s), li.scale + lobula_state.scale)``."""
+def lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D_off, out):
+    """``D = LP(D, g_delayed)``, then ``output = q_output(product(s), li.scale + lobula_state.scale)``.
+
+    ``polarity``: 0 dark (``g_on * D_off``), 1 light (``g_off * D_on``), 2 both (their sum).
+    Updates the states ``D_on``, ``D_off`` in place; returns the overflow counts
+    ``(lobula_state, output)``.
+    """
     h, w = g_on.shape
     prod_scale = FLI[5] + FD[5]
     n_state = n_out = 0
@@ -342,8 +359,7 @@ def _lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, 
             v, o = _q(acc, prod_scale, FO)
             out[y, x] = v
             n_out += o
-    counts[_LOBULA] += n_state
-    counts[_OUTPUT] += n_out
+    return n_state, n_out
 
 
 @numba.njit(cache=True)
@@ -365,15 +381,17 @@ def _estmd_kernel(frames, k, wts, gauss_scale, table, alphas, a_scale, abar, aba
     D_off = np.zeros((h, w), np.int64)
     for t in range(T):
         first = t == 0
-        _receptor_sampling(frames[t], k, R)
-        counts[_RETINA] += _retina_blur(R, wts, gauss_scale, FR, out_I[t])
+        receptor_sampling(frames[t], k, R)
+        counts[_RETINA] += retina_blur(R, wts, gauss_scale, FR, out_I[t])
         _temporal(out_I[t], first, table, alphas, a_scale, abar, abar_scale,
                   FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF,
                   L, X, Lc, S_on, S_off, out_L[t], out_P[t], out_Y[t], out_fon[t], out_foff[t], counts)
-        counts[_LI] += _lateral_inhibition(out_fon[t], li_centre, li_ring, FF, FLI, out_gon[t])
-        counts[_LI] += _lateral_inhibition(out_foff[t], li_centre, li_ring, FF, FLI, out_goff[t])
-        _lobula(out_gon[t], out_goff[t], first, polarity, alphas[5], a_scale, FLI, FD, FO,
-                D_on, D_off, out_out[t], counts)
+        counts[_LI] += lateral_inhibition(out_fon[t], li_centre, li_ring, FF, FLI, out_gon[t])
+        counts[_LI] += lateral_inhibition(out_foff[t], li_centre, li_ring, FF, FLI, out_goff[t])
+        n_state, n_out = lobula(out_gon[t], out_goff[t], first, polarity, alphas[5], a_scale, FLI, FD, FO,
+                                D_on, D_off, out_out[t])
+        counts[_LOBULA] += n_state
+        counts[_OUTPUT] += n_out
 
 
 # --- public entry point ------------------------------------------------------------------------

@@ -254,9 +254,10 @@ def round_shift(v, shift, rounding):
         return q
     r = v - (q << shift)
     half = np.int64(1) << (shift - 1)
-    if r > half or (r == half and (rounding == HALF_UP or (q & 1) == 1)):
-        q += 1
-    return q
+    # Bitwise logic, not `and`/`or`: compiles to a branch-free select (the remainder is data, and
+    # a branch on it is mispredicted half the time: ~1.6x on the ESTMD kernel).
+    up = (r > half) | ((r == half) & ((rounding == HALF_UP) | ((q & 1) == 1)))
+    return q + np.int64(up)
 
 
 @numba.njit(cache=True, inline="always")

@@ -2,8 +2,9 @@
 
 One pass over the frames with per-pixel state, as the hardware does it:
 
-- the previous pixel (for ``dp``), the strong/weak bits of the frame waiting for its hysteresis
-  decision, and a ring of three 3x3-dilated strong maps (frames t-1, t, t+1);
+- the previous pixel (for ``dp``; the kernel reads it from the input clip, the hardware keeps a
+  frame of it), the strong/weak bits of the frame waiting for its hysteresis decision, and a
+  ring of three 3x3-dilated strong maps (frames t-1, t, t+1);
 - for ``filters="fir"``, the mask history as a shift register (bit ``k`` = ``mask[t-k]``), whose
   tap sums are read from per-byte tables of tap words (a sum of the selected taps, exactly);
 - for ``filters="recursive"``, the three lowpass state words ``l1, l2, l3``.
@@ -12,6 +13,11 @@ With ``neighborhood=26`` the mask of frame ``t`` needs the strong voxels of fram
 finalised when frame ``t+1`` arrives, and the last frame with an all-zero frame ``T`` (no strong
 voxel after the clip). Every re-quantisation is :func:`fixedpoint.formats.requantize` with the
 stage's format, and every fit that changes a value is counted for its stage.
+
+Speed: a pixel whose ``hx`` is 0 has every product, difference and root 0 (0 fits every format),
+so the kernel skips that work; the results are the same as computing it. On one core at 480x270
+this runs at about 40 Mpx/s on natural motion and 10 Mpx/s on full-frame noise (every pixel
+moving; the two bit-serial square roots dominate), see ``benchmarks/bench_fixedpoint.py``.
 """
 
 import numba
@@ -279,7 +285,9 @@ def pixel_emd(frames_u8, config=None):
     p, f = config.params, config.formats
     t_low, t_high = config.thresholds
     H_taps, G_taps = config.taps
-    n_hist = max(len(H_taps), len(G_taps))  # bits of mask history the filters read
+    recursive = p.filters == "recursive"
+    # Bits of mask history the FIR reads (the config keeps it <= 62); the recursive filters keep none.
+    n_hist = 0 if recursive else max(len(H_taps), len(G_taps))
     h_lut = _byte_tables(H_taps, (len(H_taps) + 7) // 8)
     g_lut = _byte_tables(G_taps, (len(G_taps) + 7) // 8)
     a_l, a_h, a_lp = config.alphas
@@ -288,7 +296,7 @@ def pixel_emd(frames_u8, config=None):
     out = {name: np.zeros((T, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
     ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)
     _kernel(frames, np.int64(t_low), np.int64(t_high), _NEIGHBORHOOD_CODE[p.neighborhood],
-            p.filters == "recursive", h_lut, g_lut, np.int64((1 << n_hist) - 1), f["taps"].scale,
+            recursive, h_lut, g_lut, np.int64((1 << n_hist) - 1), f["taps"].scale,
             np.int64(a_l), np.int64(a_h), np.int64(a_lp), f["alpha"].scale, p.shift,
             _C_POOL_CODE[p.c_pool],
             _fmt(f["lp_state"]), _fmt(f["hx"]), _fmt(f["gx"]), _fmt(f["y"]), _fmt(f["direction"]),

@@ -28,8 +28,8 @@ class Divider(wiring.Component):
 
     Latency: ``photoreceptor.scale + 3`` enabled cycles (one input register computing
     ``Iu + Lu``, ``S + 1`` quotient-bit stages, one output register with the 0/0 case and the
-    fit). Default ESTMD config: ``Iu, Lu`` 16 bits (``pow_data`` u0.16), divisor 17 bits,
-    ``S = 15``, 16 quotient stages of an 18-bit subtractor, ``P`` 16 bits (u1.15), latency 18.
+    fit). Default ESTMD config: ``Iu, Lu`` 18 bits (``pow_data`` u0.18), divisor 19 bits,
+    ``S = 19``, 20 quotient stages of a 21-bit subtractor, ``P`` 20 bits (u1.19), latency 22.
     No multiplier.
 
     Parameters

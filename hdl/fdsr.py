@@ -29,10 +29,10 @@ class FDSR(wiring.Component):
 
     Latency: 3 enabled cycles for ``f`` and for ``s_out`` (``state_latency = latency``): (1)
     ``v'`` and ``d = v' - S``, (2) both products, (3) rounding, fits and the selects. Widths
-    (default ESTMD config): ``v`` 22 (s1.20 lmc word), ``S`` 25 (u1.24), ``d`` 26 signed,
-    ``f`` 20 (u0.20 with gain 16). Two multipliers: ``a_fast``/``a_slow`` (24 bits, one of two
-    constants) x ``d`` (26 bits signed), and ``abar`` (24-bit constant) x ``d`` (25 bits, used only
-    where ``d > 0``).
+    (default ESTMD config): ``v`` 22 (s1.20 lmc word, 21 bits used), ``S`` 25 (u1.24), ``d`` 26
+    signed, ``f`` 20 (u0.20 with gain 16). Two multipliers: ``a_fast``/``a_slow`` (24 bits, one of
+    two constants) x ``d`` (26 bits signed), and ``abar`` (24-bit constant) x ``d`` (25 bits
+    unsigned, used only where ``d > 0``).
 
     Parameters
     ----------
@@ -58,7 +58,8 @@ class FDSR(wiring.Component):
     first : In(1)
         Frame 0: load ``S = fit(v')`` and output ``f = 0``.
     v : In(lmc)
-        Channel input (``on`` or ``off`` of the medulla split; never negative).
+        Channel input: ``on`` or ``off`` of the medulla split, never negative (the unit ignores
+        the sign bit of a signed ``lmc`` word).
     s_in : In(fdsr_state)
         ``S`` of this pixel from the previous frame.
     state_valid : Out(1)
@@ -104,6 +105,10 @@ class FDSR(wiring.Component):
         })
 
     def _v_scaled(self, v):
+        # v is max(Y, 0) or fit(max(-Y, 0)): never negative, so a signed lmc word's sign bit is
+        # dropped and the difference and both products are one bit narrower
+        if self._lmc.signed:
+            v = v.as_unsigned()[:self._lmc.width - 1]
         return round_shift(v, self._lmc.scale - self._S.scale, self._S.rounding)
 
     def _diff_shape(self):

@@ -64,13 +64,8 @@ class HGFilters(wiring.Component):
         p = config.params
         f = config.formats
         self.kind = p.filters
-        if self.kind == "fir":
-            self.state_shape = data.ArrayLayout(1, history_bits(p))
-            self.lag = 0
-        else:
-            lp = shape_of(f["lp_state"])
-            self.state_shape = data.StructLayout({"l1": lp, "l2": lp, "l3": lp})
-            self.lag = 2
+        self.state_shape = self.state_layout(config)
+        self.lag = self.lag_for(config)
         super().__init__({
             "en": In(1),
             "mask": In(1),
@@ -81,6 +76,19 @@ class HGFilters(wiring.Component):
             "state_next": Out(self.state_shape),
             "overflow": Out(OVERFLOW),
         })
+
+    @staticmethod
+    def state_layout(config):
+        """Frame-store word per pixel: FIR mask history bits, or the recursive states."""
+        if config.params.filters == "fir":
+            return data.ArrayLayout(1, history_bits(config.params))
+        lp = shape_of(config.formats["lp_state"])
+        return data.StructLayout({"l1": lp, "l2": lp, "l3": lp})
+
+    @staticmethod
+    def lag_for(config):
+        """Beats from the mask to ``hx``/``gx``: 0 (FIR) or 2 (recursive)."""
+        return 0 if config.params.filters == "fir" else 2
 
     def elaborate(self, platform):
         m = Module()

@@ -21,7 +21,7 @@ from amaranth.hdl import Module, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
-from .window import Window
+from .window import Window, tap_lag
 
 __all__ = ["WORD", "history_layout", "Hysteresis"]
 
@@ -78,8 +78,8 @@ class Hysteresis(wiring.Component):
         self.history = history_layout(neighborhood)
         self.neighborhood = neighborhood
         self.t_low, self.t_high = (int(t) for t in thresholds)
-        self._window = Window(WORD, width, height, 3, 3, y_shape=y_shape)
-        self.lag = self._window.lag(1, 1)
+        self.width, self.height, self.y_shape = width, height, y_shape
+        self.lag = self.lag_for(width)
         super().__init__({
             "en": In(1),
             "y": In(y_shape),
@@ -91,13 +91,23 @@ class Hysteresis(wiring.Component):
             "mask": Out(1),
         })
 
+    @staticmethod
+    def lag_for(width):
+        """Beats from a voxel's input to its mask (the 3x3 window centre)."""
+        return tap_lag(width, 3, 3, 1, 1)
+
+    @staticmethod
+    def bits_for(width):
+        """Line-buffer bits of the 3x3 window."""
+        return Window.bits(WORD, width, 3)
+
     @property
     def memory_bits(self):
-        return self._window.memory_bits
+        return self.bits_for(self.width)
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.window = win = self._window
+        m.submodules.window = win = Window(WORD, self.width, self.height, 3, 3, y_shape=self.y_shape)
         mag = abs(self.dp)
         strong = mag > self.t_high
         weak = mag > self.t_low

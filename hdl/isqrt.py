@@ -45,8 +45,13 @@ class Isqrt(wiring.Component):
         self.width = width
         self.steps = (width + 1) // 2
         self.steps_per_stage = steps_per_stage
-        self.lag = 0 if steps_per_stage is None else math.ceil(self.steps / steps_per_stage) - 1
+        self.lag = self.lag_for(width, steps_per_stage)
         super().__init__({"en": In(1), "n": In(width), "root": Out(self.steps)})
+
+    @staticmethod
+    def lag_for(width, steps_per_stage=None):
+        """Beats from ``n`` to ``root`` of an ``Isqrt(width, steps_per_stage=...)``."""
+        return 0 if steps_per_stage is None else math.ceil(((width + 1) // 2) / steps_per_stage) - 1
 
     def elaborate(self, platform):
         m = Module()

@@ -14,7 +14,7 @@ beat ``m`` is written back, shifted down by one line, at beat ``m + 1``. This ne
 circular memory of ``beats - 1`` words.
 """
 
-from amaranth.hdl import Module, Signal
+from amaranth.hdl import Module, Shape, Signal
 from amaranth.lib import data, memory, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -64,9 +64,14 @@ class LineBuffer(wiring.Component):
             "o": Out(data.ArrayLayout(shape, rows + 1)),
         })
 
+    @staticmethod
+    def bits(shape, width, rows):
+        """Memory bits of a line buffer of ``rows`` lines of ``width`` words of ``shape``."""
+        return rows * width * Shape.cast(shape).width
+
     @property
     def memory_bits(self):
-        return self.rows * self.width * data.ArrayLayout(self.shape, 1).size
+        return self.bits(self.shape, self.width, self.rows)
 
     def elaborate(self, platform):
         m = Module()
@@ -125,10 +130,14 @@ class Delay(wiring.Component):
         self.shape, self.beats = shape, beats
         super().__init__({"en": In(1), "i": In(shape), "o": Out(shape)})
 
+    @staticmethod
+    def bits(shape, beats):
+        """Memory bits of a delay of ``beats`` (0 when it uses registers)."""
+        return (beats - 1) * Shape.cast(shape).width if beats >= 3 else 0
+
     @property
     def memory_bits(self):
-        """Bits held in memory (0 when the delay uses registers)."""
-        return (self.beats - 1) * data.ArrayLayout(self.shape, 1).size if self.beats >= 3 else 0
+        return self.bits(self.shape, self.beats)
 
     def elaborate(self, platform):
         m = Module()

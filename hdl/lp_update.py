@@ -9,8 +9,12 @@ format ``Z`` and the input ``x`` of scale ``s_x``::
 The adaptation ``L``, the lamina ``X`` and ``Lc`` and the lobula ``D`` are this step with their own
 coefficient word ``a`` (format ``alpha``, scale ``A``). The unit is a building block of
 ``hdl/photoreceptor.py``, ``hdl/lamina.py`` and ``hdl/lobula.py``; they pass it the formats and
-the coefficient from their :class:`~fixedpoint.ESTMDConfig`. (The pixelEMD's recursive filters
-have their own LP unit in ``hdl/lowpass.py``.)
+the coefficient from their :class:`~fixedpoint.ESTMDConfig`.
+
+It computes the same rule as the combinational :class:`hdl.lowpass.LowPass` of the pixelEMD, but
+pipelined in three enable-gated stages, so the multiplier (24 x 26 bits by default, two DSP48
+slices) has registers on both sides and the unit keeps the state-port interface of the ESTMD
+arithmetic units (``valid``/``state``/``overflow`` travel with the sample).
 """
 
 from amaranth.hdl import Module, Mux, Signal

@@ -26,34 +26,40 @@ A single stall-able pipeline (see :mod:`hdl.framing`): every register and memory
 only on a *beat*, ``step = (input pixel valid and well framed, or flush beat) and (output
 register empty or being read)``. So results are bit-exact under any pattern of input gaps and
 output back-pressure. Stages, with their lag in beats after the input beat of a pixel
-(``W`` = width, ``s`` = shift)::
+(``W`` = width, ``s`` = shift, ``h`` = 0 for FIR and 2 for recursive filters, ``q`` = square-root
+pipeline stages)::
 
-    0              input; read pixel_store (previous pixel, hysteresis bits)
-    1              temporal_derivative, strong/weak bits, write pixel_store; 3x3 window in
-    W + 3          hysteresis mask at the window centre; read filter_store
-    W + 4          hg_filters (FIR: combinational; recursive: one LowPass per beat, +2)
-    W + 4 + h      write filter_store; hx/gx windows in (h = 0 FIR, 2 recursive)
-    (s+1)W + s + 7 + h          dh, dv, ch, cv (products registered twice after the windows)
-    (s+1)W + s + 8 + h + q      c, d (q = square-root stages, see hdl.pooling); output register
+    0                       input; read pixel_store (previous pixel, hysteresis bits)
+    1                       temporal_derivative, strong/weak bits; write pixel_store; 3x3 window in
+    W + 3                   hysteresis mask at the window centre; read filter_store
+    W + 4                   hg_filters (FIR: combinational; recursive: one LowPass per beat)
+    W + 4 + h               write filter_store; gx cross window and hx delay window in
+    (s+1) W + s + 7 + h     dh, dv, ch, cv (registered after the y products and after these)
+    (s+1) W + s + 8 + h + q c, d; loaded into the output register with mask, dh, dv (delayed)
 
+``q = ceil(ceil(n / 2) / 4) - 1`` for the ``n``-bit largest rounded sum of squares
+(:meth:`hdl.pooling.Pooling.root_widths`; with vector pooling both roots take the wider ``n``):
+default formats ``n = 51``, ``q = 6`` (vector) and ``n = 36``, ``q = 4`` (sum, product).
 Borders are zero-padded inside the design (:class:`hdl.window.Window`), from each stage's own
 raster position (:class:`hdl.framing.RasterCounter`).
 
-Numbers (all exact, from the properties of an instance)
--------------------------------------------------------
-- flush beats per frame (:attr:`flush`) = lag of the last stage =
-  ``(s + 1) W + s + 8 + h + q``, with ``q = ceil(steps / 4) - 1`` and ``steps = ceil(n / 2)``
-  for the ``n``-bit rounded sum of squares (default formats: ``n = 35``, ``q = 4``). A frame
-  takes ``W * H + flush`` cycles without stalls: default FIR config at 480x270, s = 1:
-  ``flush = 973``, 0.75 % over one pixel per clock.
-- latency (:attr:`latency`): ``flush + 1`` beats from a pixel's input beat to its result on
-  ``o`` (26: from the same pixel of the *next* frame; ``W * H + flush`` more from its own).
-- frame stores, bits per pixel (:attr:`store_bits`): ``pixel_store`` = 8 + (0, 1, 3) for
+Numbers (all from the properties of an instance)
+------------------------------------------------
+- Throughput: one pixel per clock; a frame takes ``W * H + flush`` cycles without stalls.
+- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 8 + h + q``.
+  480x270, s = 1, default formats: FIR 975 (vector) / 973 (sum, product), recursive 977 / 975,
+  i.e. 0.75 % over ``W * H``; 8x6: FIR 33, recursive 35.
+- Latency (:attr:`latency`) = ``flush + 1`` beats from a pixel's input beat to its result on
+  ``o`` (480 wide: 976 FIR, 978 recursive); for neighbourhood 26 counted from the same pixel of
+  the *next* frame, i.e. ``W * H + 2 flush + 1`` beats from the pixel of its own frame.
+- Frame stores, bits per pixel (:attr:`store_bits`): ``pixel_store`` = 8 + (0, 1, 3) for
   neighbourhood (8, 18, 26); ``filter_store`` = FIR ``max(h_len, g_delay + g_len) - 1`` (10 with
-  the thesis lengths) or recursive ``3 * width(lp_state)`` (63 by default).
-- line buffers and delay lines (:attr:`line_buffer_bits`): ``3 * 2W`` (hysteresis) +
-  ``2s W * width(gx)`` + ``s W * width(hx)`` + the mask delay ``(s W + s + 4 + q)`` bits (+2 for
-  recursive) + ``2 * width(direction) * (q + 0)`` bits when ``q + 1 >= 3``.
+  the thesis lengths) or recursive ``3 * width(lp_state)`` (63 by default). Default total:
+  FIR 18/19/21, recursive 71/72/74 bits per pixel for neighbourhood 8/18/26.
+- Line buffers and delay memories, whole design (:attr:`line_buffer_bits`):
+  ``2 W * 3`` (hysteresis window) + ``2 s W * width(gx)`` + ``s W * width(hx)`` + the mask delay
+  ``s W + s + 3 + h + q`` bits + the ``dh, dv`` delay ``2 width(direction) q`` bits when
+  ``q >= 2`` (registers otherwise). 480 wide, default FIR vector: 28066 bits.
 """
 
 from amaranth.hdl import Module, Mux, Signal, Shape
@@ -124,22 +130,14 @@ class PixelEMD(wiring.Component):
         # Row range of every stage counter: positions run up to `flush` beats before and after
         # the frame, and flush <= (s + 1) W + s + 40 for every config (checked below).
         margin = p.shift + 2 + (p.shift + 40) // width + 1
-        y_shape = Shape.cast(range(-margin, height + margin))
+        self._y_shape = Shape.cast(range(-margin, height + margin))
 
-        self._hysteresis = Hysteresis(p.neighborhood, config.thresholds, width, height, y_shape=y_shape)
-        self._filters = HGFilters(config)
-        self._products = EMDProducts(config, width, height, y_shape=y_shape)
-        self._pooling = Pooling(config, steps_per_stage=steps_per_stage)
-
-        self.lags = {
-            "input": 0,
-            "derivative": 1,
-            "mask": 1 + self._hysteresis.lag,
-            "filters_in": 2 + self._hysteresis.lag,
-        }
-        self.lags["filters_out"] = self.lags["filters_in"] + self._filters.lag
-        self.lags["products"] = self.lags["filters_out"] + self._products.lag
-        self.lags["pooling"] = self.lags["products"] + self._pooling.lag
+        self.steps_per_stage = steps_per_stage
+        self.lags = {"input": 0, "derivative": 1, "mask": 1 + Hysteresis.lag_for(width)}
+        self.lags["filters_in"] = self.lags["mask"] + 1
+        self.lags["filters_out"] = self.lags["filters_in"] + HGFilters.lag_for(config)
+        self.lags["products"] = self.lags["filters_out"] + EMDProducts.lag_for(width, p.shift)
+        self.lags["pooling"] = self.lags["products"] + Pooling.lag_for(config, steps_per_stage)
         self.flush = self.lags["pooling"]
         self.period = width * height + self.flush
         self.latency = self.flush + 1
@@ -147,9 +145,10 @@ class PixelEMD(wiring.Component):
             raise AssertionError("stage positions exceed the window row range")  # design invariant
 
         self.pixel_store_shape = data.StructLayout({"prev": 8, "past": history_layout(p.neighborhood)})
-        self.filter_store_shape = self._filters.state_shape
-        self._mask_delay = Delay(1, self.lags["pooling"] - self.lags["filters_in"])
-        self._dir_delay = Delay(data.ArrayLayout(shape_of(config.formats["direction"]), 2), self._pooling.lag)
+        self.filter_store_shape = HGFilters.state_layout(config)
+        self._direction_pair = data.ArrayLayout(shape_of(config.formats["direction"]), 2)
+        self._mask_beats = self.lags["pooling"] - self.lags["filters_in"]
+        self._direction_beats = self.lags["pooling"] - self.lags["products"]
 
         members = {
             "i": In(frame_signature(8)),
@@ -172,8 +171,8 @@ class PixelEMD(wiring.Component):
     @property
     def line_buffer_bits(self):
         """Bits in line buffers and delay-line memories (whole design, not per pixel)."""
-        return (self._hysteresis.memory_bits + self._products.memory_bits
-                + self._mask_delay.memory_bits + self._dir_delay.memory_bits)
+        return (Hysteresis.bits_for(self.width) + EMDProducts.bits_for(self.config, self.width)
+                + Delay.bits(1, self._mask_beats) + Delay.bits(self._direction_pair, self._direction_beats))
 
     def elaborate(self, platform):
         m = Module()
@@ -218,7 +217,8 @@ class PixelEMD(wiring.Component):
 
         # lag 1: derivative and hysteresis voxel; store this frame's pixel and bits.
         m.submodules.derivative = deriv = TemporalDerivative()
-        m.submodules.hysteresis = hyst = self._hysteresis
+        m.submodules.hysteresis = hyst = Hysteresis(self.neighborhood, self.config.thresholds, W, H,
+                                                    y_shape=self._y_shape)
         stored = pixel_store.read_data
         m.d.comb += [
             deriv.p.eq(pixel), deriv.prev.eq(stored.prev), deriv.first.eq(first_in),
@@ -236,7 +236,7 @@ class PixelEMD(wiring.Component):
         mask = register(m, step, hyst.mask, "mask")
 
         # lag W + 4 (+2 recursive at the outputs): H and G filters; store the new state.
-        m.submodules.hg_filters = hg = self._filters
+        m.submodules.hg_filters = hg = HGFilters(self.config)
         m.d.comb += [
             hg.en.eq(step), hg.mask.eq(mask), hg.first.eq(first_out), hg.state.eq(filter_store.read_data),
             filter_store.write_addr.eq(Mux(at_fout.valid, at_fout.pos, 0)),
@@ -245,16 +245,16 @@ class PixelEMD(wiring.Component):
         ]
 
         # Products and pooling.
-        m.submodules.products = prod = self._products
+        m.submodules.products = prod = EMDProducts(self.config, W, H, y_shape=self._y_shape)
         m.d.comb += [prod.en.eq(step), prod.y.eq(at_fout.y), prod.x.eq(at_fout.x),
                      prod.hx.eq(hg.hx), prod.gx.eq(hg.gx)]
-        m.submodules.pooling = pool = self._pooling
+        m.submodules.pooling = pool = Pooling(self.config, steps_per_stage=self.steps_per_stage)
         m.d.comb += [pool.en.eq(step), pool.dh.eq(prod.dh), pool.dv.eq(prod.dv),
                      pool.ch.eq(prod.ch), pool.cv.eq(prod.cv)]
 
         # Outputs that skip stages are delayed to the last stage.
-        m.submodules.mask_delay = mask_delay = self._mask_delay
-        m.submodules.direction_delay = dir_delay = self._dir_delay
+        m.submodules.mask_delay = mask_delay = Delay(1, self._mask_beats)
+        m.submodules.direction_delay = dir_delay = Delay(self._direction_pair, self._direction_beats)
         m.d.comb += [mask_delay.en.eq(step), mask_delay.i.eq(mask),
                      dir_delay.en.eq(step), dir_delay.i[0].eq(prod.dh), dir_delay.i[1].eq(prod.dv)]
 

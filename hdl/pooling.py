@@ -57,19 +57,9 @@ class Pooling(wiring.Component):
         direction, correlation = shape_of(f["direction"]), shape_of(f["correlation"])
         self._d_shift = 2 * f["direction"].scale - 2 * f["d"].scale
         self._c_shift = 2 * f["correlation"].scale - 2 * f["c"].scale
-        # Widths of the largest rounded sums of squares (non-negative).
-        self._d_width = self._sum_squares_width(direction, self._d_shift)
-        self._d_sqrt = Isqrt(self._d_width, steps_per_stage=steps_per_stage)
-        if self.c_pool == "vector":
-            self._c_width = self._sum_squares_width(correlation, self._c_shift)
-            self._c_sqrt = Isqrt(self._c_width, steps_per_stage=steps_per_stage)
-            if self._c_sqrt.lag != self._d_sqrt.lag:
-                # Keep c and d aligned: both roots take the larger number of stages.
-                width = max(self._c_width, self._d_width)
-                self._d_width = self._c_width = width
-                self._d_sqrt = Isqrt(width, steps_per_stage=steps_per_stage)
-                self._c_sqrt = Isqrt(width, steps_per_stage=steps_per_stage)
-        self.lag = 1 + self._d_sqrt.lag
+        self._d_width, self._c_width = self.root_widths(config)
+        self.steps_per_stage = steps_per_stage
+        self.lag = self.lag_for(config, steps_per_stage)
         super().__init__({
             "en": In(1),
             "dh": In(direction), "dv": In(direction),
@@ -78,6 +68,22 @@ class Pooling(wiring.Component):
             "c": Out(shape_of(f["c"])),
             "overflow": Out(OVERFLOW),
         })
+
+    @classmethod
+    def root_widths(cls, config):
+        """Input bits of the ``d`` and ``c`` square roots (equal for vector pooling)."""
+        f = config.formats
+        d_width = cls._sum_squares_width(shape_of(f["direction"]), 2 * f["direction"].scale - 2 * f["d"].scale)
+        c_width = cls._sum_squares_width(shape_of(f["correlation"]), 2 * f["correlation"].scale - 2 * f["c"].scale)
+        if config.params.c_pool == "vector":
+            # Keep c and d aligned: both roots get the width (and stages) of the wider one.
+            d_width = c_width = max(d_width, c_width)
+        return d_width, c_width
+
+    @classmethod
+    def lag_for(cls, config, steps_per_stage=STEPS_PER_STAGE):
+        """Beats from ``dh, dv, ch, cv`` to ``c, d``."""
+        return 1 + Isqrt.lag_for(cls.root_widths(config)[0], steps_per_stage)
 
     @staticmethod
     def _sum_squares_width(shape, shift):
@@ -97,14 +103,14 @@ class Pooling(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         f = self.config.formats
-        m.submodules.d_sqrt = d_sqrt = self._d_sqrt
+        m.submodules.d_sqrt = d_sqrt = Isqrt(self._d_width, steps_per_stage=self.steps_per_stage)
         n_d = self._rounded_sum_squares(m, self.dh, self.dv, self._d_shift, f["d"], self._d_width, "d")
         m.d.comb += [d_sqrt.en.eq(self.en), d_sqrt.n.eq(n_d)]
         d, d_over = fit(d_sqrt.root, f["d"])
         m.d.comb += [self.d.eq(d), self.overflow.d.eq(d_over)]
 
         if self.c_pool == "vector":
-            m.submodules.c_sqrt = c_sqrt = self._c_sqrt
+            m.submodules.c_sqrt = c_sqrt = Isqrt(self._c_width, steps_per_stage=self.steps_per_stage)
             n_c = self._rounded_sum_squares(m, self.ch, self.cv, self._c_shift, f["c"], self._c_width, "c")
             m.d.comb += c_sqrt.en.eq(self.en)
             m.d.comb += c_sqrt.n.eq(n_c)

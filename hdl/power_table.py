@@ -8,7 +8,8 @@ saturates, so a bright ``L`` reads the last entry), and each address reads ``con
 
 Hardware: one ROM (``lib.memory.Memory`` initialised from the config) with two synchronous read
 ports, one for ``I`` and one for ``L``, so both lookups of a pixel happen in the same clock: on an
-FPGA that is one true-dual-port block RAM used read-only (default: 4096 x 16 bits = 64 kbit).
+FPGA that is one true-dual-port ROM in block RAM (default: 16384 x 18 bits = 288 kbit, e.g. eight
+Xilinx RAMB36 or 16 x 18-kbit blocks).
 """
 
 from amaranth.hdl import Module, Signal, unsigned
@@ -28,8 +29,8 @@ class PowerTable(wiring.Component):
     """Two Lipetz power lookups per enabled clock.
 
     Latency: 2 enabled cycles (address re-quantisation register, synchronous ROM read). Default
-    ESTMD config: ``I`` 12 bits (u8.4), ``L`` 24 bits (u8.16), addresses 12 bits (u8.4, half_up,
-    saturate: ``I`` passes unchanged, ``L`` is rounded by 12 bits), ROM 4096 x 16 bits.
+    ESTMD config: ``I`` 14 bits (u8.6), ``L`` 24 bits (u8.16), addresses 14 bits (u8.6, half_up,
+    saturate: ``I`` passes unchanged, ``L`` is rounded by 10 bits), ROM 16384 x 18 bits.
 
     Parameters
     ----------

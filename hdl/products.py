@@ -18,7 +18,7 @@ from amaranth.lib.wiring import In, Out
 
 from ._signals import register, wire
 from .requantize import requantize, shape_of
-from .window import Window, cross_taps
+from .window import Window, cross_taps, tap_lag
 
 __all__ = ["EMDProducts", "OVERFLOW"]
 
@@ -58,12 +58,8 @@ class EMDProducts(wiring.Component):
         s = config.params.shift
         self.shift = s
         self.taps = cross_taps(s)
-        self._gx_window = Window(shape_of(f["gx"]), width, height, 2 * s + 1, 2 * s + 1,
-                                 taps=self.taps.values(), y_shape=y_shape)
-        self._hx_window = Window(shape_of(f["hx"]), width, height, s + 1, s + 1,
-                                 taps=[(0, 0)], y_shape=y_shape)
-        assert self._gx_window.lag(s, s) == self._hx_window.lag(0, 0)
-        self.lag = self._gx_window.lag(s, s) + 2
+        self.width, self.height, self.y_shape = width, height, y_shape
+        self.lag = self.lag_for(width, s)
         super().__init__({
             "en": In(1),
             "y": In(y_shape),
@@ -77,15 +73,33 @@ class EMDProducts(wiring.Component):
             "overflow": Out(OVERFLOW),
         })
 
+    @staticmethod
+    def lag_for(width, shift):
+        """Beats from ``hx``/``gx`` at a pixel to its ``dh, dv, ch, cv``."""
+        s = shift
+        # The hx window's only tap (its top-left) has the same lag as the gx window's centre.
+        assert tap_lag(width, 2 * s + 1, 2 * s + 1, s, s) == tap_lag(width, s + 1, s + 1, 0, 0)
+        return tap_lag(width, 2 * s + 1, 2 * s + 1, s, s) + 2
+
+    @staticmethod
+    def bits_for(config, width):
+        """Line-buffer bits of the gx and hx windows."""
+        f, s = config.formats, config.params.shift
+        return (Window.bits(shape_of(f["gx"]), width, 2 * s + 1)
+                + Window.bits(shape_of(f["hx"]), width, s + 1))
+
     @property
     def memory_bits(self):
-        return self._gx_window.memory_bits + self._hx_window.memory_bits
+        return self.bits_for(self.config, self.width)
 
     def elaborate(self, platform):
         m = Module()
         f = self.config.formats
-        m.submodules.gx_window = gw = self._gx_window
-        m.submodules.hx_window = hw = self._hx_window
+        s, W, H, ys = self.shift, self.width, self.height, self.y_shape
+        m.submodules.gx_window = gw = Window(shape_of(f["gx"]), W, H, 2 * s + 1, 2 * s + 1,
+                                             taps=self.taps.values(), y_shape=ys)
+        m.submodules.hx_window = hw = Window(shape_of(f["hx"]), W, H, s + 1, s + 1,
+                                             taps=[(0, 0)], anchor=(0, 0), y_shape=ys)
         for w, word in ((gw, self.gx), (hw, self.hx)):
             m.d.comb += [w.en.eq(self.en), w.y.eq(self.y), w.x.eq(self.x), w.i.eq(word)]
 

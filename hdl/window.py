@@ -2,19 +2,23 @@
 
 :class:`Window` presents a ``rows x cols`` neighbourhood of a raster stream, one beat after its
 newest word entered: ``taps[i][j]`` (``i`` rows from the top, ``j`` columns from the left) is the
-word ``rows - 1 - i`` lines above and ``cols - 1 - j`` columns left of the newest word. A tap
-whose position lies outside the frame reads 0 (SPEC: zero padding), so a consumer sees exactly
-the zero-padded neighbourhood of the window's centre at every position, borders included, with
-no reliance on blanking.
+word that entered ``(rows - 1 - i) * width + (cols - 1 - j)`` beats before the newest one.
+
+Zero padding (SPEC) is relative to the window's *anchor* tap ``(ai, aj)`` (by default the
+centre): the anchor stands for the output position ``(ya, xa)``, and tap ``(i, j)`` reads 0
+unless ``(ya + i - ai, xa + j - aj)`` lies inside the frame. So a consumer sees exactly the
+zero-padded neighbourhood of the anchor position, at the left/right borders too (where the raw
+words of the shift registers belong to the neighbouring line), with no reliance on blanking.
 
 It is a :class:`~hdl.line_buffer.LineBuffer` of ``rows - 1`` lines and, per row, a shift
-register as long as that row's leftmost requested tap. Shifted-neighbour taps (a cross, a
-single delayed centre) are a ``taps`` subset: registers of taps nobody asked for are not built,
-and unrequested taps read 0.
+register as long as that row's leftmost requested tap. Shifted-neighbour taps (a cross, a single
+delayed centre) are a ``taps`` subset: registers of taps nobody asked for are not built, and
+unrequested taps read 0.
 
-Positions come from the stage's :class:`~hdl.framing.RasterCounter` (``y``, ``x`` of the input
-word); they may run outside the frame (before a frame, during flush beats), which the zero
-padding handles.
+The input position (``y``, ``x`` of the input word) comes from the stage's
+:class:`~hdl.framing.RasterCounter`; it may run outside the frame (before a frame, during
+flush beats), which the zero padding handles. The anchor position is the input position moved
+back by :meth:`Window.lag` of the anchor, so it is also an output (``y``, ``x``, ``valid``).
 """
 
 from amaranth.hdl import Module, Mux, Signal, signed
@@ -23,7 +27,12 @@ from amaranth.lib.wiring import In, Out
 
 from .line_buffer import LineBuffer
 
-__all__ = ["Window", "cross_taps"]
+__all__ = ["Window", "cross_taps", "tap_lag"]
+
+
+def tap_lag(width, rows, cols, i, j):
+    """Beats from a word's input until it shows at tap ``(i, j)`` of a ``rows x cols`` window."""
+    return 1 + (rows - 1 - i) * width + (cols - 1 - j)
 
 
 def cross_taps(radius, shift=None):
@@ -37,7 +46,7 @@ def cross_taps(radius, shift=None):
 
 
 class Window(wiring.Component):
-    """A ``rows x cols`` zero-padded window of a raster stream.
+    """A ``rows x cols`` window of a raster stream, zero-padded around its anchor.
 
     Parameters
     ----------
@@ -49,8 +58,10 @@ class Window(wiring.Component):
         Window size.
     taps : iterable of (int, int), optional
         Taps to build (``(i, j)``, ``0 <= i < rows``, ``0 <= j < cols``); default all.
+    anchor : (int, int), optional
+        The tap standing for the output position; default the centre ``(rows // 2, cols // 2)``.
     y_shape : shape-like
-        Shape of the ``y`` input (the stage counter's ``y``; signed).
+        Shape of the ``y`` position input and output (signed).
 
     Members
     -------
@@ -63,37 +74,52 @@ class Window(wiring.Component):
     taps : Out(ArrayLayout(ArrayLayout(shape, cols), rows))
         The window, one beat after the newest word entered; 0 outside the frame and for taps not
         built.
+    anchor_y, anchor_x, anchor_valid : Out
+        Position of the anchor tap, and whether it is a pixel of the frame.
     """
 
-    def __init__(self, shape, width, height, rows, cols, *, taps=None, y_shape=signed(16)):
+    def __init__(self, shape, width, height, rows, cols, *, taps=None, anchor=None, y_shape=signed(16)):
         if rows < 1 or cols < 1:
             raise ValueError(f"window size must be >= 1x1, got {rows}x{cols}")
+        if width < 2:
+            raise ValueError(f"a window needs width >= 2, got {width}")
         all_taps = [(i, j) for i in range(rows) for j in range(cols)]
         self.tap_set = frozenset(all_taps if taps is None else (tuple(t) for t in taps))
-        bad = [t for t in self.tap_set if t not in all_taps]
+        self.anchor = (rows // 2, cols // 2) if anchor is None else tuple(anchor)
+        bad = [t for t in self.tap_set | {self.anchor} if t not in all_taps]
         if bad:
             raise ValueError(f"taps {sorted(bad)} are outside a {rows}x{cols} window")
         self.shape, self.width, self.height, self.rows, self.cols = shape, width, height, rows, cols
-        self._lines = LineBuffer(shape, width, rows - 1)
         super().__init__({
             "en": In(1),
             "i": In(shape),
             "y": In(y_shape),
             "x": In(range(width)),
             "taps": Out(data.ArrayLayout(data.ArrayLayout(shape, cols), rows)),
+            "anchor_y": Out(y_shape),
+            "anchor_x": Out(range(width)),
+            "anchor_valid": Out(1),
         })
 
-    def lag(self, i, j):
-        """Beats from a word's input to the beat where it shows at tap ``(i, j)``."""
-        return 1 + (self.rows - 1 - i) * self.width + (self.cols - 1 - j)
+    def lag(self, i=None, j=None):
+        """Beats from a word's input to the beat where it shows at tap ``(i, j)`` (default: anchor)."""
+        if i is None:
+            i, j = self.anchor
+        return tap_lag(self.width, self.rows, self.cols, i, j)
+
+    @staticmethod
+    def bits(shape, width, rows):
+        """Line-buffer memory bits of a window with ``rows`` rows."""
+        return LineBuffer.bits(shape, width, rows - 1)
 
     @property
     def memory_bits(self):
-        return self._lines.memory_bits
+        return self.bits(self.shape, self.width, self.rows)
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.lines = lines = self._lines
+        W, H = self.width, self.height
+        m.submodules.lines = lines = LineBuffer(self.shape, W, self.rows - 1)
         m.d.comb += [lines.en.eq(self.en), lines.addr.eq(self.x), lines.i.eq(self.i)]
 
         # Position of the newest word, aligned with the line buffer's output.
@@ -102,13 +128,25 @@ class Window(wiring.Component):
         with m.If(self.en):
             m.d.sync += [y_new.eq(self.y), x_new.eq(self.x)]
 
+        # Anchor position = newest position - (up * W + left), as row and column.
+        ai, aj = self.anchor
+        back_rows, back_cols = divmod(-((self.rows - 1 - ai) * W + (self.cols - 1 - aj)), W)
+        carry = x_new + back_cols >= W
+        m.d.comb += [
+            self.anchor_x.eq(Mux(carry, x_new + back_cols - W, x_new + back_cols)),
+            self.anchor_y.eq(y_new + back_rows + carry),
+        ]
+        ya, xa = self.anchor_y, self.anchor_x
+        m.d.comb += self.anchor_valid.eq((ya >= 0) & (ya < H))
+
         for i in range(self.rows):
             row_taps = sorted(j for (ti, j) in self.tap_set if ti == i)
             if not row_taps:
                 continue
             up = self.rows - 1 - i
-            row_ok = (y_new >= up) & (y_new < self.height + up)
-            # raw[k]: the word k columns left of the newest one in this row.
+            dy = i - ai
+            row_ok = (ya >= -dy) & (ya < H - dy)
+            # raw[k]: the word k beats older than the newest one of this row.
             raw = [lines.o[up]]
             for k in range(1, self.cols - row_taps[0]):
                 reg = Signal(self.shape, name=f"r{i}_c{k}")
@@ -116,7 +154,7 @@ class Window(wiring.Component):
                     m.d.sync += reg.eq(raw[-1])
                 raw.append(reg)
             for j in row_taps:
-                left = self.cols - 1 - j
-                ok = row_ok & (x_new >= left)
-                m.d.comb += self.taps[i][j].eq(Mux(ok, raw[left], 0))
+                dx = j - aj
+                ok = row_ok & (xa >= -dx) & (xa < W - dx)
+                m.d.comb += self.taps[i][j].eq(Mux(ok, raw[self.cols - 1 - j], 0))
         return m

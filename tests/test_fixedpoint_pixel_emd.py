@@ -281,14 +281,16 @@ def random_configs(draw):
     for stage, fmt in base.formats.items():
         change = dict(frac_bits=draw(st.integers(8, 20)), rounding=draw(st.sampled_from(ROUNDINGS)),
                       overflow=draw(st.sampled_from(["wrap", "saturate"])))
-        if narrow and stage not in ("taps", "alpha"):
+        if stage in ("taps", "alpha"):
+            change["int_bits"] = 1  # a tap or alpha near 1 may round up to 1.0 with few bits
+        elif narrow:
             change["int_bits"] = draw(st.integers(-1, 1))
             change["signed"] = draw(st.booleans())
         formats[stage] = dataclasses.replace(fmt, **change)
     return PixelEMDConfig(p, formats, check_ranges=not narrow)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(cfg=random_configs(), kind=st.sampled_from(["noise", "small_steps", "square"]),
        seed=st.integers(0, 2 ** 32 - 1))
 def test_kernel_equals_plain_reference(cfg, kind, seed):
@@ -300,20 +302,21 @@ def test_kernel_equals_plain_reference(cfg, kind, seed):
     assert dict(r.overflow) == counts
 
 
-def test_reference_comparison_sees_overflow():
-    # The comparison above is only as good as what it exercises: a narrow unchecked config on
-    # noise overflows in several stages, and the two implementations still agree.
-    p = params(filters="recursive", c_pool="sum")
-    base = PixelEMDConfig.default(p)
-    formats = {k: dataclasses.replace(f, int_bits=-1, overflow="wrap") for k, f in base.formats.items()
-               if k not in ("taps", "alpha")}
-    formats["direction"] = Format(True, -2, 12, "half_even", "saturate")
-    cfg = PixelEMDConfig(p, formats, check_ranges=False)
+@pytest.mark.parametrize("c_pool", ["vector", "sum"])
+@pytest.mark.parametrize("overflow", ["wrap", "saturate"])
+def test_reference_comparison_sees_overflow_in_every_stage(c_pool, overflow):
+    # The comparison above is only as good as what it exercises: every stage here holds a
+    # fraction of what its input can produce (24-bit words, each narrower than the last), so all
+    # eight counters fire on noise, and the two implementations still agree.
+    int_bits = {"lp_state": -1, "hx": -2, "gx": -2, "y": -5, "direction": -6, "correlation": -11,
+                "d": -7, "c": -12}
+    formats = {k: Format(k == "direction", i, 24 - i, "half_even", overflow) for k, i in int_bits.items()}
+    cfg = PixelEMDConfig(params(filters="recursive", c_pool=c_pool), formats, check_ranges=False)
     frames = random_clip("noise", 7)
     r = pixel_emd(frames, cfg)
     expected, counts = ref.pixel_emd(frames, cfg)
     assert dict(r.overflow) == counts
-    assert sum(v > 0 for v in counts.values()) >= 5
+    assert all(n > 0 for n in counts.values()), counts
     for name in OUTPUTS:
         assert np.array_equal(getattr(r, name), expected[name]), name
 
@@ -338,6 +341,16 @@ def test_long_fir_uses_several_history_bytes():
     expected, counts = ref.pixel_emd(frames, cfg)
     for name in OUTPUTS:
         assert np.array_equal(getattr(r, name), expected[name]), name
+
+
+def test_recursive_filters_ignore_the_fir_lengths():
+    # g_len 70 is too long for the FIR history but irrelevant to the recursive filters.
+    cfg = PixelEMDConfig(params(filters="recursive", g_len=70))
+    frames = random_clip("square", 2)
+    r = pixel_emd(frames, cfg)
+    expected, _ = ref.pixel_emd(frames, cfg)
+    assert all(np.array_equal(getattr(r, n), expected[n]) for n in OUTPUTS)
+    assert r.d.any()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -408,7 +421,8 @@ def test_too_few_integer_bits_overflow_and_are_reported(stimulus_frames):
     narrow = PixelEMDConfig(cfg.params, {**cfg.formats, "y": Format(False, -3, 19)}, check_ranges=False)
     assert narrow.replace_format("d", rounding="half_up").check_ranges is False  # derived copies keep it
     _, r, db = accuracy(frames, narrow, g)
-    n_big = sum(int(np.count_nonzero(getattr(g, n) >= 0.125 - 2.0 ** -20)) for n in ("yr", "yl", "yd", "yu"))
+    # Golden products clearly above 1/8 (by more than the quantisation error) must all overflow.
+    n_big = sum(int(np.count_nonzero(getattr(g, n) > 0.125 + 1e-4)) for n in ("yr", "yl", "yd", "yu"))
     assert r.overflow["y"] >= n_big > 0
     assert r0.total_overflow == 0
     assert max(r.yr.max(), r.yl.max()) == narrow.formats["y"].hi  # saturated at the top word

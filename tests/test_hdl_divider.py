@@ -8,6 +8,7 @@ from types import SimpleNamespace
 import pytest
 
 from fixedpoint import ESTMDConfig, Format
+from fixedpoint.estmd import lipetz_divide
 from golden.errors import ParameterError
 from hdl.divider import Divider
 
@@ -72,6 +73,8 @@ def test_default_config_random_and_corners():
     pairs += [(rng.randrange(top + 1), rng.randrange(16)) for _ in range(100)]
     got = check(config, pairs, seed=5)
     S = config.formats["photoreceptor"].scale
+    # the integer model's own divide step gives the same words (no fit changes them here)
+    assert [g["p"] for g in got] == [int(lipetz_divide(a, b, S)) for a, b in pairs]
     assert got[0]["p"] == 1 << (S - 1) and got[1]["p"] == 0 and got[2]["p"] == 1 << S
     dut = Divider(config)
     assert dut.latency == S + 3 and dut.quotient_bits == S + 1

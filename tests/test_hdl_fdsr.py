@@ -36,7 +36,7 @@ def reference(c, v, s, first):
 
 
 NARROW = {
-    "lmc": Format(True, 1, 7, rounding="floor"),
+    "lmc": Format(True, 2, 7, rounding="floor"),  # v up to 4: the u1.9 state wraps
     "fdsr_state": Format(False, 1, 9, rounding="half_even", overflow="wrap"),
     "alpha": Format(False, 0, 12, rounding="floor"),
     "abar": Format(False, 0, 12, rounding="half_up", gain=16),
@@ -64,7 +64,7 @@ def test_random_samples_with_stalls(formats):
     assert got == want
     assert set(lat) == {dut.latency}
     assert got[-5]["f"] == 0 and got[-3]["f"] > 0 and got[-2]["f"] == 0 and got[-1]["f"] == 0
-    if formats is NARROW:  # v up to 2 into a u1.9 state; f of large steps wraps in u0.6 * 2**16
+    if formats is NARROW:  # v up to 4 into a u1.9 state; f of large steps wraps in u0.6 * 2**16
         assert sum(g["overflow_fdsr_state"] for g in got) > 0
         assert sum(g["overflow_fdsr"] for g in got) > 0
 
@@ -91,7 +91,9 @@ def test_multiplier_widths():
     c = ESTMDConfig.default()
     fm = c.formats
     dut = FDSR(c)
-    d_bits = max(fm["lmc"].width + fm["fdsr_state"].scale - fm["lmc"].scale, fm["fdsr_state"].width) + 1
+    # v' holds the unsigned magnitude of a channel word, shifted to the state's scale
+    v_bits = fm["lmc"].width - 1 + fm["fdsr_state"].scale - fm["lmc"].scale
+    d_bits = max(v_bits, fm["fdsr_state"].width) + 1
     assert dut.multipliers == {"S: a_fast|a_slow x d": (fm["alpha"].width, d_bits),
                                "f: abar x d (d > 0)": (fm["abar"].width, d_bits - 1)}
     assert dut.state_bits == fm["fdsr_state"].width

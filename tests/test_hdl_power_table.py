@@ -2,6 +2,7 @@
 """hdl.power_table: both Lipetz lookups against config.power_table and the pow_addr rule."""
 
 import random
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -64,5 +65,9 @@ def test_narrow_address_formats(addr):
 
 
 def test_refuses_signed_address():
+    # the config classes refuse it too; the unit does not rely on that
+    base = ESTMDConfig.default()
+    fm = dict(base.formats)
+    fm["pow_addr"] = Format(True, 7, 4, unit=fm["retina"].unit)
     with pytest.raises(ParameterError, match="pow_addr"):
-        PowerTable(ESTMDConfig(None, {"pow_addr": Format(True, 7, 4)}))
+        PowerTable(SimpleNamespace(formats=fm, power_table=np.zeros(1 << 12, dtype=np.int64)))

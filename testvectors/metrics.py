@@ -200,8 +200,10 @@ def memory_breakdown(config):
         Line buffers of the spatial windows (3x3 hysteresis, neighbour shifts, blur, 5x5
         inhibition) are per line, not per pixel, and are not counted.
     """
-    fmts = config.formats
     pipeline = getattr(config, "PIPELINE", None)
+    if pipeline not in ("pixel-emd", "estmd") or not hasattr(config, "formats"):
+        raise ParameterError(f"memory_bits_per_pixel: expected a PixelEMDConfig or ESTMDConfig, got {type(config).__name__}")
+    fmts = config.formats
     p = config.params
     if pipeline == "pixel-emd":
         out = {"previous_pixel": 8, "hysteresis": HYSTERESIS_HISTORY_BITS[p.neighborhood]}
@@ -210,14 +212,12 @@ def memory_breakdown(config):
         else:
             out["lp_state"] = 3 * fmts["lp_state"].width
         return out
-    if pipeline == "estmd":
-        return {
-            "adapt_state": fmts["adapt_state"].width,
-            "lamina_state": 2 * fmts["lamina_state"].width,
-            "fdsr_state": 2 * fmts["fdsr_state"].width,
-            "lobula_state": (2 if p.polarity == "both" else 1) * fmts["lobula_state"].width,
-        }
-    raise ParameterError(f"memory_bits_per_pixel: expected a PixelEMDConfig or ESTMDConfig, got {type(config).__name__}")
+    return {
+        "adapt_state": fmts["adapt_state"].width,
+        "lamina_state": 2 * fmts["lamina_state"].width,
+        "fdsr_state": 2 * fmts["fdsr_state"].width,
+        "lobula_state": (2 if p.polarity == "both" else 1) * fmts["lobula_state"].width,
+    }
 
 
 def memory_bits_per_pixel(config):

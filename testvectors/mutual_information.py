@@ -40,15 +40,24 @@ Choices where the paper is silent or that differ from it (documented here, check
   used a two-resolution partition (70 % of the samples in a finely binned centre, 30 % in coarser
   tails); that is not implemented. Equal width makes the estimate exactly invariant to affine
   rescaling of either variable and only approximately invariant to other monotonic maps.
-- **Small samples.** With ``N`` samples the pair ``nbins = (n1, n2)`` is scaled down by one common
-  factor when ``n2^2 > 2 N``: ``n2' = floor(sqrt(2 N))``, ``n1' = max(2, round(n1 n2' / n2))``
-  (``n1' < n2'`` kept). The paper's own small-sample case (``N_D = 2e4``, NBIN 128 and 182) has
-  ``182^2 / N_D = 1.66``, the same order; at ``N = 2e5`` the pair becomes (316, 632). Pass
-  ``adapt=False`` to use ``nbins`` as given. At least :data:`MIN_SAMPLES` samples are required.
+- **Small samples.** The bias terms are first-order expansions that hold while the joint cells
+  hold several samples each, so the pair ``nbins = (n1, n2)`` is scaled down by one common factor
+  when the finer histogram would hold fewer than two samples per cell on average
+  (``n2^2 > N / 2``): ``n2' = floor(sqrt(N / 2))``, ``n1' = max(2, round(n1 n2' / n2))``
+  (``n1' < n2'`` kept). The paper's own cases bracket this: 7.3 samples per cell at NBIN 1024 with
+  ``N_D = 7.68e6``, 0.6 at NBIN 182 with ``N_D = 2e4``. The paper's (512, 1024) is used unchanged
+  from ``N = 2 * 1024^2`` samples on; at ``N = 2e5`` the pair becomes (158, 316), where the
+  corrected estimate of correlated Gaussians is within 0.03 bits of the analytic value and that
+  of two independent uniforms (every cell occupied: the hardest case for the bias terms) within
+  0.03 bits of 0. Pass ``adapt=False`` to use ``nbins`` as given. At least :data:`MIN_SAMPLES`
+  samples are required.
 - **b outside [0, 1].** ``b`` is clipped to ``[0, 1]`` (the paper requires ``b`` in (0, 1)); the
   unclipped value is reported as ``b_raw``. The estimate returned is the mean of the corrected
   values at ``n1`` and ``n2`` (they are equal unless ``b`` was clipped). When ``D(n2) <= D(n1)``
   (no information to choose ``b``) ``b = 0`` is used, i.e. Herzel-Grosse alone.
+- **Constant signals.** When either signal is constant, ``MI_d = 0`` at every NBIN and the
+  estimate is exactly 0 (``b = 0``, ``b_raw = NaN``): no bias correction is applied to a value
+  that has no histogram bias.
 """
 
 from dataclasses import dataclass
@@ -61,7 +70,7 @@ from golden.errors import InputError, ParameterError
 __all__ = ["MIResult", "MIN_SAMPLES", "mutual_information", "mi_discrete", "bias_hg", "bias_a",
            "scaled_nbins"]
 
-#: Fewest samples accepted: below this even a 5 x 10 histogram has under two samples a cell.
+#: Fewest samples accepted (the histograms are then 4 x 4 and 7 x 7 bins).
 MIN_SAMPLES = 100
 
 _LN2 = math.log(2.0)
@@ -186,7 +195,7 @@ def bias_a(nbin, n):
 def scaled_nbins(nbins, n):
     """The bin pair actually used for ``n`` samples (see the module docstring's rule)."""
     n1, n2 = nbins
-    limit = int(math.floor(math.sqrt(2.0 * n)))
+    limit = int(math.floor(math.sqrt(n / 2.0)))
     if n2 <= limit:
         return n1, n2
     m2 = max(limit, 3)
@@ -206,7 +215,7 @@ def mutual_information(a, b, *, nbins=(512, 1024), adapt=True):
         The two NBIN values per marginal, ``n1 < n2``, at which the corrected estimate is made
         equal (the paper: 2^9, 2^10).
     adapt : bool
-        Scale ``nbins`` down for small samples (``n2^2 <= 2 N``; module docstring). The pair used
+        Scale ``nbins`` down for small samples (``n2^2 <= N / 2``; module docstring). The pair used
         is reported in :attr:`MIResult.nbin`.
 
     Returns
@@ -237,6 +246,11 @@ def mutual_information(a, b, *, nbins=(512, 1024), adapt=True):
         mi.append(m)
         hg.append(bias_hg(mj, ma, mb, n))
         ba.append(bias_a(nbin, n))
+    if a.min() == a.max() or b.min() == b.max():
+        # A constant signal carries no information and MI_d is exactly 0 at every NBIN: there is
+        # no histogram bias to remove, and "correcting" 0 would only add the bias terms' noise.
+        return MIResult(bits=0.0, b=0.0, b_raw=float("nan"), mi_discrete=tuple(mi), bias_hg=tuple(hg),
+                        bias_a=tuple(ba), nbin=(n1, n2), n=int(n))
     corrected = [m - h for m, h in zip(mi, hg)]          # C(n)
     spread = [x - h for x, h in zip(ba, hg)]             # D(n)
     denom = spread[1] - spread[0]

@@ -1,0 +1,51 @@
+"""Amaranth 0.5 streaming hardware of the motion detectors, bit-exact with ``fixedpoint``.
+
+Every design is elaborated from the same config object as the integer model (SPEC section 4) and
+streams one pixel per clock through :mod:`amaranth.lib.stream` interfaces whose payload carries
+the sample and the ``sof``/``eol`` framing bits (:mod:`hdl.stream`).
+
+Designs
+    :class:`PixelEMD` (:mod:`hdl.pixel_emd`)
+
+Reusable streaming pieces (generic over word shapes and sizes)
+    :mod:`hdl.stream`       payload layout ``{data, sof, eol}``, stream signatures
+    :mod:`hdl.framing`      beat/flush frame controller with framing-error detection,
+                            per-stage raster position counters
+    :mod:`hdl.line_buffer`  line buffers and delay lines on ``lib.memory.Memory``
+    :mod:`hdl.window`       zero-padded k x k windows and shifted-neighbour taps
+    :mod:`hdl.frame_store`  per-pixel temporal state behind a documented read/write port
+    :mod:`hdl.lowpass`      one first-order lowpass update, generic over formats
+    :mod:`hdl.isqrt`        floor integer square root (combinational or pipelined)
+    :mod:`hdl.requantize`   rounding and overflow, the twins of ``fixedpoint.formats``
+    :mod:`hdl.simulate`     testbench helpers and simulator drivers
+
+pixelEMD stages (named as in ``golden`` and ``fixedpoint``)
+    :mod:`hdl.derivative`, :mod:`hdl.hysteresis`, :mod:`hdl.hg_filters`, :mod:`hdl.products`,
+    :mod:`hdl.pooling`
+"""
+
+from .derivative import TemporalDerivative
+from .frame_store import FrameStore, FrameStorePort
+from .framing import FrameController, FramingStatus, RasterCounter
+from .hg_filters import HGFilters
+from .hysteresis import Hysteresis
+from .isqrt import Isqrt
+from .line_buffer import Delay, LineBuffer
+from .lowpass import LowPass
+from .pixel_emd import OverflowStatus, PixelEMD, result_layout
+from .pooling import Pooling
+from .products import EMDProducts
+from .stream import frame_layout, frame_signature
+from .window import Window, cross_taps
+
+__all__ = [
+    "PixelEMD", "result_layout", "OverflowStatus",
+    "frame_layout", "frame_signature",
+    "FrameController", "FramingStatus", "RasterCounter",
+    "LineBuffer", "Delay", "Window", "cross_taps",
+    "FrameStore", "FrameStorePort",
+    "LowPass", "Isqrt",
+    "TemporalDerivative", "Hysteresis", "HGFilters", "EMDProducts", "Pooling",
+]
+from .estmd import ESTMD  # noqa: E402  (appended: the ESTMD top level)
+__all__ += ["ESTMD"]

@@ -1,0 +1,253 @@
+"""Bit-width sweeps: rows against direct computations, parallel and Dask runs, report, CLI."""
+
+import csv
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+import fixedpoint
+import golden
+from emdfx.cli import main
+from golden.errors import ParameterError
+from testvectors import stimuli, sweep
+from testvectors.metrics import memory_bits_per_pixel
+from testvectors.mutual_information import mutual_information
+
+T, H, W = 12, 24, 32
+SHIFTS = [-8, -4, 0]
+WARMUP = 4  # the clip has 12 frames: score the last 8
+
+
+@pytest.fixture(scope="module")
+def bar():
+    return stimuli.make("moving_bar", T=T, H=H, W=W)
+
+
+@pytest.fixture(scope="module")
+def target():
+    return stimuli.make("small_target", T=T, H=H, W=W)
+
+
+@pytest.fixture(scope="module")
+def pixel_rows(bar):
+    base = fixedpoint.PixelEMDConfig.default()
+    variants = sweep.vary_frac_bits(base, SHIFTS) + sweep.vary_stage(base, "y", [70])
+    return sweep.run_sweep("pixel-emd", bar.frames, variants, progress=False)
+
+
+@pytest.fixture(scope="module")
+def estmd_rows(target):
+    base = fixedpoint.ESTMDConfig.default()
+    return sweep.run_sweep("estmd", target.frames, sweep.vary_frac_bits(base, SHIFTS), track=target.track,
+                           warmup=WARMUP, progress=False)
+
+
+def _same_rows(r1, r2):
+    """Equal rows, NaN equal to NaN."""
+    assert len(r1) == len(r2)
+    for a, b in zip(r1, r2):
+        assert a.keys() == b.keys()
+        for k in a:
+            va, vb = a[k], b[k]
+            if isinstance(va, float) and math.isnan(va):
+                assert isinstance(vb, float) and math.isnan(vb), k
+            else:
+                assert va == vb, (k, va, vb)
+
+
+PIXEL_FIELDS = {"index", "label", "pipeline", "stage", "mode", "bits", "width", "error", "formats",
+                "mask_agreement", "overflow_total", "memory_bits_per_pixel",
+                "mi_bits_d", "mi_b_d", "mi_bits_c", "mi_b_c", "mi_ref_bits_d", "mi_ref_bits_c"} | \
+               {f"{m}_{o}" for m in ("sqnr_db", "max_err_lsb") for o in ("dh", "dv", "c", "d")}
+ESTMD_FIELDS = {"index", "label", "pipeline", "stage", "mode", "bits", "width", "error", "formats",
+                "overflow_total", "memory_bits_per_pixel", "mi_bits_output", "mi_b_output",
+                "mi_ref_bits_output", "hit_rate", "hit_rate_golden"} | \
+               {f"{m}_{o}" for m in ("sqnr_db", "max_err_lsb") for o in ("output", "lmc", "li_on")}
+
+
+def test_pixel_rows_fields_and_monotonic_sqnr(pixel_rows):
+    ok = pixel_rows[:3]
+    for r in ok:
+        assert r["error"] == ""
+        assert PIXEL_FIELDS <= set(r)
+        overflow = {k: v for k, v in r.items() if k.startswith("overflow_") and k != "overflow_total"}
+        assert set(overflow) == {f"overflow_{s}" for s in ("lp_state", "hx", "gx", "y", "direction", "correlation", "d", "c")}
+        assert r["overflow_total"] == sum(overflow.values())
+        assert r["mode"] == "shift" and r["stage"] == "*"
+    assert [r["bits"] for r in ok] == SHIFTS
+    for out in ("dh", "dv", "c", "d"):
+        s = [r[f"sqnr_db_{out}"] for r in ok]
+        assert s[0] < s[1] < s[2], (out, s)
+    # The narrow config is clearly worse: at least 20 dB below the default on d.
+    assert ok[0]["sqnr_db_d"] < ok[2]["sqnr_db_d"] - 20
+    # MI of the default config recovers what the golden output holds; the narrow one does not gain.
+    assert ok[2]["mi_bits_d"] == pytest.approx(ok[2]["mi_ref_bits_d"], abs=0.05)
+    assert ok[0]["mi_bits_d"] <= ok[2]["mi_bits_d"] + 1e-9
+
+
+def test_refused_config_is_a_row(pixel_rows):
+    r = pixel_rows[3]
+    assert r["label"] == "y.frac_bits=70" and r["stage"] == "y" and r["bits"] == 70
+    assert "62" in r["error"]  # the Format's width limit, named in its message
+    assert "sqnr_db_d" not in r and r["formats"] is None
+
+
+def test_pixel_row_matches_direct_computation(bar, pixel_rows):
+    cfg = fixedpoint.PixelEMDConfig.default().widen(-4)
+    g = golden.pixel_emd(bar.frames, cfg.params)
+    res = fixedpoint.pixel_emd(bar.frames, cfg)
+    f = res.to_float()
+    row = pixel_rows[1]
+    ref, test = g.d, f.d
+    assert row["sqnr_db_d"] == pytest.approx(10 * np.log10(np.sum(ref ** 2) / np.sum((ref - test) ** 2)), rel=1e-12)
+    assert row["max_err_lsb_dh"] == pytest.approx(np.max(np.abs(g.dh - f.dh)) / res.formats["dh"].lsb, rel=1e-12)
+    assert row["mask_agreement"] == pytest.approx(np.mean(g.mask == res.mask))
+    assert row["mi_bits_c"] == pytest.approx(mutual_information(g.c, f.c).bits, rel=1e-12)
+    assert row["memory_bits_per_pixel"] == memory_bits_per_pixel(cfg)
+    assert row["overflow_total"] == sum(res.overflow.values())
+
+
+def test_estmd_rows(target, estmd_rows):
+    for r in estmd_rows:
+        assert r["error"] == ""
+        assert ESTMD_FIELDS <= set(r)
+        assert 0.0 <= r["hit_rate"] <= 1.0
+    s = [r["sqnr_db_output"] for r in estmd_rows]
+    assert s[0] < s[1] < s[2]
+    # Direct hit rate of the default config, and the golden reference.
+    cfg = fixedpoint.ESTMDConfig.default()
+    out = fixedpoint.estmd(target.frames, cfg).to_float().output
+    g = golden.estmd(target.frames, cfg.params).output
+    def direct(o):
+        hits = [np.hypot(*(np.array(np.unravel_index(np.argmax(o[t]), o[t].shape)) - target.track[t])) <= 3
+                and o[t].max() > 0 for t in range(WARMUP, T)]
+        return np.mean(hits)
+    assert estmd_rows[2]["hit_rate"] == pytest.approx(direct(out))
+    assert estmd_rows[2]["hit_rate_golden"] == pytest.approx(direct(g))
+    # Memory cost grows with the shift (every state word is wider).
+    mem = [r["memory_bits_per_pixel"] for r in estmd_rows]
+    assert mem[0] < mem[1] < mem[2]
+
+
+def test_estmd_without_track_has_no_hit_rate(target):
+    rows = sweep.run_sweep("estmd", target.frames, [fixedpoint.ESTMDConfig.default()], progress=False)
+    assert "hit_rate" not in rows[0] and "hit_rate_golden" not in rows[0]
+    assert rows[0]["mode"] == "given" and rows[0]["label"] == "config 0"
+
+
+def test_parallel_processes_give_identical_rows(bar, pixel_rows):
+    base = fixedpoint.PixelEMDConfig.default()
+    variants = sweep.vary_frac_bits(base, SHIFTS) + sweep.vary_stage(base, "y", [70])
+    rows = sweep.run_sweep("pixel-emd", bar.frames, variants, jobs=2, progress=False)
+    _same_rows(rows, pixel_rows)
+
+
+def test_dask_cluster_gives_identical_rows(bar, target, pixel_rows, estmd_rows):
+    from dask.distributed import Client, LocalCluster
+    with LocalCluster(n_workers=1, processes=False, threads_per_worker=1, dashboard_address=None,
+                      host="127.0.0.1", protocol="tcp") as cluster:
+        base = fixedpoint.PixelEMDConfig.default()
+        variants = sweep.vary_frac_bits(base, SHIFTS) + sweep.vary_stage(base, "y", [70])
+        rows = sweep.run_sweep("pixel-emd", bar.frames, variants, scheduler=cluster.scheduler_address, progress=False)
+        _same_rows(rows, pixel_rows)
+        with Client(cluster, set_as_default=False) as client:
+            rows = sweep.run_sweep("estmd", target.frames, sweep.vary_frac_bits(fixedpoint.ESTMDConfig.default(), SHIFTS),
+                                   track=target.track, warmup=WARMUP, scheduler=client, progress=False)
+        _same_rows(rows, estmd_rows)
+
+
+def _luts(config):
+    """Stand-in cost for the hook test only: the sum of the word widths."""
+    return {"word_bits": sum(f.width for f in config.formats.values())}
+
+
+def test_cost_hook_and_report(tmp_path, bar, pixel_rows):
+    base = fixedpoint.PixelEMDConfig.default()
+    rows = sweep.run_sweep("pixel-emd", bar.frames, sweep.vary_frac_bits(base, SHIFTS), progress=False, cost_fn=_luts)
+    assert [r["cost_word_bits"] for r in rows] == [_luts(base.widen(s))["word_bits"] for s in SHIFTS]
+    out = tmp_path / "report"
+    paths = sweep.write_report(rows + pixel_rows[3:], out, meta={"clip": "moving bar"})
+    names = set(os.listdir(out))
+    assert {"results.csv", "results.json", "report.md", "sqnr_db.png", "mi_bits.png", "max_err_lsb.png",
+            "mask_agreement.png", "pareto_memory_bits_per_pixel.png", "pareto_cost_word_bits.png"} <= names
+    assert set(paths) <= names
+    for name in names:
+        if name.endswith(".png"):
+            assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with open(out / "results.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == 4 and table[3]["error"] and table[3]["sqnr_db_d"] == ""
+    assert float(table[2]["sqnr_db_d"]) == pytest.approx(rows[2]["sqnr_db_d"], rel=1e-15)
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["meta"] == {"clip": "moving bar"} and len(doc["rows"]) == 4
+    report = (out / "report.md").read_text()
+    for name in names:
+        if name.endswith(".png"):
+            assert f"]({name})" in report
+    # The cheapest configuration is on the Pareto front; no staging folder is left behind.
+    assert "Pareto front for memory_bits_per_pixel" in report
+    assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]
+
+
+def test_pareto_front_hand_computed():
+    cost = [1, 2, 2, 3, 4, None, 5]
+    value = [10.0, 5.0, 12.0, 12.0, math.inf, 99.0, math.nan]
+    assert sweep.pareto_front(cost, value) == [0, 2, 4]
+
+
+def test_parsing_and_validation(bar):
+    assert sweep.parse_int_list("8,10,12") == [8, 10, 12]
+    assert sweep.parse_int_list("8:16:4") == [8, 12, 16]
+    assert sweep.parse_int_list("-8,-4:4:4") == [-8, -4, 0, 4]
+    assert sweep.parse_vary("y=6, 8") == ("y", [6, 8])
+    for bad in ("a", "4:2", "1,,2", "1:2:0"):
+        with pytest.raises(ParameterError):
+            sweep.parse_int_list(bad)
+    with pytest.raises(ParameterError):
+        sweep.parse_vary("y")
+    base = fixedpoint.PixelEMDConfig.default()
+    with pytest.raises(ParameterError, match="unknown stage"):
+        sweep.vary_stage(base, "nope", [8])
+    other = fixedpoint.PixelEMDConfig(golden.PixelEMDParams(h_len=4))
+    with pytest.raises(ParameterError, match="float parameters"):
+        sweep.run_sweep("pixel-emd", bar.frames, [base, other], progress=False)
+    with pytest.raises(ParameterError, match="needs PixelEMDConfig"):
+        sweep.run_sweep("pixel-emd", bar.frames, [fixedpoint.ESTMDConfig.default()], progress=False)
+    with pytest.raises(ParameterError):
+        sweep.run_sweep("pixel-emd", bar.frames, [base], jobs=0, progress=False)
+    absolute = sweep.vary_frac_bits(base, [12], absolute=True)[0]
+    assert absolute.mode == "absolute" and all(f.frac_bits == 12 for f in absolute.config.formats.values())
+
+
+def test_cli_end_to_end(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    rc = main(["sweep", "estmd", "--stimulus", "small_target", "--length", str(T), "--height", str(H),
+               "--width", str(W), "--frac-bits=-8,0", "--vary", "output=2", "--warmup", "4",
+               "--out", str(out), "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "3 configurations (1 refused)" in text
+    with open(out / "results.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert [r["label"] for r in table] == ["output.frac_bits=2", "shift -8", "shift +0"]
+    assert table[0]["error"] and not table[1]["error"] and table[1]["hit_rate"] != ""
+    assert (out / "report.md").exists() and (out / "pareto_memory_bits_per_pixel.png").exists()
+
+
+def test_cli_input_file_and_errors(tmp_path, bar, capsys):
+    clip = tmp_path / "clip.npy"
+    np.save(clip, bar.frames)
+    out = tmp_path / "s"
+    assert main(["sweep", "pixel-emd", str(clip), "--vary", "d=8,12", "--out", str(out), "--no-progress"]) == 0
+    with open(out / "results.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert [r["label"] for r in table] == ["d.frac_bits=8", "d.frac_bits=12"]
+    assert float(table[0]["sqnr_db_d"]) < float(table[1]["sqnr_db_d"])
+    capsys.readouterr()
+    assert main(["sweep", "pixel-emd", str(clip), "--stimulus", "moving_bar", "--out", str(out)]) == 2
+    assert main(["sweep", "pixel-emd", "--vary", "nope=3", "--length", "4", "--out", str(out)]) == 2
+    assert main(["sweep", "pixel-emd", "--vary", "y=a", "--length", "4", "--out", str(out)]) == 2
+    assert "error" in capsys.readouterr().err
