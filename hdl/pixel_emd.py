@@ -20,6 +20,13 @@ Output frame ``t`` of the 26-neighbourhood is emitted while input frame ``t + 1`
 input frames give N - 1 output frames; nothing is emitted during the first frame after a
 (re)start); the other neighbourhoods emit frame ``t`` during frame ``t``.
 
+Framing errors (:mod:`hdl.framing`) set ``status`` bits and drop the broken input frame; an
+output frame being emitted at that moment stops where it is (downstream sees it cut short, the
+next output frame starts with ``sof``). From the next input ``sof`` on, the outputs are those of
+``fixedpoint.pixel_emd`` started at that frame: frame 0 semantics (``dp = 0``, no earlier strong
+voxels or masks, recursive states loaded; for 26 nothing emitted during it), exactly as after
+reset. The frame stores are not cleared: frame 0 ignores what they hold.
+
 Architecture
 ------------
 A single stall-able pipeline (see :mod:`hdl.framing`): every register and memory access moves
@@ -48,7 +55,7 @@ Numbers (all from the properties of an instance)
 - Throughput: one pixel per clock; a frame takes ``W * H + flush`` cycles without stalls.
 - Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 8 + h + q``.
   480x270, s = 1, default formats: FIR 975 (vector) / 973 (sum, product), recursive 977 / 975,
-  i.e. 0.75 % over ``W * H``; 8x6: FIR 33, recursive 35.
+  i.e. 0.75 % over ``W * H``; 8x6: FIR 31, recursive 33 (vector).
 - Latency (:attr:`latency`) = ``flush + 1`` beats from a pixel's input beat to its result on
   ``o`` (480 wide: 976 FIR, 978 recursive); for neighbourhood 26 counted from the same pixel of
   the *next* frame, i.e. ``W * H + 2 flush + 1`` beats from the pixel of its own frame.
@@ -62,7 +69,7 @@ Numbers (all from the properties of an instance)
   ``q >= 2`` (registers otherwise). 480 wide, default FIR vector: 28066 bits.
 """
 
-from amaranth.hdl import Module, Mux, Signal, Shape
+from amaranth.hdl import Module, Mux, Shape
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 

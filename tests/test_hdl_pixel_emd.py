@@ -7,12 +7,11 @@ and named stimuli, without and with random input gaps and output back-pressure, 
 faults and resets, plus throughput, the documented numbers and Verilog export.
 """
 
-import math
 
 import numpy as np
 import pytest
 from amaranth.back import verilog
-from amaranth.hdl import ClockDomain, Module
+from amaranth.hdl import Module
 from amaranth.lib import wiring
 
 from fixedpoint import Format, PixelEMDConfig
@@ -79,6 +78,17 @@ def test_bit_exact_on_random_clips(name):
     cfg = config(name)
     _, want = check(cfg, random_clip(len(name)))
     assert want["mask"].any() and want["d"].any() and want["c"].any()
+
+
+@pytest.mark.parametrize("shape, kw", [
+    ((4, 1, 2), {}),                                          # the smallest frame: one line of two pixels
+    ((4, 3, 4), {"shift": 3, "neighborhood": 18}),            # neighbours beyond the frame
+    ((4, 4, 5), {"h_len": 1, "g_len": 1, "g_delay": 0}),      # no mask history: a zero-width store
+    ((4, 2, 2), {"filters": "recursive"}),
+])
+def test_bit_exact_on_tiny_frames(shape, kw):
+    frames = np.random.default_rng(3).integers(0, 256, shape, dtype=np.uint8)
+    check(PixelEMDConfig(PixelEMDParams(**kw)), frames, stall=0.3, seed=1)
 
 
 @pytest.mark.parametrize("name", ["fir-26-1-vector-default", "rec-18-1-vector-default", "fir-8-2-sum-narrow"])

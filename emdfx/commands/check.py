@@ -4,7 +4,8 @@ The clip is a named stimulus (``--stimulus NAME``, made at ``--width x --height`
 frames) or an INPUT clip (anything :func:`emdfx.io.read_clip` reads) cropped to its first frames
 and its top-left ``--width x --height`` pixels. The hardware runs in the Amaranth simulator with
 random input gaps and output back-pressure (``--stall P``: the probability of each), and every
-output sample is compared with ``fixedpoint.pixel_emd`` on the same clip and config.
+output sample is compared with ``fixedpoint.pixel_emd`` (or ``fixedpoint.estmd``) on the same clip
+and config.
 
 Prints per-output mismatch counts and the first mismatches, and ``mismatches: N`` last; exit
 status 0 when the hardware is bit-exact, 1 on any mismatch (or a framing error), 2 on bad input
@@ -25,7 +26,7 @@ from ..io import read_clip
 __all__ = ["add_parser", "run", "compare", "BACKENDS", "PIPELINES"]
 
 BACKENDS = ("amaranth", "verilator")
-PIPELINES = ("pixel-emd",)
+PIPELINES = ("pixel-emd", "estmd")
 FIRST = 10  # mismatches listed
 
 DESCRIPTION = """\
@@ -39,6 +40,7 @@ examples:
   emdfx check pixel-emd --stimulus moving_bar --backend amaranth
   emdfx check pixel-emd --stimulus panning_texture --stall 0.3 --seed 4 --config narrow.toml
   emdfx check pixel-emd clip.mp4 --width 24 --height 16 --frames 5 --vcd check.vcd
+  emdfx check estmd --stimulus small_target --stall 0.3
 
 exit status: 0 bit-exact, 1 on any mismatch, 2 on bad input or parameters."""
 
@@ -106,6 +108,8 @@ def compare(hw, ref):
 
 def run(args):
     clip, source = _clip(args)
+    if args.pipeline == "estmd":
+        return _run_estmd(args, clip, source)
     config = fixedpoint.PixelEMDConfig.default() if args.config is None else fixedpoint.PixelEMDConfig.from_toml(args.config)
     if args.backend != "amaranth":
         raise ParameterError(f"--backend {args.backend}: not available yet (use --backend amaranth)")
@@ -122,14 +126,18 @@ def run(args):
     ref = fixedpoint.pixel_emd(clip, config)
     n_out = T - hw.design.frame_delay
     want = {name: getattr(ref, name)[:n_out] for name in RESULT_NAMES}
-    counts, first = compare(hw.arrays, want)
+    return _report(args, hw, want, n_out, RESULT_NAMES)
 
+
+def _report(args, hw, want, n_out, names):
+    """Print the comparison of ``hw`` with ``want`` and return the exit status."""
+    counts, first = compare(hw.arrays, want)
     d = hw.design
-    print(f"hardware: {hw.arrays['mask'].shape[0]} of {n_out} output frames in {hw.cycles} cycles "
+    print(f"hardware: {hw.arrays[names[0]].shape[0]} of {n_out} output frames in {hw.cycles} cycles "
           f"(flush {d.flush} beats per frame, latency {d.latency} beats)")
     errors = [k for k, v in hw.status.items() if v]
     print(f"framing status: {', '.join(errors) if errors else 'ok'}")
-    for name in RESULT_NAMES:
+    for name in names:
         print(f"  {name}: {counts[name]} mismatches of {want[name].size}")
     if first:
         print("first mismatches:")
@@ -140,3 +148,26 @@ def run(args):
     total = sum(counts.values())
     print(f"mismatches: {total}")
     return 1 if total or errors else 0
+
+
+def _run_estmd(args, clip, source):
+    """The estmd branch of :func:`run`: output, lmc, li_on and li_off against fixedpoint.estmd."""
+    config = fixedpoint.ESTMDConfig.default() if args.config is None else fixedpoint.ESTMDConfig.from_toml(args.config)
+    if args.backend != "amaranth":
+        raise ParameterError(f"--backend {args.backend}: not available yet (use --backend amaranth)")
+    k = config.params.subsample
+    if clip.shape[2] // k < 2:
+        raise ParameterError(f"{source}: {clip.shape[2]} pixels wide give fewer than 2 receptors at subsample={k}")
+    from hdl.simulate import ESTMD_DEBUG_NAMES, run_estmd
+
+    T, H, W = clip.shape
+    print(f"emdfx check {args.pipeline}: {source}, {W}x{H}, {T} frames, "
+          f"config {args.config or 'default'}, backend {args.backend}, stall {args.stall:g}, seed {args.seed}")
+    if args.vcd is not None:
+        with atomic_path(args.vcd) as tmp:
+            hw = run_estmd(config, clip, stall=args.stall, seed=args.seed, vcd=tmp, debug=True)
+    else:
+        hw = run_estmd(config, clip, stall=args.stall, seed=args.seed, debug=True)
+    ref = fixedpoint.estmd(clip, config)
+    want = {name: getattr(ref, name) for name in ESTMD_DEBUG_NAMES}
+    return _report(args, hw, want, T, ESTMD_DEBUG_NAMES)

@@ -1,0 +1,202 @@
+"""hdl.ESTMD in the Amaranth simulator, bit-exact against fixedpoint.estmd.
+
+Small frames (a few hundred cycles per frame) so that the whole file stays well under a minute
+per core: random clips and the small-target stimulus, three configurations (default; light
+polarity with narrower formats, other roundings and a wrapping table address; both polarities with
+2x2 receptor sampling), with and without random input gaps and output back-pressure, framing
+faults and a reset mid-frame, the throughput bound and the Verilog export.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+from amaranth.back import verilog
+from amaranth.hdl import Shape
+
+import fixedpoint
+import golden
+from fixedpoint import ESTMDConfig
+from golden.errors import ParameterError
+from hdl import ESTMD
+from hdl.simulate import ESTMD_DEBUG_NAMES, frame_beats, run_estmd
+from tests.hdl_helpers import FAULTS, faulty_beats
+from testvectors import stimuli
+
+T, H, W = 5, 8, 10
+
+
+def _configs():
+    light = (ESTMDConfig.default(golden.ESTMDParams(polarity="light")).widen(-6)
+             .replace_format("lamina_state", rounding="half_even")
+             .replace_format("fdsr", rounding="floor")
+             .replace_format("pow_addr", int_bits=7, frac_bits=3, overflow="wrap"))
+    both = ESTMDConfig.default(golden.ESTMDParams(polarity="both", subsample=2))
+    return {"default": ESTMDConfig.default(), "light_narrow": light, "both_k2": both}
+
+
+CONFIGS = _configs()
+# The k = 2 run gets 12 x 8 pixels (6 x 4 receptors): a 5 x 4 receptor frame is all border.
+SIZES = {"default": (H, W), "light_narrow": (H, W), "both_k2": (8, 12)}
+
+
+def clip(kind, shape, seed=0):
+    h, w = shape
+    if kind == "random":
+        return np.random.default_rng(seed).integers(0, 256, (T, h, w), dtype=np.uint8)
+    return stimuli.small_target(T=T, H=h, W=w, size=1, seed=seed).frames
+
+
+def model(frames, config, names=ESTMD_DEBUG_NAMES):
+    """fixedpoint.estmd outputs (any number of frames >= 1: the model is causal)."""
+    n = frames.shape[0]
+    padded = frames if n >= 2 else np.concatenate([frames, frames])
+    ref = fixedpoint.estmd(np.ascontiguousarray(padded), config)
+    return {name: getattr(ref, name)[:n] for name in names}, ref.overflow
+
+
+def assert_same(hw, want):
+    for name, ref in want.items():
+        got = hw.arrays[name]
+        assert got.shape == ref.shape, f"{name}: hardware gave {got.shape}, model {ref.shape}"
+        bad = np.argwhere(got != ref)
+        assert bad.size == 0, (f"{name}: {len(bad)} mismatches, first at (t, y, x) = {tuple(bad[0])}: "
+                               f"hardware {got[tuple(bad[0])]}, model {ref[tuple(bad[0])]}")
+
+
+CASES = [  # (config, clip, stall, debug payload)
+    ("default", "random", 0.0, True),
+    ("default", "target", 0.35, False),
+    ("light_narrow", "random", 0.35, True),
+    ("light_narrow", "target", 0.0, True),
+    ("both_k2", "random", 0.35, True),
+    ("both_k2", "target", 0.0, False),
+]
+
+
+@pytest.mark.parametrize("name, kind, stall, debug", CASES)
+def test_bit_exact_with_and_without_stalls(name, kind, stall, debug):
+    config = CONFIGS[name]
+    frames = clip(kind, SIZES[name], seed=len(name))
+    hw = run_estmd(config, frames, stall=stall, seed=3, debug=debug)
+    want, overflow = model(frames, config, ESTMD_DEBUG_NAMES if debug else ("output",))
+    assert hw.incomplete == 0
+    assert_same(hw, want)
+    assert not any(hw.status.values())
+    # Sticky overflow bits: exactly the stages whose integer-model counter is non-zero.
+    assert hw.overflow == {k: int(v > 0) for k, v in overflow.items()}
+    if name == "light_narrow":
+        assert hw.overflow["pow_addr"] == 1   # the configuration is meant to exercise the flags
+    # The output is not trivially zero on these clips.
+    assert want["output"].any()
+
+
+@pytest.mark.parametrize("name", ["default", "both_k2"])
+def test_throughput_and_flush_bound(name):
+    config = CONFIGS[name]
+    h, w = SIZES[name]
+    frames = clip("random", (h, w), seed=7)
+    hw = run_estmd(config, frames)
+    d = hw.design
+    k = config.params.subsample
+    rw = w // k
+    # The documented flush: the lags of the stages, summed here from the units' latencies.
+    from hdl.fdsr import FDSR
+    from hdl.lamina import Lamina
+    from hdl.lateral_inhibition import LateralInhibition
+    from hdl.lobula import Lobula
+    c = config.params.blur_size // 2
+    S = config.formats["photoreceptor"].scale
+    photo = 3 + 2 + (S + 3)     # LP update, table, divider (docs of hdl.photoreceptor)
+    retina = 4                  # 3x3 default blur (docs of hdl.retina)
+    expect_flush = ((1 + c * rw + c) + retina + photo + Lamina.latency + 1 + FDSR.latency
+                    + (1 + 2 * rw + 2) + LateralInhibition.latency + Lobula.latency + 1)
+    assert d.flush == expect_flush
+    assert d.flush == 3 * rw + 56   # the docstring's figure for the default formats (S = 19)
+    # Without stalls every frame takes exactly W * H + flush cycles.
+    assert np.diff(hw.sof_cycles).tolist() == [w * h + d.flush] * (T - 1)
+    assert hw.cycles <= T * (w * h + d.flush) + 2
+    assert_same(hw, model(frames, config, ("output",))[0])
+
+
+@pytest.mark.parametrize("kind", sorted(FAULTS))
+def test_framing_fault_sets_status_and_resyncs(kind):
+    config = CONFIGS["default"]
+    frames = clip("random", (H, W), seed=11)
+    beats, good, restart = faulty_beats(frames, kind, at=2)
+    hw = run_estmd(config, beats=beats, width=W, height=H, stall=0.3 if kind == "short_line" else 0.0, seed=5)
+    assert hw.status == {k: int(k == FAULTS[kind]) for k in hw.status}
+    before, _ = model(frames[:good], config, ("output",))
+    after, _ = model(frames[restart:], config, ("output",))
+    want = {"output": np.concatenate([before["output"], after["output"]])}
+    assert_same(hw, want)
+
+
+def test_framing_fault_with_receptor_sampling():
+    # k = 2: the block sum left in receptor sampling by the broken frame must not leak.
+    config = CONFIGS["both_k2"]
+    h, w = SIZES["both_k2"]
+    frames = clip("random", (h, w), seed=12)
+    beats, good, restart = faulty_beats(frames, "sof_mid_line", at=2)
+    hw = run_estmd(config, beats=beats, width=w, height=h, stall=0.3, seed=6)
+    assert hw.status["sof_mid_line"] == 1 and sum(hw.status.values()) == 1
+    before, _ = model(frames[:good], config, ("output",))
+    after, _ = model(frames[restart:], config, ("output",))
+    assert_same(hw, {"output": np.concatenate([before["output"], after["output"]])})
+
+
+def test_reset_mid_frame_restarts_temporal_state():
+    config = CONFIGS["default"]
+    frames = clip("target", (H, W), seed=13)
+    beats = frame_beats(frames)
+    at = 2 * H * W + 3 * W + 4   # inside frame 2
+    hw = run_estmd(config, beats=beats, width=W, height=H, resets=(at,), stall=0.3, seed=8)
+    assert not any(hw.status.values())   # joining a stream mid-frame is not an error
+    before, _ = model(frames[:2], config, ("output",))
+    after, _ = model(frames[3:], config, ("output",))
+    assert_same(hw, {"output": np.concatenate([before["output"], after["output"]])})
+
+
+def _numbers_only(design):
+    design._MustUse__silence = True   # built for its numbers, never elaborated
+    return design
+
+
+def test_memory_numbers_and_external_stores():
+    for name, config in CONFIGS.items():
+        h, w = SIZES[name]
+        d = _numbers_only(ESTMD(config, w, h, external_stores=True))
+        f = config.formats
+        n_d = 2 if config.params.polarity == "both" else 1
+        assert d.store_bits == {"adapt_store": f["adapt_state"].width,
+                                "lamina_store": 2 * f["lamina_state"].width,
+                                "fdsr_store": 2 * f["fdsr_state"].width,
+                                "lobula_store": n_d * f["lobula_state"].width}
+        rw = w // config.params.subsample
+        for store in ESTMD.store_names:
+            assert getattr(d, store).read_addr.shape() == Shape.cast(range(rw * (h // config.params.subsample)))
+        k = config.params.subsample
+        rb = (255 * k * k).bit_length()      # receptor word: a k x k sum of 8-bit pixels
+        rs_line = rw * rb if k > 1 else 0    # receptor sampling's line of partial block sums
+        assert d.line_buffer_bits == rs_line + 2 * rw * rb + 2 * 4 * rw * f["fdsr"].width
+        assert d.table_bits == (1 << f["pow_addr"].width) * f["pow_data"].width
+    assert sum(_numbers_only(ESTMD(CONFIGS["default"], 16, 8)).store_bits.values()) == 149
+
+
+def test_bad_parameters():
+    with pytest.raises(ParameterError, match="ESTMDConfig"):
+        ESTMD(fixedpoint.PixelEMDConfig.default(), 8, 6)
+    with pytest.raises(ParameterError, match="receptors"):
+        ESTMD(CONFIGS["both_k2"], 3, 8)
+    with pytest.raises(ParameterError, match="width"):
+        ESTMD(CONFIGS["default"], 0, 8)
+
+
+def test_verilog_export_without_warnings():
+    d = ESTMD(CONFIGS["default"], 6, 4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        text = verilog.convert(d, name="estmd")
+    assert "module estmd" in text
+    for port in ("i__valid", "i__ready", "o__valid", "o__ready", "status", "overflow"):
+        assert port in text
