@@ -55,6 +55,15 @@ def model(frames, config, names=ESTMD_DEBUG_NAMES):
     return {name: getattr(ref, name)[:n] for name in names}, ref.overflow
 
 
+def expected_around(frames, config, good, restart):
+    """Every debug output expected around a fault: the run before it, then the restarted run."""
+    before, _ = model(frames[:good], config)
+    after, _ = model(frames[restart:], config)
+    # The restarted run must carry signal, or a misaligned restart could go unnoticed.
+    assert all(after[name][1:].any() for name in after)
+    return {name: np.concatenate([before[name], after[name]]) for name in before}
+
+
 def assert_same(hw, want):
     for name, ref in want.items():
         got = hw.arrays[name]
@@ -124,12 +133,10 @@ def test_framing_fault_sets_status_and_resyncs(kind):
     config = CONFIGS["default"]
     frames = clip("random", (H, W), seed=11)
     beats, good, restart = faulty_beats(frames, kind, at=2)
-    hw = run_estmd(config, beats=beats, width=W, height=H, stall=0.3 if kind == "short_line" else 0.0, seed=5)
+    hw = run_estmd(config, beats=beats, width=W, height=H, stall=0.3 if kind == "short_line" else 0.0, seed=5,
+                   debug=True)
     assert hw.status == {k: int(k == FAULTS[kind]) for k in hw.status}
-    before, _ = model(frames[:good], config, ("output",))
-    after, _ = model(frames[restart:], config, ("output",))
-    want = {"output": np.concatenate([before["output"], after["output"]])}
-    assert_same(hw, want)
+    assert_same(hw, expected_around(frames, config, good, restart))
 
 
 def test_framing_fault_with_receptor_sampling():
@@ -138,11 +145,9 @@ def test_framing_fault_with_receptor_sampling():
     h, w = SIZES["both_k2"]
     frames = clip("random", (h, w), seed=12)
     beats, good, restart = faulty_beats(frames, "sof_mid_line", at=2)
-    hw = run_estmd(config, beats=beats, width=w, height=h, stall=0.3, seed=6)
+    hw = run_estmd(config, beats=beats, width=w, height=h, stall=0.3, seed=6, debug=True)
     assert hw.status["sof_mid_line"] == 1 and sum(hw.status.values()) == 1
-    before, _ = model(frames[:good], config, ("output",))
-    after, _ = model(frames[restart:], config, ("output",))
-    assert_same(hw, {"output": np.concatenate([before["output"], after["output"]])})
+    assert_same(hw, expected_around(frames, config, good, restart))
 
 
 def test_reset_mid_frame_restarts_temporal_state():
@@ -150,11 +155,9 @@ def test_reset_mid_frame_restarts_temporal_state():
     frames = clip("target", (H, W), seed=13)
     beats = frame_beats(frames)
     at = 2 * H * W + 3 * W + 4   # inside frame 2
-    hw = run_estmd(config, beats=beats, width=W, height=H, resets=(at,), stall=0.3, seed=8)
+    hw = run_estmd(config, beats=beats, width=W, height=H, resets=(at,), stall=0.3, seed=8, debug=True)
     assert not any(hw.status.values())   # joining a stream mid-frame is not an error
-    before, _ = model(frames[:2], config, ("output",))
-    after, _ = model(frames[3:], config, ("output",))
-    assert_same(hw, {"output": np.concatenate([before["output"], after["output"]])})
+    assert_same(hw, expected_around(frames, config, 2, 3))
 
 
 def _numbers_only(design):
