@@ -59,8 +59,9 @@ def expected_around(frames, config, good, restart):
     """Every debug output expected around a fault: the run before it, then the restarted run."""
     before, _ = model(frames[:good], config)
     after, _ = model(frames[restart:], config)
-    # The restarted run must carry signal, or a misaligned restart could go unnoticed.
-    assert all(after[name][1:].any() for name in after)
+    # The restarted run must carry signal, or a misaligned restart could go unnoticed (the
+    # output itself is 0 on the first two frames of a run: f = 0 on frame 0, then D = 0 at g).
+    assert all(after[name][1:].any() for name in ("lmc", "li_on", "li_off"))
     return {name: np.concatenate([before[name], after[name]]) for name in before}
 
 

@@ -1,0 +1,198 @@
+"""Word packing of stream beats and the memory-file writers (``$readmemh`` .hex, Xilinx .coe, Intel .mif).
+
+One *word* per stream beat, the AXI4-Stream signals of :class:`hdl.axis_top.AXISTop` side by
+side (the Verilog concatenation ``{tlast, tuser, tdata}``)::
+
+    bits [D-1:0]   tdata: the sample (fields of the result struct at their layout offsets,
+                   first field in the low bits, signed fields in two's complement,
+                   zero-padded to D = a multiple of 8 bits)
+    bit  D         tuser: sof, first pixel of a frame
+    bit  D+1       tlast: eol, last pixel of a line
+
+A :class:`Packing` describes this for one stream; :func:`pack` turns field arrays into words and
+:func:`unpack` reverses it. Words are kept as ``(n, L)`` uint32 limb arrays (limb 0 = bits 0..31)
+because result words are wider than 64 bits.
+"""
+
+import dataclasses
+
+import numpy as np
+from amaranth.hdl import Shape
+
+from golden.errors import InputError
+
+__all__ = ["Field", "Packing", "packing_of", "pack", "unpack", "words_to_ints", "hex_text", "coe_text",
+           "mif_text", "read_hex"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Field:
+    """One field of ``tdata``: ``name`` at bits ``[lsb + width - 1 : lsb]``."""
+
+    name: str
+    lsb: int
+    width: int
+    signed: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class Packing:
+    """Word layout of one stream (module docstring)."""
+
+    fields: tuple
+    tdata_bits: int
+
+    @property
+    def tuser_bit(self):
+        return self.tdata_bits
+
+    @property
+    def tlast_bit(self):
+        return self.tdata_bits + 1
+
+    @property
+    def word_bits(self):
+        return self.tdata_bits + 2
+
+    @property
+    def hex_digits(self):
+        return -(-self.word_bits // 4)
+
+    @property
+    def limbs(self):
+        return -(-self.word_bits // 32)
+
+    def to_dict(self):
+        """JSON form (for the manifest)."""
+        return {"word_bits": self.word_bits, "tdata_bits": self.tdata_bits, "tuser_bit": self.tuser_bit,
+                "tlast_bit": self.tlast_bit, "hex_digits": self.hex_digits,
+                "fields": [dataclasses.asdict(f) for f in self.fields]}
+
+    def describe(self):
+        """Lines of text documenting the packing (header comments of the memory files)."""
+        lines = [f"one {self.word_bits}-bit word per beat = {{tlast, tuser, tdata}}:",
+                 f"  bit {self.tlast_bit} tlast (eol: last pixel of a line)",
+                 f"  bit {self.tuser_bit} tuser (sof: first pixel of a frame)",
+                 f"  bits {self.tdata_bits - 1}:0 tdata, zero above the fields:"]
+        for f in self.fields:
+            kind = "signed two's complement" if f.signed else "unsigned"
+            lines.append(f"    bits {f.lsb + f.width - 1}:{f.lsb} {f.name} ({f.width}-bit {kind})")
+        return lines
+
+
+def packing_of(shape, tdata_bits, name="data"):
+    """:class:`Packing` of a ``data`` shape (a StructLayout gives one field per member)."""
+    members = getattr(shape, "members", None)
+    if members is None:
+        s = Shape.cast(shape)
+        fields = (Field(name, 0, s.width, s.signed),)
+    else:
+        fields = tuple(Field(n, f.offset, Shape.cast(f.shape).width, Shape.cast(f.shape).signed)
+                       for n, f in shape)
+    return Packing(fields, tdata_bits)
+
+
+def _place(limbs, value, lsb, width):
+    """OR the low ``width`` bits of uint64 ``value`` into ``limbs`` at bit ``lsb``."""
+    for k in range(limbs.shape[1]):
+        base = 32 * k
+        if lsb + width <= base or lsb >= base + 32:
+            continue
+        if lsb >= base:
+            part = value << np.uint64(lsb - base)
+        else:
+            part = value >> np.uint64(base - lsb)
+        limbs[:, k] |= (part & np.uint64(0xFFFF_FFFF)).astype(np.uint32)
+
+
+def pack(packing, values, sof, eol):
+    """Words ``(n, L)`` uint32 of beats; ``values`` maps field name -> int array of n samples."""
+    sof = np.asarray(sof).reshape(-1)
+    n = sof.size
+    limbs = np.zeros((n, packing.limbs), dtype=np.uint32)
+    for f in packing.fields:
+        v = np.asarray(values[f.name], dtype=np.int64).reshape(-1)
+        if v.size != n:
+            raise ValueError(f"field {f.name}: {v.size} samples for {n} beats")
+        lo, hi = (-(1 << (f.width - 1)), (1 << (f.width - 1)) - 1) if f.signed else (0, (1 << f.width) - 1)
+        if v.size and (v.min() < lo or v.max() > hi):
+            raise ValueError(f"field {f.name}: values outside the {f.width}-bit range")
+        mask = np.uint64((1 << f.width) - 1) if f.width < 64 else np.uint64(2**64 - 1)
+        _place(limbs, v.astype(np.uint64) & mask, f.lsb, f.width)  # two's complement view
+    _place(limbs, sof.astype(np.uint64) & np.uint64(1), packing.tuser_bit, 1)
+    _place(limbs, np.asarray(eol).reshape(-1).astype(np.uint64) & np.uint64(1), packing.tlast_bit, 1)
+    return limbs
+
+
+def words_to_ints(limbs):
+    """Limb arrays -> list of Python ints."""
+    out = [0] * limbs.shape[0]
+    for k in range(limbs.shape[1] - 1, -1, -1):
+        col = limbs[:, k].tolist()
+        out = [(o << 32) | c for o, c in zip(out, col)]
+    return out
+
+
+def unpack(packing, words):
+    """Inverse of :func:`pack` on Python-int words: ``(values, sof, eol)`` with int64 arrays."""
+    values = {}
+    for f in packing.fields:
+        raw = [(w >> f.lsb) & ((1 << f.width) - 1) for w in words]
+        if f.signed:
+            raw = [r - (1 << f.width) if r >> (f.width - 1) else r for r in raw]
+        values[f.name] = np.array(raw, dtype=np.int64)
+    sof = np.array([(w >> packing.tuser_bit) & 1 for w in words], dtype=np.int64)
+    eol = np.array([(w >> packing.tlast_bit) & 1 for w in words], dtype=np.int64)
+    return values, sof, eol
+
+
+def _hex_lines(packing, limbs):
+    """Fixed-width lowercase hex digits of every word, as one bytes block with newlines."""
+    n, L = limbs.shape
+    if n == 0:
+        return b""
+    be = limbs[:, ::-1].astype(">u4")  # most significant limb first, big-endian bytes
+    digits = np.frombuffer(be.tobytes().hex().encode(), dtype=np.uint8).reshape(n, 8 * L)
+    digits = digits[:, 8 * L - packing.hex_digits:]
+    return np.hstack([digits, np.full((n, 1), ord("\n"), np.uint8)]).tobytes()
+
+
+def _header(prefix, title, packing, n):
+    lines = [title, f"{n} words"] + packing.describe()
+    return "".join(f"{prefix} {line}\n" for line in lines)
+
+
+def hex_text(packing, limbs, title):
+    """``$readmemh`` file: ``//`` header comments, then one word per line (lowercase hex)."""
+    return (_header("//", title, packing, limbs.shape[0]) + _hex_lines(packing, limbs).decode())
+
+
+def coe_text(packing, limbs, title):
+    """Xilinx ``.coe`` memory initialisation file (``;`` comments, radix 16)."""
+    body = _hex_lines(packing, limbs).decode().rstrip("\n").replace("\n", ",\n")
+    return (_header(";", title, packing, limbs.shape[0]) + "memory_initialization_radix=16;\n"
+            + "memory_initialization_vector=\n" + body + ";\n")
+
+
+def mif_text(packing, limbs, title):
+    """Intel (Altera) ``.mif`` memory initialisation file (``--`` comments, hex radices)."""
+    n = limbs.shape[0]
+    words = _hex_lines(packing, limbs).decode().split("\n")[:n]
+    body = "".join(f"  {k:x} : {w};\n" for k, w in enumerate(words))
+    return (_header("--", title, packing, n) + f"WIDTH={packing.word_bits};\nDEPTH={max(n, 1)};\n"
+            + "ADDRESS_RADIX=HEX;\nDATA_RADIX=HEX;\nCONTENT BEGIN\n" + body + "END;\n")
+
+
+def read_hex(path):
+    """Words of a ``$readmemh`` file (``//`` comments and blank lines skipped) as Python ints."""
+    words = []
+    with open(path) as fh:
+        for number, line in enumerate(fh, 1):
+            text = line.split("//", 1)[0].strip()
+            if not text:
+                continue
+            try:
+                words.append(int(text, 16))
+            except ValueError:
+                raise InputError(f"{path}: line {number}: not a hex word: {text!r}") from None
+    return words
