@@ -127,10 +127,19 @@ class ESTMD(wiring.Component):
         Add ``lmc``, ``li_on``, ``li_off`` to the output payload.
     """
 
-    #: Frame stores, in pipeline order: name -> the per-pixel states it keeps.
+    #: Frame stores, in pipeline order (L; X, Lc; S_on, S_off; D_off and/or D_on).
     store_names = ("adapt_store", "lamina_store", "fdsr_store", "lobula_store")
 
     def __init__(self, config, width, height, *, external_stores=False, debug=False):
+        try:
+            self._check(config, width, height)
+        except ParameterError:
+            self._MustUse__silence = True   # a refused design is no unused one
+            raise
+        self._build(config, width, height, external_stores, debug)
+
+    @staticmethod
+    def _check(config, width, height):
         if not isinstance(config, ESTMDConfig):
             raise ParameterError(f"config must be an ESTMDConfig, got {type(config).__name__}")
         for name, v in (("width", width), ("height", height)):
@@ -140,6 +149,9 @@ class ESTMD(wiring.Component):
         if width // k < 2 or height // k < 1:
             raise ParameterError(f"{width}x{height} pixels give {width // k}x{height // k} receptors at "
                                  f"subsample={k}; at least 2x1 are needed")
+
+    def _build(self, config, width, height, external_stores, debug):
+        k = config.params.subsample
         self.config, self.width, self.height, self.k = config, width, height, k
         self.out_width, self.out_height = width // k, height // k
         self.external_stores, self.debug = external_stores, debug

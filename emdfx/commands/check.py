@@ -108,6 +108,9 @@ def compare(hw, ref):
 
 def run(args):
     clip, source = _clip(args)
+    if args.backend == "verilator":  # export + Verilator co-simulation (testvectors.verilator)
+        from .vectors import check_verilator
+        return check_verilator(args, clip, source)
     if args.pipeline == "estmd":
         return _run_estmd(args, clip, source)
     config = fixedpoint.PixelEMDConfig.default() if args.config is None else fixedpoint.PixelEMDConfig.from_toml(args.config)

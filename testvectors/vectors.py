@@ -1,0 +1,350 @@
+"""Test-vector folders: the exported hardware, its stimulus and expected outputs, a testbench, a manifest.
+
+:func:`write_vectors` writes, atomically (:func:`emdfx.atomic.atomic_dir`; ``manifest.json`` last)::
+
+    dut.v              the design in an AXI4-Stream-named top (hdl.axis_top.AXISTop), from
+                       amaranth.back.verilog; module emdfx_<pipeline>
+    tb.v               self-checking Verilog-2005 testbench (testvectors.testbench)
+    stimulus.hex       input beats, one word per line, $readmemh (packing in the // header)
+    expected.hex       expected output beats (the integer model), same form
+    stimulus.coe / expected.coe   the same words as Xilinx .coe
+    stimulus.mif / expected.mif   the same words as Intel .mif
+    vectors.npz        frames (T, H, W) uint8, every expected field as int64 (T', h, w),
+                       stimulus_words / expected_words as (n, L) uint32 limbs (limb 0 = bits 0..31)
+    config.toml        the integer-model config
+    run_verilator.sh   build + run with Verilator 5 (testvectors.verilator)
+    run_iverilog.sh    build + run with Icarus Verilog
+    manifest.json      pipeline, geometry, frame counts, latency, config, packings, sha256 of every file
+
+The pipelines are a table (:data:`PIPELINES`): design class, integer model, output fields.
+:func:`verify` re-checks a folder against its manifest.
+"""
+
+import dataclasses
+import hashlib
+import json
+import os
+import tomllib
+
+import numpy as np
+from amaranth.hdl import Shape
+
+import fixedpoint
+from golden.clip import check_clip
+from golden.errors import InputError, ParameterError
+
+from . import export
+from .testbench import testbench
+from .verilator import SCRIPT as VERILATOR_SCRIPT
+
+__all__ = ["Pipeline", "PIPELINES", "build_design", "write_vectors", "verify", "expected_arrays",
+           "IVERILOG_SCRIPT", "MANIFEST_VERSION"]
+
+MANIFEST_VERSION = 1
+
+
+def _pixel_emd(config, width, height):
+    from hdl import PixelEMD
+    return PixelEMD(config, width, height)
+
+
+def _estmd(config, width, height):
+    from hdl import ESTMD
+    return ESTMD(config, width, height)
+
+
+@dataclasses.dataclass(frozen=True)
+class Pipeline:
+    """How one pipeline is exported: its config class, hardware, integer model and output geometry."""
+
+    name: str
+    config_class: type
+    design: object           # (config, width, height) -> wiring.Component with i, o, status, overflow
+    model: object            # (frames_u8, config) -> IntResult
+
+    def out_geometry(self, dut):
+        """``(width, height)`` of an output frame."""
+        return getattr(dut, "out_width", dut.width), getattr(dut, "out_height", dut.height)
+
+    def out_frames(self, dut, frames):
+        """Output frames for ``frames`` input frames (pixelEMD 26: one fewer)."""
+        return frames - getattr(dut, "frame_delay", 0)
+
+
+PIPELINES = {
+    "pixel-emd": Pipeline("pixel-emd", fixedpoint.PixelEMDConfig, _pixel_emd, fixedpoint.pixel_emd),
+    "estmd": Pipeline("estmd", fixedpoint.ESTMDConfig, _estmd, fixedpoint.estmd),
+}
+
+IVERILOG_SCRIPT = r"""#!/bin/sh
+# Build tb.v + dut.v with Icarus Verilog and run the self-checking testbench (exit 0 = PASS).
+# Arguments are passed to the simulation as plusargs: +seed=N +stall_in=N +stall_out=N +timeout=N.
+set -e
+cd "$(dirname "$0")"
+IVERILOG="${IVERILOG:-iverilog}"
+VVP="${VVP:-vvp}"
+"$IVERILOG" -g2005 -o tb.vvp -s tb tb.v dut.v
+# The testbench ends with $finish either way under Icarus: PASS decides the exit status.
+"$VVP" -n tb.vvp "$@" | tee iverilog.log
+grep -q '^PASS' iverilog.log
+"""
+
+
+def _module_name(pipeline):
+    return "emdfx_" + pipeline.replace("-", "_")
+
+
+def build_design(pipeline, config, width, height):
+    """The pipeline's design for ``config`` at ``width x height`` (errors as ParameterError)."""
+    if pipeline not in PIPELINES:
+        raise ParameterError(f"pipeline {pipeline!r}: expected one of {', '.join(PIPELINES)}")
+    p = PIPELINES[pipeline]
+    if not isinstance(config, p.config_class):
+        raise ParameterError(f"{pipeline}: config must be a {p.config_class.__name__}, got {type(config).__name__}")
+    return p.design(config, width, height)
+
+
+def expected_arrays(pipeline, dut, result, frames):
+    """Expected output fields ``{name: int64 (T', h, w)}`` from the integer-model ``result``."""
+    n = PIPELINES[pipeline].out_frames(dut, frames)
+    return {name: np.asarray(getattr(result, name))[:n].astype(np.int64) for name, _ in dut.result_layout}
+
+
+def _overflow_word(dut, result):
+    """Integer value of the expected sticky ``overflow`` bits (stages with a non-zero model counter)."""
+    word = 0
+    for name, field in dut.overflow.shape():
+        word |= int(result.overflow.get(name, 0) > 0) << field.offset
+    return word
+
+
+def _raster_bits(frames, height, width):
+    k = np.arange(frames * height * width)
+    return (k % (height * width) == 0).astype(np.int64), (k % width == width - 1).astype(np.int64)
+
+
+def _sha256(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _timeout(n_in, frames, flush, stall):
+    # Every input beat plus every flush beat, slowed by gaps and back-pressure, with margin.
+    work = n_in + (frames + 2) * (flush + 64)
+    return int(4 * work / max(1e-3, (1 - stall)) ** 2) + 100_000
+
+
+def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, source=None):
+    """Write the vector folder ``out`` (module docstring); returns the manifest dict.
+
+    Parameters
+    ----------
+    out : path
+        Output folder (created; files of an earlier export are replaced; on failure nothing of
+        this run is left in it).
+    pipeline : {"pixel-emd", "estmd"}
+    frames : ndarray, uint8, (T, H, W)
+    config : PixelEMDConfig or ESTMDConfig, optional
+        Default: the pipeline's default config.
+    stall : float
+        Default input-gap and output back-pressure probability of the testbench, in [0, 1).
+    seed : int
+        Default LFSR seed of the testbench (non-negative).
+    source : str, optional
+        Where the frames came from (recorded in the manifest).
+    """
+    from amaranth.back import verilog
+
+    from emdfx.atomic import atomic_dir
+    from hdl.axis_top import AXISTop
+
+    if pipeline not in PIPELINES:
+        raise ParameterError(f"pipeline {pipeline!r}: expected one of {', '.join(PIPELINES)}")
+    p = PIPELINES[pipeline]
+    config = p.config_class.default() if config is None else config
+    frames = check_clip(frames, allow_float=False, name="frames")
+    if frames.dtype != np.uint8:
+        raise InputError(f"frames: expected uint8 grey levels, got {frames.dtype}")
+    if not 0.0 <= stall < 1.0:
+        raise ParameterError(f"stall must be in [0, 1), got {stall}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**31:
+        raise ParameterError(f"seed must be an integer in [0, 2**31), got {seed!r}")
+    T, H, W = frames.shape
+    dut = build_design(pipeline, config, W, H)
+    top = AXISTop(dut)
+    out_w, out_h = p.out_geometry(dut)
+    t_out = p.out_frames(dut, T)
+    result = p.model(frames, config)
+    want = expected_arrays(pipeline, dut, result, T)
+
+    in_pack = export.packing_of(8, top.tdata_in, name="pixel")
+    out_pack = export.packing_of(dut.result_layout, top.tdata_out)
+    sof_i, eol_i = _raster_bits(T, H, W)
+    stim_words = export.pack(in_pack, {"pixel": frames.reshape(-1)}, sof_i, eol_i)
+    sof_o, eol_o = _raster_bits(t_out, out_h, out_w)
+    exp_words = export.pack(out_pack, {k: v.reshape(-1) for k, v in want.items()}, sof_o, eol_o)
+    n_in, n_out = stim_words.shape[0], exp_words.shape[0]
+    overflow_bits = Shape.cast(dut.overflow.shape()).width if hasattr(dut, "overflow") else 0
+    overflow_word = _overflow_word(dut, result) if overflow_bits else 0
+    module = _module_name(pipeline)
+    toml_text = config.to_toml()
+    timeout = _timeout(n_in, T, dut.flush, stall)
+
+    with atomic_dir(out, last=("manifest.json",)) as stage:
+        def put(name, text, mode=None):
+            path = os.path.join(stage, name)
+            with open(path, "w") as fh:
+                fh.write(text)
+            if mode:
+                os.chmod(path, mode)
+
+        put("dut.v", verilog.convert(top, name=module))
+        put("tb.v", testbench(dut=module, pipeline=pipeline, n_in=n_in, n_out=n_out, frames_out=t_out,
+                              in_packing=in_pack, out_packing=out_pack, out_w=out_w, out_h=out_h,
+                              status_bits=top.status.shape().width, overflow_bits=overflow_bits,
+                              expect_overflow=overflow_word, seed=seed, stall=stall, timeout=timeout,
+                              drain=2 * dut.flush + 64))
+        for kind, pack, words, what in (("stimulus", in_pack, stim_words, f"{pipeline} input, {T} frames of {W}x{H}"),
+                                        ("expected", out_pack, exp_words,
+                                         f"{pipeline} expected output (integer model), {t_out} frames of {out_w}x{out_h}")):
+            put(f"{kind}.hex", export.hex_text(pack, words, f"emdfx {kind}: {what}"))
+            put(f"{kind}.coe", export.coe_text(pack, words, f"emdfx {kind}: {what}"))
+            put(f"{kind}.mif", export.mif_text(pack, words, f"emdfx {kind}: {what}"))
+        np.savez(os.path.join(stage, "vectors.npz"), frames=frames, stimulus_words=stim_words,
+                 expected_words=exp_words, **{f"expected_{k}": v for k, v in want.items()})
+        put("config.toml", toml_text)
+        put("run_verilator.sh", VERILATOR_SCRIPT, 0o755)
+        put("run_iverilog.sh", IVERILOG_SCRIPT, 0o755)
+
+        names = sorted(os.listdir(stage))
+        manifest = {
+            "emdfx_vectors": MANIFEST_VERSION,
+            "pipeline": pipeline,
+            "module": module,
+            "source": source,
+            "input": {"width": W, "height": H, "frames": T, "beats": n_in},
+            "output": {"width": out_w, "height": out_h, "frames": t_out, "beats": n_out,
+                       "fields": [f.name for f in out_pack.fields]},
+            "latency": dut.latency,
+            "flush": dut.flush,
+            "frame_delay": T - t_out,
+            "testbench": {"seed": int(seed), "stall": stall, "timeout_cycles": timeout,
+                          "expected_status": 0, "expected_overflow": overflow_word,
+                          "overflow_fields": [n for n, _ in dut.overflow.shape()] if overflow_bits else []},
+            "config": tomllib.loads(toml_text),
+            "packing": {
+                "stimulus": in_pack.to_dict(),
+                "expected": out_pack.to_dict(),
+                "files": {"hex": "$readmemh, one word per line, // header comments",
+                          "coe": "Xilinx memory_initialization_vector, radix 16",
+                          "mif": "Intel MIF, WIDTH = word_bits, hex address and data",
+                          "npz": "frames uint8 (T,H,W); expected_<field> int64 (T',h,w); "
+                                 "<kind>_words uint32 (n, ceil(word_bits/32)), limb 0 = bits 31:0"},
+            },
+            "files": {name: {"sha256": _sha256(os.path.join(stage, name)),
+                             "bytes": os.path.getsize(os.path.join(stage, name))} for name in names},
+        }
+        put("manifest.json", json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def _count_words(path):
+    return len(export.read_hex(path))
+
+
+def verify(folder):
+    """Problems found in a vector folder, as a list of messages naming the file (empty: all good).
+
+    Checks that the manifest parses and lists every file of the export, that every listed file
+    exists with its size and sha256, and that the content agrees with the manifest: the config
+    (``config.toml`` = the manifest's config), the word counts and widths of the .hex files, the
+    packings (recomputed from the config and geometry), the latency and flush of the design, the
+    npz arrays against the .hex words.
+    """
+    folder = os.fspath(folder)
+    mpath = os.path.join(folder, "manifest.json")
+    try:
+        with open(mpath) as fh:
+            m = json.load(fh)
+    except OSError as exc:
+        return [f"{mpath}: cannot read ({exc.strerror or exc})"]
+    except json.JSONDecodeError as exc:
+        return [f"{mpath}: not valid JSON ({exc})"]
+    problems = []
+    try:
+        files = m["files"]
+        for name in ("dut.v", "tb.v", "stimulus.hex", "expected.hex", "stimulus.coe", "expected.coe",
+                     "stimulus.mif", "expected.mif", "vectors.npz", "config.toml", "run_verilator.sh",
+                     "run_iverilog.sh"):
+            if name not in files:
+                problems.append(f"{mpath}: file {name} is not listed")
+        for name, info in files.items():
+            path = os.path.join(folder, name)
+            if os.path.basename(name) != name or name == "manifest.json":
+                problems.append(f"{mpath}: bad file entry {name!r}")
+            elif not os.path.isfile(path):
+                problems.append(f"{path}: missing")
+            elif os.path.getsize(path) != info["bytes"]:
+                problems.append(f"{path}: {os.path.getsize(path)} bytes, manifest says {info['bytes']}")
+            elif _sha256(path) != info["sha256"]:
+                problems.append(f"{path}: sha256 differs from the manifest")
+        if problems:
+            return problems
+        problems += _consistency(folder, m, mpath)
+    except (KeyError, TypeError, ValueError) as exc:
+        problems.append(f"{mpath}: malformed manifest ({type(exc).__name__}: {exc})")
+    return problems
+
+
+def _consistency(folder, m, mpath):
+    problems = []
+    pipeline = m["pipeline"]
+    if pipeline not in PIPELINES:
+        return [f"{mpath}: unknown pipeline {pipeline!r}"]
+    p = PIPELINES[pipeline]
+    cpath = os.path.join(folder, "config.toml")
+    with open(cpath) as fh:
+        toml_text = fh.read()
+    if tomllib.loads(toml_text) != m["config"]:
+        problems.append(f"{cpath}: differs from the manifest's config")
+    try:
+        config = p.config_class.from_toml(toml_text)
+    except (InputError, ParameterError) as exc:
+        return problems + [f"{cpath}: {exc}"]
+    inp, outp = m["input"], m["output"]
+    dut = build_design(pipeline, config, inp["width"], inp["height"])
+    from hdl.axis_top import AXISTop
+    top = AXISTop(dut)
+    dut._MustUse__silence = top._MustUse__silence = True  # built only for its numbers
+    out_w, out_h = p.out_geometry(dut)
+    t_out = p.out_frames(dut, inp["frames"])
+    checks = [("output.width", outp["width"], out_w), ("output.height", outp["height"], out_h),
+              ("output.frames", outp["frames"], t_out),
+              ("input.beats", inp["beats"], inp["frames"] * inp["width"] * inp["height"]),
+              ("output.beats", outp["beats"], t_out * out_w * out_h),
+              ("latency", m["latency"], dut.latency), ("flush", m["flush"], dut.flush),
+              ("module", m["module"], _module_name(pipeline))]
+    packs = {"stimulus": export.packing_of(8, top.tdata_in, name="pixel"),
+             "expected": export.packing_of(dut.result_layout, top.tdata_out)}
+    for kind, pack in packs.items():
+        checks.append((f"packing.{kind}", m["packing"][kind], pack.to_dict()))
+    for key, have, want in checks:
+        if have != want:
+            problems.append(f"{mpath}: {key} is {have!r}, the design and config give {want!r}")
+    with np.load(os.path.join(folder, "vectors.npz")) as z:
+        npz = {k: z[k] for k in z.files}
+    for kind, beats in (("stimulus", inp["beats"]), ("expected", outp["beats"])):
+        hpath = os.path.join(folder, f"{kind}.hex")
+        words = export.read_hex(hpath)
+        if len(words) != beats:
+            problems.append(f"{hpath}: {len(words)} words, manifest says {beats}")
+            continue
+        bits = packs[kind].word_bits
+        if any(w >> bits for w in words):
+            problems.append(f"{hpath}: words wider than {bits} bits")
+        if export.words_to_ints(npz[f"{kind}_words"]) != words:
+            problems.append(f"{os.path.join(folder, 'vectors.npz')}: {kind}_words differ from {kind}.hex")
+    return problems
