@@ -1,0 +1,119 @@
+"""``emdfx optimize``: narrowest fixed-point formats meeting an SQNR budget on one clip.
+
+Runs :func:`testvectors.optimize.optimize` (a greedy per-stage word-length search, as MATLAB's
+``fxpopt``) from the default formats (or ``--config``), writes ``config.toml`` (loadable with
+``from_toml``, written atomically by ``to_toml``) and the sidecar ``optimize.json`` (measured SQNR
+per output, memory bits per pixel, sum of word widths, per-stage formats) into ``--out``, and
+prints per-stage default versus optimised widths.
+"""
+
+import argparse
+import json
+import math
+import os
+
+from golden.errors import ParameterError
+
+from ..atomic import atomic_write, check_out_dir
+from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
+from .sweep import DEFAULT_STIMULUS, _clip
+
+__all__ = ["add_parser", "run"]
+
+DESCRIPTION = """\
+Greedy word-length search: starting from the default formats (or --config), narrow each stage
+(fraction bits by bisection, then integer bits where the stage's known range allows) while every
+main output keeps an SQNR of at least --min-sqnr dB against the float golden model on the clip
+(pixel-emd: d, c, dh, dv, and the hysteresis mask must stay identical; estmd: output). Passes over
+the stages repeat until no stage can lose a bit.
+
+Objective "bits" (default) ranks by frame-store memory bits per pixel, then by the sum of all word
+widths. Objective "luts" needs synthesis, which emdfx does not have yet: it is refused.
+
+The clip is INPUT (video, image folder or glob, .npy) or a synthetic --stimulus (default: {pix}
+for pixel-emd, {est} for estmd) of --width x --height x --length. A budget the starting formats
+already miss is an error (exit 2). Writes config.toml and optimize.json into --out.""".format(
+    pix=DEFAULT_STIMULUS["pixel-emd"], est=DEFAULT_STIMULUS["estmd"])
+
+EPILOG = """\
+examples:
+  emdfx optimize pixel-emd --min-sqnr 40 --out out/opt-pixel
+  emdfx optimize estmd --min-sqnr 35 --stimulus small_target --width 64 --height 48 --length 60
+  emdfx optimize pixel-emd clip.mp4 --frames 0:60 --min-sqnr 45 --out out/opt-clip
+
+exit status: 0 on success, 2 on bad input or parameters (an unreachable budget included)."""
+
+
+def add_parser(sub):
+    from testvectors.optimize import OBJECTIVES
+    from testvectors.stimuli import STIMULI
+    p = sub.add_parser(
+        "optimize", help="narrowest formats meeting an SQNR budget (greedy word-length search)",
+        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
+    p.add_argument("input", metavar="INPUT", nargs="?", default=None,
+                   help="video file, image folder or glob, or .npy clip (instead of --stimulus)")
+    p.add_argument("--min-sqnr", type=float, required=True, metavar="DB", help="least SQNR in dB of every main output")
+    p.add_argument("--objective", choices=OBJECTIVES, default="bits", help="cost to minimise (default bits)")
+    p.add_argument("--stimulus", choices=list(STIMULI), default=None, metavar="NAME",
+                   help=f"synthetic clip: {', '.join(STIMULI)}")
+    p.add_argument("--out", default=None, metavar="DIR", help="output folder (default optimize-PIPELINE)")
+    p.add_argument("--config", metavar="FILE", default=None, help="starting configuration (TOML, as to_toml writes)")
+    p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
+    p.add_argument("--frames", metavar="A:B", default=None, help="frame range, half-open (e.g. 0:60)")
+    p.add_argument("--width", type=int, default=None, metavar="W", help="stimulus width in pixels")
+    p.add_argument("--height", type=int, default=None, metavar="H", help="stimulus height in pixels")
+    p.add_argument("--length", type=int, default=None, metavar="T", help="stimulus length in frames")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="stimulus seed")
+    p.add_argument("--no-bisect", action="store_true", help="lower fraction bits one at a time only")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar while reading a video")
+    return p
+
+
+def _json_float(v):
+    return v if math.isfinite(v) else ("inf" if v > 0 else "-inf" if v < 0 else "nan")
+
+
+def run(args):
+    from testvectors.optimize import cost, optimize
+    if not math.isfinite(args.min_sqnr):
+        raise ParameterError(f"--min-sqnr must be a finite number of dB, got {args.min_sqnr}")
+    out = check_out_dir(args.out or f"optimize-{args.pipeline}")
+    fp = _fixedpoint()
+    frames, _track, clip_fps, source = _clip(args)
+    params, fps_source = golden_params(args.pipeline, config_path=args.config, fps=args.fps, clip_fps=clip_fps)
+    start = _fixed_config(fp, args.pipeline, params, args.config, None, fps_source)
+    cost(start, args.objective)  # "luts" is refused before the search
+    res = optimize(args.pipeline, frames, args.min_sqnr, start=start, objective=args.objective,
+                   bisect=not args.no_bisect)
+
+    os.makedirs(out, exist_ok=True)
+    doc = {
+        "pipeline": args.pipeline, "clip": source, "shape": "x".join(map(str, frames.shape)),
+        "min_sqnr_db": res.min_sqnr_db, "objective": res.objective,
+        "start_config": args.config or "default formats",
+        "sqnr_db": {k: _json_float(v) for k, v in res.sqnr_db.items()},
+        "start_sqnr_db": {k: _json_float(v) for k, v in res.start_sqnr_db.items()},
+        "mask_identical": res.mask_identical,
+        "memory_bits_per_pixel": res.memory_bits_per_pixel,
+        "start_memory_bits_per_pixel": res.start_memory_bits_per_pixel,
+        "width_sum": res.width_sum, "start_width_sum": res.start_width_sum,
+        "evaluations": res.evaluations, "passes": res.passes,
+        "stages": res.stage_rows(),
+    }
+    json_path = os.path.join(out, "optimize.json")
+    with atomic_write(json_path, "w") as fh:
+        json.dump(doc, fh, indent=1, allow_nan=False)
+        fh.write("\n")
+    toml_path = os.path.join(out, "config.toml")
+    res.config.to_toml(toml_path)
+
+    print(f"{'stage':<14} {'default':>12} {'optimised':>12} {'width':>9}")
+    for r in res.stage_rows():
+        print(f"{r['stage']:<14} {r['default']:>12} {r['optimised']:>12} {r['default_width']:>4} -> {r['width']:<3}")
+    sq = ", ".join(f"{k} {v:.2f}" for k, v in res.sqnr_db.items())
+    print(f"SQNR dB (budget {res.min_sqnr_db:g}): {sq}")
+    print(f"memory bits/pixel {res.start_memory_bits_per_pixel} -> {res.memory_bits_per_pixel}; "
+          f"sum of widths {res.start_width_sum} -> {res.width_sum}; {res.evaluations} runs, {res.passes} passes")
+    print(f"wrote {toml_path} and {json_path}")
+    return 0

@@ -1,0 +1,153 @@
+"""Greedy word-length search (testvectors.optimize) and ``emdfx optimize``."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import fixedpoint
+import golden
+from emdfx.cli import main
+from golden.errors import ParameterError
+from testvectors import stimuli
+from testvectors.optimize import optimize
+
+SHAPE = dict(T=8, H=24, W=32)  # tiny clips: the search runs the integer model ~100 times
+OUTPUTS = {"pixel-emd": ("d", "c", "dh", "dv"), "estmd": ("output",)}
+CLIP = {"pixel-emd": "moving_bar", "estmd": "small_target"}
+
+
+def _sqnr(ref, test):
+    # Straight from the definition, independent of testvectors.metrics.
+    ref = np.asarray(ref, dtype=np.float64)
+    test = np.asarray(test, dtype=np.float64)
+    noise = np.sum((ref - test) ** 2)
+    return math.inf if noise == 0 else 10 * math.log10(np.sum(ref ** 2) / noise)
+
+
+def _measure(pipeline, frames, config):
+    """SQNR per output and mask equality, from the integer and golden models directly."""
+    if pipeline == "pixel-emd":
+        gold, res = golden.pixel_emd(frames, config.params), fixedpoint.pixel_emd(frames, config)
+    else:
+        gold, res = golden.estmd(frames, config.params), fixedpoint.estmd(frames, config)
+    view = res.to_float()
+    sq = {o: _sqnr(getattr(gold, o), getattr(view, o)) for o in OUTPUTS[pipeline]}
+    mask = np.array_equal(np.asarray(gold.mask), np.asarray(res.mask)) if pipeline == "pixel-emd" else True
+    return sq, mask
+
+
+def _frames(pipeline):
+    return stimuli.make(CLIP[pipeline], **SHAPE).frames
+
+
+@pytest.fixture(scope="module", params=["pixel-emd", "estmd"])
+def loose(request):
+    pipeline = request.param
+    frames = _frames(pipeline)
+    return pipeline, frames, optimize(pipeline, frames, 40.0)
+
+
+def test_result_meets_budget_and_is_narrower(loose):
+    pipeline, frames, res = loose
+    sq, mask = _measure(pipeline, frames, res.config)
+    assert mask
+    for o in OUTPUTS[pipeline]:
+        assert sq[o] >= 40.0, (o, sq[o])
+        assert res.sqnr_db[o] == pytest.approx(sq[o], rel=1e-9)
+    default = res.start
+    assert default == (fixedpoint.PixelEMDConfig if pipeline == "pixel-emd" else fixedpoint.ESTMDConfig).default()
+    widths = {s: (default.formats[s].width, res.config.formats[s].width) for s in default.STAGES}
+    assert all(new <= old for old, new in widths.values()), widths
+    assert any(new < old for old, new in widths.values()), widths
+    assert res.width_sum == sum(f.width for f in res.config.formats.values()) < res.start_width_sum
+    assert res.memory_bits_per_pixel <= res.start_memory_bits_per_pixel
+    # Only formats change, never the float parameters, rounding or signedness.
+    assert res.config.params == default.params
+    for s in default.STAGES:
+        a, b = default.formats[s], res.config.formats[s]
+        assert (a.signed, a.rounding, a.gain) == (b.signed, b.rounding, b.gain)
+
+
+def test_result_is_a_local_optimum(loose):
+    # The search ends when no stage can lose one bit: check that independently, stage by stage.
+    pipeline, frames, res = loose
+    for stage in res.config.STAGES:
+        fmt = res.config.formats[stage]
+        for change in ({"frac_bits": fmt.frac_bits - 1}, {"int_bits": fmt.int_bits - 1}):
+            if min(change.values()) < 0:
+                continue
+            try:
+                cand = res.config.replace_format(stage, **change)
+            except ParameterError:
+                continue  # too narrow for the stage's range, or a constant that does not fit
+            sq, mask = _measure(pipeline, frames, cand)
+            assert not (mask and all(v >= 40.0 for v in sq.values())), (stage, change, sq)
+
+
+def test_tighter_budget_keeps_more_bits():
+    frames = _frames("pixel-emd")
+    loose_res = optimize("pixel-emd", frames, 30.0)
+    tight_res = optimize("pixel-emd", frames, 60.0)
+    assert min(_measure("pixel-emd", frames, tight_res.config)[0].values()) >= 60.0
+    assert min(_measure("pixel-emd", frames, loose_res.config)[0].values()) >= 30.0
+    assert loose_res.width_sum < tight_res.width_sum
+
+
+def test_step_search_without_bisection_meets_budget():
+    frames = _frames("estmd")
+    res = optimize("estmd", frames, 40.0, bisect=False)
+    assert _measure("estmd", frames, res.config)[0]["output"] >= 40.0
+    assert res.width_sum < res.start_width_sum
+
+
+def test_impossible_budget_is_an_error():
+    frames = _frames("estmd")
+    start_sqnr = _measure("estmd", frames, fixedpoint.ESTMDConfig.default())[0]["output"]
+    assert start_sqnr < 300
+    with pytest.raises(ParameterError, match=r"300 dB not reachable.*'output'"):
+        optimize("estmd", frames, 300.0)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, "40", True])
+def test_bad_budget(bad):
+    with pytest.raises(ParameterError, match="min_sqnr_db"):
+        optimize("pixel-emd", _frames("pixel-emd"), bad)
+
+
+def test_luts_objective_is_refused():
+    with pytest.raises(ParameterError, match="luts.*synthesis"):
+        optimize("pixel-emd", _frames("pixel-emd"), 40.0, objective="luts")
+    with pytest.raises(ParameterError, match="objective"):
+        optimize("pixel-emd", _frames("pixel-emd"), 40.0, objective="area")
+
+
+def test_cli_end_to_end(tmp_path, capsys):
+    out = tmp_path / "opt"
+    rc = main(["optimize", "pixel-emd", "--min-sqnr", "40", "--stimulus", "moving_bar", "--width", "32",
+               "--height", "24", "--length", "8", "--out", str(out)])
+    assert rc == 0
+    config = fixedpoint.PixelEMDConfig.from_toml(out / "config.toml")
+    frames = stimuli.make("moving_bar", **SHAPE).frames
+    sq, mask = _measure("pixel-emd", frames, config)
+    assert mask and min(sq.values()) >= 40.0
+    doc = json.loads((out / "optimize.json").read_text())
+    for o in OUTPUTS["pixel-emd"]:
+        assert doc["sqnr_db"][o] == pytest.approx(sq[o], rel=1e-9)
+    assert doc["width_sum"] == sum(f.width for f in config.formats.values())
+    assert doc["mask_identical"] is True
+    default = fixedpoint.PixelEMDConfig.default()
+    for row in doc["stages"]:
+        assert row["width"] == config.formats[row["stage"]].width <= default.formats[row["stage"]].width
+    text = capsys.readouterr().out
+    assert "taps" in text and "SQNR" in text
+
+
+def test_cli_errors(tmp_path, capsys):
+    args = ["--width", "32", "--height", "24", "--length", "8", "--out", str(tmp_path / "x")]
+    assert main(["optimize", "estmd", "--min-sqnr", "30", "--objective", "luts"] + args) == 2
+    assert "luts" in capsys.readouterr().err
+    assert main(["optimize", "estmd", "--min-sqnr", "300"] + args) == 2
+    assert "not reachable" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
