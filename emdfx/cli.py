@@ -13,7 +13,7 @@ import sys
 from golden.errors import InputError, ParameterError
 
 # Order is the order of ``emdfx --help``.
-COMMANDS = ["run", "demo", "sweep", "formats", "check", "vectors", "verify", "optimize"]
+COMMANDS = ["run", "demo", "sweep", "formats", "check", "vectors", "verify", "optimize", "synth"]
 
 
 def build_parser():

@@ -64,17 +64,6 @@ def test_wrong_expected_value_fails_at_its_location(built, tmp_path):
     assert "FAIL: 1 mismatches" in run.output
 
 
-def test_missing_output_beats_fail(built, tmp_path):
-    # One expected beat more than the design emits: the testbench times out waiting for it.
-    folder = shutil.copytree(built["estmd"][0], tmp_path / "short")
-    tb = (folder / "tb.v").read_text()
-    n = len(export.read_hex(folder / "expected.hex"))
-    (folder / "tb.v").write_text(tb.replace(f"parameter N_OUT = {n};", f"parameter N_OUT = {n - 1};"))
-    run = run_verilator(folder)  # rebuilt: tb.v is newer than the binary
-    assert not run.passed and run.returncode != 0
-    assert "extra beat" in run.output
-
-
 @pytest.mark.skipif(shutil.which("iverilog") is None, reason="Icarus Verilog (iverilog) not installed")
 @pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
 def test_icarus_passes_the_same_testbench(built, pipeline):

@@ -34,7 +34,7 @@ from golden.clip import check_clip
 from golden.errors import InputError, ParameterError
 
 from . import export
-from .testbench import testbench
+from .testbench import render_testbench
 from .verilator import SCRIPT as VERILATOR_SCRIPT
 
 __all__ = ["Pipeline", "PIPELINES", "build_design", "write_vectors", "verify", "expected_arrays",
@@ -202,7 +202,7 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
                 os.chmod(path, mode)
 
         put("dut.v", verilog.convert(top, name=module))
-        put("tb.v", testbench(dut=module, pipeline=pipeline, n_in=n_in, n_out=n_out, frames_out=t_out,
+        put("tb.v", render_testbench(dut=module, pipeline=pipeline, n_in=n_in, n_out=n_out, frames_out=t_out,
                               in_packing=in_pack, out_packing=out_pack, out_w=out_w, out_h=out_h,
                               status_bits=top.status.shape().width, overflow_bits=overflow_bits,
                               expect_overflow=overflow_word, seed=seed, stall=stall, timeout=timeout,
