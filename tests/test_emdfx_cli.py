@@ -244,6 +244,13 @@ def test_demo_end_to_end(tmp_path, capsys):
     rate = np.mean(np.nan_to_num(dist, nan=np.inf) <= 3.0)
     assert f"hit rate: {rate * 100:.0f}%" in summary
     assert sum(ln.rstrip().endswith(("hit", "miss")) for ln in summary.splitlines()) == len(dist)
+    # The whole flow: integer models, hardware in the simulator, vectors verified and run in Verilator.
+    assert "mask agreement 100.00%" in summary
+    assert summary.count(": 0 mismatches") == 2 and "framing status clean" in summary
+    for pipeline in ("pixel-emd", "estmd"):
+        assert f"{pipeline}: vectors in vectors/{pipeline}/ verified (ok); Verilator testbench PASS, 0 mismatches" in summary
+        assert "manifest.json" in files(out / "vectors" / pipeline)
+    assert "all checks passed" in printed
 
 
 @pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])

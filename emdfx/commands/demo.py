@@ -13,6 +13,14 @@ Steps:
 3. ``estmd-target``: a small dark target over panning clutter; the output peak per frame against
    the true target position, and the hit rate (peak within 3 px of the target, after a 10-frame
    warm-up; SPEC section 6).
+4. ``integer``: the bit-exact integer models on the same clips against the golden ones: mask
+   agreement and SQNR per output, and the ESTMD hit rate on the integer output.
+5. ``hardware``: the Amaranth streaming hardware of both pipelines in the simulator, on a small
+   crop of the same clips with 30 % random input gaps and output back-pressure, compared sample by
+   sample with the integer model.
+6. ``vectors``: test vectors of both pipelines exported (``dut.v``, ``tb.v``, ``.hex/.coe/.mif``,
+   ``manifest.json``), re-verified (``emdfx verify``), and the self-checking testbench built and
+   run in Verilator.
 
 Everything is written atomically into ``--out`` (default ``./emdfx-demo``), ``summary.txt`` last.
 """
@@ -20,6 +28,7 @@ Everything is written atomically into ``--out`` (default ``./emdfx-demo``), ``su
 import argparse
 import dataclasses
 import os
+import shutil
 import sys
 import time
 from typing import Callable
@@ -158,10 +167,100 @@ def step_estmd_target(ctx):
     return lines, detail
 
 
+HW_CROP = (5, 10, 12)  # frames, rows, columns of the hardware crop: the simulator runs ~1k cycles/s
+HW_STALL = 0.3
+
+
+def _crop(ctx, name):
+    stim = ctx.shared[name][0]
+    T, H, W = HW_CROP
+    return np.ascontiguousarray(stim.frames[:T, :H, :W])
+
+
+def _estmd_crop(ctx):
+    """The ESTMD crop centred on the target's position in the first frame (so it has signal)."""
+    stim = ctx.shared["estmd-target"][0]
+    T, H, W = HW_CROP
+    y, x = (int(round(v)) for v in stim.track[0])
+    y0 = min(max(0, y - H // 2), stim.frames.shape[1] - H)
+    x0 = min(max(0, x - W // 2), stim.frames.shape[2] - W)
+    return np.ascontiguousarray(stim.frames[:T, y0:y0 + H, x0:x0 + W])
+
+
+def step_integer(ctx):
+    import fixedpoint
+    from testvectors.metrics import hit_rate, mask_agreement, sqnr_db
+
+    lines = []
+    stim, gold, _ = ctx.shared["pixel-emd-looming"]
+    fixed = fixedpoint.pixel_emd(stim.frames, fixedpoint.PixelEMDConfig.default()).to_float()
+    agree = mask_agreement(gold["mask"], fixed.mask)
+    sq = {name: sqnr_db(gold[name], getattr(fixed, name)) for name in ("dh", "dv", "c", "d")}
+    lines.append(f"pixelEMD on looming boxes: mask agreement {agree * 100:.2f}%, SQNR "
+                 + ", ".join(f"{k} {v:.1f} dB" for k, v in sq.items()))
+    stim, gold, _ = ctx.shared["estmd-target"]
+    fixed = fixedpoint.estmd(stim.frames, fixedpoint.ESTMDConfig.default()).to_float()
+    rate = hit_rate(fixed.output, stim.track, radius=HIT_RADIUS, warmup=WARM_UP)
+    lines.append(f"ESTMD on the small target: output SQNR {sqnr_db(gold['output'], fixed.output):.1f} dB, "
+                 f"hit rate on the integer output {rate * 100:.0f}%")
+    ctx.shared["integer_ok"] = agree == 1.0 and min(sq.values()) >= 60
+    return lines
+
+
+def step_hardware(ctx):
+    import fixedpoint
+    from hdl.simulate import RESULT_NAMES, run_estmd, run_pixel_emd
+    from .check import compare
+
+    lines, total = [], 0
+    clip = _crop(ctx, "pixel-emd-bar")
+    config = fixedpoint.PixelEMDConfig.default()
+    hw = run_pixel_emd(config, clip, stall=HW_STALL, seed=1)
+    ref = fixedpoint.pixel_emd(clip, config)
+    n = clip.shape[0] - hw.design.frame_delay
+    counts, _ = compare(hw.arrays, {k: getattr(ref, k)[:n] for k in RESULT_NAMES})
+    total += sum(counts.values()) + int(any(hw.status.values()))
+    lines.append(f"pixelEMD hardware, {clip.shape[2]}x{clip.shape[1]} crop of the bar, {n} output frames, "
+                 f"{HW_STALL:.0%} stalls: {sum(counts.values())} mismatches in {sum(v.size for v in hw.arrays.values())} "
+                 f"samples, framing status {'clean' if not any(hw.status.values()) else hw.status}")
+    clip = _estmd_crop(ctx)
+    config = fixedpoint.ESTMDConfig.default()
+    hw = run_estmd(config, clip, stall=HW_STALL, seed=1)
+    ref = fixedpoint.estmd(clip, config)
+    counts, _ = compare(hw.arrays, {"output": ref.output})
+    total += sum(counts.values()) + int(any(hw.status.values()))
+    lines.append(f"ESTMD hardware, {clip.shape[2]}x{clip.shape[1]} crop around the target, {clip.shape[0]} frames, "
+                 f"{HW_STALL:.0%} stalls: {sum(counts.values())} mismatches, framing status {'clean' if not any(hw.status.values()) else hw.status}")
+    ctx.shared["hardware_mismatches"] = total
+    return lines
+
+
+def step_vectors(ctx):
+    from testvectors.vectors import verify, write_vectors
+    from testvectors.verilator import run_verilator
+
+    lines, failures = [], 0
+    for pipeline, clip in (("pixel-emd", _crop(ctx, "pixel-emd-bar")), ("estmd", _estmd_crop(ctx))):
+        folder = os.path.join(ctx.folder("vectors"), pipeline)
+        write_vectors(folder, pipeline, clip, stall=HW_STALL, seed=1, source="emdfx demo")
+        problems = verify(folder)
+        cosim = run_verilator(folder)
+        failures += len(problems) + (0 if cosim.passed else 1)
+        shutil.rmtree(os.path.join(folder, "obj_dir"), ignore_errors=True)  # ~200 MB of C++ build; run_verilator.sh rebuilds it
+        lines.append(f"{pipeline}: vectors in vectors/{pipeline}/ verified ({'ok' if not problems else problems[0]}); "
+                     f"Verilator testbench {'PASS' if cosim.passed else 'FAIL'}, {cosim.mismatches} mismatches "
+                     f"(build {cosim.build_seconds:.0f} s, run {cosim.run_seconds:.1f} s)")
+    ctx.shared["vector_failures"] = failures
+    return lines
+
+
 STEPS = [
     Step("pixel-emd-bar", "pixelEMD: a bar moving right", step_pixel_emd_bar),
     Step("pixel-emd-looming", "pixelEMD: looming boxes (expansion)", step_pixel_emd_looming),
     Step("estmd-target", "ESTMD: a small target over moving clutter", step_estmd_target),
+    Step("integer", "integer models against the golden models", step_integer),
+    Step("hardware", "streaming hardware against the integer models (Amaranth simulator)", step_hardware),
+    Step("vectors", "test vectors exported, verified, and run in Verilator", step_vectors),
 ]
 
 
@@ -211,10 +310,15 @@ def run(args):
             head = [f"[{i}] {step.title}  ({step.name}/, {time.perf_counter() - t0:.1f} s)"]
             lines += head + [f"    {ln}" for ln in body] + [""]
             detail += head + [f"    {ln}" for ln in body + extra] + [""]
-        tail = f"done in {time.perf_counter() - start:.1f} s; wrote {out}"
+        failed = [what for what, bad in (
+            ("integer model accuracy", not ctx.shared.get("integer_ok", True)),
+            ("hardware vs integer model", ctx.shared.get("hardware_mismatches", 0)),
+            ("vectors / Verilator", ctx.shared.get("vector_failures", 0))) if bad]
+        verdict = "all checks passed" if not failed else "FAILED: " + ", ".join(failed)
+        tail = f"{verdict}; done in {time.perf_counter() - start:.1f} s; wrote {out}"
         lines.append(tail)
         detail.append(tail)
         with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
             fh.write("\n".join(detail) + "\n")
     print("\n".join(lines))
-    return 0
+    return 1 if failed else 0
