@@ -263,10 +263,16 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         os.makedirs(wd, exist_ok=True)
         with open(os.path.join(wd, "top.v"), "w") as f:
             f.write(text)
-        # synth_ice40's default ABC9 mapping trips an internal assertion of this Yosys on the
-        # pipelines (ABC_OPS_REINTEGRATE, "count_id(wire->name) == 0"): map with classic ABC.
-        synth = "synth_ecp5" if dev.family == "ecp5" else "synth_ice40 -noabc9"
-        script = f"read_verilog top.v; {synth} -top top -json top.json; tee -q -o stat.json stat -json"
+        if dev.family == "ecp5":
+            synth = "synth_ecp5 -top top -json top.json"
+        else:
+            # synth_ice40's ABC9 LUT mapping trips an internal assertion of this Yosys on the
+            # pipelines (ABC_OPS_REINTEGRATE, "count_id(wire->name) == 0"): its map_luts step
+            # with classic ABC instead, the rest as synth_ice40 does it.
+            synth = ("synth_ice40 -top top -run :map_luts; techmap -map +/ice40/latches_map.v; abc -dress -lut 4; "
+                     "ice40_wrapcarry -unwrap; techmap -map +/ice40/ff_map.v; clean; opt_lut -tech ice40; "
+                     "synth_ice40 -top top -json top.json -run map_cells:")
+        script = f"read_verilog top.v; {synth}; tee -q -o stat.json stat -json"
         t0 = time.monotonic()
         _run_tool("yosys", _YOSYS, ["-q", "-l", "yosys.log", "-p", script], wd, "yosys.log", timeout)
         synth_seconds = time.monotonic() - t0
