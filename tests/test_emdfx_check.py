@@ -66,7 +66,7 @@ def test_compare_counts_missing_frames():
 
 @pytest.mark.parametrize("argv, message", [
     (["check", "pixel-emd"], "either INPUT or --stimulus"),
-    (["check", "pixel-emd", "--stimulus", "moving_bar", "--backend", "verilator"], "not available yet"),
+    (["check", "pixel-emd", "--stimulus", "moving_bar", "--frames", "0"], "--frames"),
     (["check", "pixel-emd", "--stimulus", "moving_bar", "--stall", "1.5"], "--stall"),
     (["check", "pixel-emd", "--stimulus", "moving_bar", "--width", "1"], "--width"),
     (["check", "pixel-emd", "missing.npy"], "missing.npy"),

@@ -114,8 +114,6 @@ def run(args):
     if args.pipeline == "estmd":
         return _run_estmd(args, clip, source)
     config = fixedpoint.PixelEMDConfig.default() if args.config is None else fixedpoint.PixelEMDConfig.from_toml(args.config)
-    if args.backend != "amaranth":
-        raise ParameterError(f"--backend {args.backend}: not available yet (use --backend amaranth)")
     from hdl.simulate import RESULT_NAMES, run_pixel_emd
 
     T, H, W = clip.shape
@@ -156,8 +154,6 @@ def _report(args, hw, want, n_out, names):
 def _run_estmd(args, clip, source):
     """The estmd branch of :func:`run`: output, lmc, li_on and li_off against fixedpoint.estmd."""
     config = fixedpoint.ESTMDConfig.default() if args.config is None else fixedpoint.ESTMDConfig.from_toml(args.config)
-    if args.backend != "amaranth":
-        raise ParameterError(f"--backend {args.backend}: not available yet (use --backend amaranth)")
     k = config.params.subsample
     if clip.shape[2] // k < 2:
         raise ParameterError(f"{source}: {clip.shape[2]} pixels wide give fewer than 2 receptors at subsample={k}")
