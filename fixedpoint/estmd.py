@@ -23,7 +23,7 @@ from golden.errors import InputError, ParameterError
 from golden.estmd import LI_KERNEL
 
 from .config import ESTMDConfig
-from .formats import fit, requantize, round_shift
+from .formats import fit_code, lp_step, q_code, round_shift
 from .result import IntResult
 
 __all__ = [
@@ -61,30 +61,13 @@ del _ring, _K
 
 def format_code(fmt):
     """Kernel form of a format: ``(lo, hi, width, signed, wrap, scale, rounding)``, all int."""
-    lo, hi, width, signed, wrap = fmt.code()
-    return (int(lo), int(hi), int(width), int(signed), int(wrap), int(fmt.scale), int(fmt.round_code))
+    return fmt.kernel_code()
 
 
 # --- scalar building blocks (each the one definition of its step) ------------------------------
 
-@numba.njit(cache=True, inline="always")
-def _fit(v, F):
-    return fit(v, F[0], F[1], F[2], F[3], F[4])
-
-
-@numba.njit(cache=True, inline="always")
-def _q(v, from_scale, F):
-    """``q_F(v, s)``: re-quantise a word of scale ``from_scale`` into format ``F``."""
-    return requantize(v, from_scale - F[5], F[6], F[0], F[1], F[2], F[3], F[4])
-
-
-@numba.njit(cache=True, inline="always")
-def lp_update(z, x, a, a_scale, Z):
-    """One lowpass step ``z + rs(a (x - z), A)`` then ``fit_Z``; ``x`` is already at Z's scale.
-
-    Returns ``(z_new, overflowed)``.
-    """
-    return _fit(z + round_shift(a * (x - z), a_scale, Z[6]), Z)
+_fit, _q = fit_code, q_code
+lp_update = lp_step  # the LP step of docs/integer-model.md, shared with fixedpoint.pixel_emd
 
 
 @numba.njit(cache=True, inline="always")

@@ -33,7 +33,7 @@ from golden.errors import ParameterError
 
 __all__ = [
     "Format", "ROUNDINGS", "OVERFLOWS", "FLOOR", "HALF_UP", "HALF_EVEN",
-    "round_shift", "fit", "requantize", "isqrt", "bits_for",
+    "round_shift", "fit", "requantize", "isqrt", "bits_for", "fit_code", "q_code", "lp_step",
 ]
 
 ROUNDINGS = ("floor", "half_up", "half_even")
@@ -125,6 +125,14 @@ class Format:
     def code(self):
         """``(lo, hi, width, signed, wrap)``: what a numba kernel needs for :func:`fit`."""
         return (self.lo, self.hi, self.width, self.signed, self.wrap)
+
+    def kernel_code(self):
+        """``(lo, hi, width, signed, wrap, scale, rounding)`` as ints: a format inside a numba kernel.
+
+        The tuple :func:`fit_code`, :func:`q_code` and :func:`lp_step` take.
+        """
+        return (int(self.lo), int(self.hi), int(self.width), int(self.signed), int(self.wrap),
+                int(self.scale), int(self.round_code))
 
     def label(self):
         """Short text form, e.g. ``s1.16`` or ``u0.16*2^16``."""
@@ -296,3 +304,27 @@ def isqrt(n):
         root = (root >> 1) + (bit & take)
         bit >>= 2
     return root
+
+
+# --- the same rules on a format's kernel_code() tuple (what the integer kernels call) ----------
+
+@numba.njit(cache=True, inline="always")
+def fit_code(v, F):
+    """``fit_F(v)`` for ``F = Format.kernel_code()``. Returns ``(word, overflowed)``."""
+    return fit(v, F[0], F[1], F[2], F[3], F[4])
+
+
+@numba.njit(cache=True, inline="always")
+def q_code(v, from_scale, F):
+    """``q_F(v, s)``: re-quantise a word of scale ``from_scale`` into ``F = Format.kernel_code()``."""
+    return requantize(v, from_scale - F[5], F[6], F[0], F[1], F[2], F[3], F[4])
+
+
+@numba.njit(cache=True, inline="always")
+def lp_step(z, x, a, a_scale, Z):
+    """The ``LP`` update of ``docs/integer-model.md``: ``fit_Z(z + rs(a (x - z), A, Z.rounding))``.
+
+    ``x`` is already at the state's scale; ``Z = Format.kernel_code()``. Shared by every recursive
+    stage of both integer models. Returns ``(z_new, overflowed)``.
+    """
+    return fit_code(z + round_shift(a * (x - z), a_scale, Z[6]), Z)

@@ -27,7 +27,7 @@ from golden.clip import check_clip
 from golden.errors import ParameterError
 
 from .config import PixelEMDConfig
-from .formats import fit, isqrt, requantize, round_shift
+from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift
 from .result import IntResult
 
 __all__ = ["pixel_emd", "OUTPUTS", "OVERFLOW_STAGES"]
@@ -46,30 +46,13 @@ _LO, _HI, _WIDTH, _SIGNED, _WRAP, _SCALE, _ROUND = range(7)
 
 
 def _fmt(fmt):
-    return fmt.code() + (fmt.scale, fmt.round_code)
-
-
-@numba.njit(cache=True, inline="always")
-def _q(v, from_scale, f):
-    """``q_F(v, s)``: re-quantise a word of scale ``from_scale`` into format ``f``."""
-    return requantize(v, from_scale - f[_SCALE], f[_ROUND], f[_LO], f[_HI], f[_WIDTH], f[_SIGNED], f[_WRAP])
-
-
-@numba.njit(cache=True, inline="always")
-def _fit(v, f):
-    return fit(v, f[_LO], f[_HI], f[_WIDTH], f[_SIGNED], f[_WRAP])
+    return fmt.kernel_code()
 
 
 @numba.njit(cache=True, inline="always")
 def _root(n, shift, f):
     """``fit_F(isqrt(rs(N, shift, F.rounding)))``: the pooling square root."""
     return _fit(isqrt(round_shift(n, shift, f[_ROUND])), f)
-
-
-@numba.njit(cache=True, inline="always")
-def _lp(z, x, a, a_scale, f):
-    """One lowpass update ``z + rs(a (x - z), A)`` with ``x`` already at the state's scale."""
-    return _fit(z + round_shift(a * (x - z), a_scale, f[_ROUND]), f)
 
 
 @numba.njit(cache=True)
