@@ -131,12 +131,19 @@ def _fixedpoint():
     return fp
 
 
+def integer_config(pipeline, path=None, params=None):
+    """The integer-model config of ``pipeline``: the TOML file at ``path``, else the default
+    formats (for ``params`` when given). The one place the CLI turns ``--config`` into a config."""
+    import fixedpoint
+    cls = fixedpoint.PixelEMDConfig if pipeline == "pixel-emd" else fixedpoint.ESTMDConfig
+    return cls.default(params) if not path else cls.from_toml(str(path))
+
+
 def _fixed_config(fp, pipeline, params, config_path, preset, fps_source):
     """The integer model's config: the TOML file's, else the default formats for ``params``."""
-    cls = fp.PixelEMDConfig if pipeline == "pixel-emd" else fp.ESTMDConfig
     if not config_path:
-        return cls.default(params)
-    config = cls.from_toml(str(config_path))
+        return integer_config(pipeline, None, params)
+    config = integer_config(pipeline, config_path)
     if preset is not None and config.params.preset != preset:
         raise ParameterError(f"--preset {preset} disagrees with --config {config_path} "
                              f"(its preset is {config.params.preset!r})")

@@ -20,8 +20,10 @@ import fixedpoint
 from golden.errors import ParameterError
 from testvectors import stimuli
 
+from . import add_clip_source
 from ..atomic import atomic_path
 from ..io import read_clip
+from ..models import integer_config
 
 __all__ = ["add_parser", "run", "compare", "BACKENDS", "PIPELINES"]
 
@@ -50,10 +52,7 @@ def add_parser(sub):
         "check", help="compare the streaming hardware with the integer model on a small clip",
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=PIPELINES, help="which design")
-    p.add_argument("input", metavar="INPUT", nargs="?", default=None,
-                   help="clip to crop (video, image folder or glob, .npy); or use --stimulus")
-    p.add_argument("--stimulus", choices=tuple(stimuli.STIMULI), default=None, metavar="NAME",
-                   help=f"generated clip: {', '.join(stimuli.STIMULI)}")
+    add_clip_source(p, "clip to crop (video, image folder or glob, .npy); or use --stimulus")
     p.add_argument("--backend", choices=BACKENDS, default="amaranth",
                    help="simulator: amaranth (default) or verilator")
     p.add_argument("--stall", type=float, default=0.0, metavar="P",
@@ -113,7 +112,7 @@ def run(args):
         return check_verilator(args, clip, source)
     if args.pipeline == "estmd":
         return _run_estmd(args, clip, source)
-    config = fixedpoint.PixelEMDConfig.default() if args.config is None else fixedpoint.PixelEMDConfig.from_toml(args.config)
+    config = integer_config(args.pipeline, args.config)
     from hdl.simulate import RESULT_NAMES, run_pixel_emd
 
     T, H, W = clip.shape
@@ -153,7 +152,7 @@ def _report(args, hw, want, n_out, names):
 
 def _run_estmd(args, clip, source):
     """The estmd branch of :func:`run`: output, lmc, li_on and li_off against fixedpoint.estmd."""
-    config = fixedpoint.ESTMDConfig.default() if args.config is None else fixedpoint.ESTMDConfig.from_toml(args.config)
+    config = integer_config(args.pipeline, args.config)
     k = config.params.subsample
     if clip.shape[2] // k < 2:
         raise ParameterError(f"{source}: {clip.shape[2]} pixels wide give fewer than 2 receptors at subsample={k}")

@@ -14,6 +14,7 @@ import os
 
 from golden.errors import ParameterError
 
+from . import add_clip_source
 from ..atomic import atomic_write, check_out_dir
 from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
 from .sweep import DEFAULT_STIMULUS, _clip
@@ -46,17 +47,13 @@ exit status: 0 on success, 2 on bad input or parameters (an unreachable budget i
 
 def add_parser(sub):
     from testvectors.optimize import OBJECTIVES
-    from testvectors.stimuli import STIMULI
     p = sub.add_parser(
         "optimize", help="narrowest formats meeting an SQNR budget (greedy word-length search)",
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
-    p.add_argument("input", metavar="INPUT", nargs="?", default=None,
-                   help="video file, image folder or glob, or .npy clip (instead of --stimulus)")
+    add_clip_source(p, "video file, image folder or glob, or .npy clip (instead of --stimulus)")
     p.add_argument("--min-sqnr", type=float, required=True, metavar="DB", help="least SQNR in dB of every main output")
     p.add_argument("--objective", choices=OBJECTIVES, default="bits", help="cost to minimise (default bits)")
-    p.add_argument("--stimulus", choices=list(STIMULI), default=None, metavar="NAME",
-                   help=f"synthetic clip: {', '.join(STIMULI)}")
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default optimize-PIPELINE)")
     p.add_argument("--config", metavar="FILE", default=None, help="starting configuration (TOML, as to_toml writes)")
     p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")

@@ -12,6 +12,7 @@ import math
 
 from golden.errors import ParameterError
 
+from . import add_clip_source
 from ..atomic import check_out_dir
 from ..io import parse_frames, read_clip
 from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
@@ -59,15 +60,11 @@ exit status: 0 on success (refused configurations included), 2 on bad input or p
 
 
 def add_parser(sub):
-    from testvectors.stimuli import STIMULI
     p = sub.add_parser(
         "sweep", help="accuracy versus bit width of the integer model (csv, json, plots, report)",
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
-    p.add_argument("input", metavar="INPUT", nargs="?", default=None,
-                   help="video file, image folder or glob, or .npy clip (instead of --stimulus)")
-    p.add_argument("--stimulus", choices=list(STIMULI), default=None, metavar="NAME",
-                   help=f"synthetic clip: {', '.join(STIMULI)}")
+    add_clip_source(p, "video file, image folder or glob, or .npy clip (instead of --stimulus)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; files of the same name replaced)")
     p.add_argument("--vary", action="append", default=[], metavar="STAGE=LIST",
                    help="sweep one stage's frac_bits (repeatable)")

@@ -8,6 +8,8 @@ stores that do not fit the device's block RAM are made external-memory ports, an
 import argparse
 import json
 
+from ..models import integer_config
+
 __all__ = ["add_parser", "run"]
 
 DESCRIPTION = """\
@@ -43,9 +45,7 @@ def add_parser(sub):
 
 
 def _config(args):
-    import fixedpoint
-    cls = fixedpoint.PixelEMDConfig if args.pipeline == "pixel-emd" else fixedpoint.ESTMDConfig
-    return cls.default() if args.config is None else cls.from_toml(args.config)
+    return integer_config(args.pipeline, args.config)
 
 
 def report(r):

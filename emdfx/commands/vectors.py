@@ -13,7 +13,9 @@ import os
 import tempfile
 
 from golden.errors import ParameterError
-from testvectors import stimuli
+
+from . import add_clip_source
+from ..models import integer_config
 
 __all__ = ["add_parser", "run", "check_verilator"]
 
@@ -37,11 +39,8 @@ def add_parser(sub):
     p = sub.add_parser("vectors", help="export Verilog, a self-checking testbench and test vectors",
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=("pixel-emd", "estmd"), help="which design")
-    p.add_argument("input", metavar="INPUT", nargs="?", default=None,
-                   help="clip to crop (video, image folder or glob, .npy); or use --stimulus")
+    add_clip_source(p, "clip to crop (video, image folder or glob, .npy); or use --stimulus")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder")
-    p.add_argument("--stimulus", choices=tuple(stimuli.STIMULI), default=None, metavar="NAME",
-                   help=f"generated clip: {', '.join(stimuli.STIMULI)}")
     p.add_argument("--config", metavar="FILE", default=None, help="integer-model TOML config (default: the default config)")
     p.add_argument("--width", type=int, default=16, metavar="W", help="frame width (default 16)")
     p.add_argument("--height", type=int, default=12, metavar="H", help="frame height (default 12)")
@@ -53,9 +52,7 @@ def add_parser(sub):
 
 
 def _config(args):
-    from testvectors.vectors import PIPELINES
-    cls = PIPELINES[args.pipeline].config_class
-    return cls.default() if args.config is None else cls.from_toml(args.config)
+    return integer_config(args.pipeline, args.config)
 
 
 def run(args):
