@@ -7,7 +7,9 @@ product, a valid bit, an overflow flag) travel through :func:`delay`, which buil
 of enable-gated registers.
 """
 
-from amaranth.hdl import Signal, Value
+from amaranth.hdl import Value
+
+from ._signals import register
 
 __all__ = ["delay"]
 
@@ -40,8 +42,5 @@ def delay(m, en, value, n, *, name):
         raise ValueError(f"delay of {name!r} must be >= 0 cycles, got {n}")
     value = Value.cast(value)
     for k in range(1, n + 1):
-        reg = Signal(value.shape(), name=f"{name}_d{k}")
-        with m.If(en):
-            m.d.sync += reg.eq(value)
-        value = reg
+        value = register(m, en, value, f"{name}_d{k}")
     return value
