@@ -116,11 +116,60 @@ def test_bad_budget(bad):
         optimize("pixel-emd", _frames("pixel-emd"), bad)
 
 
-def test_luts_objective_is_refused():
-    with pytest.raises(ParameterError, match="luts.*synthesis"):
-        optimize("pixel-emd", _frames("pixel-emd"), 40.0, objective="luts")
+def test_bad_objective_stage_device():
+    frames = _frames("pixel-emd")
     with pytest.raises(ParameterError, match="objective"):
-        optimize("pixel-emd", _frames("pixel-emd"), 40.0, objective="area")
+        optimize("pixel-emd", frames, 40.0, objective="area")
+    with pytest.raises(ParameterError, match="unknown 'nope'"):
+        optimize("pixel-emd", frames, 40.0, stages=["y", "nope"])
+    with pytest.raises(ParameterError, match="device"):
+        optimize("pixel-emd", frames, 40.0, objective="luts", device="xc7")
+    with pytest.raises(ParameterError, match="dsp_weight"):
+        optimize("pixel-emd", frames, 40.0, objective="luts", dsp_weight=-1)
+
+
+def test_stages_limits_the_search():
+    frames = _frames("pixel-emd")
+    res = optimize("pixel-emd", frames, 40.0, stages=["y"])
+    default = res.start
+    assert res.config.formats["y"].width < default.formats["y"].width
+    assert all(res.config.formats[s] == default.formats[s] for s in default.STAGES if s != "y")
+    assert min(_measure("pixel-emd", frames, res.config)[0].values()) >= 40.0
+
+
+@pytest.mark.slow
+def test_luts_objective_lowers_synthesised_luts(tmp_path, capsys):
+    # Two stages of the pixel-emd, synthesised at 8 x 6 for the ECP5: a handful of syntheses of
+    # 10-20 s each (the search's, then the test's own of the default and the result).
+    from testvectors import synth
+    synth.clear_synth_cache()
+    frames = _frames("pixel-emd")
+    res = optimize("pixel-emd", frames, 30.0, objective="luts", stages=["y", "d"], synth_size=(8, 6),
+                   device="ecp5-25k", cache_dir=tmp_path / "cache")
+    sq, mask = _measure("pixel-emd", frames, res.config)
+    assert mask and min(sq.values()) >= 30.0
+    # The command line runs the same search; every synthesis is in the in-memory cache by now.
+    out = tmp_path / "opt"
+    assert main(["optimize", "pixel-emd", "--min-sqnr", "30", "--objective", "luts", "--stages", "y,d",
+                 "--synth-size", "8x6", "--width", "32", "--height", "24", "--length", "8", "--out", str(out)]) == 0
+    doc = json.loads((out / "optimize.json").read_text())
+    assert fixedpoint.PixelEMDConfig.from_toml(out / "config.toml") == res.config
+    assert doc["objective"] == "luts" and doc["synth"] == res.synth and doc["start_synth"] == res.start_synth
+    default = fixedpoint.PixelEMDConfig.default()
+    assert res.start == default
+    assert all(res.config.formats[s].width <= default.formats[s].width for s in default.STAGES)
+    assert res.config != default
+    # Independent synthesis (no cache) of the default and of the result.
+    synth.clear_synth_cache()
+    d = synth.synthesize("pixel-emd", default, 8, 6, "ecp5-25k")
+    r = synth.synthesize("pixel-emd", res.config, 8, 6, "ecp5-25k")
+    assert r["lut4"] <= d["lut4"]
+    assert r["lut4"] + 100 * r["dsp"] < d["lut4"] + 100 * d["dsp"]
+    assert (res.synth["lut4"], res.synth["dsp"]) == (r["lut4"], r["dsp"])
+    assert (res.start_synth["lut4"], res.start_synth["dsp"]) == (d["lut4"], d["dsp"])
+    assert res.synth["lut_cost"] == r["lut4"] + 100 * r["dsp"]
+    assert 2 <= res.syntheses <= 1 + 2 * res.passes   # start, then at most one per stage and pass
+    assert "LUT4" in capsys.readouterr().out
 
 
 def test_cli_end_to_end(tmp_path, capsys):
@@ -146,8 +195,12 @@ def test_cli_end_to_end(tmp_path, capsys):
 
 def test_cli_errors(tmp_path, capsys):
     args = ["--width", "32", "--height", "24", "--length", "8", "--out", str(tmp_path / "x")]
-    assert main(["optimize", "estmd", "--min-sqnr", "30", "--objective", "luts"] + args) == 2
-    assert "luts" in capsys.readouterr().err
+    assert main(["optimize", "estmd", "--min-sqnr", "30", "--objective", "luts", "--synth-size", "1x1"] + args) == 2
+    assert "--synth-size" in capsys.readouterr().err
+    assert main(["optimize", "estmd", "--min-sqnr", "30", "--objective", "luts", "--device", "xc7"] + args) == 2
+    assert "--device" in capsys.readouterr().err
+    assert main(["optimize", "estmd", "--min-sqnr", "30", "--stages", "nope"] + args) == 2
+    assert "nope" in capsys.readouterr().err
     assert main(["optimize", "estmd", "--min-sqnr", "300"] + args) == 2
     assert "not reachable" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

@@ -251,3 +251,60 @@ def test_cli_input_file_and_errors(tmp_path, bar, capsys):
     assert main(["sweep", "pixel-emd", "--vary", "nope=3", "--length", "4", "--out", str(out)]) == 2
     assert main(["sweep", "pixel-emd", "--vary", "y=a", "--length", "4", "--out", str(out)]) == 2
     assert "error" in capsys.readouterr().err
+    for size in ("8", "8x1", "ax6"):
+        assert main(["sweep", "pixel-emd", str(clip), "--vary", "d=8", "--synth", "ecp5-25k", "--synth-size", size,
+                     "--out", str(out), "--no-progress"]) == 2
+        assert "--synth-size" in capsys.readouterr().err
+
+
+def test_report_puts_lut4_first_and_plots_no_flag(tmp_path, pixel_rows):
+    # Hand-made cost columns: LUT4 is the headline Pareto plot, the boolean flag gets none.
+    rows = [dict(r, cost_ff=10 * i + 1, cost_lut4=100 - i, cost_external_stores=False)
+            for i, r in enumerate(pixel_rows[:3])]
+    out = tmp_path / "r"
+    sweep.write_report(rows, out)
+    names = set(os.listdir(out))
+    assert {"pareto_cost_lut4.png", "pareto_cost_ff.png", "pareto_memory_bits_per_pixel.png"} <= names
+    assert "pareto_cost_external_stores.png" not in names
+    report = (out / "report.md").read_text()
+    assert report.index("Pareto front for cost_lut4") < report.index("Pareto front for cost_ff") \
+        < report.index("Pareto front for memory_bits_per_pixel")
+    assert "No synthesis cost" not in report
+
+
+@pytest.mark.slow
+def test_cli_synth_cost_columns(tmp_path, capsys, monkeypatch):
+    # Two pixel-emd configurations synthesised at 8 x 6 pixels for the ECP5 (about 10 s and 20 s).
+    from testvectors import synth
+    synth.clear_synth_cache()
+    out = tmp_path / "sweep"
+    args = ["sweep", "pixel-emd", "--stimulus", "moving_bar", "--length", "8", "--height", "24", "--width", "32",
+            "--frac-bits=-8,0", "--synth", "ecp5-25k", "--synth-size", "8x6", "--out", str(out), "--no-progress"]
+    assert main(args) == 0
+    assert "LUT4" in capsys.readouterr().out
+    doc = json.loads((out / "results.json").read_text())
+    narrow, wide = doc["rows"]
+    assert (narrow["label"], wide["label"]) == ("shift -8", "shift +0")
+    for r in (narrow, wide):
+        for key in ("cost_lut4", "cost_ff", "cost_dsp"):
+            assert isinstance(r[key], int) and r[key] > 0, key
+        assert isinstance(r["cost_bram"], int) and r["cost_bram"] >= 0
+        assert r["cost_external_stores"] is False   # 8 x 6 stores fit the 25k's block RAM
+    # 8 fraction bits fewer in every stage: smaller adders, registers and products (products of
+    # operands wider than 18 bits take several MULT18X18D).
+    assert narrow["cost_lut4"] < wide["cost_lut4"]
+    assert narrow["cost_ff"] < wide["cost_ff"]
+    assert narrow["cost_dsp"] < wide["cost_dsp"]
+    assert (out / "pareto_cost_lut4.png").exists()
+    assert "Pareto front for cost_lut4" in (out / "report.md").read_text()
+    # The disk cache holds exactly these results; a rerun uses it and synthesises nothing.
+    cached = [json.loads(p.read_text()) for p in sorted((out / "synth_cache").iterdir())]
+    assert sorted(c["result"]["lut4"] for c in cached) == sorted([narrow["cost_lut4"], wide["cost_lut4"]])
+    synth.clear_synth_cache()
+
+    def refuse(*a, **k):
+        raise AssertionError("synthesised again despite the cache")
+    monkeypatch.setattr(synth, "synthesize", refuse)
+    assert main(args) == 0
+    again = json.loads((out / "results.json").read_text())["rows"]
+    assert [r["cost_lut4"] for r in again] == [narrow["cost_lut4"], wide["cost_lut4"]]

@@ -16,8 +16,15 @@ one at a time; the config class refuses a format too narrow for its stage's know
 until no stage can lose a bit.
 
 Objective ``"bits"`` ranks configurations by memory bits per pixel
-(:func:`testvectors.metrics.memory_bits_per_pixel`), then by the sum of all word widths. Objective
-``"luts"`` needs synthesis, which is not in the project yet: it raises a ParameterError.
+(:func:`testvectors.metrics.memory_bits_per_pixel`), then by the sum of all word widths; any
+narrowing that meets the budget is accepted. Objective ``"luts"`` ranks by synthesised
+``LUT4 + dsp_weight * DSP`` (:func:`testvectors.synth.synthesize_cached` of the hardware at a small
+frame size, default :data:`DSP_LUT4_WEIGHT` = 100 LUT4 per DSP block, a rough price of an 18 x 18
+multiplier built from LUTs on ECP5), then as ``"bits"``. Because each synthesis takes seconds,
+only candidates that already meet the budget are synthesised: per stage, the accuracy search
+narrows as for ``"bits"``, then the stage's narrowed configuration is synthesised once and kept
+only if it costs less than the current one. Stages are visited in the ``"bits"`` order (a proxy:
+ranking by LUTs would need a synthesis per stage and bit).
 
 A budget the starting configuration already misses raises a ParameterError naming the output and
 its SQNR (rather than returning a configuration that does not meet the budget).
@@ -36,12 +43,17 @@ from golden.errors import InputError, ParameterError
 from . import metrics
 
 __all__ = ["OptimizeResult", "BUDGET_OUTPUTS", "OBJECTIVES", "PIPELINES", "optimize", "evaluate", "cost",
-           "width_sum"]
+           "width_sum", "lut_cost", "DSP_LUT4_WEIGHT", "DEFAULT_DEVICE", "DEFAULT_SYNTH_SIZE"]
 
 PIPELINES = ("pixel-emd", "estmd")
 OBJECTIVES = ("bits", "luts")
 #: Outputs whose SQNR must meet the budget.
 BUDGET_OUTPUTS = {"pixel-emd": ("d", "c", "dh", "dv"), "estmd": ("output",)}
+#: LUT4 one DSP block counts for in the "luts" objective.
+DSP_LUT4_WEIGHT = 100
+#: Device and frame size (width, height) the "luts" objective synthesises for by default.
+DEFAULT_DEVICE = "ecp5-25k"
+DEFAULT_SYNTH_SIZE = (16, 12)
 
 _CONFIG_CLASS = {"pixel-emd": fixedpoint.PixelEMDConfig, "estmd": fixedpoint.ESTMDConfig}
 _INT_MODEL = {"pixel-emd": fixedpoint.pixel_emd, "estmd": fixedpoint.estmd}
@@ -69,6 +81,11 @@ class OptimizeResult:
         Integer-model runs the search made.
     passes : int
         Passes over the stages (the last one changed nothing).
+    synth, start_synth : dict or None
+        Objective ``"luts"``: ``{"lut4", "ff", "dsp", "bram", "external_stores", "lut_cost"}`` of
+        ``config`` / ``start`` (``lut_cost = lut4 + dsp_weight * dsp``); None for ``"bits"``.
+    syntheses : int
+        Distinct configurations whose synthesis the search used (``"luts"``; cached ones included).
     """
 
     config: object
@@ -84,6 +101,9 @@ class OptimizeResult:
     objective: str
     evaluations: int
     passes: int
+    synth: dict = None
+    start_synth: dict = None
+    syntheses: int = 0
 
     def stage_rows(self):
         """Per stage: ``{"stage", "default", "optimised", "default_width", "width"}`` (labels, widths)."""
@@ -97,20 +117,39 @@ def width_sum(config):
     return int(sum(f.width for f in config.formats.values()))
 
 
-def cost(config, objective="bits"):
-    """The objective as a tuple to minimise: ``(memory bits per pixel, width sum)`` for ``"bits"``.
+def lut_cost(config, *, device=DEFAULT_DEVICE, size=DEFAULT_SYNTH_SIZE, dsp_weight=DSP_LUT4_WEIGHT,
+             cache_dir=None):
+    """Synthesised ``{"lut4", "ff", "dsp", "bram", "external_stores", "lut_cost"}`` of ``config``.
+
+    ``lut_cost = lut4 + dsp_weight * dsp``; synthesis is cached
+    (:func:`testvectors.synth.synthesize_cached`).
+    """
+    from . import synth
+    r = synth.synthesize_cached(config.PIPELINE, config, size[0], size[1], device, cache_dir=cache_dir)
+    out = {k: int(r[k]) for k in ("lut4", "ff", "dsp", "bram")}
+    out["external_stores"] = bool(r["external_stores"])
+    out["lut_cost"] = out["lut4"] + dsp_weight * out["dsp"]
+    return out
+
+
+def cost(config, objective="bits", **synth_options):
+    """The objective as a tuple to minimise.
+
+    ``"bits"``: ``(memory bits per pixel, width sum)``; ``"luts"``: ``(LUT4 + dsp_weight * DSP,
+    memory bits per pixel, width sum)``, synthesising ``config`` (``synth_options``: those of
+    :func:`lut_cost`).
 
     Raises
     ------
     ParameterError
-        For ``"luts"`` (synthesis is not available yet) or an unknown objective.
+        For an unknown objective.
     """
-    if objective == "luts":
-        raise ParameterError("objective 'luts' needs synthesis results (LUT counts), which are not available "
-                             "in emdfx yet; use objective 'bits'")
-    if objective != "bits":
+    if objective not in OBJECTIVES:
         raise ParameterError(f"objective must be one of {', '.join(OBJECTIVES)}; got {objective!r}")
-    return (metrics.memory_bits_per_pixel(config), width_sum(config))
+    bits = (metrics.memory_bits_per_pixel(config), width_sum(config))
+    if objective == "bits":
+        return bits
+    return (lut_cost(config, **synth_options)["lut_cost"],) + bits
 
 
 def evaluate(pipeline, config, frames, gold):
@@ -165,7 +204,8 @@ def _stage_order(config, objective):
 
 
 def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", golden_result=None, bisect=True,
-             max_passes=50):
+             max_passes=50, stages=None, device=DEFAULT_DEVICE, synth_size=DEFAULT_SYNTH_SIZE,
+             dsp_weight=DSP_LUT4_WEIGHT, cache_dir=None):
     """Narrowest configuration (greedy, per stage) meeting an SQNR budget on one clip.
 
     Parameters
@@ -177,13 +217,19 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
     start : PixelEMDConfig or ESTMDConfig, optional
         Starting point (default: the default formats).
     objective : {"bits", "luts"}
-        See :func:`cost`; ``"luts"`` raises.
+        See :func:`cost` and the module docstring.
     golden_result : golden result, optional
         Of ``frames`` with ``start.params``; computed when not given.
     bisect : bool
         Lower fraction bits by bisection first (fewer runs); False steps one bit at a time only.
     max_passes : int
         Safety bound on passes over the stages.
+    stages : sequence of str, optional
+        Only narrow these stages (default: all).
+    device, synth_size, dsp_weight, cache_dir
+        Objective ``"luts"``: device key of :data:`testvectors.synth.DEVICES`, frame size
+        ``(width, height)`` synthesised, LUT4 per DSP block, folder for the on-disk synthesis
+        cache (None: in memory only).
 
     Returns
     -------
@@ -192,7 +238,7 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
     Raises
     ------
     ParameterError
-        Unknown pipeline or objective, ``"luts"``, a non-finite budget, or a starting
+        Unknown pipeline, objective, stage or device, a non-finite budget, or a starting
         configuration that misses the budget already (the message names the output).
     """
     if pipeline not in PIPELINES:
@@ -202,7 +248,23 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
         start = cls.default()
     if not isinstance(start, cls):
         raise ParameterError(f"start must be a {cls.__name__}, got {type(start).__name__}")
-    cost(start, objective)  # refuses "luts" and unknown objectives before any work
+    if objective not in OBJECTIVES:
+        raise ParameterError(f"objective must be one of {', '.join(OBJECTIVES)}; got {objective!r}")
+    if stages is not None:
+        stages = tuple(stages)
+        unknown = [s for s in stages if s not in start.STAGES]
+        if unknown or not stages:
+            raise ParameterError(f"stages: unknown {', '.join(map(repr, unknown)) or '(none given)'}; stages of "
+                                 f"{pipeline}: {', '.join(start.STAGES)}")
+    if objective == "luts":
+        from .synth import DEVICES
+        if device not in DEVICES:
+            raise ParameterError(f"device {device!r}: expected one of {', '.join(DEVICES)}")
+        if isinstance(dsp_weight, bool) or not isinstance(dsp_weight, (int, float)) or not dsp_weight >= 0:
+            raise ParameterError(f"dsp_weight must be a number >= 0, got {dsp_weight!r}")
+        if len(tuple(synth_size)) != 2 or not all(isinstance(v, (int, np.integer)) and v >= 2 for v in synth_size):
+            raise ParameterError(f"synth_size must be (width, height), both integers >= 2; got {synth_size!r}")
+    synth_options = dict(device=device, size=tuple(synth_size), dsp_weight=dsp_weight, cache_dir=cache_dir)
     if isinstance(min_sqnr_db, bool) or not isinstance(min_sqnr_db, (int, float, np.integer, np.floating)) \
             or not math.isfinite(min_sqnr_db):
         raise ParameterError(f"min_sqnr_db must be a finite number of dB, got {min_sqnr_db!r}")
@@ -229,13 +291,30 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
         raise ParameterError(f"budget of {float(min_sqnr_db):g} dB not reachable: the starting configuration "
                              f"reaches only {sq[worst]:.2f} dB on output {worst!r}; narrowing cannot add accuracy")
 
+    synthesised = {}
+
+    def synth_of(cfg):
+        key = cfg.to_toml()
+        if key not in synthesised:
+            synthesised[key] = lut_cost(cfg, **synth_options)
+        return synthesised[key]
+
+    def better(trial, current):
+        if objective == "bits":
+            return True   # narrower never costs more memory or width
+        return (synth_of(trial)["lut_cost"],) + cost(trial, "bits") < \
+            (synth_of(current)["lut_cost"],) + cost(current, "bits")
+
+    start_synth = synth_of(start) if objective == "luts" else None
     config = start
-    order = _stage_order(start, objective)
+    # "luts" visits stages in the "bits" order too: ranking by LUTs would need a synthesis per stage.
+    order = [s for s in _stage_order(start, "bits") if stages is None or s in stages]
     passes = 0
     while passes < max_passes:
         passes += 1
         changed = False
         for stage in order:
+            current = config
             # Fraction bits: bisection for the lowest value that still meets the budget.
             f = config.formats[stage].frac_bits
             lo, hi = 0, f  # hi is known good
@@ -250,14 +329,16 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
                     lo = mid + 1
             if hi < f:
                 config = _narrowed(config, stage, frac_bits=hi)
-                changed = True
             # Integer bits: one at a time, until the config refuses (range) or the budget breaks.
             while config.formats[stage].int_bits > 0:
                 cand = _narrowed(config, stage, int_bits=config.formats[stage].int_bits - 1)
                 if cand is None or not ok(cand):
                     break
                 config = cand
-                changed = True
+            # Keep the stage's narrowing only if it lowers the objective ("luts": synthesised).
+            if config != current and not better(config, current):
+                config = current
+            changed = changed or config != current
         if not changed:
             break
 
@@ -267,4 +348,6 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
         memory_bits_per_pixel=metrics.memory_bits_per_pixel(config),
         start_memory_bits_per_pixel=metrics.memory_bits_per_pixel(start),
         width_sum=width_sum(config), start_width_sum=width_sum(start), min_sqnr_db=float(min_sqnr_db),
-        objective=objective, evaluations=n_eval, passes=passes)
+        objective=objective, evaluations=n_eval, passes=passes,
+        synth=synth_of(config) if objective == "luts" else None, start_synth=start_synth,
+        syntheses=len(synthesised))

@@ -29,9 +29,13 @@ Row fields (``None`` where a metric does not apply or the configuration was refu
     optional ``cost_fn(config) -> dict`` returns.
 
 Hardware cost hook
-    LUT/FF/DSP/BRAM from synthesis (SPEC section 6) are not computed here: pass ``cost_fn`` (a
-    module-level function, so that it can be sent to worker processes) and its numbers appear as
-    ``cost_*`` columns and get their own cost-versus-accuracy plot. Without it the only cost is
+    ``cost_fn(config) -> dict`` (a module-level function or a ``functools.partial`` of one, so
+    that it can be sent to worker processes) adds ``cost_*`` columns, each with its own
+    cost-versus-accuracy plot. :func:`synth_cost` is the synthesis one (``emdfx sweep --synth
+    DEVICE``): ``cost_lut4, cost_ff, cost_dsp, cost_bram, cost_external_stores`` from
+    :func:`testvectors.synth.synthesize` of the hardware at a small frame size (resources other
+    than the frame stores barely depend on it), cached per (pipeline, config, size, device). The
+    report's headline Pareto plot then is LUT4 against accuracy. Without a hook the only cost is
     the memory bits per pixel.
 
 Parallelism
@@ -61,7 +65,8 @@ from . import metrics
 from .mutual_information import MIN_SAMPLES, mutual_information
 
 __all__ = ["Variant", "PIPELINES", "MI_MAX_SAMPLES", "vary_stage", "vary_frac_bits", "parse_int_list",
-           "parse_vary", "evaluate_config", "run_sweep", "pareto_front", "write_report"]
+           "parse_vary", "evaluate_config", "run_sweep", "pareto_front", "write_report", "synth_cost",
+           "SYNTH_COST_KEYS", "DEFAULT_SYNTH_SIZE"]
 
 PIPELINES = ("pixel-emd", "estmd")
 
@@ -312,6 +317,24 @@ def evaluate_config(pipeline, config, frames, gold, *, track=None, warmup=10, ra
         for key, value in dict(cost_fn(config)).items():
             row[f"cost_{key}"] = value
     return row
+
+
+#: Synthesis results that become ``cost_<key>`` columns (:func:`synth_cost`).
+SYNTH_COST_KEYS = ("lut4", "ff", "dsp", "bram", "external_stores")
+#: Frame size synthesised by :func:`synth_cost` unless told otherwise (width, height).
+DEFAULT_SYNTH_SIZE = (16, 12)
+
+
+def synth_cost(config, *, device, width=DEFAULT_SYNTH_SIZE[0], height=DEFAULT_SYNTH_SIZE[1], cache_dir=None):
+    """Synthesis cost of ``config``'s hardware for the ``cost_fn`` hook of :func:`run_sweep`.
+
+    Use as ``functools.partial(synth_cost, device="ecp5-25k")``. Calls
+    :func:`testvectors.synth.synthesize_cached` (in memory per process, and in ``cache_dir`` if
+    given) and returns ``{"lut4", "ff", "dsp", "bram": int, "external_stores": bool}``.
+    """
+    from . import synth
+    r = synth.synthesize_cached(config.PIPELINE, config, width, height, device, cache_dir=cache_dir)
+    return {k: (bool(r[k]) if k == "external_stores" else int(r[k])) for k in SYNTH_COST_KEYS}
 
 
 # --------------------------------------------------------------------------------------------
@@ -728,7 +751,10 @@ def write_report(rows, out_dir, *, meta=None):
             _metric_plot(os.path.join(stage, name), rows, family, fam_cols, ylabel, log=log)
             pictures.append((name, ylabel + " against bit width"))
         acc_col = f"sqnr_db_{MI_OUTPUTS.get(pipeline, ('d',))[0]}"
-        cost_cols = ["memory_bits_per_pixel"] + [c for c in cols if c.startswith("cost_")]
+        # LUT4 is the headline cost when synthesis ran; a flag (external stores) is no axis.
+        cost_cols = [c for c in cols if c.startswith("cost_") and
+                     not all(isinstance(r.get(c), (bool, np.bool_)) for r in rows if r.get(c) is not None)]
+        cost_cols = sorted(cost_cols, key=lambda c: c != "cost_lut4") + ["memory_bits_per_pixel"]
         fronts = {}
         for cost_col in cost_cols:
             if not any(not r.get("error") and r.get(cost_col) is not None for r in rows):
@@ -765,8 +791,9 @@ def write_report(rows, out_dir, *, meta=None):
             lines.append(f"Pareto front for {cost_col} against {acc_col}: {', '.join(front) if front else '(none)'}.")
         if not any(c.startswith("cost_") for c in cols):
             lines.append("")
-            lines.append("Synthesis cost (LUT/FF/DSP/BRAM) is not part of this report yet: the cost axis is the "
-                         "frame-store memory per pixel only (`run_sweep(..., cost_fn=...)` adds synthesis columns).")
+            lines.append("No synthesis cost (LUT/FF/DSP/BRAM) in this report: the cost axis is the frame-store "
+                         "memory per pixel only (`emdfx sweep --synth DEVICE`, or `run_sweep(..., "
+                         "cost_fn=synth_cost)`, adds synthesis columns).")
         lines.append("")
         for name, caption in pictures:
             lines.append(f"## {caption}")

@@ -37,7 +37,7 @@ import time
 from golden.errors import ParameterError
 
 __all__ = ["Device", "DEVICES", "PIPELINE_NAMES", "store_blocks", "frame_stores", "plan", "count_multipliers",
-           "parse_stat", "parse_fmax", "synthesize"]
+           "parse_stat", "parse_fmax", "synthesize", "synthesize_cached", "clear_synth_cache"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -312,3 +312,54 @@ def _port_bits(design):
     for _, member, _ in design.signature.flatten(design):
         total += Shape.cast(member.shape).width
     return total
+
+
+# --------------------------------------------------------------------------------------------
+# Cached synthesis (sweeps and the LUT objective meet the same configurations again and again)
+
+_CACHE = {}
+
+
+def _cache_key(pipeline, config, width, height, device):
+    import fixedpoint
+    if config is None:
+        config = {"pixel-emd": fixedpoint.PixelEMDConfig, "estmd": fixedpoint.ESTMDConfig}[pipeline].default()
+    return (pipeline, config.to_toml(), int(width), int(height), device)
+
+
+def clear_synth_cache():
+    """Forget the in-memory results of :func:`synthesize_cached` (this process only)."""
+    _CACHE.clear()
+
+
+def synthesize_cached(pipeline, config, width, height, device, *, cache_dir=None, timeout=3600):
+    """:func:`synthesize` (no place and route), remembered per (pipeline, config TOML, size, device).
+
+    Results are kept in memory for the life of the process and, with ``cache_dir``, also as one
+    JSON file per key (named by the key's sha256, written atomically), so that a rerun or another
+    worker process finds them. The returned dict is a copy the caller may change.
+    """
+    import copy
+    import hashlib
+    _device(device)
+    key = _cache_key(pipeline, config, width, height, device)
+    if key in _CACHE:
+        return copy.deepcopy(_CACHE[key])
+    path = None
+    if cache_dir is not None:
+        digest = hashlib.sha256(json.dumps(key).encode()).hexdigest()[:32]
+        path = os.path.join(os.fspath(cache_dir), f"{digest}.json")
+        if os.path.exists(path):
+            with open(path) as f:
+                doc = json.load(f)
+            if tuple(doc.get("key", ())) == key:   # guards against a (very unlikely) digest clash
+                _CACHE[key] = doc["result"]
+                return copy.deepcopy(doc["result"])
+    result = synthesize(pipeline, config, width, height, device, timeout=timeout)
+    _CACHE[key] = result
+    if path is not None:
+        from emdfx.atomic import atomic_write
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with atomic_write(path, "w") as f:
+            json.dump({"key": list(key), "result": result}, f)
+    return copy.deepcopy(result)

@@ -17,11 +17,11 @@ from golden.errors import ParameterError
 from . import add_clip_source
 from ..atomic import atomic_write, check_out_dir
 from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
-from .sweep import DEFAULT_STIMULUS, _clip
+from .sweep import DEFAULT_STIMULUS, _clip, parse_size
 
 __all__ = ["add_parser", "run"]
 
-DESCRIPTION = """\
+_DESCRIPTION = """\
 Greedy word-length search: starting from the default formats (or --config), narrow each stage
 (fraction bits by bisection, then integer bits where the stage's known range allows) while every
 main output keeps an SQNR of at least --min-sqnr dB against the float golden model on the clip
@@ -29,24 +29,34 @@ main output keeps an SQNR of at least --min-sqnr dB against the float golden mod
 the stages repeat until no stage can lose a bit.
 
 Objective "bits" (default) ranks by frame-store memory bits per pixel, then by the sum of all word
-widths. Objective "luts" needs synthesis, which emdfx does not have yet: it is refused.
+widths. Objective "luts" ranks by synthesised LUT4 + --dsp-weight x DSP blocks (default {dspw} LUT4
+per DSP, roughly an 18 x 18 multiplier built from LUTs), then as "bits": the hardware is
+synthesised (Yosys, as `emdfx synth`) for --device (default {device}) at --synth-size WxH (default
+{size}), and only where it matters: per stage, the accuracy search narrows as for "bits", then the
+narrowed configuration is synthesised once and kept only if it costs less. Each synthesis takes
+seconds (pixel-emd) to minutes (estmd); results are cached in DIR/synth_cache/. --stages limits
+the search to some stages.
 
 The clip is INPUT (video, image folder or glob, .npy) or a synthetic --stimulus (default: {pix}
 for pixel-emd, {est} for estmd) of --width x --height x --length. A budget the starting formats
-already miss is an error (exit 2). Writes config.toml and optimize.json into --out.""".format(
-    pix=DEFAULT_STIMULUS["pixel-emd"], est=DEFAULT_STIMULUS["estmd"])
+already miss is an error (exit 2). Writes config.toml and optimize.json into --out."""
 
 EPILOG = """\
 examples:
   emdfx optimize pixel-emd --min-sqnr 40 --out out/opt-pixel
   emdfx optimize estmd --min-sqnr 35 --stimulus small_target --width 64 --height 48 --length 60
   emdfx optimize pixel-emd clip.mp4 --frames 0:60 --min-sqnr 45 --out out/opt-clip
+  emdfx optimize pixel-emd --min-sqnr 40 --objective luts --device ecp5-25k --synth-size 16x12
 
 exit status: 0 on success, 2 on bad input or parameters (an unreachable budget included)."""
 
 
 def add_parser(sub):
-    from testvectors.optimize import OBJECTIVES
+    # Imported here, not at module level: the CLI starts without numba for other commands.
+    from testvectors.optimize import DEFAULT_DEVICE, DEFAULT_SYNTH_SIZE, DSP_LUT4_WEIGHT, OBJECTIVES
+    DESCRIPTION = _DESCRIPTION.format(
+        pix=DEFAULT_STIMULUS["pixel-emd"], est=DEFAULT_STIMULUS["estmd"], dspw=DSP_LUT4_WEIGHT,
+        device=DEFAULT_DEVICE, size="x".join(map(str, DEFAULT_SYNTH_SIZE)))
     p = sub.add_parser(
         "optimize", help="narrowest formats meeting an SQNR budget (greedy word-length search)",
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -63,6 +73,13 @@ def add_parser(sub):
     p.add_argument("--length", type=int, default=None, metavar="T", help="stimulus length in frames")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="stimulus seed")
     p.add_argument("--no-bisect", action="store_true", help="lower fraction bits one at a time only")
+    p.add_argument("--stages", metavar="LIST", default=None, help="comma-separated stages to narrow (default all)")
+    p.add_argument("--device", default=DEFAULT_DEVICE, metavar="DEVICE",
+                   help=f"--objective luts: device synthesised for (default {DEFAULT_DEVICE})")
+    p.add_argument("--synth-size", default="x".join(map(str, DEFAULT_SYNTH_SIZE)), metavar="WxH",
+                   help="--objective luts: frame size synthesised (default %(default)s)")
+    p.add_argument("--dsp-weight", type=float, default=DSP_LUT4_WEIGHT, metavar="N",
+                   help=f"--objective luts: LUT4 one DSP block counts for (default {DSP_LUT4_WEIGHT})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar while reading a video")
     return p
 
@@ -72,7 +89,8 @@ def _json_float(v):
 
 
 def run(args):
-    from testvectors.optimize import cost, optimize
+    from testvectors.optimize import optimize
+    from testvectors.synth import DEVICES
     if not math.isfinite(args.min_sqnr):
         raise ParameterError(f"--min-sqnr must be a finite number of dB, got {args.min_sqnr}")
     out = check_out_dir(args.out or f"optimize-{args.pipeline}")
@@ -80,9 +98,13 @@ def run(args):
     frames, _track, clip_fps, source = _clip(args)
     params, fps_source = golden_params(args.pipeline, config_path=args.config, fps=args.fps, clip_fps=clip_fps)
     start = _fixed_config(fp, args.pipeline, params, args.config, None, fps_source)
-    cost(start, args.objective)  # "luts" is refused before the search
+    size = parse_size(args.synth_size)
+    if args.device not in DEVICES:
+        raise ParameterError(f"--device {args.device!r}: expected one of {', '.join(DEVICES)}")
+    stages = None if args.stages is None else [s.strip() for s in args.stages.split(",")]
     res = optimize(args.pipeline, frames, args.min_sqnr, start=start, objective=args.objective,
-                   bisect=not args.no_bisect)
+                   bisect=not args.no_bisect, stages=stages, device=args.device, synth_size=size,
+                   dsp_weight=args.dsp_weight, cache_dir=os.path.join(out, "synth_cache"))
 
     os.makedirs(out, exist_ok=True)
     doc = {
@@ -98,6 +120,9 @@ def run(args):
         "evaluations": res.evaluations, "passes": res.passes,
         "stages": res.stage_rows(),
     }
+    if res.synth is not None:
+        doc.update({"synth": res.synth, "start_synth": res.start_synth, "syntheses": res.syntheses,
+                    "device": args.device, "synth_size": "x".join(map(str, size)), "dsp_weight": args.dsp_weight})
     json_path = os.path.join(out, "optimize.json")
     with atomic_write(json_path, "w") as fh:
         json.dump(doc, fh, indent=1, allow_nan=False)
@@ -112,5 +137,8 @@ def run(args):
     print(f"SQNR dB (budget {res.min_sqnr_db:g}): {sq}")
     print(f"memory bits/pixel {res.start_memory_bits_per_pixel} -> {res.memory_bits_per_pixel}; "
           f"sum of widths {res.start_width_sum} -> {res.width_sum}; {res.evaluations} runs, {res.passes} passes")
+    if res.synth is not None:
+        print(f"LUT4 {res.start_synth['lut4']} -> {res.synth['lut4']}, DSP {res.start_synth['dsp']} -> "
+              f"{res.synth['dsp']} ({args.device} at {args.synth_size}; {res.syntheses} syntheses)")
     print(f"wrote {toml_path} and {json_path}")
     return 0

@@ -17,19 +17,28 @@ from ..atomic import check_out_dir
 from ..io import parse_frames, read_clip
 from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
 
-__all__ = ["add_parser", "run", "DEFAULT_STIMULUS", "DEFAULT_FRAC_BITS"]
+__all__ = ["add_parser", "run", "DEFAULT_STIMULUS", "DEFAULT_FRAC_BITS", "DEFAULT_SYNTH_SIZE", "parse_size"]
 
 #: Clip used when neither INPUT nor --stimulus is given.
 DEFAULT_STIMULUS = {"pixel-emd": "moving_bar", "estmd": "small_target"}
 #: --frac-bits default when neither --vary nor --frac-bits is given.
 DEFAULT_FRAC_BITS = "-8,-4,0,4"
+#: --synth-size default (small: synthesis time grows with the line buffers and stores).
+DEFAULT_SYNTH_SIZE = "16x12"
 
 DESCRIPTION = """\
 Run the bit-exact integer model once per fixed-point configuration and compare it with the float
 golden model on the same clip: SQNR per output, maximum error in output LSBs, mask agreement
 (pixel-emd), mutual information float/integer in bits (pixel-emd: d, c; estmd: output), detection
 hit rate (estmd on a stimulus with a known target), overflow counts, and frame-store memory bits
-per pixel as the hardware cost (synthesis LUT/FF/DSP/BRAM are not part of the sweep yet).
+per pixel as the hardware cost. With --synth DEVICE, every configuration's hardware is also
+synthesised (Yosys, as `emdfx synth`) at a small frame size, --synth-size WxH (default {synth}:
+logic and DSP barely depend on the frame size, synthesis time does), adding the columns
+cost_lut4, cost_ff, cost_dsp, cost_bram and cost_external_stores (frame stores too big for the
+device's block RAMs, synthesised as external ports); the headline cost-versus-accuracy plot is
+then LUT4. Synthesis takes seconds to minutes per configuration (ESTMD much more than pixel-emd):
+results are cached per (pipeline, config, size, device) in memory and in DIR/synth_cache/, so a
+rerun into the same --out or a repeated configuration is not synthesised again.
 
 Configurations:
   --vary STAGE=LIST   set that stage's frac_bits to each value (repeat --vary for several
@@ -46,7 +55,8 @@ for pixel-emd, {est} for estmd) of --width x --height x --length.
 
 Writes into --out: results.csv, results.json, one PNG per metric against bit width, a cost versus
 accuracy PNG with the Pareto front, and report.md embedding them (written last).""".format(
-    default=DEFAULT_FRAC_BITS, pix=DEFAULT_STIMULUS["pixel-emd"], est=DEFAULT_STIMULUS["estmd"])
+    default=DEFAULT_FRAC_BITS, pix=DEFAULT_STIMULUS["pixel-emd"], est=DEFAULT_STIMULUS["estmd"],
+    synth=DEFAULT_SYNTH_SIZE)
 
 EPILOG = """\
 examples:
@@ -54,6 +64,7 @@ examples:
   emdfx sweep pixel-emd clip.mp4 --frames 0:60 --out out/sweep --frac-bits=-8,-4,0,4 --jobs 2
   emdfx sweep estmd --stimulus small_target --out out/estmd --vary lmc=8:20:4 --vary output=8,12,16
   emdfx sweep estmd --out out/estmd --frac-bits 12,16,20 --absolute
+  emdfx sweep pixel-emd --out out/sweep-luts --frac-bits=-8,-4,0 --synth ecp5-25k --jobs 2
   emdfx sweep estmd --out out/estmd --frac-bits=-8:4:2 --scheduler tcp://10.0.0.5:8786
 
 exit status: 0 on success (refused configurations included), 2 on bad input or parameters."""
@@ -83,8 +94,44 @@ def add_parser(sub):
                    help="Dask scheduler, e.g. tcp://host:8786 (needs the 'sweep' extra); overrides --jobs")
     p.add_argument("--warmup", type=int, default=10, metavar="N", help="estmd hit rate: frames skipped at the start (10)")
     p.add_argument("--radius", type=float, default=3.0, metavar="PX", help="estmd hit rate: hit distance in px (3)")
+    p.add_argument("--synth", metavar="DEVICE", default=None, choices=_devices(),
+                   help=f"add synthesis cost columns for DEVICE ({', '.join(_devices())})")
+    p.add_argument("--synth-size", metavar="WxH", default=DEFAULT_SYNTH_SIZE,
+                   help=f"frame size synthesised with --synth (default {DEFAULT_SYNTH_SIZE})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
+
+
+def _devices():
+    from testvectors.synth import DEVICES
+    return tuple(DEVICES)
+
+
+def parse_size(text, what="--synth-size"):
+    """``"16x12"`` -> ``(16, 12)`` (width, height; both >= 2)."""
+    w, sep, h = str(text).lower().partition("x")
+    try:
+        size = (int(w), int(h)) if sep else None
+    except ValueError:
+        size = None
+    if size is None or min(size) < 2:
+        raise ParameterError(f"{what}: expected WxH with both at least 2, e.g. 16x12; got {text!r}")
+    return size
+
+
+def synth_cost_fn(args, out, base):
+    """The sweep's ``cost_fn`` for --synth (None without it)."""
+    import functools
+    import os
+
+    from testvectors.sweep import synth_cost
+    from testvectors.synth import plan
+    if args.synth is None:
+        return None
+    width, height = parse_size(args.synth_size)
+    plan(args.pipeline, base, width, height, args.synth)  # a size the hardware refuses fails here, not mid-sweep
+    return functools.partial(synth_cost, device=args.synth, width=width, height=height,
+                             cache_dir=os.path.join(out, "synth_cache"))
 
 
 def _clip(args):
@@ -143,23 +190,29 @@ def run(args):
     frames, track, clip_fps, source = _clip(args)
     params, fps_source = golden_params(args.pipeline, config_path=args.config, fps=args.fps, clip_fps=clip_fps)
     base = _fixed_config(fp, args.pipeline, params, args.config, None, fps_source)
+    cost_fn = synth_cost_fn(args, out, base)
     variants = _variants(args, base)
     rows = sweep.run_sweep(args.pipeline, frames, variants, track=track, jobs=args.jobs, scheduler=args.scheduler,
-                           progress=not args.no_progress, warmup=args.warmup, radius=args.radius)
+                           progress=not args.no_progress, warmup=args.warmup, radius=args.radius, cost_fn=cost_fn)
     meta = {"pipeline": args.pipeline, "clip": source, "shape": "x".join(map(str, frames.shape)),
             "fps": base.params.fps,
             # golden_params calls any clip's own rate "video"; a stimulus carries its rate too.
             "fps_source": "stimulus" if fps_source == "video" and args.input is None else fps_source, "base_config": args.config or "default formats",
             "base_formats": " ".join(f"{k}={f.label()}" for k, f in base.formats.items())}
+    if cost_fn is not None:
+        meta["synth"] = f"{args.synth} at {args.synth_size} pixels (yosys, no place and route)"
     paths = sweep.write_report(rows, out, meta=meta)
     main = sweep.MI_OUTPUTS[args.pipeline][0]
-    print(f"{'config':<22} {'SQNR ' + main + ' dB':>12} {'MI ' + main + ' bits':>12} {'overflow':>9} {'mem b/px':>9}")
+    synth_head = f" {'LUT4':>6} {'DSP':>4}" if cost_fn is not None else ""
+    print(f"{'config':<22} {'SQNR ' + main + ' dB':>12} {'MI ' + main + ' bits':>12} {'overflow':>9} {'mem b/px':>9}"
+          + synth_head)
     for r in rows:
         if r["error"]:
             print(f"{r['label']:<22} refused: {r['error']}")
         else:
+            synth_cols = f" {_fmt(r.get('cost_lut4')):>6} {_fmt(r.get('cost_dsp')):>4}" if cost_fn is not None else ""
             print(f"{r['label']:<22} {_fmt(r.get('sqnr_db_' + main)):>12} {_fmt(r.get('mi_bits_' + main)):>12} "
-                  f"{_fmt(r.get('overflow_total')):>9} {_fmt(r.get('memory_bits_per_pixel')):>9}")
+                  f"{_fmt(r.get('overflow_total')):>9} {_fmt(r.get('memory_bits_per_pixel')):>9}" + synth_cols)
     n_err = sum(1 for r in rows if r["error"])
     print(f"{len(rows)} configurations ({n_err} refused); report: {paths['report.md']}")
     return 0
