@@ -1,18 +1,82 @@
-"""Benchmark (not a test): Verilator co-simulation speed at 480x270 for each pipeline.
+"""Benchmark (not a test): Verilator co-simulation speed at 480x270 for each pipeline, split by phase.
 
-Exports a panning-texture clip (default 8 frames), builds the testbench with Verilator and runs it;
-prints export, build and run wall times and the simulated input pixel rate (run phase only, which
-includes the testbench's $readmemh of the vector files). Target: >= 2 Mpx/s.
+Exports a panning-texture clip (default 8 frames), builds the testbench with Verilator and runs it
+(``--repeat`` times, best kept); prints export and build wall times, the run's wall and CPU time and
+the simulated input pixel rate (the whole run: process start-up, vector load, simulation; build
+excluded). Target: >= 2 Mpx/s. To split the run by phase it also builds a load-only testbench
+(the same memories and load code, then ``$finish``) and times it with no load (process start-up),
+with the ``.bin`` ``$fread`` load the testbench uses under Verilator, and with the ``$readmemh``
+``.hex`` load (the fallback, and what Icarus uses); simulation = run - start-up - bin load.
+CPU times matter on a shared machine: wall time includes waiting for the processor.
 
     /work/venv/bin/python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--stall P]
 """
 
 import argparse
+import os
+import re
+import resource
+import subprocess
 import tempfile
 import time
 
 from testvectors import stimuli, vectors
-from testvectors.verilator import run_verilator
+from testvectors.verilator import find_verilator, run_verilator
+
+LOAD_ONLY = r"""module tb;
+  parameter N_IN = {n_in};
+  parameter N_OUT = {n_out};
+  parameter IN_BITS = {in_bits};
+  parameter OUT_BITS = {out_bits};
+  reg [IN_BITS-1:0] stim [0:N_IN-1];
+  reg [OUT_BITS-1:0] expect_mem [0:N_OUT-1];
+  integer fd, got;
+  initial begin
+    if ($test$plusargs("hex")) begin
+      $readmemh("../stimulus.hex", stim);
+      $readmemh("../expected.hex", expect_mem);
+    end else if (!$test$plusargs("none")) begin
+      fd = $fopen("../stimulus.bin", "rb"); got = $fread(stim, fd); $fclose(fd);
+      fd = $fopen("../expected.bin", "rb"); got = $fread(expect_mem, fd); $fclose(fd);
+    end
+    $display("%h %h", stim[N_IN-1], expect_mem[N_OUT-1]);
+    $finish;
+  end
+endmodule
+"""
+
+
+def timed(cmd, cwd, repeat):
+    """Best (wall, cpu) seconds of ``repeat`` runs of ``cmd`` (cpu = the child's user + system)."""
+    best = None
+    for _ in range(repeat):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        p = subprocess.run(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if p.returncode != 0:
+            raise SystemExit(f"{' '.join(cmd)} failed:\n{p.stdout[-2000:]}")
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        best = (wall, cpu) if best is None or cpu < best[1] else best
+    return best
+
+
+def load_only(folder, repeat):
+    """``{phase: (wall, cpu)}`` of the load-only testbench: start-up, bin load, hex load."""
+    text = open(os.path.join(folder, "tb.v")).read()
+    params = {k: int(re.search(rf"parameter {k} = (\d+);", text).group(1))
+              for k in ("N_IN", "N_OUT", "IN_BITS", "OUT_BITS")}
+    sub = os.path.join(folder, "load_only")
+    os.makedirs(sub)
+    with open(os.path.join(sub, "tb.v"), "w") as fh:
+        fh.write(LOAD_ONLY.format(n_in=params["N_IN"], n_out=params["N_OUT"], in_bits=params["IN_BITS"],
+                                  out_bits=params["OUT_BITS"]))
+    subprocess.run([find_verilator(), "--binary", "-O2", "--top-module", "tb", "--Mdir", "obj", "-o", "Vload",
+                    "-MAKEFLAGS", "CFG_CXXFLAGS_PCH_I=-include", "tb.v"], cwd=sub, check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return {phase: timed(["./obj/Vload", *plus], sub, repeat)
+            for phase, plus in (("start-up", ["+none"]), ("bin load", []), ("hex load", ["+hex"]))}
 
 
 def main():
@@ -22,21 +86,30 @@ def main():
     ap.add_argument("--height", type=int, default=270)
     ap.add_argument("--pipeline", default="all", choices=("all", *vectors.PIPELINES))
     ap.add_argument("--stall", type=float, default=0.0)
+    ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     frames = stimuli.make("panning_texture", T=args.frames, H=args.height, W=args.width).frames
     pipelines = tuple(vectors.PIPELINES) if args.pipeline == "all" else (args.pipeline,)
+    px = frames.size
     for name in pipelines:
         with tempfile.TemporaryDirectory() as tmp:
+            folder = f"{tmp}/v"
             t0 = time.perf_counter()
-            vectors.write_vectors(f"{tmp}/v", name, frames, stall=args.stall)
+            vectors.write_vectors(folder, name, frames, stall=args.stall)
             export_s = time.perf_counter() - t0
-            run = run_verilator(f"{tmp}/v")
+            run = run_verilator(folder)
             if not run.passed:
                 raise SystemExit(f"{name}: co-simulation FAILED\n{run.output[-2000:]}")
-            px = frames.size
+            wall, cpu = timed(["./obj_dir/Vtb"], folder, args.repeat)
+            phases = load_only(folder, args.repeat)
             print(f"{name:10s} {args.width}x{args.height}x{args.frames}: export {export_s:6.1f} s, "
-                  f"build {run.build_seconds:6.1f} s, run {run.run_seconds:6.2f} s -> "
-                  f"{px / run.run_seconds / 1e6:5.2f} Mpx/s (target >= 2)")
+                  f"build {run.build_seconds:6.1f} s, run wall {wall:5.2f} s / cpu {cpu:5.2f} s -> "
+                  f"{px / wall / 1e6:5.2f} Mpx/s wall, {px / cpu / 1e6:5.2f} Mpx/s cpu (target >= 2)")
+            start, binload = phases["start-up"][1], phases["bin load"][1] - phases["start-up"][1]
+            hexload = phases["hex load"][1] - phases["start-up"][1]
+            print(f"{'':10s} cpu by phase: start-up {start:5.3f} s, bin load {binload:5.3f} s "
+                  f"(hex load would be {hexload:5.3f} s), simulation {cpu - start - binload:5.3f} s "
+                  f"-> {px / max(cpu - start - binload, 1e-9) / 1e6:5.2f} Mpx/s simulation only")
 
 
 if __name__ == "__main__":

@@ -26,7 +26,27 @@ def test_parameters():
 def test_no_overflow_port_and_verilog_2005():
     tb = make(overflow_bits=0)
     assert ".overflow(" not in tb and "parameter CHECK_OVERFLOW = 0;" in tb
-    sv_part = tb.split("`ifdef VERILATOR")[1].split("`endif")[0]
-    assert "$fatal" in sv_part and tb.count("$fatal") == 1
+    sections = [part.split("`endif")[0] for part in tb.split("`ifdef VERILATOR")[1:]]
+    assert len(sections) == 2
+    assert tb.count("$fatal") == 1 and any("$fatal" in part for part in sections)
     for keyword in ("logic ", "always_ff", "always_comb", "int "):
         assert keyword not in tb
+
+
+def test_binary_fast_load_only_under_verilator_with_hex_fallback():
+    tb = make(n_in=10, n_out=8)   # 10-bit stimulus words: 2 bytes each; 18-bit expected words: 3 bytes
+    load = [part.split("`endif")[0] for part in tb.split("`ifdef VERILATOR")[1:]][0]
+    assert '$fopen("stimulus.bin", "rb")' in load and '$fopen("expected.bin", "rb")' in load
+    outside = tb.replace(load, "")
+    assert "$fread" not in outside and ".bin" not in outside
+    # The .hex is read whenever the .bin did not deliver exactly N words (absent, short, Icarus).
+    assert 'if (got_in != N_IN * ((IN_BITS + 7) / 8)) $readmemh("stimulus.hex", stim);' in tb
+    assert 'if (got_out != N_OUT * ((OUT_BITS + 7) / 8)) $readmemh("expected.hex", expect_mem);' in tb
+
+
+def test_reset_released_from_the_clocked_block():
+    # No event control in the initial block (it made Verilator evaluate the DUT twice more per cycle).
+    tb = make()
+    initial = tb.split("initial begin")[1].split("\n  end\n")[0]
+    assert "@(" not in initial and "repeat" not in initial and "aresetn = 0;" in initial
+    assert "if (reset_count == 3) aresetn <= 1;" in tb and "negedge" not in tb

@@ -1,5 +1,6 @@
 """Co-simulation: exported folders pass in Verilator (and Icarus when present), fail with the right location."""
 
+import re
 import shutil
 import time
 
@@ -64,6 +65,53 @@ def test_wrong_expected_value_fails_at_its_location(built, tmp_path):
     assert "FAIL: 1 mismatches" in run.output
 
 
+def _cycles(run):
+    return int(run.output.split(" cycles")[0].rsplit(" ", 1)[1])
+
+
+def test_missing_output_beats_time_out_and_fail(built):
+    folder, plain = built["estmd"]
+    n = len(export.read_hex(folder / "expected.hex"))
+    limit = _cycles(plain) // 2   # half-way through the stream
+    run = run_verilator(folder, cycles=limit)
+    assert not run.passed and run.returncode != 0
+    m = re.search(r"^TIMEOUT after (\d+) cycles: (\d+) of (\d+) output beats$", run.output, re.M)
+    # The counter has already stepped past the limit when the report is printed.
+    assert m and int(m.group(1)) == limit + 1 and int(m.group(3)) == n, run.output
+    got = int(m.group(2))
+    assert 0 < got < n
+    assert f"FAIL: {n - got} mismatches ({got} of {n} output beats received)" in run.output
+    assert run.mismatches == n - got and run.mismatch_lines == []
+
+
+def test_extra_output_beats_fail(built, tmp_path):
+    # The testbench expects 3 beats fewer than the DUT sends: truncated expected files and N_OUT.
+    folder = shutil.copytree(built["pixel-emd"][0], tmp_path / "extra")
+    n = len(export.read_hex(folder / "expected.hex"))
+    lines = (folder / "expected.hex").read_text().splitlines()
+    (folder / "expected.hex").write_text("\n".join(lines[:-3]) + "\n")
+    (folder / "expected.bin").unlink()
+    tb = (folder / "tb.v").read_text()
+    assert f"parameter N_OUT = {n};" in tb
+    (folder / "tb.v").write_text(tb.replace(f"parameter N_OUT = {n};", f"parameter N_OUT = {n - 3};"))
+    run = run_verilator(folder)
+    assert not run.passed and run.returncode != 0
+    assert run.mismatch_lines == [f"MISMATCH extra beat {k}: got {lines[k - n]}" for k in range(n - 3, n)]
+    assert f"FAIL: 3 mismatches ({n} of {n - 3} output beats received)" in run.output
+    assert run.mismatches == 3 and "TIMEOUT" not in run.output
+
+
+def test_binary_images_hold_the_hex_words(built):
+    for pipeline in built:
+        folder = built[pipeline][0]
+        for kind in ("stimulus", "expected"):
+            words = export.read_hex(folder / f"{kind}.hex")
+            raw = (folder / f"{kind}.bin").read_bytes()
+            nbytes = len(raw) // len(words)
+            assert nbytes * len(words) == len(raw)
+            assert [int.from_bytes(raw[k * nbytes:(k + 1) * nbytes], "big") for k in range(len(words))] == words
+
+
 @pytest.mark.skipif(shutil.which("iverilog") is None, reason="Icarus Verilog (iverilog) not installed")
 @pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
 def test_icarus_passes_the_same_testbench(built, pipeline):
@@ -85,5 +133,19 @@ def test_480x270_clip_bit_exact_in_verilator(tmp_path):
     assert run.passed and run.mismatches == 0, run.output[-2000:]
     assert "PASS: 907200 output beats bit-exact" in run.output   # 7 output frames of 480 x 270
     print(f"480x270x8 pixel-emd: export+build+run {wall:.1f} s (build {run.build_seconds:.1f} s, "
+          f"run {run.run_seconds:.1f} s)")
+    assert wall < 300
+
+
+@pytest.mark.slow
+def test_480x270_estmd_clip_bit_exact_in_verilator(tmp_path):
+    frames = stimuli.make("panning_texture", T=8, H=270, W=480, velocity=(1.0, -0.5)).frames
+    t0 = time.perf_counter()
+    vectors.write_vectors(tmp_path / "big", "estmd", frames)
+    run = run_verilator(tmp_path / "big")
+    wall = time.perf_counter() - t0
+    assert run.passed and run.mismatches == 0, run.output[-2000:]
+    assert "PASS: 1036800 output beats bit-exact" in run.output   # 8 output frames of 480 x 270
+    print(f"480x270x8 estmd: export+build+run {wall:.1f} s (build {run.build_seconds:.1f} s, "
           f"run {run.run_seconds:.1f} s)")
     assert wall < 300

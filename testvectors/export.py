@@ -22,7 +22,7 @@ from amaranth.hdl import Shape
 from golden.errors import InputError
 
 __all__ = ["Field", "Packing", "packing_of", "pack", "unpack", "words_to_ints", "hex_text", "coe_text",
-           "mif_text", "read_hex"]
+           "mif_text", "bin_bytes", "read_hex"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,6 +181,15 @@ def mif_text(packing, limbs, title):
     body = "".join(f"  {k:x} : {w};\n" for k, w in enumerate(words))
     return (_header("--", title, packing, n) + f"WIDTH={packing.word_bits};\nDEPTH={max(n, 1)};\n"
             + "ADDRESS_RADIX=HEX;\nDATA_RADIX=HEX;\nCONTENT BEGIN\n" + body + "END;\n")
+
+
+def bin_bytes(packing, limbs):
+    """Raw binary image for Verilog ``$fread`` into a memory: ``ceil(word_bits / 8)`` bytes per word,
+    most significant byte first, no header (the fast load path of the Verilator testbench)."""
+    n, L = limbs.shape
+    nbytes = -(-packing.word_bits // 8)
+    be = np.ascontiguousarray(limbs[:, ::-1]).astype(">u4").view(np.uint8).reshape(n, 4 * L)
+    return be[:, 4 * L - nbytes:].tobytes()
 
 
 def read_hex(path):

@@ -6,6 +6,12 @@ word ``{tlast, tuser, tdata}`` with the next expected word. Input gaps and outpu
 come from two xorshift32 LFSRs seeded from ``SEED``: a cycle is a gap (``tvalid`` low while no beat
 is pending) / back-pressure (``tready`` low) when the low 16 LFSR bits are below ``STALL_IN`` /
 ``STALL_OUT`` (probability ``STALL / 65536``). A pending beat is held until taken (AXI rule).
+Reset (``aresetn`` low) lasts 4 clock edges and is released from the clocked block.
+
+Under Verilator it first tries ``$fread`` of ``stimulus.bin`` / ``expected.bin`` (the same words
+raw, :func:`testvectors.export.bin_bytes`; about 10x faster to load than ``$readmemh``) and reads
+the ``.hex`` file when the ``.bin`` is absent or does not hold exactly ``N`` words; other
+simulators always read the ``.hex`` files.
 
 Parameters (defaults from the export) can be overridden at run time with plusargs
 ``+seed=N +stall_in=N +stall_out=N +timeout=N`` (integers; stalls in 1/65536).
@@ -54,6 +60,7 @@ module tb;
   reg [31:0] in_idx, out_idx, errors, total, cycle, idle, seed, stall_in, stall_out, timeout;
   reg [31:0] lfsr_in, lfsr_out;
   reg finished;
+  reg [2:0] reset_count;
   wire [IN_BITS-1:0] s_word = (in_idx < N_IN) ? stim[in_idx] : {{IN_BITS{{1'b0}}}};
   wire s_ready;
   wire [TDATA_OUT-1:0] m_tdata;
@@ -81,9 +88,19 @@ module tb;
     end
   endfunction
 
+  integer fd, got_in, got_out;
   initial begin
-    $readmemh("stimulus.hex", stim);
-    $readmemh("expected.hex", expect_mem);
+    got_in = 0; got_out = 0;
+`ifdef VERILATOR
+    // Fast path: the raw .bin images (same words) load about 10x faster than $readmemh;
+    // run_verilator.sh deletes a .bin older than its .hex, so an edited .hex always wins.
+    fd = $fopen("stimulus.bin", "rb");
+    if (fd != 0) begin got_in = $fread(stim, fd); $fclose(fd); end
+    fd = $fopen("expected.bin", "rb");
+    if (fd != 0) begin got_out = $fread(expect_mem, fd); $fclose(fd); end
+`endif
+    if (got_in != N_IN * ((IN_BITS + 7) / 8)) $readmemh("stimulus.hex", stim);
+    if (got_out != N_OUT * ((OUT_BITS + 7) / 8)) $readmemh("expected.hex", expect_mem);
     seed = SEED; stall_in = STALL_IN; stall_out = STALL_OUT; timeout = TIMEOUT;
     if ($value$plusargs("seed=%d", seed)) ;
     if ($value$plusargs("stall_in=%d", stall_in)) ;
@@ -93,18 +110,21 @@ module tb;
     if (lfsr_in == 0) lfsr_in = 32'h1;
     lfsr_out = xorshift(lfsr_in ^ 32'h68E31DA4);
     if (lfsr_out == 0) lfsr_out = 32'h2;
-    aclk = 0; aresetn = 0; s_valid = 0; m_ready = 0; finished = 0;
+    aclk = 0; aresetn = 0; s_valid = 0; m_ready = 0; finished = 0; reset_count = 0;
     in_idx = 0; out_idx = 0; errors = 0; cycle = 0; idle = 0;
     $display("tb: %0d input beats, %0d output beats, seed %0d, stall_in %0d/65536, stall_out %0d/65536",
              N_IN, N_OUT, seed, stall_in, stall_out);
-    repeat (4) @(posedge aclk);
-    @(negedge aclk) aresetn = 1;
   end
 
   always #5 aclk = ~aclk;
 
+  // Reset low for 4 clock edges, released from the clocked block: no event control in the
+  // initial block, so Verilator does not re-evaluate the DUT at every clock edge for it.
   always @(posedge aclk) begin
-    if (aresetn && !finished) begin
+    if (!aresetn) begin
+      reset_count <= reset_count + 1;
+      if (reset_count == 3) aresetn <= 1;
+    end else if (!finished) begin
       cycle <= cycle + 1;
       lfsr_in <= xorshift(lfsr_in);
       lfsr_out <= xorshift(lfsr_out);

@@ -9,6 +9,8 @@
     expected.hex       expected output beats (the integer model), same form
     stimulus.coe / expected.coe   the same words as Xilinx .coe
     stimulus.mif / expected.mif   the same words as Intel .mif
+    stimulus.bin / expected.bin   the same words raw (ceil(bits/8) bytes each, MSB first), for
+                       the Verilator testbench's fast $fread load
     vectors.npz        frames (T, H, W) uint8, every expected field as int64 (T', h, w),
                        stimulus_words / expected_words as (n, L) uint32 limbs (limb 0 = bits 0..31)
     config.toml        the integer-model config
@@ -213,6 +215,8 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
             put(f"{kind}.hex", export.hex_text(pack, words, f"emdfx {kind}: {what}"))
             put(f"{kind}.coe", export.coe_text(pack, words, f"emdfx {kind}: {what}"))
             put(f"{kind}.mif", export.mif_text(pack, words, f"emdfx {kind}: {what}"))
+            with open(os.path.join(stage, f"{kind}.bin"), "wb") as fh:  # after the .hex: not older
+                fh.write(export.bin_bytes(pack, words))
         np.savez(os.path.join(stage, "vectors.npz"), frames=frames, stimulus_words=stim_words,
                  expected_words=exp_words, **{f"expected_{k}": v for k, v in want.items()})
         put("config.toml", toml_text)
@@ -241,6 +245,7 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
                 "files": {"hex": "$readmemh, one word per line, // header comments",
                           "coe": "Xilinx memory_initialization_vector, radix 16",
                           "mif": "Intel MIF, WIDTH = word_bits, hex address and data",
+                          "bin": "raw words for $fread, ceil(word_bits/8) bytes each, most significant first",
                           "npz": "frames uint8 (T,H,W); expected_<field> int64 (T',h,w); "
                                  "<kind>_words uint32 (n, ceil(word_bits/32)), limb 0 = bits 31:0"},
             },
@@ -262,7 +267,7 @@ def verify(folder):
     exists with its size and sha256, and that the content agrees with the manifest: the config
     (``config.toml`` = the manifest's config), the word counts and widths of the .hex files, the
     packings (recomputed from the config and geometry), the latency and flush of the design, the
-    npz arrays against the .hex words.
+    npz arrays and the .bin images against the .hex words.
     """
     folder = os.fspath(folder)
     mpath = os.path.join(folder, "manifest.json")
@@ -347,4 +352,9 @@ def _consistency(folder, m, mpath):
             problems.append(f"{hpath}: words wider than {bits} bits")
         if export.words_to_ints(npz[f"{kind}_words"]) != words:
             problems.append(f"{os.path.join(folder, 'vectors.npz')}: {kind}_words differ from {kind}.hex")
+        elif f"{kind}.bin" in m["files"]:   # absent from folders exported before the .bin images
+            bpath = os.path.join(folder, f"{kind}.bin")
+            with open(bpath, "rb") as fh:
+                if fh.read() != export.bin_bytes(packs[kind], npz[f"{kind}_words"]):
+                    problems.append(f"{bpath}: differs from {kind}.hex")
     return problems

@@ -11,7 +11,8 @@ script sets it to ``-include`` on the make command line (harmless for a correct 
 ``run_verilator.sh`` (:data:`SCRIPT`) builds ``tb.v + dut.v`` with ``--binary`` into
 ``obj_dir/`` (``-O2 --x-assign fast --x-initial fast``, ``-j $JOBS``, C++ at ``-O2``; rebuilt only
 when a source is newer than the binary) and runs it; extra arguments are passed on as plusargs
-(``+seed=N +stall_in=N +stall_out=N``). Its exit status is the testbench's: 0 on PASS, non-zero
+(``+seed=N +stall_in=N +stall_out=N +timeout=N``). Before running it deletes a ``.bin`` image
+older than its ``.hex`` (the testbench then loads the edited ``.hex``). Its exit status is the testbench's: 0 on PASS, non-zero
 on FAIL (``$fatal(1)``).
 """
 
@@ -46,6 +47,11 @@ if [ -z "$VERILATOR" ]; then
   fi
 fi
 JOBS="${JOBS:-2}"
+# The testbench loads the raw .bin images when present (faster than $readmemh of the .hex):
+# one older than its .hex is stale (the .hex was edited), so it goes and the .hex is read.
+for k in stimulus expected; do
+  if [ -f "$k.bin" ] && [ "$k.hex" -nt "$k.bin" ]; then rm -f "$k.bin"; fi
+done
 if [ ! -x obj_dir/Vtb ] || [ tb.v -nt obj_dir/Vtb ] || [ dut.v -nt obj_dir/Vtb ]; then
   "$VERILATOR" --binary -O2 --x-assign fast --x-initial fast -Wno-fatal -Wno-lint -Wno-style \
     -j "$JOBS" --top-module tb --Mdir obj_dir -o Vtb -MAKEFLAGS OPT_FAST=-O2 -MAKEFLAGS OPT_SLOW=-O1 \
@@ -102,7 +108,7 @@ def _run(cmd, cwd, env, timeout):
     return p, time.perf_counter() - t0
 
 
-def run_verilator(folder, *, seed=None, stall=None, jobs=2, timeout=3600):
+def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout=3600):
     """Build (if needed) and run the testbench of an exported vector folder with ``run_verilator.sh``.
 
     Parameters
@@ -113,6 +119,10 @@ def run_verilator(folder, *, seed=None, stall=None, jobs=2, timeout=3600):
         Override the exported LFSR seed (``+seed=``).
     stall : float, optional
         Override the exported input-gap and back-pressure probability (``+stall_in/out=``).
+    cycles : int, optional
+        Override the testbench's cycle limit (``+timeout=``).
+    timeout : float
+        Wall-clock limit of the build and of the run, in seconds.
     """
     folder = os.fspath(folder)
     env = dict(os.environ, VERILATOR=find_verilator(), JOBS=str(jobs))
@@ -122,6 +132,8 @@ def run_verilator(folder, *, seed=None, stall=None, jobs=2, timeout=3600):
         plus.append(f"+seed={int(seed)}")
     if stall is not None:
         plus += [f"+stall_in={int(round(stall * 65536))}", f"+stall_out={int(round(stall * 65536))}"]
+    if cycles is not None:
+        plus.append(f"+timeout={int(cycles)}")
     build_t = 0.0
     binary = os.path.join(folder, "obj_dir", "Vtb")
     script = os.path.join(folder, "run_verilator.sh")
