@@ -1,11 +1,12 @@
 """Stage ``hg_filters``: the direct arm ``hx`` and the delayed arm ``gx`` from the mask.
 
-``fir`` (combinational, :attr:`HGFilters.lag` 0): with ``H, G = config.taps`` (words of scale
+``fir`` (one beat, :attr:`HGFilters.lag` 1: the outputs are registered): with ``H, G = config.taps`` (words of scale
 ``taps.scale``) and the mask bits ``b[k] = mask[t - k]``::
 
     hx = q_hx(sum_k H[k] b[k], taps.scale)      gx = q_gx(sum_k G[k] b[k], taps.scale)
 
-The mask is binary, so each sum is an adder of the constant taps its history bits select. The
+The mask is binary, so each sum is an adder of the constant taps its history bits select, as
+a sum of groups of up to four bits, each group a 16-entry constant table (one LUT level). The
 history of the ``M = max(h_len, g_delay + g_len) - 1`` previous masks is the frame-store word
 (bit ``k - 1`` holds ``b[k]``); it is zero on frame 0 (masks before frame 0 are 0).
 
@@ -19,7 +20,7 @@ the state words ``l1, l2, l3`` (format ``lp_state``) in the frame store, one
 each using the new value of the one before; on frame 0 all three are loaded.
 """
 
-from amaranth.hdl import Cat, Const, Module, Mux, Signal
+from amaranth.hdl import Cat, Const, Module, Signal
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -87,8 +88,8 @@ class HGFilters(wiring.Component):
 
     @staticmethod
     def lag_for(config):
-        """Beats from the mask to ``hx``/``gx``: 0 (FIR) or 2 (recursive)."""
-        return 0 if config.params.filters == "fir" else 2
+        """Beats from the mask to ``hx``/``gx``: 1 (FIR) or 2 (recursive)."""
+        return 1 if config.params.filters == "fir" else 2
 
     def elaborate(self, platform):
         m = Module()
@@ -104,21 +105,31 @@ class HGFilters(wiring.Component):
         n_hist = self.state_shape.length
         b = [self.mask] + [self.state[k] & ~self.first for k in range(n_hist)]
 
-        def tap_sum(taps):
-            terms = [Mux(b[k], int(w), 0) for k, w in enumerate(taps) if w != 0]
+        def tap_sum(taps, name):
+            used = [(k, int(w)) for k, w in enumerate(taps) if w != 0]
             total = Const(0)
-            for t in terms:
-                total = total + t
+            for g in range(0, len(used), 4):
+                group = used[g:g + 4]
+                # the partial sum of this group for every pattern of its bits: a constant table
+                table = [sum(w for i, (_, w) in enumerate(group) if (pattern >> i) & 1)
+                         for pattern in range(1 << len(group))]
+                part = Signal(range(max(table) + 1), name=f"{name}_g{g // 4}")
+                with m.Switch(Cat(*(b[k] for k, _ in group))):
+                    for pattern, v in enumerate(table):
+                        with m.Case(pattern):
+                            m.d.comb += part.eq(v)
+                total = total + part
             return total
 
-        hx, hx_over = requantize(wire(m, tap_sum(H), "h_sum"), f["taps"].scale, f["hx"])
-        gx, gx_over = requantize(wire(m, tap_sum(G), "g_sum"), f["taps"].scale, f["gx"])
-        m.d.comb += [
-            self.hx.eq(hx), self.gx.eq(gx),
-            self.overflow.hx.eq(hx_over), self.overflow.gx.eq(gx_over),
-        ]
-        if n_hist:
-            m.d.comb += self.state_next.eq(Cat(*b[:n_hist]))
+        hx, hx_over = requantize(wire(m, tap_sum(H, "h"), "h_sum"), f["taps"].scale, f["hx"])
+        gx, gx_over = requantize(wire(m, tap_sum(G, "g"), "g_sum"), f["taps"].scale, f["gx"])
+        with m.If(self.en):
+            m.d.sync += [
+                self.hx.eq(hx), self.gx.eq(gx),
+                self.overflow.hx.eq(hx_over), self.overflow.gx.eq(gx_over),
+            ]
+            if n_hist:
+                m.d.sync += self.state_next.eq(Cat(*b[:n_hist]))
 
     def _recursive(self, m):
         f = self.config.formats

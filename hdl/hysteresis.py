@@ -108,9 +108,9 @@ class Hysteresis(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         m.submodules.window = win = Window(WORD, self.width, self.height, 3, 3, y_shape=self.y_shape)
-        mag = abs(self.dp)
-        strong = mag > self.t_high
-        weak = mag > self.t_low
+        # |dp| > T as two parallel compares (no negation in front of the compare)
+        strong = (self.dp > self.t_high) | (self.dp < -self.t_high)
+        weak = (self.dp > self.t_low) | (self.dp < -self.t_low)
         word = win.i
         n = self.neighborhood
         if n == 8:

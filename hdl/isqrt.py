@@ -2,7 +2,7 @@
 
 Digit-by-digit (restoring) square root, two input bits per step, as the integer model's
 bit-by-bit loop: for an ``n``-bit input the root has ``ceil(n / 2)`` bits and takes that many
-steps, each a compare and a subtract of at most ``root + 2`` bits. Every floor square root gives
+steps, each one subtract of at most ``root + 2`` bits (its sign is the compare) and a select. Every floor square root gives
 the same integer, so the twin is exact for every input.
 
 With ``steps_per_stage`` the steps are split into groups with a beat register between groups
@@ -67,12 +67,15 @@ class Isqrt(wiring.Component):
             shifted = Signal(k + 2, name=f"s{step}_rem2")
             m.d.comb += shifted.eq(Cat(pair, rem))
             trial = Cat(Const(1, 2), root)
+            # one carry chain: the sign of shifted - trial is the compare
+            diff = Signal(k + 3, name=f"s{step}_diff")
+            m.d.comb += diff.eq(shifted - trial)
             ge = Signal(name=f"s{step}_ge")
-            m.d.comb += ge.eq(shifted >= trial)
+            m.d.comb += ge.eq(~diff[-1])
             rem_next = Signal(k + 2, name=f"s{step}_rem")
             root_next = Signal(k, name=f"s{step}_root")
             m.d.comb += [
-                rem_next.eq(Mux(ge, shifted - trial, shifted)),
+                rem_next.eq(Mux(ge, diff[:k + 2], shifted)),
                 root_next.eq(Cat(ge, root)),
             ]
             rem, root = rem_next, root_next

@@ -32,32 +32,36 @@ Architecture
 A single stall-able pipeline (see :mod:`hdl.framing`): every register and memory access moves
 only on a *beat*, ``step = (input pixel valid and well framed, or flush beat) and (output
 register empty or being read)``. So results are bit-exact under any pattern of input gaps and
-output back-pressure. Stages, with their lag in beats after the input beat of a pixel
-(``W`` = width, ``s`` = shift, ``h`` = 0 for FIR and 2 for recursive filters, ``q`` = square-root
-pipeline stages)::
+output back-pressure. Every extra register for timing (frame-store words, the derivative,
+multiplier inputs and outputs, rounding, square-root steps) is such a beat register. Stages,
+with their lag in beats after the input beat of a pixel (``W`` = width, ``s`` = shift, ``h`` = 1
+for FIR and 2 for recursive filters, ``q`` = square-root pipeline stages)::
 
-    0                       input; read pixel_store (previous pixel, hysteresis bits)
-    1                       temporal_derivative, strong/weak bits; write pixel_store; 3x3 window in
-    W + 3                   hysteresis mask at the window centre; read filter_store
-    W + 4                   hg_filters (FIR: combinational; recursive: one LowPass per beat)
-    W + 4 + h               write filter_store; gx cross window and hx delay window in
-    (s+1) W + s + 7 + h     dh, dv, ch, cv (registered after the y products and after these)
-    (s+1) W + s + 8 + h + q c, d; loaded into the output register with mask, dh, dv (delayed)
+    0                        input; read pixel_store (previous pixel, hysteresis bits)
+    1, 2                     pixel_store word registered; temporal_derivative, registered
+    3                        strong/weak bits; write pixel_store; 3x3 window in
+    W + 5                    hysteresis mask at the window centre; read filter_store
+    W + 7                    hg_filters in (mask and filter_store word registered once more)
+    W + 7 + h                hg_filters out; write filter_store; gx cross window and hx delay window in
+    (s+1) W + s + 13 + h     dh, dv, ch, cv (taps, y products, q_y, full dh/dv/ch/cv, their q)
+    (s+1) W + s + 18 + h + q c, d (sums of squares 3, rounding 1, roots q, root register 1);
+                             loaded into the output register with mask, dh, dv (delayed)
 
-``q = ceil(ceil(n / 2) / 4) - 1`` for the ``n``-bit largest rounded sum of squares
+``q = ceil(ceil(n / 2) / k) - 1`` with ``k`` = :data:`hdl.pooling.STEPS_PER_STAGE` = 2
+square-root steps per stage, for the ``n``-bit largest rounded sum of squares
 (:meth:`hdl.pooling.Pooling.root_widths`; with vector pooling both roots take the wider ``n``):
-default formats ``n = 51``, ``q = 6`` (vector) and ``n = 36``, ``q = 4`` (sum, product).
+default formats ``n = 51``, ``q = 12`` (vector) and ``n = 36``, ``q = 8`` (sum, product).
 Borders are zero-padded inside the design (:class:`hdl.window.Window`), from each stage's own
 raster position (:class:`hdl.framing.RasterCounter`).
 
 Numbers (all from the properties of an instance)
 ------------------------------------------------
 - Throughput: one pixel per clock; a frame takes ``W * H + flush`` cycles without stalls.
-- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 8 + h + q``.
-  480x270, s = 1, default formats: FIR 975 (vector) / 973 (sum, product), recursive 977 / 975,
-  i.e. 0.75 % over ``W * H``; 8x6: FIR 31, recursive 33 (vector).
+- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 18 + h + q``.
+  480x270, s = 1, default formats: FIR 992 (vector) / 988 (sum, product), recursive 993 / 989,
+  i.e. 0.77 % over ``W * H``; 8x6: FIR 48, recursive 49 (vector).
 - Latency (:attr:`latency`) = ``flush + 1`` beats from a pixel's input beat to its result on
-  ``o`` (480 wide: 976 FIR, 978 recursive); for neighbourhood 26 counted from the same pixel of
+  ``o`` (480 wide: 993 FIR, 994 recursive); for neighbourhood 26 counted from the same pixel of
   the *next* frame, i.e. ``W * H + 2 flush + 1`` beats from the pixel of its own frame.
 - Frame stores, bits per pixel (:attr:`store_bits`): ``pixel_store`` = 8 + (0, 1, 3) for
   neighbourhood (8, 18, 26); ``filter_store`` = FIR ``max(h_len, g_delay + g_len) - 1`` (10 with
@@ -65,11 +69,11 @@ Numbers (all from the properties of an instance)
   FIR 18/19/21, recursive 71/72/74 bits per pixel for neighbourhood 8/18/26.
 - Line buffers and delay memories, whole design (:attr:`line_buffer_bits`):
   ``2 W * 3`` (hysteresis window) + ``2 s W * width(gx)`` + ``s W * width(hx)`` + the mask delay
-  ``s W + s + 3 + h + q`` bits + the ``dh, dv`` delay ``2 width(direction) q`` bits when
-  ``q >= 2`` (registers otherwise). 480 wide, default FIR vector: 28066 bits.
+  ``s W + s + 10 + h + q`` bits + the ``dh, dv`` delay ``2 width(direction) (4 + q)`` bits.
+  480 wide, default FIR vector: 28440 bits.
 """
 
-from amaranth.hdl import Module, Mux, Shape
+from amaranth.hdl import Module, Mux, Shape, Signal
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -135,13 +139,15 @@ class PixelEMD(wiring.Component):
         self.frame_delay = 1 if p.neighborhood == 26 else 0
         self.result_layout = result_layout(config)
         # Row range of every stage counter: positions run up to `flush` beats before and after
-        # the frame, and flush <= (s + 1) W + s + 40 for every config (checked below).
-        margin = p.shift + 2 + (p.shift + 40) // width + 1
+        # the frame, and flush <= (s + 1) W + s + 80 for every config (checked below).
+        margin = p.shift + 2 + (p.shift + 80) // width + 1
         self._y_shape = Shape.cast(range(-margin, height + margin))
 
         self.steps_per_stage = steps_per_stage
-        self.lags = {"input": 0, "derivative": 1, "mask": 1 + Hysteresis.lag_for(width)}
-        self.lags["filters_in"] = self.lags["mask"] + 1
+        # Frame-store read data and the derivative are registered (the block RAM's clock-to-out
+        # leaves no time for logic behind it): the voxel reaches the hysteresis at lag 3.
+        self.lags = {"input": 0, "derivative": 3, "mask": 3 + Hysteresis.lag_for(width)}
+        self.lags["filters_in"] = self.lags["mask"] + 2
         self.lags["filters_out"] = self.lags["filters_in"] + HGFilters.lag_for(config)
         self.lags["products"] = self.lags["filters_out"] + EMDProducts.lag_for(width, p.shift)
         self.lags["pooling"] = self.lags["products"] + Pooling.lag_for(config, steps_per_stage)
@@ -222,30 +228,44 @@ class PixelEMD(wiring.Component):
                      pixel_store.read_en.eq(step & ctrl.valid)]
         pixel = register(m, step, ctrl.data, "pixel")
 
-        # lag 1: derivative and hysteresis voxel; store this frame's pixel and bits.
+        # lag 1: register what the store returned; lag 2: derivative, registered.
+        def view_register(value, shape, name):
+            reg = Signal(shape, name=name)
+            with m.If(step):
+                m.d.sync += reg.eq(value)
+            return reg
+
+        stored = view_register(pixel_store.read_data, self.pixel_store_shape, "stored")
+        pixel2 = register(m, step, pixel, "pixel2")
         m.submodules.derivative = deriv = TemporalDerivative()
+        m.d.comb += [deriv.p.eq(pixel2), deriv.prev.eq(stored.prev), deriv.first.eq(first_in)]
+        dp = register(m, step, deriv.dp, "dp")
+        past = view_register(stored.past, history_layout(self.neighborhood), "past")
+        pixel3 = register(m, step, pixel2, "pixel3")
+
+        # lag 3: hysteresis voxel; store this frame's pixel and bits.
         m.submodules.hysteresis = hyst = Hysteresis(self.neighborhood, self.config.thresholds, W, H,
                                                     y_shape=self._y_shape)
-        stored = pixel_store.read_data
         m.d.comb += [
-            deriv.p.eq(pixel), deriv.prev.eq(stored.prev), deriv.first.eq(first_in),
             hyst.en.eq(step), hyst.y.eq(at_1.y), hyst.x.eq(at_1.x),
-            hyst.dp.eq(deriv.dp), hyst.past.eq(stored.past), hyst.first.eq(first_in),
+            hyst.dp.eq(dp), hyst.past.eq(past), hyst.first.eq(first_in),
             pixel_store.write_addr.eq(Mux(at_1.valid, at_1.pos, 0)),
-            pixel_store.write_data.prev.eq(pixel),
+            pixel_store.write_data.prev.eq(pixel3),
             pixel_store.write_data.past.eq(hyst.past_next),
             pixel_store.write_en.eq(step & at_1.valid),
         ]
 
-        # lag W + 3: the mask at the window centre; read this pixel's filter state.
+        # lag W + 5: the mask at the window centre; read this pixel's filter state.
         m.d.comb += [filter_store.read_addr.eq(Mux(at_mask.valid, at_mask.pos, 0)),
                      filter_store.read_en.eq(step & at_mask.valid)]
         mask = register(m, step, hyst.mask, "mask")
+        state = view_register(filter_store.read_data, self.filter_store_shape, "filter_state")
+        mask = register(m, step, mask, "mask2")
 
-        # lag W + 4 (+2 recursive at the outputs): H and G filters; store the new state.
+        # lag W + 7 (+1 FIR, +2 recursive at the outputs): H and G filters; store the new state.
         m.submodules.hg_filters = hg = HGFilters(self.config)
         m.d.comb += [
-            hg.en.eq(step), hg.mask.eq(mask), hg.first.eq(first_out), hg.state.eq(filter_store.read_data),
+            hg.en.eq(step), hg.mask.eq(mask), hg.first.eq(first_out), hg.state.eq(state),
             filter_store.write_addr.eq(Mux(at_fout.valid, at_fout.pos, 0)),
             filter_store.write_data.eq(hg.state_next),
             filter_store.write_en.eq(step & at_fout.valid),

@@ -7,9 +7,13 @@
         sum:     q_c(ch + cv, correlation.scale)
         product: q_c(ch * cv, 2 correlation.scale)
 
-Beat 0 forms the (rounded) sums of squares or the sum/product and registers them; the
-:class:`~hdl.isqrt.Isqrt` units follow (a sum/product ``c`` is delayed alongside), so the outputs
-come :attr:`Pooling.lag` beats after the inputs.
+The sums of squares (and the sum/product ``c``) take :data:`SUM_BEATS` = 3 beats, one
+arithmetic step each for Fmax: the limb products of at most 18 x 18 bits (multiplier output
+registers), the sums of the products of equal weight, their shifted total. Beat 4 rounds
+(``rs``, or ``q_c`` for a sum/product ``c``); the :class:`~hdl.isqrt.Isqrt` units follow and
+their roots are registered before ``fit`` (a sum/product ``c`` is delayed alongside), so the
+outputs come :attr:`Pooling.lag` = ``5 + q`` beats after the inputs (``q`` the square-root
+stages).
 """
 
 from amaranth.hdl import Module, Shape
@@ -20,13 +24,64 @@ from ._signals import register, wire
 from .isqrt import Isqrt
 from .requantize import fit, requantize, round_shift, shape_of
 
-__all__ = ["Pooling", "OVERFLOW", "STEPS_PER_STAGE"]
+__all__ = ["Pooling", "OVERFLOW", "STEPS_PER_STAGE", "SUM_BEATS", "sum_of_products"]
 
 OVERFLOW = data.StructLayout({"d": 1, "c": 1})
 """Overflow bits of the stage."""
 
-STEPS_PER_STAGE = 4
+STEPS_PER_STAGE = 2
 """Square-root steps between beat registers (timing/latency trade-off)."""
+
+SUM_BEATS = 3
+"""Beats of :func:`sum_of_products`."""
+
+LIMB = 17
+"""Bits of an unsigned multiplier limb (an 18 x 18 signed multiplier takes 17-bit unsigned)."""
+
+
+def _limbs(v):
+    """``v`` as ``[(limb, weight)]`` of at most 18-bit signed / 17-bit unsigned words."""
+    shape = v.shape()
+    w = shape.width
+    if w <= (LIMB + 1 if shape.signed else LIMB):
+        return [(v, 0)]
+    limbs = []
+    for lo in range(0, w, LIMB):
+        piece = v[lo:min(w, lo + LIMB)]
+        if shape.signed and lo + LIMB >= w:
+            piece = piece.as_signed()    # the top limb carries the sign
+        limbs.append((piece, lo))
+    return limbs
+
+
+def sum_of_products(m, en, pairs, name):
+    """``sum a * b`` over ``pairs``, pipelined over :data:`SUM_BEATS` beats (exact integers).
+
+    Beat 1 registers the limb products (each fits one 18 x 18 multiplier, whose output register
+    Yosys absorbs; a square's two cross products are one product doubled), beat 2 the sums of
+    the products of equal weight, beat 3 the shifted total.
+    """
+    groups = {}
+    for k, (a, b) in enumerate(pairs):
+        la, lb = _limbs(a), _limbs(b)
+        square = a is b
+        for i, (x, wx) in enumerate(la):
+            for j, (y, wy) in enumerate(lb):
+                if square and j < i:
+                    continue
+                double = square and j > i
+                p = register(m, en, x * y, f"{name}_p{k}_{i}{j}")
+                groups.setdefault(wx + wy + int(double), []).append(p)
+    sums = []
+    for weight, terms in sorted(groups.items()):
+        total = terms[0]
+        for t in terms[1:]:
+            total = total + t
+        sums.append((register(m, en, total, f"{name}_w{weight}"), weight))
+    total = sums[0][0].shift_left(sums[0][1])
+    for s, weight in sums[1:]:
+        total = total + s.shift_left(weight)
+    return register(m, en, total, f"{name}_sum")
 
 
 class Pooling(wiring.Component):
@@ -83,7 +138,8 @@ class Pooling(wiring.Component):
     @classmethod
     def lag_for(cls, config, steps_per_stage=STEPS_PER_STAGE):
         """Beats from ``dh, dv, ch, cv`` to ``c, d``."""
-        return 1 + Isqrt.lag_for(cls.root_widths(config)[0], steps_per_stage)
+        # sums of squares, rounding, square-root stages, the registered root
+        return SUM_BEATS + 1 + Isqrt.lag_for(cls.root_widths(config)[0], steps_per_stage) + 1
 
     @staticmethod
     def _sum_squares_width(shape, shift):
@@ -96,7 +152,7 @@ class Pooling(wiring.Component):
         return max(1, top.bit_length())
 
     def _rounded_sum_squares(self, m, a, b, shift, fmt, width, name):
-        total = wire(m, a * a + b * b, f"{name}_squares")
+        total = sum_of_products(m, self.en, [(a, a), (b, b)], f"{name}_squares")
         rounded = wire(m, round_shift(total, shift, fmt.rounding), f"{name}_rounded")
         return register(m, self.en, rounded.as_unsigned()[:width], f"{name}_n")
 
@@ -106,7 +162,7 @@ class Pooling(wiring.Component):
         m.submodules.d_sqrt = d_sqrt = Isqrt(self._d_width, steps_per_stage=self.steps_per_stage)
         n_d = self._rounded_sum_squares(m, self.dh, self.dv, self._d_shift, f["d"], self._d_width, "d")
         m.d.comb += [d_sqrt.en.eq(self.en), d_sqrt.n.eq(n_d)]
-        d, d_over = fit(d_sqrt.root, f["d"])
+        d, d_over = fit(register(m, self.en, d_sqrt.root, "d_root"), f["d"])
         m.d.comb += [self.d.eq(d), self.overflow.d.eq(d_over)]
 
         if self.c_pool == "vector":
@@ -114,15 +170,20 @@ class Pooling(wiring.Component):
             n_c = self._rounded_sum_squares(m, self.ch, self.cv, self._c_shift, f["c"], self._c_width, "c")
             m.d.comb += c_sqrt.en.eq(self.en)
             m.d.comb += c_sqrt.n.eq(n_c)
-            c, c_over = fit(c_sqrt.root, f["c"])
+            c, c_over = fit(register(m, self.en, c_sqrt.root, "c_root"), f["c"])
         else:
             corr = f["correlation"].scale
             if self.c_pool == "sum":
-                word, over = requantize(wire(m, self.ch + self.cv, "c_full"), corr, f["c"])
+                full = self.ch + self.cv
+                for k in range(SUM_BEATS):
+                    full = register(m, self.en, full, f"c_full_d{k}")
+                word, over = requantize(full, corr, f["c"])
             else:
-                word, over = requantize(wire(m, self.ch * self.cv, "c_full"), 2 * corr, f["c"])
-            c, c_over = word, over
-            for k in range(self.lag):
+                full = sum_of_products(m, self.en, [(self.ch, self.cv)], "c_full")
+                word, over = requantize(full, 2 * corr, f["c"])
+            c = register(m, self.en, word, "c_q")
+            c_over = register(m, self.en, over, "c_over_q")
+            for k in range(self.lag - SUM_BEATS - 1):
                 c = register(m, self.en, c, f"c_q{k}")
                 c_over = register(m, self.en, c_over, f"c_over_q{k}")
         m.d.comb += [self.c.eq(c), self.overflow.c.eq(c_over)]

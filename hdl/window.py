@@ -122,22 +122,28 @@ class Window(wiring.Component):
         m.submodules.lines = lines = LineBuffer(self.shape, W, self.rows - 1)
         m.d.comb += [lines.en.eq(self.en), lines.addr.eq(self.x), lines.i.eq(self.i)]
 
-        # Position of the newest word, aligned with the line buffer's output.
-        y_new = Signal.like(self.y)
-        x_new = Signal.like(self.x)
-        with m.If(self.en):
-            m.d.sync += [y_new.eq(self.y), x_new.eq(self.x)]
-
-        # Anchor position = newest position - (up * W + left), as row and column.
+        # Anchor position of the newest word = its position - (up * W + left), as row and column,
+        # and every tap's inside-the-frame flag: computed from the input position and registered
+        # with the line buffer's output (no position arithmetic between the registers and taps).
         ai, aj = self.anchor
         back_rows, back_cols = divmod(-((self.rows - 1 - ai) * W + (self.cols - 1 - aj)), W)
-        carry = x_new + back_cols >= W
+        carry = self.x + back_cols >= W
+        xa_next = Signal.like(self.x, name="xa_next")
+        ya_next = Signal.like(self.y, name="ya_next")
         m.d.comb += [
-            self.anchor_x.eq(Mux(carry, x_new + back_cols - W, x_new + back_cols)),
-            self.anchor_y.eq(y_new + back_rows + carry),
+            xa_next.eq(Mux(carry, self.x + back_cols - W, self.x + back_cols)),
+            ya_next.eq(self.y + back_rows + carry),
         ]
-        ya, xa = self.anchor_y, self.anchor_x
-        m.d.comb += self.anchor_valid.eq((ya >= 0) & (ya < H))
+
+        def registered(value, name):
+            reg = Signal(name=name)
+            with m.If(self.en):
+                m.d.sync += reg.eq(value)
+            return reg
+
+        with m.If(self.en):
+            m.d.sync += [self.anchor_x.eq(xa_next), self.anchor_y.eq(ya_next)]
+        m.d.comb += self.anchor_valid.eq((self.anchor_y >= 0) & (self.anchor_y < H))
 
         for i in range(self.rows):
             row_taps = sorted(j for (ti, j) in self.tap_set if ti == i)
@@ -145,7 +151,7 @@ class Window(wiring.Component):
                 continue
             up = self.rows - 1 - i
             dy = i - ai
-            row_ok = (ya >= -dy) & (ya < H - dy)
+            row_ok = (ya_next >= -dy) & (ya_next < H - dy)
             # raw[k]: the word k beats older than the newest one of this row.
             raw = [lines.o[up]]
             for k in range(1, self.cols - row_taps[0]):
@@ -155,6 +161,6 @@ class Window(wiring.Component):
                 raw.append(reg)
             for j in row_taps:
                 dx = j - aj
-                ok = row_ok & (xa >= -dx) & (xa < W - dx)
+                ok = registered(row_ok & (xa_next >= -dx) & (xa_next < W - dx), f"ok{i}_{j}")
                 m.d.comb += self.taps[i][j].eq(Mux(ok, raw[self.cols - 1 - j], 0))
         return m

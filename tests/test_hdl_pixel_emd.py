@@ -19,7 +19,7 @@ from golden import PixelEMDParams
 from golden.errors import ParameterError
 from hdl import FrameStore, PixelEMD
 from hdl.isqrt import Isqrt
-from hdl.pooling import Pooling
+from hdl.pooling import STEPS_PER_STAGE, Pooling
 from hdl.simulate import frame_beats, simulate_stream, split_frames, results_to_arrays
 from testvectors import stimuli
 
@@ -113,13 +113,15 @@ def test_bit_exact_under_gaps_and_back_pressure(name, seed):
 @pytest.mark.parametrize("kind", list(FAULTS))
 def test_framing_fault_sets_status_and_resynchronises(name, kind):
     cfg = config(name)
-    frames = random_clip(7, T=6, H=5, W=7)
+    # tall enough that the output (flush beats behind the input) is already out at the fault
+    frames = random_clip(7, T=6, H=8, W=7)
     beats, good, restart = faulty_beats(frames, kind, 2)
-    hw = run_pixel_emd(cfg, beats=beats, width=7, height=5, stall=0.3, seed=5)
+    hw = run_pixel_emd(cfg, beats=beats, width=7, height=8, stall=0.3, seed=5)
     assert hw.status == {k: int(k == FAULTS[kind]) for k in FAULTS}
     assert_same(hw.arrays, expected_after_fault(frames, cfg, good, restart))
-    # a fault inside the last line cuts the frame being emitted (8) or its predecessor's (26)
-    assert hw.incomplete == (1 if kind in ("short_line", "long_line", "sof_mid_line") else 0)
+    # a fault seen inside the last line (a short frame: at the sof after it) cuts the frame being
+    # emitted (8) or its predecessor's (26)
+    assert hw.incomplete == (1 if kind in ("short_line", "long_line", "sof_mid_line", "short_frame") else 0)
 
 
 @pytest.mark.parametrize("name", ["fir-18-1-vector-default", "rec-26-2-vector-default"])
@@ -140,9 +142,9 @@ def test_throughput_is_one_pixel_per_clock_plus_flush(name):
     hw = run_pixel_emd(cfg, frames)
     d = hw.design
     p = cfg.params
-    h = 0 if p.filters == "fir" else 2
-    q = Isqrt.lag_for(Pooling.root_widths(cfg)[0], 4)
-    assert d.flush == (p.shift + 1) * W + p.shift + 8 + h + q       # the documented formula
+    h = 1 if p.filters == "fir" else 2
+    q = Isqrt.lag_for(Pooling.root_widths(cfg)[0], STEPS_PER_STAGE)
+    assert d.flush == (p.shift + 1) * W + p.shift + 18 + h + q      # the documented formula
     per_frame = np.diff(hw.sof_cycles)
     assert list(per_frame) == [W * H + d.flush] * 3
     assert d.latency == d.flush + 1

@@ -9,7 +9,7 @@ import pytest
 from fixedpoint import PixelEMDConfig
 from fixedpoint.formats import ROUNDINGS, fit, round_shift
 from golden import PixelEMDParams
-from hdl.pooling import Pooling
+from hdl.pooling import STEPS_PER_STAGE, Pooling
 
 from .hdl_helpers import run_beats
 
@@ -76,5 +76,5 @@ def test_lag_includes_the_square_root_stages():
     width = max(d_bits, c_bits)                      # vector pooling: both roots equally deep
     assert Pooling.root_widths(cfg) == (width, width)
     steps = (width + 1) // 2
-    assert Pooling.lag_for(cfg) == 1 + math.ceil(steps / 4) - 1
-    assert Pooling.lag_for(cfg, None) == 1
+    assert Pooling.lag_for(cfg) == 5 + math.ceil(steps / STEPS_PER_STAGE) - 1
+    assert Pooling.lag_for(cfg, None) == 5

@@ -115,9 +115,9 @@ def test_synthesize_pixel_emd_ecp5():
     r = synth.synthesize("pixel-emd", None, 8, 6, "ecp5-25k")
     _check_counts(r)
     assert not r["external_stores"] and r["over_capacity"] == []
-    # Default config: 4 y products, ch and cv, 4 squares in vector pooling -> 10, each at least
-    # one MULT18X18D (the 17 x 17 ones exactly one, wider ones more).
-    assert r["multipliers"] == 10
+    # Default config: 4 y products, ch and cv, the squares of vector pooling as <= 18 x 18 limb
+    # products (dh^2, dv^2; ch^2, cv^2 as lo*lo, lo*hi, hi*hi each) -> 14, each one MULT18X18D.
+    assert r["multipliers"] == 14
     assert r["dsp"] >= r["multipliers"]
     # The stores (and line buffers) are memories: block or distributed RAM.
     assert r["bram"] + r["lutram"] > 0
@@ -149,6 +149,6 @@ def test_cli_synth_pixel_emd_ice40_external(tmp_path, capsys):
     r = json.loads(out.read_text())
     _check_counts(r)
     assert r["external_stores"] and r["frame_store_blocks"] == 33
-    assert r["dsp"] == 0       # HX parts have no DSP: the 10 products are built from LUTs
-    assert r["multipliers"] == 10
+    assert r["dsp"] == 0       # HX parts have no DSP: the 14 products are built from LUTs
+    assert r["multipliers"] == 14
     assert r["lut4"] > 1000
