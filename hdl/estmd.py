@@ -86,6 +86,7 @@ from .photoreceptor import Photoreceptor
 from .receptor_sampling import ReceptorSampling
 from .requantize import shape_of
 from .retina import RetinaBlur
+from .skid_buffer import SkidBuffer
 from .stream import frame_signature
 from .window import Window
 
@@ -262,7 +263,7 @@ class ESTMD(wiring.Component):
             with m.Elif(step):
                 m.d.sync += stale.eq(0)
             rstep = Signal()
-            m.d.comb += rstep.eq(step & ((rs.valid_out & ~stale) | (ctrl.pos >= W * H)))
+            m.d.comb += rstep.eq(step & ((rs.valid_out & ~stale) | ~ctrl.valid))   # ~valid: a flush beat
 
         counters = {}
 
@@ -349,7 +350,11 @@ class ESTMD(wiring.Component):
 
         # Output register: holds its beat until read; a beat needs it free.
         at_o = at(lags["O"])
-        o = self.o
+        # It feeds a register slice, so that `free` (hence every beat enable) comes from
+        # registers and never from the downstream `ready`.
+        m.submodules.output_slice = out_slice = SkidBuffer(self.o.payload.shape())
+        wiring.connect(m, out_slice.o, wiring.flipped(self.o))
+        o = out_slice.i
         m.d.comb += ctrl.free.eq(~o.valid | o.ready)
         with m.If(o.valid & o.ready):
             m.d.sync += o.valid.eq(0)

@@ -15,7 +15,12 @@ inside that frame's cycle, so the frame index and the first-frame flag are globa
 
 :class:`FrameController` owns the input handshake. It checks the framing bits of each pixel
 against its expected position and reports errors as sticky bits (:data:`FramingStatus`, cleared
-only by reset):
+only by reset). For timing it is split in two halves with a :class:`~hdl.skid_buffer.SkidBuffer`
+between them: the *checker* takes the pixels (through a register slice of its own), checks them
+and emits one token per beat (pixel or flush beat) or per restart; the *beat side* turns the
+token at the head into ``step`` when the pipeline is ``free``. So ``step``, which fans out to
+every register of the pipeline, is one gate of four registers, and the checker's comparators are
+off that path. The two slices delay the input by two clocks; beats are unchanged.
 
 ``short_line``    ``eol`` on a pixel before the last column
 ``long_line``     no ``eol`` on the last column
@@ -34,7 +39,8 @@ from amaranth.hdl import Module, Mux, Signal
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
-from .stream import frame_signature
+from .skid_buffer import SkidBuffer
+from .stream import frame_layout, frame_signature
 
 __all__ = ["FramingStatus", "RasterCounter", "FrameController"]
 
@@ -70,6 +76,11 @@ class RasterCounter(wiring.Component):
         The position is a pixel of the frame (``0 <= pos < width * height``).
     sof, eol : Out(1)
         The position is ``(0, 0)``; the position is in the last column.
+    last : Out(1)
+        The position is the last of the frame cycle (``pos == period - 1 - lag``).
+
+    The four flags are registers, computed with the position they describe: they gate the
+    pipeline's beat enable and memory ports, where a comparator chain would cost a clock period.
     """
 
     def __init__(self, width, height, *, lag=0, period=None):
@@ -87,27 +98,34 @@ class RasterCounter(wiring.Component):
             "pos": Out(range(min(lo, 0), max(hi, 0) + 1), init=lo),
             "y": Out(range(min(y0, 0), max(hi // width, 0) + 1), init=y0),
             "x": Out(range(width), init=x0),
-            "valid": Out(1),
-            "sof": Out(1),
-            "eol": Out(1),
+            "valid": Out(1, init=int(0 <= lo < width * height)),
+            "sof": Out(1, init=int(lo == 0)),
+            "eol": Out(1, init=int(x0 == width - 1)),
+            "last": Out(1, init=int(lo == hi)),
         })
 
     def elaborate(self, platform):
         m = Module()
+        W = self.width
         lo, y0, x0 = self.start
+        hi = self.period - 1 - self.lag
+        start = [self.pos.eq(lo), self.y.eq(y0), self.x.eq(x0), self.valid.eq(0 <= lo < W * self.height),
+                 self.sof.eq(lo == 0), self.eol.eq(x0 == W - 1), self.last.eq(lo == hi)]
         with m.If(self.rewind):
-            m.d.sync += [self.pos.eq(lo), self.y.eq(y0), self.x.eq(x0)]
+            m.d.sync += start
         with m.Elif(self.en):
-            m.d.sync += self.pos.eq(self.pos + 1)
-            with m.If(self.x == self.width - 1):
+            # The flags of the next position, compared on this one.
+            m.d.sync += [
+                self.pos.eq(self.pos + 1),
+                self.valid.eq((self.pos >= -1) & (self.pos < W * self.height - 1)),
+                self.sof.eq(self.pos == -1),
+                self.eol.eq(1 if W == 1 else self.x == W - 2),
+                self.last.eq(self.pos == hi - 1),
+            ]
+            with m.If(self.x == W - 1):
                 m.d.sync += [self.x.eq(0), self.y.eq(self.y + 1)]
             with m.Else():
                 m.d.sync += self.x.eq(self.x + 1)
-        m.d.comb += [
-            self.valid.eq((self.pos >= 0) & (self.pos < self.width * self.height)),
-            self.sof.eq(self.pos == 0),
-            self.eol.eq(self.x == self.width - 1),
-        ]
         return m
 
 
@@ -129,9 +147,11 @@ class FrameController(wiring.Component):
     Members
     -------
     i : In(stream)
-        The pixel stream (payload ``{data, sof, eol}``).
+        The pixel stream (payload ``{data, sof, eol}``); ``i.ready`` is a register.
     free : In(1)
-        The pipeline can take a beat (its output register is empty or being read).
+        The pipeline can take a beat (its output register is empty or being read). Drive it
+        from registers only (e.g. a :class:`~hdl.skid_buffer.SkidBuffer` after the output
+        register): it is on the path to every beat-enabled register.
     step : Out(1)
         A beat happens in this cycle: an accepted, well-framed input pixel or a flush beat.
     data : Out(data_shape)
@@ -142,7 +162,7 @@ class FrameController(wiring.Component):
         The next beat is the first of a frame cycle (end of a cycle, or a restart). Drive every
         :class:`RasterCounter`'s ``rewind`` with it.
     restart : Out(1)
-        A framing error restarts the pipeline's temporal state in this cycle.
+        A framing error restarts the pipeline's temporal state in this cycle (never with ``step``).
     frame : Out(range(max_frame + 1))
         Frames started since the last (re)start, saturating: 0 during the first frame cycle.
     status : Out(FramingStatus)
@@ -152,6 +172,7 @@ class FrameController(wiring.Component):
     def __init__(self, data_shape, width, height, *, flush=0, max_frame=2):
         if width < 2 or height < 1:
             raise ValueError(f"frames need width >= 2 and height >= 1, got {width}x{height}")
+        self.data_shape = data_shape
         self.width, self.height, self.flush = width, height, flush
         self.period = width * height + flush
         self.max_frame = max_frame
@@ -173,52 +194,75 @@ class FrameController(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.counter = at = self._counter
         width, pixels = self.width, self.width * self.height
 
+        # Checker: takes the input pixels (through a register slice), checks their framing bits
+        # against its own raster counter and emits one token per beat (input pixel or flush beat)
+        # or per restart. The token slice between checker and beat side makes `step` a function
+        # of four registers, whatever the framing logic does.
+        m.submodules.input_slice = in_slice = SkidBuffer(frame_layout(self.data_shape))
+        wiring.connect(m, wiring.flipped(self.i), in_slice.i)
+        token = data.StructLayout({"data": self.data_shape, "restart": 1})
+        m.submodules.token_slice = tokens = SkidBuffer(token)
+        m.submodules.counter = at = self._counter
+
+        i, p, tok = in_slice.o, in_slice.o.payload, tokens.i
         synced = Signal()            # 0 after reset and after an error: waiting for a sof
-        p = self.i.p
-        in_frame = at.pos < pixels   # input beats; the rest of the cycle is flush beats
-        first_pos = at.pos == 0
-        last_col = at.x == width - 1
+        emit = Signal()              # a beat token this cycle
+        restart = Signal()           # a restart token this cycle
+        in_frame = at.valid          # input beats; the rest of the cycle is flush beats
 
         with m.If(~in_frame):
-            m.d.comb += self.step.eq(self.free)
-        with m.Elif(self.i.valid):
-            with m.If(~synced & ~p.sof):
-                m.d.comb += self.i.ready.eq(1)                 # resynchronising: drop silently
-            with m.Elif(p.sof & ~first_pos):
+            m.d.comb += emit.eq(tok.ready)
+        with m.Elif(i.valid & ~synced & ~p.sof):
+            m.d.comb += i.ready.eq(1)                          # resynchronising: drop silently
+        with m.Elif(i.valid & tok.ready):
+            with m.If(p.sof & ~at.sof):
                 # The pixel starts a new frame: restart now, accept it on the next cycle.
-                m.d.comb += self.restart.eq(1)
+                m.d.comb += restart.eq(1)
                 with m.If(at.x == 0):
                     m.d.sync += self.status.short_frame.eq(1)
                 with m.Else():
                     m.d.sync += self.status.sof_mid_line.eq(1)
-            with m.Elif(~p.sof & first_pos):
-                m.d.comb += [self.i.ready.eq(1), self.restart.eq(1)]
+            with m.Elif(~p.sof & at.sof):
+                m.d.comb += [i.ready.eq(1), restart.eq(1)]
                 m.d.sync += self.status.long_frame.eq(1)
-            with m.Elif(p.eol != last_col):
-                m.d.comb += [self.i.ready.eq(1), self.restart.eq(1)]
+            with m.Elif(p.eol != at.eol):
+                m.d.comb += [i.ready.eq(1), restart.eq(1)]
                 with m.If(p.eol):
                     m.d.sync += self.status.short_line.eq(1)
                 with m.Else():
                     m.d.sync += self.status.long_line.eq(1)
             with m.Else():
-                m.d.comb += [self.i.ready.eq(self.free), self.step.eq(self.free)]
-
-        cycle_end = at.pos == self.period - 1
+                m.d.comb += [i.ready.eq(1), emit.eq(1)]
         m.d.comb += [
-            self.rewind.eq(self.restart | (self.step & cycle_end)),
-            at.en.eq(self.step),
-            at.rewind.eq(self.rewind),
-            self.data.eq(Mux(in_frame, p.data, 0)),
-            self.pos.eq(at.pos), self.x.eq(at.x), self.y.eq(at.y),
-            self.valid.eq(at.valid),
+            tok.valid.eq(emit | restart),
+            tok.payload.data.eq(Mux(in_frame & ~restart, p.data, 0)),
+            tok.payload.restart.eq(restart),
+            at.en.eq(emit),
+            at.rewind.eq(restart | (emit & at.last)),
+        ]
+        with m.If(restart):
+            m.d.sync += synced.eq(0)
+        with m.Elif(emit):
+            m.d.sync += synced.eq(1)
+
+        # Beat side: a token is a beat when the pipeline is free; a restart token rewinds it.
+        m.submodules.beat_counter = bc = RasterCounter(width, self.height, lag=0, period=self.period)
+        head = tokens.o
+        m.d.comb += [
+            self.step.eq(head.valid & ~head.payload.restart & self.free),
+            self.restart.eq(head.valid & head.payload.restart),
+            head.ready.eq(self.step | self.restart),
+            self.rewind.eq(self.restart | (self.step & bc.last)),
+            bc.en.eq(self.step),
+            bc.rewind.eq(self.rewind),
+            self.data.eq(head.payload.data),
+            self.pos.eq(bc.pos), self.x.eq(bc.x), self.y.eq(bc.y),
+            self.valid.eq(bc.valid),
         ]
         with m.If(self.restart):
-            m.d.sync += [synced.eq(0), self.frame.eq(0)]
-        with m.Elif(self.step):
-            m.d.sync += synced.eq(1)
-            with m.If(cycle_end & (self.frame != self.max_frame)):
-                m.d.sync += self.frame.eq(self.frame + 1)
+            m.d.sync += self.frame.eq(0)
+        with m.Elif(self.step & bc.last & (self.frame != self.max_frame)):
+            m.d.sync += self.frame.eq(self.frame + 1)
         return m

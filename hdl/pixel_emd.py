@@ -33,7 +33,11 @@ A single stall-able pipeline (see :mod:`hdl.framing`): every register and memory
 only on a *beat*, ``step = (input pixel valid and well framed, or flush beat) and (output
 register empty or being read)``. So results are bit-exact under any pattern of input gaps and
 output back-pressure. Every extra register for timing (frame-store words, the derivative,
-multiplier inputs and outputs, rounding, square-root steps) is such a beat register. Stages,
+multiplier inputs and outputs, rounding, square-root steps) is such a beat register. The beat
+enable itself starts from registers only: the input and the output pass through a
+:class:`hdl.skid_buffer.SkidBuffer` (one clock each, not counted in the beats below), and the
+framing checks use registered position flags, so no path runs from a port's ``valid`` or
+``ready`` to the enable of thousands of registers. Stages,
 with their lag in beats after the input beat of a pixel (``W`` = width, ``s`` = shift, ``h`` = 1
 for FIR and 2 for recursive filters, ``q`` = square-root pipeline stages)::
 
@@ -47,10 +51,10 @@ for FIR and 2 for recursive filters, ``q`` = square-root pipeline stages)::
     (s+1) W + s + 18 + h + q c, d (sums of squares 3, rounding 1, roots q, root register 1);
                              loaded into the output register with mask, dh, dv (delayed)
 
-``q = ceil(ceil(n / 2) / k) - 1`` with ``k`` = :data:`hdl.pooling.STEPS_PER_STAGE` = 2
-square-root steps per stage, for the ``n``-bit largest rounded sum of squares
+``q = ceil(ceil(n / 2) / k) - 1`` with ``k`` = :data:`hdl.pooling.STEPS_PER_STAGE` = 1
+square-root step per stage, for the ``n``-bit largest rounded sum of squares
 (:meth:`hdl.pooling.Pooling.root_widths`; with vector pooling both roots take the wider ``n``):
-default formats ``n = 51``, ``q = 12`` (vector) and ``n = 36``, ``q = 8`` (sum, product).
+default formats ``n = 51``, ``q = 25`` (vector) and ``n = 36``, ``q = 17`` (sum, product).
 Borders are zero-padded inside the design (:class:`hdl.window.Window`), from each stage's own
 raster position (:class:`hdl.framing.RasterCounter`).
 
@@ -58,10 +62,11 @@ Numbers (all from the properties of an instance)
 ------------------------------------------------
 - Throughput: one pixel per clock; a frame takes ``W * H + flush`` cycles without stalls.
 - Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 18 + h + q``.
-  480x270, s = 1, default formats: FIR 992 (vector) / 988 (sum, product), recursive 993 / 989,
-  i.e. 0.77 % over ``W * H``; 8x6: FIR 48, recursive 49 (vector).
-- Latency (:attr:`latency`) = ``flush + 1`` beats from a pixel's input beat to its result on
-  ``o`` (480 wide: 993 FIR, 994 recursive); for neighbourhood 26 counted from the same pixel of
+  480x270, s = 1, default formats: FIR 1005 (vector) / 997 (sum, product), recursive 1006 / 998,
+  i.e. 0.78 % over ``W * H``; 8x6: FIR 61, recursive 62 (vector).
+- Latency (:attr:`latency`) = ``flush + 1`` beats (plus the two register-slice clocks) from a
+  pixel's input beat to its result on
+  ``o`` (480 wide: 1006 FIR, 1007 recursive); for neighbourhood 26 counted from the same pixel of
   the *next* frame, i.e. ``W * H + 2 flush + 1`` beats from the pixel of its own frame.
 - Frame stores, bits per pixel (:attr:`store_bits`): ``pixel_store`` = 8 + (0, 1, 3) for
   neighbourhood (8, 18, 26); ``filter_store`` = FIR ``max(h_len, g_delay + g_len) - 1`` (10 with
@@ -70,7 +75,7 @@ Numbers (all from the properties of an instance)
 - Line buffers and delay memories, whole design (:attr:`line_buffer_bits`):
   ``2 W * 3`` (hysteresis window) + ``2 s W * width(gx)`` + ``s W * width(hx)`` + the mask delay
   ``s W + s + 10 + h + q`` bits + the ``dh, dv`` delay ``2 width(direction) (4 + q)`` bits.
-  480 wide, default FIR vector: 28440 bits.
+  480 wide, default FIR vector: 28921 bits.
 """
 
 from amaranth.hdl import Module, Mux, Shape, Signal
@@ -90,6 +95,7 @@ from .line_buffer import Delay
 from .pooling import STEPS_PER_STAGE, Pooling
 from .products import EMDProducts
 from .requantize import shape_of
+from .skid_buffer import SkidBuffer
 from .stream import frame_signature
 
 __all__ = ["PixelEMD", "OverflowStatus", "result_layout"]
@@ -286,7 +292,11 @@ class PixelEMD(wiring.Component):
                      dir_delay.en.eq(step), dir_delay.i[0].eq(prod.dh), dir_delay.i[1].eq(prod.dv)]
 
         # Output register: holds its beat until read; a beat needs it free.
-        o = self.o
+        # It feeds a register slice, so that `free` (hence every beat enable) comes from
+        # registers and never from the downstream `ready`.
+        m.submodules.output_slice = out_slice = SkidBuffer(self.o.payload.shape())
+        wiring.connect(m, out_slice.o, wiring.flipped(self.o))
+        o = out_slice.i
         m.d.comb += ctrl.free.eq(~o.valid | o.ready)
         with m.If(o.valid & o.ready):
             m.d.sync += o.valid.eq(0)

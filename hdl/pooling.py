@@ -29,7 +29,7 @@ __all__ = ["Pooling", "OVERFLOW", "STEPS_PER_STAGE", "SUM_BEATS", "sum_of_produc
 OVERFLOW = data.StructLayout({"d": 1, "c": 1})
 """Overflow bits of the stage."""
 
-STEPS_PER_STAGE = 2
+STEPS_PER_STAGE = 1
 """Square-root steps between beat registers (timing/latency trade-off)."""
 
 SUM_BEATS = 3

@@ -21,7 +21,7 @@ flush beats), which the zero padding handles. The anchor position is the input p
 back by :meth:`Window.lag` of the anchor, so it is also an output (``y``, ``x``, ``valid``).
 """
 
-from amaranth.hdl import Module, Mux, Signal, signed
+from amaranth.hdl import C, Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -127,7 +127,7 @@ class Window(wiring.Component):
         # with the line buffer's output (no position arithmetic between the registers and taps).
         ai, aj = self.anchor
         back_rows, back_cols = divmod(-((self.rows - 1 - ai) * W + (self.cols - 1 - aj)), W)
-        carry = self.x + back_cols >= W
+        carry = self.x >= W - back_cols      # x + back_cols wraps to the next row
         xa_next = Signal.like(self.x, name="xa_next")
         ya_next = Signal.like(self.y, name="ya_next")
         m.d.comb += [
@@ -145,13 +145,25 @@ class Window(wiring.Component):
             m.d.sync += [self.anchor_x.eq(xa_next), self.anchor_y.eq(ya_next)]
         m.d.comb += self.anchor_valid.eq((self.anchor_y >= 0) & (self.anchor_y < H))
 
+        # The flags compare the input position itself with constants, in parallel (no adder in
+        # front of the comparators): a column is outside for a few listed x, and a row test is
+        # chosen by the column carry.
+        def col_ok(dx):
+            outside = [x for x in range(W) if not (-dx <= (x + back_cols) % W < W - dx)]
+            return ~Cat(*(self.x == x for x in outside)).any() if outside else C(1, 1)
+
+        def rows_within(dy, k):
+            lo, hi = -dy - back_rows - k, H - dy - back_rows - k
+            return (self.y >= lo) & (self.y < hi)
+
         for i in range(self.rows):
             row_taps = sorted(j for (ti, j) in self.tap_set if ti == i)
             if not row_taps:
                 continue
             up = self.rows - 1 - i
             dy = i - ai
-            row_ok = (ya_next >= -dy) & (ya_next < H - dy)
+            row_ok = Signal(name=f"row_ok{i}")
+            m.d.comb += row_ok.eq(Mux(carry, rows_within(dy, 1), rows_within(dy, 0)))
             # raw[k]: the word k beats older than the newest one of this row.
             raw = [lines.o[up]]
             for k in range(1, self.cols - row_taps[0]):
@@ -161,6 +173,6 @@ class Window(wiring.Component):
                 raw.append(reg)
             for j in row_taps:
                 dx = j - aj
-                ok = registered(row_ok & (xa_next >= -dx) & (xa_next < W - dx), f"ok{i}_{j}")
+                ok = registered(row_ok & col_ok(dx), f"ok{i}_{j}")
                 m.d.comb += self.taps[i][j].eq(Mux(ok, raw[self.cols - 1 - j], 0))
         return m

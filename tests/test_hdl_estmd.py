@@ -123,9 +123,11 @@ def test_throughput_and_flush_bound(name):
                     + (1 + 2 * rw + 2) + LateralInhibition.latency + Lobula.latency + 1)
     assert d.flush == expect_flush
     assert d.flush == 3 * rw + 56   # the docstring's figure for the default formats (S = 19)
-    # Without stalls every frame takes exactly W * H + flush cycles.
-    assert np.diff(hw.sof_cycles).tolist() == [w * h + d.flush] * (T - 1)
-    assert hw.cycles <= T * (w * h + d.flush) + 2
+    # Without stalls every frame takes exactly W * H + flush cycles (the input slice takes frame
+    # 1's sof as soon as frame 0's last pixel leaves it, before the flush); two register slices
+    # add a cycle each.
+    assert np.diff(hw.sof_cycles).tolist() == [w * h] + [w * h + d.flush] * (T - 2)
+    assert hw.cycles <= T * (w * h + d.flush) + 4
     assert_same(hw, model(frames, config, ("output",))[0])
 
 

@@ -26,7 +26,7 @@ def test_raster_counter_follows_enable_and_rewind():
             ctx.set(rc.en, en)
             ctx.set(rc.rewind, rewind)
             seen.append((en, rewind, ctx.get(rc.pos), ctx.get(rc.y), ctx.get(rc.x),
-                         ctx.get(rc.valid), ctx.get(rc.sof), ctx.get(rc.eol)))
+                         ctx.get(rc.valid), ctx.get(rc.sof), ctx.get(rc.eol), ctx.get(rc.last)))
             await ctx.tick()
 
     sim = Simulator(rc)
@@ -34,9 +34,10 @@ def test_raster_counter_follows_enable_and_rewind():
     sim.add_testbench(testbench)
     sim.run()
     pos = -lag
-    for en, rewind, p, y, x, valid, sof, eol in seen:
+    for en, rewind, p, y, x, valid, sof, eol, last in seen:
         assert (p, y, x) == (pos, pos // W, pos % W)
         assert (valid, sof, eol) == (int(0 <= pos < W * H), int(pos == 0), int(pos % W == W - 1))
+        assert last == int(pos == period - 1 - lag)
         if rewind:
             pos = -lag
         elif en:
@@ -132,3 +133,40 @@ def test_status_bits_are_sticky():
 def test_controller_needs_two_columns():
     with pytest.raises(ValueError, match="width >= 2"):
         FrameController(8, 1, 4)
+
+
+def test_step_never_depends_on_this_cycles_input_handshake():
+    # Timing structure: `step` fans out to every register, so it must come from registers and
+    # `free` only; the input port's valid/payload act one slice later.
+    dut = FrameController(8, W, H, flush=FLUSH)
+    rng = random.Random(11)
+    frames = np.arange(4 * H * W).reshape(4, H, W) % 256
+    beats, _, _ = faulty_beats(frames, "short_line", 1)
+    seen = {"step": 0, "restart": 0, "checked": 0}
+
+    async def testbench(ctx):
+        k = 0
+        while k < len(beats):
+            value, sof, eol = beats[k]
+            valid = rng.random() < 0.8
+            ctx.set(dut.free, rng.random() < 0.8)
+            ctx.set(dut.i.payload, {"data": value, "sof": sof, "eol": eol})
+            ctx.set(dut.i.valid, valid)
+            before = (ctx.get(dut.step), ctx.get(dut.restart), ctx.get(dut.i.ready))
+            # flip this cycle's handshake and framing bits: nothing may follow them combinationally
+            ctx.set(dut.i.valid, not valid)
+            ctx.set(dut.i.payload, {"data": value ^ 0xFF, "sof": 1 - sof, "eol": 1 - eol})
+            assert (ctx.get(dut.step), ctx.get(dut.restart), ctx.get(dut.i.ready)) == before
+            ctx.set(dut.i.valid, valid)
+            ctx.set(dut.i.payload, {"data": value, "sof": sof, "eol": eol})
+            seen["step"] += before[0]
+            seen["restart"] += before[1]
+            seen["checked"] += 1
+            k += valid and before[2]
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert seen["step"] > 2 * H * W and seen["restart"] == 1

@@ -114,9 +114,10 @@ def test_bit_exact_under_gaps_and_back_pressure(name, seed):
 def test_framing_fault_sets_status_and_resynchronises(name, kind):
     cfg = config(name)
     # tall enough that the output (flush beats behind the input) is already out at the fault
-    frames = random_clip(7, T=6, H=8, W=7)
+    frames = random_clip(7, T=6, H=10, W=7)
     beats, good, restart = faulty_beats(frames, kind, 2)
-    hw = run_pixel_emd(cfg, beats=beats, width=7, height=8, stall=0.3, seed=5)
+    hw = run_pixel_emd(cfg, beats=beats, width=7, height=10, stall=0.3, seed=5)
+    assert hw.design.flush < 9 * 7
     assert hw.status == {k: int(k == FAULTS[kind]) for k in FAULTS}
     assert_same(hw.arrays, expected_after_fault(frames, cfg, good, restart))
     # a fault seen inside the last line (a short frame: at the sof after it) cuts the frame being
@@ -145,8 +146,10 @@ def test_throughput_is_one_pixel_per_clock_plus_flush(name):
     h = 1 if p.filters == "fir" else 2
     q = Isqrt.lag_for(Pooling.root_widths(cfg)[0], STEPS_PER_STAGE)
     assert d.flush == (p.shift + 1) * W + p.shift + 18 + h + q      # the documented formula
+    # Input sof acceptances: the input slice takes frame 1's sof as soon as frame 0's last
+    # pixel leaves it (before the flush); from then on one frame cycle apart.
     per_frame = np.diff(hw.sof_cycles)
-    assert list(per_frame) == [W * H + d.flush] * 3
+    assert list(per_frame) == [W * H] + [W * H + d.flush] * 2
     assert d.latency == d.flush + 1
 
 

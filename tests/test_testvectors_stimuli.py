@@ -438,3 +438,14 @@ def test_looming_ground_is_a_plane_at_eye_height():
     assert inside.sum() > 2000
     assert np.corrcoef(before, after)[0, 1] > 0.97
     assert np.corrcoef(before, static)[0, 1] < 0.8    # it did move
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_default_target_is_what_the_default_estmd_detects(seed):
+    # The default target speed is tuned for the default ESTMD (its lateral inhibition cancels a
+    # 2 px target at 2 px/frame): the study default must be a detectable target.
+    import golden
+    from testvectors.metrics import hit_rate
+
+    s = small_target(seed=seed)
+    assert hit_rate(golden.estmd(s.frames).output, s.track) >= 0.9

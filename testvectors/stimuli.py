@@ -314,7 +314,7 @@ def _fold(p, lo, hi):
 
 
 def small_target(T=40, H=64, W=96, *, size=2, height=None, polarity="dark", background="clutter",
-                 target_velocity=(0.0, 2.0), background_velocity=(0.0, -1.0), contrast=0.45,
+                 target_velocity=(0.0, 1.5), background_velocity=(0.0, -1.0), contrast=0.45,
                  clutter_contrast=0.35, start=None, fps=30.0, seed=0, background_only=False) -> Stimulus:
     """A small dark (or light) target moving over a panning cluttered (or flat) background.
 
@@ -338,7 +338,11 @@ def small_target(T=40, H=64, W=96, *, size=2, height=None, polarity="dark", back
     polarity : {"dark", "light"}
     background : {"clutter", "uniform"}
     target_velocity, background_velocity : (float, float)
-        ``(vy, vx)`` in pixels per frame (the background one is ignored for "uniform").
+        ``(vy, vx)`` in pixels per frame (the background one is ignored for "uniform"). The
+        default 1.5 px/frame is where the default ESTMD detects the 2 px target best (golden
+        hit rate 0.97-1.0 over seeds 0-2; 2 px/frame gives 0.5-0.63 because the lateral
+        inhibition cancels a target that covers each pixel for a single frame, 1 px/frame
+        0.67-0.8).
     contrast : float
         Target grey's distance from the mean grey 0.5, in [0, 0.5].
     clutter_contrast : float
