@@ -4,10 +4,22 @@ Exports a panning-texture clip (default 8 frames), builds the testbench with Ver
 (``--repeat`` times, best kept); prints export and build wall times, the run's wall and CPU time and
 the simulated input pixel rate (the whole run: process start-up, vector load, simulation; build
 excluded). Target: >= 2 Mpx/s. To split the run by phase it also builds a load-only testbench
-(the same memories and load code, then ``$finish``) and times it with no load (process start-up),
-with the ``.bin`` ``$fread`` load the testbench uses under Verilator, and with the ``$readmemh``
-``.hex`` load (the fallback, and what Icarus uses); simulation = run - start-up - bin load.
-CPU times matter on a shared machine: wall time includes waiting for the processor.
+(the same memories and load code, then ``$finish``; the same runtime-library flags as
+``run_verilator.sh``) and times it with no load (process start-up), with the ``.bin`` ``$fread``
+load the testbench uses under Verilator, and with the ``$readmemh`` ``.hex`` load (the fallback,
+and what Icarus uses); simulation = run - start-up - bin load.
+CPU times matter on a shared machine: wall time includes waiting for the processor, and even CPU
+time varies by 10-20% from run to run while another job runs, hence best of ``--repeat``.
+
+Measured on the 2-core build machine (CPU seconds of one run at 480x270x8, best of 11 interleaved
+runs of the same exported folder; see :mod:`testvectors.verilator` for what each flag does):
+
+    ==========================================  =====================  =====================
+    run_verilator.sh                            ESTMD                  pixelEMD
+    ==========================================  =====================  =====================
+    ``--binary`` (``--timing``, ``#5`` clock)   0.54 s, 1.92 Mpx/s     0.42 s, 2.47 Mpx/s
+    clock from the C++ main, no ``--timing``    0.45 s, 2.30 Mpx/s     0.31 s, 3.34 Mpx/s
+    ==========================================  =====================  =====================
 
     /work/venv/bin/python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--stall P]
 """
@@ -73,7 +85,8 @@ def load_only(folder, repeat):
         fh.write(LOAD_ONLY.format(n_in=params["N_IN"], n_out=params["N_OUT"], in_bits=params["IN_BITS"],
                                   out_bits=params["OUT_BITS"]))
     subprocess.run([find_verilator(), "--binary", "-O2", "--top-module", "tb", "--Mdir", "obj", "-o", "Vload",
-                    "-MAKEFLAGS", "CFG_CXXFLAGS_PCH_I=-include", "tb.v"], cwd=sub, check=True,
+                    "-MAKEFLAGS", "OPT_GLOBAL=-O2", "-MAKEFLAGS", "CFG_CXXFLAGS_PCH_I=-include", "tb.v"],
+                   cwd=sub, check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return {phase: timed(["./obj/Vload", *plus], sub, repeat)
             for phase, plus in (("start-up", ["+none"]), ("bin load", []), ("hex load", ["+hex"]))}

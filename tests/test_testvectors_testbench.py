@@ -1,4 +1,7 @@
-"""tb.v generation: parameters from the export, plusargs, Verilog-2005 (no SystemVerilog outside `ifdef VERILATOR)."""
+"""tb.v generation: parameters from the export, plusargs, Verilog-2005 (no SystemVerilog outside `ifdef VERILATOR),
+the clock (always block, or an input toggled by the Verilator main)."""
+
+import re
 
 from testvectors.export import packing_of
 from testvectors.testbench import render_testbench
@@ -23,25 +26,60 @@ def test_parameters():
     assert ".overflow(overflow)" in tb and "d dut (" in tb
 
 
+def preprocess(text, defines):
+    """``text`` as a simulator sees it: `ifdef / `ifndef / `else / `endif resolved for ``defines``."""
+    out, stack = [], []
+    for line in text.splitlines():
+        word = line.strip().split()
+        if word and word[0] in ("`ifdef", "`ifndef"):
+            stack.append((word[1] in defines) == (word[0] == "`ifdef"))
+        elif word and word[0] == "`else":
+            stack[-1] = not stack[-1]
+        elif word and word[0] == "`endif":
+            stack.pop()
+        elif all(stack):
+            out.append(line)
+    assert not stack
+    return "\n".join(out) + "\n"
+
+
+def test_preprocess_reference():
+    text = "a\n`ifdef X\nb\n`else\nc\n`endif\n`ifndef X\nd\n`endif\ne"
+    assert preprocess(text, {"X"}) == "a\nb\ne\n"
+    assert preprocess(text, set()) == "a\nc\nd\ne\n"
+
+
 def test_no_overflow_port_and_verilog_2005():
     tb = make(overflow_bits=0)
     assert ".overflow(" not in tb and "parameter CHECK_OVERFLOW = 0;" in tb
-    sections = [part.split("`endif")[0] for part in tb.split("`ifdef VERILATOR")[1:]]
-    assert len(sections) == 2
-    assert tb.count("$fatal") == 1 and any("$fatal" in part for part in sections)
-    for keyword in ("logic ", "always_ff", "always_comb", "int "):
+    plain = preprocess(tb, set())     # Icarus and other Verilog-2005 simulators
+    assert "$fatal" not in plain and tb.count("$fatal") == 1 and "$fatal" in preprocess(tb, {"VERILATOR"})
+    for keyword in ("logic ", "always_ff", "always_comb", "int ", "import"):
         assert keyword not in tb
+
+
+def test_clock_from_always_block_or_from_the_verilator_main():
+    tb = make()
+    plain, veril = preprocess(tb, set()), preprocess(tb, {"VERILATOR"})
+    # Other simulators: a free-running 10 ns clock from the testbench itself.
+    assert "module tb;" in plain and "reg aclk;" in plain and "always #5 aclk = ~aclk;" in plain
+    assert "initial aclk = 0;" in plain
+    # Verilator: the clock is a port driven by run_verilator.sh's main; no delay anywhere (no --timing).
+    assert "module tb(input wire aclk);" in veril and "reg aclk" not in veril
+    assert re.search(r"#\s*\d", veril) is None and re.search(r"#\s*\d", plain)
+    assert "aclk" not in veril.split("initial begin")[1].split("\n  end\n")[0]
+    assert plain.count("always @(posedge aclk)") == veril.count("always @(posedge aclk)") == 1
 
 
 def test_binary_fast_load_only_under_verilator_with_hex_fallback():
     tb = make(n_in=10, n_out=8)   # 10-bit stimulus words: 2 bytes each; 18-bit expected words: 3 bytes
-    load = [part.split("`endif")[0] for part in tb.split("`ifdef VERILATOR")[1:]][0]
-    assert '$fopen("stimulus.bin", "rb")' in load and '$fopen("expected.bin", "rb")' in load
-    outside = tb.replace(load, "")
-    assert "$fread" not in outside and ".bin" not in outside
+    plain, veril = preprocess(tb, set()), preprocess(tb, {"VERILATOR"})
+    assert '$fopen("stimulus.bin", "rb")' in veril and '$fopen("expected.bin", "rb")' in veril
+    assert "$fread" in veril and "$fread" not in plain and ".bin" not in plain
     # The .hex is read whenever the .bin did not deliver exactly N words (absent, short, Icarus).
-    assert 'if (got_in != N_IN * ((IN_BITS + 7) / 8)) $readmemh("stimulus.hex", stim);' in tb
-    assert 'if (got_out != N_OUT * ((OUT_BITS + 7) / 8)) $readmemh("expected.hex", expect_mem);' in tb
+    for text in (plain, veril):
+        assert 'if (got_in != N_IN * ((IN_BITS + 7) / 8)) $readmemh("stimulus.hex", stim);' in text
+        assert 'if (got_out != N_OUT * ((OUT_BITS + 7) / 8)) $readmemh("expected.hex", expect_mem);' in text
 
 
 def test_reset_released_from_the_clocked_block():

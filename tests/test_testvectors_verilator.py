@@ -4,7 +4,6 @@ import re
 import shutil
 import time
 
-import numpy as np
 import pytest
 
 from testvectors import export, stimuli, vectors
@@ -46,6 +45,15 @@ def test_passes_with_gaps_and_back_pressure(built, pipeline, stall, seed):
     assert run.passed and run.mismatches == 0, run.output[-2000:]
     cycles = lambda r: int(r.output.split(" cycles")[0].rsplit(" ", 1)[1])  # noqa: E731
     assert cycles(run) > cycles(plain) * (1 + stall / 2)  # the stalls really happened
+
+
+def test_built_without_timing_and_run_on_one_thread(built):
+    # The properties the co-simulation speed rests on (testvectors.verilator): the clock comes from
+    # the script's C++ main, so the model has no timing scheduler, and the run uses one thread.
+    for folder, run in built.values():
+        assert (folder / "obj_dir" / "tb_main.cpp").is_file()
+        assert re.search(r"^VM_TIMING = 0$", (folder / "obj_dir" / "Vtb_classes.mk").read_text(), re.M)
+        assert re.search(r"^- Verilator: cpu [0-9.]+ s on 1 threads", run.output, re.M), run.output[-500:]
 
 
 def test_wrong_expected_value_fails_at_its_location(built, tmp_path):

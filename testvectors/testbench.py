@@ -8,6 +8,12 @@ is pending) / back-pressure (``tready`` low) when the low 16 LFSR bits are below
 ``STALL_OUT`` (probability ``STALL / 65536``). A pending beat is held until taken (AXI rule).
 Reset (``aresetn`` low) lasts 4 clock edges and is released from the clocked block.
 
+The 100 MHz clock ``aclk`` comes from ``always #5`` in other simulators; under Verilator it is the
+testbench's input port ``aclk`` (``module tb(input wire aclk)``), toggled by the small C++ main that
+``run_verilator.sh`` compiles in (:mod:`testvectors.verilator`), so the model is built without
+``--timing``: a ``#5`` delay there costs a coroutine resume and heap traffic every half period
+(the ESTMD at 480x270x8: 0.54 s of CPU built with ``--timing``, 0.45 s without).
+
 Under Verilator it first tries ``$fread`` of ``stimulus.bin`` / ``expected.bin`` (the same words
 raw, :func:`testvectors.export.bin_bytes`; about 10x faster to load than ``$readmemh``) and reads
 the ``.hex`` file when the ``.bin`` is absent or does not hold exactly ``N`` words; other
@@ -30,7 +36,15 @@ TEMPLATE = r"""// emdfx self-checking testbench (plain Verilog-2005), generated 
 // DUT: {dut} ({pipeline}); {n_in} input beats, {n_out} output beats = {frames_out} frames of
 // {out_w} x {out_h}; words {{tlast, tuser, tdata}} as documented in stimulus.hex / expected.hex.
 `timescale 1ns/1ps
+`ifdef VERILATOR
+// Under Verilator the clock is an input, toggled by run_verilator.sh's C++ main (no --timing).
+module tb(input wire aclk);
+`else
 module tb;
+  reg aclk;
+  initial aclk = 0;
+  always #5 aclk = ~aclk;                 // 100 MHz
+`endif
   parameter N_IN = {n_in};
   parameter N_OUT = {n_out};
   parameter IN_BITS = {in_bits};          // stimulus word: tdata + tuser + tlast
@@ -53,7 +67,6 @@ module tb;
   reg [IN_BITS-1:0] stim [0:N_IN-1];
   reg [OUT_BITS-1:0] expect_mem [0:N_OUT-1];
 
-  reg aclk;
   reg aresetn;
   reg s_valid;
   reg m_ready;
@@ -110,13 +123,11 @@ module tb;
     if (lfsr_in == 0) lfsr_in = 32'h1;
     lfsr_out = xorshift(lfsr_in ^ 32'h68E31DA4);
     if (lfsr_out == 0) lfsr_out = 32'h2;
-    aclk = 0; aresetn = 0; s_valid = 0; m_ready = 0; finished = 0; reset_count = 0;
+    aresetn = 0; s_valid = 0; m_ready = 0; finished = 0; reset_count = 0;
     in_idx = 0; out_idx = 0; errors = 0; cycle = 0; idle = 0;
     $display("tb: %0d input beats, %0d output beats, seed %0d, stall_in %0d/65536, stall_out %0d/65536",
              N_IN, N_OUT, seed, stall_in, stall_out);
   end
-
-  always #5 aclk = ~aclk;
 
   // Reset low for 4 clock edges, released from the clocked block: no event control in the
   // initial block, so Verilator does not re-evaluate the DUT at every clock edge for it.

@@ -8,12 +8,38 @@ Building needs ``perl``, ``make`` and a C++ compiler. The wheel's ``verilated.mk
 empty ``CFG_CXXFLAGS_PCH_I``, which breaks builds large enough to use precompiled headers; the
 script sets it to ``-include`` on the make command line (harmless for a correct installation).
 
-``run_verilator.sh`` (:data:`SCRIPT`) builds ``tb.v + dut.v`` with ``--binary`` into
-``obj_dir/`` (``-O2 --x-assign fast --x-initial fast``, ``-j $JOBS``, C++ at ``-O2``; rebuilt only
-when a source is newer than the binary) and runs it; extra arguments are passed on as plusargs
-(``+seed=N +stall_in=N +stall_out=N +timeout=N``). Before running it deletes a ``.bin`` image
-older than its ``.hex`` (the testbench then loads the edited ``.hex``). Its exit status is the testbench's: 0 on PASS, non-zero
-on FAIL (``$fatal(1)``).
+``run_verilator.sh`` (:data:`SCRIPT`) builds ``tb.v + dut.v`` into ``obj_dir/Vtb`` (``-j $JOBS``;
+rebuilt only when a source is newer than the binary) and runs it; extra arguments are passed on as
+plusargs (``+seed=N +stall_in=N +stall_out=N +timeout=N``). Before running it deletes a ``.bin``
+image older than its ``.hex`` (the testbench then loads the edited ``.hex``). Its exit status is
+the testbench's: 0 on PASS, non-zero on FAIL (``$fatal(1)``, exit status 1).
+
+The build, flag by flag (CPU seconds of one ESTMD run at 480x270x8, 1.04 M beats, best of 7 to
+11 runs on the 2-core build machine; ``benchmarks/bench_cosim.py``):
+
+* ``--cc --exe --build`` with a short C++ main that the script writes to ``obj_dir/tb_main.cpp``,
+  instead of ``--binary``: under Verilator ``tb.v`` takes its clock as an input port
+  (:mod:`testvectors.testbench`) and the main toggles it every 5 ns and calls ``eval()`` until
+  ``$finish``. The model is built without ``--timing``: the ``always #5`` clock cost a coroutine
+  resume, a heap allocation and a delay-queue update every half period (0.54 -> 0.45 s for the
+  ESTMD, 0.42 -> 0.31 s for the pixelEMD, together with the next point).
+* ``ctx->threads(1)`` in the main: a ``VerilatedContext`` defaults to one thread per core and
+  starts a thread pool even for a single-threaded model; once a second thread exists glibc locks
+  every ``getc``, and ``$fread`` of the ``.bin`` images (8 MB byte by byte) took about 0.15 s
+  instead of 0.03 s (``--binary``'s own main sets one thread too).
+* ``-O2 --x-assign fast --x-initial fast``: Verilator's own optimisations (``-O3``: no faster).
+* ``OPT_FAST=-O2``: the per-cycle model code, where over 80% of the run goes. ``-O1`` is 40%
+  slower; ``-O3``, ``-march=native`` and other vectoriser cost models are no faster (within the
+  noise); ``-fno-tree-slp-vectorize`` is 25% slower.
+* ``OPT_SLOW=-O0``: code run once (constructors, and the ``initial`` blocks that clear the frame
+  stores, 130k statements each): a few seconds less to build for about 3 ms more at start-up.
+* ``OPT_GLOBAL=-O2``: the Verilator runtime (``verilated.cpp``: ``$fread``, per-``eval``
+  bookkeeping) instead of its default ``-Os``: about 2% of the run, at the edge of the noise.
+* not ``--threads 2``: on two shared cores the ESTMD used 15x the CPU time (spinning workers).
+
+Build (wall, ``JOBS=2``): about 38 s for the ESTMD at 480x270 (45 s with ``--binary``), 21 s for
+the pixelEMD, of which Verilator itself takes 26 s / 13 s and the C++ compiler the rest (9 s for
+the ESTMD, 15 s with ``--binary`` and ``OPT_SLOW=-O1``).
 """
 
 import dataclasses
@@ -53,10 +79,39 @@ for k in stimulus expected; do
   if [ -f "$k.bin" ] && [ "$k.hex" -nt "$k.bin" ]; then rm -f "$k.bin"; fi
 done
 if [ ! -x obj_dir/Vtb ] || [ tb.v -nt obj_dir/Vtb ] || [ dut.v -nt obj_dir/Vtb ]; then
-  "$VERILATOR" --binary -O2 --x-assign fast --x-initial fast -Wno-fatal -Wno-lint -Wno-style \
-    -j "$JOBS" --top-module tb --Mdir obj_dir -o Vtb -MAKEFLAGS OPT_FAST=-O2 -MAKEFLAGS OPT_SLOW=-O1 \
+  mkdir -p obj_dir
+  # Under Verilator tb.v takes its clock as an input (no --timing, no coroutine per half period):
+  # this main toggles it every 5 ns until $finish.
+  cat > obj_dir/tb_main.cpp <<'CPP'
+#include <memory>
+#include "verilated.h"
+#include "Vtb.h"
+int main(int argc, char** argv) {
+    const std::unique_ptr<VerilatedContext> ctx{new VerilatedContext};
+    // One thread: the default (one per core) starts a thread pool, and glibc then locks every
+    // getc of $fread (several times slower loading).
+    ctx->threads(1);
+    ctx->commandArgs(argc, argv);
+    const std::unique_ptr<Vtb> top{new Vtb{ctx.get(), ""}};
+    uint64_t half = 5;  // 5 ns in the model's time precision (tb.v: `timescale 1ns/1ps)
+    for (int p = ctx->timeprecision(); p < -9; ++p) half *= 10;
+    top->aclk = 0;
+    top->eval();
+    while (!ctx->gotFinish()) {
+        ctx->timeInc(half);
+        top->aclk = !top->aclk;
+        top->eval();
+    }
+    top->final();
+    ctx->statsPrintSummary();
+    return ctx->gotError() ? 1 : 0;
+}
+CPP
+  "$VERILATOR" --cc --exe --build -O2 --x-assign fast --x-initial fast -Wno-fatal -Wno-lint -Wno-style \
+    -j "$JOBS" --top-module tb --Mdir obj_dir -o Vtb \
+    -MAKEFLAGS OPT_FAST=-O2 -MAKEFLAGS OPT_SLOW=-O0 -MAKEFLAGS OPT_GLOBAL=-O2 \
     -MAKEFLAGS CFG_CXXFLAGS_PCH_I=-include \
-    tb.v dut.v > obj_dir.build.log 2>&1 || { cat obj_dir.build.log >&2; exit 2; }
+    tb.v dut.v obj_dir/tb_main.cpp > obj_dir.build.log 2>&1 || { cat obj_dir.build.log >&2; exit 2; }
 fi
 [ -n "$BUILD_ONLY" ] && exit 0
 exec ./obj_dir/Vtb "$@"
