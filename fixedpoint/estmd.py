@@ -307,6 +307,15 @@ def lateral_inhibition(f, centre, ring, FF, FLI, g):
     return count
 
 
+@numba.njit(cache=True, inline="always")
+def _delayed(d, g, first, a_lobula, a_scale, FLI, FD):
+    """One lobula delay state: ``LP(d, g)`` at the state's scale (frame 0: the load); and its overflow."""
+    xd = round_shift(g, FLI[5] - FD[5], FD[6])
+    if first:
+        return _fit(xd, FD)
+    return lp_update(d, xd, a_lobula, a_scale, FD)
+
+
 @numba.njit(cache=True)
 def lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D_off, out):
     """``D = LP(D, g_delayed)``, then ``output = q_output(product(s), li.scale + lobula_state.scale)``.
@@ -322,20 +331,12 @@ def lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D
         for x in range(w):
             acc = np.int64(0)
             if polarity != 1:  # dark or both: g_on * LP(g_off)
-                xd = round_shift(g_off[y, x], FLI[5] - FD[5], FD[6])
-                if first:
-                    dv, o = _fit(xd, FD)
-                else:
-                    dv, o = lp_update(D_off[y, x], xd, a_lobula, a_scale, FD)
+                dv, o = _delayed(D_off[y, x], g_off[y, x], first, a_lobula, a_scale, FLI, FD)
                 D_off[y, x] = dv
                 n_state += o
                 acc += g_on[y, x] * dv
             if polarity != 0:  # light or both: g_off * LP(g_on)
-                xd = round_shift(g_on[y, x], FLI[5] - FD[5], FD[6])
-                if first:
-                    dv, o = _fit(xd, FD)
-                else:
-                    dv, o = lp_update(D_on[y, x], xd, a_lobula, a_scale, FD)
+                dv, o = _delayed(D_on[y, x], g_on[y, x], first, a_lobula, a_scale, FLI, FD)
                 D_on[y, x] = dv
                 n_state += o
                 acc += g_off[y, x] * dv

@@ -18,7 +18,7 @@ from amaranth.hdl import Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .delay import delay
+from .lp_update import carry, difference_stage, state_update
 from .requantize import fit, requantize, round_shift, shape_of
 
 __all__ = ["FDSR"]
@@ -120,16 +120,8 @@ class FDSR(wiring.Component):
         S = self._S
 
         # (1) the input at the state's scale, its difference with the state, the frame-0 load
-        vs = self._v_scaled(self.v)
-        load, load_over = fit(vs, S)
-        d = Signal(self._d_shape)
-        s1 = Signal.like(self.s_in, name="s1")
-        load1 = Signal.like(self.s_in, name="load1")
-        with m.If(en):
-            m.d.sync += [d.eq(vs - self.s_in), s1.eq(self.s_in), load1.eq(load)]
-        first1 = delay(m, en, self.first, 1, name="first")
-        valid1 = delay(m, en, self.valid, 1, name="valid")
-        load_over1 = delay(m, en, load_over, 1, name="load_over")
+        d, c1 = difference_stage(m, en, self._v_scaled(self.v), self.s_in, S, self._d_shape, self.first,
+                                 self.valid)
 
         # (2) the comparator picks the state coefficient; abar scales the positive difference
         rising = d > 0
@@ -140,22 +132,19 @@ class FDSR(wiring.Component):
         prod_f = Signal(out.shape())
         with m.If(en):
             m.d.sync += [prod_s.eq(step), prod_f.eq(out)]
-        rising2 = delay(m, en, rising, 1, name="rising")
-        s2 = delay(m, en, s1, 1, name="s")
-        load2 = delay(m, en, load1, 1, name="load")
-        first2 = delay(m, en, first1, 1, name="first1")
-        valid2 = delay(m, en, valid1, 1, name="valid1")
-        load_over2 = delay(m, en, load_over1, 1, name="load_over1")
+        c2 = carry(m, en, c1, rising=rising)
 
         # (3) the state step and the output, each with its stage's rounding and overflow rule
-        upd, upd_over = fit(s2 + round_shift(prod_s, self._alpha.scale, S.rounding), S)
+        upd = fit(c2["z"] + round_shift(prod_s, self._alpha.scale, S.rounding), S)
+        s_next, state_over = state_update(c2, *upd)
         f_word, f_over = requantize(prod_f, self._abar.scale + S.scale, self._F)
-        emit = rising2 & ~first2
+        emit = c2["rising"] & ~c2["first"]
+        valid2 = c2["valid"]
         with m.If(en):
             m.d.sync += [
-                self.s_out.eq(Mux(first2, load2, upd)),
+                self.s_out.eq(s_next),
                 self.f.eq(Mux(emit, f_word, 0)),
-                self.overflow_fdsr_state.eq(valid2 & Mux(first2, load_over2, upd_over)),
+                self.overflow_fdsr_state.eq(state_over),
                 self.overflow_fdsr.eq(valid2 & emit & f_over),
                 self.valid_out.eq(valid2),
             ]

@@ -194,7 +194,7 @@ class FrameController(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        width, pixels = self.width, self.width * self.height
+        width = self.width
 
         # Checker: takes the input pixels (through a register slice), checks their framing bits
         # against its own raster counter and emits one token per beat (input pixel or flush beat)

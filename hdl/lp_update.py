@@ -24,7 +24,39 @@ from amaranth.lib.wiring import In, Out
 from .delay import delay
 from .requantize import fit, round_shift, shape_of
 
-__all__ = ["LPUpdate"]
+__all__ = ["LPUpdate", "difference_stage", "carry", "state_update"]
+
+
+def difference_stage(m, en, xs, z_in, state, diff_shape, first, valid):
+    """Stage (1) of a pipelined first-order update, shared with :class:`hdl.fdsr.FDSR`.
+
+    Registers ``x' - z`` (``xs`` is ``x'`` at the state's scale) and carries with it, one beat,
+    what the last stage needs: ``z``, the frame-0 load ``fit(x', state)``, its overflow flag and
+    the ``first`` / ``valid`` flags. Returns ``(diff, carried)``; ``carried`` maps ``z, load,
+    load_over, first, valid`` to signals.
+    """
+    load, load_over = fit(xs, state)
+    diff = Signal(diff_shape, name="diff")
+    z1 = Signal.like(z_in, name="z1")
+    load1 = Signal.like(z_in, name="load1")
+    with m.If(en):
+        m.d.sync += [diff.eq(xs - z_in), z1.eq(z_in), load1.eq(load)]
+    carried = {"z": z1, "load": load1}
+    for name, value in (("load_over", load_over), ("first", first), ("valid", valid)):
+        carried[name] = delay(m, en, value, 1, name=name)
+    return diff, carried
+
+
+def carry(m, en, carried, **more):
+    """``carried`` (and ``more`` signals) one beat later, for the next stage."""
+    return {name: delay(m, en, value, 1, name=f"{name}_c") for name, value in {**carried, **more}.items()}
+
+
+def state_update(carried, upd, upd_over):
+    """The new state word and its overflow flag: the frame-0 load on frame 0, else ``upd``."""
+    first = carried["first"]
+    return (Mux(first, carried["load"], upd),
+            carried["valid"] & Mux(first, carried["load_over"], upd_over))
 
 
 class LPUpdate(wiring.Component):
@@ -112,33 +144,17 @@ class LPUpdate(wiring.Component):
 
         # (1) the input at the state's scale, its difference with the state, the frame-0 load
         xs = round_shift(self.x, self._x_scale - Z.scale, Z.rounding)
-        load, load_over = fit(xs, Z)
-        diff = Signal(self._diff_shape)
-        z1 = Signal.like(self.z_in, name="z1")
-        load1 = Signal.like(self.z_in, name="load1")
-        with m.If(en):
-            m.d.sync += [diff.eq(xs - self.z_in), z1.eq(self.z_in), load1.eq(load)]
-        first1 = delay(m, en, self.first, 1, name="first")
-        valid1 = delay(m, en, self.valid, 1, name="valid")
-        load_over1 = delay(m, en, load_over, 1, name="load_over")
+        diff, c1 = difference_stage(m, en, xs, self.z_in, Z, self._diff_shape, self.first, self.valid)
 
         # (2) the product with the coefficient (a constant: the word from the config)
         prod = Signal((diff * self._a).shape())
         with m.If(en):
             m.d.sync += prod.eq(diff * self._a)
-        z2 = delay(m, en, z1, 1, name="z")
-        load2 = delay(m, en, load1, 1, name="load")
-        first2 = delay(m, en, first1, 1, name="first1")
-        valid2 = delay(m, en, valid1, 1, name="valid1")
-        load_over2 = delay(m, en, load_over1, 1, name="load_over1")
+        c2 = carry(m, en, c1)
 
         # (3) round the step, add it, apply the state's overflow rule
         step = round_shift(prod, self._a_scale, Z.rounding)
-        upd, upd_over = fit(z2 + step, Z)
+        z_next, overflow = state_update(c2, *fit(c2["z"] + step, Z))
         with m.If(en):
-            m.d.sync += [
-                self.z_out.eq(Mux(first2, load2, upd)),
-                self.overflow.eq(valid2 & Mux(first2, load_over2, upd_over)),
-                self.valid_out.eq(valid2),
-            ]
+            m.d.sync += [self.z_out.eq(z_next), self.overflow.eq(overflow), self.valid_out.eq(c2["valid"])]
         return m

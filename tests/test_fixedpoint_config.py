@@ -5,7 +5,6 @@ refusals with their messages."""
 import dataclasses
 import math
 from fractions import Fraction
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,7 +13,7 @@ import golden
 from fixedpoint import ESTMDConfig, Format, PixelEMDConfig
 from golden.errors import InputError, ParameterError
 from golden.lowpass import alpha as lowpass_alpha
-from golden.pixel_emd import fir_taps, hysteresis
+from golden.pixel_emd import fir_taps
 
 STAGES = ("taps", "alpha", "lp_state", "hx", "gx", "y", "direction", "correlation", "d", "c")
 

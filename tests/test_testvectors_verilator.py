@@ -132,28 +132,18 @@ def test_icarus_passes_the_same_testbench(built, pipeline):
 
 
 @pytest.mark.slow
-def test_480x270_clip_bit_exact_in_verilator(tmp_path):
-    frames = stimuli.make("panning_texture", T=8, H=270, W=480, velocity=(0.5, 1.5)).frames
+@pytest.mark.parametrize("pipeline, velocity, beats", [
+    ("pixel-emd", (0.5, 1.5), 907200),    # 7 output frames of 480 x 270 (neighbourhood 26)
+    ("estmd", (1.0, -0.5), 1036800),      # 8 output frames of 480 x 270
+])
+def test_480x270_clip_bit_exact_in_verilator(tmp_path, pipeline, velocity, beats):
+    frames = stimuli.make("panning_texture", T=8, H=270, W=480, velocity=velocity).frames
     t0 = time.perf_counter()
-    vectors.write_vectors(tmp_path / "big", "pixel-emd", frames)
+    vectors.write_vectors(tmp_path / "big", pipeline, frames)
     run = run_verilator(tmp_path / "big")
     wall = time.perf_counter() - t0
     assert run.passed and run.mismatches == 0, run.output[-2000:]
-    assert "PASS: 907200 output beats bit-exact" in run.output   # 7 output frames of 480 x 270
-    print(f"480x270x8 pixel-emd: export+build+run {wall:.1f} s (build {run.build_seconds:.1f} s, "
+    assert f"PASS: {beats} output beats bit-exact" in run.output
+    # Speed is the benchmark's business (benchmarks/bench_cosim.py): printed, never asserted.
+    print(f"480x270x8 {pipeline}: export+build+run {wall:.1f} s (build {run.build_seconds:.1f} s, "
           f"run {run.run_seconds:.1f} s)")
-    assert wall < 300
-
-
-@pytest.mark.slow
-def test_480x270_estmd_clip_bit_exact_in_verilator(tmp_path):
-    frames = stimuli.make("panning_texture", T=8, H=270, W=480, velocity=(1.0, -0.5)).frames
-    t0 = time.perf_counter()
-    vectors.write_vectors(tmp_path / "big", "estmd", frames)
-    run = run_verilator(tmp_path / "big")
-    wall = time.perf_counter() - t0
-    assert run.passed and run.mismatches == 0, run.output[-2000:]
-    assert "PASS: 1036800 output beats bit-exact" in run.output   # 8 output frames of 480 x 270
-    print(f"480x270x8 estmd: export+build+run {wall:.1f} s (build {run.build_seconds:.1f} s, "
-          f"run {run.run_seconds:.1f} s)")
-    assert wall < 300

@@ -35,29 +35,23 @@ import math
 
 import numpy as np
 
-import fixedpoint
-import golden
 from golden.clip import check_clip
 from golden.errors import InputError, ParameterError
 
 from . import metrics
+from .sweep import CONFIG_CLASS, DEFAULT_SYNTH_SIZE, GOLDEN_MODEL, INT_MODEL, PIPELINES
 
 __all__ = ["OptimizeResult", "BUDGET_OUTPUTS", "OBJECTIVES", "PIPELINES", "optimize", "evaluate", "cost",
            "width_sum", "lut_cost", "DSP_LUT4_WEIGHT", "DEFAULT_DEVICE", "DEFAULT_SYNTH_SIZE"]
 
-PIPELINES = ("pixel-emd", "estmd")
 OBJECTIVES = ("bits", "luts")
 #: Outputs whose SQNR must meet the budget.
 BUDGET_OUTPUTS = {"pixel-emd": ("d", "c", "dh", "dv"), "estmd": ("output",)}
 #: LUT4 one DSP block counts for in the "luts" objective.
 DSP_LUT4_WEIGHT = 100
-#: Device and frame size (width, height) the "luts" objective synthesises for by default.
+#: Device the "luts" objective synthesises for by default (frame size: the sweep's
+#: ``DEFAULT_SYNTH_SIZE``).
 DEFAULT_DEVICE = "ecp5-25k"
-DEFAULT_SYNTH_SIZE = (16, 12)
-
-_CONFIG_CLASS = {"pixel-emd": fixedpoint.PixelEMDConfig, "estmd": fixedpoint.ESTMDConfig}
-_INT_MODEL = {"pixel-emd": fixedpoint.pixel_emd, "estmd": fixedpoint.estmd}
-_GOLDEN_MODEL = {"pixel-emd": golden.pixel_emd, "estmd": golden.estmd}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,7 +158,7 @@ def evaluate(pipeline, config, frames, gold):
     (dict of str -> float, bool or None) or None
     """
     try:
-        result = _INT_MODEL[pipeline](frames, config)
+        result = INT_MODEL[pipeline](frames, config)
     except (ParameterError, InputError):
         return None
     view = result.to_float()
@@ -243,7 +237,7 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
     """
     if pipeline not in PIPELINES:
         raise ParameterError(f"pipeline must be one of {', '.join(PIPELINES)}; got {pipeline!r}")
-    cls = _CONFIG_CLASS[pipeline]
+    cls = CONFIG_CLASS[pipeline]
     if start is None:
         start = cls.default()
     if not isinstance(start, cls):
@@ -269,7 +263,7 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
             or not math.isfinite(min_sqnr_db):
         raise ParameterError(f"min_sqnr_db must be a finite number of dB, got {min_sqnr_db!r}")
     frames = check_clip(frames, allow_float=False)
-    gold = golden_result if golden_result is not None else _GOLDEN_MODEL[pipeline](frames, start.params)
+    gold = golden_result if golden_result is not None else GOLDEN_MODEL[pipeline](frames, start.params)
 
     n_eval = 0
 

@@ -64,7 +64,8 @@ from golden.errors import InputError, ParameterError
 from . import metrics
 from .mutual_information import MIN_SAMPLES, mutual_information
 
-__all__ = ["Variant", "PIPELINES", "MI_MAX_SAMPLES", "vary_stage", "vary_frac_bits", "parse_int_list",
+__all__ = ["Variant", "PIPELINES", "CONFIG_CLASS", "INT_MODEL", "GOLDEN_MODEL", "MI_MAX_SAMPLES", "vary_stage",
+           "vary_frac_bits", "parse_int_list",
            "parse_vary", "evaluate_config", "run_sweep", "pareto_front", "write_report", "synth_cost",
            "SYNTH_COST_KEYS", "DEFAULT_SYNTH_SIZE"]
 
@@ -78,9 +79,11 @@ MI_OUTPUTS = {"pixel-emd": ("d", "c"), "estmd": ("output",)}
 MI_MAX_SAMPLES = 200_000
 _MI_SEED = 0
 
-_CONFIG_CLASS = {"pixel-emd": fixedpoint.PixelEMDConfig, "estmd": fixedpoint.ESTMDConfig}
-_INT_MODEL = {"pixel-emd": fixedpoint.pixel_emd, "estmd": fixedpoint.estmd}
-_GOLDEN_MODEL = {"pixel-emd": golden.pixel_emd, "estmd": golden.estmd}
+# Per pipeline name: its integer config class, integer model and golden model (optimize and
+# synth use these too).
+CONFIG_CLASS = {"pixel-emd": fixedpoint.PixelEMDConfig, "estmd": fixedpoint.ESTMDConfig}
+INT_MODEL = {"pixel-emd": fixedpoint.pixel_emd, "estmd": fixedpoint.estmd}
+GOLDEN_MODEL = {"pixel-emd": golden.pixel_emd, "estmd": golden.estmd}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -288,7 +291,7 @@ def evaluate_config(pipeline, config, frames, gold, *, track=None, warmup=10, ra
         Metric fields; on a ParameterError or InputError of the integer model, ``{"error": msg}``.
     """
     try:
-        result = _INT_MODEL[pipeline](frames, config)
+        result = INT_MODEL[pipeline](frames, config)
     except (ParameterError, InputError) as exc:
         return {"error": f"integer model refused the configuration: {exc}"}
     view = result.to_float()
@@ -350,7 +353,7 @@ def _init_worker(payload):
 
 def _evaluate_payload(payload, toml_text):
     pipeline = payload["pipeline"]
-    config = _CONFIG_CLASS[pipeline].from_toml(toml_text)
+    config = CONFIG_CLASS[pipeline].from_toml(toml_text)
     return evaluate_config(pipeline, config, payload["frames"], payload["gold"], track=payload["track"],
                            warmup=payload["warmup"], radius=payload["radius"], cost_fn=payload["cost_fn"])
 
@@ -475,7 +478,7 @@ def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs
         if track.shape != (frames.shape[0], 2):
             raise InputError(f"track must have shape ({frames.shape[0]}, 2), got {track.shape}")
     variants = _as_variants(configs)
-    cls = _CONFIG_CLASS[pipeline]
+    cls = CONFIG_CLASS[pipeline]
     valid = [(i, v.config) for i, v in enumerate(variants) if v.config is not None]
     for i, cfg in valid:
         if not isinstance(cfg, cls):
@@ -492,7 +495,7 @@ def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs
     if valid:
         params = valid[0][1].params
         if golden_result is None:
-            golden_result = _GOLDEN_MODEL[pipeline](frames, params)
+            golden_result = GOLDEN_MODEL[pipeline](frames, params)
         gold = golden_arrays(pipeline, golden_result)
         for name, a in gold.items():
             if a.shape[0] != frames.shape[0]:

@@ -321,9 +321,9 @@ _CACHE = {}
 
 
 def _cache_key(pipeline, config, width, height, device):
-    import fixedpoint
+    from .sweep import CONFIG_CLASS   # here: sweep imports this module
     if config is None:
-        config = {"pixel-emd": fixedpoint.PixelEMDConfig, "estmd": fixedpoint.ESTMDConfig}[pipeline].default()
+        config = CONFIG_CLASS[pipeline].default()
     return (pipeline, config.to_toml(), int(width), int(height), device)
 
 

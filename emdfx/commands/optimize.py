@@ -17,7 +17,7 @@ from golden.errors import ParameterError
 from . import add_clip_source
 from ..atomic import atomic_write, check_out_dir
 from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
-from .sweep import DEFAULT_STIMULUS, _clip, parse_size
+from .sweep import DEFAULT_STIMULUS, _clip, add_clip_options, parse_size
 
 __all__ = ["add_parser", "run"]
 
@@ -66,12 +66,7 @@ def add_parser(sub):
     p.add_argument("--objective", choices=OBJECTIVES, default="bits", help="cost to minimise (default bits)")
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default optimize-PIPELINE)")
     p.add_argument("--config", metavar="FILE", default=None, help="starting configuration (TOML, as to_toml writes)")
-    p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
-    p.add_argument("--frames", metavar="A:B", default=None, help="frame range, half-open (e.g. 0:60)")
-    p.add_argument("--width", type=int, default=None, metavar="W", help="stimulus width in pixels")
-    p.add_argument("--height", type=int, default=None, metavar="H", help="stimulus height in pixels")
-    p.add_argument("--length", type=int, default=None, metavar="T", help="stimulus length in frames")
-    p.add_argument("--seed", type=int, default=None, metavar="S", help="stimulus seed")
+    add_clip_options(p)
     p.add_argument("--no-bisect", action="store_true", help="lower fraction bits one at a time only")
     p.add_argument("--stages", metavar="LIST", default=None, help="comma-separated stages to narrow (default all)")
     p.add_argument("--device", default=DEFAULT_DEVICE, metavar="DEVICE",

@@ -83,12 +83,7 @@ def add_parser(sub):
                    help=f"shift every stage's frac_bits (default {DEFAULT_FRAC_BITS} when no --vary)")
     p.add_argument("--absolute", action="store_true", help="--frac-bits values are absolute frac_bits, not shifts")
     p.add_argument("--config", metavar="FILE", default=None, help="base configuration (TOML, as to_toml writes)")
-    p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
-    p.add_argument("--frames", metavar="A:B", default=None, help="frame range, half-open (e.g. 0:60)")
-    p.add_argument("--width", type=int, default=None, metavar="W", help="stimulus width in pixels")
-    p.add_argument("--height", type=int, default=None, metavar="H", help="stimulus height in pixels")
-    p.add_argument("--length", type=int, default=None, metavar="T", help="stimulus length in frames")
-    p.add_argument("--seed", type=int, default=None, metavar="S", help="stimulus seed")
+    add_clip_options(p)
     p.add_argument("--jobs", type=int, default=1, metavar="N", help="worker processes (default 1)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="Dask scheduler, e.g. tcp://host:8786 (needs the 'sweep' extra); overrides --jobs")
@@ -132,6 +127,16 @@ def synth_cost_fn(args, out, base):
     plan(args.pipeline, base, width, height, args.synth)  # a size the hardware refuses fails here, not mid-sweep
     return functools.partial(synth_cost, device=args.synth, width=width, height=height,
                              cache_dir=os.path.join(out, "synth_cache"))
+
+
+def add_clip_options(p):
+    """The clip options :func:`_clip` reads (frame rate and range; stimulus size and seed)."""
+    p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
+    p.add_argument("--frames", metavar="A:B", default=None, help="frame range, half-open (e.g. 0:60)")
+    p.add_argument("--width", type=int, default=None, metavar="W", help="stimulus width in pixels")
+    p.add_argument("--height", type=int, default=None, metavar="H", help="stimulus height in pixels")
+    p.add_argument("--length", type=int, default=None, metavar="T", help="stimulus length in frames")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="stimulus seed")
 
 
 def _clip(args):
