@@ -28,7 +28,9 @@ is free); receptor sampling moves on every ``step``; the receptor-resolution pip
 moves on *receptor beats* ``rstep``. With ``k = 1``, ``rstep = step``; with ``k > 1``, ``rstep``
 is a ``step`` on which receptor sampling delivers a block sum, or a flush beat, so the receptor
 pipeline runs ``k**2`` times slower than the input during a frame. Nothing moves without its
-enable, so input gaps and output back-pressure never change a result.
+enable, so input gaps and output back-pressure never change a result. As in the pixelEMD, the
+input and the output register pass through register slices (:class:`hdl.skid_buffer.SkidBuffer`)
+and ``step`` is a gate of registers: three clocks of latency that are not beats.
 
 Stages of the receptor pipeline with their lag in receptor beats after the receptor word
 (``w = width // k``, ``c = blur_size // 2``; default-config numbers in brackets)::
