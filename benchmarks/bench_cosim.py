@@ -3,7 +3,7 @@
 Exports a panning-texture clip (default 8 frames), builds the testbench with Verilator and runs it
 (``--repeat`` times, best kept); prints export and build wall times, the run's wall and CPU time and
 the simulated input pixel rate (the whole run: process start-up, vector load, simulation; build
-excluded). Target: >= 2 Mpx/s. To split the run by phase it also builds a load-only testbench
+excluded). Target: >= 2 Mpx/s (CPU; exit status 1 below it, `--target` sets it). To split the run by phase it also builds a load-only testbench
 (the same memories and load code, then ``$finish``; the same runtime-library flags as
 ``run_verilator.sh``) and times it with no load (process start-up), with the ``.bin`` ``$fread``
 load the testbench uses under Verilator, and with the ``$readmemh`` ``.hex`` load (the fallback,
@@ -34,6 +34,8 @@ import time
 
 from testvectors import stimuli, vectors
 from testvectors.verilator import find_verilator, run_verilator
+
+TARGET_MPX = 2.0   # issue #6: co-simulation Mpx/s at 480x270, each pipeline
 
 LOAD_ONLY = r"""module tb;
   parameter N_IN = {n_in};
@@ -100,7 +102,10 @@ def main():
     ap.add_argument("--pipeline", default="all", choices=("all", *vectors.PIPELINES))
     ap.add_argument("--stall", type=float, default=0.0)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--target", type=float, default=TARGET_MPX, metavar="MPX",
+                    help=f"least CPU Mpx/s of every pipeline (default {TARGET_MPX:g}); exit status 1 below it")
     args = ap.parse_args()
+    slow = []
     frames = stimuli.make("panning_texture", T=args.frames, H=args.height, W=args.width).frames
     pipelines = tuple(vectors.PIPELINES) if args.pipeline == "all" else (args.pipeline,)
     px = frames.size
@@ -117,12 +122,16 @@ def main():
             phases = load_only(folder, args.repeat)
             print(f"{name:10s} {args.width}x{args.height}x{args.frames}: export {export_s:6.1f} s, "
                   f"build {run.build_seconds:6.1f} s, run wall {wall:5.2f} s / cpu {cpu:5.2f} s -> "
-                  f"{px / wall / 1e6:5.2f} Mpx/s wall, {px / cpu / 1e6:5.2f} Mpx/s cpu (target >= 2)")
+                  f"{px / wall / 1e6:5.2f} Mpx/s wall, {px / cpu / 1e6:5.2f} Mpx/s cpu (target >= {args.target:g})")
+            if px / cpu / 1e6 < args.target:
+                slow.append(name)
             start, binload = phases["start-up"][1], phases["bin load"][1] - phases["start-up"][1]
             hexload = phases["hex load"][1] - phases["start-up"][1]
             print(f"{'':10s} cpu by phase: start-up {start:5.3f} s, bin load {binload:5.3f} s "
                   f"(hex load would be {hexload:5.3f} s), simulation {cpu - start - binload:5.3f} s "
                   f"-> {px / max(cpu - start - binload, 1e-9) / 1e6:5.2f} Mpx/s simulation only")
+    if slow:
+        raise SystemExit(f"below the {args.target:g} Mpx/s target: {', '.join(slow)}")
 
 
 if __name__ == "__main__":
