@@ -236,7 +236,7 @@ class PixelEMD(wiring.Component):
 
         # lag 1: register what the store returned; lag 2: derivative, registered.
         def view_register(value, shape, name):
-            reg = Signal(shape, name=name)
+            reg = Signal(shape, name=name, reset_less=True)   # a data word, see _signals.register
             with m.If(step):
                 m.d.sync += reg.eq(value)
             return reg
