@@ -30,7 +30,7 @@ is a ``step`` on which receptor sampling delivers a block sum, or a flush beat, 
 pipeline runs ``k**2`` times slower than the input during a frame. Nothing moves without its
 enable, so input gaps and output back-pressure never change a result. As in the pixelEMD, the
 input and the output register pass through register slices (:class:`hdl.skid_buffer.SkidBuffer`)
-and ``step`` is a gate of registers: three clocks of latency that are not beats.
+and ``step`` is a register: three clocks of latency that are not beats.
 
 Stages of the receptor pipeline with their lag in receptor beats after the receptor word
 (``w = width // k``, ``c = blur_size // 2``; default-config numbers in brackets)::
@@ -78,7 +78,7 @@ from golden.errors import ParameterError
 
 from .fdsr import FDSR
 from .frame_store import FrameStore, FrameStorePort
-from .framing import FrameController, FramingStatus, RasterCounter
+from .framing import FrameController, FramingStatus, RasterCounter, drive_output_valid
 from .lamina import Lamina
 from .lateral_inhibition import LateralInhibition
 from .line_buffer import Delay
@@ -352,17 +352,14 @@ class ESTMD(wiring.Component):
 
         # Output register: holds its beat until read; a beat needs it free.
         at_o = at(lags["O"])
-        # It feeds a register slice, so that `free` (hence every beat enable) comes from
-        # registers and never from the downstream `ready`.
+        # It feeds a register slice, so that `free` (hence the registered beat enable) comes
+        # from registers and never from the downstream `ready`.
         m.submodules.output_slice = out_slice = SkidBuffer(self.o.payload.shape())
         wiring.connect(m, out_slice.o, wiring.flipped(self.o))
         o = out_slice.i
-        m.d.comb += ctrl.free.eq(~o.valid | o.ready)
-        with m.If(o.valid & o.ready):
-            m.d.sync += o.valid.eq(0)
+        drive_output_valid(m, ctrl, out_slice, at_o.valid & rstep)
         with m.If(step):
-            m.d.sync += [o.valid.eq(at_o.valid & rstep), o.p.sof.eq(at_o.sof), o.p.eol.eq(at_o.eol),
-                         o.p.data.output.eq(lob.output)]
+            m.d.sync += [o.p.sof.eq(at_o.sof), o.p.eol.eq(at_o.eol), o.p.data.output.eq(lob.output)]
         if self.debug:
             m.submodules.lmc_delay = dy = Delay(shape_of(cfg.formats["lmc"]), lags["O"] - lags["Y"])
             m.d.comb += [dy.en.eq(rstep), dy.i.eq(lamina.y)]

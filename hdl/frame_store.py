@@ -73,7 +73,10 @@ class FrameStore(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        m.submodules.words = words = memory.Memory(shape=self.shape, depth=self.depth, init=[])
+        # The access pattern never reads an address on the edge that writes it: `no_rw_check`
+        # tells synthesis so, which spares the collision-bypass logic behind the read port.
+        m.submodules.words = words = memory.Memory(shape=self.shape, depth=self.depth, init=[],
+                                                   attrs={"no_rw_check": 1})
         rd = words.read_port()
         wr = words.write_port()
         p = self.port

@@ -18,9 +18,9 @@ against its expected position and reports errors as sticky bits (:data:`FramingS
 only by reset). For timing it is split in two halves with a :class:`~hdl.skid_buffer.SkidBuffer`
 between them: the *checker* takes the pixels (through a register slice of its own), checks them
 and emits one token per beat (pixel or flush beat) or per restart; the *beat side* turns the
-token at the head into ``step`` when the pipeline is ``free``. So ``step``, which fans out to
-every register of the pipeline, is one gate of four registers, and the checker's comparators are
-off that path. The two slices delay the input by two clocks; beats are unchanged.
+token at the head into ``step`` when the pipeline is free. ``step``, which fans out to every
+register of the pipeline, is itself a register: it is computed one clock ahead from the next-state
+logic of the token slice and of the pipeline's output register (:func:`drive_output_valid`). The two slices delay the input by two clocks; beats are unchanged.
 
 ``short_line``    ``eol`` on a pixel before the last column
 ``long_line``     no ``eol`` on the last column
@@ -42,7 +42,7 @@ from amaranth.lib.wiring import In, Out
 from .skid_buffer import SkidBuffer
 from .stream import frame_layout, frame_signature
 
-__all__ = ["FramingStatus", "RasterCounter", "FrameController"]
+__all__ = ["FramingStatus", "RasterCounter", "FrameController", "drive_output_valid"]
 
 FramingStatus = data.StructLayout({
     "short_line": 1, "long_line": 1, "short_frame": 1, "long_frame": 1, "sof_mid_line": 1,
@@ -148,12 +148,13 @@ class FrameController(wiring.Component):
     -------
     i : In(stream)
         The pixel stream (payload ``{data, sof, eol}``); ``i.ready`` is a register.
-    free : In(1)
-        The pipeline can take a beat (its output register is empty or being read). Drive it
-        from registers only (e.g. a :class:`~hdl.skid_buffer.SkidBuffer` after the output
-        register): it is on the path to every beat-enabled register.
+    free_next : In(1)
+        The pipeline can take a beat in the *next* cycle (its output register will be empty or
+        read then): ``step`` is a register, computed one clock ahead (see
+        :func:`drive_output_valid`).
     step : Out(1)
         A beat happens in this cycle: an accepted, well-framed input pixel or a flush beat.
+        A register (with no logic behind it, it can fan out to every register of the pipeline).
     data : Out(data_shape)
         The sample of this beat (0 on flush beats).
     pos, x, y, valid : Out
@@ -179,7 +180,7 @@ class FrameController(wiring.Component):
         self._counter = RasterCounter(width, height, lag=0, period=self.period)
         super().__init__({
             "i": In(frame_signature(data_shape)),
-            "free": In(1),
+            "free_next": In(1),
             "step": Out(1),
             "data": Out(data_shape),
             "pos": Out(self._counter.pos.shape()),
@@ -237,7 +238,7 @@ class FrameController(wiring.Component):
                 m.d.comb += [i.ready.eq(1), emit.eq(1)]
         m.d.comb += [
             tok.valid.eq(emit | restart),
-            tok.payload.data.eq(Mux(in_frame & ~restart, p.data, 0)),
+            tok.payload.data.eq(Mux(in_frame, p.data, 0)),     # restart tokens carry no sample
             tok.payload.restart.eq(restart),
             at.en.eq(emit),
             at.rewind.eq(restart | (emit & at.last)),
@@ -248,10 +249,12 @@ class FrameController(wiring.Component):
             m.d.sync += synced.eq(1)
 
         # Beat side: a token is a beat when the pipeline is free; a restart token rewinds it.
+        # `step` = head.valid & ~head.restart & free, registered from the values these take at
+        # the next edge: the enable of every register is then a flip-flop with no logic behind it.
         m.submodules.beat_counter = bc = RasterCounter(width, self.height, lag=0, period=self.period)
         head = tokens.o
+        m.d.sync += self.step.eq(tokens.valid_next & ~tokens.payload_next.restart & self.free_next)
         m.d.comb += [
-            self.step.eq(head.valid & ~head.payload.restart & self.free),
             self.restart.eq(head.valid & head.payload.restart),
             head.ready.eq(self.step | self.restart),
             self.rewind.eq(self.restart | (self.step & bc.last)),
@@ -266,3 +269,29 @@ class FrameController(wiring.Component):
         with m.Elif(self.step & bc.last & (self.frame != self.max_frame)):
             m.d.sync += self.frame.eq(self.frame + 1)
         return m
+
+
+def drive_output_valid(m, ctrl, out_slice, valid):
+    """Drive a pipeline's output-register ``valid`` and its controller's ``free_next``.
+
+    The output register is the input side ``out_slice.i`` of a
+    :class:`~hdl.skid_buffer.SkidBuffer`: it takes ``valid`` (and, in the caller, its payload)
+    on a beat and empties when the slice reads it. ``free`` (the register is empty or being
+    read) is what a beat needs; its value at the next edge comes from the same next-state logic,
+    so the controller can register ``step``.
+
+    Parameters
+    ----------
+    m : Module
+    ctrl : FrameController
+    out_slice : SkidBuffer
+    valid : Value
+        The beat's output is a pixel (sampled on ``ctrl.step``).
+    """
+    o = out_slice.i
+    valid_next = Signal(name="out_valid_next")
+    m.d.comb += [
+        valid_next.eq(Mux(ctrl.step, valid, o.valid & ~o.ready)),
+        ctrl.free_next.eq(~valid_next | out_slice.ready_next),
+    ]
+    m.d.sync += o.valid.eq(valid_next)

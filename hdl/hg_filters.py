@@ -1,13 +1,14 @@
 """Stage ``hg_filters``: the direct arm ``hx`` and the delayed arm ``gx`` from the mask.
 
-``fir`` (one beat, :attr:`HGFilters.lag` 1: the outputs are registered): with ``H, G = config.taps`` (words of scale
+``fir`` (two beats, :attr:`HGFilters.lag` 2): with ``H, G = config.taps`` (words of scale
 ``taps.scale``) and the mask bits ``b[k] = mask[t - k]``::
 
     hx = q_hx(sum_k H[k] b[k], taps.scale)      gx = q_gx(sum_k G[k] b[k], taps.scale)
 
 The mask is binary, so each sum is an adder of the constant taps its history bits select, as
-a sum of groups of up to four bits, each group a 16-entry constant table (one LUT level). The
-history of the ``M = max(h_len, g_delay + g_len) - 1`` previous masks is the frame-store word
+a sum of groups of up to four bits, each group a 16-entry constant table (one LUT level). Beat 1
+registers the table outputs (the history comes from a block RAM), beat 2 their sum, rounded and
+fitted. The history of the ``M = max(h_len, g_delay + g_len) - 1`` previous masks is the frame-store word
 (bit ``k - 1`` holds ``b[k]``); it is zero on frame 0 (masks before frame 0 are 0).
 
 ``recursive`` (three beats, :attr:`HGFilters.lag` 2): with ``a_l, a_h, a_lp = config.alphas`` and
@@ -24,7 +25,7 @@ from amaranth.hdl import Cat, Const, Module, Signal
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
-from ._signals import wire
+from ._signals import register, wire
 from .lowpass import LowPass
 from .requantize import requantize, shape_of
 
@@ -88,8 +89,8 @@ class HGFilters(wiring.Component):
 
     @staticmethod
     def lag_for(config):
-        """Beats from the mask to ``hx``/``gx``: 1 (FIR) or 2 (recursive)."""
-        return 1 if config.params.filters == "fir" else 2
+        """Beats from the mask to ``hx``/``gx``: 2 (FIR and recursive)."""
+        return 2
 
     def elaborate(self, platform):
         m = Module()
@@ -118,7 +119,7 @@ class HGFilters(wiring.Component):
                     for pattern, v in enumerate(table):
                         with m.Case(pattern):
                             m.d.comb += part.eq(v)
-                total = total + part
+                total = total + register(m, self.en, part, f"{name}_g{g // 4}_q")   # beat 1
             return total
 
         hx, hx_over = requantize(wire(m, tap_sum(H, "h"), "h_sum"), f["taps"].scale, f["hx"])
@@ -129,7 +130,7 @@ class HGFilters(wiring.Component):
                 self.overflow.hx.eq(hx_over), self.overflow.gx.eq(gx_over),
             ]
             if n_hist:
-                m.d.sync += self.state_next.eq(Cat(*b[:n_hist]))
+                m.d.sync += self.state_next.eq(register(m, self.en, Cat(*b[:n_hist]), "history_q"))
 
     def _recursive(self, m):
         f = self.config.formats

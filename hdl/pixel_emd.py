@@ -34,21 +34,24 @@ only on a *beat*, ``step = (input pixel valid and well framed, or flush beat) an
 register empty or being read)``. So results are bit-exact under any pattern of input gaps and
 output back-pressure. Every extra register for timing (frame-store words, the derivative,
 multiplier inputs and outputs, rounding, square-root steps) is such a beat register. The beat
-enable itself starts from registers only: the input and the output pass through a
-:class:`hdl.skid_buffer.SkidBuffer` (one clock each, not counted in the beats below), and the
-framing checks use registered position flags, so no path runs from a port's ``valid`` or
-``ready`` to the enable of thousands of registers. Stages,
-with their lag in beats after the input beat of a pixel (``W`` = width, ``s`` = shift, ``h`` = 1
-for FIR and 2 for recursive filters, ``q`` = square-root pipeline stages)::
+enable itself is a register (:class:`hdl.framing.FrameController`, computed one clock ahead):
+the input and the output pass through a :class:`hdl.skid_buffer.SkidBuffer` (one clock each,
+not counted in the beats below), and the framing checks use registered position flags, so no
+path runs from a port's ``valid`` or ``ready`` to the enable of thousands of registers. Stages,
+with their lag in beats after the input beat of a pixel (``W`` = width, ``s`` = shift, ``q`` =
+square-root pipeline stages)::
 
     0                        input; read pixel_store (previous pixel, hysteresis bits)
     1, 2                     pixel_store word registered; temporal_derivative, registered
-    3                        strong/weak bits; write pixel_store; 3x3 window in
+    3                        strong/weak bits; 3x3 window in
+    4                        write pixel_store (the word registered)
     W + 5                    hysteresis mask at the window centre; read filter_store
     W + 7                    hg_filters in (mask and filter_store word registered once more)
-    W + 7 + h                hg_filters out; write filter_store; gx cross window and hx delay window in
-    (s+1) W + s + 13 + h     dh, dv, ch, cv (taps, y products, q_y, full dh/dv/ch/cv, their q)
-    (s+1) W + s + 18 + h + q c, d (sums of squares 3, rounding 1, roots q, root register 1);
+    W + 9                    hg_filters out (FIR and recursive: 2 beats); write filter_store;
+                             gx cross window and hx delay window in
+    (s+1) W + s + 17         dh, dv, ch, cv (taps, y products, y rounded, q_y, full dh/dv/ch/cv,
+                             rounded, their q)
+    (s+1) W + s + 22 + q     c, d (sums of squares 3, rounding 1, roots q, root register 1);
                              loaded into the output register with mask, dh, dv (delayed)
 
 ``q = ceil(ceil(n / 2) / k) - 1`` with ``k`` = :data:`hdl.pooling.STEPS_PER_STAGE` = 1
@@ -61,12 +64,12 @@ raster position (:class:`hdl.framing.RasterCounter`).
 Numbers (all from the properties of an instance)
 ------------------------------------------------
 - Throughput: one pixel per clock; a frame takes ``W * H + flush`` cycles without stalls.
-- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 18 + h + q``.
-  480x270, s = 1, default formats: FIR 1005 (vector) / 997 (sum, product), recursive 1006 / 998,
-  i.e. 0.78 % over ``W * H``; 8x6: FIR 61, recursive 62 (vector).
+- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 22 + q``.
+  480x270, s = 1, default formats: 1008 (vector) / 1000 (sum, product), FIR or recursive,
+  i.e. 0.78 % over ``W * H``; 8x6: 64 (vector).
 - Latency (:attr:`latency`) = ``flush + 1`` beats (plus the two register-slice clocks) from a
   pixel's input beat to its result on
-  ``o`` (480 wide: 1006 FIR, 1007 recursive); for neighbourhood 26 counted from the same pixel of
+  ``o`` (480 wide: 1009); for neighbourhood 26 counted from the same pixel of
   the *next* frame, i.e. ``W * H + 2 flush + 1`` beats from the pixel of its own frame.
 - Frame stores, bits per pixel (:attr:`store_bits`): ``pixel_store`` = 8 + (0, 1, 3) for
   neighbourhood (8, 18, 26); ``filter_store`` = FIR ``max(h_len, g_delay + g_len) - 1`` (10 with
@@ -75,7 +78,7 @@ Numbers (all from the properties of an instance)
 - Line buffers and delay memories, whole design (:attr:`line_buffer_bits`):
   ``2 W * 3`` (hysteresis window) + ``2 s W * width(gx)`` + ``s W * width(hx)`` + the mask delay
   ``s W + s + 10 + h + q`` bits + the ``dh, dv`` delay ``2 width(direction) (4 + q)`` bits.
-  480 wide, default FIR vector: 28921 bits.
+  480 wide, default FIR vector: 28924 bits.
 """
 
 from amaranth.hdl import Module, Mux, Shape, Signal
@@ -88,7 +91,7 @@ from golden.errors import ParameterError
 from ._signals import register
 from .derivative import TemporalDerivative
 from .frame_store import FrameStore, FrameStorePort
-from .framing import FrameController, FramingStatus, RasterCounter
+from .framing import FrameController, FramingStatus, RasterCounter, drive_output_valid
 from .hg_filters import HGFilters
 from .hysteresis import Hysteresis, history_layout
 from .line_buffer import Delay
@@ -153,6 +156,7 @@ class PixelEMD(wiring.Component):
         # Frame-store read data and the derivative are registered (the block RAM's clock-to-out
         # leaves no time for logic behind it): the voxel reaches the hysteresis at lag 3.
         self.lags = {"input": 0, "derivative": 3, "mask": 3 + Hysteresis.lag_for(width)}
+        self.lags["pixel_store_write"] = self.lags["derivative"] + 1   # the word is registered first
         self.lags["filters_in"] = self.lags["mask"] + 2
         self.lags["filters_out"] = self.lags["filters_in"] + HGFilters.lag_for(config)
         self.lags["products"] = self.lags["filters_out"] + EMDProducts.lag_for(width, p.shift)
@@ -209,8 +213,8 @@ class PixelEMD(wiring.Component):
             m.d.comb += [c.en.eq(step), c.rewind.eq(ctrl.rewind)]
             return c
 
-        at_1, at_mask, at_fout, at_prod, at_out = (
-            counter(n) for n in ("derivative", "mask", "filters_out", "products", "pooling"))
+        at_1, at_write, at_mask, at_fout, at_prod, at_out = (
+            counter(n) for n in ("derivative", "pixel_store_write", "mask", "filters_out", "products", "pooling"))
 
         # Frame flags; the frame index is global because every stage of a frame finishes inside
         # that frame's cycle (flush = lag of the last stage).
@@ -249,16 +253,22 @@ class PixelEMD(wiring.Component):
         past = view_register(stored.past, history_layout(self.neighborhood), "past")
         pixel3 = register(m, step, pixel2, "pixel3")
 
-        # lag 3: hysteresis voxel; store this frame's pixel and bits.
+        # lag 3: hysteresis voxel.
         m.submodules.hysteresis = hyst = Hysteresis(self.neighborhood, self.config.thresholds, W, H,
                                                     y_shape=self._y_shape)
         m.d.comb += [
             hyst.en.eq(step), hyst.y.eq(at_1.y), hyst.x.eq(at_1.x),
             hyst.dp.eq(dp), hyst.past.eq(past), hyst.first.eq(first_in),
-            pixel_store.write_addr.eq(Mux(at_1.valid, at_1.pos, 0)),
-            pixel_store.write_data.prev.eq(pixel3),
-            pixel_store.write_data.past.eq(hyst.past_next),
-            pixel_store.write_en.eq(step & at_1.valid),
+        ]
+        # lag 4: write pixel_store (the word registered: the hysteresis bits take several LUT
+        # levels, and the block RAM's data pins are a long route away).
+        word = Signal(self.pixel_store_shape, name="pixel_store_word", reset_less=True)
+        with m.If(step):
+            m.d.sync += [word.prev.eq(pixel3), word.past.eq(hyst.past_next)]
+        m.d.comb += [
+            pixel_store.write_addr.eq(Mux(at_write.valid, at_write.pos, 0)),
+            pixel_store.write_data.eq(word),
+            pixel_store.write_en.eq(step & at_write.valid),
         ]
 
         # lag W + 5: the mask at the window centre; read this pixel's filter state.
@@ -292,17 +302,14 @@ class PixelEMD(wiring.Component):
                      dir_delay.en.eq(step), dir_delay.i[0].eq(prod.dh), dir_delay.i[1].eq(prod.dv)]
 
         # Output register: holds its beat until read; a beat needs it free.
-        # It feeds a register slice, so that `free` (hence every beat enable) comes from
-        # registers and never from the downstream `ready`.
+        # It feeds a register slice, so that `free` (hence the registered beat enable) comes
+        # from registers and never from the downstream `ready`.
         m.submodules.output_slice = out_slice = SkidBuffer(self.o.payload.shape())
         wiring.connect(m, out_slice.o, wiring.flipped(self.o))
         o = out_slice.i
-        m.d.comb += ctrl.free.eq(~o.valid | o.ready)
-        with m.If(o.valid & o.ready):
-            m.d.sync += o.valid.eq(0)
+        drive_output_valid(m, ctrl, out_slice, at_out.valid & emit)
         with m.If(step):
             m.d.sync += [
-                o.valid.eq(at_out.valid & emit),
                 o.p.sof.eq(at_out.sof), o.p.eol.eq(at_out.eol),
                 o.p.data.mask.eq(mask_delay.o),
                 o.p.data.dh.eq(dir_delay.o[0]), o.p.data.dv.eq(dir_delay.o[1]),

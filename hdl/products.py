@@ -8,9 +8,10 @@ With ``s = config.params.shift`` and zero padding outside the frame::
 
 The shifted ``gx`` come from a ``(2s + 1)`` square :class:`~hdl.window.Window` of which only the
 cross taps are built; ``hx`` is delayed to the window centre by an ``(s + 1)`` square window
-built for its top-left tap only. Five beat registers follow (one arithmetic step each, for Fmax):
-the window taps, the full ``y`` products (the multiplier output registers), the requantised
-``y``, the full differences and ``ch, cv`` products, and the requantised ``dh, dv, ch, cv``.
+built for its top-left tap only. Seven beat registers follow (one arithmetic step each, for Fmax):
+the window taps, the full ``y`` products (the multiplier output registers), the rounded ``y``,
+the fitted ``y``, the full differences and ``ch, cv`` products, their rounding, and the fitted
+``dh, dv, ch, cv``.
 """
 
 from amaranth.hdl import Module, signed
@@ -18,7 +19,7 @@ from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from ._signals import register
-from .requantize import requantize, shape_of
+from .requantize import requantize_rounded, shape_of
 from .window import Window, cross_taps, tap_lag
 
 __all__ = ["EMDProducts", "OVERFLOW"]
@@ -80,7 +81,7 @@ class EMDProducts(wiring.Component):
         s = shift
         # The hx window's only tap (its top-left) has the same lag as the gx window's centre.
         assert tap_lag(width, 2 * s + 1, 2 * s + 1, s, s) == tap_lag(width, s + 1, s + 1, 0, 0)
-        return tap_lag(width, 2 * s + 1, 2 * s + 1, s, s) + 5
+        return tap_lag(width, 2 * s + 1, 2 * s + 1, s, s) + 7
 
     @staticmethod
     def bits_for(config, width):
@@ -111,27 +112,28 @@ class EMDProducts(wiring.Component):
         neighbour = {"yr": t["left"], "yl": t["right"], "yd": t["up"], "yu": t["down"]}
         g = {name: register(m, en, gw.taps[i][j], f"{name}_gx") for name, (i, j) in neighbour.items()}
 
-        # Beat 2: the four correlator products (multiplier output registers); beat 3: their q_y.
+        # Beat 2: the four correlator products (multiplier output registers); beats 3, 4: their
+        # rounding and overflow rule (q_y).
         scale = f["hx"].scale + f["gx"].scale
         y, y_over = {}, 0
         for name in neighbour:
             full = register(m, en, hx * g[name], f"{name}_full")
-            word, over = requantize(full, scale, f["y"])
+            word, over = requantize_rounded(m, en, full, scale, f["y"], name)
             y[name] = register(m, en, word, name)
             y_over = y_over | over
         y_over = register(m, en, y_over, "y_over")
 
-        # Beat 4: full differences and products; beat 5: per-axis direction and correlation.
+        # Beat 5: full differences and products; beats 6, 7: per-axis direction and correlation.
         ys = f["y"].scale
         dh_full = register(m, en, y["yr"] - y["yl"], "dh_full")
         dv_full = register(m, en, y["yd"] - y["yu"], "dv_full")
         ch_full = register(m, en, y["yl"] * y["yr"], "ch_full")
         cv_full = register(m, en, y["yu"] * y["yd"], "cv_full")
-        y_over = register(m, en, y_over, "y_over_d")
-        dh, dh_over = requantize(dh_full, ys, f["direction"])
-        dv, dv_over = requantize(dv_full, ys, f["direction"])
-        ch, ch_over = requantize(ch_full, 2 * ys, f["correlation"])
-        cv, cv_over = requantize(cv_full, 2 * ys, f["correlation"])
+        y_over = register(m, en, register(m, en, y_over, "y_over_d"), "y_over_dd")
+        dh, dh_over = requantize_rounded(m, en, dh_full, ys, f["direction"], "dh")
+        dv, dv_over = requantize_rounded(m, en, dv_full, ys, f["direction"], "dv")
+        ch, ch_over = requantize_rounded(m, en, ch_full, 2 * ys, f["correlation"], "ch")
+        cv, cv_over = requantize_rounded(m, en, cv_full, 2 * ys, f["correlation"], "cv")
         with m.If(en):
             m.d.sync += [
                 self.dh.eq(dh), self.dv.eq(dv), self.ch.eq(ch), self.cv.eq(cv),

@@ -2,14 +2,17 @@
 
 These are plain functions that build combinational logic from a :class:`~fixedpoint.formats.Format`
 (elaboration-time Python, no state), so every stage rounds and overflows exactly like the integer
-model. Each returns the result and a one-bit "overflowed" value for the stage's status/counters.
+model. Each returns the result and a one-bit "overflowed" value for the stage's status/counters;
+:func:`requantize_rounded` puts a beat register between the rounding and the overflow rule.
 """
 
 from amaranth.hdl import Const, Mux, Value, signed, unsigned
 
 from fixedpoint.formats import Format
 
-__all__ = ["round_shift", "fit", "requantize", "shape_of"]
+from ._signals import register
+
+__all__ = ["round_shift", "fit", "requantize", "requantize_rounded", "shape_of"]
 
 
 def shape_of(fmt: Format):
@@ -54,3 +57,14 @@ def fit(value, fmt: Format):
 def requantize(value, from_scale, fmt: Format):
     """Re-quantise a word of scale ``from_scale`` into ``fmt``: round, then overflow rule."""
     return fit(round_shift(value, from_scale - fmt.scale, fmt.rounding), fmt)
+
+
+def requantize_rounded(m, en, value, from_scale, fmt: Format, name):
+    """:func:`requantize` with a beat register between the rounding and the overflow rule.
+
+    For a ``value`` that comes straight from a multiplier: the rounding adder and the range
+    compare are two carry chains, too much for one clock after the block's output. Returns
+    ``(word, overflowed)`` of the word registered on the previous beat (``en``).
+    """
+    rounded = register(m, en, round_shift(value, from_scale - fmt.scale, fmt.rounding), f"{name}_rounded")
+    return fit(rounded, fmt)

@@ -11,7 +11,7 @@ Order and content are preserved exactly; the only cost is one cycle of latency a
 payload register.
 """
 
-from amaranth.hdl import Module, Signal
+from amaranth.hdl import Module, Mux, Signal
 from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -32,11 +32,21 @@ class SkidBuffer(wiring.Component):
         Input; ``i.ready`` is a register (high while the skid entry is empty).
     o : Out(stream.Signature(shape))
         Output; ``o.valid`` and ``o.payload`` are registers.
+    valid_next, payload_next, ready_next : Out
+        The values ``o.valid``, ``o.payload`` and ``i.ready`` take at the next clock edge (their
+        registers' inputs), for a caller that registers a function of the handshake one clock
+        ahead (the frame controller's ``step``).
     """
 
     def __init__(self, shape):
         self.shape = shape
-        super().__init__({"i": In(stream.Signature(shape)), "o": Out(stream.Signature(shape))})
+        super().__init__({
+            "i": In(stream.Signature(shape)),
+            "o": Out(stream.Signature(shape)),
+            "valid_next": Out(1),
+            "payload_next": Out(shape),
+            "ready_next": Out(1),
+        })
 
     def elaborate(self, platform):
         m = Module()
@@ -44,13 +54,17 @@ class SkidBuffer(wiring.Component):
         skid_valid = Signal()
         i, o = self.i, self.o
         incoming = i.valid & i.ready
-        m.d.comb += i.ready.eq(~skid_valid)
-        with m.If(~o.valid | o.ready):
-            # The output entry is free at this edge: refill it, from the skid entry first.
-            with m.If(skid_valid):
-                m.d.sync += [o.payload.eq(skid), o.valid.eq(1), skid_valid.eq(0)]
-            with m.Else():
-                m.d.sync += [o.payload.eq(i.payload), o.valid.eq(incoming)]
-        with m.Elif(incoming):
-            m.d.sync += [skid.eq(i.payload), skid_valid.eq(1)]
+        load = ~o.valid | o.ready       # the output entry is free at this edge
+        m.d.comb += [
+            i.ready.eq(~skid_valid),
+            # Refill the output entry, from the skid entry first; a transfer that finds the
+            # output entry taken lands in the skid entry.
+            self.valid_next.eq(Mux(load, skid_valid | incoming, o.valid)),
+            self.payload_next.eq(Mux(load, Mux(skid_valid, skid, i.payload), o.payload)),
+            self.ready_next.eq(load | ~(skid_valid | incoming)),
+        ]
+        m.d.sync += [o.valid.eq(self.valid_next), o.payload.eq(self.payload_next),
+                     skid_valid.eq(~self.ready_next)]
+        with m.If(~load & incoming):
+            m.d.sync += skid.eq(i.payload)
         return m

@@ -61,10 +61,12 @@ def run_controller(beats, *, stall=0.3, seed=0):
 
     async def monitor(ctx):
         while state["idle"] < 50:
-            ctx.set(dut.free, rng.random() >= stall)
+            free = rng.random() >= stall
+            ctx.set(dut.free_next, free)
             _, _, step, pos, data, frame = await ctx.tick().sample(dut.step, dut.pos, dut.data, dut.frame)
             if step:
                 steps.append((pos, data, frame))
+            assert not ctx.get(dut.step) or free     # a beat only when the pipeline is free
             state["idle"] = state["idle"] + 1 if state["done"] and not step else 0
         state["status"] = {k: int(getattr(ctx.get(dut.status), k)) for k in FAULTS}
 
@@ -136,8 +138,8 @@ def test_controller_needs_two_columns():
 
 
 def test_step_never_depends_on_this_cycles_input_handshake():
-    # Timing structure: `step` fans out to every register, so it must come from registers and
-    # `free` only; the input port's valid/payload act one slice later.
+    # Timing structure: `step` fans out to every register, so it is a register; the input
+    # port's valid/payload act one slice later, and `free_next` one clock later.
     dut = FrameController(8, W, H, flush=FLUSH)
     rng = random.Random(11)
     frames = np.arange(4 * H * W).reshape(4, H, W) % 256
@@ -149,14 +151,17 @@ def test_step_never_depends_on_this_cycles_input_handshake():
         while k < len(beats):
             value, sof, eol = beats[k]
             valid = rng.random() < 0.8
-            ctx.set(dut.free, rng.random() < 0.8)
+            free = rng.random() < 0.8
+            ctx.set(dut.free_next, free)
             ctx.set(dut.i.payload, {"data": value, "sof": sof, "eol": eol})
             ctx.set(dut.i.valid, valid)
             before = (ctx.get(dut.step), ctx.get(dut.restart), ctx.get(dut.i.ready))
             # flip this cycle's handshake and framing bits: nothing may follow them combinationally
             ctx.set(dut.i.valid, not valid)
             ctx.set(dut.i.payload, {"data": value ^ 0xFF, "sof": 1 - sof, "eol": 1 - eol})
+            ctx.set(dut.free_next, not free)
             assert (ctx.get(dut.step), ctx.get(dut.restart), ctx.get(dut.i.ready)) == before
+            ctx.set(dut.free_next, free)
             ctx.set(dut.i.valid, valid)
             ctx.set(dut.i.payload, {"data": value, "sof": sof, "eol": eol})
             seen["step"] += before[0]

@@ -112,4 +112,4 @@ def test_state_layout_and_lag():
     fir, rec = PixelEMDConfig.default(), PixelEMDConfig(PixelEMDParams(filters="recursive"))
     assert history_bits(fir.params) == 10 and HGFilters.state_layout(fir).size == 10
     assert HGFilters.state_layout(rec).size == 3 * rec.formats["lp_state"].width
-    assert (HGFilters.lag_for(fir), HGFilters.lag_for(rec)) == (1, 2)
+    assert (HGFilters.lag_for(fir), HGFilters.lag_for(rec)) == (2, 2)

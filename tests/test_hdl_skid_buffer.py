@@ -88,3 +88,30 @@ def test_stalled_output_fills_the_skid_entry_then_drops_ready():
     simulate(dut, testbench)
     # 10 goes to the output entry, 11 to the skid entry; then ready is low and 12 waits.
     assert seen == [(1, 0, 0), (1, 1, 10), (0, 1, 10), (0, 1, 10)]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_next_values_are_the_next_cycle_handshake(seed):
+    # valid_next/payload_next/ready_next feed a register one clock ahead (the beat enable):
+    # under random traffic they must equal what o.valid, o.payload and i.ready show next cycle.
+    dut = SkidBuffer(8)
+    rng = random.Random(seed)
+    mismatches, checked = [], 0
+
+    async def testbench(ctx):
+        nonlocal checked
+        predicted = None
+        for cycle in range(400):
+            ctx.set(dut.i.valid, rng.random() < 0.6)
+            ctx.set(dut.i.payload, rng.randrange(256))
+            ctx.set(dut.o.ready, rng.random() < 0.5)
+            now = (ctx.get(dut.o.valid), ctx.get(dut.o.payload), ctx.get(dut.i.ready))
+            if predicted is not None:
+                checked += 1
+                if predicted != now:
+                    mismatches.append((cycle, predicted, now))
+            predicted = (ctx.get(dut.valid_next), ctx.get(dut.payload_next), ctx.get(dut.ready_next))
+            await ctx.tick()
+
+    simulate(dut, testbench)
+    assert checked == 399 and mismatches == []

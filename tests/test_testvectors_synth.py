@@ -123,6 +123,15 @@ def test_synthesize_pixel_emd_ecp5():
     assert r["bram"] + r["lutram"] > 0
     # A register per bit at least for the 2 x 8 x 3 hysteresis window and the output register.
     assert r["ff"] > 48
+    # The register packing: every multiplier output register goes into its MULT18X18D (each
+    # product is registered right behind the multiplier); at 8x6 the stores are distributed RAM,
+    # so no DP16KD takes a register.
+    packed = r["packed_registers"]
+    assert packed["multiplier_output_registers"] == r["dsp"] == 14
+    assert packed["bram_output_registers"] == r["bram"] == 0
+    assert packed["multiplier_input_registers"] == 0
+    assert packed["flops_absorbed"] > 14 * 17
+    assert r["cells"]["TRELLIS_FF"] == r["ff"]
 
 
 @pytest.mark.slow
