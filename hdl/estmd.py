@@ -36,13 +36,13 @@ Stages of the receptor pipeline with their lag in receptor beats after the recep
 (``w = width // k``, ``c = blur_size // 2``; default-config numbers in brackets)::
 
     0                        receptor word R (k = 1: one beat after the input pixel)
-    c w + c + 1              blur_size x blur_size window (hdl.window, zero-padded)     [w + 2]
+    c w + c + 2              blur_size x blur_size window (hdl.window, zero-padded)     [w + 3]
     + RetinaBlur.latency     I; the L frame store is read one beat before                [4]
     + Photoreceptor.latency  P (L written back state_latency beats after I)            [27]
     + Lamina.latency         Y (X, Lc store)                                            [7]
     + 1                      on, off (MedullaSplit)
     + FDSR.latency           f_on, f_off (S_on, S_off store)                            [3]
-    + 2 w + 3                two 5x5 windows
+    + 2 w + 4                two 5x5 windows
     + LateralInhibition      g_on, g_off                                                [3]
     + Lobula.latency         output (D store); output register                          [5]
 
@@ -55,9 +55,9 @@ stage of a frame finishes inside that frame's cycle.
 Numbers (exact, from the properties of an instance)
 ---------------------------------------------------
 - flush beats per frame (:attr:`flush`) = ``receptor_flush + 1`` with ``receptor_flush`` the lag
-  of the last stage = ``(c + 2) w + c + 4 + retina + photoreceptor + lamina + 1 + fdsr + li +
-  lobula`` latencies, i.e. ``3 w + 56`` for the default config (``S = 19`` divider). A frame takes
-  ``width * height + flush`` cycles without stalls (480 x 270, k = 1: 1496 flush beats, 1.2 %).
+  of the last stage = ``(c + 2) w + c + 6 + retina + photoreceptor + lamina + 1 + fdsr + li +
+  lobula`` latencies, i.e. ``3 w + 58`` for the default config (``S = 19`` divider). A frame takes
+  ``width * height + flush`` cycles without stalls (480 x 270, k = 1: 1498 flush beats, 1.2 %).
 - latency (:attr:`latency`): ``flush + 1`` beats from a pixel's input beat to its result on
   ``o`` (``k = 1``); with ``k > 1`` the receptor pipeline's ``receptor_flush`` receptor beats.
 - frame stores, bits per receptor (:attr:`store_bits`): ``L`` adapt_state (24), ``X, Lc``
@@ -90,7 +90,7 @@ from .requantize import shape_of
 from .retina import RetinaBlur
 from .skid_buffer import SkidBuffer
 from .stream import frame_signature
-from .window import Window
+from .window import Window, tap_lag
 
 __all__ = ["ESTMD", "OverflowStatus", "result_layout"]
 
@@ -165,8 +165,8 @@ class ESTMD(wiring.Component):
         # Lags in receptor beats after the receptor word (module docstring).
         n = config.params.blur_size
         c = n // 2
-        self._retina_lag = 1 + c * w + c          # Window.lag() of the blur window's centre
-        self._li_window_lag = 1 + 2 * w + 2       # the same for 5x5
+        self._retina_lag = tap_lag(w, n, n, c, c)     # the blur window's centre
+        self._li_window_lag = tap_lag(w, 5, 5, 2, 2)  # the same for 5x5
         lags = {"R": 0, "blur_in": self._retina_lag}
         lags["I"] = lags["blur_in"] + _probe(RetinaBlur, config).latency
         photo = _probe(Photoreceptor, config)

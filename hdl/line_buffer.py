@@ -3,22 +3,33 @@
 Both are beat machines (see :mod:`hdl.framing`): they move only on beats (``en`` high), so a
 delay of ``n`` is ``n`` beats, not ``n`` clock cycles.
 
-:class:`LineBuffer` keeps the previous ``rows`` lines of a raster stream and presents, one beat
+:class:`LineBuffer` keeps the previous ``rows`` lines of a raster stream and presents, two beats
 after a word enters, the *column* above it: the word itself and the words 1, 2, ..., ``rows``
 lines earlier at the same column. One memory of ``width`` rows holds all lines side by side
-(``rows * width`` words), with one synchronous read port and one write port: the column read at
-beat ``m`` is written back, shifted down by one line, at beat ``m + 1``. This needs
-``width >= 2`` (the write-back never meets the read of the same address).
+(``rows * width`` words; lines are split over several memories where a column would be wider
+than :data:`MEMORY_WORD_BITS`), with one synchronous read port and one write port each. The column read at
+beat ``m`` goes into a register with no logic in front of it (on ECP5 the block RAM's own output
+register, see :mod:`testvectors.register_packing`: a block-RAM read leaves no time for logic
+behind it), and is written back, shifted down by one line, at beat ``m + 2``. The write-back then
+never meets the read of the same address when ``width >= 3``; narrower lines are registers.
 
-:class:`Delay` delays a word by a fixed number of beats: registers for one or two beats, else a
-circular memory of ``beats - 1`` words.
+:class:`Delay` delays a word by a fixed number of beats: registers for up to three beats, else a
+circular memory of ``beats - 2`` words whose read is registered the same way.
 """
 
 from amaranth.hdl import Module, Shape, Signal
 from amaranth.lib import data, memory, wiring
 from amaranth.lib.wiring import In, Out
 
-__all__ = ["LineBuffer", "Delay"]
+from ._signals import register
+
+__all__ = ["LineBuffer", "Delay", "LAG"]
+
+LAG = 2
+"""Beats from a word's input to its column at :attr:`LineBuffer.o`: the read and its register."""
+
+MEMORY_WORD_BITS = 18
+"""Widest memory word of a line buffer (the widest true-dual-port ECP5 block-RAM word)."""
 
 
 class LineBuffer(wiring.Component):
@@ -29,9 +40,9 @@ class LineBuffer(wiring.Component):
     shape : shape-like
         Word shape.
     width : int
-        Line length in words (>= 2).
+        Line length in words (>= 2; below 3 the lines are registers).
     rows : int
-        Lines kept (>= 0; 0 is a one-beat register).
+        Lines kept (>= 0; 0 is a two-beat delay of the input).
 
     Members
     -------
@@ -42,8 +53,9 @@ class LineBuffer(wiring.Component):
     i : In(shape)
         Input word.
     o : Out(ArrayLayout(shape, rows + 1))
-        One beat after a word ``v`` entered at column ``x``: ``o[0] = v`` and ``o[k]`` is the word
-        that entered at column ``x`` ``k`` lines (``k * width`` beats) earlier. Held between beats.
+        Two beats (:data:`LAG`) after a word ``v`` entered at column ``x``: ``o[0] = v`` and
+        ``o[k]`` is the word that entered at column ``x`` ``k`` lines (``k * width`` beats)
+        earlier. Held between beats.
 
     Notes
     -----
@@ -75,32 +87,49 @@ class LineBuffer(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        newest = Signal(self.shape)
-        m.d.comb += self.o[0].eq(newest)
-        with m.If(self.en):
+        W, en = self.width, self.en
+        newest = Signal(self.shape, name="newest", reset_less=True)
+        with m.If(en):
             m.d.sync += newest.eq(self.i)
+        newest2 = Signal(self.shape, name="newest2", reset_less=True)   # with the registered read
+        with m.If(en):
+            m.d.sync += newest2.eq(newest)
+        m.d.comb += self.o[0].eq(newest2)
         if self.rows == 0:
             return m
+        if W < 3:
+            # A line of two words: a shift register, word t of it t beats older than o[0].
+            chain = [newest2]
+            for t in range(1, self.rows * W + 1):
+                chain.append(register(m, en, chain[-1], f"line_d{t}"))
+            for k in range(1, self.rows + 1):
+                m.d.comb += self.o[k].eq(chain[k * W])
+            return m
 
-        m.submodules.lines = lines = memory.Memory(
-            shape=data.ArrayLayout(self.shape, self.rows), depth=self.width, init=[])
-        rd = lines.read_port()
-        wr = lines.write_port()
-        back_addr = Signal(range(self.width))
-        with m.If(self.en):
-            m.d.sync += back_addr.eq(self.addr)
-        m.d.comb += [
-            rd.addr.eq(self.addr),
-            rd.en.eq(self.en),
-            # Write the column back one line down, to the address it was read from.
-            wr.addr.eq(back_addr),
-            wr.en.eq(self.en),
-            wr.data[0].eq(newest),
-        ]
+        # The lines in memories of at most 18 bits per word: a wider block-RAM word is the ECP5
+        # pseudo-dual-port x36 mode, whose output register the register packing leaves alone.
+        per = max(1, MEMORY_WORD_BITS // Shape.cast(self.shape).width)
+        column = Signal(data.ArrayLayout(self.shape, self.rows), name="column", reset_less=True)
+        addr1 = register(m, en, self.addr, "back_addr1")
+        addr2 = register(m, en, addr1, "back_addr2")
+        for g, first in enumerate(range(0, self.rows, per)):
+            group = range(first, min(self.rows, first + per))
+            lines = memory.Memory(shape=data.ArrayLayout(self.shape, len(group)), depth=W, init=[],
+                                  attrs={"no_rw_check": 1})      # see the module docstring
+            m.submodules[f"lines{g}" if g else "lines"] = lines
+            rd = lines.read_port()
+            wr = lines.write_port()
+            m.d.comb += [
+                rd.addr.eq(self.addr), rd.en.eq(en),
+                # Write the column back one line down, to the address it was read from.
+                wr.addr.eq(addr2), wr.en.eq(en),
+            ]
+            for n, k in enumerate(group):
+                with m.If(en):
+                    m.d.sync += column[k].eq(rd.data[n])
+                m.d.comb += wr.data[n].eq(newest2 if k == 0 else column[k - 1])
         for k in range(self.rows):
-            m.d.comb += self.o[k + 1].eq(rd.data[k])
-            if k + 1 < self.rows:
-                m.d.comb += wr.data[k + 1].eq(rd.data[k])
+            m.d.comb += self.o[k + 1].eq(column[k])
         return m
 
 
@@ -133,7 +162,7 @@ class Delay(wiring.Component):
     @staticmethod
     def bits(shape, beats):
         """Memory bits of a delay of ``beats`` (0 when it uses registers)."""
-        return (beats - 1) * Shape.cast(shape).width if beats >= 3 else 0
+        return (beats - 2) * Shape.cast(shape).width if beats >= 4 else 0
 
     @property
     def memory_bits(self):
@@ -143,7 +172,7 @@ class Delay(wiring.Component):
         m = Module()
         if self.beats == 0:
             m.d.comb += self.o.eq(self.i)
-        elif self.beats < 3:
+        elif self.beats < 4:
             prev = self.i
             for k in range(self.beats):
                 reg = Signal(self.shape, name=f"d{k + 1}")
@@ -153,8 +182,8 @@ class Delay(wiring.Component):
             m.d.comb += self.o.eq(prev)
         else:
             # A circular memory of depth d: the read at beat m returns the word written d beats
-            # earlier, visible at beat m + 1, so the delay is d + 1.
-            depth = self.beats - 1
+            # earlier, registered at beat m + 1 and visible at beat m + 2, so the delay is d + 2.
+            depth = self.beats - 2
             m.submodules.ring = ring = memory.Memory(shape=self.shape, depth=depth, init=[])
             rd = ring.read_port()
             wr = ring.write_port()
@@ -163,9 +192,12 @@ class Delay(wiring.Component):
                 m.d.sync += ptr.eq(ptr + 1)
                 with m.If(ptr == depth - 1):
                     m.d.sync += ptr.eq(0)
+            out = Signal(self.shape, name="out", reset_less=True)
+            with m.If(self.en):
+                m.d.sync += out.eq(rd.data)
             m.d.comb += [
                 rd.addr.eq(ptr), rd.en.eq(self.en),
                 wr.addr.eq(ptr), wr.en.eq(self.en), wr.data.eq(self.i),
-                self.o.eq(rd.data),
+                self.o.eq(out),
             ]
         return m

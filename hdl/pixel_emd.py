@@ -45,13 +45,13 @@ square-root pipeline stages)::
     1, 2                     pixel_store word registered; temporal_derivative, registered
     3                        strong/weak bits; 3x3 window in
     4                        write pixel_store (the word registered)
-    W + 5                    hysteresis mask at the window centre; read filter_store
-    W + 7                    hg_filters in (mask and filter_store word registered once more)
-    W + 9                    hg_filters out (FIR and recursive: 2 beats); write filter_store;
+    W + 6                    hysteresis mask at the window centre; read filter_store
+    W + 8                    hg_filters in (mask and filter_store word registered once more)
+    W + 10                   hg_filters out (FIR and recursive: 2 beats); write filter_store;
                              gx cross window and hx delay window in
-    (s+1) W + s + 17         dh, dv, ch, cv (taps, y products, y rounded, q_y, full dh/dv/ch/cv,
+    (s+1) W + s + 19         dh, dv, ch, cv (taps, y products, y rounded, q_y, full dh/dv/ch/cv,
                              rounded, their q)
-    (s+1) W + s + 22 + q     c, d (sums of squares 3, rounding 1, roots q, root register 1);
+    (s+1) W + s + 24 + q     c, d (sums of squares 3, rounding 1, roots q, root register 1);
                              loaded into the output register with mask, dh, dv (delayed)
 
 ``q = ceil(ceil(n / 2) / k) - 1`` with ``k`` = :data:`hdl.pooling.STEPS_PER_STAGE` = 1
@@ -64,12 +64,12 @@ raster position (:class:`hdl.framing.RasterCounter`).
 Numbers (all from the properties of an instance)
 ------------------------------------------------
 - Throughput: one pixel per clock; a frame takes ``W * H + flush`` cycles without stalls.
-- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 22 + q``.
-  480x270, s = 1, default formats: 1008 (vector) / 1000 (sum, product), FIR or recursive,
-  i.e. 0.78 % over ``W * H``; 8x6: 64 (vector).
+- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 24 + q``.
+  480x270, s = 1, default formats: 1010 (vector) / 1002 (sum, product), FIR or recursive,
+  i.e. 0.78 % over ``W * H``; 8x6: 66 (vector).
 - Latency (:attr:`latency`) = ``flush + 1`` beats (plus the two register-slice clocks) from a
   pixel's input beat to its result on
-  ``o`` (480 wide: 1009); for neighbourhood 26 counted from the same pixel of
+  ``o`` (480 wide: 1011); for neighbourhood 26 counted from the same pixel of
   the *next* frame, i.e. ``W * H + 2 flush + 1`` beats from the pixel of its own frame.
 - Frame stores, bits per pixel (:attr:`store_bits`): ``pixel_store`` = 8 + (0, 1, 3) for
   neighbourhood (8, 18, 26); ``filter_store`` = FIR ``max(h_len, g_delay + g_len) - 1`` (10 with
@@ -77,8 +77,8 @@ Numbers (all from the properties of an instance)
   FIR 18/19/21, recursive 71/72/74 bits per pixel for neighbourhood 8/18/26.
 - Line buffers and delay memories, whole design (:attr:`line_buffer_bits`):
   ``2 W * 3`` (hysteresis window) + ``2 s W * width(gx)`` + ``s W * width(hx)`` + the mask delay
-  ``s W + s + 10 + h + q`` bits + the ``dh, dv`` delay ``2 width(direction) (4 + q)`` bits.
-  480 wide, default FIR vector: 28924 bits.
+  ``s W + s + 14 + q`` bits + the ``dh, dv`` delay ``2 width(direction) (3 + q)`` bits.
+  480 wide, default FIR vector: 28888 bits.
 """
 
 from amaranth.hdl import Module, Mux, Shape, Signal
@@ -271,14 +271,14 @@ class PixelEMD(wiring.Component):
             pixel_store.write_en.eq(step & at_write.valid),
         ]
 
-        # lag W + 5: the mask at the window centre; read this pixel's filter state.
+        # lag W + 6: the mask at the window centre; read this pixel's filter state.
         m.d.comb += [filter_store.read_addr.eq(Mux(at_mask.valid, at_mask.pos, 0)),
                      filter_store.read_en.eq(step & at_mask.valid)]
         mask = register(m, step, hyst.mask, "mask")
         state = view_register(filter_store.read_data, self.filter_store_shape, "filter_state")
         mask = register(m, step, mask, "mask2")
 
-        # lag W + 7 (+1 FIR, +2 recursive at the outputs): H and G filters; store the new state.
+        # lag W + 8 (+2 at the outputs): H and G filters; store the new state.
         m.submodules.hg_filters = hg = HGFilters(self.config)
         m.d.comb += [
             hg.en.eq(step), hg.mask.eq(mask), hg.first.eq(first_out), hg.state.eq(state),

@@ -1,7 +1,7 @@
 """Spatial windows over a raster stream, zero outside the frame.
 
-:class:`Window` presents a ``rows x cols`` neighbourhood of a raster stream, one beat after its
-newest word entered: ``taps[i][j]`` (``i`` rows from the top, ``j`` columns from the left) is the
+:class:`Window` presents a ``rows x cols`` neighbourhood of a raster stream, two beats (the
+line buffer's :data:`~hdl.line_buffer.LAG`) after its newest word entered: ``taps[i][j]`` (``i`` rows from the top, ``j`` columns from the left) is the
 word that entered ``(rows - 1 - i) * width + (cols - 1 - j)`` beats before the newest one.
 
 Zero padding (SPEC) is relative to the window's *anchor* tap ``(ai, aj)`` (by default the
@@ -25,14 +25,14 @@ from amaranth.hdl import C, Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
-from .line_buffer import LineBuffer
+from .line_buffer import LAG, LineBuffer
 
 __all__ = ["Window", "cross_taps", "tap_lag"]
 
 
 def tap_lag(width, rows, cols, i, j):
     """Beats from a word's input until it shows at tap ``(i, j)`` of a ``rows x cols`` window."""
-    return 1 + (rows - 1 - i) * width + (cols - 1 - j)
+    return LAG + (rows - 1 - i) * width + (cols - 1 - j)
 
 
 def cross_taps(radius, shift=None):
@@ -72,7 +72,7 @@ class Window(wiring.Component):
     y, x : In
         Raster position of the input word.
     taps : Out(ArrayLayout(ArrayLayout(shape, cols), rows))
-        The window, one beat after the newest word entered; 0 outside the frame and for taps not
+        The window, two beats after the newest word entered; 0 outside the frame and for taps not
         built.
     anchor_y, anchor_x, anchor_valid : Out
         Position of the anchor tap, and whether it is a pixel of the frame.
@@ -124,7 +124,8 @@ class Window(wiring.Component):
 
         # Anchor position of the newest word = its position - (up * W + left), as row and column,
         # and every tap's inside-the-frame flag: computed from the input position and registered
-        # with the line buffer's output (no position arithmetic between the registers and taps).
+        # twice, with the line buffer's read and its register (no position arithmetic between the
+        # registers and taps).
         ai, aj = self.anchor
         back_rows, back_cols = divmod(-((self.rows - 1 - ai) * W + (self.cols - 1 - aj)), W)
         carry = self.x >= W - back_cols      # x + back_cols wraps to the next row
@@ -141,13 +142,15 @@ class Window(wiring.Component):
                 m.d.sync += reg.eq(value)
             return reg
 
+        xa = Signal.like(self.x, name="xa")
+        ya = Signal.like(self.y, name="ya")
         with m.If(self.en):
-            m.d.sync += [self.anchor_x.eq(xa_next), self.anchor_y.eq(ya_next)]
+            m.d.sync += [xa.eq(xa_next), ya.eq(ya_next), self.anchor_x.eq(xa), self.anchor_y.eq(ya)]
         m.d.comb += self.anchor_valid.eq((self.anchor_y >= 0) & (self.anchor_y < H))
 
         # The flags compare the input position itself with constants, in parallel (no adder in
         # front of the comparators): a column is outside for a few listed x, and a row test is
-        # chosen by the column carry.
+        # chosen by the column carry. Beat 1 registers the compares, beat 2 their combination.
         def col_ok(dx):
             outside = [x for x in range(W) if not (-dx <= (x + back_cols) % W < W - dx)]
             return ~Cat(*(self.x == x for x in outside)).any() if outside else C(1, 1)
@@ -156,14 +159,16 @@ class Window(wiring.Component):
             lo, hi = -dy - back_rows - k, H - dy - back_rows - k
             return (self.y >= lo) & (self.y < hi)
 
+        carry_q = registered(carry, "carry_q")
         for i in range(self.rows):
             row_taps = sorted(j for (ti, j) in self.tap_set if ti == i)
             if not row_taps:
                 continue
             up = self.rows - 1 - i
             dy = i - ai
+            within = [registered(rows_within(dy, k), f"row{i}_within{k}") for k in (0, 1)]
             row_ok = Signal(name=f"row_ok{i}")
-            m.d.comb += row_ok.eq(Mux(carry, rows_within(dy, 1), rows_within(dy, 0)))
+            m.d.comb += row_ok.eq(Mux(carry_q, within[1], within[0]))
             # raw[k]: the word k beats older than the newest one of this row.
             raw = [lines.o[up]]
             for k in range(1, self.cols - row_taps[0]):
@@ -173,6 +178,6 @@ class Window(wiring.Component):
                 raw.append(reg)
             for j in row_taps:
                 dx = j - aj
-                ok = registered(row_ok & col_ok(dx), f"ok{i}_{j}")
+                ok = registered(row_ok & registered(col_ok(dx), f"col{i}_{j}_ok"), f"ok{i}_{j}")
                 m.d.comb += self.taps[i][j].eq(Mux(ok, raw[self.cols - 1 - j], 0))
         return m

@@ -6,28 +6,32 @@ import random
 import pytest
 from amaranth.lib import data
 
-from hdl.line_buffer import Delay, LineBuffer
+from hdl.line_buffer import LAG, Delay, LineBuffer
 
 from .hdl_helpers import run_beats
 
 
-@pytest.mark.parametrize("width, rows", [(2, 1), (5, 2), (7, 3), (4, 0)])
-def test_line_buffer_gives_the_column_above(width, rows):
-    lb = LineBuffer(6, width, rows)
+# width 2: registers; width >= 3: memories, whose write-back comes two beats after the read;
+# 12-bit words: one line per memory (at most 18 bits a word), 7-bit: two lines per memory.
+@pytest.mark.parametrize("width, rows, bits", [(2, 1, 6), (2, 2, 6), (3, 1, 6), (3, 2, 6), (5, 2, 6), (7, 3, 6),
+                                               (4, 0, 6), (5, 3, 12), (6, 3, 7)])
+def test_line_buffer_gives_the_column_above(width, rows, bits):
+    lb = LineBuffer(bits, width, rows)
     rng = random.Random(width * 10 + rows)
     n = width * (rows + 4)
-    words = [rng.randrange(64) for _ in range(n)]
+    words = [rng.randrange(1 << bits) for _ in range(n)]
     beats = [[(lb.i, v), (lb.addr, k % width)] for k, v in enumerate(words)]
     read = {f"o{r}": lb.o[r] for r in range(rows + 1)}
     out = run_beats(lb, beats, read, stall=0.4, seed=width,
-                    garbage=[(lb.i, lambda r: r.randrange(64)), (lb.addr, lambda r: r.randrange(width))])
-    for k in range(1, n):
-        newest = k - 1          # one beat of latency
+                    garbage=[(lb.i, lambda r: r.randrange(1 << bits)), (lb.addr, lambda r: r.randrange(width))])
+    assert LAG == 2
+    for k in range(LAG, n):
+        newest = k - LAG        # the read and its register
         for r in range(rows + 1):
             src = newest - r * width
             if src >= 0:
                 assert out[k][f"o{r}"] == words[src], (k, r)
-    assert lb.memory_bits == rows * width * 6
+    assert lb.memory_bits == rows * width * bits
 
 
 def test_line_buffer_words_can_be_structs():
@@ -36,12 +40,12 @@ def test_line_buffer_words_can_be_structs():
     words = [{"a": k % 8, "b": k % 2} for k in range(9)]
     beats = [[(lb.i, w), (lb.addr, k % 3)] for k, w in enumerate(words)]
     out = run_beats(lb, beats, {"up": lb.o[1]})
-    for k in range(4, 9):
+    for k in range(5, 9):
         up = out[k]["up"]
-        assert (up.a, up.b) == (words[k - 4]["a"], words[k - 4]["b"])
+        assert (up.a, up.b) == (words[k - 5]["a"], words[k - 5]["b"])
 
 
-@pytest.mark.parametrize("beats", [0, 1, 2, 3, 4, 9])
+@pytest.mark.parametrize("beats", [0, 1, 2, 3, 4, 5, 9])
 def test_delay_counts_beats(beats):
     d = Delay(5, beats)
     rng = random.Random(beats)
@@ -50,7 +54,7 @@ def test_delay_counts_beats(beats):
                     garbage=[(d.i, lambda r: r.randrange(32))])
     for k in range(beats, len(words)):
         assert out[k]["o"] == words[k - beats], k
-    assert d.memory_bits == (5 * (beats - 1) if beats >= 3 else 0)
+    assert d.memory_bits == (5 * (beats - 2) if beats >= 4 else 0)   # registers up to 3
 
 
 def test_bad_sizes_are_refused():

@@ -114,10 +114,10 @@ def test_bit_exact_under_gaps_and_back_pressure(name, seed):
 def test_framing_fault_sets_status_and_resynchronises(name, kind):
     cfg = config(name)
     # tall enough that the output (flush beats behind the input) is already out at the fault
-    frames = random_clip(7, T=6, H=10, W=7)
+    frames = random_clip(7, T=6, H=11, W=7)
     beats, good, restart = faulty_beats(frames, kind, 2)
-    hw = run_pixel_emd(cfg, beats=beats, width=7, height=10, stall=0.3, seed=5)
-    assert hw.design.flush < 9 * 7
+    hw = run_pixel_emd(cfg, beats=beats, width=7, height=11, stall=0.3, seed=5)
+    assert hw.design.flush < 10 * 7
     assert hw.status == {k: int(k == FAULTS[kind]) for k in FAULTS}
     assert_same(hw.arrays, expected_after_fault(frames, cfg, good, restart))
     # a fault seen inside the last line (a short frame: at the sof after it) cuts the frame being
@@ -144,7 +144,7 @@ def test_throughput_is_one_pixel_per_clock_plus_flush(name):
     d = hw.design
     p = cfg.params
     q = Isqrt.lag_for(Pooling.root_widths(cfg)[0], STEPS_PER_STAGE)
-    assert d.flush == (p.shift + 1) * W + p.shift + 22 + q      # the documented formula
+    assert d.flush == (p.shift + 1) * W + p.shift + 24 + q      # the documented formula
     # Input sof acceptances: the input slice takes frame 1's sof as soon as frame 0's last
     # pixel leaves it (before the flush); from then on one frame cycle apart.
     per_frame = np.diff(hw.sof_cycles)
@@ -164,7 +164,7 @@ def test_documented_memory_numbers():
     mask_beats = d.lags["pooling"] - d.lags["filters_in"]
     dir_beats = d.lags["pooling"] - d.lags["products"]
     want = (2 * W * 3 + 2 * s * W * f["gx"].width + s * W * f["hx"].width
-            + (mask_beats - 1) + (2 * f["direction"].width * (dir_beats - 1) if dir_beats >= 3 else 0))
+            + (mask_beats - 2) + (2 * f["direction"].width * (dir_beats - 2) if dir_beats >= 4 else 0))
     assert d.line_buffer_bits == want
 
 

@@ -79,5 +79,5 @@ def test_products_match_reference(W, H, shift, kind):
 
 
 def test_lag_formula():
-    assert EMDProducts.lag_for(10, 1) == 1 + 10 + 1 + 7
-    assert EMDProducts.lag_for(10, 2) == 1 + 20 + 2 + 7
+    assert EMDProducts.lag_for(10, 1) == 2 + 10 + 1 + 7
+    assert EMDProducts.lag_for(10, 2) == 2 + 20 + 2 + 7

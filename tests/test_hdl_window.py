@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from amaranth.hdl import signed
 
+from hdl.line_buffer import LAG
 from hdl.window import Window, cross_taps, tap_lag
 
 from .hdl_helpers import raster_beats, run_beats
@@ -49,9 +50,9 @@ def test_window_matches_zero_padded_neighbourhood(W, H, rows, cols, anchor, taps
     out = run_beats(win, beats, read, stall=0.3, seed=1, garbage=garbage)
 
     checked = 0
-    for k in range(1, len(positions)):
-        c, p, _, _ = positions[k - 1]          # the newest word shown at beat k
-        a = p - (lag - 1)
+    for k in range(LAG, len(positions)):
+        c, p, _, _ = positions[k - LAG]        # the newest word shown at beat k
+        a = p - (lag - LAG)
         o = out[k]
         assert o["valid"] == (0 <= a < W * H), (k, a)
         if not o["valid"]:
@@ -66,8 +67,8 @@ def test_window_matches_zero_padded_neighbourhood(W, H, rows, cols, anchor, taps
 
 
 def test_tap_lag_and_cross_taps():
-    assert tap_lag(10, 3, 3, 1, 1) == 1 + 10 + 1
-    assert tap_lag(10, 5, 5, 2, 2) == 1 + 20 + 2
+    assert tap_lag(10, 3, 3, 1, 1) == 2 + 10 + 1       # the line buffer's two beats, a line, a column
+    assert tap_lag(10, 5, 5, 2, 2) == 2 + 20 + 2
     assert cross_taps(2) == {"centre": (2, 2), "left": (2, 0), "right": (2, 4), "up": (0, 2), "down": (4, 2)}
     assert Window.bits(6, 480, 3) == 2 * 480 * 6
 

@@ -820,3 +820,36 @@ def test_flop_without_cemux_loads_every_cycle(netlists):
     want, got = run(before, frames), run(after, frames)
     assert want == run_model("bram_packable", [{**x, "en": 1} for x in frames])
     assert got == want
+
+
+class WideRead(wiring.Component):
+    """A 512 x 36 memory read into a register: Yosys maps it to one DP16KD in pseudo-dual-port
+    x36 mode, where DOA carries half of port B's read data."""
+
+    def __init__(self):
+        super().__init__({"waddr": In(9), "wdata": In(36), "we": In(1), "raddr": In(9), "en": In(1),
+                          "q": Out(36)})
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.mem = mem = Memory(shape=36, depth=512, init=[], attrs={"no_rw_check": 1})
+        wr, rd = mem.write_port(), mem.read_port()
+        m.d.comb += [wr.addr.eq(self.waddr), wr.data.eq(self.wdata), wr.en.eq(self.we),
+                     rd.addr.eq(self.raddr), rd.en.eq(self.en)]
+        reg = Signal(36, reset_less=True)
+        with m.If(self.en):
+            m.d.sync += reg.eq(rd.data)
+        m.d.comb += self.q.eq(reg)
+        return m
+
+
+def test_pseudo_dual_port_x36_read_is_left_alone():
+    # Which output register holds DOA in x36 mode is not documented for DP16KD: the pass keeps
+    # out (the line buffers keep their memory words at most 18 bits for that reason).
+    before = synthesize(verilog.convert(WideRead(), name="top"))
+    bram = the(before, "DP16KD")
+    assert {int(_param(bram, f"DATA_WIDTH_{x}", "18"), 2) for x in "AB"} == {36}
+    assert len(cells(before, "TRELLIS_FF")) == 36     # the register is there to take
+    after = copy.deepcopy(before)
+    assert pack_registers(after, multiplier_inputs=True) == NO_PACK
+    assert after == before

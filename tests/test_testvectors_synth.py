@@ -132,6 +132,10 @@ def test_synthesize_pixel_emd_ecp5():
     assert packed["multiplier_input_registers"] == 0
     assert packed["flops_absorbed"] > 14 * 17
     assert r["cells"]["TRELLIS_FF"] == r["ff"]
+    from emdfx.commands.synth import report
+    line = [t for t in report(r) if "packed into hard blocks" in t]
+    assert line == [f"  registers packed into hard blocks: 0 block-RAM outputs, 14 multiplier outputs, "
+                    f"0 multiplier operands ({packed['flops_absorbed']} flip-flops)"]
 
 
 @pytest.mark.slow
@@ -155,7 +159,9 @@ def test_cli_synth_pixel_emd_ice40_external(tmp_path, capsys):
                  "--json", str(out)]) == 0
     text = capsys.readouterr().out
     assert "do NOT fit" in text and "external_stores=True" in text
+    assert "packed into hard blocks" not in text     # an ECP5 pass only
     r = json.loads(out.read_text())
+    assert r["packed_registers"] is None
     _check_counts(r)
     assert r["external_stores"] and r["frame_store_blocks"] == 33
     assert r["dsp"] == 0       # HX parts have no DSP: the 14 products are built from LUTs

@@ -64,6 +64,12 @@ def report(r):
         of = f" / {cap[key]}" if key in cap else ""
         lines.append(f"  {label:<16}{r[key]:>8}{of}")
     lines.append(f"  multipliers in the Verilog: {r['multipliers']}; line buffers {r['line_buffer_bits']} bits")
+    packed = r.get("packed_registers")
+    if packed:
+        lines.append(f"  registers packed into hard blocks: {packed['bram_output_registers']} block-RAM outputs, "
+                     f"{packed['multiplier_output_registers']} multiplier outputs, "
+                     f"{packed['multiplier_input_registers']} multiplier operands "
+                     f"({packed['flops_absorbed']} flip-flops)")
     if r["over_capacity"]:
         lines.append(f"over the device's capacity: {', '.join(r['over_capacity'])}")
     if r["freq_mhz"] is not None:
