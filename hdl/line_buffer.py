@@ -7,7 +7,8 @@ delay of ``n`` is ``n`` beats, not ``n`` clock cycles.
 after a word enters, the *column* above it: the word itself and the words 1, 2, ..., ``rows``
 lines earlier at the same column. One memory of ``width`` rows holds all lines side by side
 (``rows * width`` words; lines are split over several memories where a column would be wider
-than :data:`MEMORY_WORD_BITS`), with one synchronous read port and one write port each. The column read at
+than :data:`MEMORY_WORD_BITS` and one word is not), with one synchronous read port and one write
+port each. The column read at
 beat ``m`` goes into a register with no logic in front of it (on ECP5 the block RAM's own output
 register, see :mod:`testvectors.register_packing`: a block-RAM read leaves no time for logic
 behind it), and is written back, shifted down by one line, at beat ``m + 2``. The write-back then
@@ -108,7 +109,9 @@ class LineBuffer(wiring.Component):
 
         # The lines in memories of at most 18 bits per word: a wider block-RAM word is the ECP5
         # pseudo-dual-port x36 mode, whose output register the register packing leaves alone.
-        per = max(1, MEMORY_WORD_BITS // Shape.cast(self.shape).width)
+        # (Words wider than that are x36 anyway: one memory.)
+        bits = Shape.cast(self.shape).width
+        per = MEMORY_WORD_BITS // bits if bits <= MEMORY_WORD_BITS else self.rows
         column = Signal(data.ArrayLayout(self.shape, self.rows), name="column", reset_less=True)
         addr1 = register(m, en, self.addr, "back_addr1")
         addr2 = register(m, en, addr1, "back_addr2")

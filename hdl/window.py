@@ -160,6 +160,7 @@ class Window(wiring.Component):
             return (self.y >= lo) & (self.y < hi)
 
         carry_q = registered(carry, "carry_q")
+        col_q = {j: registered(col_ok(j - aj), f"col{j}_ok") for j in sorted({j for _, j in self.tap_set})}
         for i in range(self.rows):
             row_taps = sorted(j for (ti, j) in self.tap_set if ti == i)
             if not row_taps:
@@ -177,7 +178,6 @@ class Window(wiring.Component):
                     m.d.sync += reg.eq(raw[-1])
                 raw.append(reg)
             for j in row_taps:
-                dx = j - aj
-                ok = registered(row_ok & registered(col_ok(dx), f"col{i}_{j}_ok"), f"ok{i}_{j}")
+                ok = registered(row_ok & col_q[j], f"ok{i}_{j}")
                 m.d.comb += self.taps[i][j].eq(Mux(ok, raw[self.cols - 1 - j], 0))
         return m

@@ -12,9 +12,10 @@ from .hdl_helpers import run_beats
 
 
 # width 2: registers; width >= 3: memories, whose write-back comes two beats after the read;
-# 12-bit words: one line per memory (at most 18 bits a word), 7-bit: two lines per memory.
+# 12-bit words: one line per memory (at most 18 bits a word), 7-bit: two lines per memory,
+# 20-bit: wider than that anyway, one memory.
 @pytest.mark.parametrize("width, rows, bits", [(2, 1, 6), (2, 2, 6), (3, 1, 6), (3, 2, 6), (5, 2, 6), (7, 3, 6),
-                                               (4, 0, 6), (5, 3, 12), (6, 3, 7)])
+                                               (4, 0, 6), (5, 3, 12), (6, 3, 7), (5, 3, 20)])
 def test_line_buffer_gives_the_column_above(width, rows, bits):
     lb = LineBuffer(bits, width, rows)
     rng = random.Random(width * 10 + rows)
