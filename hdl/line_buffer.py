@@ -18,7 +18,7 @@ never meets the read of the same address when ``width >= 3``; narrower lines are
 circular memory of ``beats - 2`` words whose read is registered the same way.
 """
 
-from amaranth.hdl import Module, Shape, Signal
+from amaranth.hdl import Cat, Module, Shape, Signal
 from amaranth.lib import data, memory, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -115,6 +115,9 @@ class LineBuffer(wiring.Component):
         column = Signal(data.ArrayLayout(self.shape, self.rows), name="column", reset_less=True)
         addr1 = register(m, en, self.addr, "back_addr1")
         addr2 = register(m, en, addr1, "back_addr2")
+        # Written back one line down: the new word on top, the column read two beats ago below.
+        back = Cat(newest2, *(column[k] for k in range(self.rows - 1)))
+        read = []
         for g, first in enumerate(range(0, self.rows, per)):
             group = range(first, min(self.rows, first + per))
             lines = memory.Memory(shape=data.ArrayLayout(self.shape, len(group)), depth=W, init=[],
@@ -124,13 +127,11 @@ class LineBuffer(wiring.Component):
             wr = lines.write_port()
             m.d.comb += [
                 rd.addr.eq(self.addr), rd.en.eq(en),
-                # Write the column back one line down, to the address it was read from.
-                wr.addr.eq(addr2), wr.en.eq(en),
+                wr.addr.eq(addr2), wr.en.eq(en), wr.data.eq(back[first * bits:group.stop * bits]),
             ]
-            for n, k in enumerate(group):
-                with m.If(en):
-                    m.d.sync += column[k].eq(rd.data[n])
-                m.d.comb += wr.data[n].eq(newest2 if k == 0 else column[k - 1])
+            read.append(rd.data)
+        with m.If(en):
+            m.d.sync += column.eq(Cat(*read))     # one assignment: a wide word in co-simulation
         for k in range(self.rows):
             m.d.comb += self.o[k + 1].eq(column[k])
         return m
