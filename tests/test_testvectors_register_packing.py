@@ -853,3 +853,13 @@ def test_pseudo_dual_port_x36_read_is_left_alone():
     after = copy.deepcopy(before)
     assert pack_registers(after, multiplier_inputs=True) == NO_PACK
     assert after == before
+
+
+def test_inverted_port_clock_is_left_alone(netlists):
+    # A read port on the falling edge (CLKBMUX = INV) and flops on the rising one: not the same
+    # register, so the port must stay NOREG.
+    before = copy.deepcopy(netlists["bram_packable"]["before"])
+    the(before, "DP16KD")["parameters"]["CLKBMUX"] = "INV"
+    after = copy.deepcopy(before)
+    assert pack_registers(after) == NO_PACK
+    assert after == before

@@ -155,6 +155,8 @@ def _pack_bram(net, name, cell, counts):
             continue
         if tuple(cell["connections"].get(f"RST{port}", _NO_RESET)) != _NO_RESET:
             continue
+        if cell["parameters"].get(f"CLK{port}MUX", f"CLK{port}") != f"CLK{port}":
+            continue        # an inverted port clock: the flops are on the other edge
         found = _output_flops(net, cell, _used(net, cell, f"DO{port}", 18))
         if found is None or found[0] != cell["connections"][f"CLK{port}"][0]:
             continue
