@@ -167,3 +167,24 @@ def test_cli_synth_pixel_emd_ice40_external(tmp_path, capsys):
     assert r["dsp"] == 0       # HX parts have no DSP: the 14 products are built from LUTs
     assert r["multipliers"] == 14
     assert r["lut4"] > 1000
+
+
+def test_disk_cache_of_other_hardware_is_not_reused(tmp_path, monkeypatch):
+    # A synth_cache written by another checkout (other hdl sources, other flow) names its files by
+    # a key with that checkout's source fingerprint: this one must synthesise afresh.
+    import hashlib
+    key = synth._cache_key("pixel-emd", None, 8, 6, "ecp5-25k")
+    assert len(key[-1]) == 16 and key[-1] == synth._flow_fingerprint()
+    old = key[:-1] + ("0" * 16,)
+    digest = hashlib.sha256(json.dumps(old).encode()).hexdigest()[:32]
+    (tmp_path / f"{digest}.json").write_text(json.dumps({"key": list(old), "result": {"lut4": -1}}))
+    calls = []
+    monkeypatch.setattr(synth, "synthesize", lambda *a, **k: calls.append(a) or {"lut4": 7})
+    synth.clear_synth_cache()
+    assert synth.synthesize_cached("pixel-emd", None, 8, 6, "ecp5-25k", cache_dir=tmp_path)["lut4"] == 7
+    assert len(calls) == 1
+    synth.clear_synth_cache()
+    # ... and its own entry is found on the next run.
+    assert synth.synthesize_cached("pixel-emd", None, 8, 6, "ecp5-25k", cache_dir=tmp_path)["lut4"] == 7
+    assert len(calls) == 1
+    synth.clear_synth_cache()

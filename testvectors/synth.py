@@ -339,11 +339,28 @@ def _port_bits(design):
 _CACHE = {}
 
 
+def _flow_fingerprint():
+    """sha256 of the hardware and synthesis-flow sources: a cached result of other hardware (an
+    older checkout) must not be reused."""
+    import hashlib
+
+    import hdl
+    h = hashlib.sha256()
+    hdl_dir = os.path.dirname(hdl.__file__)
+    here = os.path.dirname(__file__)
+    files = sorted(os.path.join(hdl_dir, n) for n in os.listdir(hdl_dir) if n.endswith(".py"))
+    files += [os.path.join(here, "synth.py"), os.path.join(here, "register_packing.py")]
+    for path in files:
+        with open(path, "rb") as f:
+            h.update(os.path.basename(path).encode() + b"\0" + f.read() + b"\0")
+    return h.hexdigest()[:16]
+
+
 def _cache_key(pipeline, config, width, height, device):
     from .sweep import CONFIG_CLASS   # here: sweep imports this module
     if config is None:
         config = CONFIG_CLASS[pipeline].default()
-    return (pipeline, config.to_toml(), int(width), int(height), device)
+    return (pipeline, config.to_toml(), int(width), int(height), device, _flow_fingerprint())
 
 
 def clear_synth_cache():
@@ -352,7 +369,8 @@ def clear_synth_cache():
 
 
 def synthesize_cached(pipeline, config, width, height, device, *, cache_dir=None, timeout=3600):
-    """:func:`synthesize` (no place and route), remembered per (pipeline, config TOML, size, device).
+    """:func:`synthesize` (no place and route), remembered per (pipeline, config TOML, size, device,
+    and a fingerprint of the ``hdl`` and synthesis-flow sources).
 
     Results are kept in memory for the life of the process and, with ``cache_dir``, also as one
     JSON file per key (named by the key's sha256, written atomically), so that a rerun or another
