@@ -17,8 +17,10 @@ Synthesise the streaming hardware of a pipeline (default or --config FILE intege
 --width x --height) with Yosys for an ECP5 or iCE40 device and print its LUT4, flip-flop, carry,
 DSP, block-RAM and distributed-RAM counts. The frame stores are sized in the device's block RAMs
 first; if they do not fit they become external-memory ports (reported) and the rest is counted.
+On ECP5, flip-flops right behind a block-RAM read or a multiplier are moved into that block's own
+output register first, as the vendor flow does (reported; the counts are after it).
 --pnr also places and routes (ECP5) at --freq MHz and reports Fmax. Slow: the tools are
-WebAssembly builds (a 16x12 instance takes minutes)."""
+WebAssembly builds (a 16x12 instance takes a minute or two)."""
 
 EPILOG = """\
 examples:
