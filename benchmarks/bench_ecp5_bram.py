@@ -13,7 +13,7 @@ logic in the same cycle: the pixelEMD's frame stores and line buffers.
 import os
 import tempfile
 
-from testvectors.synth import _NEXTPNR, _YOSYS, _run_tool, parse_fmax
+from testvectors.synth import _NEXTPNR, _YOSYS, DEVICES, SYNTH_COMMANDS, _run_tool, parse_fmax
 
 DESIGN = """module top(input clk, input [17:0] din, output reg [17:0] q);
   reg [9:0] ra = 0, wa = 0;
@@ -41,9 +41,9 @@ def design(mode):
 def fmax(mode, workdir):
     with open(os.path.join(workdir, "top.v"), "w") as f:
         f.write(design(mode))
-    _run_tool("yosys", _YOSYS, ["-q", "-l", "yosys.log", "-p", "synth_ecp5 -top top -json top.json", "top.v"],
+    _run_tool("yosys", _YOSYS, ["-q", "-l", "yosys.log", "-p", SYNTH_COMMANDS["ecp5"], "top.v"],
               workdir, "yosys.log", 600)
-    _run_tool("nextpnr-ecp5", _NEXTPNR, ["--25k", "--package", "CABGA256", "--json", "top.json", "--freq", "200",
+    _run_tool("nextpnr-ecp5", _NEXTPNR, [*DEVICES["ecp5-25k"].nextpnr, "--json", "top.json", "--freq", "200",
                                          "--seed", "1", "--timing-allow-fail", "--log", "nextpnr.log"],
               workdir, "nextpnr.log", 600)
     with open(os.path.join(workdir, "nextpnr.log")) as f:

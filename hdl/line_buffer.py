@@ -23,6 +23,7 @@ from amaranth.lib import data, memory, wiring
 from amaranth.lib.wiring import In, Out
 
 from ._signals import register
+from .delay import delay
 
 __all__ = ["LineBuffer", "Delay", "LAG"]
 
@@ -89,12 +90,8 @@ class LineBuffer(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         W, en = self.width, self.en
-        newest = Signal(self.shape, name="newest", reset_less=True)
-        with m.If(en):
-            m.d.sync += newest.eq(self.i)
-        newest2 = Signal(self.shape, name="newest2", reset_less=True)   # with the registered read
-        with m.If(en):
-            m.d.sync += newest2.eq(newest)
+        newest = register(m, en, self.i, "newest", reset=False)
+        newest2 = register(m, en, newest, "newest2", reset=False)    # with the registered read
         m.d.comb += self.o[0].eq(newest2)
         if self.rows == 0:
             return m
@@ -112,12 +109,9 @@ class LineBuffer(wiring.Component):
         # (Words wider than that are x36 anyway: one memory.)
         bits = Shape.cast(self.shape).width
         per = MEMORY_WORD_BITS // bits if bits <= MEMORY_WORD_BITS else self.rows
-        column = Signal(data.ArrayLayout(self.shape, self.rows), name="column", reset_less=True)
         addr1 = register(m, en, self.addr, "back_addr1")
         addr2 = register(m, en, addr1, "back_addr2")
-        # Written back one line down: the new word on top, the column read two beats ago below.
-        back = Cat(newest2, *(column[k] for k in range(self.rows - 1)))
-        read = []
+        read, writes = [], []
         for g, first in enumerate(range(0, self.rows, per)):
             group = range(first, min(self.rows, first + per))
             lines = memory.Memory(shape=data.ArrayLayout(self.shape, len(group)), depth=W, init=[],
@@ -125,13 +119,16 @@ class LineBuffer(wiring.Component):
             m.submodules[f"lines{g}" if g else "lines"] = lines
             rd = lines.read_port()
             wr = lines.write_port()
-            m.d.comb += [
-                rd.addr.eq(self.addr), rd.en.eq(en),
-                wr.addr.eq(addr2), wr.en.eq(en), wr.data.eq(back[first * bits:group.stop * bits]),
-            ]
+            m.d.comb += [rd.addr.eq(self.addr), rd.en.eq(en), wr.addr.eq(addr2), wr.en.eq(en)]
             read.append(rd.data)
-        with m.If(en):
-            m.d.sync += column.eq(Cat(*read))     # one assignment: a wide word in co-simulation
+            writes.append((wr, group))
+        # One assignment (a wide word in co-simulation), no reset (the block RAM's output register).
+        column = register(m, en, data.View(data.ArrayLayout(self.shape, self.rows), Cat(*read)), "column",
+                          reset=False)
+        # Written back one line down: the new word on top, the column read two beats ago below.
+        back = Cat(newest2, *(column[k] for k in range(self.rows - 1)))
+        for wr, group in writes:
+            m.d.comb += wr.data.eq(back[group.start * bits:group.stop * bits])
         for k in range(self.rows):
             m.d.comb += self.o[k + 1].eq(column[k])
         return m
@@ -177,13 +174,7 @@ class Delay(wiring.Component):
         if self.beats == 0:
             m.d.comb += self.o.eq(self.i)
         elif self.beats < 4:
-            prev = self.i
-            for k in range(self.beats):
-                reg = Signal(self.shape, name=f"d{k + 1}")
-                with m.If(self.en):
-                    m.d.sync += reg.eq(prev)
-                prev = reg
-            m.d.comb += self.o.eq(prev)
+            m.d.comb += self.o.eq(delay(m, self.en, self.i, self.beats, name="d"))
         else:
             # A circular memory of depth d: the read at beat m returns the word written d beats
             # earlier, registered at beat m + 1 and visible at beat m + 2, so the delay is d + 2.
@@ -196,9 +187,7 @@ class Delay(wiring.Component):
                 m.d.sync += ptr.eq(ptr + 1)
                 with m.If(ptr == depth - 1):
                     m.d.sync += ptr.eq(0)
-            out = Signal(self.shape, name="out", reset_less=True)
-            with m.If(self.en):
-                m.d.sync += out.eq(rd.data)
+            out = register(m, self.en, rd.data, "out", reset=False)   # the block RAM's output register
             m.d.comb += [
                 rd.addr.eq(ptr), rd.en.eq(self.en),
                 wr.addr.eq(ptr), wr.en.eq(self.en), wr.data.eq(self.i),

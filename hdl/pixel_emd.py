@@ -239,18 +239,12 @@ class PixelEMD(wiring.Component):
         pixel = register(m, step, ctrl.data, "pixel")
 
         # lag 1: register what the store returned; lag 2: derivative, registered.
-        def view_register(value, shape, name):
-            reg = Signal(shape, name=name, reset_less=True)   # a data word, see _signals.register
-            with m.If(step):
-                m.d.sync += reg.eq(value)
-            return reg
-
-        stored = view_register(pixel_store.read_data, self.pixel_store_shape, "stored")
+        stored = register(m, step, pixel_store.read_data, "stored", reset=False)
         pixel2 = register(m, step, pixel, "pixel2")
         m.submodules.derivative = deriv = TemporalDerivative()
         m.d.comb += [deriv.p.eq(pixel2), deriv.prev.eq(stored.prev), deriv.first.eq(first_in)]
         dp = register(m, step, deriv.dp, "dp")
-        past = view_register(stored.past, history_layout(self.neighborhood), "past")
+        past = register(m, step, stored.past, "past", reset=False)
         pixel3 = register(m, step, pixel2, "pixel3")
 
         # lag 3: hysteresis voxel.
@@ -262,9 +256,9 @@ class PixelEMD(wiring.Component):
         ]
         # lag 4: write pixel_store (the word registered: the hysteresis bits take several LUT
         # levels, and the block RAM's data pins are a long route away).
-        word = Signal(self.pixel_store_shape, name="pixel_store_word", reset_less=True)
-        with m.If(step):
-            m.d.sync += [word.prev.eq(pixel3), word.past.eq(hyst.past_next)]
+        word = Signal(self.pixel_store_shape, name="pixel_store_word_next")
+        m.d.comb += [word.prev.eq(pixel3), word.past.eq(hyst.past_next)]
+        word = register(m, step, word, "pixel_store_word", reset=False)
         m.d.comb += [
             pixel_store.write_addr.eq(Mux(at_write.valid, at_write.pos, 0)),
             pixel_store.write_data.eq(word),
@@ -275,7 +269,7 @@ class PixelEMD(wiring.Component):
         m.d.comb += [filter_store.read_addr.eq(Mux(at_mask.valid, at_mask.pos, 0)),
                      filter_store.read_en.eq(step & at_mask.valid)]
         mask = register(m, step, hyst.mask, "mask")
-        state = view_register(filter_store.read_data, self.filter_store_shape, "filter_state")
+        state = register(m, step, filter_store.read_data, "filter_state", reset=False)
         mask = register(m, step, mask, "mask2")
 
         # lag W + 8 (+2 at the outputs): H and G filters; store the new state.

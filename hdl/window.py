@@ -25,6 +25,7 @@ from amaranth.hdl import C, Cat, Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
+from ._signals import register
 from .line_buffer import LAG, LineBuffer
 
 __all__ = ["Window", "cross_taps", "tap_lag"]
@@ -136,12 +137,6 @@ class Window(wiring.Component):
             ya_next.eq(self.y + back_rows + carry),
         ]
 
-        def registered(value, name):
-            reg = Signal(name=name)
-            with m.If(self.en):
-                m.d.sync += reg.eq(value)
-            return reg
-
         xa = Signal.like(self.x, name="xa")
         ya = Signal.like(self.y, name="ya")
         with m.If(self.en):
@@ -159,15 +154,16 @@ class Window(wiring.Component):
             lo, hi = -dy - back_rows - k, H - dy - back_rows - k
             return (self.y >= lo) & (self.y < hi)
 
-        carry_q = registered(carry, "carry_q")
-        col_q = {j: registered(col_ok(j - aj), f"col{j}_ok") for j in sorted({j for _, j in self.tap_set})}
+        carry_q = register(m, self.en, carry, "carry_q")
+        cols = sorted({j for _, j in self.tap_set})
+        col_q = {j: register(m, self.en, col_ok(j - aj), f"col{j}_ok") for j in cols}   # shared by the rows
         for i in range(self.rows):
             row_taps = sorted(j for (ti, j) in self.tap_set if ti == i)
             if not row_taps:
                 continue
             up = self.rows - 1 - i
             dy = i - ai
-            within = [registered(rows_within(dy, k), f"row{i}_within{k}") for k in (0, 1)]
+            within = [register(m, self.en, rows_within(dy, k), f"row{i}_within{k}") for k in (0, 1)]
             row_ok = Signal(name=f"row_ok{i}")
             m.d.comb += row_ok.eq(Mux(carry_q, within[1], within[0]))
             # raw[k]: the word k beats older than the newest one of this row.
@@ -178,6 +174,6 @@ class Window(wiring.Component):
                     m.d.sync += reg.eq(raw[-1])
                 raw.append(reg)
             for j in row_taps:
-                ok = registered(row_ok & col_q[j], f"ok{i}_{j}")
+                ok = register(m, self.en, row_ok & col_q[j], f"ok{i}_{j}")
                 m.d.comb += self.taps[i][j].eq(Mux(ok, raw[self.cols - 1 - j], 0))
         return m

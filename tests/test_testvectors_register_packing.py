@@ -28,7 +28,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from testvectors.register_packing import pack_registers
-from testvectors.synth import _YOSYS, _run_tool
+from testvectors.synth import _YOSYS, SYNTH_COMMANDS, _run_tool
 
 WIDTH, DEPTH, ABITS = 16, 512, 9          # one DP16KD in 1024 x 18 mode
 OPW = 12                                  # multiplier operand width (signed)
@@ -155,7 +155,7 @@ def synthesize(text):
     with tempfile.TemporaryDirectory(prefix="emdfx_pack_") as wd:
         with open(os.path.join(wd, "top.v"), "w") as f:
             f.write(text)
-        script = "read_verilog top.v; synth_ecp5 -top top -json top.json"
+        script = f"read_verilog top.v; {SYNTH_COMMANDS['ecp5']}"
         _run_tool("yosys", _YOSYS, ["-q", "-l", "yosys.log", "-p", script], wd, "yosys.log", 300)
         with open(os.path.join(wd, "top.json")) as f:
             return json.load(f)
