@@ -12,6 +12,8 @@ import sys
 
 from golden.errors import InputError, ParameterError
 
+from . import __version__
+
 # Order is the order of ``emdfx --help``.
 COMMANDS = ["run", "demo", "sweep", "formats", "check", "vectors", "verify", "optimize", "synth"]
 
@@ -22,6 +24,7 @@ def build_parser():
         description="Insect-inspired motion detectors: float golden model, bit-exact integer model, "
         "streaming FPGA hardware.",
     )
+    parser.add_argument("--version", action="version", version=f"emdfx {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         module = importlib.import_module(f"emdfx.commands.{name.replace('-', '_')}")
