@@ -21,7 +21,7 @@ runs of the same exported folder; see :mod:`testvectors.verilator` for what each
     clock from the C++ main, no ``--timing``    0.45 s, 2.30 Mpx/s     0.31 s, 3.34 Mpx/s
     ==========================================  =====================  =====================
 
-    /work/venv/bin/python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--stall P]
+    python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--stall P]
 """
 
 import argparse

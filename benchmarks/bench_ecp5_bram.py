@@ -7,7 +7,7 @@ ECP5-25k, once with the RAM's output register off (``REGMODE_B = "NOREG"``, what
 each. The NOREG figure bounds every design whose block-RAM read data reaches a flip-flop or any
 logic in the same cycle: the pixelEMD's frame stores and line buffers.
 
-    /work/venv/bin/python benchmarks/bench_ecp5_bram.py
+    python benchmarks/bench_ecp5_bram.py
 """
 
 import os

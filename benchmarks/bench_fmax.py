@@ -6,7 +6,7 @@ Synthesises, packs and places and routes the default pixelEMD with the same flow
 the critical path's length, and exits with status 1 if any size is below ``--target`` MHz.
 About 1.5 minutes per size on one core; placement moves the figure by 5-10 % between netlists.
 
-    /work/venv/bin/python benchmarks/bench_fmax.py [--sizes 16x12 480x270] [--target 150]
+    python benchmarks/bench_fmax.py [--sizes 16x12 480x270] [--target 150]
 """
 
 import argparse
