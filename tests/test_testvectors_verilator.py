@@ -7,7 +7,7 @@ import time
 import pytest
 
 from testvectors import export, stimuli, vectors
-from testvectors.verilator import find_verilator, run_verilator
+from testvectors.verilator import SCRIPT, build_phase, find_verilator, run_verilator
 
 
 @pytest.fixture(scope="module")
@@ -147,3 +147,55 @@ def test_480x270_clip_bit_exact_in_verilator(tmp_path, pipeline, velocity, beats
     # Speed is the benchmark's business (benchmarks/bench_cosim.py): printed, never asserted.
     print(f"480x270x8 {pipeline}: export+build+run {wall:.1f} s (build {run.build_seconds:.1f} s, "
           f"run {run.run_seconds:.1f} s)")
+
+
+def _fake_verilator(tmp_path):
+    """A stand-in for Verilator whose build cannot finish before a progress line has been printed.
+
+    It writes a compiler line to the build log (as make does), then waits for the file ``go`` that
+    the test's progress callback creates, then writes an ``obj_dir/Vtb`` that passes.
+    """
+    fake = tmp_path / "fake-verilator"
+    fake.write_text(
+        "#!/bin/sh\n"
+        "echo 'c++ -O2 -c -o Vtb__ALL.o Vtb__ALL.cpp'\n"
+        "n=0\n"
+        "while [ ! -f go ] && [ $n -lt 1200 ]; do sleep 0.05; n=$((n+1)); done\n"
+        "printf '#!/bin/sh\\necho PASS: 0 output beats bit-exact\\necho mismatches: 0\\n' > obj_dir/Vtb\n"
+        "chmod +x obj_dir/Vtb\n")
+    fake.chmod(0o755)
+    folder = tmp_path / "vec"
+    folder.mkdir()
+    (folder / "run_verilator.sh").write_text(SCRIPT)
+    for name in ("tb.v", "dut.v"):
+        (folder / name).write_text("// stand-in\n")
+    return fake, folder
+
+
+def test_build_prints_progress_while_it_runs(tmp_path, monkeypatch):
+    fake, folder = _fake_verilator(tmp_path)
+    monkeypatch.setenv("VERILATOR", str(fake))
+    lines = []
+
+    def progress(line):
+        lines.append(line)
+        if "compiling C++" in line:
+            (folder / "go").touch()  # only a heartbeat during the build lets the build end
+
+    run = run_verilator(folder, progress=progress, interval=0.05)
+    assert run.passed and run.mismatches == 0, run.output
+    assert lines[0] == "building tb.v + dut.v with Verilator"
+    beats = [line for line in lines[1:] if "Verilator build" in line]
+    assert beats and re.fullmatch(r"\d+ s: Verilator build, compiling C\+\+ \(1 compiler call\)", beats[-1])
+    assert (folder / "go").exists()
+
+
+def test_build_phase_reads_the_build_log(tmp_path):
+    assert build_phase(tmp_path) == "verilating"  # no log yet
+    log = tmp_path / "obj_dir.build.log"
+    log.write_text("make: Entering directory 'obj_dir'\n")
+    assert build_phase(tmp_path) == "verilating"
+    log.write_text(log.read_text() + "c++ -c a.cpp\ng++ -c b.cpp\n")
+    assert build_phase(tmp_path) == "compiling C++ (2 compiler calls)"
+    log.write_text(log.read_text() + "c++    tb_main.o verilated.o Vtb__ALL.a       -o Vtb\n")
+    assert build_phase(tmp_path) == "linking"

@@ -52,7 +52,7 @@ import time
 
 from golden.errors import ParameterError
 
-__all__ = ["SCRIPT", "find_verilator", "CosimRun", "run_verilator"]
+__all__ = ["SCRIPT", "find_verilator", "CosimRun", "run_verilator", "build_phase"]
 
 SCRIPT = r"""#!/bin/sh
 # Build tb.v + dut.v with Verilator 5 and run the self-checking testbench (exit 0 = PASS).
@@ -156,14 +156,52 @@ class CosimRun:
         return out
 
 
-def _run(cmd, cwd, env, timeout):
+def build_phase(folder):
+    """What a running build of ``folder`` is doing, read from its ``obj_dir.build.log``.
+
+    ``"verilating"`` until make starts, then ``"compiling C++ (N compiler calls)"``, then
+    ``"linking"``. Verilator writes the log while it runs (the script redirects its output there).
+    """
+    try:
+        with open(os.path.join(folder, "obj_dir.build.log"), encoding="utf-8", errors="replace") as fh:
+            log = fh.read()
+    except OSError:
+        return "verilating"
+    calls = [line for line in log.splitlines() if line.startswith(("c++ ", "g++ ", "clang++ ", "ccache "))]
+    if not calls:
+        return "verilating"
+    if re.search(r"\s-o Vtb(\s|$)", calls[-1]):
+        return "linking"
+    return f"compiling C++ ({len(calls)} compiler call{'s' if len(calls) != 1 else ''})"
+
+
+def _run(cmd, cwd, env, timeout, progress=None, interval=5.0, what=None):
+    """Run ``cmd``; while it runs, call ``progress(line)`` every ``interval`` seconds.
+
+    ``what()`` gives the text of each heartbeat line after the elapsed time. Returns the
+    completed process (stdout and stderr together) and its wall time.
+    """
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                       timeout=timeout)
-    return p, time.perf_counter() - t0
+    with subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          text=True) as p:
+        while True:
+            left = timeout - (time.perf_counter() - t0)
+            try:
+                # communicate() may be called again after a timeout without losing output.
+                out, _ = p.communicate(timeout=max(0.0, min(left, interval) if progress else left))
+                break
+            except subprocess.TimeoutExpired:
+                if time.perf_counter() - t0 >= timeout:
+                    p.kill()
+                    p.communicate()
+                    raise
+                if progress is not None:
+                    progress(f"{time.perf_counter() - t0:.0f} s" + (f": {what()}" if what else ""))
+    return subprocess.CompletedProcess(cmd, p.returncode, out), time.perf_counter() - t0
 
 
-def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout=3600):
+def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout=3600, progress=None,
+                  interval=5.0):
     """Build (if needed) and run the testbench of an exported vector folder with ``run_verilator.sh``.
 
     Parameters
@@ -178,6 +216,13 @@ def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout
         Override the testbench's cycle limit (``+timeout=``).
     timeout : float
         Wall-clock limit of the build and of the run, in seconds.
+    progress : callable, optional
+        ``progress(line)`` receives one line when the build starts and then one every ``interval``
+        seconds while the build or the simulation runs (elapsed time and :func:`build_phase`), so
+        a caller can show that a build of 20-60 s is alive, also when its output is not a
+        terminal.
+    interval : float
+        Seconds between progress lines.
     """
     folder = os.fspath(folder)
     env = dict(os.environ, VERILATOR=find_verilator(), JOBS=str(jobs))
@@ -194,10 +239,13 @@ def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout
     script = os.path.join(folder, "run_verilator.sh")
     if not os.path.exists(binary):
         # Build alone first (no plusargs run yet) so build and run times are measured apart.
-        p, build_t = _run(["sh", script], folder, dict(env, BUILD_ONLY="1"), timeout)
+        if progress is not None:
+            progress("building tb.v + dut.v with Verilator")
+        p, build_t = _run(["sh", script], folder, dict(env, BUILD_ONLY="1"), timeout, progress, interval,
+                          lambda: "Verilator build, " + build_phase(folder))
         if p.returncode != 0:
             return CosimRun(False, -1, p.returncode, p.stdout, build_t, 0.0, [])
-    p, run_t = _run(["sh", script, *plus], folder, env, timeout)
+    p, run_t = _run(["sh", script, *plus], folder, env, timeout, progress, interval, lambda: "Verilator simulation")
     out = p.stdout
     found = re.findall(r"^mismatches: (\d+)\s*$", out, re.M)
     mismatch_lines = [line for line in out.splitlines() if line.startswith("MISMATCH")]

@@ -12,7 +12,7 @@ Steps:
    move left (``dh < 0``) and the right half right (``dh > 0``): expansion.
 3. ``estmd-target``: a small dark target over panning clutter; the output peak per frame against
    the true target position, and the hit rate (peak within 3 px of the target, after a 10-frame
-   warm-up; SPEC section 6).
+   warm-up; SPEC section 6). The per-frame positions go to ``estmd-target/peaks.csv``.
 4. ``integer``: the bit-exact integer models on the same clips against the golden ones: mask
    agreement and SQNR per output, and the ESTMD hit rate on the integer output.
 5. ``hardware``: the Amaranth streaming hardware of both pipelines in the simulator, on a small
@@ -23,13 +23,21 @@ Steps:
    run in Verilator.
 
 Everything is written atomically into ``--out`` (default ``./emdfx-demo``), ``summary.txt`` last.
+Steps 4 and 5 write no files; their results are in ``summary.txt``.
+
+Progress goes to stderr as whole lines (:class:`Progress`): a header per step, a note per
+sub-step, the Verilator build's phase every few seconds, and a heartbeat whenever nothing else
+was printed for :data:`HEARTBEAT` seconds, so the terminal is never silent for longer, also when
+stderr is a file or a pipe.
 """
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import shutil
 import sys
+import threading
 import time
 from typing import Callable
 
@@ -41,10 +49,13 @@ from ..atomic import atomic_dir, atomic_write
 from ..models import run_model
 from .run import estmd_peaks, summarize, write_run
 
-__all__ = ["Step", "STEPS", "add_step", "add_parser", "run", "HIT_RADIUS", "WARM_UP"]
+__all__ = ["Step", "STEPS", "add_step", "add_parser", "run", "run_steps", "Progress", "HIT_RADIUS", "WARM_UP", "HEARTBEAT"]
 
 HIT_RADIUS = 3.0   # px: a detection counts when the output peak is this close to the target
 WARM_UP = 10       # frames ignored at the start while the ESTMD's filters settle
+HEARTBEAT = 5.0    # s: the longest the demo stays silent on stderr
+#: What the whole demo takes (measured: README "What the demo shows"); printed at the start.
+EXPECTED_TIME = "about 2-3 minutes on 2 cores, longer on a first run (numba compiles the integer model)"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,7 +71,8 @@ class Step:
     fn : callable
         ``fn(ctx)``: does the work, writes into ``ctx.folder(name)``, and returns summary lines
         (printed and saved), or a pair ``(lines, detail)`` whose ``detail`` lines go to
-        ``summary.txt`` only. Raising InputError/ParameterError stops the demo with exit code 2.
+        ``summary.txt`` only. ``ctx.say(line)`` reports a sub-step on stderr. Raising
+        InputError/ParameterError stops the demo with exit code 2.
     """
 
     name: str
@@ -68,27 +80,83 @@ class Step:
     fn: Callable
 
 
+class Progress:
+    """Whole progress lines on a stream (default: the current ``sys.stderr``), and a heartbeat.
+
+    :meth:`step` prints a step header, :meth:`say` a note. While :meth:`beating` is active, a
+    background thread prints ``... still working (N s into this step)`` whenever nothing was
+    printed for ``interval`` seconds. No carriage returns or bars: a log file or a pipe gets the
+    same lines as a terminal.
+    """
+
+    def __init__(self, stream=None, interval=HEARTBEAT):
+        self.stream = stream
+        self.interval = float(interval)
+        self._lock = threading.Lock()
+        self._last = self._step_start = time.monotonic()
+        self._stop = threading.Event()
+
+    def _write(self, line):
+        stream = self.stream if self.stream is not None else sys.stderr
+        with self._lock:
+            stream.write(line + "\n")
+            stream.flush()
+            self._last = time.monotonic()
+
+    def step(self, line):
+        """A step header; the heartbeat counts from here."""
+        self._step_start = time.monotonic()
+        self._write(line)
+
+    def say(self, line):
+        """A note within the current step (indented under its header)."""
+        self._write("    " + line)
+
+    def _beat(self):
+        while not self._stop.wait(max(0.0, self._last + self.interval - time.monotonic())):
+            if time.monotonic() - self._last >= self.interval:
+                self._write(f"    ... still working ({time.monotonic() - self._step_start:.0f} s into this step)")
+
+    @contextlib.contextmanager
+    def beating(self):
+        """The heartbeat thread runs inside the ``with`` block."""
+        self._stop.clear()
+        thread = threading.Thread(target=self._beat, name="emdfx-demo-heartbeat", daemon=True)
+        thread.start()
+        try:
+            yield self
+        finally:
+            self._stop.set()
+            thread.join()
+
+
 @dataclasses.dataclass
 class Context:
-    """What a step gets: the staging root, a place to share results between steps, options."""
+    """What a step gets: the staging root, a place to share results between steps, progress."""
 
     root: str
-    progress: bool = True
+    progress: Progress = dataclasses.field(default_factory=Progress)
     shared: dict = dataclasses.field(default_factory=dict)
 
     def folder(self, name):
         return os.path.join(self.root, name)
 
+    def say(self, line):
+        self.progress.say(line)
+
 
 def _run_stimulus(ctx, name, pipeline, stim, *, model="golden", truth=None, panels=4):
     """Run one pipeline on a stimulus and write its result folder; returns ``(arrays, info)``."""
+    T, H, W = stim.frames.shape
+    ctx.say(f"{pipeline} {model} model on {stim.name} ({T} frames of {W}x{H})")
     arrays, info = run_model(pipeline, model, stim.frames, fps=stim.fps)
     info.update(input=f"stimulus {stim.name}", stimulus=stim.name, stimulus_params=_jsonable(stim.params),
                 shape=list(stim.frames.shape), command="emdfx demo")
     lines = [f"{pipeline} ({model}) on {stim.name}: {stim.description}"] + summarize(pipeline, arrays, info)
     extra = None if truth is None else {"track": np.asarray(truth, dtype=np.float64)}
+    ctx.say(f"writing {name}/: result.npz, {panels} panels, animation.mp4")
     write_run(ctx.folder(name), pipeline, stim.frames, arrays, info, panels=panels, truth=truth,
-              summary_lines=lines, extra=extra, progress=ctx.progress)
+              summary_lines=lines, extra=extra, progress=False)
     ctx.shared[name] = (stim, arrays, info)
     return arrays, info
 
@@ -99,6 +167,11 @@ def _jsonable(d):
 
 def _sign_word(v, pos, neg):
     return pos if v > 0 else neg if v < 0 else "zero"
+
+
+def _mean(v):
+    """A mean for the summary: float noise (|v| < 1e-12, e.g. +7.5e-22 from cancelling terms) is 0."""
+    return "0" if abs(v) < 1e-12 else f"{v:+.3g}"
 
 
 def _peak(a):
@@ -118,7 +191,7 @@ def step_pixel_emd_bar(ctx):
     return [
         f"stimulus: {stim.description}; true motion +x (rightward)",
         f"c peaks at frame {tc} (y {yc}, x {xc}); d peaks at frame {td} (y {yd}, x {xd})",
-        f"mean dh {dh:+.3g} ({_sign_word(dh, 'rightward', 'leftward')}), mean dv {dv:+.3g}: "
+        f"mean dh {_mean(dh)} ({_sign_word(dh, 'rightward', 'leftward')}), mean dv {_mean(dv)}: "
         + ("matches the true motion" if ok else "DOES NOT match the true motion (+x)"),
     ]
 
@@ -155,7 +228,7 @@ def step_estmd_target(ctx):
     lines = [f"stimulus: {stim.description}",
              f"hit rate: {hits.mean() * 100:.0f}% of frames {WARM_UP}..{len(dist) - 1} have the output peak within "
              f"{HIT_RADIUS:g} px of the target (median distance {np.nanmedian(valid):.2f} px)",
-             "per-frame target and peak positions: in summary.txt"]
+             "per-frame target and peak positions: estmd-target/peaks.csv (and the table in summary.txt)"]
     detail = [f"{'frame':>5}  {'target (y, x)':>14}  {'peak (y, x)':>14}  {'distance':>8}"]
     for t in range(len(dist)):
         target = f"({stim.track[t, 0]:5.1f}, {stim.track[t, 1]:5.1f})"
@@ -163,8 +236,20 @@ def step_estmd_target(ctx):
         far = "-" if not np.isfinite(dist[t]) else f"{dist[t]:.2f}"
         mark = "" if t < WARM_UP else ("  hit" if np.isfinite(dist[t]) and dist[t] <= HIT_RADIUS else "  miss")
         detail.append(f"{t:5d}  {target:>14}  {peak:>14}  {far:>8}{mark}")
+    _write_peaks_csv(os.path.join(ctx.folder("estmd-target"), "peaks.csv"), stim.track, peaks, dist)
     ctx.shared["estmd_hit_rate"] = float(hits.mean())
     return lines, detail
+
+
+def _write_peaks_csv(path, track, peaks, dist):
+    """One row per frame: true target and output peak (input pixels), distance, hit/miss/warm-up."""
+    rows = ["frame,target_y,target_x,peak_y,peak_x,distance,counted"]
+    for t in range(len(dist)):
+        counted = "warm-up" if t < WARM_UP else ("hit" if np.isfinite(dist[t]) and dist[t] <= HIT_RADIUS else "miss")
+        cells = [f"{v:.3f}" if np.isfinite(v) else "" for v in (*track[t], *peaks[t], dist[t])]
+        rows.append(",".join([str(t), *cells, counted]))
+    with atomic_write(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(rows) + "\n")
 
 
 HW_CROP = (5, 10, 12)  # frames, rows, columns of the hardware crop: the simulator runs ~1k cycles/s
@@ -193,12 +278,15 @@ def step_integer(ctx):
 
     lines = []
     stim, gold, _ = ctx.shared["pixel-emd-looming"]
+    ctx.say("pixelEMD integer model on the looming boxes (a first run compiles the numba kernels; "
+            "they are cached for later runs)")
     fixed = fixedpoint.pixel_emd(stim.frames, fixedpoint.PixelEMDConfig.default()).to_float()
     agree = mask_agreement(gold["mask"], fixed.mask)
     sq = {name: sqnr_db(gold[name], getattr(fixed, name)) for name in ("dh", "dv", "c", "d")}
     lines.append(f"pixelEMD on looming boxes: mask agreement {agree * 100:.2f}%, SQNR "
                  + ", ".join(f"{k} {v:.1f} dB" for k, v in sq.items()))
     stim, gold, _ = ctx.shared["estmd-target"]
+    ctx.say("ESTMD integer model on the small target (same: compiled on a first run)")
     fixed = fixedpoint.estmd(stim.frames, fixedpoint.ESTMDConfig.default()).to_float()
     rate = hit_rate(fixed.output, stim.track, radius=HIT_RADIUS, warmup=WARM_UP)
     lines.append(f"ESTMD on the small target: output SQNR {sqnr_db(gold['output'], fixed.output):.1f} dB, "
@@ -215,6 +303,8 @@ def step_hardware(ctx):
     lines, total = [], 0
     clip = _crop(ctx, "pixel-emd-bar")
     config = fixedpoint.PixelEMDConfig.default()
+    ctx.say(f"pixelEMD hardware: elaborating and simulating a {clip.shape[2]}x{clip.shape[1]} crop of the bar, "
+            f"{clip.shape[0]} frames, {HW_STALL:.0%} stalls")
     hw = run_pixel_emd(config, clip, stall=HW_STALL, seed=1)
     ref = fixedpoint.pixel_emd(clip, config)
     n = clip.shape[0] - hw.design.frame_delay
@@ -225,6 +315,8 @@ def step_hardware(ctx):
                  f"samples, framing status {'clean' if not any(hw.status.values()) else hw.status}")
     clip = _estmd_crop(ctx)
     config = fixedpoint.ESTMDConfig.default()
+    ctx.say(f"ESTMD hardware: elaborating and simulating a {clip.shape[2]}x{clip.shape[1]} crop around the target, "
+            f"{clip.shape[0]} frames, {HW_STALL:.0%} stalls")
     hw = run_estmd(config, clip, stall=HW_STALL, seed=1)
     ref = fixedpoint.estmd(clip, config)
     counts, _ = compare(hw.arrays, {"output": ref.output})
@@ -242,9 +334,12 @@ def step_vectors(ctx):
     lines, failures = [], 0
     for pipeline, clip in (("pixel-emd", _crop(ctx, "pixel-emd-bar")), ("estmd", _estmd_crop(ctx))):
         folder = os.path.join(ctx.folder("vectors"), pipeline)
+        ctx.say(f"{pipeline}: exporting test vectors (dut.v, tb.v, .hex/.coe/.mif) into vectors/{pipeline}/")
         write_vectors(folder, pipeline, clip, stall=HW_STALL, seed=1, source="emdfx demo")
         problems = verify(folder)
-        cosim = run_verilator(folder)
+        # Progress a little more often than the heartbeat, which then stays quiet during builds.
+        cosim = run_verilator(folder, progress=lambda line, p=pipeline: ctx.say(f"{p}: {line}"),
+                              interval=HEARTBEAT * 0.8)
         failures += len(problems) + (0 if cosim.passed else 1)
         shutil.rmtree(os.path.join(folder, "obj_dir"), ignore_errors=True)  # ~200 MB of C++ build; run_verilator.sh rebuilds it
         lines.append(f"{pipeline}: vectors in vectors/{pipeline}/ verified ({'ok' if not problems else problems[0]}); "
@@ -295,21 +390,37 @@ def add_parser(sub):
     return p
 
 
+def run_steps(steps, ctx):
+    """Run ``steps`` in order with progress on ``ctx.progress``; returns ``(lines, detail)``.
+
+    ``lines`` are the summary printed at the end, ``detail`` the same plus the steps' detail
+    tables (for ``summary.txt``). A step's header names its folder only when the step wrote one.
+    """
+    lines, detail = [], []
+    with ctx.progress.beating():
+        for i, step in enumerate(steps, 1):
+            ctx.progress.step(f"[{i}/{len(steps)}] {step.title}")
+            t0 = time.perf_counter()
+            body = step.fn(ctx)
+            body, extra = body if isinstance(body, tuple) else (body, [])
+            where = f"{step.name}/, " if os.path.isdir(ctx.folder(step.name)) else ""
+            head = [f"[{i}] {step.title}  ({where}{time.perf_counter() - t0:.1f} s)"]
+            lines += head + [f"    {ln}" for ln in body] + [""]
+            detail += head + [f"    {ln}" for ln in body + extra] + [""]
+    return lines, detail
+
+
 def run(args):
     start = time.perf_counter()
     out = os.path.abspath(args.out)
     lines = [f"emdfx demo: {len(STEPS)} steps, output in {out}", ""]
-    detail = list(lines)  # summary.txt: the printed lines plus the steps' detail tables
+    progress = Progress()
+    progress.step(f"emdfx demo: {len(STEPS)} steps into {out}; {EXPECTED_TIME}")
     with atomic_dir(out, last=("result.npz", "summary.txt")) as stage:
-        ctx = Context(root=stage)
-        for i, step in enumerate(STEPS, 1):
-            print(f"[{i}/{len(STEPS)}] {step.title}", file=sys.stderr)
-            t0 = time.perf_counter()
-            body = step.fn(ctx)
-            body, extra = body if isinstance(body, tuple) else (body, [])
-            head = [f"[{i}] {step.title}  ({step.name}/, {time.perf_counter() - t0:.1f} s)"]
-            lines += head + [f"    {ln}" for ln in body] + [""]
-            detail += head + [f"    {ln}" for ln in body + extra] + [""]
+        ctx = Context(root=stage, progress=progress)
+        body, detail = run_steps(STEPS, ctx)
+        detail = lines + detail  # summary.txt: the printed lines plus the steps' detail tables
+        lines = lines + body
         failed = [what for what, bad in (
             ("integer model accuracy", not ctx.shared.get("integer_ok", True)),
             ("hardware vs integer model", ctx.shared.get("hardware_mismatches", 0)),
