@@ -1,7 +1,7 @@
 """Histogram estimate of the mutual information between two signals, in bits.
 
-The estimator of the appendix "Estimation of mutual information" of
-``seeds/002_2b753ea0fcc096b4.txt`` (SPEC section 6), used to say how many bits of the float
+The estimator of the appendix "Estimation of mutual information" of the optic-flow study listed
+in ``docs/models.md`` (SPEC section 6 there), used to say how many bits of the float
 model's output survive in the integer model's output.
 
 ``M.I.(discrete)`` is computed from a joint histogram with ``NBIN x NBIN`` cells and its two

@@ -55,7 +55,7 @@ HIT_RADIUS = 3.0   # px: a detection counts when the output peak is this close t
 WARM_UP = 10       # frames ignored at the start while the ESTMD's filters settle
 HEARTBEAT = 5.0    # s: the longest the demo stays silent on stderr
 #: What the whole demo takes (measured: README "What the demo shows"); printed at the start.
-EXPECTED_TIME = "about 2-3 minutes on 2 cores, longer on a first run (numba compiles the integer model)"
+EXPECTED_TIME = "100-150 s of CPU time (the first run compiles the integer model), 2-6 minutes by the clock"
 
 
 @dataclasses.dataclass(frozen=True)
