@@ -55,7 +55,7 @@ HIT_RADIUS = 3.0   # px: a detection counts when the output peak is this close t
 WARM_UP = 10       # frames ignored at the start while the ESTMD's filters settle
 HEARTBEAT = 5.0    # s: the longest the demo stays silent on stderr
 #: What the whole demo takes (measured: README "What the demo shows"); printed at the start.
-EXPECTED_TIME = "100-150 s of CPU time (the first run compiles the integer model), 2-6 minutes by the clock"
+EXPECTED_TIME = "100-150 s of CPU time (the first run compiles the integer model), 2-6 min by the clock"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -378,8 +378,11 @@ examples:
   emdfx demo
   emdfx demo --out /tmp/emdfx-demo
 
-each step writes a folder (result.npz, panel PNGs, animation.mp4, summary.txt);
-the overall summary.txt is written last."""
+the three model steps write a folder each (result.npz, panel PNGs, animation.mp4,
+summary.txt; estmd-target/peaks.csv), vectors/ holds the exported test vectors, and the
+overall summary.txt is written last. Progress lines go to stderr, at least one every
+5 s. The whole demo takes
+""" + EXPECTED_TIME + "."
 
 
 def add_parser(sub):
