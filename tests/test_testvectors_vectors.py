@@ -2,6 +2,10 @@
 
 import json
 import os
+import re
+import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -162,3 +166,49 @@ def test_bad_arguments(tmp_path):
     with pytest.raises(InputError):
         vectors.write_vectors(tmp_path / "x", "pixel-emd", clip().astype(np.float32))
     assert not (tmp_path / "x").exists()
+
+
+def test_frame_stores_have_no_initialiser(pixel_folder):
+    # Yosys read_verilog time grows about quadratically with the initialised words (issue 17):
+    # the frame stores (one word per pixel, 12 x 8 = 96 words) are declared without one.
+    out, _ = pixel_folder
+    text = (out / "dut.v").read_text()
+    stores = re.findall(r"^  reg \[\d+:0\] (\S+) \[95:0\];\n(.*)$", text, re.M)
+    assert len(stores) == 2                       # pixel_store and filter_store
+    for name, after in stores:
+        assert "initial" not in after
+        assert not re.search(rf"^\s+{re.escape(name)}\[\d+\] = ", text, re.M)
+    # Memories other than the stores (line buffers, delay rings) keep theirs.
+    assert "initial begin" in text
+
+
+def test_full_size_export_is_small(tmp_path):
+    # 480 x 270 pixelEMD: 7.7 MB of dut.v with the store initialisers, about 0.5 MB without.
+    frames = clip(T=2, H=270, W=480)
+    vectors.write_vectors(tmp_path / "big", "pixel-emd", frames)
+    size = os.path.getsize(tmp_path / "big" / "dut.v")
+    assert size < 1_000_000, size
+
+
+def test_dut_has_no_machine_paths_and_hashes_the_same_from_another_checkout(pixel_folder, tmp_path):
+    out, frames = pixel_folder
+    text = (out / "dut.v").read_text()
+    assert "src" not in re.findall(r"\(\*\s*(\w+)", text)    # no src attribute at all
+    for path in (os.path.dirname(os.path.dirname(vectors.__file__)), os.path.dirname(os.__file__), sys.prefix):
+        assert path not in text
+    # The same export from a copy of the sources in another folder.
+    root = os.path.dirname(os.path.dirname(os.path.abspath(vectors.__file__)))
+    copy = tmp_path / "elsewhere"
+    for package in ("golden", "fixedpoint", "hdl", "testvectors", "emdfx"):
+        shutil.copytree(os.path.join(root, package), copy / package,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    np.save(tmp_path / "frames.npy", frames)
+    code = ("import sys, numpy as np; from testvectors import vectors; "
+            "assert vectors.__file__.startswith(sys.argv[2]); "
+            "vectors.write_vectors(sys.argv[1], 'pixel-emd', np.load(sys.argv[3]), stall=0.25, seed=9)")
+    env = dict(os.environ, PYTHONPATH=str(copy))
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "vec2"), str(copy), str(tmp_path / "frames.npy")],
+                   cwd=copy, env=env, check=True, timeout=600)
+    here = json.loads((out / "manifest.json").read_text())["files"]
+    there = json.loads((tmp_path / "vec2" / "manifest.json").read_text())["files"]
+    assert here == there

@@ -15,6 +15,7 @@ because result words are wider than 64 bits.
 """
 
 import dataclasses
+import re
 
 import numpy as np
 from amaranth.hdl import Shape
@@ -22,7 +23,7 @@ from amaranth.hdl import Shape
 from golden.errors import InputError
 
 __all__ = ["Field", "Packing", "packing_of", "pack", "unpack", "words_to_ints", "hex_text", "coe_text",
-           "mif_text", "bin_bytes", "read_hex"]
+           "mif_text", "bin_bytes", "read_hex", "design_verilog"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,3 +206,29 @@ def read_hex(path):
             except ValueError:
                 raise InputError(f"{path}: line {number}: not a hex word: {text!r}") from None
     return words
+
+
+# One memory declaration followed by its zero initialiser, as Yosys write_verilog prints them.
+_ZERO_INIT = re.compile(r"^(  reg \[[0-9]+:0\] (\S+) \[(\d+):0\];\n)  initial begin\n((?:    \2\[\d+\] = \d+'h0+;\n)+)  end\n",
+                        re.M)
+
+
+def design_verilog(top, name, *, store_depth=None):
+    """Verilog of ``top`` that is the same on every machine and that synthesis tools read quickly.
+
+    * No ``src`` attributes (they hold the absolute paths of the Amaranth sources of this
+      checkout and virtual environment) and no other Amaranth-internal attributes, so the text
+      depends only on the design.
+    * Memories of ``store_depth`` words (the frame stores: one word per pixel) get no initial
+      value. Amaranth always gives a memory one (zeros here), which ``write_verilog`` prints as
+      one statement per word; at 480x270 that is 259,200 lines which Yosys ``read_verilog``
+      takes more than half an hour to read. The pipelines never use a stored word before they
+      have written it (frame 0 after a (re)start ignores what the stores hold), so no result
+      depends on it. Other memories (line buffers, delay rings) keep their zero initialiser.
+    """
+    from amaranth.back import verilog
+
+    text = verilog.convert(top, name=name, emit_src=False, strip_internal_attrs=True)
+    if store_depth is None:
+        return text
+    return _ZERO_INIT.sub(lambda m: m.group(1) if int(m.group(3)) + 1 == store_depth else m.group(0), text)

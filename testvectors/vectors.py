@@ -158,8 +158,6 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
     source : str, optional
         Where the frames came from (recorded in the manifest).
     """
-    from amaranth.back import verilog
-
     from emdfx.atomic import atomic_dir
     from hdl.axis_top import AXISTop
 
@@ -203,7 +201,7 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
             if mode:
                 os.chmod(path, mode)
 
-        put("dut.v", verilog.convert(top, name=module))
+        put("dut.v", export.design_verilog(top, module, store_depth=W * H))
         put("tb.v", render_testbench(dut=module, pipeline=pipeline, n_in=n_in, n_out=n_out, frames_out=t_out,
                               in_packing=in_pack, out_packing=out_pack, out_w=out_w, out_h=out_h,
                               status_bits=top.status.shape().width, overflow_bits=overflow_bits,
