@@ -155,9 +155,10 @@ def test_synthesize_estmd_ecp5():
 def test_cli_synth_pixel_emd_ice40_external(tmp_path, capsys):
     # 96 x 64: the stores need 33 > 32 SB_RAM40_4K (test_plan_makes_too_big_ice40_stores_external).
     out = tmp_path / "r.json"
-    assert main(["synth", "pixel-emd", "--width", "96", "--height", "64", "--device", "ice40-hx8k",
-                 "--json", str(out)]) == 0
+    rc = main(["synth", "pixel-emd", "--width", "96", "--height", "64", "--device", "ice40-hx8k",
+               "--json", str(out)])
     text = capsys.readouterr().out
+    assert rc == (1 if json.loads(out.read_text())["over_capacity"] else 0)   # FAIL when it does not fit
     assert "do NOT fit" in text and "external_stores=True" in text
     assert "packed into hard blocks" not in text     # an ECP5 pass only
     r = json.loads(out.read_text())
@@ -188,3 +189,68 @@ def test_disk_cache_of_other_hardware_is_not_reused(tmp_path, monkeypatch):
     assert synth.synthesize_cached("pixel-emd", None, 8, 6, "ecp5-25k", cache_dir=tmp_path)["lut4"] == 7
     assert len(calls) == 1
     synth.clear_synth_cache()
+
+
+# -- PASS/FAIL against the targets (fake results: no place and route here) ---------------------
+
+def fake_result(device="ecp5-25k", freq=None, fmax=None, **counts):
+    dev = synth.DEVICES[device]
+    r = {"pipeline": "pixel-emd", "device": device, "width": 16, "height": 12, "synth_seconds": 1.0,
+         "lut4": 100, "ff": 100, "carry": 10, "dsp": 2, "bram": 2, "lutram": 0, "multipliers": 2,
+         "frame_stores": {}, "frame_store_bits": 0, "frame_store_blocks": 0, "external_stores": False,
+         "line_buffer_bits": 0, "packed_registers": None, "freq_mhz": freq, "fmax_mhz": fmax,
+         "pnr_seconds": None if freq is None else 1.0,
+         "capacity": {"lut4": dev.luts, "ff": dev.ffs, "dsp": dev.dsps, "bram": dev.brams}}
+    r["dsp"] = min(2, dev.dsps)
+    r.update(counts)
+    r["over_capacity"] = sorted(k for k, v in r["capacity"].items() if r[k] > v)
+    return r
+
+
+def test_device_table_has_the_data_sheet_capacities():
+    caps = {name: (d.luts, d.ffs, d.dsps, d.brams) for name, d in synth.DEVICES.items()}
+    assert caps == {"ecp5-25k": (24288, 24288, 28, 56), "ecp5-85k": (83640, 83640, 156, 208),
+                    "ice40-hx8k": (7680, 7680, 0, 32)}
+
+
+def test_verdict_passes_a_fitting_design_without_pnr():
+    rows = synth.verdict(fake_result())
+    assert [(n, ok) for n, _, _, ok in rows] == [("LUT4", True), ("flip-flops", True), ("DSP blocks", True),
+                                                ("block RAMs", True)]
+
+
+@pytest.mark.parametrize("counts, failed", [
+    ({"lut4": 10965}, ["LUT4"]),                       # the pixelEMD on the HX8K (issue 17)
+    ({"lut4": 7680, "ff": 7680}, []),                  # exactly full still fits
+    ({"ff": 7681, "bram": 33}, ["flip-flops", "block RAMs"]),
+    ({"dsp": 1}, ["DSP blocks"]),                      # HX parts have none
+])
+def test_verdict_against_the_device_capacity(counts, failed):
+    rows = synth.verdict(fake_result("ice40-hx8k", **counts))
+    assert [n for n, _, _, ok in rows if not ok] == failed
+    assert {n: (v, t) for n, v, t, _ in rows}["LUT4"] == (counts.get("lut4", 100), 7680)
+
+
+@pytest.mark.parametrize("fmax, ok", [(54.24, False), (149.99, False), (150.0, True), (160.9, True), (None, False)])
+def test_verdict_against_the_clock_target(fmax, ok):
+    rows = synth.verdict(fake_result(freq=150.0, fmax=fmax))
+    assert rows[-1] == ("Fmax MHz", fmax, 150.0, ok)
+    assert all(r[3] for r in rows[:-1])
+
+
+@pytest.mark.parametrize("result, rc, verdict_line", [
+    (fake_result(), 0, "PASS: fits the device"),
+    (fake_result(freq=150.0, fmax=155.7), 0, "PASS: fits the device and meets the clock target"),
+    (fake_result(freq=150.0, fmax=54.24), 1, "FAIL: target missed: Fmax MHz"),
+    (fake_result("ice40-hx8k", lut4=10965), 1, "FAIL: target missed: LUT4"),
+])
+def test_cli_synth_exit_status_follows_the_verdict(monkeypatch, capsys, result, rc, verdict_line):
+    monkeypatch.setattr(synth, "synthesize", lambda *a, **k: result)
+    assert main(["synth", "pixel-emd"]) == rc
+    out = capsys.readouterr().out.splitlines()
+    assert out[-1] == verdict_line
+    if result["fmax_mhz"] == 54.24:
+        assert "  FAIL  Fmax 54.24 MHz, target 150 MHz" in out
+    if result["lut4"] == 10965:
+        assert "  FAIL  LUT4 10965 of 7680 on ice40-hx8k" in out
+        assert "  PASS  flip-flops 100 of 7680 on ice40-hx8k" in out

@@ -42,7 +42,7 @@ from golden.errors import ParameterError
 from .register_packing import pack_registers
 
 __all__ = ["Device", "DEVICES", "PIPELINE_NAMES", "SYNTH_COMMANDS", "store_blocks", "frame_stores", "plan", "count_multipliers",
-           "parse_stat", "parse_fmax", "synthesize", "synthesize_cached", "clear_synth_cache"]
+           "parse_stat", "parse_fmax", "verdict", "synthesize", "synthesize_cached", "clear_synth_cache"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -325,6 +325,32 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         "packed_registers": packed, "fmax_mhz": fmax, "freq_mhz": float(freq) if pnr else None,
         "synth_seconds": round(synth_seconds, 1), "pnr_seconds": None if pnr_seconds is None else round(pnr_seconds, 1),
     }
+
+
+CAPACITY_KEYS = (("lut4", "LUT4"), ("ff", "flip-flops"), ("dsp", "DSP blocks"), ("bram", "block RAMs"))
+"""Resources checked against the device's capacity (:attr:`Device.luts` ... :attr:`Device.brams`)."""
+
+
+def verdict(result):
+    """PASS/FAIL of a :func:`synthesize` result against its own targets.
+
+    Every resource of :data:`CAPACITY_KEYS` must fit the device (count <= capacity) and, when
+    the design was placed and routed, Fmax must reach the clock constraint ``freq_mhz`` (an Fmax
+    nextpnr did not report is a failure).
+
+    Returns
+    -------
+    list of (name, value, target, passed)
+        One row per check: ``("LUT4", 10965, 7680, False)``, ``("Fmax MHz", 54.24, 150.0, False)``.
+    """
+    rows = []
+    cap = result["capacity"]
+    for key, label in CAPACITY_KEYS:
+        rows.append((label, result[key], cap[key], result[key] <= cap[key]))
+    if result.get("freq_mhz") is not None:
+        fmax = result.get("fmax_mhz")
+        rows.append(("Fmax MHz", fmax, result["freq_mhz"], fmax is not None and fmax >= result["freq_mhz"]))
+    return rows
 
 
 def _port_bits(design):

@@ -28,7 +28,8 @@ examples:
   emdfx synth estmd --width 64 --height 48 --device ecp5-85k
   emdfx synth pixel-emd --device ecp5-25k --pnr --freq 150 --json pixel_emd_synth.json
 
-exit status: 0 on success, 2 on a bad config or parameters, 1 if a tool fails."""
+exit status: 0 when the design fits the device and (with --pnr) reaches --freq (PASS), 1 when it
+does not (FAIL, the failed targets are listed) or a tool fails, 2 on a bad config or parameters."""
 
 
 def add_parser(sub):
@@ -77,6 +78,25 @@ def report(r):
     if r["freq_mhz"] is not None:
         fmax = "not reported" if r["fmax_mhz"] is None else f"{r['fmax_mhz']:.2f} MHz"
         lines.append(f"place and route at {r['freq_mhz']:g} MHz ({r['pnr_seconds']} s): Fmax {fmax}")
+    lines += verdict_lines(r)
+    return lines
+
+
+def verdict_lines(r):
+    """The PASS/FAIL lines of a result (:func:`testvectors.synth.verdict`): one per check, then the verdict."""
+    from testvectors.synth import verdict
+
+    rows = verdict(r)
+    lines = []
+    for name, value, target, ok in rows:
+        if name.startswith("Fmax"):
+            have = "not reported" if value is None else f"{value:.2f}"
+            lines.append(f"  {'PASS' if ok else 'FAIL'}  Fmax {have} MHz, target {target:g} MHz")
+        else:
+            lines.append(f"  {'PASS' if ok else 'FAIL'}  {name} {value} of {target} on {r['device']}")
+    failed = [name for name, _, _, ok in rows if not ok]
+    lines.append(f"FAIL: target missed: {', '.join(failed)}" if failed else "PASS: fits the device"
+                 + (" and meets the clock target" if r.get("freq_mhz") is not None else ""))
     return lines
 
 
@@ -94,9 +114,11 @@ def run(args):
     except RuntimeError as exc:
         print(f"emdfx synth: {exc}")
         return 1
+    from testvectors.synth import verdict
+
     print("\n".join(report(r)))
     if args.json:
         with atomic_write(args.json, "w") as f:
             f.write(json.dumps(r, indent=2) + "\n")
         print(f"wrote {args.json}")
-    return 0
+    return 0 if all(ok for *_, ok in verdict(r)) else 1
