@@ -6,7 +6,7 @@ model. Each returns the result and a one-bit "overflowed" value for the stage's 
 :func:`requantize_rounded` puts a beat register between the rounding and the overflow rule.
 """
 
-from amaranth.hdl import Const, Mux, Value, signed, unsigned
+from amaranth.hdl import Cat, Const, Mux, Value, signed, unsigned
 
 from fixedpoint.formats import Format
 
@@ -47,10 +47,24 @@ def fit(value, fmt: Format):
     """Apply ``fmt``'s overflow rule. Returns ``(word, overflowed)``; ``word`` has ``shape_of(fmt)``."""
     value = Value.cast(value)
     lo, hi = fmt.lo, fmt.hi
-    over = (value < lo) | (value > hi)
+    shape = value.shape()
+    vmin, vmax = (-(1 << (shape.width - 1)), (1 << (shape.width - 1)) - 1) if shape.signed else (0, (1 << shape.width) - 1)
+    # A bound the value cannot cross needs no comparator (an always-false `x < 0` of an unsigned
+    # word is also what Verilator's lint flags).
+    below = value < lo if vmin < lo else Const(0)
+    above = value > hi if vmax > hi else Const(0)
+    over = below | above
     if not fmt.wrap:
-        value = Mux(value < lo, lo, Mux(value > hi, hi, value))
-    word = value[:fmt.width]  # wrap keeps the low bits; a saturated value fits them exactly
+        if vmax > hi:
+            value = Mux(above, hi, value)
+        if vmin < lo:
+            value = Mux(below, lo, value)
+    # Wrap keeps the low bits; a saturated value fits them exactly. The value is extended first
+    # when it is narrower than the word (no saturation Mux widened it).
+    short = fmt.width - len(value)
+    if short > 0:
+        value = Cat(value, value[-1].replicate(short) if value.shape().signed else Const(0, short))
+    word = value[:fmt.width]
     return (word.as_signed() if fmt.signed else word.as_unsigned()), over
 
 

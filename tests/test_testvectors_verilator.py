@@ -147,3 +147,24 @@ def test_480x270_clip_bit_exact_in_verilator(tmp_path, pipeline, velocity, beats
     # Speed is the benchmark's business (benchmarks/bench_cosim.py): printed, never asserted.
     print(f"480x270x8 {pipeline}: export+build+run {wall:.1f} s (build {run.build_seconds:.1f} s, "
           f"run {run.run_seconds:.1f} s)")
+
+
+@pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
+def test_exported_design_is_lint_clean(built, pipeline, tmp_path):
+    # Verilator's default lint level, no -Wno-* on the command line: zero warnings.
+    import subprocess
+    folder, _ = built[pipeline]
+    module = "emdfx_" + pipeline.replace("-", "_")
+    lint = lambda path: subprocess.run([find_verilator(), "--lint-only", "--top-module", module, str(path)],  # noqa: E731
+                                       capture_output=True, text=True, timeout=600)
+    p = lint(folder / "dut.v")
+    assert p.returncode == 0 and "%Warning" not in p.stderr + p.stdout, (p.stderr + p.stdout)[-3000:]
+    # The file's only lint comments switch off the two width classes of Amaranth's backend
+    # (testvectors.export.design_verilog); without them nothing else shows (no never-true compares).
+    text = (folder / "dut.v").read_text()
+    assert sorted(set(re.findall(r"verilator lint_off (\w+)", text))) == ["WIDTHEXPAND", "WIDTHTRUNC"]
+    bare = tmp_path / "bare.v"
+    bare.write_text(re.sub(r"/\* verilator lint_o(n|ff) \w+ \*/", "", text))
+    p = lint(bare)
+    kinds = set(re.findall(r"%Warning-(\w+)", p.stderr + p.stdout))
+    assert kinds <= {"WIDTHEXPAND", "WIDTHTRUNC"}, kinds

@@ -219,6 +219,8 @@ def design_verilog(top, name, *, store_depth=None):
     * No ``src`` attributes (they hold the absolute paths of the Amaranth sources of this
       checkout and virtual environment) and no other Amaranth-internal attributes, so the text
       depends only on the design.
+    * Verilator lint comments around it for the two width classes the Amaranth backend causes
+      (see ``_LINT_OFF`` below); it is warning-free at Verilator's default lint level.
     * Memories of ``store_depth`` words (the frame stores: one word per pixel) get no initial
       value. Amaranth always gives a memory one (zeros here), which ``write_verilog`` prints as
       one statement per word; at 480x270 that is 259,200 lines which Yosys ``read_verilog``
@@ -229,6 +231,17 @@ def design_verilog(top, name, *, store_depth=None):
     from amaranth.back import verilog
 
     text = verilog.convert(top, name=name, emit_src=False, strip_internal_attrs=True)
-    if store_depth is None:
-        return text
-    return _ZERO_INIT.sub(lambda m: m.group(1) if int(m.group(3)) + 1 == store_depth else m.group(0), text)
+    if store_depth is not None:
+        text = _ZERO_INIT.sub(lambda m: m.group(1) if int(m.group(3)) + 1 == store_depth else m.group(0), text)
+    return _LINT_OFF + text + _LINT_ON
+
+
+# Amaranth 0.5's backend prints every operator with its operands shortened to their significant
+# bits, whatever width the design gives them (amaranth/back/rtlil.py, shorten_operand: `a >=
+# Const(1, 4)` becomes `a >= 1'h1`, `a == 0` becomes `!a`), so Verilator's WIDTHEXPAND and
+# WIDTHTRUNC fire on Verilog whose width rules give exactly the intended result. These two
+# classes cannot be fixed in the hdl sources; every other lint class stays on (the never-true
+# saturation compares it found were removed in hdl.requantize.fit).
+_LINT_OFF = ("/* Width warnings: the operand widths of Amaranth's Verilog backend (testvectors/export.py). */\n"
+             "/* verilator lint_off WIDTHEXPAND */\n/* verilator lint_off WIDTHTRUNC */\n")
+_LINT_ON = "/* verilator lint_on WIDTHEXPAND */\n/* verilator lint_on WIDTHTRUNC */\n"

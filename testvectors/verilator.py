@@ -31,8 +31,8 @@ The build, flag by flag (CPU seconds of one ESTMD run at 480x270x8, 1.04 M beats
 * ``OPT_FAST=-O2``: the per-cycle model code, where over 80% of the run goes. ``-O1`` is 40%
   slower; ``-O3``, ``-march=native`` and other vectoriser cost models are no faster (within the
   noise); ``-fno-tree-slp-vectorize`` is 25% slower.
-* ``OPT_SLOW=-O0``: code run once (constructors, and the ``initial`` blocks that clear the frame
-  stores, 130k statements each): a few seconds less to build for about 3 ms more at start-up.
+* ``OPT_SLOW=-O0``: code run once (constructors and ``initial`` blocks; measured when the frame
+  stores still had 130k-statement initialisers): a few seconds less to build.
 * ``OPT_GLOBAL=-O2``: the Verilator runtime (``verilated.cpp``: ``$fread``, per-``eval``
   bookkeeping) instead of its default ``-Os``: about 2% of the run, at the edge of the noise.
 * not ``--threads 2``: on two shared cores the ESTMD used 15x the CPU time (spinning workers).
