@@ -15,6 +15,11 @@ renames them; it adds no logic and no latency::
     m_axis_tvalid/tready    o.valid / o.ready
     status                  the design's sticky framing-error bits
     overflow                the design's sticky overflow bits (when it has them)
+    <store>_read_addr, <store>_read_en, <store>_read_data, <store>_write_addr,
+    <store>_write_data, <store>_write_en
+                            only for a design built with ``external_stores=True``: each frame-store
+                            port (:class:`hdl.frame_store.FrameStorePort`, its timing contract
+                            there) with the members' names after the store's
 
 Every member is a plain signal, so ``amaranth.back.verilog.convert(AXISTop(dut), name=...)``
 gives Verilog ports with exactly these names. The clock and reset are ports of the wrapper (not
@@ -22,9 +27,11 @@ Amaranth's implicit ``clk``/``rst``): the ``sync`` domain of the design is defin
 driven from ``aclk`` and ``~aresetn``.
 """
 
-from amaranth.hdl import ClockDomain, ClockSignal, Module, ResetSignal, Shape
+from amaranth.hdl import ClockDomain, ClockSignal, Module, ResetSignal, Shape, Value
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
+
+from .frame_store import FrameStorePort
 
 __all__ = ["AXISTop", "axis_width"]
 
@@ -60,6 +67,12 @@ class AXISTop(wiring.Component):
         }
         if self.has_overflow:
             members["overflow"] = Out(Shape.cast(core.overflow.shape()).width)
+        # External frame stores: the port members flattened to plain signals, same directions.
+        self.stores = {name: member.signature for name, member in core.signature.members.items()
+                       if not member.is_port and isinstance(member.signature, FrameStorePort)}
+        for name, sig in self.stores.items():
+            for field, m in sig.members.items():
+                members[f"{name}_{field}"] = (Out if m.flow == Out else In)(Shape.cast(m.shape).width)
         super().__init__(members)
 
     def elaborate(self, platform):
@@ -82,4 +95,12 @@ class AXISTop(wiring.Component):
         ]
         if self.has_overflow:
             m.d.comb += self.overflow.eq(core.overflow.as_value())
+        for name, sig in self.stores.items():
+            port = getattr(core, name)
+            for field, member in sig.members.items():
+                inner, outer = getattr(port, field), getattr(self, f"{name}_{field}")
+                if member.flow == Out:
+                    m.d.comb += outer.eq(Value.cast(inner))
+                else:
+                    m.d.comb += inner.eq(outer)
         return m

@@ -168,3 +168,24 @@ def test_exported_design_is_lint_clean(built, pipeline, tmp_path):
     p = lint(bare)
     kinds = set(re.findall(r"%Warning-(\w+)", p.stderr + p.stdout))
     assert kinds <= {"WIDTHEXPAND", "WIDTHTRUNC"}, kinds
+
+
+@pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
+def test_external_store_export_passes_with_the_testbench_memory_model(tmp_path, pipeline):
+    import json
+    frames = stimuli.make("small_target", T=4, H=6, W=8).frames
+    folder = tmp_path / "ext"
+    vectors.write_vectors(folder, pipeline, frames, stall=0.2, seed=3, external_stores=True)
+    m = json.loads((folder / "manifest.json").read_text())
+    n_stores = {"pixel-emd": 2, "estmd": 4}[pipeline]
+    assert len(m["external_stores"]) == n_stores
+    assert all(s["depth"] == 48 for s in m["external_stores"].values())
+    text = (folder / "dut.v").read_text()
+    for name, store in m["external_stores"].items():
+        assert re.search(rf"^\s*output \[\d+:0\] {name}_read_addr;", text, re.M)
+        assert re.search(rf"^\s*input \[{store['width'] - 1}:0\] {name}_read_data;", text, re.M)
+        assert f"{name}_mem" in (folder / "tb.v").read_text()
+    assert " words [47:0];" not in text   # no on-chip store (hdl.frame_store.FrameStore) left
+    assert vectors.verify(folder) == []
+    run = run_verilator(folder)
+    assert run.passed and run.mismatches == 0, run.output[-3000:]

@@ -6,7 +6,8 @@ word ``{tlast, tuser, tdata}`` with the next expected word. Input gaps and outpu
 come from two xorshift32 LFSRs seeded from ``SEED``: a cycle is a gap (``tvalid`` low while no beat
 is pending) / back-pressure (``tready`` low) when the low 16 LFSR bits are below ``STALL_IN`` /
 ``STALL_OUT`` (probability ``STALL / 65536``). A pending beat is held until taken (AXI rule).
-Reset (``aresetn`` low) lasts 4 clock edges and is released from the clocked block.
+Reset (``aresetn`` low) lasts 4 clock edges and is released from the clocked block. A design
+exported with external frame stores gets one memory model per store (:data:`STORE_MODEL`).
 
 The 100 MHz clock ``aclk`` comes from ``always #5`` in other simulators; under Verilator it is the
 testbench's input port ``aclk`` (``module tb(input wire aclk)``), toggled by the small C++ main that
@@ -81,14 +82,14 @@ module tb;
   wire [STATUS_BITS-1:0] status;
   wire [OVERFLOW_BITS-1:0] overflow;
   wire [OUT_BITS-1:0] m_word = {{m_tlast, m_tuser, m_tdata}};
-
+{store_models}
   {dut} dut (
     .aclk(aclk), .aresetn(aresetn),
     .s_axis_tdata(s_word[TDATA_IN-1:0]), .s_axis_tuser(s_word[TDATA_IN]), .s_axis_tlast(s_word[TDATA_IN+1]),
     .s_axis_tvalid(s_valid), .s_axis_tready(s_ready),
     .m_axis_tdata(m_tdata), .m_axis_tuser(m_tuser), .m_axis_tlast(m_tlast),
     .m_axis_tvalid(m_valid), .m_axis_tready(m_ready),
-    .status(status){overflow_port}
+    .status(status){overflow_port}{store_ports}
   );
 
   function [31:0] xorshift;
@@ -190,10 +191,37 @@ endmodule
 """
 
 
+STORE_MODEL = r"""
+  // External frame store {name}: {depth} words of {width} bits, the FrameStorePort timing
+  // (docs/hardware-interface.md): read data registered on the edge that samples read_en and
+  // held until the next read; a write on the same edge is not seen (read-before-write).
+  reg [{width}-1:0] {name}_mem [0:{depth}-1];
+  reg [{width}-1:0] {name}_read_data;
+  wire [{addr}-1:0] {name}_read_addr, {name}_write_addr;
+  wire [{width}-1:0] {name}_write_data;
+  wire {name}_read_en, {name}_write_en;
+  always @(posedge aclk) begin
+    if ({name}_read_en) {name}_read_data <= {name}_mem[{name}_read_addr];
+    if ({name}_write_en) {name}_mem[{name}_write_addr] <= {name}_write_data;
+  end
+"""
+
+STORE_FIELDS = ("read_addr", "read_en", "read_data", "write_addr", "write_data", "write_en")
+
+
 def render_testbench(*, dut, pipeline, n_in, n_out, frames_out, in_packing, out_packing, out_w, out_h, status_bits,
-              overflow_bits, expect_overflow, seed=1, stall=0.0, timeout, drain, check_overflow=True):
-    """Text of ``tb.v`` (see the module docstring); ``stall`` is a probability in [0, 1)."""
+              overflow_bits, expect_overflow, seed=1, stall=0.0, timeout, drain, check_overflow=True, stores=None):
+    """Text of ``tb.v`` (see the module docstring); ``stall`` is a probability in [0, 1).
+
+    ``stores`` (``{name: {"width", "depth"}}``, from a design built with external stores): a
+    memory model per store, connected to the ``<name>_*`` ports of the DUT.
+    """
     p16 = int(round(stall * 65536))
+    stores = stores or {}
+    models = "".join(STORE_MODEL.format(name=n, width=st["width"], depth=st["depth"],
+                                        addr=max(1, (st["depth"] - 1).bit_length()))
+                     for n, st in stores.items())
+    ports = "".join(f",\n    .{n}_{f}({n}_{f})" for n in stores for f in STORE_FIELDS)
     return TEMPLATE.format(
         dut=dut, pipeline=pipeline, n_in=n_in, n_out=n_out, frames_out=frames_out,
         in_bits=in_packing.word_bits, out_bits=out_packing.word_bits,
@@ -201,4 +229,4 @@ def render_testbench(*, dut, pipeline, n_in, n_out, frames_out, in_packing, out_
         status_bits=status_bits, overflow_bits=max(overflow_bits, 1), expect_overflow=expect_overflow,
         check_overflow=int(bool(check_overflow and overflow_bits)), seed=seed, stall_in=p16, stall_out=p16,
         timeout=timeout, drain=drain,
-        overflow_port=",\n    .overflow(overflow)" if overflow_bits else "")
+        overflow_port=",\n    .overflow(overflow)" if overflow_bits else "", store_models=models, store_ports=ports)

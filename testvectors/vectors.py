@@ -16,7 +16,8 @@
     config.toml        the integer-model config
     run_verilator.sh   build + run with Verilator 5 (testvectors.verilator)
     run_iverilog.sh    build + run with Icarus Verilog
-    manifest.json      pipeline, geometry, frame counts, latency, config, packings, sha256 of every file
+    manifest.json      pipeline, geometry, frame counts, latency, external stores ({} when on
+                       chip, else name -> word width and depth), config, packings, sha256 of every file
 
 The pipelines are a table (:data:`PIPELINES`): design class, integer model, output fields.
 :func:`verify` re-checks a folder against its manifest.
@@ -45,14 +46,14 @@ __all__ = ["Pipeline", "PIPELINES", "build_design", "write_vectors", "verify", "
 MANIFEST_VERSION = 1
 
 
-def _pixel_emd(config, width, height):
+def _pixel_emd(config, width, height, external_stores=False):
     from hdl import PixelEMD
-    return PixelEMD(config, width, height)
+    return PixelEMD(config, width, height, external_stores=external_stores)
 
 
-def _estmd(config, width, height):
+def _estmd(config, width, height, external_stores=False):
     from hdl import ESTMD
-    return ESTMD(config, width, height)
+    return ESTMD(config, width, height, external_stores=external_stores)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,14 +97,15 @@ def _module_name(pipeline):
     return "emdfx_" + pipeline.replace("-", "_")
 
 
-def build_design(pipeline, config, width, height):
-    """The pipeline's design for ``config`` at ``width x height`` (errors as ParameterError)."""
+def build_design(pipeline, config, width, height, external_stores=False):
+    """The pipeline's design for ``config`` at ``width x height`` (errors as ParameterError);
+    ``external_stores``: its frame stores as ports (:class:`hdl.frame_store.FrameStorePort`)."""
     if pipeline not in PIPELINES:
         raise ParameterError(f"pipeline {pipeline!r}: expected one of {', '.join(PIPELINES)}")
     p = PIPELINES[pipeline]
     if not isinstance(config, p.config_class):
         raise ParameterError(f"{pipeline}: config must be a {p.config_class.__name__}, got {type(config).__name__}")
-    return p.design(config, width, height)
+    return p.design(config, width, height, external_stores=external_stores)
 
 
 def expected_arrays(pipeline, dut, result, frames):
@@ -139,7 +141,7 @@ def _timeout(n_in, frames, flush, stall):
     return int(4 * work / max(1e-3, (1 - stall)) ** 2) + 100_000
 
 
-def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, source=None):
+def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, source=None, external_stores=False):
     """Write the vector folder ``out`` (module docstring); returns the manifest dict.
 
     Parameters
@@ -157,6 +159,11 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
         Default LFSR seed of the testbench (non-negative).
     source : str, optional
         Where the frames came from (recorded in the manifest).
+    external_stores : bool
+        Build the design with its frame stores as ports of ``dut.v`` (names
+        ``<store>_read_addr`` ..., :class:`hdl.axis_top.AXISTop`) instead of on chip; ``tb.v``
+        then connects each to a memory model with the port's timing
+        (:class:`hdl.frame_store.FrameStorePort`).
     """
     from emdfx.atomic import atomic_dir
     from hdl.axis_top import AXISTop
@@ -173,8 +180,9 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**31:
         raise ParameterError(f"seed must be an integer in [0, 2**31), got {seed!r}")
     T, H, W = frames.shape
-    dut = build_design(pipeline, config, W, H)
+    dut = build_design(pipeline, config, W, H, external_stores=bool(external_stores))
     top = AXISTop(dut)
+    stores = {name: {"width": Shape.cast(sig.shape).width, "depth": sig.depth} for name, sig in top.stores.items()}
     out_w, out_h = p.out_geometry(dut)
     t_out = p.out_frames(dut, T)
     result = p.model(frames, config)
@@ -206,7 +214,7 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
                               in_packing=in_pack, out_packing=out_pack, out_w=out_w, out_h=out_h,
                               status_bits=top.status.shape().width, overflow_bits=overflow_bits,
                               expect_overflow=overflow_word, seed=seed, stall=stall, timeout=timeout,
-                              drain=2 * dut.flush + 64))
+                              drain=2 * dut.flush + 64, stores=stores))
         for kind, pack, words, what in (("stimulus", in_pack, stim_words, f"{pipeline} input, {T} frames of {W}x{H}"),
                                         ("expected", out_pack, exp_words,
                                          f"{pipeline} expected output (integer model), {t_out} frames of {out_w}x{out_h}")):
@@ -232,6 +240,7 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
                        "fields": [f.name for f in out_pack.fields]},
             "latency": dut.latency,
             "flush": dut.flush,
+            "external_stores": stores,
             "frame_delay": T - t_out,
             "testbench": {"seed": int(seed), "stall": stall, "timeout_cycles": timeout,
                           "expected_status": 0, "expected_overflow": overflow_word,
@@ -318,9 +327,11 @@ def _consistency(folder, m, mpath):
     except (InputError, ParameterError) as exc:
         return problems + [f"{cpath}: {exc}"]
     inp, outp = m["input"], m["output"]
-    dut = build_design(pipeline, config, inp["width"], inp["height"])
+    external = m.get("external_stores") or {}    # absent from folders exported before it
+    dut = build_design(pipeline, config, inp["width"], inp["height"], external_stores=bool(external))
     from hdl.axis_top import AXISTop
     top = AXISTop(dut)
+    stores = {name: {"width": Shape.cast(sig.shape).width, "depth": sig.depth} for name, sig in top.stores.items()}
     dut._MustUse__silence = top._MustUse__silence = True  # built only for its numbers
     out_w, out_h = p.out_geometry(dut)
     t_out = p.out_frames(dut, inp["frames"])
@@ -329,6 +340,7 @@ def _consistency(folder, m, mpath):
               ("input.beats", inp["beats"], inp["frames"] * inp["width"] * inp["height"]),
               ("output.beats", outp["beats"], t_out * out_w * out_h),
               ("latency", m["latency"], dut.latency), ("flush", m["flush"], dut.flush),
+              ("external_stores", external, stores),
               ("module", m["module"], _module_name(pipeline))]
     packs = {"stimulus": export.packing_of(8, top.tdata_in, name="pixel"),
              "expected": export.packing_of(dut.result_layout, top.tdata_out)}

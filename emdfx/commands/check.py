@@ -70,7 +70,7 @@ def _clip(args):
     if (args.input is None) == (args.stimulus is None):
         raise ParameterError("give either INPUT or --stimulus NAME")
     for name, lo in (("width", 2), ("height", 1), ("frames", 2)):
-        if getattr(args, name) < lo:
+        if getattr(args, name) is not None and getattr(args, name) < lo:   # None: the clip's own
             raise ParameterError(f"--{name} must be >= {lo}, got {getattr(args, name)}")
     if not 0.0 <= args.stall < 1.0:
         raise ParameterError(f"--stall must be in [0, 1), got {args.stall}")

@@ -22,13 +22,17 @@ __all__ = ["add_parser", "run", "check_verilator"]
 DESCRIPTION = """\
 Export the streaming hardware of a pipeline as Verilog (AXI4-Stream port names) with a
 self-checking testbench and bit-exact test vectors from the integer model. The clip is --stimulus
-NAME (generated at --width x --height, --frames frames) or INPUT (video, image folder or glob,
-.npy), cropped to its first --frames frames and its top-left --width x --height pixels."""
+NAME (generated at --width x --height, --frames frames; default 16 x 12, 6 frames) or INPUT (video,
+image folder or glob, .npy), exported at its own size and length unless --width, --height or
+--frames ask for a crop (its first frames, its top-left pixels). --external-stores leaves the two
+frame stores out of dut.v as memory ports (docs/hardware-interface.md); tb.v then models them."""
 
 EPILOG = """\
 examples:
   emdfx vectors pixel-emd --stimulus moving_bar --out vec/
-  emdfx vectors pixel-emd clip.mp4 --width 480 --height 270 --frames 8 --out vec480/
+  emdfx vectors pixel-emd clip.mp4 --frames 8 --out vec480/      # the clip's own size, 8 frames
+  emdfx vectors pixel-emd clip.mp4 --width 64 --height 48 --out crop/   # top-left 64 x 48
+  emdfx vectors pixel-emd --stimulus moving_bar --width 480 --height 270 --external-stores --out ext/
   emdfx vectors estmd --stimulus small_target --stall 0.2 --seed 7 --out vec_estmd/
   sh vec/run_verilator.sh          # or run_iverilog.sh; plusargs +seed=N +stall_in=N +stall_out=N
 
@@ -42,9 +46,14 @@ def add_parser(sub):
     add_clip_source(p, "clip to crop (video, image folder or glob, .npy); or use --stimulus")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder")
     p.add_argument("--config", metavar="FILE", default=None, help="integer-model TOML config (default: the default config)")
-    p.add_argument("--width", type=int, default=16, metavar="W", help="frame width (default 16)")
-    p.add_argument("--height", type=int, default=12, metavar="H", help="frame height (default 12)")
-    p.add_argument("--frames", type=int, default=6, metavar="N", help="number of frames (default 6)")
+    p.add_argument("--width", type=int, default=None, metavar="W",
+                   help="frame width (default: the clip's; 16 with --stimulus); smaller crops INPUT")
+    p.add_argument("--height", type=int, default=None, metavar="H",
+                   help="frame height (default: the clip's; 12 with --stimulus); smaller crops INPUT")
+    p.add_argument("--frames", type=int, default=None, metavar="N",
+                   help="number of frames (default: all of INPUT; 6 with --stimulus)")
+    p.add_argument("--external-stores", action="store_true",
+                   help="frame stores as memory ports of dut.v (for an external memory) instead of on chip")
     p.add_argument("--stall", type=float, default=0.0, metavar="P",
                    help="testbench default probability of an input gap and of output back-pressure per cycle (default 0)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="testbench default LFSR seed (default 1)")
@@ -64,13 +73,62 @@ def run(args):
     check_out_dir(args.out)
     if not 0 <= args.seed < 2**31:
         raise ParameterError(f"--seed must be in [0, 2**31), got {args.seed}")
+    if args.stimulus is not None:
+        for name, default in STIMULUS_SIZE.items():
+            if getattr(args, name) is None:
+                setattr(args, name, default)
     clip, source = _clip(args)
-    m = write_vectors(args.out, args.pipeline, clip, _config(args), stall=args.stall, seed=args.seed, source=source)
+    if args.input is not None:
+        _check_crop(args, clip)
+    config = _config(args)
+    m = write_vectors(args.out, args.pipeline, clip, config, stall=args.stall, seed=args.seed, source=source,
+                      external_stores=args.external_stores)
     o = m["output"]
-    print(f"emdfx vectors {args.pipeline}: {source}, {clip.shape[2]}x{clip.shape[1]}, {clip.shape[0]} frames "
+    T, H, W = clip.shape
+    crop = "" if args.input is None else (" (cropped)" if any(getattr(args, n) is not None for n in STIMULUS_SIZE)
+                                          else " (the whole clip)")
+    stores = ", frame stores external" if args.external_stores else ""
+    print(f"emdfx vectors {args.pipeline}: {source}, {W}x{H}, {T} frames{crop}{stores} "
           f"-> {o['frames']} output frames of {o['width']}x{o['height']} ({o['beats']} beats), latency {m['latency']}")
+    print(simulation_estimate(m["input"]["beats"], T * m["flush"]))
     print(f"wrote {os.path.abspath(args.out)} ({len(m['files']) + 1} files); run: sh {os.path.join(args.out, 'run_verilator.sh')}")
     return 0
+
+
+STIMULUS_SIZE = {"width": 16, "height": 12, "frames": 6}
+"""Size of a --stimulus clip when --width / --height / --frames are not given."""
+
+# Measured simulation rates (bench_cosim.py and emdfx check): Verilator runs the exported
+# testbench at about 2-3 M input pixels per second; the Amaranth simulator at about 1-10 k cycles
+# per second, depending on the pipeline and the size.
+VERILATOR_PX_PER_S = (2e6, 3e6)
+AMARANTH_CYCLES_PER_S = (1e3, 1e4)
+
+
+def _duration(seconds):
+    if seconds < 90:
+        return f"{seconds:.0f} s" if seconds >= 1 else "< 1 s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def simulation_estimate(pixels, flush_beats):
+    """One line: roughly how long the exported testbench runs in Verilator and the design in Amaranth."""
+    cycles = pixels + flush_beats
+    fast, slow = (pixels / r for r in reversed(VERILATOR_PX_PER_S))
+    afast, aslow = (cycles / r for r in reversed(AMARANTH_CYCLES_PER_S))
+    return (f"simulation: {pixels} input pixels, {cycles} beats; about {_duration(fast)} to {_duration(slow)} in "
+            f"Verilator (after a 20-40 s build), {_duration(afast)} to {_duration(aslow)} in the Amaranth simulator")
+
+
+def _check_crop(args, clip):
+    """An explicit --width / --height / --frames larger than INPUT is an error, not a silent shrink."""
+    T, H, W = clip.shape
+    for name, have in (("width", W), ("height", H), ("frames", T)):
+        want = getattr(args, name)
+        if want is not None and want > have:
+            raise ParameterError(f"--{name} {want}: {args.input} has only {have}")
 
 
 def check_verilator(args, clip, source):
