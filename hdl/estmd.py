@@ -371,6 +371,9 @@ class ESTMD(wiring.Component):
                 with m.If(step):
                     m.d.sync += o.p.data[f"li_{ch}"].eq(dl.o)
 
+        with m.If(step & ctrl.padded):
+            m.d.sync += o.p.data.eq(0)      # computed from the padding of a broken frame
+
         # Sticky overflow bits of receptors of the frame, at the beat each flag leaves its unit.
         flags = [
             (lags["I"], "retina", [retina.overflow_retina]),
@@ -388,7 +391,7 @@ class ESTMD(wiring.Component):
         ]
         ov = self.overflow
         for lag, name, bits in flags:
-            hit = rstep & at(lag).valid
+            hit = rstep & at(lag).valid & ~ctrl.padded     # not for the padding of a broken frame
             for b in bits:
                 with m.If(hit & b):
                     m.d.sync += ov[name].eq(1)

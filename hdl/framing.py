@@ -28,11 +28,19 @@ logic of the token slice and of the pipeline's output register (:func:`drive_out
 ``long_frame``    a pixel without ``sof`` where the next frame should start (more than ``height`` lines)
 ``sof_mid_line``  ``sof`` inside a line
 
-On an error the broken frame is dropped: the controller *restarts* (frame index 0, all counters
-rewound, as after reset) and consumes pixels without processing them until the next ``sof``; an
-early ``sof`` is not consumed in the error cycle and starts the new frame on the next cycle.
-After reset the controller likewise waits for a ``sof`` (silently: joining a stream mid-frame is
-not an error).
+On an error the broken frame is dropped, but the frame cycle in flight is finished first, so
+that the output frame being sent is always complete (``width * height`` beats, ``eol`` at every
+line end, ``sof`` on the first): the controller steps the rest of the cycle with *padding beats*
+(sample 0, :attr:`FrameController.padded` high from the first of them to the end of the cycle)
+while it drops the broken frame's pixels and holds a ``sof`` pixel back, then *restarts* (frame
+index 0, all counters rewound, as after reset) and drops pixels until the next ``sof``; an early
+``sof`` starts the new frame. An error on the first pixel of a cycle (a long frame, or an
+``eol`` there) restarts at once: nothing of that cycle's output has been sent. After reset the
+controller likewise waits for a ``sof`` (silently: joining a stream mid-frame is not an error).
+
+A stray ``sof`` inside an otherwise good line is taken as what AXI4-Stream video says it is, the
+start of a new frame: ``sof_mid_line`` is set and the frame restarts at that pixel; the line it
+starts then ends (``eol``) early, so ``short_line`` is set as well and that frame is dropped too.
 """
 
 from amaranth.hdl import Module, Mux, Signal
@@ -168,6 +176,10 @@ class FrameController(wiring.Component):
         Frames started since the last (re)start, saturating: 0 during the first frame cycle.
     status : Out(FramingStatus)
         Sticky framing-error bits.
+    padded : Out(1)
+        This beat (on ``step``) is, or comes after, a padding beat of a broken frame cycle (see
+        the module docstring): its outputs are computed from padding, and the pipelines send
+        zeros instead.
     """
 
     def __init__(self, data_shape, width, height, *, flush=0, max_frame=2):
@@ -191,6 +203,7 @@ class FrameController(wiring.Component):
             "restart": Out(1),
             "frame": Out(range(max_frame + 1)),
             "status": Out(FramingStatus),
+            "padded": Out(1),
         })
 
     def elaborate(self, platform):
@@ -203,7 +216,7 @@ class FrameController(wiring.Component):
         # of four registers, whatever the framing logic does.
         m.submodules.input_slice = in_slice = SkidBuffer(frame_layout(self.data_shape))
         wiring.connect(m, wiring.flipped(self.i), in_slice.i)
-        token = data.StructLayout({"data": self.data_shape, "restart": 1})
+        token = data.StructLayout({"data": self.data_shape, "restart": 1, "pad": 1})
         m.submodules.token_slice = tokens = SkidBuffer(token)
         m.submodules.counter = at = self._counter
 
@@ -211,35 +224,55 @@ class FrameController(wiring.Component):
         synced = Signal()            # 0 after reset and after an error: waiting for a sof
         emit = Signal()              # a beat token this cycle
         restart = Signal()           # a restart token this cycle
+        error = Signal()             # a framing error on this pixel
+        broken = Signal()            # an error inside this frame cycle: pad it to its end
+        pending = Signal()           # the padded cycle is complete: restart next
         in_frame = at.valid          # input beats; the rest of the cycle is flush beats
 
-        with m.If(~in_frame):
+        with m.If(pending):
+            m.d.comb += restart.eq(tok.ready)
+        with m.Elif(broken):
+            # Padding beats (sample 0) finish the frame cycle, so the output frame in flight is
+            # complete; the broken frame's pixels are dropped meanwhile, a sof waits.
+            m.d.comb += [emit.eq(tok.ready), i.ready.eq(~p.sof)]
+        with m.Elif(~in_frame):
             m.d.comb += emit.eq(tok.ready)
         with m.Elif(i.valid & ~synced & ~p.sof):
             m.d.comb += i.ready.eq(1)                          # resynchronising: drop silently
         with m.Elif(i.valid & tok.ready):
             with m.If(p.sof & ~at.sof):
-                # The pixel starts a new frame: restart now, accept it on the next cycle.
-                m.d.comb += restart.eq(1)
+                # The pixel starts a new frame: accepted after the restart.
+                m.d.comb += error.eq(1)
                 with m.If(at.x == 0):
                     m.d.sync += self.status.short_frame.eq(1)
                 with m.Else():
                     m.d.sync += self.status.sof_mid_line.eq(1)
             with m.Elif(~p.sof & at.sof):
-                m.d.comb += [i.ready.eq(1), restart.eq(1)]
+                m.d.comb += [i.ready.eq(1), error.eq(1)]
                 m.d.sync += self.status.long_frame.eq(1)
             with m.Elif(p.eol != at.eol):
-                m.d.comb += [i.ready.eq(1), restart.eq(1)]
+                m.d.comb += [i.ready.eq(1), error.eq(1)]
                 with m.If(p.eol):
                     m.d.sync += self.status.short_line.eq(1)
                 with m.Else():
                     m.d.sync += self.status.long_line.eq(1)
             with m.Else():
                 m.d.comb += [i.ready.eq(1), emit.eq(1)]
+        # An error on the first pixel of a cycle restarts at once (nothing of the cycle's output
+        # has been sent); later in the cycle, the cycle is padded to its end first.
+        with m.If(error & at.sof):
+            m.d.comb += restart.eq(1)
+        with m.If(error & ~at.sof):
+            m.d.sync += broken.eq(1)
+        with m.Elif(broken & emit & at.last):
+            m.d.sync += [broken.eq(0), pending.eq(1)]
+        with m.If(restart):
+            m.d.sync += pending.eq(0)
         m.d.comb += [
             tok.valid.eq(emit | restart),
-            tok.payload.data.eq(Mux(in_frame, p.data, 0)),     # restart tokens carry no sample
+            tok.payload.data.eq(Mux(in_frame & ~broken, p.data, 0)),   # restart tokens carry no sample
             tok.payload.restart.eq(restart),
+            tok.payload.pad.eq(broken),
             at.en.eq(emit),
             at.rewind.eq(restart | (emit & at.last)),
         ]
@@ -264,6 +297,13 @@ class FrameController(wiring.Component):
             self.pos.eq(bc.pos), self.x.eq(bc.x), self.y.eq(bc.y),
             self.valid.eq(bc.valid),
         ]
+        # Sticky from the first padding beat of a cycle to the restart that ends it.
+        padding = Signal()
+        with m.If(self.restart):
+            m.d.sync += padding.eq(0)
+        with m.Elif(self.step & head.payload.pad):
+            m.d.sync += padding.eq(1)
+        m.d.comb += self.padded.eq(padding | head.payload.pad)
         with m.If(self.restart):
             m.d.sync += self.frame.eq(0)
         with m.Elif(self.step & bc.last & (self.frame != self.max_frame)):

@@ -21,8 +21,9 @@ input frames give N - 1 output frames; nothing is emitted during the first frame
 (re)start); the other neighbourhoods emit frame ``t`` during frame ``t``.
 
 Framing errors (:mod:`hdl.framing`) set ``status`` bits and drop the broken input frame; an
-output frame being emitted at that moment stops where it is (downstream sees it cut short, the
-next output frame starts with ``sof``). From the next input ``sof`` on, the outputs are those of
+output frame being emitted at that moment is completed (every output frame has ``W * H`` beats
+with ``eol`` and ``sof`` in place): its beats from the first padding beat on carry zeros
+(``tdata = 0``) and set no overflow bit (docs/hardware-interface.md). From the next input ``sof`` on, the outputs are those of
 ``fixedpoint.pixel_emd`` started at that frame: frame 0 semantics (``dp = 0``, no earlier strong
 voxels or masks, recursive states loaded; for 26 nothing emitted during it), exactly as after
 reset. The frame stores are not cleared: frame 0 ignores what they hold.
@@ -309,10 +310,12 @@ class PixelEMD(wiring.Component):
                 o.p.data.dh.eq(dir_delay.o[0]), o.p.data.dv.eq(dir_delay.o[1]),
                 o.p.data.c.eq(pool.c), o.p.data.d.eq(pool.d),
             ]
+        with m.If(step & ctrl.padded):
+            m.d.sync += o.p.data.eq(0)      # computed from the padding of a broken frame
 
         # Sticky overflow bits of emitted pixels.
         ov = self.overflow
-        with m.If(step & emit):
+        with m.If(step & emit & ~ctrl.padded):
             with m.If(at_fout.valid):
                 for name in ("lp_state", "hx", "gx"):
                     with m.If(hg.overflow[name]):

@@ -16,7 +16,7 @@ from hdl.simulate import (RESULT_NAMES, frame_beats, run_pixel_emd, simulate_str
                           stream_get, stream_put)
 
 __all__ = ["stream_put", "stream_get", "frame_beats", "split_frames", "simulate_stream", "run_pixel_emd",
-           "RESULT_NAMES", "FAULTS", "faulty_beats", "expected_after_fault", "model_outputs",
+           "RESULT_NAMES", "FAULTS", "faulty_beats", "fault_pixels", "expected_after_fault", "model_outputs",
            "assert_same", "run_beats", "raster_beats", "simulate"]
 
 #: Framing faults that :func:`faulty_beats` injects, with the status bit each must set.
@@ -71,13 +71,31 @@ def model_outputs(frames, config):
     return {name: getattr(ref, name)[:n] for name in RESULT_NAMES}
 
 
-def expected_after_fault(frames, config, good, restart):
-    """Complete output frames expected around a fault: the run before it, then the restarted run."""
-    before = model_outputs(frames[:good], config) if good >= 2 else None
-    after = model_outputs(frames[restart:], config)
-    if before is None:
-        return after
-    return {name: np.concatenate([before[name], after[name]]) for name in RESULT_NAMES}
+def fault_pixels(kind, height, width):
+    """Pixels of the faulty frame of :func:`faulty_beats` taken before its fault is seen (the
+    padding of the frame cycle starts there); None for a long frame (seen at the next cycle's
+    first pixel: no padding)."""
+    row = height - 1
+    return {"short_line": row * width + width - 3, "long_line": row * width + width - 1,
+            "short_frame": (height - 1) * width, "sof_mid_line": row * width + width // 2,
+            "long_frame": None}[kind]
+
+
+def expected_after_fault(frames, config, good, restart, *, padded_from=None):
+    """Complete output frames expected around a fault: the run before it, then the restarted run.
+
+    ``padded_from``: the output frame in flight at the fault is completed (hdl.framing); it is
+    the model's up to raster position ``padded_from`` (the first padding beat minus the lag of
+    the output), zeros from there on.
+    """
+    parts = [model_outputs(frames[:good], config)] if good >= 2 else []
+    if padded_from is not None:
+        flight = {name: v[-1:].copy() for name, v in model_outputs(frames[:good + 1], config).items()}
+        for v in flight.values():
+            v.reshape(-1)[max(0, padded_from):] = 0
+        parts.append(flight)
+    parts.append(model_outputs(frames[restart:], config))
+    return {name: np.concatenate([p[name] for p in parts]) for name in RESULT_NAMES}
 
 
 def assert_same(hw_arrays, expected):

@@ -55,14 +55,32 @@ def model(frames, config, names=ESTMD_DEBUG_NAMES):
     return {name: getattr(ref, name)[:n] for name in names}, ref.overflow
 
 
-def expected_around(frames, config, good, restart):
-    """Every debug output expected around a fault: the run before it, then the restarted run."""
+def expected_around(frames, config, good, restart, hw=None):
+    """Every debug output expected around a fault: the run before it, then the restarted run.
+
+    With ``hw`` (a run whose fault came inside a frame cycle): the output frame in flight is
+    completed (hdl.framing), and must be the model's up to some raster position, zeros from
+    there on, the same position for every output; it is checked here and inserted.
+    """
     before, _ = model(frames[:good], config)
     after, _ = model(frames[restart:], config)
     # The restarted run must carry signal, or a misaligned restart could go unnoticed (the
     # output itself is 0 on the first two frames of a run: f = 0 on frame 0, then D = 0 at g).
     assert all(after[name][1:].any() for name in ("lmc", "li_on", "li_off"))
-    return {name: np.concatenate([before[name], after[name]]) for name in before}
+    parts = [before]
+    if hw is not None:
+        flight, _ = model(frames[:good + 1], config)
+        t = before["output"].shape[0]
+        first = min(int(np.flatnonzero(np.append(hw.arrays[n][t].ravel() != flight[n][-1].ravel(), True))[0])
+                    for n in flight)
+        padded = {}
+        for n, v in flight.items():
+            v = v[-1:].copy()
+            v.reshape(-1)[first:] = 0
+            padded[n] = v
+        parts.append(padded)
+    parts.append(after)
+    return {name: np.concatenate([p[name] for p in parts]) for name in before}
 
 
 def assert_same(hw, want):
@@ -140,7 +158,8 @@ def test_framing_fault_sets_status_and_resyncs(kind):
     hw = run_estmd(config, beats=beats, width=W, height=H, stall=0.3 if kind == "short_line" else 0.0, seed=5,
                    debug=True)
     assert hw.status == {k: int(k == FAULTS[kind]) for k in hw.status}
-    assert_same(hw, expected_around(frames, config, good, restart))
+    assert hw.incomplete == 0                       # every output frame is well formed
+    assert_same(hw, expected_around(frames, config, good, restart, hw if kind != "long_frame" else None))
 
 
 def test_framing_fault_with_receptor_sampling():
@@ -151,7 +170,8 @@ def test_framing_fault_with_receptor_sampling():
     beats, good, restart = faulty_beats(frames, "sof_mid_line", at=2)
     hw = run_estmd(config, beats=beats, width=w, height=h, stall=0.3, seed=6, debug=True)
     assert hw.status["sof_mid_line"] == 1 and sum(hw.status.values()) == 1
-    assert_same(hw, expected_around(frames, config, good, restart))
+    assert hw.incomplete == 0
+    assert_same(hw, expected_around(frames, config, good, restart, hw))
 
 
 def test_reset_mid_frame_restarts_temporal_state():

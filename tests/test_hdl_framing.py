@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 from amaranth.sim import Simulator
 
-from hdl.framing import FrameController, RasterCounter
+from amaranth.hdl import Module, Mux, Signal
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from hdl.framing import FrameController, FramingStatus, RasterCounter, drive_output_valid
+from hdl.simulate import simulate_stream
+from hdl.skid_buffer import SkidBuffer
+from hdl.stream import frame_layout, frame_signature
 
 from .hdl_helpers import FAULTS, faulty_beats, frame_beats, stream_put
 
@@ -110,13 +117,22 @@ PROCESSED = {"short_line": 2 * W + 1, "long_line": 3 * W - 1, "short_frame": 2 *
              "long_frame": W * H, "sof_mid_line": 2 * W + W // 2}
 
 
+def padded_steps(frame, index, n):
+    """Expected steps of a frame cycle broken after ``n`` pixels: those pixels, padding beats
+    (sample 0) to the end of the frame, then the flush beats (ahead of the restart)."""
+    return frame_steps(frame, index, n, flush=False) + [(k, 0, index) for k in range(n, W * H + FLUSH)]
+
+
 @pytest.mark.parametrize("kind", list(FAULTS))
 def test_framing_error_sets_its_bit_and_restarts_at_next_sof(kind):
     frames = np.random.default_rng(2).integers(0, 256, (4, H, W), dtype=np.uint8)
     beats, good, restart = faulty_beats(frames, kind, 1)
     steps, status = run_controller(beats, seed=3)
     want = frame_steps(frames[0], 0)
-    want += frame_steps(frames[1], 1, PROCESSED[kind], flush=kind == "long_frame")
+    if kind == "long_frame":    # seen on the first pixel of the next cycle: restart at once
+        want += frame_steps(frames[1], 1)
+    else:                       # the cycle in flight is finished with padding beats first
+        want += padded_steps(frames[1], 1, PROCESSED[kind])
     want += frame_steps(frames[2], 0) + frame_steps(frames[3], 1)   # frame index restarts at 0
     assert steps == want
     assert status == {k: int(k == FAULTS[kind]) for k in FAULTS}
@@ -175,3 +191,82 @@ def test_step_never_depends_on_this_cycles_input_handshake():
     sim.add_testbench(testbench)
     sim.run()
     assert seen["step"] > 2 * H * W and seen["restart"] == 1
+
+
+# -- the output stream of a pipeline stays well formed under every framing fault -------------------
+
+LAG = 6
+
+
+class DelayPipeline(wiring.Component):
+    """The smallest pipeline built like the real ones: each pixel out ``LAG`` beats after it came
+    in, from a :class:`RasterCounter` of that lag, through an output register; zeros when padded."""
+
+    def __init__(self):
+        super().__init__({"i": In(frame_signature(8)), "o": Out(frame_signature(8)), "status": Out(FramingStatus)})
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.ctrl = ctrl = FrameController(8, W, H, flush=LAG)
+        wiring.connect(m, wiring.flipped(self.i), ctrl.i)
+        m.d.comb += self.status.eq(ctrl.status)
+        m.submodules.at_out = at = RasterCounter(W, H, lag=LAG, period=W * H + LAG)
+        m.d.comb += [at.en.eq(ctrl.step), at.rewind.eq(ctrl.rewind)]
+        chain = [ctrl.data]
+        for k in range(LAG):
+            r = Signal(8, name=f"d{k}")
+            with m.If(ctrl.step):
+                m.d.sync += r.eq(chain[-1])
+            chain.append(r)
+        m.submodules.out_slice = out = SkidBuffer(frame_layout(8))
+        wiring.connect(m, out.o, wiring.flipped(self.o))
+        drive_output_valid(m, ctrl, out, at.valid & (ctrl.frame >= 0))
+        with m.If(ctrl.step):
+            m.d.sync += [out.i.payload.sof.eq(at.sof), out.i.payload.eol.eq(at.eol),
+                         out.i.payload.data.eq(Mux(ctrl.padded, 0, chain[LAG]))]
+        return m
+
+
+def well_formed_frames(outputs):
+    """The output beats ``(data, sof, eol)`` as frames; asserts every frame is complete and well formed."""
+    assert len(outputs) % (W * H) == 0, len(outputs)
+    frames = []
+    for f in range(len(outputs) // (W * H)):
+        beats = outputs[f * W * H:(f + 1) * W * H]
+        assert [b[1] for b in beats] == [int(k == 0) for k in range(W * H)]          # tuser on the first
+        assert [b[2] for b in beats] == [int(k % W == W - 1) for k in range(W * H)]  # tlast at line ends
+        frames.append(np.array([b[0] for b in beats]).reshape(H, W))
+    return frames
+
+
+@pytest.mark.parametrize("kind", list(FAULTS))
+@pytest.mark.parametrize("stall, seed", [(0.0, 1), (0.4, 2)])
+def test_output_frames_stay_complete_under_every_fault(kind, stall, seed):
+    frames = np.random.default_rng(5).integers(1, 256, (4, H, W), dtype=np.uint8)   # no zero pixel
+    beats, _, _ = faulty_beats(frames, kind, 1)
+    run = simulate_stream(DelayPipeline(), beats, stall=stall, seed=seed)
+    got = well_formed_frames([(int(p), s, e) for p, s, e in run.outputs])
+    assert run.status == {k: int(k == FAULTS[kind]) for k in FAULTS}
+    if kind == "long_frame":
+        want = [frames[0], frames[1], frames[2], frames[3]]
+    else:
+        # Frame 1 completed: its pixels out before the first padding beat, zeros from there on
+        # (the output lags the input by LAG beats).
+        broken = frames[1].ravel().astype(np.int64)
+        broken[max(0, PROCESSED[kind] - LAG):] = 0
+        want = [frames[0], broken.reshape(H, W), frames[2], frames[3]]
+    assert len(got) == len(want)
+    for g, w in zip(got, want):
+        assert np.array_equal(g, w)
+
+
+def test_stray_sof_mid_line_sets_sof_mid_line_and_short_line():
+    # A tuser on a pixel inside a good line starts a new frame there (AXI4-Stream video); the line
+    # then ends early for that frame: both bits, documented in hdl.framing.
+    frames = np.random.default_rng(6).integers(1, 256, (4, H, W), dtype=np.uint8)
+    beats = frame_beats(frames)
+    k = W * H + W + 1                       # frame 1, row 1, column 1
+    beats[k] = (beats[k][0], 1, beats[k][2])
+    run = simulate_stream(DelayPipeline(), beats, stall=0.2, seed=4)
+    well_formed_frames([(int(p), s, e) for p, s, e in run.outputs])
+    assert run.status == {"short_line": 1, "long_line": 0, "short_frame": 0, "long_frame": 0, "sof_mid_line": 1}

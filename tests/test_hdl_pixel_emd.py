@@ -23,7 +23,7 @@ from hdl.pooling import STEPS_PER_STAGE, Pooling
 from hdl.simulate import frame_beats, simulate_stream, split_frames, results_to_arrays
 from testvectors import stimuli
 
-from .hdl_helpers import FAULTS, assert_same, expected_after_fault, faulty_beats, model_outputs, run_pixel_emd
+from .hdl_helpers import FAULTS, assert_same, expected_after_fault, fault_pixels, faulty_beats, model_outputs, run_pixel_emd
 
 
 def narrow(params):
@@ -119,10 +119,12 @@ def test_framing_fault_sets_status_and_resynchronises(name, kind):
     hw = run_pixel_emd(cfg, beats=beats, width=7, height=11, stall=0.3, seed=5)
     assert hw.design.flush < 10 * 7
     assert hw.status == {k: int(k == FAULTS[kind]) for k in FAULTS}
-    assert_same(hw.arrays, expected_after_fault(frames, cfg, good, restart))
-    # a fault seen inside the last line (a short frame: at the sof after it) cuts the frame being
-    # emitted (8) or its predecessor's (26)
-    assert hw.incomplete == (1 if kind in ("short_line", "long_line", "sof_mid_line", "short_frame") else 0)
+    # The output frame in flight (8: the broken frame's, 26: its predecessor's) is completed:
+    # the model's up to the first padding beat, zeros after; every frame is well formed.
+    pixels = fault_pixels(kind, 11, 7)
+    padded_from = None if pixels is None else pixels - hw.design.flush
+    assert_same(hw.arrays, expected_after_fault(frames, cfg, good, restart, padded_from=padded_from))
+    assert hw.incomplete == 0
 
 
 @pytest.mark.parametrize("name", ["fir-18-1-vector-default", "rec-26-2-vector-default"])
