@@ -47,8 +47,10 @@ Stages of the receptor pipeline with their lag in receptor beats after the recep
     + Lobula.latency         output (D store); output register                          [5]
 
 Each stage knows its raster position from a :class:`~hdl.framing.RasterCounter` of its lag;
-positions outside the frame are not pixels (no memory write, no output, no overflow flag), which
-is also how in-flight samples of a frame broken by a framing error are discarded. The frame index
+positions outside the frame are not pixels (no memory write, no output, no overflow flag). A
+frame broken by a framing error is padded to the end of its cycle (:mod:`hdl.framing`): the
+output frame in flight is completed, with zeros from the first padding beat on and no overflow
+flag from them. The frame index
 (``first`` = frame 0 after reset or after the resynchronising ``sof``) is global because every
 stage of a frame finishes inside that frame's cycle.
 
