@@ -24,7 +24,7 @@ Export the streaming hardware of a pipeline as Verilog (AXI4-Stream port names) 
 self-checking testbench and bit-exact test vectors from the integer model. The clip is --stimulus
 NAME (generated at --width x --height, --frames frames; default 16 x 12, 6 frames) or INPUT (video,
 image folder or glob, .npy), exported at its own size and length unless --width, --height or
---frames ask for a crop (its first frames, its top-left pixels). --external-stores leaves the two
+--frames ask for a crop (its first frames, its top-left pixels). --external-stores leaves the
 frame stores out of dut.v as memory ports (docs/hardware-interface.md); tb.v then models them."""
 
 EPILOG = """\
@@ -43,7 +43,7 @@ def add_parser(sub):
     p = sub.add_parser("vectors", help="export Verilog, a self-checking testbench and test vectors",
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=("pixel-emd", "estmd"), help="which design")
-    add_clip_source(p, "clip to crop (video, image folder or glob, .npy); or use --stimulus")
+    add_clip_source(p, "clip (video, image folder or glob, .npy), exported whole unless cropped; or use --stimulus")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder")
     p.add_argument("--config", metavar="FILE", default=None, help="integer-model TOML config (default: the default config)")
     p.add_argument("--width", type=int, default=None, metavar="W",
