@@ -47,8 +47,10 @@ Stages of the receptor pipeline with their lag in receptor beats after the recep
     + Lobula.latency         output (D store); output register                          [5]
 
 Each stage knows its raster position from a :class:`~hdl.framing.RasterCounter` of its lag;
-positions outside the frame are not pixels (no memory write, no output, no overflow flag), which
-is also how in-flight samples of a frame broken by a framing error are discarded. The frame index
+positions outside the frame are not pixels (no memory write, no output, no overflow flag). A
+frame broken by a framing error is padded to the end of its cycle (:mod:`hdl.framing`): the
+output frame in flight is completed, with zeros from the first padding beat on and no overflow
+flag from them. The frame index
 (``first`` = frame 0 after reset or after the resynchronising ``sof``) is global because every
 stage of a frame finishes inside that frame's cycle.
 
@@ -371,6 +373,9 @@ class ESTMD(wiring.Component):
                 with m.If(step):
                     m.d.sync += o.p.data[f"li_{ch}"].eq(dl.o)
 
+        with m.If(step & ctrl.padded):
+            m.d.sync += o.p.data.eq(0)      # computed from the padding of a broken frame
+
         # Sticky overflow bits of receptors of the frame, at the beat each flag leaves its unit.
         flags = [
             (lags["I"], "retina", [retina.overflow_retina]),
@@ -388,7 +393,7 @@ class ESTMD(wiring.Component):
         ]
         ov = self.overflow
         for lag, name, bits in flags:
-            hit = rstep & at(lag).valid
+            hit = rstep & at(lag).valid & ~ctrl.padded     # not for the padding of a broken frame
             for b in bits:
                 with m.If(hit & b):
                     m.d.sync += ov[name].eq(1)
