@@ -20,11 +20,11 @@ Reusable streaming pieces (generic over word shapes and sizes)
     :mod:`hdl.simulate`     testbench helpers and simulator drivers
 
 pixelEMD stages (named as in ``golden`` and ``fixedpoint``)
-    :mod:`hdl.derivative`, :mod:`hdl.hysteresis`, :mod:`hdl.hg_filters`, :mod:`hdl.products`,
+    :mod:`hdl.temporal_derivative`, :mod:`hdl.hysteresis`, :mod:`hdl.hg_filters`, :mod:`hdl.emd_products`,
     :mod:`hdl.pooling`
 """
 
-from .derivative import TemporalDerivative
+from .temporal_derivative import TemporalDerivative
 from .frame_store import FrameStore, FrameStorePort
 from .framing import FrameController, FramingStatus, RasterCounter
 from .hg_filters import HGFilters
@@ -34,7 +34,7 @@ from .line_buffer import Delay, LineBuffer
 from .lowpass import LowPass
 from .pixel_emd import OverflowStatus, PixelEMD, result_layout
 from .pooling import Pooling
-from .products import EMDProducts
+from .emd_products import EMDProducts
 from .stream import frame_layout, frame_signature
 from .window import Window, cross_taps
 

@@ -87,7 +87,7 @@ from .medulla_split import MedullaSplit
 from .photoreceptor import Photoreceptor
 from .receptor_sampling import ReceptorSampling
 from .requantize import shape_of
-from .retina import RetinaBlur
+from .retina_blur import RetinaBlur
 from .skid_buffer import SkidBuffer
 from .stream import frame_signature
 from .window import Window, tap_lag
@@ -299,7 +299,7 @@ class ESTMD(wiring.Component):
         m.submodules.blur_window = bw = Window(self._receptor_bits, w, h, n, n, y_shape=self._y_shape)
         m.d.comb += [bw.en.eq(rstep), bw.i.eq(rs.r), bw.y.eq(at_r.y), bw.x.eq(at_r.x)]
         assert bw.lag() == self._retina_lag
-        m.submodules.retina = retina = RetinaBlur(cfg)
+        m.submodules.retina_blur = retina = RetinaBlur(cfg)
         m.d.comb += [retina.en.eq(rstep), retina.valid.eq(at(lags["blur_in"]).valid)]
         for i in range(n):
             for j in range(n):

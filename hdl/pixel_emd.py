@@ -89,14 +89,14 @@ from fixedpoint import PixelEMDConfig
 from golden.errors import ParameterError
 
 from ._signals import register
-from .derivative import TemporalDerivative
+from .temporal_derivative import TemporalDerivative
 from .frame_store import FrameStore, FrameStorePort
 from .framing import FrameController, FramingStatus, RasterCounter, drive_output_valid
 from .hg_filters import HGFilters
 from .hysteresis import Hysteresis, history_layout
 from .line_buffer import Delay
 from .pooling import STEPS_PER_STAGE, Pooling
-from .products import EMDProducts
+from .emd_products import EMDProducts
 from .requantize import shape_of
 from .skid_buffer import SkidBuffer
 from .stream import frame_signature
@@ -155,12 +155,12 @@ class PixelEMD(wiring.Component):
         self.steps_per_stage = steps_per_stage
         # Frame-store read data and the derivative are registered (the block RAM's clock-to-out
         # leaves no time for logic behind it): the voxel reaches the hysteresis at lag 3.
-        self.lags = {"input": 0, "derivative": 3, "mask": 3 + Hysteresis.lag_for(width)}
-        self.lags["pixel_store_write"] = self.lags["derivative"] + 1   # the word is registered first
+        self.lags = {"input": 0, "temporal_derivative": 3, "mask": 3 + Hysteresis.lag_for(width)}
+        self.lags["pixel_store_write"] = self.lags["temporal_derivative"] + 1   # the word is registered first
         self.lags["filters_in"] = self.lags["mask"] + 2
         self.lags["filters_out"] = self.lags["filters_in"] + HGFilters.lag_for(config)
-        self.lags["products"] = self.lags["filters_out"] + EMDProducts.lag_for(width, p.shift)
-        self.lags["pooling"] = self.lags["products"] + Pooling.lag_for(config, steps_per_stage)
+        self.lags["emd_products"] = self.lags["filters_out"] + EMDProducts.lag_for(width, p.shift)
+        self.lags["pooling"] = self.lags["emd_products"] + Pooling.lag_for(config, steps_per_stage)
         self.flush = self.lags["pooling"]
         self.period = width * height + self.flush
         self.latency = self.flush + 1
@@ -171,7 +171,7 @@ class PixelEMD(wiring.Component):
         self.filter_store_shape = HGFilters.state_layout(config)
         self._direction_pair = data.ArrayLayout(shape_of(config.formats["direction"]), 2)
         self._mask_beats = self.lags["pooling"] - self.lags["filters_in"]
-        self._direction_beats = self.lags["pooling"] - self.lags["products"]
+        self._direction_beats = self.lags["pooling"] - self.lags["emd_products"]
 
         members = {
             "i": In(frame_signature(8)),
@@ -214,7 +214,7 @@ class PixelEMD(wiring.Component):
             return c
 
         at_1, at_write, at_mask, at_fout, at_prod, at_out = (
-            counter(n) for n in ("derivative", "pixel_store_write", "mask", "filters_out", "products", "pooling"))
+            counter(n) for n in ("temporal_derivative", "pixel_store_write", "mask", "filters_out", "emd_products", "pooling"))
 
         # Frame flags; the frame index is global because every stage of a frame finishes inside
         # that frame's cycle (flush = lag of the last stage).
@@ -241,7 +241,7 @@ class PixelEMD(wiring.Component):
         # lag 1: register what the store returned; lag 2: derivative, registered.
         stored = register(m, step, pixel_store.read_data, "stored", reset=False)
         pixel2 = register(m, step, pixel, "pixel2")
-        m.submodules.derivative = deriv = TemporalDerivative()
+        m.submodules.temporal_derivative = deriv = TemporalDerivative()
         m.d.comb += [deriv.p.eq(pixel2), deriv.prev.eq(stored.prev), deriv.first.eq(first_in)]
         dp = register(m, step, deriv.dp, "dp")
         past = register(m, step, stored.past, "past", reset=False)
@@ -282,7 +282,7 @@ class PixelEMD(wiring.Component):
         ]
 
         # Products and pooling.
-        m.submodules.products = prod = EMDProducts(self.config, W, H, y_shape=self._y_shape)
+        m.submodules.emd_products = prod = EMDProducts(self.config, W, H, y_shape=self._y_shape)
         m.d.comb += [prod.en.eq(step), prod.y.eq(at_fout.y), prod.x.eq(at_fout.x),
                      prod.hx.eq(hg.hx), prod.gx.eq(hg.gx)]
         m.submodules.pooling = pool = Pooling(self.config, steps_per_stage=self.steps_per_stage)

@@ -118,7 +118,7 @@ def test_throughput_and_flush_bound(name):
     c = config.params.blur_size // 2
     S = config.formats["photoreceptor"].scale
     photo = 3 + 2 + (S + 3)     # LP update, table, divider (docs of hdl.photoreceptor)
-    retina = 4                  # 3x3 default blur (docs of hdl.retina)
+    retina = 4                  # 3x3 default blur (docs of hdl.retina_blur)
     window = 2                  # the line buffer's registered read (hdl.line_buffer.LAG)
     expect_flush = ((window + c * rw + c) + retina + photo + Lamina.latency + 1 + FDSR.latency
                     + (window + 2 * rw + 2) + LateralInhibition.latency + Lobula.latency + 1)

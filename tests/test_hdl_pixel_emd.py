@@ -162,7 +162,7 @@ def test_documented_memory_numbers():
     d = PixelEMD(rec, W, 5)
     f, s = rec.formats, 2
     mask_beats = d.lags["pooling"] - d.lags["filters_in"]
-    dir_beats = d.lags["pooling"] - d.lags["products"]
+    dir_beats = d.lags["pooling"] - d.lags["emd_products"]
     want = (2 * W * 3 + 2 * s * W * f["gx"].width + s * W * f["hx"].width
             + (mask_beats - 2) + (2 * f["direction"].width * (dir_beats - 2) if dir_beats >= 4 else 0))
     assert d.line_buffer_bits == want

@@ -11,7 +11,7 @@ import golden
 from fixedpoint import ESTMDConfig, estmd
 from golden.errors import ParameterError
 from hdl.receptor_sampling import ReceptorSampling
-from hdl.retina import RetinaBlur
+from hdl.retina_blur import RetinaBlur
 from testvectors.stimuli import small_target
 
 from .hdl_pipeline_harness import run_pipeline

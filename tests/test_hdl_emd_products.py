@@ -1,4 +1,4 @@
-"""hdl.products: neighbour shifts (zero padding) and correlator products against Format.convert."""
+"""hdl.emd_products: neighbour shifts (zero padding) and correlator products against Format.convert."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ import pytest
 from fixedpoint import PixelEMDConfig
 from golden import PixelEMDParams
 from golden.pixel_emd import neighbour_shift
-from hdl.products import EMDProducts
+from hdl.emd_products import EMDProducts
 
 from .hdl_helpers import raster_beats, run_beats
 

@@ -1,5 +1,5 @@
 # amaranth: UnusedElaboratable=no
-"""hdl.retina: the Gaussian weighted sum of a window against config.gauss_weights and fixedpoint.estmd."""
+"""hdl.retina_blur: the Gaussian weighted sum of a window against config.gauss_weights and fixedpoint.estmd."""
 
 import random
 from types import SimpleNamespace
@@ -9,7 +9,7 @@ import pytest
 
 import golden
 from fixedpoint import ESTMDConfig, Format, estmd
-from hdl.retina import RetinaBlur
+from hdl.retina_blur import RetinaBlur
 from testvectors.stimuli import small_target
 
 from .hdl_pipeline_harness import run_pipeline

@@ -1,8 +1,8 @@
-"""hdl.derivative: dp = p - prev as a 9-bit signed word, 0 on frame 0."""
+"""hdl.temporal_derivative: dp = p - prev as a 9-bit signed word, 0 on frame 0."""
 
 import random
 
-from hdl.derivative import TemporalDerivative
+from hdl.temporal_derivative import TemporalDerivative
 
 from .hdl_helpers import run_beats
 
