@@ -21,9 +21,10 @@ import numpy as np
 
 import golden
 from golden.errors import InputError, ParameterError
+from golden.estmd import LI_CENTRE, LI_RING, LI_RING_CELLS
 from golden.lowpass import alpha as lowpass_alpha
 
-from .formats import Format
+from .formats import Format, round_up
 
 __all__ = ["PixelEMDConfig", "ESTMDConfig", "Constant"]
 
@@ -348,7 +349,7 @@ class PixelEMDConfig(_Config):
                     f"keeps every intermediate within 62 bits; narrow the formats feeding this stage")
 
     def _check_params(self, params):
-        n_fir = max(params.h_len, params.g_delay + params.g_len)
+        n_fir = params.fir_length
         if params.filters == "fir" and n_fir > self.MAX_FIR_TAPS:
             raise ParameterError(
                 f"FIR filters of {n_fir} taps: the integer model keeps the mask history in a "
@@ -519,7 +520,7 @@ class ESTMDConfig(_Config):
     @staticmethod
     def fdsr_gain(params):
         """Stage gain of the FDSR and after: the largest ``g`` with ``(1 - a_fast) 2**g < 1``."""
-        abar = 1.0 - lowpass_alpha(params.tau_fast, params.fps)
+        abar = _abar(params)
         return max(0, int(math.floor(-math.log2(abar)))) if abar > 0 else 0
 
     #: Lipetz table address width of the default formats (a 2**14-entry ROM).
@@ -584,7 +585,7 @@ class ESTMDConfig(_Config):
         for name, tau in (("a_adapt", p.tau_adapt), ("a_delay", p.tau_delay), ("a_lmc", p.tau_lmc),
                           ("a_fast", p.tau_fast), ("a_slow", p.tau_slow), ("a_lobula", p.tau_lobula)):
             out[name] = _alpha_word(fa, tau, p.fps, name)
-        abar = 1.0 - lowpass_alpha(p.tau_fast, p.fps)
+        abar = _abar(p)
         out["abar"] = Constant("abar", abar, self.formats["abar"].quantize_const(abar, "abar"), "abar")
         return MappingProxyType(out)
 
@@ -614,14 +615,7 @@ class ESTMDConfig(_Config):
         # floor and the remainder, so this rounds every exact value as the Fraction path does.
         x = values * 2.0 ** data.scale
         fl = np.floor(x)
-        rem = x - fl
-        if data.rounding == "floor":
-            up = np.zeros(n, dtype=bool)
-        elif data.rounding == "half_up":
-            up = rem >= 0.5
-        else:
-            up = (rem > 0.5) | ((rem == 0.5) & (np.fmod(fl, 2.0) == 1.0))
-        words = fl.astype(np.int64) + up
+        words = fl.astype(np.int64) + round_up(x - fl, 0.5, fl, data.rounding)
         return np.minimum(words, data.hi)  # (a/n)**u above the top word reads the top word
 
     def _validate(self):
@@ -675,7 +669,7 @@ class ESTMDConfig(_Config):
         abar = self.constants["abar"].word
         out["fdsr_product"] = max(abar * d, max(a["a_fast"], a["a_slow"]) * d)
         out["fdsr_shifted"] = sh(abar * d, fm["abar"].scale + fm["fdsr_state"].scale - fm["fdsr"].scale)
-        li_acc = 18 * m["fdsr"]  # centre 2 plus sixteen ring cells of weight 1
+        li_acc = (abs(LI_CENTRE) + abs(LI_RING) * len(LI_RING_CELLS)) * m["fdsr"]  # |weights| summed
         out["li_sum"] = li_acc
         out["li_shifted"] = sh(li_acc, fm["fdsr"].scale - fm["li"].scale)
         xd = sh(m["li"], fm["li"].scale - fm["lobula_state"].scale)
@@ -691,7 +685,7 @@ class ESTMDConfig(_Config):
         grey_max = 255.0 * p.subsample ** 2 * fr.unit  # = 1.0 in golden units
         abar_q = self.constants["abar"].word * self.formats["abar"].lsb
         f_hi = abar_q  # v - S <= 1
-        g_hi = 2.0 * f_hi  # K: centre weight 2
+        g_hi = LI_CENTRE * f_hi  # the centre alone (the ring only subtracts from f >= 0)
         out_hi = (2 if p.polarity == "both" else 1) * g_hi * g_hi
         return {
             "retina": (0.0, grey_max),
@@ -705,6 +699,11 @@ class ESTMDConfig(_Config):
             "lobula_state": (0.0, g_hi),
             "output": (0.0, out_hi),
         }
+
+
+def _abar(params):
+    """The FDSR constant ``1 - a_fast`` (float64, before quantisation)."""
+    return 1.0 - lowpass_alpha(params.tau_fast, params.fps)
 
 
 def _gaussian_kernel(n, sigma):

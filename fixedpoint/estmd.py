@@ -20,7 +20,7 @@ import numba
 
 from golden.clip import check_clip
 from golden.errors import InputError, ParameterError
-from golden.estmd import LI_KERNEL
+from golden.estmd import LI_CENTRE, LI_RING
 
 from .config import ESTMDConfig
 from .formats import fit_code, lp_step, q_code, round_shift
@@ -45,18 +45,8 @@ OUTPUT_FORMATS = {
 
 _POLARITY = {"dark": 0, "light": 1, "both": 2}
 
-# The kernel takes the integer LI kernel apart as "centre weight c, outer ring weight r, inner
-# ring 0"; check once that golden's kernel has that shape so the two can never drift apart.
-_K = np.asarray(LI_KERNEL)
-_LI_CENTRE = int(_K[2, 2])
-_LI_RING = int(_K[0, 0])
-_ring = np.full((5, 5), _LI_RING)
-_ring[1:4, 1:4] = 0
-_ring[2, 2] = _LI_CENTRE
-if not np.array_equal(_ring, _K):
-    raise ImportError("golden.estmd.LI_KERNEL is no longer 'centre c, inner ring 0, outer ring r'; "
-                      "fixedpoint/estmd.py must be updated with it")
-del _ring, _K
+# The kernel takes the LI kernel apart as golden defines it: centre weight, outer-ring weight.
+_LI_CENTRE, _LI_RING = LI_CENTRE, LI_RING
 
 
 def format_code(fmt):

@@ -27,13 +27,12 @@ import math
 
 import numba
 import numpy as np
-from numba.cpython.unsafe.numbers import leading_zeros
 
 from golden.errors import ParameterError
 
 __all__ = [
     "Format", "ROUNDINGS", "OVERFLOWS", "FLOOR", "HALF_UP", "HALF_EVEN",
-    "round_shift", "fit", "requantize", "isqrt", "bits_for", "fit_code", "q_code", "lp_step",
+    "round_shift", "round_up", "fit", "requantize", "isqrt", "bits_for", "fit_code", "q_code", "lp_step",
 ]
 
 ROUNDINGS = ("floor", "half_up", "half_even")
@@ -182,13 +181,7 @@ class Format:
         shift = from_scale - self.scale
         if shift > 0:
             q = v >> shift
-            r = v - (q << shift)
-            half = np.int64(1) << (shift - 1)
-            if self.rounding == "half_up":
-                q = q + (r >= half)
-            elif self.rounding == "half_even":
-                q = q + ((r > half) | ((r == half) & ((q & 1) == 1)))
-            v = q
+            v = q + round_up(v - (q << shift), np.int64(1) << (shift - 1), q, self.rounding)
         elif shift < 0:
             v = v << (-shift)
         bad = (v < self.lo) | (v > self.hi)
@@ -232,19 +225,23 @@ class Format:
             raise ParameterError(f"{name}: {exc}") from None
 
 
+def round_up(rem, half, q, rounding):
+    """Whether ``q + rem`` rounds up to ``q + 1``: the rounding rules on a floor ``q`` and its
+    remainder ``0 <= rem < 2 * half`` (``half`` is half a step).
+
+    The one statement of the rules in Python, for scalars or numpy arrays of exact integers,
+    fractions or floats (:meth:`Format.quantize_const`, :meth:`Format.convert`, the ESTMD
+    power table); the numba kernels' :func:`round_shift` is its compiled twin (tested against it).
+    """
+    if rounding == "floor":
+        return np.zeros(np.shape(rem), dtype=bool) if np.ndim(rem) else False
+    return (rem > half) | ((rem == half) & ((rounding == "half_up") | (q % 2 == 1)))
+
+
 def _round_fraction(x, rounding):
     """Round an exact rational with one of the three rounding rules."""
     fl = math.floor(x)
-    rem = x - fl
-    if rounding == "floor":
-        return int(fl)
-    if rem > Fraction(1, 2):
-        return int(fl) + 1
-    if rem < Fraction(1, 2):
-        return int(fl)
-    if rounding == "half_up":
-        return int(fl) + 1
-    return int(fl) + (int(fl) & 1)  # half_even
+    return int(fl) + int(round_up(x - fl, Fraction(1, 2), fl, rounding))
 
 
 def bits_for(n):
@@ -293,8 +290,13 @@ def isqrt(n):
     """Floor of the square root of a non-negative int64, exactly (bit-by-bit, as the hardware)."""
     if n <= 0:
         return np.int64(0)
-    # Start at the highest power of four <= n (a count-leading-zeros, as a priority encoder would).
-    bit = np.int64(1) << ((63 - leading_zeros(n)) & ~1)
+    # Start at the highest power of four <= n: the top set bit by binary search (six compares, as
+    # a priority encoder would find it).
+    top = np.int64(0)
+    for step in (32, 16, 8, 4, 2, 1):
+        if (n >> (top + step)) != 0:
+            top += step
+    bit = np.int64(1) << (top & ~1)
     root = np.int64(0)
     while bit != 0:
         # One result bit per step; written without a branch (take = all ones when the bit is set).

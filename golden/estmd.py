@@ -29,7 +29,7 @@ from .lowpass import alpha, lowpass
 __all__ = [
     "ESTMDParams", "ESTMDResult", "estmd",
     "receptor_sampling", "gaussian_kernel", "retina_blur", "photoreceptor", "lamina",
-    "medulla_split", "fdsr", "LI_KERNEL", "lateral_inhibition", "lobula", "peak_position",
+    "medulla_split", "fdsr", "LI_KERNEL", "LI_CENTRE", "LI_RING", "LI_RING_CELLS", "lateral_inhibition", "lobula", "peak_position",
 ]
 
 POLARITIES = ("dark", "light", "both")
@@ -258,14 +258,17 @@ def fdsr(v, a_fast, a_slow):
     return f
 
 
-# Medulla lateral inhibition: centre 2, the eight inner neighbours 0, the outer ring -1.
-LI_KERNEL = np.array([
-    [-1, -1, -1, -1, -1],
-    [-1, 0, 0, 0, -1],
-    [-1, 0, 2, 0, -1],
-    [-1, 0, 0, 0, -1],
-    [-1, -1, -1, -1, -1],
-], dtype=np.float64)
+# Medulla lateral inhibition: centre 2, the eight inner neighbours 0, the outer ring -1. The
+# integer model and the hardware take the kernel apart as these three pieces.
+LI_CENTRE = 2
+"""Weight of the centre cell of :data:`LI_KERNEL`."""
+LI_RING = -1
+"""Weight of each cell of the outer ring (:data:`LI_RING_CELLS`); the inner ring weighs 0."""
+LI_RING_CELLS = tuple((i, j) for i in range(5) for j in range(5) if max(abs(i - 2), abs(j - 2)) == 2)
+"""``(row, column)`` of the 16 outer-ring cells of the 5x5 kernel, in raster order."""
+LI_KERNEL = np.zeros((5, 5), dtype=np.float64)
+LI_KERNEL[2, 2] = LI_CENTRE
+LI_KERNEL[tuple(zip(*LI_RING_CELLS))] = LI_RING
 LI_KERNEL.flags.writeable = False  # a shared constant: the integer model reads it too
 
 

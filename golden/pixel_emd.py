@@ -208,6 +208,12 @@ class PixelEMDParams:
         """``"matlab"`` (L/R along rows, ``dh = YL - YR``) or ``"ours"`` (SPEC section 1)."""
         return "matlab" if self.preset == "thesis" else "ours"
 
+    @property
+    def fir_length(self):
+        """Taps of the longer FIR filter, ``max(h_len, g_delay + g_len)`` (:func:`fir_taps`): a
+        FIR needs the masks of this many frames, the current one and ``fir_length - 1`` before."""
+        return max(self.h_len, self.g_delay + self.g_len)
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class PixelEMDResult:

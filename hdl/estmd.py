@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (the units built here only for their numbers, see _probe, are never elaborated: no mistake)
 """``ESTMD``: the streaming ESTMD, bit-exact with ``fixedpoint.estmd``.
 
 One input pixel per clock sustained. Elaborated from a :class:`fixedpoint.ESTMDConfig` (any
@@ -32,19 +34,23 @@ enable, so input gaps and output back-pressure never change a result. As in the 
 input and the output register pass through register slices (:class:`hdl.skid_buffer.SkidBuffer`)
 and ``step`` is a register: three clocks of latency that are not beats.
 
-Stages of the receptor pipeline with their lag in receptor beats after the receptor word
-(``w = width // k``, ``c = blur_size // 2``; default-config numbers in brackets)::
+Stages of the receptor pipeline with their lag in receptor beats after the receptor word, as the
+lag of the row before plus a term (``w = width // k``, ``c = blur_size // 2``; default-config
+terms in brackets), and their key in :attr:`ESTMD.lags` (``tests/test_hdl_estmd.py`` checks
+this table against the design)::
 
-    0                        receptor word R (k = 1: one beat after the input pixel)
-    c w + c + 2              blur_size x blur_size window (hdl.window, zero-padded)     [w + 3]
-    + RetinaBlur.latency     I; the L frame store is read one beat before                [4]
-    + Photoreceptor.latency  P (L written back state_latency beats after I)            [27]
-    + Lamina.latency         Y (X, Lc store)                                            [7]
-    + 1                      on, off (MedullaSplit)
-    + FDSR.latency           f_on, f_off (S_on, S_off store)                            [3]
-    + 2 w + 4                two 5x5 windows
-    + LateralInhibition      g_on, g_off                                                [3]
-    + Lobula.latency         output (D store); output register                          [5]
+    lag                          key      stage                                       default
+    0                            R        receptor word R (k = 1: one beat after the
+                                          input pixel)
+    + c w + c + 2                blur_in  blur_size x blur_size window (hdl.window)     [w + 3]
+    + RetinaBlur.latency         I        I; the L frame store is read one beat before      [4]
+    + Photoreceptor.latency      P        P (L written back state_latency beats after)     [27]
+    + Lamina.latency             Y        Y (X, Lc store)                                   [7]
+    + MedullaSplit.latency       M        on, off                                           [1]
+    + FDSR.latency               F        f_on, f_off (S_on, S_off store)                   [3]
+    + 2 w + 4                    G_in     two 5x5 windows                               [2 w + 4]
+    + LateralInhibition.latency  G        g_on, g_off                                       [3]
+    + Lobula.latency             O        output (D store); output register                 [5]
 
 Each stage knows its raster position from a :class:`~hdl.framing.RasterCounter` of its lag;
 positions outside the frame are not pixels (no memory write, no output, no overflow flag), which
@@ -82,7 +88,7 @@ from .framing import FrameController, FramingStatus, RasterCounter, drive_output
 from .lamina import Lamina
 from .lateral_inhibition import LateralInhibition
 from .line_buffer import Delay
-from .lobula import Lobula
+from .lobula import PAIRS, Lobula
 from .medulla_split import MedullaSplit
 from .photoreceptor import Photoreceptor
 from .receptor_sampling import ReceptorSampling
@@ -92,26 +98,30 @@ from .skid_buffer import SkidBuffer
 from .stream import frame_signature
 from .window import Window, tap_lag
 
-__all__ = ["ESTMD", "OverflowStatus", "result_layout"]
+__all__ = ["ESTMD", "OverflowStatus", "result_layout", "RESULT_FIELDS", "DEBUG_FIELDS"]
 
 def _probe(cls, *args):
-    """An instance of a unit only asked for its elaboration-time numbers (latency, widths)."""
-    unit = cls(*args)
-    unit._MustUse__silence = True   # never elaborated: not an unused-design mistake
-    return unit
+    """An instance of a unit only asked for its elaboration-time numbers (latency, widths); built
+    in this file, whose linter option above keeps Amaranth from calling it unused."""
+    return cls(*args)
 
 
 OverflowStatus = data.StructLayout({name: 1 for name in COUNTERS})
 """Sticky overflow bits, one per overflow counter of ``fixedpoint.estmd`` (same names)."""
 
 
+#: Fields of one output sample, in payload order (the integer model's names); ``debug=True``
+#: appends :data:`DEBUG_FIELDS`.
+RESULT_FIELDS = ("output",)
+DEBUG_FIELDS = ("lmc", "li_on", "li_off")
+
+
 def result_layout(config, debug=False):
     """Layout of one output sample: ``{output}`` (with ``debug``: also ``lmc, li_on, li_off``)."""
     f = config.formats
-    fields = {"output": shape_of(f["output"])}
-    if debug:
-        fields.update({"lmc": shape_of(f["lmc"]), "li_on": shape_of(f["li"]), "li_off": shape_of(f["li"])})
-    return data.StructLayout(fields)
+    shapes = {"output": shape_of(f["output"]), "lmc": shape_of(f["lmc"]),
+              "li_on": shape_of(f["li"]), "li_off": shape_of(f["li"])}
+    return data.StructLayout({name: shapes[name] for name in RESULT_FIELDS + (DEBUG_FIELDS if debug else ())})
 
 
 class ESTMD(wiring.Component):
@@ -133,12 +143,12 @@ class ESTMD(wiring.Component):
     #: Frame stores, in pipeline order (L; X, Lc; S_on, S_off; D_off and/or D_on).
     store_names = ("adapt_store", "lamina_store", "fdsr_store", "lobula_store")
 
+    def __new__(cls, config, width, height, **options):
+        # Refuse bad parameters before the object exists: a refused design is no unused one.
+        cls._check(config, width, height)
+        return super().__new__(cls, src_loc_at=1)
+
     def __init__(self, config, width, height, *, external_stores=False, debug=False):
-        try:
-            self._check(config, width, height)
-        except ParameterError:
-            self._MustUse__silence = True   # a refused design is no unused one
-            raise
         self._build(config, width, height, external_stores, debug)
 
     @staticmethod
@@ -192,14 +202,8 @@ class ESTMD(wiring.Component):
         margin = self._r_period // w + 4
         self._y_shape = Shape.cast(range(-margin, self.out_height + margin))
 
-        lob_channels = _probe(Lobula, config).channels
-        self.store_shapes = {
-            "adapt_store": shape_of(f["adapt_state"]),
-            "lamina_store": data.StructLayout({"x": shape_of(f["lamina_state"]), "lc": shape_of(f["lamina_state"])}),
-            "fdsr_store": data.StructLayout({"on": shape_of(f["fdsr_state"]), "off": shape_of(f["fdsr_state"])}),
-            "lobula_store": data.StructLayout({d: shape_of(f["lobula_state"]) for d in lob_channels}),
-        }
-        self._lob_channels = lob_channels
+        self.store_shapes = self.store_layouts(config)
+        self._lob_channels = tuple(self.store_shapes["lobula_store"].members)
         self._receptor_bits = _probe(ReceptorSampling, config, width).receptor_bits
 
         members = {
@@ -214,6 +218,18 @@ class ESTMD(wiring.Component):
         super().__init__(members)
 
     # -- documented numbers -------------------------------------------------------------
+    @staticmethod
+    def store_layouts(config):
+        """Word layout of each frame store (one word per receptor), independent of the frame size:
+        ``{store name: shape}`` in :attr:`store_names` order."""
+        f = config.formats
+        return {
+            "adapt_store": shape_of(f["adapt_state"]),
+            "lamina_store": data.StructLayout({"x": shape_of(f["lamina_state"]), "lc": shape_of(f["lamina_state"])}),
+            "fdsr_store": data.StructLayout({"on": shape_of(f["fdsr_state"]), "off": shape_of(f["fdsr_state"])}),
+            "lobula_store": data.StructLayout({d: shape_of(f["lobula_state"]) for d, _ in PAIRS[config.params.polarity]}),
+        }
+
     @property
     def store_bits(self):
         """Frame-store bits per receptor, ``{store name: bits}``."""

@@ -37,7 +37,7 @@ OVERFLOW = data.StructLayout({"lp_state": 1, "hx": 1, "gx": 1})
 
 def history_bits(params):
     """Mask history bits per pixel of the FIR filters."""
-    return max(params.h_len, params.g_delay + params.g_len) - 1
+    return params.fir_length - 1
 
 
 class HGFilters(wiring.Component):

@@ -21,14 +21,20 @@ from amaranth.hdl import Module, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
+from golden.pixel_emd import NEIGHBORHOODS
+
 from .window import Window, tap_lag
 
-__all__ = ["WORD", "history_layout", "Hysteresis"]
+__all__ = ["WORD", "NEIGHBORHOODS", "history_layout", "frame_delay", "Hysteresis"]
 
 WORD = data.StructLayout({"any": 1, "strong": 1, "weak": 1})
 """Window word of one voxel."""
 
-NEIGHBORHOODS = (26, 18, 8)
+
+def frame_delay(neighborhood):
+    """Frames between an input frame and the mask of the same frame: 1 for 26 (the mask of frame
+    ``t`` needs the strong bits of frame ``t + 1``), else 0."""
+    return 1 if neighborhood == 26 else 0
 
 
 def history_layout(neighborhood):

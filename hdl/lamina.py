@@ -105,10 +105,10 @@ class Lamina(wiring.Component):
         en = self.en
         c = self._config
         f = c.formats
-        st, A, aw = f["lamina_state"], f["alpha"].scale, f["alpha"].width
-        m.submodules.delay_lp = lp_x = LPUpdate(shape_of(f["photoreceptor"]), f["photoreceptor"].scale, st,
-                                                c.alphas["a_delay"], A, aw)
-        m.submodules.lmc_lp = lp_lc = LPUpdate(shape_of(st), st.scale, st, c.alphas["a_lmc"], A, aw)
+        st, A = f["lamina_state"], f["alpha"]
+        m.submodules.delay_lp = lp_x = LPUpdate(shape_of(f["photoreceptor"]), f["photoreceptor"].scale, st, A,
+                                                coefficient=c.alphas["a_delay"])
+        m.submodules.lmc_lp = lp_lc = LPUpdate(shape_of(st), st.scale, st, A, coefficient=c.alphas["a_lmc"])
         n = LPUpdate.latency
 
         m.d.comb += [

@@ -10,12 +10,11 @@ the 5x5 window itself (line buffers, zero padding outside the frame) is the shar
 module's job. The ON and OFF channels are two instances.
 """
 
-import numpy as np
 from amaranth.hdl import Module, Mux
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from golden.estmd import LI_KERNEL
+from golden.estmd import LI_CENTRE, LI_RING, LI_RING_CELLS
 
 from .adder_tree import adder_tree, adder_tree_depth
 from .delay import delay
@@ -23,20 +22,8 @@ from .requantize import requantize, shape_of
 
 __all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS"]
 
-# The hardware takes the kernel apart as "centre c, inner ring 0, outer ring r" (as the integer
-# model does); check once that golden's kernel still has that shape.
-_K = np.asarray(LI_KERNEL)
-CENTRE_WEIGHT = int(_K[2, 2])
-RING_WEIGHT = int(_K[0, 0])
-RING_CELLS = tuple((i, j) for i in range(5) for j in range(5) if max(abs(i - 2), abs(j - 2)) == 2)
-_shape = np.zeros((5, 5), dtype=np.int64)
-_shape[2, 2] = CENTRE_WEIGHT
-for _i, _j in RING_CELLS:
-    _shape[_i, _j] = RING_WEIGHT
-if not np.array_equal(_shape, _K):
-    raise ImportError("golden.estmd.LI_KERNEL is no longer 'centre c, inner ring 0, outer ring r'; "
-                      "hdl/lateral_inhibition.py must be updated with it")
-del _K, _shape, _i, _j
+# The hardware takes the kernel apart as golden defines it (as the integer model does).
+CENTRE_WEIGHT, RING_WEIGHT, RING_CELLS = LI_CENTRE, LI_RING, LI_RING_CELLS
 
 
 class LateralInhibition(wiring.Component):

@@ -19,7 +19,7 @@ from .delay import delay
 from .lp_update import LPUpdate
 from .requantize import requantize, shape_of
 
-__all__ = ["Lobula"]
+__all__ = ["Lobula", "PAIRS"]
 
 #: polarity -> the (delayed channel, direct channel) pairs it correlates
 PAIRS = {"dark": (("off", "on"),), "light": (("on", "off"),), "both": (("off", "on"), ("on", "off"))}
@@ -123,7 +123,7 @@ class Lobula(wiring.Component):
         products = []
         valid = None
         for d, g in self._pairs:
-            lp = LPUpdate(shape_of(li), li.scale, D, c.alphas["a_lobula"], f["alpha"].scale, f["alpha"].width)
+            lp = LPUpdate(shape_of(li), li.scale, D, f["alpha"], coefficient=c.alphas["a_lobula"])
             m.submodules[f"lp_{d}"] = lp
             m.d.comb += [
                 lp.en.eq(en), lp.valid.eq(self.valid), lp.first.eq(self.first),

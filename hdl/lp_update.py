@@ -21,6 +21,8 @@ from amaranth.hdl import Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
+from fixedpoint.formats import Format
+
 from .delay import delay
 from .requantize import fit, round_shift, shape_of
 
@@ -74,12 +76,10 @@ class LPUpdate(wiring.Component):
         Scale (binary exponent of one LSB) of the input word.
     state : fixedpoint.Format
         State format ``Z``.
-    a : int
-        Coefficient word (unsigned).
-    a_scale : int
-        Scale ``A`` of the coefficient word.
-    a_width : int
-        Width of the coefficient word's format (the multiplier operand width).
+    alpha : fixedpoint.Format
+        Format of the coefficient word (scale ``A``; its width is the multiplier operand's).
+    coefficient : int
+        Constant coefficient word (in ``alpha``), as for :class:`hdl.lowpass.LowPass`.
 
     Attributes
     ----------
@@ -110,14 +110,13 @@ class LPUpdate(wiring.Component):
 
     latency = 3
 
-    def __init__(self, x_shape, x_scale, state, a, a_scale, a_width):
-        if a < 0:
-            raise ValueError(f"lowpass coefficient word must be >= 0, got {a}")
+    def __init__(self, x_shape, x_scale, state: Format, alpha: Format, *, coefficient):
+        if not (alpha.lo <= coefficient <= alpha.hi) or coefficient < 0:
+            raise ValueError(f"lowpass coefficient word {coefficient} must be >= 0 and fit format {alpha.label()}")
         self._x_scale = x_scale
         self._state = state
-        self._a = int(a)
-        self._a_scale = a_scale
-        self._a_width = a_width
+        self._a = int(coefficient)
+        self._a_scale = alpha.scale
         super().__init__({
             "en": In(1),
             "valid": In(1),
@@ -129,7 +128,7 @@ class LPUpdate(wiring.Component):
             "overflow": Out(1),
         })
         self._diff_shape = self.diff_shape(x_shape, x_scale, state)
-        self.multiplier = (a_width, self._diff_shape.width)
+        self.multiplier = (alpha.width, self._diff_shape.width)
 
     @staticmethod
     def diff_shape(x_shape, x_scale, state):

@@ -109,8 +109,8 @@ class Photoreceptor(wiring.Component):
         en = self.en
         c = self._config
         f = c.formats
-        m.submodules.adapt = adapt = LPUpdate(shape_of(f["retina"]), f["retina"].scale, f["adapt_state"],
-                                              c.alphas["a_adapt"], f["alpha"].scale, f["alpha"].width)
+        m.submodules.adapt = adapt = LPUpdate(shape_of(f["retina"]), f["retina"].scale, f["adapt_state"], f["alpha"],
+                                              coefficient=c.alphas["a_adapt"])
         m.submodules.table = table = PowerTable(c)
         m.submodules.divider = divider = Divider(c)
 

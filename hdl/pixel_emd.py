@@ -39,20 +39,28 @@ the input and the output pass through a :class:`hdl.skid_buffer.SkidBuffer` (one
 not counted in the beats below), and the framing checks use registered position flags, so no
 path runs from a port's ``valid`` or ``ready`` to the enable of thousands of registers. Stages,
 with their lag in beats after the input beat of a pixel (``W`` = width, ``s`` = shift, ``q`` =
-square-root pipeline stages)::
+square-root pipeline stages) and its key in :attr:`PixelEMD.lags` (``tests/test_hdl_pixel_emd.py``
+checks this table against the design)::
 
-    0                        input; read pixel_store (previous pixel, hysteresis bits)
-    1, 2                     pixel_store word registered; temporal_derivative, registered
-    3                        strong/weak bits; 3x3 window in
-    4                        write pixel_store (the word registered)
-    W + 6                    hysteresis mask at the window centre; read filter_store
-    W + 8                    hg_filters in (mask and filter_store word registered once more)
-    W + 10                   hg_filters out (FIR and recursive: 2 beats); write filter_store;
-                             gx cross window and hx delay window in
-    (s+1) W + s + 19         dh, dv, ch, cv (taps, y products, y rounded, q_y, full dh/dv/ch/cv,
-                             rounded, their q)
-    (s+1) W + s + 24 + q     c, d (sums of squares 3, rounding 1, roots q, root register 1);
-                             loaded into the output register with mask, dh, dv (delayed)
+    lag                      key                  stage
+    0                        input                input; read pixel_store (previous pixel,
+                                                  hysteresis bits)
+    3                        temporal_derivative  pixel_store word registered (1),
+                                                  temporal_derivative registered (2);
+                                                  strong/weak bits; 3x3 window in
+    4                        pixel_store_write    write pixel_store (the word registered)
+    W + 6                    mask                 hysteresis mask at the window centre; read
+                                                  filter_store
+    W + 8                    filters_in           hg_filters in (mask and filter_store word
+                                                  registered once more)
+    W + 10                   filters_out          hg_filters out (FIR and recursive: 2 beats);
+                                                  write filter_store; gx cross window and hx
+                                                  delay window in
+    (s+1) W + s + 19         emd_products         dh, dv, ch, cv (taps, y products, y rounded,
+                                                  q_y, full dh/dv/ch/cv, rounded, their q)
+    (s+1) W + s + 24 + q     pooling              c, d (sums of squares 3, rounding 1, roots q,
+                                                  root register 1); loaded into the output
+                                                  register with mask, dh, dv (delayed)
 
 ``q = ceil(ceil(n / 2) / k) - 1`` with ``k`` = :data:`hdl.pooling.STEPS_PER_STAGE` = 1
 square-root step per stage, for the ``n``-bit largest rounded sum of squares
@@ -86,6 +94,7 @@ from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from fixedpoint import PixelEMDConfig
+from fixedpoint.pixel_emd import OVERFLOW_STAGES
 from golden.errors import ParameterError
 
 from ._signals import register
@@ -93,7 +102,7 @@ from .temporal_derivative import TemporalDerivative
 from .frame_store import FrameStore, FrameStorePort
 from .framing import FrameController, FramingStatus, RasterCounter, drive_output_valid
 from .hg_filters import HGFilters
-from .hysteresis import Hysteresis, history_layout
+from .hysteresis import Hysteresis, frame_delay, history_layout
 from .line_buffer import Delay
 from .pooling import STEPS_PER_STAGE, Pooling
 from .emd_products import EMDProducts
@@ -101,23 +110,21 @@ from .requantize import shape_of
 from .skid_buffer import SkidBuffer
 from .stream import frame_signature
 
-__all__ = ["PixelEMD", "OverflowStatus", "result_layout"]
+__all__ = ["PixelEMD", "OverflowStatus", "result_layout", "RESULT_FIELDS"]
 
-OverflowStatus = data.StructLayout({
-    name: 1 for name in ("lp_state", "hx", "gx", "y", "direction", "correlation", "d", "c")})
-"""Sticky overflow bits, one per stage with a format that can saturate or wrap."""
+OverflowStatus = data.StructLayout({name: 1 for name in OVERFLOW_STAGES})
+"""Sticky overflow bits, one per overflow counter of ``fixedpoint.pixel_emd`` (same names)."""
+
+#: Fields of one output sample, in payload order (the integer model's names).
+RESULT_FIELDS = ("mask", "dh", "dv", "c", "d")
 
 
 def result_layout(config):
     """Layout of one output sample: ``{mask, dh, dv, c, d}`` in the config's formats."""
     f = config.formats
-    return data.StructLayout({
-        "mask": 1,
-        "dh": shape_of(f["direction"]),
-        "dv": shape_of(f["direction"]),
-        "c": shape_of(f["c"]),
-        "d": shape_of(f["d"]),
-    })
+    shapes = {"mask": 1, "dh": shape_of(f["direction"]), "dv": shape_of(f["direction"]),
+              "c": shape_of(f["c"]), "d": shape_of(f["d"])}
+    return data.StructLayout({name: shapes[name] for name in RESULT_FIELDS})
 
 
 class PixelEMD(wiring.Component):
@@ -145,7 +152,7 @@ class PixelEMD(wiring.Component):
         self.external_stores = external_stores
         p = config.params
         self.neighborhood = p.neighborhood
-        self.frame_delay = 1 if p.neighborhood == 26 else 0
+        self.frame_delay = frame_delay(p.neighborhood)
         self.result_layout = result_layout(config)
         # Row range of every stage counter: positions run up to `flush` beats before and after
         # the frame, and flush <= (s + 1) W + s + 80 for every config (checked below).
@@ -167,8 +174,8 @@ class PixelEMD(wiring.Component):
         if -(-self.flush // width) > margin or (self.period - 1) // width >= height + margin:
             raise AssertionError("stage positions exceed the window row range")  # design invariant
 
-        self.pixel_store_shape = data.StructLayout({"prev": 8, "past": history_layout(p.neighborhood)})
-        self.filter_store_shape = HGFilters.state_layout(config)
+        layouts = self.store_layouts(config)
+        self.pixel_store_shape, self.filter_store_shape = layouts["pixel_store"], layouts["filter_store"]
         self._direction_pair = data.ArrayLayout(shape_of(config.formats["direction"]), 2)
         self._mask_beats = self.lags["pooling"] - self.lags["filters_in"]
         self._direction_beats = self.lags["pooling"] - self.lags["emd_products"]
@@ -185,6 +192,17 @@ class PixelEMD(wiring.Component):
         super().__init__(members)
 
     # -- documented numbers -------------------------------------------------------------
+    @staticmethod
+    def store_layouts(config):
+        """Word layout of each frame store (one word per pixel), independent of the frame size.
+
+        ``pixel_store``: ``{prev: 8, past: hysteresis bits}`` (the previous pixel for the
+        derivative, :func:`hdl.hysteresis.history_layout`); ``filter_store``:
+        :meth:`hdl.hg_filters.HGFilters.state_layout` (FIR mask history or recursive states).
+        """
+        return {"pixel_store": data.StructLayout({"prev": 8, "past": history_layout(config.params.neighborhood)}),
+                "filter_store": HGFilters.state_layout(config)}
+
     @property
     def store_bits(self):
         """Frame-store bits per pixel: ``{"pixel_store": n, "filter_store": n}``."""

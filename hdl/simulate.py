@@ -8,8 +8,9 @@
 - :func:`simulate_stream`: drive a list of input beats through a design with an ``i``/``o`` frame
   stream (random input gaps, random output back-pressure, optional resets), collect the output
   beats, the ``status``/``overflow`` members and cycle counts.
-- :func:`run_pixel_emd`: :class:`hdl.PixelEMD` on a clip, results as ``(T', H, W)`` int64 arrays
-  under the integer model's names, ready to compare with ``fixedpoint.pixel_emd``.
+- :func:`run_pixel_emd` / :func:`run_estmd`: :class:`hdl.PixelEMD` / :class:`hdl.ESTMD` on a clip,
+  results as ``(T', H, W)`` int64 arrays (receptor frames for the ESTMD) under the integer
+  model's names, ready to compare with ``fixedpoint.pixel_emd`` / ``fixedpoint.estmd``.
 """
 
 import dataclasses
@@ -20,11 +21,18 @@ import numpy as np
 from amaranth.hdl import ClockDomain, Module
 from amaranth.sim import Simulator
 
-__all__ = ["stream_put", "stream_get", "frame_beats", "split_frames", "StreamRun", "simulate_stream",
-           "HardwareRun", "run_pixel_emd", "RESULT_NAMES"]
+from .estmd import DEBUG_FIELDS, ESTMD, RESULT_FIELDS as _ESTMD_FIELDS
+from .pixel_emd import RESULT_FIELDS as _PIXEL_EMD_FIELDS, PixelEMD
 
-#: Fields of the PixelEMD output sample, in payload order.
-RESULT_NAMES = ("mask", "dh", "dv", "c", "d")
+__all__ = ["stream_put", "stream_get", "frame_beats", "split_frames", "StreamRun", "simulate_stream",
+           "HardwareRun", "results_to_arrays", "run_pixel_emd", "run_estmd",
+           "RESULT_NAMES", "ESTMD_NAMES", "ESTMD_DEBUG_NAMES"]
+
+#: Fields of the PixelEMD output sample, in payload order (:func:`hdl.pixel_emd.result_layout`).
+RESULT_NAMES = _PIXEL_EMD_FIELDS
+#: Fields of the ESTMD output sample (``debug=True`` adds the others), in payload order.
+ESTMD_NAMES = _ESTMD_FIELDS
+ESTMD_DEBUG_NAMES = _ESTMD_FIELDS + DEBUG_FIELDS
 
 
 async def stream_put(ctx, stream, payload, *, stall=0.0, rng=None):
@@ -193,10 +201,11 @@ def simulate_stream(dut, beats, *, stall=0.0, out_stall=None, seed=0, expect=Non
 
 @dataclasses.dataclass
 class HardwareRun:
-    """:func:`run_pixel_emd` results.
+    """:func:`run_pixel_emd` / :func:`run_estmd` results.
 
-    ``arrays`` maps ``mask, dh, dv, c, d`` to int64 ``(T', H, W)`` arrays of the complete output
-    frames; ``incomplete`` counts output frames that were cut short.
+    ``arrays`` maps each field of the design's ``result_layout`` (pixelEMD ``mask, dh, dv, c, d``;
+    ESTMD ``output``, with ``debug`` also ``lmc, li_on, li_off``) to an int64 ``(T', H, W)`` array
+    of the complete output frames; ``incomplete`` counts output frames that were cut short.
     """
 
     arrays: dict
@@ -209,7 +218,8 @@ class HardwareRun:
 
 
 def results_to_arrays(frames, height, width, names=RESULT_NAMES):
-    """Output samples of complete frames -> dict of int64 ``(T', H, W)`` arrays."""
+    """Output samples of complete frames -> dict of int64 ``(T', H, W)`` arrays, one per field in
+    ``names`` (the design's ``result_layout`` fields)."""
     arrays = {name: np.zeros((len(frames), height, width), dtype=np.int64) for name in names}
     for t, samples in enumerate(frames):
         for k, s in enumerate(samples):
@@ -227,27 +237,20 @@ def run_pixel_emd(config, frames=None, *, beats=None, width=None, height=None, s
     ``width`` and ``height`` (for framing faults). Without faults the run stops after the
     expected number of outputs (``T - 1`` frames for neighbourhood 26, else ``T``).
     """
-    from .pixel_emd import PixelEMD
-
     expect = None
     if frames is not None:
         frames = np.asarray(frames)
         T, height, width = frames.shape
         beats = frame_beats(frames)
-        if not resets:
-            delay = 1 if config.params.neighborhood == 26 else 0
-            expect = max(0, T - delay) * height * width
     dut = PixelEMD(config, width, height, **design_options)
+    if frames is not None and not resets:
+        expect = max(0, T - dut.frame_delay) * height * width
     run = simulate_stream(dut, beats, stall=stall, out_stall=out_stall, seed=seed, expect=expect,
                           resets=resets, vcd=vcd)
     done, incomplete = split_frames(run.outputs, width, height)
-    return HardwareRun(results_to_arrays(done, height, width), incomplete, run.status, run.overflow,
-                       run.cycles, run.sof_cycles, dut)
+    return HardwareRun(results_to_arrays(done, height, width, tuple(dut.result_layout.members)), incomplete,
+                       run.status, run.overflow, run.cycles, run.sof_cycles, dut)
 
-
-#: Fields of the ESTMD output sample (``debug=True`` adds the others), in payload order.
-ESTMD_NAMES = ("output",)
-ESTMD_DEBUG_NAMES = ("output", "lmc", "li_on", "li_off")
 
 
 def run_estmd(config, frames=None, *, beats=None, width=None, height=None, stall=0.0, out_stall=None,
@@ -259,8 +262,6 @@ def run_estmd(config, frames=None, *, beats=None, width=None, height=None, stall
     output frames. ``arrays`` are ``(T', H // k, W // k)`` (receptor frames) under the integer
     model's names (``output``; with ``debug=True`` also ``lmc, li_on, li_off``).
     """
-    from .estmd import ESTMD
-
     expect = None
     if frames is not None:
         frames = np.asarray(frames)
@@ -272,6 +273,6 @@ def run_estmd(config, frames=None, *, beats=None, width=None, height=None, stall
     run = simulate_stream(dut, beats, stall=stall, out_stall=out_stall, seed=seed, expect=expect,
                           resets=resets, vcd=vcd)
     done, incomplete = split_frames(run.outputs, dut.out_width, dut.out_height)
-    names = ESTMD_DEBUG_NAMES if dut.debug else ESTMD_NAMES
+    names = tuple(dut.result_layout.members)
     return HardwareRun(results_to_arrays(done, dut.out_height, dut.out_width, names), incomplete, run.status,
                        run.overflow, run.cycles, run.sof_cycles, dut)

@@ -6,12 +6,14 @@ framing faults and the expected results around them.
 """
 
 import random
+import re
 
 import numpy as np
 from amaranth.hdl import ClockDomain, Module, Signal
 from amaranth.sim import Simulator
 
 import fixedpoint
+from hdl.hysteresis import frame_delay
 from hdl.simulate import (RESULT_NAMES, frame_beats, run_pixel_emd, simulate_stream, split_frames,
                           stream_get, stream_put)
 
@@ -66,8 +68,7 @@ def faulty_beats(frames, kind, at):
 def model_outputs(frames, config):
     """``fixedpoint.pixel_emd`` outputs as the hardware emits them (26: without the last frame)."""
     ref = fixedpoint.pixel_emd(np.ascontiguousarray(frames), config)
-    delay = 1 if config.params.neighborhood == 26 else 0
-    n = max(0, frames.shape[0] - delay)
+    n = max(0, frames.shape[0] - frame_delay(config.params.neighborhood))
     return {name: getattr(ref, name)[:n] for name in RESULT_NAMES}
 
 
@@ -144,3 +145,31 @@ def simulate(dut, *testbenches):
 def raster_beats(width, height, flush, cycles):
     """Positions of ``cycles`` frame cycles: ``(cycle, pos, y, x)`` per beat, ``pos`` 0..W*H+flush-1."""
     return [(c, p, *divmod(p, width)) for c in range(cycles) for p in range(width * height + flush)]
+
+
+def docstring_lag_table(doc):
+    """Rows ``(lag, key, default)`` of the stage-lag table in a design's module docstring.
+
+    The table is the literal block whose header line starts with ``lag`` and ``key``; ``lag`` is
+    the text of the first column, ``default`` the bracketed last column (``None`` without one).
+    Continuation lines (indented further than the rows) are skipped.
+    """
+    lines = doc.splitlines()
+    start = next(k for k, line in enumerate(lines) if re.match(r"\s+lag\s+key\s", line))
+    indent = len(lines[start]) - len(lines[start].lstrip())
+    rows = []
+    for line in lines[start + 1:]:
+        if not line.strip():
+            break
+        if line[indent] == " ":
+            continue
+        cols = re.split(r"\s{2,}", line.strip())
+        default = cols[-1][1:-1] if cols[-1].startswith("[") else None
+        rows.append((cols[0], cols[1], default))
+    return rows
+
+
+def evaluate_lag(text, names):
+    """Value of a lag column such as ``(s+1) W + s + 24 + q`` (juxtaposition is a product)."""
+    expr = re.sub(r"(\)|\w)\s+(?=\(|[A-Za-z_])", r"\1*", text.strip())
+    return eval(expr, {"__builtins__": {}}, dict(names))   # noqa: S307 (a docstring of this repo)

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from fixedpoint.formats import (
     FLOOR, HALF_EVEN, HALF_UP, OVERFLOWS, ROUNDINGS, Format, bits_for, fit, isqrt, requantize,
-    round_shift,
+    round_shift, round_up,
 )
 from golden.errors import ParameterError
 
@@ -293,3 +293,18 @@ def test_format_from_dict_errors_name_the_stage():
         Format.from_dict({"signed": False, "int_bits": 1, "frac_bits": -2}, name="stage 'y'")
     with pytest.raises(ParameterError, match="stage 'y': a format must be a table"):
         Format.from_dict(16, name="stage 'y'")
+
+
+@pytest.mark.parametrize("rounding", ROUNDINGS)
+def test_round_up_is_the_rule_of_the_compiled_round_shift(rounding):
+    # round_up (Python: constants, convert, the power table) and round_shift (numba kernels) are
+    # two statements of one rule: they agree on every word and shift, and on fractions and floats.
+    code = ROUNDINGS.index(rounding)
+    for shift in range(1, 5):
+        for v in range(-70, 70):
+            q, r = v >> shift, v - ((v >> shift) << shift)
+            want = int(round_shift(np.int64(v), shift, code))
+            assert q + int(round_up(r, 1 << (shift - 1), q, rounding)) == want
+            x = Fraction(v, 1 << shift)
+            assert q + int(round_up(x - q, Fraction(1, 2), q, rounding)) == want
+            assert q + int(round_up(float(x - q), 0.5, float(q), rounding)) == want

@@ -1,3 +1,4 @@
+# amaranth: UnusedElaboratable=no
 """hdl.ESTMD in the Amaranth simulator, bit-exact against fixedpoint.estmd.
 
 Small frames (a few hundred cycles per frame) so that the whole file stays well under a minute
@@ -20,7 +21,7 @@ from fixedpoint import ESTMDConfig
 from golden.errors import ParameterError
 from hdl import ESTMD
 from hdl.simulate import ESTMD_DEBUG_NAMES, frame_beats, run_estmd
-from tests.hdl_helpers import FAULTS, faulty_beats
+from tests.hdl_helpers import FAULTS, docstring_lag_table, evaluate_lag, faulty_beats
 from testvectors import stimuli
 
 T, H, W = 5, 8, 10
@@ -165,7 +166,7 @@ def test_reset_mid_frame_restarts_temporal_state():
 
 
 def _numbers_only(design):
-    design._MustUse__silence = True   # built for its numbers, never elaborated
+    # built for its numbers, never elaborated (the linter option at the top of this file)
     return design
 
 
@@ -207,3 +208,32 @@ def test_verilog_export_without_warnings():
     assert "module estmd" in text
     for port in ("i__valid", "i__ready", "o__valid", "o__ready", "status", "overflow"):
         assert port in text
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_docstring_lag_table_is_the_design(name):
+    # The stage table of the module docstring (each row: the lag before plus a term) is the
+    # design's lags; for the default config also its bracketed default terms.
+    import importlib
+    from hdl.fdsr import FDSR
+    from hdl.lamina import Lamina
+    from hdl.lateral_inhibition import LateralInhibition
+    from hdl.lobula import Lobula
+    from hdl.medulla_split import MedullaSplit
+    from hdl.photoreceptor import Photoreceptor
+    from hdl.retina_blur import RetinaBlur
+    cfg = CONFIGS[name]
+    h, w_in = SIZES[name]
+    d = ESTMD(cfg, w_in, h)
+    w, c = d.out_width, cfg.params.blur_size // 2
+    names = {"w": w, "c": c, "RetinaBlur": RetinaBlur(cfg), "Photoreceptor": Photoreceptor(cfg), "Lamina": Lamina,
+             "MedullaSplit": MedullaSplit, "FDSR": FDSR, "LateralInhibition": LateralInhibition, "Lobula": Lobula}
+    rows = docstring_lag_table(importlib.import_module("hdl.estmd").__doc__)
+    assert [key for _, key, _ in rows] == list(d.lags)
+    lag = 0
+    for text, key, default in rows:
+        term = evaluate_lag(text, names) if text.startswith("+") else evaluate_lag(text, {})
+        lag = lag + term if text.startswith("+") else term
+        assert lag == d.lags[key], key
+        if name == "default" and default is not None:
+            assert evaluate_lag(default, {"w": w}) == term, key

@@ -108,8 +108,33 @@ def test_filters_match_reference_with_restart(name):
     assert want_hx.any() and want_gx.any()
 
 
-def test_state_layout_and_lag():
+def test_state_layout():
     fir, rec = PixelEMDConfig.default(), PixelEMDConfig(PixelEMDParams(filters="recursive"))
+    # The thesis lengths: h_len 5, g_delay + g_len = 1 + 10 taps, so 10 earlier masks are kept.
+    assert (fir.params.h_len, fir.params.g_delay + fir.params.g_len) == (5, 11)
     assert history_bits(fir.params) == 10 and HGFilters.state_layout(fir).size == 10
+    assert HGFilters.state_layout(narrow_fir()).size == max(3, 2 + 4) - 1
     assert HGFilters.state_layout(rec).size == 3 * rec.formats["lp_state"].width
-    assert (HGFilters.lag_for(fir), HGFilters.lag_for(rec)) == (2, 2)
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_lag_is_measured_from_mask_to_outputs(name):
+    # One set mask on a frame-0 beat, zeros after it: hx and gx are zero until the beat that
+    # carries its result, which is lag_for(config) beats later (counted in the simulator).
+    cfg = CONFIGS[name]()
+    dut = HGFilters(cfg)
+    seen = []
+
+    async def testbench(ctx):
+        ctx.set(dut.en, 1)
+        ctx.set(dut.first, 1)
+        ctx.set(dut.mask, 1)
+        for _ in range(6):
+            seen.append((ctx.get(dut.hx), ctx.get(dut.gx)))
+            await ctx.tick()
+            ctx.set(dut.mask, 0)
+
+    simulate(dut, testbench)
+    hx_at = [k for k, (hx, _) in enumerate(seen) if hx]
+    assert hx_at == [HGFilters.lag_for(cfg)] and dut.lag == HGFilters.lag_for(cfg)
+    assert all(gx == 0 for k, (_, gx) in enumerate(seen) if k != dut.lag)

@@ -43,7 +43,8 @@ CASES = [
 def test_update_matches_the_formula(x_shape, x_scale, Z, constant):
     shape = signed(x_shape[1]) if isinstance(x_shape, tuple) else Shape.cast(x_shape)
     A = Format(False, 0, 12)
-    rng = random.Random(hash((x_scale, Z.rounding, constant)) & 0xFFFF)
+    # A seed from the case's text: stable across runs (hash() of a str changes with PYTHONHASHSEED).
+    rng = random.Random(f"{x_shape}/{x_scale}/{Z.describe()}/{constant}")
     coeff = rng.randrange(1, 1 << 12)
     dut = LowPass(shape, x_scale, Z, A, coefficient=coeff if constant else None)
     xlo, xhi = (-(1 << (shape.width - 1)), (1 << (shape.width - 1)) - 1) if shape.signed else (0, (1 << shape.width) - 1)

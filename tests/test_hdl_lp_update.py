@@ -27,8 +27,9 @@ def reference(x, z, first, x_scale, Z, a, A):
     return int(word[0]), n
 
 
-def check(x_fmt, Z, a, A, a_width, n, seed, **kw):
-    dut = LPUpdate(x_fmt.width, x_fmt.scale, Z, a, A, a_width)
+def check(x_fmt, Z, a, alpha, n, seed, **kw):
+    A = alpha.scale
+    dut = LPUpdate(x_fmt.width, x_fmt.scale, Z, alpha, coefficient=a)
     # x_fmt unsigned in these tests; states over the whole word range
     rng = random.Random(seed)
     samples = [{"x": rng.randrange(x_fmt.hi + 1), "z_in": rng.randrange(Z.lo, Z.hi + 1),
@@ -44,13 +45,13 @@ def check(x_fmt, Z, a, A, a_width, n, seed, **kw):
 
 def test_default_adaptation_and_lamina_steps():
     c = ESTMDConfig.default()
-    f, al, A = c.formats, c.alphas, c.formats["alpha"].scale
+    f, al, A = c.formats, c.alphas, c.formats["alpha"]
     # photoreceptor adaptation: I (retina) into L (adapt_state), a left shift of x
-    check(f["retina"], f["adapt_state"], al["a_adapt"], A, f["alpha"].width, 400, seed=20)
+    check(f["retina"], f["adapt_state"], al["a_adapt"], A, 400, seed=20)
     # lamina delay: P (photoreceptor) into X (lamina_state)
-    check(f["photoreceptor"], f["lamina_state"], al["a_delay"], A, f["alpha"].width, 400, seed=21)
+    check(f["photoreceptor"], f["lamina_state"], al["a_delay"], A, 400, seed=21)
     # lobula: g (li) into D (lobula_state)
-    check(f["li"], f["lobula_state"], al["a_lobula"], A, f["alpha"].width, 400, seed=22)
+    check(f["li"], f["lobula_state"], al["a_lobula"], A, 400, seed=22)
 
 
 @pytest.mark.parametrize("rounding, overflow", [("floor", "wrap"), ("half_even", "saturate"), ("half_up", "wrap")])
@@ -60,14 +61,20 @@ def test_narrow_state_rounds_and_overflows_by_its_rules(rounding, overflow):
     x_fmt = Format(False, 2, 6)
     Z = Format(True, 0, 3, rounding=rounding, overflow=overflow)
     a_fmt = Format(False, 0, 5)
-    got = check(x_fmt, Z, 11, a_fmt.scale, a_fmt.width, 1200, seed=23, p_stall=0.5)
+    got = check(x_fmt, Z, 11, a_fmt, 1200, seed=23, p_stall=0.5)
     assert sum(g["overflow"] for g in got) > 50
 
 
 def test_multiplier_widths():
     c = ESTMDConfig.default()
     f = c.formats
-    dut = LPUpdate(f["retina"].width, f["retina"].scale, f["adapt_state"], c.alphas["a_adapt"],
-                   f["alpha"].scale, f["alpha"].width)
+    dut = LPUpdate(f["retina"].width, f["retina"].scale, f["adapt_state"], f["alpha"],
+                   coefficient=c.alphas["a_adapt"])
     # coefficient word x (x' - z): x' shifted to the state scale, one more bit for the sign
     assert dut.multiplier == (f["alpha"].width, f["adapt_state"].width + 1)
+
+
+@pytest.mark.parametrize("coefficient", [-1, 32])
+def test_coefficient_must_fit_its_format(coefficient):
+    with pytest.raises(ValueError, match="fit format u0.5"):
+        LPUpdate(8, 0, Format(False, 2, 6), Format(False, 0, 5), coefficient=coefficient)

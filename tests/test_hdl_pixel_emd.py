@@ -23,7 +23,8 @@ from hdl.pooling import STEPS_PER_STAGE, Pooling
 from hdl.simulate import frame_beats, simulate_stream, split_frames, results_to_arrays
 from testvectors import stimuli
 
-from .hdl_helpers import FAULTS, assert_same, expected_after_fault, faulty_beats, model_outputs, run_pixel_emd
+from .hdl_helpers import (FAULTS, assert_same, docstring_lag_table, evaluate_lag, expected_after_fault, faulty_beats,
+                          model_outputs, run_pixel_emd)
 
 
 def narrow(params):
@@ -236,3 +237,21 @@ def test_bad_parameters_are_refused():
         PixelEMD(PixelEMDConfig.default(), 1, 5)
     with pytest.raises(ParameterError, match="PixelEMDConfig"):
         PixelEMD(PixelEMDParams(), 8, 6)
+
+
+@pytest.mark.parametrize("params, width", [
+    (PixelEMDParams(), 6), (PixelEMDParams(filters="recursive", neighborhood=8, shift=2), 16),
+    (PixelEMDParams(c_pool="sum", shift=3), 11), (PixelEMDParams(c_pool="product", neighborhood=18), 7),
+])
+def test_docstring_lag_table_is_the_design(params, width):
+    # The stage table of the module docstring, evaluated for this config and width, is the
+    # design's lags (so the documentation cannot drift from the hardware).
+    import importlib
+    cfg = PixelEMDConfig(params)
+    d = PixelEMD(cfg, width, 5)
+    n = Pooling.root_widths(cfg)[0]
+    q = -(-(-(-n // 2)) // STEPS_PER_STAGE) - 1           # ceil(ceil(n / 2) / k) - 1
+    rows = docstring_lag_table(importlib.import_module("hdl.pixel_emd").__doc__)
+    assert sorted(key for _, key, _ in rows) == sorted(d.lags)
+    for lag, key, _ in rows:
+        assert evaluate_lag(lag, {"W": width, "s": params.shift, "q": q}) == d.lags[key], key

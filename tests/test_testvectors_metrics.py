@@ -1,3 +1,4 @@
+# amaranth: UnusedElaboratable=no
 """Accuracy and cost metrics on hand-computed cases."""
 
 import math
@@ -142,6 +143,27 @@ def test_memory_estmd(polarity, lobula_words):
     assert memory_breakdown(cfg) == {"adapt_state": 24, "lamina_state": 50, "fdsr_state": 42,
                                      "lobula_state": 19 * lobula_words}
     assert memory_bits_per_pixel(cfg) == 24 + 50 + 42 + 19 * lobula_words
+
+
+@pytest.mark.parametrize("pipeline, overrides, narrow", [
+    ("pixel-emd", {"neighborhood": 26}, None), ("pixel-emd", {"neighborhood": 8, "h_len": 14}, None),
+    ("pixel-emd", {"filters": "recursive", "neighborhood": 18}, ("lp_state", 11)),
+    ("estmd", {"polarity": "dark"}, None), ("estmd", {"polarity": "both"}, ("fdsr_state", 13)),
+])
+def test_memory_is_what_the_hardware_stores(pipeline, overrides, narrow):
+    # The study's cost and the designs' frame stores are one number: the bits per pixel of every
+    # frame-store word of an elaborated-size design.
+    from hdl import ESTMD, PixelEMD
+    if pipeline == "pixel-emd":
+        cfg, design = fixedpoint.PixelEMDConfig(golden.PixelEMDParams(**overrides)), PixelEMD
+    else:
+        cfg, design = fixedpoint.ESTMDConfig(golden.ESTMDParams(**overrides)), ESTMD
+    if narrow:
+        cfg = cfg.replace_format(narrow[0], frac_bits=narrow[1])
+    d = design(cfg, 8, 4)
+    assert memory_bits_per_pixel(cfg) == sum(d.store_bits.values())
+    if pipeline == "pixel-emd":
+        assert HYSTERESIS_HISTORY_BITS[cfg.params.neighborhood] + 8 == d.store_bits["pixel_store"]
 
 
 def test_memory_rejects_other_objects():

@@ -1,3 +1,4 @@
+# amaranth: UnusedElaboratable=no
 """Vector folders: contents equal the integer model, the manifest, verify() catches tampering, atomicity."""
 
 import json
@@ -32,7 +33,6 @@ def test_files_and_manifest(pixel_folder):
     assert m["output"]["frames"] == 2 and m["output"]["beats"] == 2 * 96
     from hdl import PixelEMD
     d = PixelEMD(fixedpoint.PixelEMDConfig.default(), 12, 8)
-    d._MustUse__silence = True
     assert m["latency"] == d.latency and m["flush"] == d.flush
     assert fixedpoint.PixelEMDConfig.from_toml((out / "config.toml").read_text()) == fixedpoint.PixelEMDConfig.default()
     assert m["testbench"]["seed"] == 9 and m["testbench"]["stall"] == 0.25

@@ -7,10 +7,9 @@ and so can anyone comparing two runs.
 - :func:`max_abs_error_lsb`: worst error in units of the output format's LSB.
 - :func:`mask_agreement`: fraction of equal samples (the pixelEMD hysteresis mask).
 - :func:`hit_rate`: ESTMD detection, the output peak within ``radius`` px of the true target.
-- :func:`memory_bits_per_pixel` (and :func:`memory_breakdown`): the frame-store cost of a config.
-  This is the single definition of that number in the project; the hardware documentation is
-  expected to state the same figures and to change this function, not copy it, if its real frame
-  stores differ.
+- :func:`memory_bits_per_pixel` (and :func:`memory_breakdown`): the frame-store cost of a config,
+  read off the word layouts of the hardware's frame stores (``hdl.PixelEMD.store_layouts``,
+  ``hdl.ESTMD.store_layouts``), so the study counts what the hardware stores.
 
 The mutual information between float and integer outputs is in
 :mod:`testvectors.mutual_information`.
@@ -19,18 +18,23 @@ The mutual information between float and integer outputs is in
 import math
 
 import numpy as np
+from amaranth.hdl import Shape
 
 from golden.errors import InputError, ParameterError
+from golden.pixel_emd import NEIGHBORHOODS
+from hdl import ESTMD, PixelEMD
+from hdl.hysteresis import history_layout
 
 __all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "memory_breakdown",
            "memory_bits_per_pixel", "HYSTERESIS_HISTORY_BITS"]
 
-#: Hysteresis bits stored per pixel, per neighbourhood. 26: output frame ``t`` is made while
-#: input ``t + 1`` arrives (its ``strong`` is computed on the fly), so ``strong[t-1]``,
-#: ``strong[t]`` and ``weak[t]`` are kept; 18: only ``strong[t-1]`` (frame ``t`` is the current
-#: one); 8: nothing (frame ``t`` alone). The 3x3 spatial window itself lives in line buffers,
-#: which are not per-pixel frame storage and are not counted.
-HYSTERESIS_HISTORY_BITS = {26: 3, 18: 1, 8: 0}
+#: Hysteresis bits stored per pixel, per neighbourhood, as the hardware stores them
+#: (:func:`hdl.hysteresis.history_layout`). 26: output frame ``t`` is made while input ``t + 1``
+#: arrives (its ``strong`` is computed on the fly), so ``strong[t-1]``, ``strong[t]`` and
+#: ``weak[t]`` are kept; 18: only ``strong[t-1]`` (frame ``t`` is the current one); 8: nothing
+#: (frame ``t`` alone). The 3x3 spatial window itself lives in line buffers, which are not
+#: per-pixel frame storage and are not counted.
+HYSTERESIS_HISTORY_BITS = {n: Shape.cast(history_layout(n)).width for n in NEIGHBORHOODS}
 
 
 def _pair(ref, test, what):
@@ -183,8 +187,8 @@ def memory_breakdown(config):
     Returns
     -------
     dict of str -> int
-        What each per-pixel store holds and its bits. The assumptions, from
-        ``docs/integer-model.md``:
+        What each per-pixel store holds and its bits: the words of the hardware's frame stores
+        (``store_layouts`` of :class:`hdl.PixelEMD` and :class:`hdl.ESTMD`):
 
         pixelEMD
             ``previous_pixel`` 8 (``p[t-1]`` for ``dp``); ``hysteresis`` per
@@ -203,21 +207,21 @@ def memory_breakdown(config):
     pipeline = getattr(config, "PIPELINE", None)
     if pipeline not in ("pixel-emd", "estmd") or not hasattr(config, "formats"):
         raise ParameterError(f"memory_bits_per_pixel: expected a PixelEMDConfig or ESTMDConfig, got {type(config).__name__}")
-    fmts = config.formats
-    p = config.params
+    # The words of the hardware's frame stores (hdl.PixelEMD / hdl.ESTMD.store_layouts), item by item.
     if pipeline == "pixel-emd":
-        out = {"previous_pixel": 8, "hysteresis": HYSTERESIS_HISTORY_BITS[p.neighborhood]}
-        if p.filters == "fir":
-            out["mask_history"] = max(p.h_len, p.g_delay + p.g_len) - 1
-        else:
-            out["lp_state"] = 3 * fmts["lp_state"].width
-        return out
-    return {
-        "adapt_state": fmts["adapt_state"].width,
-        "lamina_state": 2 * fmts["lamina_state"].width,
-        "fdsr_state": 2 * fmts["fdsr_state"].width,
-        "lobula_state": (2 if p.polarity == "both" else 1) * fmts["lobula_state"].width,
-    }
+        layouts = PixelEMD.store_layouts(config)
+        pixel = layouts["pixel_store"]
+        filters = "mask_history" if config.params.filters == "fir" else "lp_state"
+        return {"previous_pixel": _bits(pixel.members["prev"]), "hysteresis": _bits(pixel.members["past"]),
+                filters: _bits(layouts["filter_store"])}
+    layouts = ESTMD.store_layouts(config)
+    return {item: _bits(layouts[store]) for item, store in (
+        ("adapt_state", "adapt_store"), ("lamina_state", "lamina_store"),
+        ("fdsr_state", "fdsr_store"), ("lobula_state", "lobula_store"))}
+
+
+def _bits(shape):
+    return Shape.cast(shape).width
 
 
 def memory_bits_per_pixel(config):

@@ -1,3 +1,4 @@
+# amaranth: UnusedElaboratable=no
 """FPGA resource counts (and optionally Fmax) of a pipeline's hardware, from open-source synthesis.
 
 The hardware cost half of the accuracy-versus-bit-width studies (SPEC section 6):
@@ -224,8 +225,8 @@ def plan(pipeline, config, width, height, device):
     blocks = sum(s["blocks"] for s in stores.values())
     fits = blocks <= dev.brams
     design = probe if not fits else _design(pipeline, config, width, height, external_stores=False)
-    # Callers may only want the sizing: not elaborating these is not a design mistake.
-    probe._MustUse__silence = design._MustUse__silence = True
+    # Callers may only want the sizing: not elaborating these is no design mistake (the linter
+    # option at the top of this file).
     return design, {"frame_stores": stores, "frame_store_bits": sum(s["bits"] for s in stores.values()),
                     "frame_store_blocks": blocks, "stores_fit": fits, "external_stores": not fits}
 

@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (designs built here only for their numbers are never elaborated; see verify)
 """Test-vector folders: the exported hardware, its stimulus and expected outputs, a testbench, a manifest.
 
 :func:`write_vectors` writes, atomically (:func:`emdfx.atomic.atomic_dir`; ``manifest.json`` last)::
@@ -323,7 +325,6 @@ def _consistency(folder, m, mpath):
     dut = build_design(pipeline, config, inp["width"], inp["height"])
     from hdl.axis_top import AXISTop
     top = AXISTop(dut)
-    dut._MustUse__silence = top._MustUse__silence = True  # built only for its numbers
     out_w, out_h = p.out_geometry(dut)
     t_out = p.out_frames(dut, inp["frames"])
     checks = [("output.width", outp["width"], out_w), ("output.height", outp["height"], out_h),
