@@ -19,6 +19,7 @@ from golden.errors import ParameterError
 
 from .delay import delay
 from .requantize import fit, shape_of
+from .stream import stage_members
 
 __all__ = ["Divider"]
 
@@ -56,7 +57,7 @@ class Divider(wiring.Component):
         ``p`` holds a result (to be taken in a cycle with ``en`` high).
     p : Out(photoreceptor)
         ``fit_photoreceptor(floor(Iu * 2**S / (Iu + Lu)))``, or ``2**(S-1)`` when ``Iu + Lu = 0``.
-    overflow_photoreceptor : Out(1)
+    overflow.photoreceptor : Out(1)
         The fit of this result changed it (qualified by ``valid_out``).
     """
 
@@ -70,15 +71,8 @@ class Divider(wiring.Component):
         self._out = out
         self.quotient_bits = out.scale + 1
         self.latency = self.latency_for(config)
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "iu": In(shape_of(data)),
-            "lu": In(shape_of(data)),
-            "valid_out": Out(1),
-            "p": Out(shape_of(out)),
-            "overflow_photoreceptor": Out(1),
-        })
+        super().__init__(stage_members(
+            {"iu": shape_of(data), "lu": shape_of(data)}, {"p": shape_of(out)}, overflow=("photoreceptor",)))
 
     @staticmethod
     def latency_for(config):
@@ -134,7 +128,7 @@ class Divider(wiring.Component):
         with m.If(en):
             m.d.sync += [
                 self.p.eq(word),
-                self.overflow_photoreceptor.eq(over & valid),
+                self.overflow.photoreceptor.eq(over & valid),
                 self.valid_out.eq(valid),
             ]
         return m

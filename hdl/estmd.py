@@ -109,6 +109,11 @@ def _probe(cls, *args):
 OverflowStatus = data.StructLayout({name: 1 for name in COUNTERS})
 """Sticky overflow bits, one per overflow counter of ``fixedpoint.estmd`` (same names)."""
 
+#: The counter of each stage unit's overflow field whose name is not the counter's (two fields of
+#: a stage that are two samples of one counter); every other field is its counter's name.
+OVERFLOW_COUNTER = {"pow_addr_i": "pow_addr", "pow_addr_l": "pow_addr", "lamina_x": "lamina_state",
+                    "lamina_lc": "lamina_state", "lobula_state_on": "lobula_state", "lobula_state_off": "lobula_state"}
+
 
 #: Fields of one output sample, in payload order (the integer model's names); ``debug=True``
 #: appends :data:`DEBUG_FIELDS`.
@@ -254,158 +259,185 @@ class ESTMD(wiring.Component):
         f = self.config.formats
         return (1 << f["pow_addr"].width) * f["pow_data"].width
 
+    # -- elaboration: one method per stage, as in golden.estmd -----------------------------
     def elaborate(self, platform):
         m = Module()
-        W, H = self.width, self.height
-        w, h = self.out_width, self.out_height
-        lags, base = self.lags, self._r_base
-        cfg = self.config
-
-        m.submodules.framing = ctrl = FrameController(8, W, H, flush=self.flush, max_frame=1)
+        lags = self.lags
+        m.submodules.framing = ctrl = FrameController(8, self.width, self.height, flush=self.flush, max_frame=1)
         wiring.connect(m, wiring.flipped(self.i), ctrl.i)
-        step = ctrl.step
         m.d.comb += self.status.eq(ctrl.status)
         first = ctrl.frame == 0
 
-        # Receptor sampling on input beats; the receptor pipeline moves on receptor beats.
-        m.submodules.receptor_sampling = rs = ReceptorSampling(cfg, W)
-        m.d.comb += [rs.en.eq(step), rs.valid.eq(ctrl.valid), rs.p.eq(ctrl.data),
-                     rs.sof.eq(ctrl.pos == 0), rs.eol.eq(ctrl.x == W - 1)]
-        if self.k == 1:
-            rstep = step
-        else:
-            # A block sum left over from a frame broken by a framing error is no receptor beat.
-            stale = Signal()
-            with m.If(ctrl.rewind):
-                m.d.sync += stale.eq(1)
-            with m.Elif(step):
-                m.d.sync += stale.eq(0)
-            rstep = Signal()
-            m.d.comb += rstep.eq(step & ((rs.valid_out & ~stale) | ~ctrl.valid))   # ~valid: a flush beat
+        rs, rstep = self._receptor_sampling(m, ctrl)
+        at = self._raster_counters(m, ctrl, rstep)
+        stores = self._frame_stores(m, rstep, at)
+        retina = self._retina_blur(m, rstep, at, rs.r)
+        photo = self._photoreceptor(m, rstep, at(lags["I"]).valid, first, retina.i, stores["adapt_store"])
+        lamina = self._lamina(m, rstep, at(lags["P"]).valid, first, photo.p, stores["lamina_store"])
+        split = self._medulla_split(m, rstep, at(lags["Y"]).valid, lamina.y)
+        fdsr = self._fdsr(m, rstep, at(lags["M"]).valid, first, split, stores["fdsr_store"])
+        li = self._lateral_inhibition(m, rstep, at, {ch: fdsr[ch].f for ch in ("on", "off")})
+        lob = self._lobula(m, rstep, at(lags["G"]).valid, first, li, stores["lobula_store"])
+        self._output(m, ctrl, rstep, at(lags["O"]), lob.output, lamina.y, li)
+        # Sticky overflow bits, at the beat each flag leaves its unit (lag, units of that stage).
+        self._sticky_overflow(m, rstep, at, [
+            (lags["I"], [retina]), (lags["P"], [photo]), (lags["Y"], [lamina]), (lags["M"], [split]),
+            (lags["F"], [fdsr["on"], fdsr["off"]]), (lags["G"], [li["on"], li["off"]]), (lags["O"], [lob])])
+        return m
 
+    def _receptor_sampling(self, m, ctrl):
+        """Receptor sampling on input beats; returns the unit and the receptor beat ``rstep``."""
+        step = ctrl.step
+        m.submodules.receptor_sampling = rs = ReceptorSampling(self.config, self.width)
+        m.d.comb += [rs.en.eq(step), rs.valid.eq(ctrl.valid), rs.p.eq(ctrl.data),
+                     rs.sof.eq(ctrl.pos == 0), rs.eol.eq(ctrl.x == self.width - 1)]
+        if self.k == 1:
+            return rs, step
+        # A block sum left over from a frame broken by a framing error is no receptor beat.
+        stale = Signal()
+        with m.If(ctrl.rewind):
+            m.d.sync += stale.eq(1)
+        with m.Elif(step):
+            m.d.sync += stale.eq(0)
+        rstep = Signal()
+        m.d.comb += rstep.eq(step & ((rs.valid_out & ~stale) | ~ctrl.valid))   # ~valid: a flush beat
+        return rs, rstep
+
+    def _raster_counters(self, m, ctrl, rstep):
+        """``at(lag)``: the raster position of the receptor pipeline at ``lag`` (one counter per lag)."""
         counters = {}
 
         def at(lag):
             if lag not in counters:
-                cnt = RasterCounter(w, h, lag=base + lag, period=self._r_period)
+                cnt = RasterCounter(self.out_width, self.out_height, lag=self._r_base + lag, period=self._r_period)
                 m.submodules[f"at_{lag}"] = cnt
                 m.d.comb += [cnt.en.eq(rstep), cnt.rewind.eq(ctrl.rewind)]
                 counters[lag] = cnt
             return counters[lag]
+        return at
 
-        # Frame stores: on chip, or the external ports. Read one beat before the unit takes the
-        # sample, written back when the unit gives the new state (state_latency beats later).
+    def _frame_stores(self, m, rstep, at):
+        """Frame stores, on chip or the external ports: read one beat before the unit takes the
+        sample, written back when the unit gives the new state (``state_latency`` beats later)."""
+        n = self.out_width * self.out_height
         stores = {}
         for name in self.store_names:
             if self.external_stores:
                 port = getattr(self, name)
             else:
-                port = FrameStorePort(self.store_shapes[name], w * h).create(path=(name,))
-                m.submodules[name] = fs = FrameStore(self.store_shapes[name], w * h)
+                port = FrameStorePort(self.store_shapes[name], n).create(path=(name,))
+                m.submodules[name] = fs = FrameStore(self.store_shapes[name], n)
                 wiring.connect(m, port, fs.port)
             lag_in, lat = self._state_lags[name]
             rd, wr = at(lag_in - 1), at(lag_in + lat)
             m.d.comb += [port.read_addr.eq(Mux(rd.valid, rd.pos, 0)), port.read_en.eq(rstep & rd.valid),
                          port.write_addr.eq(Mux(wr.valid, wr.pos, 0)), port.write_en.eq(rstep & wr.valid)]
             stores[name] = port
+        return stores
 
-        # Retina: blur window over the receptor words, the Gaussian sum.
-        n = cfg.params.blur_size
+    def _retina_blur(self, m, rstep, at, r):
+        """Blur window over the receptor words, the Gaussian sum: ``I``."""
+        n = self.config.params.blur_size
         at_r = at(0)
-        m.submodules.blur_window = bw = Window(self._receptor_bits, w, h, n, n, y_shape=self._y_shape)
-        m.d.comb += [bw.en.eq(rstep), bw.i.eq(rs.r), bw.y.eq(at_r.y), bw.x.eq(at_r.x)]
+        m.submodules.blur_window = bw = Window(self._receptor_bits, self.out_width, self.out_height, n, n,
+                                               y_shape=self._y_shape)
+        m.d.comb += [bw.en.eq(rstep), bw.i.eq(r), bw.y.eq(at_r.y), bw.x.eq(at_r.x)]
         assert bw.lag() == self._retina_lag
-        m.submodules.retina_blur = retina = RetinaBlur(cfg)
-        m.d.comb += [retina.en.eq(rstep), retina.valid.eq(at(lags["blur_in"]).valid)]
+        m.submodules.retina_blur = retina = RetinaBlur(self.config)
+        m.d.comb += [retina.en.eq(rstep), retina.valid.eq(at(self.lags["blur_in"]).valid)]
         for i in range(n):
             for j in range(n):
                 m.d.comb += retina.window[i][j].eq(bw.taps[i][j])
+        return retina
 
-        # Photoreceptor, lamina, medulla split, FDSR: per-pixel recursions.
-        st = stores
-        m.submodules.photoreceptor = photo = Photoreceptor(cfg)
-        m.d.comb += [photo.en.eq(rstep), photo.valid.eq(at(lags["I"]).valid), photo.first.eq(first),
-                     photo.i.eq(retina.i), photo.l_in.eq(st["adapt_store"].read_data),
-                     st["adapt_store"].write_data.eq(photo.l_out)]
-        m.submodules.lamina = lamina = Lamina(cfg)
-        m.d.comb += [lamina.en.eq(rstep), lamina.valid.eq(at(lags["P"]).valid), lamina.first.eq(first),
-                     lamina.p.eq(photo.p),
-                     lamina.x_in.eq(st["lamina_store"].read_data.x), lamina.lc_in.eq(st["lamina_store"].read_data.lc),
-                     st["lamina_store"].write_data.x.eq(lamina.x_out),
-                     st["lamina_store"].write_data.lc.eq(lamina.lc_out)]
-        m.submodules.medulla_split = split = MedullaSplit(cfg)
-        m.d.comb += [split.en.eq(rstep), split.valid.eq(at(lags["Y"]).valid), split.y.eq(lamina.y)]
+    def _photoreceptor(self, m, rstep, valid, first, i, store):
+        """Adaptation ``L`` (state in ``adapt_store``) and the Lipetz division: ``P``."""
+        m.submodules.photoreceptor = photo = Photoreceptor(self.config)
+        m.d.comb += [photo.en.eq(rstep), photo.valid.eq(valid), photo.first.eq(first),
+                     photo.i.eq(i), photo.l_in.eq(store.read_data), store.write_data.eq(photo.l_out)]
+        return photo
+
+    def _lamina(self, m, rstep, valid, first, p, store):
+        """The two lowpasses ``X``, ``Lc`` (state in ``lamina_store``): ``Y = X - Lc``."""
+        m.submodules.lamina = lamina = Lamina(self.config)
+        m.d.comb += [lamina.en.eq(rstep), lamina.valid.eq(valid), lamina.first.eq(first), lamina.p.eq(p),
+                     lamina.x_in.eq(store.read_data.x), lamina.lc_in.eq(store.read_data.lc),
+                     store.write_data.x.eq(lamina.x_out), store.write_data.lc.eq(lamina.lc_out)]
+        return lamina
+
+    def _medulla_split(self, m, rstep, valid, y):
+        """``Y`` into its ON and OFF channels."""
+        m.submodules.medulla_split = split = MedullaSplit(self.config)
+        m.d.comb += [split.en.eq(rstep), split.valid.eq(valid), split.y.eq(y)]
+        return split
+
+    def _fdsr(self, m, rstep, valid, first, split, store):
+        """One FDSR per channel (states ``S_on``, ``S_off`` in ``fdsr_store``): ``{ch: unit}``."""
         fdsr = {}
         for ch in ("on", "off"):
-            m.submodules[f"fdsr_{ch}"] = u = FDSR(cfg)
-            m.d.comb += [u.en.eq(rstep), u.valid.eq(at(lags["M"]).valid), u.first.eq(first),
-                         u.v.eq(getattr(split, ch)), u.s_in.eq(getattr(st["fdsr_store"].read_data, ch)),
-                         getattr(st["fdsr_store"].write_data, ch).eq(u.s_out)]
+            m.submodules[f"fdsr_{ch}"] = u = FDSR(self.config)
+            m.d.comb += [u.en.eq(rstep), u.valid.eq(valid), u.first.eq(first),
+                         u.v.eq(getattr(split, ch)), u.s_in.eq(store.read_data[ch]),
+                         store.write_data[ch].eq(u.s_out)]
             fdsr[ch] = u
+        return fdsr
 
-        # Lateral inhibition: a 5x5 window and the kernel sum per channel.
-        at_f = at(lags["F"])
+    def _lateral_inhibition(self, m, rstep, at, f):
+        """Per channel a 5x5 window of ``f`` and the kernel sum: ``{ch: unit}``."""
+        at_f = at(self.lags["F"])
         li = {}
         for ch in ("on", "off"):
-            m.submodules[f"li_window_{ch}"] = win = Window(shape_of(cfg.formats["fdsr"]), w, h, 5, 5,
-                                                           y_shape=self._y_shape)
+            m.submodules[f"li_window_{ch}"] = win = Window(shape_of(self.config.formats["fdsr"]), self.out_width,
+                                                           self.out_height, 5, 5, y_shape=self._y_shape)
             assert win.lag() == self._li_window_lag
-            m.d.comb += [win.en.eq(rstep), win.i.eq(fdsr[ch].f), win.y.eq(at_f.y), win.x.eq(at_f.x)]
-            m.submodules[f"lateral_inhibition_{ch}"] = u = LateralInhibition(cfg)
-            m.d.comb += [u.en.eq(rstep), u.valid.eq(at(lags["G_in"]).valid)]
+            m.d.comb += [win.en.eq(rstep), win.i.eq(f[ch]), win.y.eq(at_f.y), win.x.eq(at_f.x)]
+            m.submodules[f"lateral_inhibition_{ch}"] = u = LateralInhibition(self.config)
+            m.d.comb += [u.en.eq(rstep), u.valid.eq(at(self.lags["G_in"]).valid)]
             for i in range(5):
                 for j in range(5):
                     m.d.comb += u.window[i][j].eq(win.taps[i][j])
             li[ch] = u
+        return li
 
-        # Lobula.
-        m.submodules.lobula = lob = Lobula(cfg)
-        m.d.comb += [lob.en.eq(rstep), lob.valid.eq(at(lags["G"]).valid), lob.first.eq(first),
+    def _lobula(self, m, rstep, valid, first, li, store):
+        """Delay one channel (states ``D`` in ``lobula_store``), correlate with the other: ``output``."""
+        m.submodules.lobula = lob = Lobula(self.config)
+        m.d.comb += [lob.en.eq(rstep), lob.valid.eq(valid), lob.first.eq(first),
                      lob.g_on.eq(li["on"].g), lob.g_off.eq(li["off"].g)]
         for d in self._lob_channels:
-            m.d.comb += [getattr(lob, f"d_{d}_in").eq(getattr(st["lobula_store"].read_data, d)),
-                         getattr(st["lobula_store"].write_data, d).eq(getattr(lob, f"d_{d}_out"))]
+            m.d.comb += [getattr(lob, f"d_{d}_in").eq(store.read_data[d]),
+                         store.write_data[d].eq(getattr(lob, f"d_{d}_out"))]
+        return lob
 
-        # Output register: holds its beat until read; a beat needs it free.
-        at_o = at(lags["O"])
-        # It feeds a register slice, so that `free` (hence the registered beat enable) comes
-        # from registers and never from the downstream `ready`.
+    def _output(self, m, ctrl, rstep, at_o, output, lmc, li):
+        """The output register: holds its beat until read; a beat needs it free. It feeds a
+        register slice, so that `free` (hence the registered beat enable) comes from registers
+        and never from the downstream `ready`. With ``debug``, ``lmc`` and ``li`` are delayed to it."""
+        step, lags, f = ctrl.step, self.lags, self.config.formats
         m.submodules.output_slice = out_slice = SkidBuffer(self.o.payload.shape())
         wiring.connect(m, out_slice.o, wiring.flipped(self.o))
         o = out_slice.i
         drive_output_valid(m, ctrl, out_slice, at_o.valid & rstep)
         with m.If(step):
-            m.d.sync += [o.p.sof.eq(at_o.sof), o.p.eol.eq(at_o.eol), o.p.data.output.eq(lob.output)]
-        if self.debug:
-            m.submodules.lmc_delay = dy = Delay(shape_of(cfg.formats["lmc"]), lags["O"] - lags["Y"])
-            m.d.comb += [dy.en.eq(rstep), dy.i.eq(lamina.y)]
+            m.d.sync += [o.p.sof.eq(at_o.sof), o.p.eol.eq(at_o.eol), o.p.data.output.eq(output)]
+        if not self.debug:
+            return
+        m.submodules.lmc_delay = dy = Delay(shape_of(f["lmc"]), lags["O"] - lags["Y"])
+        m.d.comb += [dy.en.eq(rstep), dy.i.eq(lmc)]
+        with m.If(step):
+            m.d.sync += o.p.data.lmc.eq(dy.o)
+        for ch in ("on", "off"):
+            m.submodules[f"li_{ch}_delay"] = dl = Delay(shape_of(f["li"]), lags["O"] - lags["G"])
+            m.d.comb += [dl.en.eq(rstep), dl.i.eq(li[ch].g)]
             with m.If(step):
-                m.d.sync += o.p.data.lmc.eq(dy.o)
-            for ch in ("on", "off"):
-                m.submodules[f"li_{ch}_delay"] = dl = Delay(shape_of(cfg.formats["li"]), lags["O"] - lags["G"])
-                m.d.comb += [dl.en.eq(rstep), dl.i.eq(li[ch].g)]
-                with m.If(step):
-                    m.d.sync += o.p.data[f"li_{ch}"].eq(dl.o)
+                m.d.sync += o.p.data[f"li_{ch}"].eq(dl.o)
 
-        # Sticky overflow bits of receptors of the frame, at the beat each flag leaves its unit.
-        flags = [
-            (lags["I"], "retina", [retina.overflow_retina]),
-            (lags["P"], "adapt_state", [photo.overflow_adapt_state]),
-            (lags["P"], "pow_addr", [photo.overflow_pow_addr_i, photo.overflow_pow_addr_l]),
-            (lags["P"], "photoreceptor", [photo.overflow_photoreceptor]),
-            (lags["Y"], "lamina_state", [lamina.overflow_lamina_x, lamina.overflow_lamina_lc]),
-            (lags["Y"], "lmc", [lamina.overflow_lmc]),
-            (lags["M"], "lmc", [split.overflow_lmc]),
-            (lags["F"], "fdsr_state", [fdsr["on"].overflow_fdsr_state, fdsr["off"].overflow_fdsr_state]),
-            (lags["F"], "fdsr", [fdsr["on"].overflow_fdsr, fdsr["off"].overflow_fdsr]),
-            (lags["G"], "li", [li["on"].overflow_li, li["off"].overflow_li]),
-            (lags["O"], "lobula_state", [getattr(lob, f"overflow_lobula_state_{d}") for d in self._lob_channels]),
-            (lags["O"], "output", [lob.overflow_output]),
-        ]
-        ov = self.overflow
-        for lag, name, bits in flags:
+    def _sticky_overflow(self, m, rstep, at, stages):
+        """Set the ``overflow`` bit of each unit's flags (counter :data:`OVERFLOW_COUNTER` of the
+        field) on a receptor beat at that stage's lag, for receptors of the frame."""
+        for lag, units in stages:
             hit = rstep & at(lag).valid
-            for b in bits:
-                with m.If(hit & b):
-                    m.d.sync += ov[name].eq(1)
-        return m
+            for field in units[0].overflow.shape().members:
+                for unit in units:
+                    with m.If(hit & unit.overflow[field]):
+                        m.d.sync += self.overflow[OVERFLOW_COUNTER.get(field, field)].eq(1)

@@ -20,6 +20,7 @@ from amaranth.lib.wiring import In, Out
 
 from .lp_update import carry, difference_stage, state_update
 from .requantize import fit, requantize, round_shift, shape_of
+from .stream import stage_members
 
 __all__ = ["FDSR"]
 
@@ -70,9 +71,9 @@ class FDSR(wiring.Component):
         ``f`` and the flags hold a sample.
     f : Out(fdsr)
         FDSR output.
-    overflow_fdsr_state : Out(1)
+    overflow.fdsr_state : Out(1)
         The update (or frame-0 load) of ``S`` saturated or wrapped.
-    overflow_fdsr : Out(1)
+    overflow.fdsr : Out(1)
         The re-quantisation of ``f`` saturated or wrapped.
     """
 
@@ -90,19 +91,9 @@ class FDSR(wiring.Component):
         self.multipliers = {"S: a_fast|a_slow x d": (self._alpha.width, self._d_shape.width),
                             "f: abar x d (d > 0)": (self._abar.width, self._d_shape.width - 1)}
         self.state_bits = self._S.width
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "first": In(1),
-            "v": In(shape_of(self._lmc)),
-            "s_in": In(shape_of(self._S)),
-            "state_valid": Out(1),
-            "s_out": Out(shape_of(self._S)),
-            "valid_out": Out(1),
-            "f": Out(shape_of(self._F)),
-            "overflow_fdsr_state": Out(1),
-            "overflow_fdsr": Out(1),
-        })
+        super().__init__(stage_members(
+            {"v": shape_of(self._lmc), "s_in": shape_of(self._S)}, {"f": shape_of(self._F)},
+            first=True, state={"s_out": shape_of(self._S)}, overflow=("fdsr_state", "fdsr")))
 
     def _v_scaled(self, v):
         # v is max(Y, 0) or fit(max(-Y, 0)): never negative, so a signed lmc word's sign bit is
@@ -144,8 +135,8 @@ class FDSR(wiring.Component):
             m.d.sync += [
                 self.s_out.eq(s_next),
                 self.f.eq(Mux(emit, f_word, 0)),
-                self.overflow_fdsr_state.eq(state_over),
-                self.overflow_fdsr.eq(valid2 & emit & f_over),
+                self.overflow.fdsr_state.eq(state_over),
+                self.overflow.fdsr.eq(valid2 & emit & f_over),
                 self.valid_out.eq(valid2),
             ]
         m.d.comb += self.state_valid.eq(self.valid_out)

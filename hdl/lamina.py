@@ -16,6 +16,7 @@ from amaranth.lib.wiring import In, Out
 from .delay import delay
 from .lp_update import LPUpdate
 from .requantize import requantize, shape_of
+from .stream import stage_members
 
 __all__ = ["Lamina"]
 
@@ -65,9 +66,9 @@ class Lamina(wiring.Component):
         ``y`` and the flags hold a sample.
     y : Out(lmc)
         LMC output ``Y = X - Lc``.
-    overflow_lamina_x, overflow_lamina_lc : Out(1)
+    overflow.lamina_x, overflow.lamina_lc : Out(1)
         The ``X`` / ``Lc`` update saturated or wrapped (two samples of the ``lamina_state`` stage).
-    overflow_lmc : Out(1)
+    overflow.lmc : Out(1)
         The re-quantisation of ``Y`` saturated or wrapped.
     """
 
@@ -83,22 +84,10 @@ class Lamina(wiring.Component):
         self.multipliers = {"X: a_delay x (P' - X)": (f["alpha"].width, diff_x.width),
                             "Lc: a_lmc x (X - Lc)": (f["alpha"].width, diff_lc.width)}
         self.state_bits = 2 * st.width
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "first": In(1),
-            "p": In(shape_of(f["photoreceptor"])),
-            "x_in": In(shape_of(st)),
-            "lc_in": In(shape_of(st)),
-            "state_valid": Out(1),
-            "x_out": Out(shape_of(st)),
-            "lc_out": Out(shape_of(st)),
-            "valid_out": Out(1),
-            "y": Out(shape_of(f["lmc"])),
-            "overflow_lamina_x": Out(1),
-            "overflow_lamina_lc": Out(1),
-            "overflow_lmc": Out(1),
-        })
+        super().__init__(stage_members(
+            {"p": shape_of(f["photoreceptor"]), "x_in": shape_of(st), "lc_in": shape_of(st)},
+            {"y": shape_of(f["lmc"])}, first=True, state={"x_out": shape_of(st), "lc_out": shape_of(st)},
+            overflow=("lamina_x", "lamina_lc", "lmc")))
 
     def elaborate(self, platform):
         m = Module()
@@ -130,11 +119,11 @@ class Lamina(wiring.Component):
         with m.If(en):
             m.d.sync += [
                 self.y.eq(y),
-                self.overflow_lmc.eq(over_y & lp_lc.valid_out),
+                self.overflow.lmc.eq(over_y & lp_lc.valid_out),
                 self.valid_out.eq(lp_lc.valid_out),
             ]
         m.d.comb += [
-            self.overflow_lamina_x.eq(delay(m, en, lp_x.overflow, n + 1, name="over_x")),
-            self.overflow_lamina_lc.eq(delay(m, en, lp_lc.overflow, 1, name="over_lc")),
+            self.overflow.lamina_x.eq(delay(m, en, lp_x.overflow, n + 1, name="over_x")),
+            self.overflow.lamina_lc.eq(delay(m, en, lp_lc.overflow, 1, name="over_lc")),
         ]
         return m

@@ -19,6 +19,7 @@ from golden.estmd import LI_CENTRE, LI_RING, LI_RING_CELLS
 from .adder_tree import adder_tree, adder_tree_depth
 from .delay import delay
 from .requantize import requantize, shape_of
+from .stream import stage_members
 
 __all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS"]
 
@@ -51,7 +52,7 @@ class LateralInhibition(wiring.Component):
         ``g`` and the flag hold a sample.
     g : Out(li)
         ``q_li(max(2 f[y, x] - sum(outer ring), 0))``.
-    overflow_li : Out(1)
+    overflow.li : Out(1)
         The re-quantisation of ``g`` saturated or wrapped.
     """
 
@@ -60,14 +61,8 @@ class LateralInhibition(wiring.Component):
     def __init__(self, config):
         self._fdsr = config.formats["fdsr"]
         self._li = config.formats["li"]
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "window": In(shape_of(self._fdsr)).array(5, 5),
-            "valid_out": Out(1),
-            "g": Out(shape_of(self._li)),
-            "overflow_li": Out(1),
-        })
+        super().__init__(stage_members(
+            {"window": In(shape_of(self._fdsr)).array(5, 5)}, {"g": shape_of(self._li)}, overflow=("li",)))
 
     def elaborate(self, platform):
         m = Module()
@@ -81,7 +76,7 @@ class LateralInhibition(wiring.Component):
         with m.If(en):
             m.d.sync += [
                 self.g.eq(g),
-                self.overflow_li.eq(over & valid),
+                self.overflow.li.eq(over & valid),
                 self.valid_out.eq(valid),
             ]
         return m

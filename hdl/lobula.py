@@ -18,6 +18,7 @@ from amaranth.lib.wiring import In, Out
 from .delay import delay
 from .lp_update import LPUpdate
 from .requantize import requantize, shape_of
+from .stream import stage_members
 
 __all__ = ["Lobula", "PAIRS"]
 
@@ -74,7 +75,7 @@ class Lobula(wiring.Component):
         ESTMD output.
     overflow_lobula_state_off, overflow_lobula_state_on : Out(1)
         The update of ``D_off`` / ``D_on`` saturated or wrapped (per channel kept).
-    overflow_output : Out(1)
+    overflow.output : Out(1)
         The re-quantisation of the output saturated or wrapped.
     """
 
@@ -93,24 +94,11 @@ class Lobula(wiring.Component):
             self.multipliers[f"output: g_{g} x D_{d}"] = (li.width, D.width)
             self.multipliers[f"D_{d}: a_lobula x (g_{d}' - D_{d})"] = (f["alpha"].width, diff.width)
         self.state_bits = len(self.channels) * D.width
-        members = {
-            "en": In(1),
-            "valid": In(1),
-            "first": In(1),
-            "g_on": In(shape_of(li)),
-            "g_off": In(shape_of(li)),
-        }
-        for d in self.channels:
-            members[f"d_{d}_in"] = In(shape_of(D))
-        members["state_valid"] = Out(1)
-        for d in self.channels:
-            members[f"d_{d}_out"] = Out(shape_of(D))
-        members["valid_out"] = Out(1)
-        members["output"] = Out(shape_of(f["output"]))
-        for d in self.channels:
-            members[f"overflow_lobula_state_{d}"] = Out(1)
-        members["overflow_output"] = Out(1)
-        super().__init__(members)
+        super().__init__(stage_members(
+            {"g_on": shape_of(li), "g_off": shape_of(li), **{f"d_{d}_in": shape_of(D) for d in self.channels}},
+            {"output": shape_of(f["output"])}, first=True,
+            state={f"d_{d}_out": shape_of(D) for d in self.channels},
+            overflow=tuple(f"lobula_state_{d}" for d in self.channels) + ("output",)))
 
     def elaborate(self, platform):
         m = Module()
@@ -137,7 +125,7 @@ class Lobula(wiring.Component):
             with m.If(en):
                 m.d.sync += prod.eq(direct * lp.z_out)
             products.append(prod)
-            m.d.comb += getattr(self, f"overflow_lobula_state_{d}").eq(
+            m.d.comb += self.overflow[f"lobula_state_{d}"].eq(
                 delay(m, en, lp.overflow, 2, name=f"over_{d}"))
 
         m.d.comb += self.state_valid.eq(valid)  # the D updates run in lock step
@@ -147,7 +135,7 @@ class Lobula(wiring.Component):
         with m.If(en):
             m.d.sync += [
                 self.output.eq(out),
-                self.overflow_output.eq(over & valid2),
+                self.overflow.output.eq(over & valid2),
                 self.valid_out.eq(valid2),
             ]
         return m

@@ -25,6 +25,7 @@ from fixedpoint.formats import Format
 
 from .delay import delay
 from .requantize import fit, round_shift, shape_of
+from .stream import stage_members
 
 __all__ = ["LPUpdate", "difference_stage", "carry", "state_update"]
 
@@ -117,16 +118,9 @@ class LPUpdate(wiring.Component):
         self._state = state
         self._a = int(coefficient)
         self._a_scale = alpha.scale
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "first": In(1),
-            "x": In(x_shape),
-            "z_in": In(shape_of(state)),
-            "valid_out": Out(1),
-            "z_out": Out(shape_of(state)),
-            "overflow": Out(1),
-        })
+        # The one overflow bit of a building block (as hdl.lowpass.LowPass), not a stage struct.
+        members = stage_members({"x": x_shape, "z_in": shape_of(state)}, {"z_out": shape_of(state)}, first=True)
+        super().__init__({**members, "overflow": Out(1)})
         self._diff_shape = self.diff_shape(x_shape, x_scale, state)
         self.multiplier = (alpha.width, self._diff_shape.width)
 

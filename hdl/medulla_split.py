@@ -11,6 +11,7 @@ from amaranth.lib.wiring import In, Out
 
 from .delay import delay
 from .requantize import fit, shape_of
+from .stream import stage_members
 
 __all__ = ["MedullaSplit"]
 
@@ -38,7 +39,7 @@ class MedullaSplit(wiring.Component):
         ``on``, ``off`` and the flag hold a sample.
     on, off : Out(lmc)
         ``max(Y, 0)`` and ``fit_lmc(max(-Y, 0))``.
-    overflow_lmc : Out(1)
+    overflow.lmc : Out(1)
         ``-Y`` did not fit (qualified by ``valid_out``).
     """
 
@@ -46,15 +47,9 @@ class MedullaSplit(wiring.Component):
 
     def __init__(self, config):
         self._lmc = config.formats["lmc"]
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "y": In(shape_of(self._lmc)),
-            "valid_out": Out(1),
-            "on": Out(shape_of(self._lmc)),
-            "off": Out(shape_of(self._lmc)),
-            "overflow_lmc": Out(1),
-        })
+        super().__init__(stage_members(
+            {"y": shape_of(self._lmc)}, {"on": shape_of(self._lmc), "off": shape_of(self._lmc)},
+            overflow=("lmc",)))
 
     def elaborate(self, platform):
         m = Module()
@@ -65,7 +60,7 @@ class MedullaSplit(wiring.Component):
             m.d.sync += [
                 self.on.eq(Mux(neg, 0, y)),
                 self.off.eq(off),
-                self.overflow_lmc.eq(over & self.valid),
+                self.overflow.lmc.eq(over & self.valid),
             ]
         m.d.comb += self.valid_out.eq(delay(m, self.en, self.valid, 1, name="valid"))
         return m

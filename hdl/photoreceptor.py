@@ -19,6 +19,7 @@ from .divider import Divider
 from .lp_update import LPUpdate
 from .power_table import PowerTable
 from .requantize import shape_of
+from .stream import stage_members
 
 __all__ = ["Photoreceptor"]
 
@@ -71,11 +72,11 @@ class Photoreceptor(wiring.Component):
         ``p`` and the flags hold a sample.
     p : Out(photoreceptor)
         Photoreceptor output ``P``.
-    overflow_adapt_state : Out(1)
+    overflow.adapt_state : Out(1)
         The ``L`` update saturated or wrapped.
-    overflow_pow_addr_i, overflow_pow_addr_l : Out(1)
+    overflow.pow_addr_i, overflow.pow_addr_l : Out(1)
         The table address of ``I`` / ``L`` saturated or wrapped.
-    overflow_photoreceptor : Out(1)
+    overflow.photoreceptor : Out(1)
         The fit of ``P`` changed it.
     """
 
@@ -88,21 +89,10 @@ class Photoreceptor(wiring.Component):
         diff = LPUpdate.diff_shape(shape_of(f["retina"]), f["retina"].scale, f["adapt_state"])
         self.multipliers = {"adapt: a_adapt x (I' - L)": (f["alpha"].width, diff.width)}
         self.state_bits = f["adapt_state"].width
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "first": In(1),
-            "i": In(shape_of(f["retina"])),
-            "l_in": In(shape_of(f["adapt_state"])),
-            "state_valid": Out(1),
-            "l_out": Out(shape_of(f["adapt_state"])),
-            "valid_out": Out(1),
-            "p": Out(shape_of(f["photoreceptor"])),
-            "overflow_adapt_state": Out(1),
-            "overflow_pow_addr_i": Out(1),
-            "overflow_pow_addr_l": Out(1),
-            "overflow_photoreceptor": Out(1),
-        })
+        super().__init__(stage_members(
+            {"i": shape_of(f["retina"]), "l_in": shape_of(f["adapt_state"])}, {"p": shape_of(f["photoreceptor"])},
+            first=True, state={"l_out": shape_of(f["adapt_state"])},
+            overflow=("adapt_state", "pow_addr_i", "pow_addr_l", "photoreceptor")))
 
     def elaborate(self, platform):
         m = Module()
@@ -129,13 +119,13 @@ class Photoreceptor(wiring.Component):
             divider.iu.eq(table.iu), divider.lu.eq(table.lu),
             self.valid_out.eq(divider.valid_out),
             self.p.eq(divider.p),
-            self.overflow_photoreceptor.eq(divider.overflow_photoreceptor),
+            self.overflow.photoreceptor.eq(divider.overflow.photoreceptor),
         ]
         # every flag leaves with its pixel's P
         rest = table.latency + divider.latency
         m.d.comb += [
-            self.overflow_adapt_state.eq(delay(m, en, adapt.overflow, rest, name="over_adapt")),
-            self.overflow_pow_addr_i.eq(delay(m, en, table.overflow_pow_addr_i, divider.latency, name="over_addr_i")),
-            self.overflow_pow_addr_l.eq(delay(m, en, table.overflow_pow_addr_l, divider.latency, name="over_addr_l")),
+            self.overflow.adapt_state.eq(delay(m, en, adapt.overflow, rest, name="over_adapt")),
+            self.overflow.pow_addr_i.eq(delay(m, en, table.overflow.pow_addr_i, divider.latency, name="over_addr_i")),
+            self.overflow.pow_addr_l.eq(delay(m, en, table.overflow.pow_addr_l, divider.latency, name="over_addr_l")),
         ]
         return m

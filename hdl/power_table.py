@@ -21,6 +21,7 @@ from golden.errors import ParameterError
 
 from .delay import delay
 from .requantize import requantize, shape_of
+from .stream import stage_members
 
 __all__ = ["PowerTable"]
 
@@ -59,7 +60,7 @@ class PowerTable(wiring.Component):
         ``iu`` and ``lu`` hold a sample.
     iu, lu : Out(pow_data)
         ``table[q_pow_addr(I)]`` and ``table[q_pow_addr(L)]``.
-    overflow_pow_addr_i, overflow_pow_addr_l : Out(1)
+    overflow.pow_addr_i, overflow.pow_addr_l : Out(1)
         The address re-quantisation of ``I`` / ``L`` saturated or wrapped (two samples of the
         ``pow_addr`` stage per pixel; qualified by ``valid_out``).
     """
@@ -76,17 +77,9 @@ class PowerTable(wiring.Component):
         self.depth = len(self._table)
         if self.depth != 1 << addr.width:
             raise ParameterError(f"power_table has {self.depth} words; pow_addr ({addr.label()}) needs {1 << addr.width}")
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "i": In(shape_of(self._retina)),
-            "l": In(shape_of(self._adapt)),
-            "valid_out": Out(1),
-            "iu": Out(shape_of(self._data)),
-            "lu": Out(shape_of(self._data)),
-            "overflow_pow_addr_i": Out(1),
-            "overflow_pow_addr_l": Out(1),
-        })
+        super().__init__(stage_members(
+            {"i": shape_of(self._retina), "l": shape_of(self._adapt)},
+            {"iu": shape_of(self._data), "lu": shape_of(self._data)}, overflow=("pow_addr_i", "pow_addr_l")))
 
     def elaborate(self, platform):
         m = Module()
@@ -114,7 +107,7 @@ class PowerTable(wiring.Component):
         with m.If(en):
             m.d.sync += [
                 self.valid_out.eq(valid),
-                self.overflow_pow_addr_i.eq(over_i),
-                self.overflow_pow_addr_l.eq(over_l),
+                self.overflow.pow_addr_i.eq(over_i),
+                self.overflow.pow_addr_l.eq(over_l),
             ]
         return m

@@ -23,6 +23,8 @@ from amaranth.lib.wiring import In, Out
 from fixedpoint.formats import bits_for
 from golden.errors import ParameterError
 
+from .stream import stage_members
+
 __all__ = ["ReceptorSampling"]
 
 
@@ -78,17 +80,8 @@ class ReceptorSampling(wiring.Component):
         self.blocks = width // k
         self.receptor_bits = bits_for(255 * k * k)
         self.line_memory_bits = 0 if k == 1 else self.blocks * self.receptor_bits
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "sof": In(1),
-            "eol": In(1),
-            "p": In(8),
-            "valid_out": Out(1),
-            "r": Out(self.receptor_bits),
-            "r_sof": Out(1),
-            "r_eol": Out(1),
-        })
+        super().__init__(stage_members(
+            {"sof": 1, "eol": 1, "p": 8}, {"r": self.receptor_bits, "r_sof": 1, "r_eol": 1}))
 
     def elaborate(self, platform):
         m = Module()

@@ -23,6 +23,7 @@ from fixedpoint.formats import bits_for
 from .adder_tree import adder_tree, adder_tree_depth
 from .delay import delay
 from .requantize import requantize, shape_of
+from .stream import stage_members
 
 __all__ = ["RetinaBlur"]
 
@@ -64,7 +65,7 @@ class RetinaBlur(wiring.Component):
         ``i`` and the flag hold a sample.
     i : Out(retina)
         Blurred intensity ``I``.
-    overflow_retina : Out(1)
+    overflow.retina : Out(1)
         The re-quantisation of ``I`` saturated or wrapped.
     """
 
@@ -85,14 +86,9 @@ class RetinaBlur(wiring.Component):
         self.latency = self._group_depth + 1 + adder_tree_depth(len(self.groups)) + 1
         self.multipliers = {f"w={w} x sum of {len(cells)}": (w.bit_length(), self.receptor_bits + (len(cells) - 1).bit_length())
                             for w, cells in self.groups.items()}
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "window": In(self.receptor_bits).array(self._n, self._n),
-            "valid_out": Out(1),
-            "i": Out(shape_of(self._retina)),
-            "overflow_retina": Out(1),
-        })
+        super().__init__(stage_members(
+            {"window": In(self.receptor_bits).array(self._n, self._n)}, {"i": shape_of(self._retina)},
+            overflow=("retina",)))
 
     def elaborate(self, platform):
         m = Module()
@@ -112,7 +108,7 @@ class RetinaBlur(wiring.Component):
         with m.If(en):
             m.d.sync += [
                 self.i.eq(word),
-                self.overflow_retina.eq(over & valid),
+                self.overflow.retina.eq(over & valid),
                 self.valid_out.eq(valid),
             ]
         return m

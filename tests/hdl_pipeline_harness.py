@@ -30,6 +30,14 @@ def _get(ctx, port):
     return ctx.get(port)
 
 
+def member(dut, name):
+    """The port ``name`` of ``dut``; ``"overflow.li"`` is the field ``li`` of the ``overflow`` struct."""
+    port = dut
+    for part in name.split("."):
+        port = getattr(port, part)
+    return port
+
+
 def random_word(rng, signal):
     """A random integer in the range of ``signal``'s shape."""
     shape = signal.shape()
@@ -78,7 +86,7 @@ def run_pipeline(dut, samples, outputs, *, state_outputs=(), feedback=None, peri
     feedback = dict(feedback or {})
     state_outputs = list(dict.fromkeys(list(state_outputs) + list(feedback.values())))
     inputs = sorted({k for s in samples for k in s} | set(feedback))
-    store = {k: [random_word(rng, getattr(dut, k)) for _ in range(period or 0)] for k in feedback}
+    store = {k: [random_word(rng, member(dut, k)) for _ in range(period or 0)] for k in feedback}
     results, latencies, states = [], [], []
     enter_at = []  # enabled-cycle index at which each sample entered
     if max_cycles is None:
@@ -96,10 +104,10 @@ def run_pipeline(dut, samples, outputs, *, state_outputs=(), feedback=None, peri
             feed = i < len(samples) and rng.random() >= p_bubble
             # outputs first (they are registers): a state written back now is read back now
             if en and ctx.get(dut.valid_out):
-                results.append({k: _get(ctx, getattr(dut, k)) for k in outputs})
+                results.append({k: _get(ctx, member(dut, k)) for k in outputs})
                 latencies.append(enabled - enter_at[len(results) - 1])
             if state_outputs and en and ctx.get(dut.state_valid):
-                st = {k: _get(ctx, getattr(dut, k)) for k in state_outputs}
+                st = {k: _get(ctx, member(dut, k)) for k in state_outputs}
                 for k_in, k_out in feedback.items():
                     store[k_in][len(states) % period] = st[k_out]
                 states.append(st)
@@ -110,11 +118,11 @@ def run_pipeline(dut, samples, outputs, *, state_outputs=(), feedback=None, peri
                 for k in feedback:
                     sample[k] = store[k][i % period]
                 for k in inputs:
-                    for sig, v in _flat(getattr(dut, k), sample[k]):
+                    for sig, v in _flat(member(dut, k), sample[k]):
                         ctx.set(sig, v)
             else:
                 for k in inputs:
-                    for sig, _ in _flat(getattr(dut, k)):
+                    for sig, _ in _flat(member(dut, k)):
                         ctx.set(sig, random_word(rng, sig))
             if en and feed:
                 enter_at.append(enabled)

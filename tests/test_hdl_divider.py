@@ -27,10 +27,10 @@ def check(config, pairs, seed, **kw):
     dut = Divider(config)
     out = config.formats["photoreceptor"]
     samples = [{"iu": a, "lu": b} for a, b in pairs]
-    got, lat = run_pipeline(dut, samples, ["p", "overflow_photoreceptor"], seed=seed, **kw)
+    got, lat = run_pipeline(dut, samples, ["p", "overflow.photoreceptor"], seed=seed, **kw)
     want = [reference(a, b, out) for a, b in pairs]
     assert [g["p"] for g in got] == [w[0] for w in want]
-    assert [g["overflow_photoreceptor"] for g in got] == [w[1] for w in want]
+    assert [g["overflow.photoreceptor"] for g in got] == [w[1] for w in want]
     assert set(lat) == {dut.latency}
     return got
 
@@ -59,7 +59,7 @@ def test_result_fit_overflows_are_flagged(overflow):
     out = Format(False, 0, 4, overflow=overflow)
     config = SimpleNamespace(formats={"pow_data": Format(False, 0, 4), "photoreceptor": out})
     got = check(config, list(itertools.product(range(16), repeat=2)), seed=3)
-    assert sum(g["overflow_photoreceptor"] for g in got) == 15  # Iu = 1..15 with Lu = 0
+    assert sum(g["overflow.photoreceptor"] for g in got) == 15  # Iu = 1..15 with Lu = 0
 
 
 def test_default_config_random_and_corners():

@@ -13,7 +13,7 @@ from testvectors.stimuli import small_target
 
 from .hdl_pipeline_harness import run_pipeline
 
-OUTPUTS = ["f", "overflow_fdsr_state", "overflow_fdsr"]
+OUTPUTS = ["f", "overflow.fdsr_state", "overflow.fdsr"]
 
 
 def reference(c, v, s, first):
@@ -23,7 +23,7 @@ def reference(c, v, s, first):
     vs = int(round_shift(np.int64(v), L.scale - S.scale, S.round_code))
     if first:
         (s_new,), n_s = S.convert([vs], S.scale)
-        return {"f": 0, "s_out": int(s_new), "overflow_fdsr_state": n_s, "overflow_fdsr": 0}
+        return {"f": 0, "s_out": int(s_new), "overflow.fdsr_state": n_s, "overflow.fdsr": 0}
     d = vs - s
     f, n_f = 0, 0
     if d > 0:
@@ -32,7 +32,7 @@ def reference(c, v, s, first):
     else:
         a = al["a_slow"]
     (s_new,), n_s = S.convert([s + int(round_shift(np.int64(a * d), fm["alpha"].scale, S.round_code))], S.scale)
-    return {"f": int(f), "s_out": int(s_new), "overflow_fdsr_state": n_s, "overflow_fdsr": n_f}
+    return {"f": int(f), "s_out": int(s_new), "overflow.fdsr_state": n_s, "overflow.fdsr": n_f}
 
 
 NARROW = {
@@ -65,8 +65,8 @@ def test_random_samples_with_stalls(formats):
     assert set(lat) == {dut.latency}
     assert got[-5]["f"] == 0 and got[-3]["f"] > 0 and got[-2]["f"] == 0 and got[-1]["f"] == 0
     if formats is NARROW:  # v up to 4 into a u1.9 state; f of large steps wraps in u0.6 * 2**16
-        assert sum(g["overflow_fdsr_state"] for g in got) > 0
-        assert sum(g["overflow_fdsr"] for g in got) > 0
+        assert sum(g["overflow.fdsr_state"] for g in got) > 0
+        assert sum(g["overflow.fdsr"] for g in got) > 0
 
 
 def test_matches_the_integer_model_on_a_clip():
@@ -82,8 +82,8 @@ def test_matches_the_integer_model_on_a_clip():
         got, _ = run_pipeline(FDSR(c), samples, OUTPUTS, feedback={"s_in": "s_out"}, period=h * w, seed=62)
         assert [g["f"] for g in got] == getattr(res, name).ravel().tolist()
         assert getattr(res, name).max() > 0
-        total_state += sum(g["overflow_fdsr_state"] for g in got)
-        total_f += sum(g["overflow_fdsr"] for g in got)
+        total_state += sum(g["overflow.fdsr_state"] for g in got)
+        total_f += sum(g["overflow.fdsr"] for g in got)
     assert (total_state, total_f) == (res.overflow["fdsr_state"], res.overflow["fdsr"])
 
 

@@ -13,7 +13,7 @@ from testvectors.stimuli import small_target
 
 from .hdl_pipeline_harness import run_pipeline
 
-OUTPUTS = ["y", "overflow_lamina_x", "overflow_lamina_lc", "overflow_lmc"]
+OUTPUTS = ["y", "overflow.lamina_x", "overflow.lamina_lc", "overflow.lmc"]
 
 
 def lp(z, x, x_scale, a, c, first):
@@ -31,8 +31,8 @@ def reference(c, p, x, lc, first):
     X, ox = lp(x, p, f["photoreceptor"].scale, al["a_delay"], c, first)
     Lc, olc = lp(lc, X, st.scale, al["a_lmc"], c, first)
     (y,), oy = f["lmc"].convert([X - Lc], st.scale)
-    return {"y": int(y), "x_out": X, "lc_out": Lc, "overflow_lamina_x": ox, "overflow_lamina_lc": olc,
-            "overflow_lmc": oy}
+    return {"y": int(y), "x_out": X, "lc_out": Lc, "overflow.lamina_x": ox, "overflow.lamina_lc": olc,
+            "overflow.lmc": oy}
 
 
 NARROW = {
@@ -59,7 +59,7 @@ def test_random_samples_with_stalls(formats):
     assert got == [reference(c, s["p"], s["x_in"], s["lc_in"], s["first"]) for s in samples]
     assert set(lat) == {dut.latency}
     if formats is NARROW:  # P just under 2 rounds past a u1.7 state and wraps
-        assert sum(g["overflow_lamina_x"] for g in got[-3:-1]) == 2
+        assert sum(g["overflow.lamina_x"] for g in got[-3:-1]) == 2
 
 
 def test_matches_the_integer_model_on_a_clip():
@@ -74,9 +74,9 @@ def test_matches_the_integer_model_on_a_clip():
                           period=h * w, seed=42)
     assert [g["y"] for g in got] == res.lmc.ravel().tolist()
     assert res.lmc[0].max() == 0 and np.abs(res.lmc[1:]).max() > 0
-    assert sum(g["overflow_lamina_x"] + g["overflow_lamina_lc"] for g in got) == res.overflow["lamina_state"]
+    assert sum(g["overflow.lamina_x"] + g["overflow.lamina_lc"] for g in got) == res.overflow["lamina_state"]
     split_overflows = int(np.count_nonzero(res.lmc == c.formats["lmc"].lo))  # -Y that did not fit
-    assert sum(g["overflow_lmc"] for g in got) == res.overflow["lmc"] - split_overflows
+    assert sum(g["overflow.lmc"] for g in got) == res.overflow["lmc"] - split_overflows
 
 
 def test_latencies_and_widths_follow_the_config():

@@ -19,7 +19,7 @@ def reference(c, window):
     """``q_li(max(sum K * window, 0), fdsr.scale)`` with golden's kernel as integers."""
     acc = int(np.sum(np.asarray(LI_KERNEL, dtype=np.int64) * np.asarray(window, dtype=np.int64)))
     (g,), n = c.formats["li"].convert([max(acc, 0)], c.formats["fdsr"].scale)
-    return {"g": int(g), "overflow_li": n}
+    return {"g": int(g), "overflow.li": n}
 
 
 def random_windows(rng, hi, n):
@@ -41,7 +41,7 @@ def random_windows(rng, hi, n):
 
 def check(c, windows, seed):
     dut = LateralInhibition(c)
-    got, lat = run_pipeline(dut, [{"window": w} for w in windows], ["g", "overflow_li"], seed=seed)
+    got, lat = run_pipeline(dut, [{"window": w} for w in windows], ["g", "overflow.li"], seed=seed)
     assert got == [reference(c, w) for w in windows]
     assert set(lat) == {dut.latency}
     return got
@@ -67,7 +67,7 @@ def test_narrow_result_rounds_and_overflows(li):
     c = SimpleNamespace(formats={"fdsr": Format(False, 0, 8, gain=16), "li": li})
     rng = random.Random(72)
     got = check(c, random_windows(rng, 255, 500), seed=73)
-    assert sum(g["overflow_li"] for g in got) > 0
+    assert sum(g["overflow.li"] for g in got) > 0
 
 
 def test_matches_the_integer_model_on_a_clip():
@@ -79,7 +79,7 @@ def test_matches_the_integer_model_on_a_clip():
         pad = np.pad(f, ((0, 0), (2, 2), (2, 2)))
         windows = [pad[t, y:y + 5, x:x + 5].tolist() for t in range(T) for y in range(h) for x in range(w)]
         dut = LateralInhibition(c)
-        got, _ = run_pipeline(dut, [{"window": win} for win in windows], ["g", "overflow_li"], seed=74)
+        got, _ = run_pipeline(dut, [{"window": win} for win in windows], ["g", "overflow.li"], seed=74)
         assert [g["g"] for g in got] == getattr(res, g_name).ravel().tolist()
         assert getattr(res, g_name).max() > 0
     assert res.overflow["li"] == 0

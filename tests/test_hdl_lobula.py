@@ -29,15 +29,15 @@ def reference(c, g, d_in, first):
         v = xs if first else d_in[d] + int(round_shift(np.int64(a * (xs - d_in[d])), A, D.round_code))
         (dn,), n = D.convert([v], D.scale)
         out[f"d_{d}_out"] = int(dn)
-        out[f"overflow_lobula_state_{d}"] = n
+        out[f"overflow.lobula_state_{d}"] = n
         acc += g[direct] * int(dn)
     (o,), n = fm["output"].convert([acc], li.scale + D.scale)
-    out["output"], out["overflow_output"] = int(o), n
+    out["output"], out["overflow.output"] = int(o), n
     return out
 
 
 def outputs(dut):
-    return ["output", "overflow_output"] + [f"overflow_lobula_state_{d}" for d in dut.channels]
+    return ["output", "overflow.output"] + [f"overflow.lobula_state_{d}" for d in dut.channels]
 
 
 NARROW = {
@@ -71,7 +71,7 @@ def test_random_samples_with_stalls(polarity, formats):
     assert got == want
     assert set(lat) == {dut.latency}
     if formats is NARROW:  # g near 2 rounds past the u1.6 state and wraps
-        assert got[-1][f"overflow_lobula_state_{dut.channels[0]}"] == 1
+        assert got[-1][f"overflow.lobula_state_{dut.channels[0]}"] == 1
 
 
 @pytest.mark.parametrize("overflow", ["wrap", "saturate"])
@@ -90,7 +90,7 @@ def test_output_overflow_rule(overflow):
     want = [reference(c, {"on": s["g_on"], "off": s["g_off"]}, {"on": s["d_on_in"], "off": s["d_off_in"]}, 0)
             for s in samples]
     assert got == want
-    assert sum(g["overflow_output"] for g in got) > 100
+    assert sum(g["overflow.output"] for g in got) > 100
 
 
 @pytest.mark.parametrize("polarity", ["dark", "both"])
@@ -105,8 +105,8 @@ def test_matches_the_integer_model_on_a_clip(polarity):
                           period=h * w, seed=82)
     assert [g["output"] for g in got] == res.output.ravel().tolist()
     assert res.output.max() > 0
-    assert sum(g[f"overflow_lobula_state_{d}"] for g in got for d in dut.channels) == res.overflow["lobula_state"]
-    assert sum(g["overflow_output"] for g in got) == res.overflow["output"]
+    assert sum(g[f"overflow.lobula_state_{d}"] for g in got for d in dut.channels) == res.overflow["lobula_state"]
+    assert sum(g["overflow.output"] for g in got) == res.overflow["output"]
 
 
 def test_multiplier_widths_and_state_bits():

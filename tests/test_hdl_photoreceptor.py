@@ -13,8 +13,8 @@ from testvectors.stimuli import small_target
 
 from .hdl_pipeline_harness import run_pipeline
 
-OUTPUTS = ["p", "overflow_adapt_state", "overflow_pow_addr_i", "overflow_pow_addr_l",
-           "overflow_photoreceptor"]
+OUTPUTS = ["p", "overflow.adapt_state", "overflow.pow_addr_i", "overflow.pow_addr_l",
+           "overflow.photoreceptor"]
 
 
 def reference(c, i, l, first):
@@ -31,8 +31,8 @@ def reference(c, i, l, first):
     S = f["photoreceptor"].scale
     q = (1 << (S - 1)) if iu + lu == 0 else (iu << S) // (iu + lu)
     (p,), o_p = f["photoreceptor"].convert([q], S)
-    return {"p": int(p), "l_out": int(L), "overflow_adapt_state": o_l, "overflow_pow_addr_i": o_ai,
-            "overflow_pow_addr_l": o_al, "overflow_photoreceptor": o_p}
+    return {"p": int(p), "l_out": int(L), "overflow.adapt_state": o_l, "overflow.pow_addr_i": o_ai,
+            "overflow.pow_addr_l": o_al, "overflow.photoreceptor": o_p}
 
 
 NARROW = {
@@ -58,7 +58,7 @@ def test_random_samples_with_stalls(formats):
     assert got == [reference(c, s["i"], s["l_in"], s["first"]) for s in samples]
     assert set(lat) == {dut.latency}
     if formats is NARROW:  # the wrapping address overflows when L rounds up to 256 grey levels
-        assert sum(g["overflow_pow_addr_l"] for g in got) > 0
+        assert sum(g["overflow.pow_addr_l"] for g in got) > 0
 
 
 def test_matches_the_integer_model_on_a_clip():
@@ -78,9 +78,9 @@ def test_matches_the_integer_model_on_a_clip():
     got, _ = run_pipeline(dut, samples, OUTPUTS, state_outputs=["l_out"], seed=33)
     assert [g["p"] for g in got] == res.photoreceptor.ravel().tolist()
     assert [g["l_out"] for g in got] == res.adapt.ravel().tolist()
-    assert sum(g["overflow_adapt_state"] for g in got) == res.overflow["adapt_state"]
-    assert sum(g["overflow_pow_addr_i"] + g["overflow_pow_addr_l"] for g in got) == res.overflow["pow_addr"]
-    assert sum(g["overflow_photoreceptor"] for g in got) == res.overflow["photoreceptor"]
+    assert sum(g["overflow.adapt_state"] for g in got) == res.overflow["adapt_state"]
+    assert sum(g["overflow.pow_addr_i"] + g["overflow.pow_addr_l"] for g in got) == res.overflow["pow_addr"]
+    assert sum(g["overflow.photoreceptor"] for g in got) == res.overflow["photoreceptor"]
 
 
 def test_latencies_and_widths_follow_the_config():

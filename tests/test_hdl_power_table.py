@@ -19,13 +19,13 @@ def reference(config, i, l):
     table = config.power_table
     ai, ni = f["pow_addr"].convert(np.array([i]), f["retina"].scale)
     al, nl = f["pow_addr"].convert(np.array([l]), f["adapt_state"].scale)
-    return {"iu": int(table[ai[0]]), "lu": int(table[al[0]]), "overflow_pow_addr_i": ni, "overflow_pow_addr_l": nl}
+    return {"iu": int(table[ai[0]]), "lu": int(table[al[0]]), "overflow.pow_addr_i": ni, "overflow.pow_addr_l": nl}
 
 
 def check(config, pairs, seed):
     dut = PowerTable(config)
     samples = [{"i": i, "l": l} for i, l in pairs]
-    outs = ["iu", "lu", "overflow_pow_addr_i", "overflow_pow_addr_l"]
+    outs = ["iu", "lu", "overflow.pow_addr_i", "overflow.pow_addr_l"]
     got, lat = run_pipeline(dut, samples, outs, seed=seed)
     assert got == [reference(config, i, l) for i, l in pairs]
     assert set(lat) == {dut.latency}
@@ -47,7 +47,7 @@ def test_default_config_every_address_and_saturating_l():
     got = check(config, pairs, seed=11)
     assert [g["iu"] for g in got[:n_i]] == [int(v) for v in config.power_table[:n_i]]
     # L words within half an address LSB of the top round up past the table: saturated, flagged
-    assert [g["overflow_pow_addr_l"] for g in got[-5:]] == [1, 1, 0, 0, 0]
+    assert [g["overflow.pow_addr_l"] for g in got[-5:]] == [1, 1, 0, 0, 0]
     assert got[-5]["lu"] == int(config.power_table[-1])
     assert got[-1]["lu"] == int(config.power_table[1]) and got[-2]["lu"] == int(config.power_table[0])
 
@@ -61,7 +61,7 @@ def test_narrow_address_formats(addr):
     pairs = [(rng.randrange(f["retina"].hi + 1), rng.randrange(f["adapt_state"].hi + 1)) for _ in range(1500)]
     got = check(config, pairs, seed=13)
     if addr.wrap:  # I above 2**6 grey levels wraps in a u6.3 address
-        assert sum(g["overflow_pow_addr_i"] for g in got) > 0
+        assert sum(g["overflow.pow_addr_i"] for g in got) > 0
 
 
 def test_refuses_signed_address():

@@ -18,12 +18,12 @@ from .hdl_pipeline_harness import run_pipeline
 def reference(c, window):
     acc = int(np.sum(c.gauss_weights * np.asarray(window, dtype=np.int64)))
     (i,), n = c.formats["retina"].convert([acc], c.formats["gauss"].scale)
-    return {"i": int(i), "overflow_retina": n}
+    return {"i": int(i), "overflow.retina": n}
 
 
 def check(c, windows, seed):
     dut = RetinaBlur(c)
-    got, lat = run_pipeline(dut, [{"window": w} for w in windows], ["i", "overflow_retina"], seed=seed)
+    got, lat = run_pipeline(dut, [{"window": w} for w in windows], ["i", "overflow.retina"], seed=seed)
     assert got == [reference(c, w) for w in windows]
     assert set(lat) == {dut.latency}
     return dut, got
@@ -65,7 +65,7 @@ def test_overflow_rule(overflow):
     fm["retina"] = Format(False, 6, 2, overflow=overflow, unit=1 / 255)
     c = SimpleNamespace(params=base.params, gauss_weights=base.gauss_weights, formats=fm)
     _, got = check(c, random_windows(random.Random(94), 300, 3, 255), seed=95)
-    assert sum(g["overflow_retina"] for g in got) > 100
+    assert sum(g["overflow.retina"] for g in got) > 100
 
 
 def test_matches_the_integer_model_on_a_clip():
@@ -76,6 +76,6 @@ def test_matches_the_integer_model_on_a_clip():
     T, h, w = clip.shape
     windows = [pad[t, y:y + 3, x:x + 3].tolist() for t in range(T) for y in range(h) for x in range(w)]
     dut = RetinaBlur(c)
-    got, _ = run_pipeline(dut, [{"window": win} for win in windows], ["i", "overflow_retina"], seed=96)
+    got, _ = run_pipeline(dut, [{"window": win} for win in windows], ["i", "overflow.retina"], seed=96)
     assert [g["i"] for g in got] == res.retina.ravel().tolist()
-    assert sum(g["overflow_retina"] for g in got) == res.overflow["retina"]
+    assert sum(g["overflow.retina"] for g in got) == res.overflow["retina"]
