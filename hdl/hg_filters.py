@@ -8,12 +8,14 @@
 The mask is binary, so each sum is an adder of the constant taps its history bits select, as
 a sum of groups of up to four bits, each group a 16-entry constant table (one LUT level). Beat 1
 registers the table outputs (the history comes from a block RAM), beat 2 their sum, rounded and
-fitted. The history of the ``M = max(h_len, g_delay + g_len) - 1`` previous masks is the frame-store word
-(bit ``k - 1`` holds ``b[k]``); it is zero on frame 0 (masks before frame 0 are 0).
+fitted. The history of the ``M = fir_length - 1 = max(h_len, g_delay + g_len) - 1`` previous masks
+is the frame-store word (bit ``k - 1`` holds ``b[k]``); it is zero on frame 0 (masks before frame 0
+are 0).
 
-``recursive`` (three beats, :attr:`HGFilters.lag` 2): with ``a_l, a_h, a_lp = config.alphas`` and
-the state words ``l1, l2, l3`` (format ``lp_state``) in the frame store, one
-:class:`~hdl.lowpass.LowPass` per beat::
+``recursive`` (one lowpass in each of beats 0, 1, 2, the outputs combinational after the third:
+:attr:`HGFilters.lag` 2 as for the FIR, measured by ``tests/test_hdl_hg_filters.py``): with
+``a_l, a_h, a_lp = config.alphas`` and the state words ``l1, l2, l3`` (format ``lp_state``) in the
+frame store, one :class:`~hdl.lowpass.LowPass` per beat::
 
     l1 = LP(l1, mask, a_l)   l2 = LP(l2, l1, a_h)   l3 = LP(l3, l2, a_lp)
     hx = q_hx(l2, lp_state.scale)                   gx = q_gx(l3, lp_state.scale)
