@@ -98,7 +98,7 @@ from .skid_buffer import SkidBuffer
 from .stream import frame_signature
 from .window import Window, tap_lag
 
-__all__ = ["ESTMD", "OverflowStatus", "result_layout", "RESULT_FIELDS", "DEBUG_FIELDS"]
+__all__ = ["ESTMD", "OverflowStatus", "OVERFLOW_COUNTER", "result_layout", "RESULT_FIELDS", "DEBUG_FIELDS"]
 
 def _probe(cls, *args):
     """An instance of a unit only asked for its elaboration-time numbers (latency, widths); built
