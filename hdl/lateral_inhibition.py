@@ -10,33 +10,21 @@ the 5x5 window itself (line buffers, zero padding outside the frame) is the shar
 module's job. The ON and OFF channels are two instances.
 """
 
-import numpy as np
 from amaranth.hdl import Module, Mux
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from golden.estmd import LI_KERNEL
+from golden.estmd import LI_CENTRE, LI_RING, LI_RING_CELLS
 
 from .adder_tree import adder_tree, adder_tree_depth
 from .delay import delay
 from .requantize import requantize, shape_of
+from .stream import stage_members
 
 __all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS"]
 
-# The hardware takes the kernel apart as "centre c, inner ring 0, outer ring r" (as the integer
-# model does); check once that golden's kernel still has that shape.
-_K = np.asarray(LI_KERNEL)
-CENTRE_WEIGHT = int(_K[2, 2])
-RING_WEIGHT = int(_K[0, 0])
-RING_CELLS = tuple((i, j) for i in range(5) for j in range(5) if max(abs(i - 2), abs(j - 2)) == 2)
-_shape = np.zeros((5, 5), dtype=np.int64)
-_shape[2, 2] = CENTRE_WEIGHT
-for _i, _j in RING_CELLS:
-    _shape[_i, _j] = RING_WEIGHT
-if not np.array_equal(_shape, _K):
-    raise ImportError("golden.estmd.LI_KERNEL is no longer 'centre c, inner ring 0, outer ring r'; "
-                      "hdl/lateral_inhibition.py must be updated with it")
-del _K, _shape, _i, _j
+# The hardware takes the kernel apart as golden defines it (as the integer model does).
+CENTRE_WEIGHT, RING_WEIGHT, RING_CELLS = LI_CENTRE, LI_RING, LI_RING_CELLS
 
 
 class LateralInhibition(wiring.Component):
@@ -64,7 +52,7 @@ class LateralInhibition(wiring.Component):
         ``g`` and the flag hold a sample.
     g : Out(li)
         ``q_li(max(2 f[y, x] - sum(outer ring), 0))``.
-    overflow_li : Out(1)
+    overflow.li : Out(1)
         The re-quantisation of ``g`` saturated or wrapped.
     """
 
@@ -73,14 +61,8 @@ class LateralInhibition(wiring.Component):
     def __init__(self, config):
         self._fdsr = config.formats["fdsr"]
         self._li = config.formats["li"]
-        super().__init__({
-            "en": In(1),
-            "valid": In(1),
-            "window": In(shape_of(self._fdsr)).array(5, 5),
-            "valid_out": Out(1),
-            "g": Out(shape_of(self._li)),
-            "overflow_li": Out(1),
-        })
+        super().__init__(stage_members(
+            {"window": In(shape_of(self._fdsr)).array(5, 5)}, {"g": shape_of(self._li)}, overflow=("li",)))
 
     def elaborate(self, platform):
         m = Module()
@@ -94,7 +76,7 @@ class LateralInhibition(wiring.Component):
         with m.If(en):
             m.d.sync += [
                 self.g.eq(g),
-                self.overflow_li.eq(over & valid),
+                self.overflow.li.eq(over & valid),
                 self.valid_out.eq(valid),
             ]
         return m
