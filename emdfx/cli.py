@@ -3,12 +3,16 @@
 Each subcommand lives in ``emdfx/commands/<name>.py`` with ``add_parser(subparsers)`` returning
 its parser and ``run(args)`` returning the exit code. Bad input and bad parameters
 (:class:`golden.errors.InputError`, :class:`golden.errors.ParameterError`) exit with code 2 and
-a one-line message, never a traceback.
+a one-line message, never a traceback. SIGTERM (``timeout``, ``kill``, batch schedulers) is
+handled like SIGINT: it raises :class:`Terminated` in the main thread, so the atomic writers of
+:mod:`emdfx.atomic` remove their staging files; the exit code is 143 (SIGTERM) or 130 (SIGINT).
 """
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 
 from golden.errors import InputError, ParameterError
 
@@ -16,6 +20,16 @@ from . import __version__
 
 # Order is the order of ``emdfx --help``.
 COMMANDS = ["run", "demo", "sweep", "formats", "check", "vectors", "verify", "optimize", "synth"]
+
+
+class Terminated(BaseException):
+    """Raised in the main thread on SIGTERM; a BaseException like KeyboardInterrupt, so only
+    clean-up code (``finally``, context managers) runs on its way out."""
+
+
+def _on_sigterm(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not interrupt the clean-up
+    raise Terminated()
 
 
 def build_parser():
@@ -36,6 +50,8 @@ def build_parser():
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
         return int(args._run(args) or 0)
     except (InputError, ParameterError) as exc:
@@ -44,6 +60,12 @@ def main(argv=None):
     except KeyboardInterrupt:
         print(f"emdfx {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print(f"emdfx {args.command}: terminated (SIGTERM)", file=sys.stderr)
+        return 143
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

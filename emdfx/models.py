@@ -30,6 +30,7 @@ import tomllib
 
 import golden
 from golden.errors import InputError, ParameterError
+from golden.toml_types import check_toml_types, param_types
 
 __all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "run_model"]
 
@@ -69,6 +70,7 @@ def load_config(path, pipeline):
             raise ParameterError(f"--config {path}: [params] must be a table")
     else:
         params = {k: v for k, v in data.items() if k != "pipeline" and not isinstance(v, dict)}
+    check_toml_types(params, param_types(_params_class(pipeline)), f"--config {path}: [params]")
     return dict(params)
 
 
@@ -116,6 +118,10 @@ def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps
         params = cls(**kwargs)
     except TypeError as exc:  # a wrongly typed value the dataclass cannot take
         raise ParameterError(f"{pipeline} parameters: {exc}") from None
+    except ParameterError as exc:
+        if config_path:
+            raise ParameterError(f"--config {config_path}: {exc}") from None
+        raise
     return params, source
 
 
@@ -136,7 +142,7 @@ def integer_config(pipeline, path=None, params=None):
     formats (for ``params`` when given). The one place the CLI turns ``--config`` into a config."""
     import fixedpoint
     cls = fixedpoint.PixelEMDConfig if pipeline == "pixel-emd" else fixedpoint.ESTMDConfig
-    return cls.default(params) if not path else cls.from_toml(str(path))
+    return cls.default(params) if not path else cls.from_toml(path)
 
 
 def _fixed_config(fp, pipeline, params, config_path, preset, fps_source):

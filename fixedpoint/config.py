@@ -5,13 +5,15 @@ A config is the single source of truth for the integer model *and* the hardware:
 quantised here, once, from the golden parameters, and both models read it from here.
 
 ``PixelEMDConfig.default()`` / ``ESTMDConfig.default()`` give the formats the accuracy tests are
-run with; ``.from_toml()`` / ``.to_toml()`` round-trip exactly; ``.replace_format(stage, **kw)``
+run with; ``.from_toml(path)`` / ``.from_toml_string(text)`` / ``.to_toml()`` round-trip exactly (every
+TOML value is type-checked, the key and the file named); ``.replace_format(stage, **kw)``
 and ``.widen(bits)`` derive variants for the bit-width studies. A format too narrow for the known
 range of its stage is refused on construction with a message naming the stage.
 """
 
 import dataclasses
 import math
+import os
 import tomllib
 from functools import cached_property
 from pathlib import Path
@@ -21,11 +23,12 @@ import numpy as np
 
 import golden
 from golden.errors import InputError, ParameterError
+from golden.toml_types import check_toml_types, param_types
 from golden.lowpass import alpha as lowpass_alpha
 
 from .formats import Format
 
-__all__ = ["PixelEMDConfig", "ESTMDConfig", "Constant"]
+__all__ = ["PixelEMDConfig", "ESTMDConfig", "Constant", "FORMAT_TYPES"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -148,40 +151,102 @@ class _Config:
         return text
 
     @classmethod
-    def from_toml(cls, source):
-        """Load from a TOML file path or TOML text."""
-        text = source
-        if isinstance(source, Path) or (isinstance(source, str) and "\n" not in source and "=" not in source):
-            path = Path(source)
-            try:
-                text = path.read_text()
-            except OSError as exc:
-                raise InputError(f"config {path}: cannot read ({exc.strerror or exc})") from None
+    def from_toml(cls, path):
+        """Load from a TOML file.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file (never TOML text: use :meth:`from_toml_string` for that).
+
+        Raises
+        ------
+        TypeError
+            When ``path`` is not a str or os.PathLike.
+        InputError
+            When the file cannot be read or is not valid TOML.
+        ParameterError
+            For an unknown key, a value of the wrong type (key, expected type and file named) or
+            a value out of range.
+        """
+        if not isinstance(path, (str, os.PathLike)) or isinstance(path, bytes):
+            raise TypeError(f"{cls.__name__}.from_toml(path): path must be a str or os.PathLike, got "
+                            f"{type(path).__name__}; use from_toml_string() for TOML text")
+        path = os.fspath(path)
+        if isinstance(path, bytes):
+            raise TypeError(f"{cls.__name__}.from_toml(path): path must be a str or os.PathLike of str, got bytes")
+        try:
+            with open(path, "rb") as fh:
+                raw = fh.read()
+        except FileNotFoundError:
+            raise InputError(f"config {path}: no such file") from None
+        except IsADirectoryError:
+            raise InputError(f"config {path}: is a folder, not a TOML file") from None
+        except OSError as exc:
+            raise InputError(f"config {path}: cannot read ({exc.strerror or exc})") from None
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise InputError(f"config {path}: not a text file (not UTF-8)") from None
+        return cls._from_text(text, f"config {path}")
+
+    @classmethod
+    def from_toml_string(cls, text):
+        """Load from TOML text (as :meth:`to_toml` returns it).
+
+        Raises
+        ------
+        TypeError
+            When ``text`` is not a str.
+        InputError, ParameterError
+            As :meth:`from_toml`.
+        """
+        if not isinstance(text, str):
+            raise TypeError(f"{cls.__name__}.from_toml_string(text): text must be a str, got {type(text).__name__}"
+                            + ("; use from_toml() for a file" if isinstance(text, os.PathLike) else ""))
+        return cls._from_text(text, "config")
+
+    @classmethod
+    def _from_text(cls, text, where):
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"config: not valid TOML ({exc})") from None
+            raise InputError(f"{where}: not valid TOML ({exc})") from None
         extra = set(data) - {"pipeline", "params", "formats"}
         if extra:
-            raise ParameterError(f"config: unknown top-level key(s) {sorted(extra)}; known: pipeline, [params], [formats]")
+            raise ParameterError(f"{where}: unknown top-level key(s) {sorted(extra)}; known: pipeline, [params], [formats]")
         pipeline = data.get("pipeline", cls.PIPELINE)
         if pipeline != cls.PIPELINE:
-            raise ParameterError(f"config is for pipeline {pipeline!r}, not {cls.PIPELINE!r}")
+            raise ParameterError(f"{where}: the file is for pipeline {pipeline!r}, not {cls.PIPELINE!r}")
         raw = data.get("params", {})
         if not isinstance(raw, dict):
-            raise ParameterError("config [params] must be a table")
+            raise ParameterError(f"{where}: [params] must be a table")
         names = {f.name for f in dataclasses.fields(cls.PARAMS)}
         unknown = set(raw) - names
         if unknown:
-            raise ParameterError(f"config [params]: unknown parameter(s) {sorted(unknown)}")
+            raise ParameterError(f"{where}: [params]: unknown parameter(s) {sorted(unknown)}")
+        check_toml_types(raw, param_types(cls.PARAMS), f"{where}: [params]")
         try:
             params = cls.PARAMS(**raw)
+        except ParameterError as exc:
+            raise ParameterError(f"{where}: [params]: {exc}") from None
         except TypeError as exc:
-            raise ParameterError(f"config [params]: {exc}") from None
+            raise ParameterError(f"{where}: [params]: {exc}") from None
         formats = data.get("formats", {})
         if not isinstance(formats, dict):
-            raise ParameterError("config [formats] must be a table")
-        return cls(params, {k: Format.from_dict(v, name=f"stage {k!r}") for k, v in formats.items()})
+            raise ParameterError(f"{where}: [formats] must be a table")
+        unknown = set(formats) - set(cls.STAGES)
+        if unknown:
+            raise ParameterError(f"{where}: unknown stage(s) {sorted(unknown)} in [formats]; stages are {list(cls.STAGES)}")
+        for stage, table in formats.items():
+            if not isinstance(table, dict):
+                raise ParameterError(f"{where}: [formats.{stage}] must be a table, got {table!r}")
+            check_toml_types({k: v for k, v in table.items() if k in FORMAT_TYPES}, FORMAT_TYPES,
+                             f"{where}: [formats.{stage}]")
+        try:
+            return cls(params, {k: Format.from_dict(v, name=f"stage {k!r}") for k, v in formats.items()})
+        except ParameterError as exc:
+            raise ParameterError(f"{where}: {exc}") from None
 
     # -- report --------------------------------------------------------------------------
     def format_rows(self):
@@ -206,6 +271,10 @@ class _Config:
                          "error": c.error(fmt)})
         return rows
 
+
+#: TOML types of the format keys (a float key also takes an integer).
+FORMAT_TYPES = {"signed": bool, "int_bits": int, "frac_bits": int, "rounding": str, "overflow": str,
+                "gain": int, "unit": float}
 
 def _toml_value(v):
     if isinstance(v, bool):

@@ -56,27 +56,101 @@ def test_atomic_dir_failure_leaves_nothing(tmp_path):
     assert listing(tmp_path) == []
 
 
-def test_atomic_dir_existing_folder_merges_marker_last(tmp_path, monkeypatch):
+def test_atomic_dir_existing_output_is_replaced_as_a_whole(tmp_path):
     final = tmp_path / "out"
     final.mkdir()
-    (final / "keep.txt").write_text("mine")
-    (final / "panel.png").write_text("old")
+    for name in ("keep.txt", "panel_0001.png", "result.npz"):
+        (final / name).write_text("old")
+    with atomic_dir(final) as stage:
+        for name in ("result.npz", "panel_0007.png"):
+            with open(os.path.join(stage, name), "w") as fh:
+                fh.write("new")
+        assert (final / "panel_0001.png").read_text() == "old"   # untouched until the commit
+    assert listing(final) == ["panel_0007.png", "result.npz"]      # nothing of the earlier run
+    assert (final / "result.npz").read_text() == "new"
+    assert listing(tmp_path) == ["out/panel_0007.png", "out/result.npz"]
+
+
+def test_atomic_dir_refuses_a_folder_that_is_not_an_emdfx_output(tmp_path):
+    final = tmp_path / "mine"
+    final.mkdir()
+    (final / "thesis.tex").write_text("precious")
+    with pytest.raises(ParameterError, match="not an emdfx output"):
+        with atomic_dir(final):
+            raise AssertionError("must not start")
+    assert listing(tmp_path) == ["mine/thesis.tex"]
+    with atomic_dir(tmp_path / "empty") as stage:        # an empty folder is fine
+        open(os.path.join(stage, "result.npz"), "w").close()
+    (tmp_path / "vec").mkdir()
+    (tmp_path / "vec" / "manifest.json").write_text("{}")
+    with atomic_dir(tmp_path / "vec", last=("manifest.json",)) as stage:   # another emdfx output
+        open(os.path.join(stage, "manifest.json"), "w").close()
+    assert listing(tmp_path / "vec") == ["manifest.json"]
+
+
+def test_atomic_dir_parent_not_writable_stages_inside(tmp_path, monkeypatch):
+    """--out writable, its parent not: stage inside --out, old content out, markers last."""
+    import emdfx.atomic as atomic
+
+    final = tmp_path / "out"
+    final.mkdir()
+    (final / "panel_0001.png").write_text("old")
     (final / "result.npz").write_text("old")
+    monkeypatch.setattr(atomic, "_writable", lambda folder: os.path.abspath(folder) != str(tmp_path))
     order = []
     real_replace = os.replace
-    monkeypatch.setattr(os, "replace", lambda a, b: (order.append(os.path.basename(b)), real_replace(a, b)))
+    monkeypatch.setattr(os, "replace", lambda a, b: (order.append(os.path.relpath(b, final)), real_replace(a, b)))
     with atomic_dir(final) as stage:
-        for name in ("result.npz", "panel.png", "z.png"):
+        assert os.path.dirname(stage) == str(final)    # not in the (unwritable) parent
+        for name in ("result.npz", "panel_0002.png", "z.png"):
             with open(os.path.join(stage, name), "w") as fh:
                 fh.write("new")
         os.mkdir(os.path.join(stage, "sub"))
         with open(os.path.join(stage, "sub", "result.npz"), "w") as fh:
             fh.write("new")
-    assert order[-2:] == ["result.npz", "result.npz"]   # the commit markers go in last
-    assert (final / "keep.txt").read_text() == "mine"     # other files are kept
-    assert (final / "panel.png").read_text() == "new"
-    assert (final / "result.npz").read_text() == "new"
-    assert listing(tmp_path) == ["out/keep.txt", "out/panel.png", "out/result.npz", "out/sub/result.npz", "out/z.png"]
+    assert order == ["panel_0002.png", "z.png", "result.npz", "sub/result.npz"]   # commit markers last
+    assert listing(tmp_path) == ["out/panel_0002.png", "out/result.npz", "out/sub/result.npz", "out/z.png"]
+    # A missing --out under an unwritable parent is refused before any work.
+    with pytest.raises(ParameterError, match="not writable"):
+        check_out_dir(tmp_path / "new")
+
+
+def _dead_pid():
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_stale_temporaries_of_dead_runs_are_removed(tmp_path):
+    dead = _dead_pid()
+    live = os.getppid()
+    stale_dir = tmp_path / f".out.{dead}.abcd1234.tmp"
+    stale_dir.mkdir()
+    (stale_dir / "result.npz").write_text("truncated")
+    stale_old = tmp_path / f".out.{dead}.abcd1234.old"
+    stale_old.mkdir()
+    stale_file = tmp_path / f".r.npz.{dead}.zz_x9y8w.tmp.npz"
+    stale_file.write_text("half")
+    alive = tmp_path / f".out.{live}.abcd1234.tmp"      # another run, still going
+    alive.mkdir()
+    other = tmp_path / f".other.{dead}.abcd1234.tmp"    # another target's: not ours to judge
+    other.mkdir()
+    with atomic_dir(tmp_path / "out") as stage:
+        open(os.path.join(stage, "result.npz"), "w").close()
+    with atomic_path(tmp_path / "r.npz") as tmp:
+        open(tmp, "w").close()
+    assert sorted(os.listdir(tmp_path)) == sorted([alive.name, other.name, "out", "r.npz"])
+
+
+def test_staging_names_carry_the_pid(tmp_path):
+    with atomic_dir(tmp_path / "out") as stage:
+        assert os.path.basename(stage).startswith(f".out.{os.getpid()}.")
+    with atomic_path(tmp_path / "a.png") as tmp:
+        assert os.path.basename(tmp).startswith(f".a.png.{os.getpid()}.")
+        open(tmp, "w").close()
 
 
 def test_check_out_dir(tmp_path):

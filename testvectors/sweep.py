@@ -353,7 +353,7 @@ def _init_worker(payload):
 
 def _evaluate_payload(payload, toml_text):
     pipeline = payload["pipeline"]
-    config = CONFIG_CLASS[pipeline].from_toml(toml_text)
+    config = CONFIG_CLASS[pipeline].from_toml_string(toml_text)
     return evaluate_config(pipeline, config, payload["frames"], payload["gold"], track=payload["track"],
                            warmup=payload["warmup"], radius=payload["radius"], cost_fn=payload["cost_fn"])
 
@@ -488,7 +488,7 @@ def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs
                                  "a sweep varies formats only")
         if jobs > 1 or scheduler is not None:
             # Workers rebuild configs from TOML: make sure that is the same config.
-            if cls.from_toml(cfg.to_toml()) != cfg:
+            if cls.from_toml_string(cfg.to_toml()) != cfg:
                 raise ParameterError(f"configs[{i}] does not round-trip through TOML; cannot send it to a worker")
 
     results, reference = {}, {}

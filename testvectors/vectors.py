@@ -39,8 +39,8 @@ from . import export
 from .testbench import render_testbench
 from .verilator import SCRIPT as VERILATOR_SCRIPT
 
-__all__ = ["Pipeline", "PIPELINES", "build_design", "write_vectors", "verify", "expected_arrays",
-           "IVERILOG_SCRIPT", "MANIFEST_VERSION"]
+__all__ = ["Pipeline", "PIPELINES", "build_design", "write_vectors", "verify", "rebuild", "expected_arrays",
+           "IVERILOG_SCRIPT", "MANIFEST_VERSION", "BUILD_PRODUCTS"]
 
 MANIFEST_VERSION = 1
 
@@ -278,7 +278,12 @@ def verify(folder):
         return [f"{mpath}: cannot read ({exc.strerror or exc})"]
     except json.JSONDecodeError as exc:
         return [f"{mpath}: not valid JSON ({exc})"]
-    problems = []
+    except UnicodeDecodeError:
+        return [f"{mpath}: not a text file (not UTF-8)"]
+    problems = _structure(m, mpath)
+    if problems:
+        return problems
+    problems = _extra_files(folder, m["files"])
     try:
         files = m["files"]
         for name in ("dut.v", "tb.v", "stimulus.hex", "expected.hex", "stimulus.coe", "expected.coe",
@@ -304,6 +309,107 @@ def verify(folder):
     return problems
 
 
+#: What run_verilator.sh and run_iverilog.sh build inside the folder: not reported as extra files.
+BUILD_PRODUCTS = ("obj_dir", "obj_dir.build.log", "tb.vvp", "iverilog.log", "verilator.log")
+
+_INT = (int,)
+_NUM = (int, float)
+# The manifest's layout, as write_vectors makes it: key -> type, or a nested layout.
+_LAYOUT = {
+    "emdfx_vectors": _INT, "pipeline": (str,), "module": (str,),
+    "input": {"width": _INT, "height": _INT, "frames": _INT, "beats": _INT},
+    "output": {"width": _INT, "height": _INT, "frames": _INT, "beats": _INT, "fields": (list,)},
+    "latency": _INT, "flush": _INT, "frame_delay": _INT,
+    "testbench": {"seed": _INT, "stall": _NUM},
+    "config": (dict,), "packing": {"stimulus": (dict,), "expected": (dict,)}, "files": (dict,),
+}
+
+
+def _structure(m, mpath, layout=_LAYOUT, where=""):
+    """Problems with the manifest's layout (keys and their JSON types), before any value is used."""
+    if not isinstance(m, dict):
+        return [f"{mpath}: malformed manifest ({where or 'the top level'} must be an object, got {type(m).__name__})"]
+    problems = []
+    for key, want in layout.items():
+        name = f"{where}{key}"
+        if key not in m:
+            problems.append(f"{mpath}: malformed manifest (no {name!r})")
+        elif isinstance(want, dict):
+            problems += _structure(m[key], mpath, want, f"{name}.")
+        elif not isinstance(m[key], want) or isinstance(m[key], bool):
+            kinds = " or ".join({"int": "an integer", "float": "a number", "str": "a string", "list": "an array",
+                                 "dict": "an object"}[t.__name__] for t in want)
+            problems.append(f"{mpath}: malformed manifest ({name!r} must be {kinds}, got {json.dumps(m[key])[:60]})")
+    if not where and not problems:
+        for name, info in m["files"].items():
+            if not (isinstance(info, dict) and isinstance(info.get("sha256"), str)
+                    and isinstance(info.get("bytes"), int) and not isinstance(info.get("bytes"), bool)):
+                problems.append(f"{mpath}: malformed manifest (files[{name!r}] must be an object with "
+                                f"\"sha256\" (a string) and \"bytes\" (an integer))")
+    return problems
+
+
+def _extra_files(folder, files):
+    """Files and folders in ``folder`` that the manifest does not list (build products aside)."""
+    known = set(files) | {"manifest.json"} | set(BUILD_PRODUCTS)
+    return [f"{os.path.join(folder, name)}: not listed in the manifest (an extra file)"
+            for name in sorted(os.listdir(folder)) if name not in known]
+
+
+def rebuild(folder):
+    """Problems found by re-exporting ``folder`` from its own ``config.toml`` and stimulus.
+
+    Runs :func:`write_vectors` (the builder ``emdfx vectors`` uses) into a temporary folder with
+    the folder's config, its frames (``vectors.npz``), the testbench seed and stall and the
+    source of its manifest, and compares every file byte for byte: ``dut.v`` re-elaborated, the
+    expected outputs recomputed by the integer model, the testbench, the scripts. ``vectors.npz``
+    is compared array by array (a zip archive carries its write time) and ``manifest.json``
+    without that file's checksum. Run :func:`verify` first: this assumes a consistent folder.
+    """
+    import tempfile
+
+    folder = os.fspath(folder)
+    with open(os.path.join(folder, "manifest.json")) as fh:
+        m = json.load(fh)
+    p = PIPELINES[m["pipeline"]]
+    cpath = os.path.join(folder, "config.toml")
+    config = p.config_class.from_toml(cpath)
+    with np.load(os.path.join(folder, "vectors.npz")) as z:
+        frames = z["frames"]
+    tb = m["testbench"]
+    problems = []
+    with tempfile.TemporaryDirectory(prefix="emdfx-rebuild-") as tmp:
+        again = os.path.join(tmp, "vectors")
+        write_vectors(again, m["pipeline"], frames, config, stall=tb["stall"], seed=tb["seed"], source=m["source"])
+        names = sorted(set(os.listdir(again)) | set(m["files"]) | {"manifest.json"})
+        for name in names:
+            mine, theirs = os.path.join(folder, name), os.path.join(again, name)
+            if not os.path.isfile(theirs):
+                problems.append(f"{mine}: the rebuilt export has no such file")
+            elif not os.path.isfile(mine):
+                problems.append(f"{mine}: missing (the rebuilt export has it)")
+            elif name.endswith(".npz"):
+                with np.load(mine) as a, np.load(theirs) as b:
+                    same = sorted(a.files) == sorted(b.files) and all(
+                        a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k]) for k in a.files)
+                if not same:
+                    problems.append(f"{mine}: differs from the rebuilt export")
+            elif name == "manifest.json":
+                with open(theirs) as fh:
+                    want = json.load(fh)
+                for doc in (m, want):
+                    doc["files"] = {k: v for k, v in doc["files"].items() if not k.endswith(".npz")}
+                if m != want:
+                    keys = sorted(k for k in set(m) | set(want) if m.get(k) != want.get(k))
+                    problems.append(f"{mine}: differs from the rebuilt export's manifest ({', '.join(keys)})")
+            else:
+                with open(mine, "rb") as fa, open(theirs, "rb") as fb:
+                    if fa.read() != fb.read():
+                        what = "the design re-elaborated from config.toml" if name == "dut.v" else "the rebuilt export"
+                        problems.append(f"{mine}: differs from {what}")
+    return problems
+
+
 def _consistency(folder, m, mpath):
     problems = []
     pipeline = m["pipeline"]
@@ -316,7 +422,7 @@ def _consistency(folder, m, mpath):
     if tomllib.loads(toml_text) != m["config"]:
         problems.append(f"{cpath}: differs from the manifest's config")
     try:
-        config = p.config_class.from_toml(toml_text)
+        config = p.config_class.from_toml_string(toml_text)
     except (InputError, ParameterError) as exc:
         return problems + [f"{cpath}: {exc}"]
     inp, outp = m["input"], m["output"]
