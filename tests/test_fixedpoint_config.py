@@ -53,7 +53,7 @@ NON_DEFAULT = [
 @pytest.mark.parametrize("cfg", NON_DEFAULT)
 def test_pixel_emd_toml_round_trip_is_exact(cfg, tmp_path):
     text = cfg.to_toml()
-    again = PixelEMDConfig.from_toml(text)
+    again = PixelEMDConfig.from_toml_string(text)
     assert again == cfg
     assert again.params == cfg.params and dict(again.formats) == dict(cfg.formats)
     assert again.to_toml() == text
@@ -76,7 +76,7 @@ def test_toml_text_names_pipeline_params_and_formats():
 
 
 def test_partial_toml_fills_in_defaults():
-    cfg = PixelEMDConfig.from_toml('[params]\nneighborhood = 8\n\n[formats.y]\nsigned = false\n'
+    cfg = PixelEMDConfig.from_toml_string('[params]\nneighborhood = 8\n\n[formats.y]\nsigned = false\n'
                                    'int_bits = 1\nfrac_bits = 12\n')
     assert cfg.params.neighborhood == 8
     assert cfg.formats["y"] == Format(False, 1, 12)
@@ -89,10 +89,10 @@ def test_partial_toml_fills_in_defaults():
 ])
 def test_estmd_toml_round_trip_is_exact(cfg):
     text = cfg.to_toml()
-    again = ESTMDConfig.from_toml(text)
+    again = ESTMDConfig.from_toml_string(text)
     assert again == cfg and again.to_toml() == text
     variant = cfg.replace_format("lmc", frac_bits=18, rounding="half_even")
-    assert ESTMDConfig.from_toml(variant.to_toml()) == variant != cfg
+    assert ESTMDConfig.from_toml_string(variant.to_toml()) == variant != cfg
 
 
 # ---------------------------------------------------------------------------------------------
@@ -224,7 +224,7 @@ def test_unchecked_configs_keep_narrow_formats_but_files_are_always_checked():
     assert cfg.check_ranges is False and cfg.formats["y"] == Format(False, 0, 8)
     assert cfg.widen(2).check_ranges is False and cfg.replace_params(shift=2).check_ranges is False
     with pytest.raises(ParameterError, match="stage 'y'"):
-        PixelEMDConfig.from_toml(cfg.to_toml())
+        PixelEMDConfig.from_toml_string(cfg.to_toml())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -308,11 +308,77 @@ def test_other_refusals():
 ])
 def test_bad_toml_is_refused_clearly(text, error, match):
     with pytest.raises(error, match=match):
-        PixelEMDConfig.from_toml(text)
+        PixelEMDConfig.from_toml_string(text)
 
 
 def test_missing_config_file_is_an_input_error(tmp_path):
-    with pytest.raises(InputError, match="cannot read"):
+    with pytest.raises(InputError, match="nope.toml: no such file"):
         PixelEMDConfig.from_toml(tmp_path / "nope.toml")
-    with pytest.raises(InputError, match="cannot read"):
+    with pytest.raises(InputError, match="nope.toml: no such file"):
         PixelEMDConfig.from_toml(str(tmp_path / "nope.toml"))
+    with pytest.raises(InputError, match="is a folder"):
+        PixelEMDConfig.from_toml(tmp_path)
+
+
+# ---------------------------------------------------------------------------------------------
+# from_toml(path) and from_toml_string(text): unambiguous, type-checked
+
+
+@pytest.mark.parametrize("cls", [PixelEMDConfig, ESTMDConfig])
+@pytest.mark.parametrize("bad", [None, 5, b"x.toml", 1.5, ["a.toml"]])
+def test_from_toml_takes_a_path_only(cls, bad):
+    with pytest.raises(TypeError, match="path must be a str or os.PathLike"):
+        cls.from_toml(bad)
+
+
+@pytest.mark.parametrize("cls", [PixelEMDConfig, ESTMDConfig])
+@pytest.mark.parametrize("bad", [None, 5, b"[params]"])
+def test_from_toml_string_takes_text_only(cls, bad):
+    with pytest.raises(TypeError, match="text must be a str"):
+        cls.from_toml_string(bad)
+
+
+def test_from_toml_reads_the_file_never_the_name_as_text(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = PixelEMDConfig.default().replace_params(shift=2)
+    cfg.to_toml("a=b.toml")             # a file name that is also valid TOML text
+    assert PixelEMDConfig.from_toml("a=b.toml") == cfg
+    with pytest.raises(InputError, match="no such file"):
+        PixelEMDConfig.from_toml("shift = 2")
+    assert PixelEMDConfig.from_toml_string("[params]\nshift = 2\n") == cfg
+    with pytest.raises(TypeError, match=r"use from_toml\(\) for a file"):
+        PixelEMDConfig.from_toml_string(tmp_path / "a=b.toml")
+
+
+@pytest.mark.parametrize("text, match", [
+    ('[formats.hx]\nsigned = "yes"\nint_bits = 1\nfrac_bits = 16\n',
+     r"\[formats.hx\]: signed must be a boolean \(true or false\), got 'yes' \(string\)"),
+    ("[formats.hx]\nsigned = false\nint_bits = 1.5\nfrac_bits = 16\n", "int_bits must be an integer, got 1.5"),
+    ("[formats.hx]\nsigned = false\nint_bits = true\nfrac_bits = 16\n", "int_bits must be an integer, got True"),
+    ("[formats.hx]\nsigned = false\nint_bits = 1\nfrac_bits = 16\nrounding = 3\n", "rounding must be a string"),
+    ('[formats.hx]\nsigned = false\nint_bits = 1\nfrac_bits = 16\nunit = "1"\n', "unit must be a number"),
+    ('[params]\nshift = "2"\n', r"\[params\]: shift must be an integer, got '2'"),
+    ("[params]\nshift = 2.0\n", "shift must be an integer, got 2.0"),
+    ('[params]\nfps = "30"\n', "fps must be a number, got '30'"),
+    ("[params]\nhisteq = 1\n", "histeq must be a boolean"),
+    ("[params]\nfilters = 1\n", "filters must be a string"),
+    ("[formats]\nhx = 3\n", r"\[formats.hx\] must be a table"),
+])
+def test_toml_values_are_type_checked_naming_key_type_and_file(tmp_path, text, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ParameterError, match=match) as info:
+        PixelEMDConfig.from_toml(path)
+    assert str(path) in str(info.value)
+    with pytest.raises(ParameterError, match=match):
+        PixelEMDConfig.from_toml_string(text)
+
+
+def test_estmd_toml_values_are_type_checked(tmp_path):
+    path = tmp_path / "e.toml"
+    path.write_text('[params]\nsubsample = "2"\n')
+    with pytest.raises(ParameterError, match=r"e.toml: \[params\]: subsample must be an integer"):
+        ESTMDConfig.from_toml(path)
+    path.write_text("[formats.lmc]\nsigned = 1\nint_bits = 1\nfrac_bits = 20\n")
+    with pytest.raises(ParameterError, match=r"\[formats.lmc\]: signed must be a boolean"):
+        ESTMDConfig.from_toml(path)

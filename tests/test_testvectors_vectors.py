@@ -34,7 +34,7 @@ def test_files_and_manifest(pixel_folder):
     d = PixelEMD(fixedpoint.PixelEMDConfig.default(), 12, 8)
     d._MustUse__silence = True
     assert m["latency"] == d.latency and m["flush"] == d.flush
-    assert fixedpoint.PixelEMDConfig.from_toml((out / "config.toml").read_text()) == fixedpoint.PixelEMDConfig.default()
+    assert fixedpoint.PixelEMDConfig.from_toml_string((out / "config.toml").read_text()) == fixedpoint.PixelEMDConfig.default()
     assert m["testbench"]["seed"] == 9 and m["testbench"]["stall"] == 0.25
     header = (out / "dut.v").read_text()
     assert "module emdfx_pixel_emd(" in header
