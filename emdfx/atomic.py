@@ -34,7 +34,8 @@ import threading
 
 from golden.errors import ParameterError
 
-__all__ = ["atomic_write", "atomic_path", "atomic_dir", "check_out_dir", "remove_stale", "OUTPUT_MARKERS"]
+__all__ = ["atomic_write", "atomic_path", "atomic_dir", "check_out_dir", "check_out_file", "remove_stale",
+           "OUTPUT_MARKERS"]
 
 #: Files whose presence says "this folder is an emdfx output": run and demo (result.npz),
 #: vectors (manifest.json), sweep (report.md), optimize (optimize.json).

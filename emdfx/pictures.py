@@ -6,7 +6,8 @@
 - :func:`pixel_emd_movie` / :func:`estmd_movie`: the same tiles side by side, one video frame per
   clip frame, rendered with numpy (no figure per frame, so a long clip stays fast).
 - :func:`animation`: writes RGB frames as MP4 (H.264, via the ffmpeg of ``imageio-ffmpeg``), or
-  as a GIF when ffmpeg fails; odd sizes are padded to even ones, as yuv420p needs.
+  as a GIF when ffmpeg fails; odd sizes are padded to even ones, as yuv420p needs, and frames of
+  extreme shapes decimated to at most 4096 pixels a side.
 
 Colour scales run from 0 to the maximum given by the caller: ``emdfx run`` uses the clip's
 maximum for the pixelEMD (panels of different frames compare directly) and each frame's own
@@ -17,6 +18,7 @@ display, no global ``pyplot`` state. Every file is written atomically.
 
 import os
 import subprocess
+import sys
 import tempfile
 
 import numpy as np
@@ -265,8 +267,18 @@ def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None
         yield _hstack([left, right])
 
 
-def _even(img):
-    """Pad to even height and width (H.264 in yuv420p needs both even)."""
+#: Largest side of an animation frame in pixels (H.264 levels and players stop at 4096, GIF at
+#: 65535): a frame of an extreme clip (one row of 100000 pixels) is decimated to fit rather than
+#: failing the run.
+MAX_SIDE = 4096
+
+
+def _fit(img):
+    """Decimate ``img`` (every n-th pixel) so both sides are at most :data:`MAX_SIDE`, then pad
+    to even height and width (H.264 in yuv420p needs both even)."""
+    n = -(-max(img.shape[:2]) // MAX_SIDE)
+    if n > 1:
+        img = img[::n, ::n]
     h, w = img.shape[:2]
     if h % 2 or w % 2:
         img = np.pad(img, ((0, h % 2), (0, w % 2), (0, 0)), mode="edge")
@@ -277,7 +289,7 @@ def _write_mp4(path, frames, fps):
     import imageio_ffmpeg
 
     frames = iter(frames)
-    first = _even(next(frames))
+    first = _fit(next(frames))
     h, w = first.shape[:2]
     with tempfile.TemporaryFile() as log, atomic_path(path) as tmp:
         cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostdin", "-v", "error", "-y",
@@ -288,7 +300,7 @@ def _write_mp4(path, frames, fps):
         try:
             proc.stdin.write(first.tobytes())
             for img in frames:
-                img = _even(img)
+                img = _fit(img)
                 if img.shape != first.shape:
                     raise ValueError(f"animation frame of shape {img.shape} after {first.shape}")
                 proc.stdin.write(img.tobytes())
@@ -309,7 +321,7 @@ def _write_mp4(path, frames, fps):
 def _write_gif(path, frames, fps):
     import imageio.v3 as iio
 
-    frames = [_even(img) for img in frames]
+    frames = [_fit(img) for img in frames]
     with atomic_path(path) as tmp:
         iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
 
@@ -328,8 +340,12 @@ def animation(path, frames, fps):
 
     Returns
     -------
-    str
-        The path actually written (``.mp4``, or ``.gif`` after a fallback).
+    str or None
+        The path actually written (``.mp4``, or ``.gif`` after a fallback); ``None`` when neither
+        could be written (a one-line warning on stderr says why): the animation is an extra, it
+        never fails a run whose results are computed.
+
+    Frames larger than :data:`MAX_SIDE` are decimated to fit (:func:`_fit`).
     """
     source = frames if callable(frames) else (lambda: iter(frames))
     fps = float(fps) if fps and fps > 0 else 30.0
@@ -340,6 +356,13 @@ def animation(path, frames, fps):
         gif = os.path.splitext(path)[0] + ".gif"
         try:
             _write_gif(gif, source(), fps)
-        except Exception:
-            raise RuntimeError(f"{path}: could not write the animation ({exc})") from None
+        except Exception as gif_exc:
+            print(f"warning: no animation written: MP4 failed ({_one_line(exc)}), GIF failed "
+                  f"({_one_line(gif_exc)})", file=sys.stderr)
+            return None
         return gif
+
+
+def _one_line(exc):
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 160 else text[:157] + "..."

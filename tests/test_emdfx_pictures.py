@@ -131,3 +131,24 @@ def test_animation_falls_back_to_gif(tmp_path, monkeypatch):
     gif = iio.imread(path, index=None)
     assert gif.shape[0] == 2 and gif.shape[1:3] == (10, 12)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif"]  # no temporary left behind
+
+
+def test_animation_of_an_extreme_shape_is_decimated_to_fit(tmp_path):
+    """A one-row clip of 100000 pixels: ffmpeg and GIF both refused such frames (issue 12)."""
+    frames = [np.full((8, 300000, 3), v, np.uint8) for v in (0, 200)]
+    path = pictures.animation(str(tmp_path / "a.mp4"), frames, 10)
+    assert path.endswith(".mp4")
+    clip, _ = read_clip(path)
+    assert clip.shape[0] == 2 and max(clip.shape[1:]) <= pictures.MAX_SIDE
+    assert clip.shape[1:] == (2, 4056)     # every 74th pixel: 1 x 4055, padded to even sizes
+    assert np.abs(clip.mean(axis=(1, 2)) - [0, 200]).max() < 4
+
+
+def test_animation_that_cannot_be_written_warns_and_returns_none(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_exe", lambda: str(tmp_path / "no-ffmpeg"))
+    monkeypatch.setattr(pictures, "_write_gif", lambda *a: (_ for _ in ()).throw(OverflowError("too big")))
+    frames = [np.zeros((4, 4, 3), np.uint8)] * 2
+    assert pictures.animation(str(tmp_path / "a.mp4"), frames, 10) is None
+    err = capsys.readouterr().err
+    assert "warning: no animation written" in err and "too big" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []

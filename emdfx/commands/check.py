@@ -21,7 +21,7 @@ from golden.errors import ParameterError
 from testvectors import stimuli
 
 from . import add_clip_source
-from ..atomic import atomic_path
+from ..atomic import atomic_path, check_out_file
 from ..io import read_clip
 from ..models import integer_config
 
@@ -106,6 +106,8 @@ def compare(hw, ref):
 
 
 def run(args):
+    if args.vcd is not None:
+        check_out_file(args.vcd, "--vcd")  # before the clip is simulated, not after
     clip, source = _clip(args)
     if args.backend == "verilator":  # export + Verilator co-simulation (testvectors.verilator)
         from .vectors import check_verilator

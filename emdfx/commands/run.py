@@ -223,7 +223,7 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
                     yield img
         if animate:
             path = pictures.animation(os.path.join(stage, "animation.mp4"), movie, fps)
-            written["animation"] = os.path.basename(path)
+            written["animation"] = None if path is None else os.path.basename(path)
         with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
             fh.write("\n".join(summary_lines) + "\n")
         listed = written["panels"] + ([written["animation"]] if written["animation"] else []) + ["summary.txt"]

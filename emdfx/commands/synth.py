@@ -7,6 +7,7 @@ stores that do not fit the device's block RAM are made external-memory ports, an
 
 import argparse
 import json
+import math
 
 from ..models import integer_config
 
@@ -83,11 +84,16 @@ def report(r):
 def run(args):
     from testvectors.synth import synthesize
 
-    from ..atomic import atomic_write
+    from golden.errors import ParameterError
+
+    from ..atomic import atomic_write, check_out_file
 
     if args.width < 2 or args.height < 2:
-        from golden.errors import ParameterError
         raise ParameterError(f"--width and --height must be >= 2, got {args.width}x{args.height}")
+    if args.pnr and not (math.isfinite(args.freq) and args.freq > 0):
+        raise ParameterError(f"--freq must be a positive number of MHz, got {args.freq:g}")
+    if args.json:
+        check_out_file(args.json, "--json")  # before the synthesis, not after
     try:
         r = synthesize(args.pipeline, _config(args), args.width, args.height, args.device, pnr=args.pnr,
                        freq=args.freq)
