@@ -57,10 +57,14 @@ def load_config(path, pipeline):
             data = tomllib.load(fh)
     except FileNotFoundError:
         raise InputError(f"--config {path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"--config {path}: is a folder, not a TOML file") from None
     except OSError as exc:
         raise InputError(f"--config {path}: cannot read ({exc.strerror or exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"--config {path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"--config {path}: not a text file (not UTF-8)") from None
     declared = data.get("pipeline", pipeline)
     if declared != pipeline:
         raise ParameterError(f"--config {path}: the file is for pipeline {declared!r}, not {pipeline!r}")
@@ -197,6 +201,7 @@ def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=Non
         fp = _fixedpoint()
         config = _fixed_config(fp, pipeline, params, config_path, preset, fps_source)
         params = config.params
+        config.check_frame(frames.shape[2], frames.shape[1])
         fn = fp.pixel_emd if pipeline == "pixel-emd" else fp.estmd
         try:
             result = fn(frames, config)

@@ -429,6 +429,12 @@ class PixelEMDConfig(_Config):
         if params.display_blur or params.histeq:
             raise ParameterError("histeq and display_blur are golden-only display options; turn them off for the integer model")
 
+    def check_frame(self, width, height):
+        """Refuse a frame size this config cannot run or build at (``shift`` against the frame;
+        :func:`golden.pixel_emd.check_frame_size`). Call it before any long computation."""
+        from golden.pixel_emd import check_frame_size
+        check_frame_size(self.params, height, width)
+
     @staticmethod
     def default_formats(params):
         c_int = {"vector": 1, "sum": 2, "product": 1}[params.c_pool]
@@ -580,6 +586,14 @@ class ESTMDConfig(_Config):
     @classmethod
     def default(cls, params=None):
         return cls(params)
+
+    def check_frame(self, width, height):
+        """Refuse a frame size this config cannot run or build at: the hardware needs at least two
+        receptors per row and one row (``subsample`` against the frame)."""
+        k = self.params.subsample
+        if width // k < 2 or height // k < 1:
+            raise ParameterError(f"subsample={k} needs a frame at least {2 * k}x{k} pixels (2 receptors wide, "
+                                 f"1 high); the frame is {width}x{height}")
 
     def _check_params(self, params):
         if params.lateral_inhibition != "kernel":

@@ -41,7 +41,7 @@ from .errors import ParameterError
 from .lowpass import alpha, lowpass
 
 __all__ = [
-    "PixelEMDParams", "PixelEMDResult", "EMDProducts", "pixel_emd",
+    "PixelEMDParams", "PixelEMDResult", "EMDProducts", "pixel_emd", "check_frame_size",
     "temporal_derivative", "hysteresis", "hysteresis_thesis", "relative_thresholds",
     "fir_taps", "fir", "hg_filters", "neighbour_shift", "emd_products", "pooling",
     "histeq", "box_blur",
@@ -557,6 +557,23 @@ def box_blur(x, size):
 # The pipeline
 
 
+def check_frame_size(params, height, width):
+    """Refuse a frame too small for ``params``: ``shift < height`` and ``shift <= width - 2``.
+
+    The products compare pixels ``shift`` apart: a shift as large as the frame makes them zero
+    everywhere (or, wrapped, a copy of the frame), and the streaming hardware's window needs
+    ``shift <= width - 2``. The three models share this rule, so one config is valid for all.
+
+    Raises
+    ------
+    ParameterError
+    """
+    s = params.shift
+    if s >= height or s > width - 2:
+        raise ParameterError(f"shift={s} needs a frame at least {s + 2} pixels wide and {s + 1} high "
+                             f"(the products compare pixels {s} apart); the frame is {width}x{height}")
+
+
 def pixel_emd(frames, params=None):
     """Run the pixelEMD on a clip.
 
@@ -576,6 +593,7 @@ def pixel_emd(frames, params=None):
     if not isinstance(params, PixelEMDParams):
         raise ParameterError(f"params must be a PixelEMDParams, got {type(params).__name__}")
     frames = check_clip(frames)
+    check_frame_size(params, frames.shape[1], frames.shape[2])
     if params.histeq:
         x = histeq(frames)
     elif params.preset == "thesis":

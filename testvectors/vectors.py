@@ -103,6 +103,7 @@ def build_design(pipeline, config, width, height):
     p = PIPELINES[pipeline]
     if not isinstance(config, p.config_class):
         raise ParameterError(f"{pipeline}: config must be a {p.config_class.__name__}, got {type(config).__name__}")
+    config.check_frame(width, height)
     return p.design(config, width, height)
 
 
@@ -328,7 +329,8 @@ _LAYOUT = {
 def _structure(m, mpath, layout=_LAYOUT, where=""):
     """Problems with the manifest's layout (keys and their JSON types), before any value is used."""
     if not isinstance(m, dict):
-        return [f"{mpath}: malformed manifest ({where or 'the top level'} must be an object, got {type(m).__name__})"]
+        what = repr(where[:-1]) if where else "the top level"
+        return [f"{mpath}: malformed manifest ({what} must be an object, got {type(m).__name__})"]
     problems = []
     for key, want in layout.items():
         name = f"{where}{key}"
@@ -364,7 +366,7 @@ def rebuild(folder):
     source of its manifest, and compares every file byte for byte: ``dut.v`` re-elaborated, the
     expected outputs recomputed by the integer model, the testbench, the scripts. ``vectors.npz``
     is compared array by array (a zip archive carries its write time) and ``manifest.json``
-    without that file's checksum. Run :func:`verify` first: this assumes a consistent folder.
+    without its checksums (the files are compared themselves). Run :func:`verify` first: this assumes a consistent folder.
     """
     import tempfile
 
@@ -397,8 +399,8 @@ def rebuild(folder):
             elif name == "manifest.json":
                 with open(theirs) as fh:
                     want = json.load(fh)
-                for doc in (m, want):
-                    doc["files"] = {k: v for k, v in doc["files"].items() if not k.endswith(".npz")}
+                for doc in (m, want):  # the files themselves are compared one by one
+                    doc.pop("files")
                 if m != want:
                     keys = sorted(k for k in set(m) | set(want) if m.get(k) != want.get(k))
                     problems.append(f"{mine}: differs from the rebuilt export's manifest ({', '.join(keys)})")

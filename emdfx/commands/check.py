@@ -115,9 +115,10 @@ def run(args):
     if args.pipeline == "estmd":
         return _run_estmd(args, clip, source)
     config = integer_config(args.pipeline, args.config)
+    T, H, W = clip.shape
+    config.check_frame(W, H)
     from hdl.simulate import RESULT_NAMES, run_pixel_emd
 
-    T, H, W = clip.shape
     print(f"emdfx check {args.pipeline}: {source}, {W}x{H}, {T} frames, "
           f"config {args.config or 'default'}, backend {args.backend}, stall {args.stall:g}, seed {args.seed}")
     if args.vcd is not None:
@@ -155,9 +156,7 @@ def _report(args, hw, want, n_out, names):
 def _run_estmd(args, clip, source):
     """The estmd branch of :func:`run`: output, lmc, li_on and li_off against fixedpoint.estmd."""
     config = integer_config(args.pipeline, args.config)
-    k = config.params.subsample
-    if clip.shape[2] // k < 2:
-        raise ParameterError(f"{source}: {clip.shape[2]} pixels wide give fewer than 2 receptors at subsample={k}")
+    config.check_frame(clip.shape[2], clip.shape[1])
     from hdl.simulate import ESTMD_DEBUG_NAMES, run_estmd
 
     T, H, W = clip.shape

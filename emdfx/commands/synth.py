@@ -94,8 +94,10 @@ def run(args):
         raise ParameterError(f"--freq must be a positive number of MHz, got {args.freq:g}")
     if args.json:
         check_out_file(args.json, "--json")  # before the synthesis, not after
+    config = _config(args)
+    config.check_frame(args.width, args.height)
     try:
-        r = synthesize(args.pipeline, _config(args), args.width, args.height, args.device, pnr=args.pnr,
+        r = synthesize(args.pipeline, config, args.width, args.height, args.device, pnr=args.pnr,
                        freq=args.freq)
     except RuntimeError as exc:
         print(f"emdfx synth: {exc}")

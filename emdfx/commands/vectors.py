@@ -64,8 +64,10 @@ def run(args):
     check_out_dir(args.out)
     if not 0 <= args.seed < 2**31:
         raise ParameterError(f"--seed must be in [0, 2**31), got {args.seed}")
+    config = _config(args)
     clip, source = _clip(args)
-    m = write_vectors(args.out, args.pipeline, clip, _config(args), stall=args.stall, seed=args.seed, source=source)
+    config.check_frame(clip.shape[2], clip.shape[1])
+    m = write_vectors(args.out, args.pipeline, clip, config, stall=args.stall, seed=args.seed, source=source)
     o = m["output"]
     print(f"emdfx vectors {args.pipeline}: {source}, {clip.shape[2]}x{clip.shape[1]}, {clip.shape[0]} frames "
           f"-> {o['frames']} output frames of {o['width']}x{o['height']} ({o['beats']} beats), latency {m['latency']}")
@@ -85,6 +87,7 @@ def check_verilator(args, clip, source):
         raise ParameterError("--vcd is only available with --backend amaranth")
     config = _config(args)
     T, H, W = clip.shape
+    config.check_frame(W, H)
     print(f"emdfx check {args.pipeline}: {source}, {W}x{H}, {T} frames, "
           f"config {args.config or 'default'}, backend verilator, stall {args.stall:g}, seed {args.seed}")
     with tempfile.TemporaryDirectory(prefix="emdfx-cosim-") as tmp:
