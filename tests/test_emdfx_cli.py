@@ -126,15 +126,92 @@ def test_run_config_and_video_fps(tmp_path, bar_clip):
     assert not np.array_equal(data2["hx"], data["hx"])  # the recursive filters follow the rate
 
 
-def test_existing_out_folder_keeps_other_files(tmp_path, bar_clip):
-    path, _ = bar_clip
-    out = tmp_path / "exists"
+def test_rerun_into_an_existing_out_holds_exactly_one_run(tmp_path, bar_clip, target_clip):
+    """Issue 12: a re-run left 8 old panels of another clip beside the new results."""
+    out = tmp_path / "out"
+    assert cli.main(["run", "estmd", str(target_clip[0]), "--out", str(out), "--panels", "8", "--no-animation"]) == 0
+    assert len([f for f in files(out) if f.startswith("panel_")]) == 8
+    assert cli.main(["run", "pixel-emd", str(bar_clip[0]), "--out", str(out), "--panels", "1",
+                     "--no-animation"]) == 0
+    meta = load(out)["metadata"]
+    assert meta["pipeline"] == "pixel-emd"
+    assert files(out) == [f"panel_{meta['panels'][0]:04d}.png", "result.npz", "summary.txt"]
+    assert sorted(os.listdir(tmp_path)) == ["out"]  # no staging or old folder left
+
+
+def test_out_folder_that_is_not_an_emdfx_output_is_refused(tmp_path, bar_clip, capsys):
+    out = tmp_path / "mine"
     out.mkdir()
     (out / "notes.txt").write_text("mine")
-    assert cli.main(["run", "pixel-emd", str(path), "--out", str(out), "--panels", "1", "--no-animation"]) == 0
-    assert (out / "notes.txt").read_text() == "mine"
-    assert (out / "result.npz").exists()
-    assert sorted(os.listdir(tmp_path)) == ["exists"]  # no staging folder left
+    assert cli.main(["run", "pixel-emd", str(bar_clip[0]), "--out", str(out), "--no-animation"]) == 2
+    err = capsys.readouterr().err
+    assert "is not an emdfx output" in err and err.count("\n") == 1
+    assert files(out) == ["notes.txt"] and sorted(os.listdir(tmp_path)) == ["mine"]
+
+
+def test_out_whose_parent_is_not_writable(tmp_path, bar_clip, capsys, monkeypatch):
+    """--out writable, parent not (issue 12: PermissionError after the compute)."""
+    import emdfx.atomic as atomic
+
+    parent = tmp_path / "ro"
+    (parent / "out").mkdir(parents=True)
+    (parent / "out" / "result.npz").write_text("old run")
+    # The tests run as root, for whom chmod does not bite: make the parent read-only to emdfx.
+    monkeypatch.setattr(atomic, "_writable", lambda folder: os.path.abspath(folder) != str(parent))
+    assert cli.main(["run", "pixel-emd", str(bar_clip[0]), "--out", str(parent / "out"), "--panels", "1"]) == 0
+    assert files(parent / "out") == ["animation.mp4", "panel_0006.png", "result.npz", "summary.txt"]
+    assert sorted(os.listdir(parent)) == ["out"]
+    # A new --out in that parent: refused before the model runs.
+    calls = []
+    monkeypatch.setattr(run_cmd, "run_model", lambda *a, **k: calls.append(1))
+    assert cli.main(["run", "pixel-emd", str(bar_clip[0]), "--out", str(parent / "new")]) == 2
+    assert "is not writable" in capsys.readouterr().err and not calls
+    assert sorted(os.listdir(parent)) == ["out"]
+
+
+def test_sigterm_during_run_leaves_nothing_and_exits_143(tmp_path, bar_clip):
+    """SIGTERM mid-run (issue 12: a hidden staging folder with a truncated result.npz stayed)."""
+    import signal
+    import time
+
+    flag = tmp_path / "writing"
+    out = tmp_path / "out"
+    # A hook: the child stops inside the staging folder, after a panel is written, and says so.
+    code = (
+        "import sys, time\n"
+        "from emdfx import cli, pictures\n"
+        "def hang(*a, **k):\n"
+        f"    open({str(flag)!r}, 'w').close()\n"
+        "    time.sleep(600)\n"
+        "pictures.animation = hang\n"
+        f"sys.exit(cli.main(['run', 'pixel-emd', {str(bar_clip[0])!r}, '--out', {str(out)!r}, '--panels', '2']))\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+    try:
+        while not flag.exists():
+            assert proc.poll() is None, proc.stderr.read()
+            time.sleep(0.05)
+        staged = [n for n in os.listdir(tmp_path) if n.startswith(".out.")]
+        assert len(staged) == 1 and len(os.listdir(tmp_path / staged[0])) == 2   # two panels staged
+        proc.send_signal(signal.SIGTERM)
+        err = proc.communicate(timeout=120)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143
+    assert "terminated (SIGTERM)" in err and "Traceback" not in err
+    assert sorted(os.listdir(tmp_path)) == ["writing"]      # no staging folder, no result
+
+
+def test_stale_staging_of_a_killed_run_is_removed_by_the_next_run(tmp_path, bar_clip):
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    stale = tmp_path / f".out.{proc.pid}.abcd1234.tmp"   # what a SIGKILLed run leaves
+    stale.mkdir()
+    (stale / "result.npz").write_bytes(b"PK truncated")
+    assert cli.main(["run", "pixel-emd", str(bar_clip[0]), "--out", str(tmp_path / "out"), "--panels", "0",
+                     "--no-animation"]) == 0
+    assert sorted(os.listdir(tmp_path)) == ["out"]
 
 
 def _bad_inputs(tmp_path):
