@@ -13,7 +13,7 @@ it must be empty or look like an emdfx output (hold one of :data:`OUTPUT_MARKERS
 ``last`` files): anything else is refused before any work (:func:`check_out_dir`), so a user's
 unrelated files are never deleted. On success the old folder is renamed aside, the staging folder
 is renamed into place and the old one is deleted: its whole content is replaced, nothing of the
-earlier run stays beside the new results. When the folder's parent is not writable (the folder
+earlier run stays beside the new results (except a synthesis cache, :data:`CACHES`). When the folder's parent is not writable (the folder
 itself is) the staging folder is made inside the final folder instead; on success the old content
 is deleted and the new files are moved in, those named in ``last`` (``result.npz``) after every
 other file. A failed run (an exception inside the ``with`` block, SIGINT, or SIGTERM through
@@ -35,11 +35,15 @@ import threading
 from golden.errors import ParameterError
 
 __all__ = ["atomic_write", "atomic_path", "atomic_dir", "check_out_dir", "check_out_file", "remove_stale",
-           "OUTPUT_MARKERS"]
+           "OUTPUT_MARKERS", "CACHES"]
 
 #: Files whose presence says "this folder is an emdfx output": run and demo (result.npz),
 #: vectors (manifest.json), sweep (report.md), optimize (optimize.json).
-OUTPUT_MARKERS = ("result.npz", "manifest.json", "report.md", "optimize.json")
+OUTPUT_MARKERS = ("result.npz", "manifest.json", "report.md", "optimize.json", "synth_cache")
+
+#: Entries of an output folder that survive its replacement: the synthesis cache of sweep and
+#: optimize (results keyed by config, valid across runs) is moved into the new folder.
+CACHES = ("synth_cache",)
 
 # .NAME.PID.RANDOM.tmp[.suffix] (files, staging folders) and .NAME.PID.RANDOM.old (a folder
 # being replaced); RANDOM is tempfile's 8 characters.
@@ -217,9 +221,9 @@ def _remove(path):
 
 def _move_in(staging, final, last):
     """Move every file of ``staging`` into ``final`` (emptied first), the ``last`` ones last."""
-    keep = os.path.basename(staging)
+    keep = {os.path.basename(staging)} | {c for c in CACHES if not os.path.lexists(os.path.join(staging, c))}
     for entry in os.listdir(final):
-        if entry != keep:
+        if entry not in keep:
             _remove(os.path.join(final, entry))
     files = []
     for root, _dirs, names in os.walk(staging):
@@ -263,6 +267,9 @@ def atomic_dir(final, last=("result.npz",)):
             elif not os.path.exists(final):
                 os.rename(staging, final)
             else:
+                for cache in CACHES:
+                    if os.path.isdir(os.path.join(final, cache)) and not os.path.lexists(os.path.join(staging, cache)):
+                        os.rename(os.path.join(final, cache), os.path.join(staging, cache))
                 old = staging[: -len(".tmp")] + ".old"
                 os.rename(final, old)
                 try:

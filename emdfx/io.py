@@ -167,7 +167,7 @@ def _read_npy(path, rng):
     if not isinstance(arr, np.ndarray):
         raise InputError(f"{path}: expected a single array in the .npy file")
     if arr.ndim not in (3, 4) or (arr.ndim == 4 and arr.shape[-1] not in (3, 4)):
-        raise InputError(f"{path}: expected a (T, H, W) grey or (T, H, W, 3) colour clip, got shape {arr.shape}")
+        raise InputError(f"{path}: expected a (T, H, W) grey or (T, H, W, 3|4) RGB/RGBA colour clip, got shape {arr.shape}")
     if rng is not None:
         arr = arr[rng]
     arr = np.array(arr)  # detach from the memory map

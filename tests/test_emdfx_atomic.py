@@ -158,3 +158,19 @@ def test_check_out_dir(tmp_path):
     with pytest.raises(ParameterError, match="not a folder"):
         check_out_dir(tmp_path / "file")
     assert check_out_dir(tmp_path / "new" / "dir") == str(tmp_path / "new" / "dir")
+
+
+def test_synth_cache_survives_the_replacement(tmp_path, monkeypatch):
+    import emdfx.atomic as atomic
+
+    for inside in (False, True):
+        final = tmp_path / f"sweep{inside}"
+        (final / "synth_cache").mkdir(parents=True)
+        (final / "synth_cache" / "k.json").write_text("{}")
+        (final / "report.md").write_text("old")
+        (final / "old.png").write_text("old")
+        if inside:
+            monkeypatch.setattr(atomic, "_writable", lambda folder: os.path.abspath(folder) != str(tmp_path))
+        with atomic_dir(final, last=("report.md",)) as stage:
+            open(os.path.join(stage, "report.md"), "w").close()
+        assert listing(final) == ["report.md", "synth_cache/k.json"]

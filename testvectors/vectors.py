@@ -146,7 +146,7 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
     Parameters
     ----------
     out : path
-        Output folder (created; files of an earlier export are replaced; on failure nothing of
+        Output folder (created; an earlier export there is replaced as a whole; on failure nothing of
         this run is left in it).
     pipeline : {"pixel-emd", "estmd"}
     frames : ndarray, uint8, (T, H, W)

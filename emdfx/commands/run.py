@@ -39,8 +39,8 @@ animation of the outputs beside the input.
 
 INPUT is a video file (mp4, mov, avi, mkv, ...), a folder of images or a quoted glob of images
 (png, jpg, bmp, tif; sorted naturally by name), or a .npy array (T, H, W) uint8 (also
-(T, H, W, 3) colour, or float in [0, 1] converted with rint(255 x)). Colour is made grey with
-0.2989 R + 0.5870 G + 0.1140 B, rounded to uint8.
+(T, H, W, 3) RGB or (T, H, W, 4) RGBA colour, alpha dropped, or float in [0, 1] converted with
+rint(255 x)). Colour is made grey with 0.2989 R + 0.5870 G + 0.1140 B, rounded to uint8.
 
 The frame rate is --fps if given, else the config file's fps, else the video's own, else the
 parameter default (30)."""
@@ -61,7 +61,8 @@ def add_parser(sub):
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
     p.add_argument("input", metavar="INPUT", help="video file, image folder or glob, or .npy clip")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; files of the same name replaced)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; an existing emdfx output folder is replaced as a whole; "
+                   "a non-empty folder that is not one is refused)")
     p.add_argument("--model", choices=MODELS, default="golden",
                    help="float golden model (default) or the bit-exact integer model")
     p.add_argument("--preset", choices=PRESETS, default=None,
@@ -70,7 +71,8 @@ def add_parser(sub):
                    help="TOML parameters ([params] table; the fixed model also reads [formats])")
     p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
     p.add_argument("--frames", metavar="A:B", default=None,
-                   help="frame range, half-open, either side optional (e.g. 10:50, :100, 200:)")
+                   help="frame range, half-open, either side optional (e.g. 10:50, :100, 200:); a single "
+                   "number N is frame N alone (too short for a motion model: use N:M)")
     p.add_argument("--panels", type=int, default=4, metavar="N",
                    help="number of evenly spaced panel PNGs (default 4; 0 for none)")
     p.add_argument("--panel-frames", metavar="LIST", default=None,

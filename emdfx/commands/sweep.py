@@ -76,7 +76,8 @@ def add_parser(sub):
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
     add_clip_source(p, "video file, image folder or glob, or .npy clip (instead of --stimulus)")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; files of the same name replaced)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; an existing emdfx output folder is replaced as a whole; "
+                   "a non-empty folder that is not one is refused)")
     p.add_argument("--vary", action="append", default=[], metavar="STAGE=LIST",
                    help="sweep one stage's frac_bits (repeatable)")
     p.add_argument("--frac-bits", metavar="LIST", default=None,
@@ -132,7 +133,7 @@ def synth_cost_fn(args, out, base):
 def add_clip_options(p):
     """The clip options :func:`_clip` reads (frame rate and range; stimulus size and seed)."""
     p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
-    p.add_argument("--frames", metavar="A:B", default=None, help="frame range, half-open (e.g. 0:60)")
+    p.add_argument("--frames", metavar="A:B", default=None, help="frame range, half-open (e.g. 0:60); a single number N is frame N alone")
     p.add_argument("--width", type=int, default=None, metavar="W", help="stimulus width in pixels")
     p.add_argument("--height", type=int, default=None, metavar="H", help="stimulus height in pixels")
     p.add_argument("--length", type=int, default=None, metavar="T", help="stimulus length in frames")

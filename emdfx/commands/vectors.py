@@ -40,7 +40,9 @@ def add_parser(sub):
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=("pixel-emd", "estmd"), help="which design")
     add_clip_source(p, "clip to crop (video, image folder or glob, .npy); or use --stimulus")
-    p.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder (created; an existing emdfx output folder is replaced as a whole; "
+                   "a non-empty folder that is not one is refused)")
     p.add_argument("--config", metavar="FILE", default=None, help="integer-model TOML config (default: the default config)")
     p.add_argument("--width", type=int, default=16, metavar="W", help="frame width (default 16)")
     p.add_argument("--height", type=int, default=12, metavar="H", help="frame height (default 12)")
