@@ -163,6 +163,8 @@ def check_out_file(path, what):
     ParameterError
         When ``path`` is a folder, its folder does not exist or is not a folder, or is not writable.
     """
+    if not os.fspath(path):
+        raise ParameterError(f"{what}: empty file name")
     path = os.path.abspath(os.fspath(path))
     folder = os.path.dirname(path)
     if os.path.isdir(path):
@@ -191,6 +193,8 @@ def check_out_dir(path, markers=()):
         empty and holds none of the markers (it would be emptied); when it does not exist and its
         nearest existing ancestor is not a writable folder.
     """
+    if not os.fspath(path):
+        raise ParameterError("--out: empty folder name")
     path = os.path.abspath(os.fspath(path))
     if os.path.lexists(path) and not os.path.isdir(path):
         raise ParameterError(f"--out {path}: exists and is not a folder")

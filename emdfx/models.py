@@ -32,7 +32,7 @@ import golden
 from golden.errors import InputError, ParameterError
 from golden.toml_types import check_toml_types, param_types
 
-__all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "run_model"]
+__all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "check_config", "run_model"]
 
 PIPELINES = ("pixel-emd", "estmd")
 MODELS = ("golden", "fixed")
@@ -160,6 +160,16 @@ def _fixed_config(fp, pipeline, params, config_path, preset, fps_source):
     if fps_source in ("--fps", "video") and config.params.fps != params.fps:
         config = config.replace_params(fps=params.fps)
     return config
+
+
+def check_config(pipeline, model, *, preset=None, config_path=None, fps=None):
+    """Build (and throw away) the parameters and, for ``"fixed"``, the integer config: every
+    check that needs no clip, run before a long video is decoded. Raises as :func:`run_model`."""
+    _check_choice("pipeline", pipeline, PIPELINES)
+    _check_choice("--model", model, MODELS)
+    params, source = golden_params(pipeline, preset=preset, config_path=config_path, fps=fps)
+    if model == "fixed":
+        _fixed_config(_fixedpoint(), pipeline, params, config_path, preset, source)
 
 
 def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=None, clip_fps=None):

@@ -339,9 +339,12 @@ def _structure(m, mpath, layout=_LAYOUT, where=""):
         elif isinstance(want, dict):
             problems += _structure(m[key], mpath, want, f"{name}.")
         elif not isinstance(m[key], want) or isinstance(m[key], bool):
-            kinds = " or ".join({"int": "an integer", "float": "a number", "str": "a string", "list": "an array",
-                                 "dict": "an object"}[t.__name__] for t in want)
-            problems.append(f"{mpath}: malformed manifest ({name!r} must be {kinds}, got {json.dumps(m[key])[:60]})")
+            kinds = {"int": "an integer", "float": "a number", "str": "a string", "list": "an array", "dict": "an object"}
+            want_text = " or ".join(kinds[t.__name__] for t in want)
+            have = m[key]
+            got = json.dumps(have) if isinstance(have, (bool, int, float, str)) or have is None else \
+                kinds.get(type(have).__name__, type(have).__name__)
+            problems.append(f"{mpath}: malformed manifest ({name!r} must be {want_text}, got {got[:40]})")
     if not where and not problems:
         for name, info in m["files"].items():
             if not (isinstance(info, dict) and isinstance(info.get("sha256"), str)

@@ -29,7 +29,7 @@ from golden.errors import ParameterError
 from .. import pictures
 from ..atomic import atomic_dir, atomic_write, check_out_dir
 from ..io import parse_frames, read_clip
-from ..models import MODELS, PIPELINES, PRESETS, run_model
+from ..models import MODELS, PIPELINES, PRESETS, check_config, run_model
 
 __all__ = ["add_parser", "run", "write_run", "save_npz", "estmd_peaks", "summarize"]
 
@@ -252,6 +252,7 @@ def run(args):
         raise ParameterError(f"--panels must be >= 0, got {args.panels}")
     if args.preset is not None and args.pipeline != "pixel-emd":
         raise ParameterError("--preset applies to pixel-emd only (the ESTMD has one parameter set)")
+    check_config(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps)
     frames, clip_fps = read_clip(args.input, frames=rng, progress=True)
     if panel_frames is not None:
         pictures.select_frames(frames.shape[0], panel_frames=panel_frames)  # fail before the model runs

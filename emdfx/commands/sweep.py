@@ -154,6 +154,9 @@ def _clip(args):
     name = args.stimulus or DEFAULT_STIMULUS[args.pipeline]
     kwargs = {k: v for k, v in (("W", args.width), ("H", args.height), ("T", args.length), ("seed", args.seed))
               if v is not None}
+    for opt, least in (("width", 2), ("height", 1), ("length", 2), ("seed", 0)):
+        if getattr(args, opt) is not None and getattr(args, opt) < least:
+            raise ParameterError(f"--{opt} must be >= {least}, got {getattr(args, opt)}")
     stim = stimuli.make(name, **kwargs)
     frames, track = stim.frames, stim.track
     rng = parse_frames(args.frames)
