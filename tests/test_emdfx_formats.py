@@ -95,7 +95,7 @@ def test_bad_config_exits_2_with_one_line(capsys, tmp_path, text, message):
 
 def test_missing_config_exits_2(capsys, tmp_path):
     code, _, err = run(capsys, "estmd", "--config", str(tmp_path / "missing.toml"))
-    assert code == 2 and "cannot read" in err
+    assert code == 2 and "missing.toml: no such file" in err
 
 
 def test_help_and_bad_pipeline(capsys):

@@ -116,6 +116,9 @@ def _fake_fixedpoint(calls):
             calls.append(("from_toml", path))
             return cls(golden.ESTMDParams(fps=12.0))
 
+        def check_frame(self, width, height):
+            calls.append(("check_frame", width, height))
+
         def replace_params(self, **kw):
             import dataclasses
             return type(self)(dataclasses.replace(self.params, **kw))
@@ -142,6 +145,7 @@ def test_fixed_model_wiring(monkeypatch, tmp_path):
     frames = clip()
     arrays, info = run_model("estmd", "fixed", frames, clip_fps=50.0)
     assert ("default", golden.ESTMDParams(fps=50.0)) in calls
+    assert ("check_frame", frames.shape[2], frames.shape[1]) in calls   # before the model runs
     for i, name in enumerate(SPEC_ATTRIBUTES["estmd"]):
         np.testing.assert_array_equal(arrays[f"{name}_int"], np.full(frames.shape, i + 1))
         np.testing.assert_array_equal(arrays[name], np.full(frames.shape, (i + 1) / 16.0))  # the float view
