@@ -558,20 +558,22 @@ def box_blur(x, size):
 
 
 def check_frame_size(params, height, width):
-    """Refuse a frame too small for ``params``: ``shift < height`` and ``shift <= width - 2``.
+    """Refuse a frame too narrow for ``params``: ``shift <= width - 2``.
 
-    The products compare pixels ``shift`` apart: a shift as large as the frame makes them zero
-    everywhere (or, wrapped, a copy of the frame), and the streaming hardware's window needs
-    ``shift <= width - 2``. The three models share this rule, so one config is valid for all.
+    The products compare pixels ``shift`` apart: a shift as wide as the frame makes the
+    horizontal ones zero everywhere, and the streaming hardware's window needs
+    ``shift <= width - 2`` (it fails to build beyond). The three models share this rule, so one
+    config is valid for all. A shift as high as the frame is allowed: a one-row clip has no
+    vertical motion, and its vertical products are zero, as they should be.
 
     Raises
     ------
     ParameterError
     """
     s = params.shift
-    if s >= height or s > width - 2:
-        raise ParameterError(f"shift={s} needs a frame at least {s + 2} pixels wide and {s + 1} high "
-                             f"(the products compare pixels {s} apart); the frame is {width}x{height}")
+    if s > width - 2:
+        raise ParameterError(f"shift={s} needs a frame at least {s + 2} pixels wide (the products compare "
+                             f"pixels {s} apart); the frame is {width}x{height}")
 
 
 def pixel_emd(frames, params=None):

@@ -12,6 +12,7 @@ import pytest
 import golden
 from emdfx import cli
 from emdfx.commands import run as run_cmd
+from emdfx.io import read_clip
 from testvectors import stimuli
 
 PIXEL = ("mask", "hx", "gx", "dh", "dv", "ch", "cv", "c", "d")
@@ -349,3 +350,15 @@ def test_run_fixed_model_equals_direct_call(tmp_path, bar_clip, target_clip, pip
         np.testing.assert_array_equal(data[name], getattr(view, name))          # their golden-unit view
     assert data["metadata"]["overflow"] == dict(ref.overflow)
     assert data["metadata"]["model"] == "fixed"
+
+
+def test_run_on_a_one_row_clip_writes_its_animation(tmp_path, capsys):
+    """Issue 12: a (2, 1, 100000) clip failed in ffmpeg, then in the GIF fallback (two tracebacks)."""
+    path = tmp_path / "thin.npy"
+    np.save(path, np.random.default_rng(1).integers(0, 256, (2, 1, 100000), dtype=np.uint8))
+    out = tmp_path / "out"
+    assert cli.main(["run", "pixel-emd", str(path), "--out", str(out), "--panels", "1"]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    assert "animation.mp4" in files(out)
+    clip, _ = read_clip(out / "animation.mp4")
+    assert clip.shape[0] == 2 and max(clip.shape[1:]) <= 4096

@@ -107,3 +107,12 @@ def test_verify_rebuild_catches_edited_expected_words(folder, tmp_path, capsys):
     assert main(["verify", "--rebuild", str(out)]) == 1
     text = capsys.readouterr().out
     assert "expected.hex" in text and "Traceback" not in text
+
+
+def test_verify_help_is_plain_text(capsys):
+    with pytest.raises(SystemExit):
+        main(["verify", "--help"])
+    text = capsys.readouterr().out
+    assert "--rebuild" in text and "manifest.json" in text
+    for markup in ("``", ":func:", ":class:", ":mod:"):
+        assert markup not in text

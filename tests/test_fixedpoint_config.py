@@ -382,3 +382,16 @@ def test_estmd_toml_values_are_type_checked(tmp_path):
     path.write_text("[formats.lmc]\nsigned = 1\nint_bits = 1\nfrac_bits = 20\n")
     with pytest.raises(ParameterError, match=r"\[formats.lmc\]: signed must be a boolean"):
         ESTMDConfig.from_toml(path)
+
+
+def test_check_frame_refuses_what_the_design_cannot_build():
+    cfg = PixelEMDConfig.default().replace_params(shift=14)
+    cfg.check_frame(16, 1)                        # shift <= width - 2; any height
+    with pytest.raises(ParameterError, match="shift=14 needs a frame at least 16 pixels wide .* the frame is 15x15"):
+        cfg.check_frame(15, 15)
+    e = ESTMDConfig(golden.ESTMDParams(subsample=4))
+    e.check_frame(8, 4)
+    with pytest.raises(ParameterError, match="subsample=4 needs a frame at least 8x4 pixels"):
+        e.check_frame(7, 4)
+    with pytest.raises(ParameterError, match="subsample=4"):
+        e.check_frame(8, 3)

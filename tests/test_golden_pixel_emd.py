@@ -670,3 +670,14 @@ def test_bad_inputs(frames, match):
     for params in (PixelEMDParams.streaming(), PixelEMDParams.thesis()):
         with pytest.raises(InputError, match=match):
             pixel_emd(frames, params)
+
+
+def test_shift_must_fit_the_frame():
+    import golden
+    from golden.errors import ParameterError
+
+    frames = np.zeros((3, 2, 8), np.uint8)
+    golden.pixel_emd(frames, golden.PixelEMDParams(shift=6))      # 6 <= 8 - 2; the height does not matter
+    for shift in (7, 8, 100):
+        with pytest.raises(ParameterError, match=f"shift={shift} needs a frame"):
+            golden.pixel_emd(frames, golden.PixelEMDParams(shift=shift))
