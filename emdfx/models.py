@@ -26,11 +26,10 @@ import dataclasses
 import importlib
 import math
 import time
-import tomllib
 
 import golden
-from golden.errors import InputError, ParameterError
-from golden.toml_types import check_toml_types, param_types
+from golden.errors import ParameterError
+from golden.toml_types import check_toml_types, param_types, read_toml
 
 __all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "check_config", "run_model"]
 
@@ -52,19 +51,7 @@ def _check_choice(what, value, options):
 
 def load_config(path, pipeline):
     """The ``[params]`` table of a TOML config as a dict (see the module docstring)."""
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"--config {path}: no such file") from None
-    except IsADirectoryError:
-        raise InputError(f"--config {path}: is a folder, not a TOML file") from None
-    except OSError as exc:
-        raise InputError(f"--config {path}: cannot read ({exc.strerror or exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"--config {path}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise InputError(f"--config {path}: not a text file (not UTF-8)") from None
+    data = read_toml(path, "--config")
     declared = data.get("pipeline", pipeline)
     if declared != pipeline:
         raise ParameterError(f"--config {path}: the file is for pipeline {declared!r}, not {pipeline!r}")

@@ -23,7 +23,7 @@ import numpy as np
 
 import golden
 from golden.errors import InputError, ParameterError
-from golden.toml_types import check_toml_types, param_types
+from golden.toml_types import check_toml_types, param_types, read_toml
 from golden.lowpass import alpha as lowpass_alpha
 
 from .formats import Format
@@ -175,20 +175,7 @@ class _Config:
         path = os.fspath(path)
         if isinstance(path, bytes):
             raise TypeError(f"{cls.__name__}.from_toml(path): path must be a str or os.PathLike of str, got bytes")
-        try:
-            with open(path, "rb") as fh:
-                raw = fh.read()
-        except FileNotFoundError:
-            raise InputError(f"config {path}: no such file") from None
-        except IsADirectoryError:
-            raise InputError(f"config {path}: is a folder, not a TOML file") from None
-        except OSError as exc:
-            raise InputError(f"config {path}: cannot read ({exc.strerror or exc})") from None
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError:
-            raise InputError(f"config {path}: not a text file (not UTF-8)") from None
-        return cls._from_text(text, f"config {path}")
+        return cls._from_data(read_toml(path, "config"), f"config {path}")
 
     @classmethod
     def from_toml_string(cls, text):
@@ -204,14 +191,14 @@ class _Config:
         if not isinstance(text, str):
             raise TypeError(f"{cls.__name__}.from_toml_string(text): text must be a str, got {type(text).__name__}"
                             + ("; use from_toml() for a file" if isinstance(text, os.PathLike) else ""))
-        return cls._from_text(text, "config")
-
-    @classmethod
-    def _from_text(cls, text, where):
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise InputError(f"{where}: not valid TOML ({exc})") from None
+            raise InputError(f"config: not valid TOML ({exc})") from None
+        return cls._from_data(data, "config")
+
+    @classmethod
+    def _from_data(cls, data, where):
         extra = set(data) - {"pipeline", "params", "formats"}
         if extra:
             raise ParameterError(f"{where}: unknown top-level key(s) {sorted(extra)}; known: pipeline, [params], [formats]")

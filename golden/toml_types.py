@@ -10,7 +10,28 @@ import dataclasses
 
 from .errors import ParameterError
 
-__all__ = ["check_toml_types", "param_types"]
+__all__ = ["check_toml_types", "param_types", "read_toml"]
+
+
+def read_toml(path, what):
+    """Parse the TOML file ``path``; every failure an InputError ``"{what} {path}: ..."``."""
+    import tomllib
+
+    from .errors import InputError
+
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"{what} {path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{what} {path}: is a folder, not a TOML file") from None
+    except OSError as exc:
+        raise InputError(f"{what} {path}: cannot read ({exc.strerror or exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{what} {path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{what} {path}: not a text file (not UTF-8)") from None
 
 _TYPE_NAMES = {bool: "a boolean (true or false)", int: "an integer", float: "a number", str: "a string"}
 
