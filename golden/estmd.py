@@ -330,10 +330,6 @@ def estmd(frames, params=None):
     elif not isinstance(params, ESTMDParams):
         raise ParameterError(f"params must be an ESTMDParams, got {type(params).__name__}")
     frames = check_clip(frames)
-    k = params.subsample
-    if frames.shape[1] < k or frames.shape[2] < k:
-        raise ParameterError(f"subsample={k} needs a frame at least {k}x{k} pixels (one receptor); "
-                             f"the frame is {frames.shape[2]}x{frames.shape[1]}")
     a = params.alphas()
 
     x = receptor_sampling(to_unit(frames), params.subsample)

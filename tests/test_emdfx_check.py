@@ -113,4 +113,4 @@ def test_estmd_too_few_receptors_exit_2(tmp_path, capsys):
     fixedpoint.ESTMDConfig.default(golden.ESTMDParams(subsample=2)).to_toml(tmp_path / "k2.toml")
     argv = ["check", "estmd", "--stimulus", "moving_bar", "--width", "3", "--config", str(tmp_path / "k2.toml")]
     assert main(argv) == 2
-    assert "fewer than 2 receptors" in capsys.readouterr().err
+    assert "subsample=2 needs a frame at least 4x2 pixels (2 receptors wide" in capsys.readouterr().err

@@ -468,10 +468,3 @@ def test_params_of_wrong_type():
     with pytest.raises(ParameterError, match="ESTMDParams"):
         estmd(np.zeros((3, 4, 4), np.uint8), {"fps": 30})
 
-
-def test_subsample_larger_than_the_frame_is_refused():
-    import golden
-    from golden.errors import ParameterError
-
-    with pytest.raises(ParameterError, match="subsample=5 needs a frame at least 5x5 pixels"):
-        golden.estmd(np.zeros((3, 4, 8), np.uint8), golden.ESTMDParams(subsample=5))
