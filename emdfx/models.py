@@ -26,12 +26,12 @@ import dataclasses
 import importlib
 import math
 import time
-import tomllib
 
 import golden
-from golden.errors import InputError, ParameterError
+from golden.errors import ParameterError
+from golden.toml_types import check_toml_types, param_types, read_toml
 
-__all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "run_model"]
+__all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "check_config", "run_model"]
 
 PIPELINES = ("pixel-emd", "estmd")
 MODELS = ("golden", "fixed")
@@ -51,15 +51,7 @@ def _check_choice(what, value, options):
 
 def load_config(path, pipeline):
     """The ``[params]`` table of a TOML config as a dict (see the module docstring)."""
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"--config {path}: no such file") from None
-    except OSError as exc:
-        raise InputError(f"--config {path}: cannot read ({exc.strerror or exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"--config {path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "--config")
     declared = data.get("pipeline", pipeline)
     if declared != pipeline:
         raise ParameterError(f"--config {path}: the file is for pipeline {declared!r}, not {pipeline!r}")
@@ -69,6 +61,7 @@ def load_config(path, pipeline):
             raise ParameterError(f"--config {path}: [params] must be a table")
     else:
         params = {k: v for k, v in data.items() if k != "pipeline" and not isinstance(v, dict)}
+    check_toml_types(params, param_types(_params_class(pipeline)), f"--config {path}: [params]")
     return dict(params)
 
 
@@ -116,6 +109,10 @@ def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps
         params = cls(**kwargs)
     except TypeError as exc:  # a wrongly typed value the dataclass cannot take
         raise ParameterError(f"{pipeline} parameters: {exc}") from None
+    except ParameterError as exc:
+        if config_path:
+            raise ParameterError(f"--config {config_path}: {exc}") from None
+        raise
     return params, source
 
 
@@ -136,7 +133,7 @@ def integer_config(pipeline, path=None, params=None):
     formats (for ``params`` when given). The one place the CLI turns ``--config`` into a config."""
     import fixedpoint
     cls = fixedpoint.PixelEMDConfig if pipeline == "pixel-emd" else fixedpoint.ESTMDConfig
-    return cls.default(params) if not path else cls.from_toml(str(path))
+    return cls.default(params) if not path else cls.from_toml(path)
 
 
 def _fixed_config(fp, pipeline, params, config_path, preset, fps_source):
@@ -150,6 +147,16 @@ def _fixed_config(fp, pipeline, params, config_path, preset, fps_source):
     if fps_source in ("--fps", "video") and config.params.fps != params.fps:
         config = config.replace_params(fps=params.fps)
     return config
+
+
+def check_config(pipeline, model, *, preset=None, config_path=None, fps=None):
+    """Build (and throw away) the parameters and, for ``"fixed"``, the integer config: every
+    check that needs no clip, run before a long video is decoded. Raises as :func:`run_model`."""
+    _check_choice("pipeline", pipeline, PIPELINES)
+    _check_choice("--model", model, MODELS)
+    params, source = golden_params(pipeline, preset=preset, config_path=config_path, fps=fps)
+    if model == "fixed":
+        _fixed_config(_fixedpoint(), pipeline, params, config_path, preset, source)
 
 
 def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=None, clip_fps=None):
@@ -191,6 +198,7 @@ def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=Non
         fp = _fixedpoint()
         config = _fixed_config(fp, pipeline, params, config_path, preset, fps_source)
         params = config.params
+        config.check_frame(frames.shape[2], frames.shape[1])
         fn = fp.pixel_emd if pipeline == "pixel-emd" else fp.estmd
         try:
             result = fn(frames, config)

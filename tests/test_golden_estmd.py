@@ -467,3 +467,4 @@ def test_subsample_larger_than_frame_is_input_error():
 def test_params_of_wrong_type():
     with pytest.raises(ParameterError, match="ESTMDParams"):
         estmd(np.zeros((3, 4, 4), np.uint8), {"fps": 30})
+

@@ -29,7 +29,7 @@ from golden.errors import ParameterError
 from .. import pictures
 from ..atomic import atomic_dir, atomic_write, check_out_dir
 from ..io import parse_frames, read_clip
-from ..models import MODELS, PIPELINES, PRESETS, run_model
+from ..models import MODELS, PIPELINES, PRESETS, check_config, run_model
 
 __all__ = ["add_parser", "run", "write_run", "save_npz", "estmd_peaks", "summarize"]
 
@@ -39,8 +39,8 @@ animation of the outputs beside the input.
 
 INPUT is a video file (mp4, mov, avi, mkv, ...), a folder of images or a quoted glob of images
 (png, jpg, bmp, tif; sorted naturally by name), or a .npy array (T, H, W) uint8 (also
-(T, H, W, 3) colour, or float in [0, 1] converted with rint(255 x)). Colour is made grey with
-0.2989 R + 0.5870 G + 0.1140 B, rounded to uint8.
+(T, H, W, 3) RGB or (T, H, W, 4) RGBA colour, alpha dropped, or float in [0, 1] converted with
+rint(255 x)). Colour is made grey with 0.2989 R + 0.5870 G + 0.1140 B, rounded to uint8.
 
 The frame rate is --fps if given, else the config file's fps, else the video's own, else the
 parameter default (30)."""
@@ -61,7 +61,8 @@ def add_parser(sub):
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
     p.add_argument("input", metavar="INPUT", help="video file, image folder or glob, or .npy clip")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; files of the same name replaced)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; an existing emdfx output folder is replaced as a whole; "
+                   "a non-empty folder that is not one is refused)")
     p.add_argument("--model", choices=MODELS, default="golden",
                    help="float golden model (default) or the bit-exact integer model")
     p.add_argument("--preset", choices=PRESETS, default=None,
@@ -70,7 +71,8 @@ def add_parser(sub):
                    help="TOML parameters ([params] table; the fixed model also reads [formats])")
     p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
     p.add_argument("--frames", metavar="A:B", default=None,
-                   help="frame range, half-open, either side optional (e.g. 10:50, :100, 200:)")
+                   help="frame range, half-open, either side optional (e.g. 10:50, :100, 200:); a single "
+                   "number N is frame N alone (too short for a motion model: use N:M)")
     p.add_argument("--panels", type=int, default=4, metavar="N",
                    help="number of evenly spaced panel PNGs (default 4; 0 for none)")
     p.add_argument("--panel-frames", metavar="LIST", default=None,
@@ -223,7 +225,7 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
                     yield img
         if animate:
             path = pictures.animation(os.path.join(stage, "animation.mp4"), movie, fps)
-            written["animation"] = os.path.basename(path)
+            written["animation"] = None if path is None else os.path.basename(path)
         with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
             fh.write("\n".join(summary_lines) + "\n")
         listed = written["panels"] + ([written["animation"]] if written["animation"] else []) + ["summary.txt"]
@@ -250,6 +252,7 @@ def run(args):
         raise ParameterError(f"--panels must be >= 0, got {args.panels}")
     if args.preset is not None and args.pipeline != "pixel-emd":
         raise ParameterError("--preset applies to pixel-emd only (the ESTMD has one parameter set)")
+    check_config(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps)
     frames, clip_fps = read_clip(args.input, frames=rng, progress=True)
     if panel_frames is not None:
         pictures.select_frames(frames.shape[0], panel_frames=panel_frames)  # fail before the model runs

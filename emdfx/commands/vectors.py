@@ -44,7 +44,9 @@ def add_parser(sub):
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=("pixel-emd", "estmd"), help="which design")
     add_clip_source(p, "clip (video, image folder or glob, .npy), exported whole unless cropped; or use --stimulus")
-    p.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output folder (created; an existing emdfx output folder is replaced as a whole; "
+                   "a non-empty folder that is not one is refused)")
     p.add_argument("--config", metavar="FILE", default=None, help="integer-model TOML config (default: the default config)")
     p.add_argument("--width", type=int, default=None, metavar="W",
                    help="frame width (default: the clip's; 16 with --stimulus); smaller crops INPUT")
@@ -73,6 +75,7 @@ def run(args):
     check_out_dir(args.out)
     if not 0 <= args.seed < 2**31:
         raise ParameterError(f"--seed must be in [0, 2**31), got {args.seed}")
+    config = _config(args)
     if args.stimulus is not None:
         for name, default in STIMULUS_SIZE.items():
             if getattr(args, name) is None:
@@ -80,7 +83,7 @@ def run(args):
     clip, source = _clip(args)
     if args.input is not None:
         _check_crop(args, clip)
-    config = _config(args)
+    config.check_frame(clip.shape[2], clip.shape[1])
     m = write_vectors(args.out, args.pipeline, clip, config, stall=args.stall, seed=args.seed, source=source,
                       external_stores=args.external_stores)
     o = m["output"]
@@ -143,6 +146,7 @@ def check_verilator(args, clip, source):
         raise ParameterError("--vcd is only available with --backend amaranth")
     config = _config(args)
     T, H, W = clip.shape
+    config.check_frame(W, H)
     print(f"emdfx check {args.pipeline}: {source}, {W}x{H}, {T} frames, "
           f"config {args.config or 'default'}, backend verilator, stall {args.stall:g}, seed {args.seed}")
     with tempfile.TemporaryDirectory(prefix="emdfx-cosim-") as tmp:
