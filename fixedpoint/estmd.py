@@ -27,7 +27,7 @@ from .formats import fit_code, lp_step, q_code, round_shift
 from .result import IntResult
 
 __all__ = [
-    "estmd", "COUNTERS", "OUTPUT_FORMATS", "format_code", "lp_update", "lipetz_divide",
+    "estmd", "ESTMDStepper", "COUNTERS", "STATE_WORDS", "OUTPUT_FORMATS", "format_code", "lp_update", "lipetz_divide",
     "receptor_sampling", "retina_blur", "fdsr_step", "lateral_inhibition", "lobula",
 ]
 
@@ -346,25 +346,24 @@ def lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D
     return n_state, n_out
 
 
+#: Per-pixel state words, in the order of the kernel's state array (what the hardware keeps in
+#: its frame-sized state memory).
+STATE_WORDS = ("L", "X", "Lc", "S_on", "S_off", "D_on", "D_off")
+
+
 @numba.njit(cache=True)
-def _estmd_kernel(frames, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale,
+def _estmd_kernel(frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale,
                   polarity, li_centre, li_ring,
                   FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
-                  out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
+                  state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
                   counts):
+    """Frames ``t0 .. t0 + T - 1`` of a clip; ``state`` (:data:`STATE_WORDS`) is carried in place."""
     T = frames.shape[0]
     h, w = out_I.shape[1], out_I.shape[2]
     R = np.empty((h, w), np.int64)
-    # Per-pixel state words: what the hardware keeps in its frame-sized state memory.
-    L = np.zeros((h, w), np.int64)
-    X = np.zeros((h, w), np.int64)
-    Lc = np.zeros((h, w), np.int64)
-    S_on = np.zeros((h, w), np.int64)
-    S_off = np.zeros((h, w), np.int64)
-    D_on = np.zeros((h, w), np.int64)
-    D_off = np.zeros((h, w), np.int64)
+    L, X, Lc, S_on, S_off, D_on, D_off = state[0], state[1], state[2], state[3], state[4], state[5], state[6]
     for t in range(T):
-        first = t == 0
+        first = t0 + t == 0
         receptor_sampling(frames[t], k, R)
         counts[_RETINA] += retina_blur(R, wts, gauss_scale, FR, out_I[t])
         _temporal(out_I[t], first, table, alphas, a_scale, abar, abar_scale,
@@ -406,29 +405,93 @@ def estmd(frames_u8, config=None):
     ParameterError
         ``config`` is not an ESTMDConfig (a velocity lateral inhibition is refused by the config).
     """
-    if config is None:
-        config = ESTMDConfig.default()
-    if not isinstance(config, ESTMDConfig):
-        raise ParameterError(f"config must be an ESTMDConfig, got {type(config).__name__}")
-    frames = check_clip(frames_u8, allow_float=False)
-    p = config.params
-    k = p.subsample
-    T, H, W = frames.shape
-    if H < k or W < k:
-        raise InputError(f"frames of {H}x{W} pixels are smaller than one {k}x{k} receptor block (subsample={k})")
-    h, w = H // k, W // k
-    fm = config.formats
-    al = config.alphas
-    alphas = tuple(np.int64(al[n]) for n in ("a_adapt", "a_delay", "a_lmc", "a_fast", "a_slow", "a_lobula"))
-    names = ("retina", "adapt", "photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output")
-    arrays = {n: np.empty((T, h, w), np.int64) for n in names}
-    counts = np.zeros(len(COUNTERS), np.int64)
-    codes = [format_code(fm[s]) for s in ("retina", "adapt_state", "pow_addr", "photoreceptor",
-                                            "lamina_state", "lmc", "fdsr_state", "fdsr", "li",
-                                            "lobula_state", "output")]
-    _estmd_kernel(np.ascontiguousarray(frames), k, config.gauss_weights, fm["gauss"].scale,
-                  config.power_table, alphas, fm["alpha"].scale, np.int64(config.constants["abar"].word),
-                  fm["abar"].scale, _POLARITY[p.polarity], _LI_CENTRE, _LI_RING, *codes,
-                  *(arrays[n] for n in names), counts)
-    formats = {n: fm[OUTPUT_FORMATS[n]] for n in names}
-    return IntResult(arrays, formats, dict(zip(COUNTERS, counts.tolist())), config)
+    return ESTMDStepper(config).process(check_clip(frames_u8, allow_float=False))
+
+
+class ESTMDStepper:
+    """The integer ESTMD over a clip given in chunks of frames, with its state words carried.
+
+    ``process(chunk)`` returns an :class:`IntResult` of the chunk's frames (its ``overflow`` the
+    chunk's counts; :attr:`overflow` holds the running totals). Concatenated along axis 0, the
+    chunks' arrays are bit for bit those of :func:`estmd` on the whole clip, for any chunk
+    boundaries: the kernel keeps the per-pixel state words (:data:`STATE_WORDS`) in an array
+    that lives here between calls, and loads them (``first``) only on frame 0 of the clip.
+
+    Parameters
+    ----------
+    config : ESTMDConfig, optional
+
+    Attributes
+    ----------
+    lag : int
+        0 (no frame held back; :meth:`flush` returns an empty result).
+    frames_in, frames_out : int
+    overflow : dict
+        Overflow counts per stage (:data:`COUNTERS`) over every frame so far.
+    """
+
+    lag = 0
+
+    def __init__(self, config=None):
+        if config is None:
+            config = ESTMDConfig.default()
+        if not isinstance(config, ESTMDConfig):
+            raise ParameterError(f"config must be an ESTMDConfig, got {type(config).__name__}")
+        self.config = config
+        self.frames_in = 0
+        self.frames_out = 0
+        self.overflow = dict.fromkeys(COUNTERS, 0)
+        self._state = None
+        self._shape = None
+        fm = config.formats
+        al = config.alphas
+        self._alphas = tuple(np.int64(al[n]) for n in ("a_adapt", "a_delay", "a_lmc", "a_fast", "a_slow", "a_lobula"))
+        self._codes = [format_code(fm[s]) for s in ("retina", "adapt_state", "pow_addr", "photoreceptor",
+                                                     "lamina_state", "lmc", "fdsr_state", "fdsr", "li",
+                                                     "lobula_state", "output")]
+
+    def process(self, frames_u8, last=False):
+        """Take the next chunk of ``n >= 1`` uint8 frames ``(n, H, W)``; return its ``n`` output frames.
+
+        ``frames_u8=None`` with ``last=True`` only ends the clip (an empty result).
+        """
+        config = self.config
+        p = config.params
+        k = p.subsample
+        if frames_u8 is None:
+            if self._shape is None:
+                raise InputError("ESTMDStepper: no frame was given before the flush")
+            frames = np.zeros((0,) + self._shape, np.uint8)
+        else:
+            frames = check_clip(frames_u8, allow_float=False, min_frames=1)
+        T, H, W = frames.shape
+        if self._shape is None:
+            if H < k or W < k:
+                raise InputError(f"frames of {H}x{W} pixels are smaller than one {k}x{k} receptor block "
+                                 f"(subsample={k})")
+            self._shape = (H, W)
+            self._state = np.zeros((len(STATE_WORDS), H // k, W // k), np.int64)
+        elif (H, W) != self._shape:
+            raise InputError(f"frames: chunk of {W}x{H} pixels after chunks of {self._shape[1]}x{self._shape[0]}")
+        h, w = H // k, W // k
+        fm = config.formats
+        names = ("retina", "adapt", "photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output")
+        arrays = {n: np.empty((T, h, w), np.int64) for n in names}
+        counts = np.zeros(len(COUNTERS), np.int64)
+        if T:
+            _estmd_kernel(np.ascontiguousarray(frames), self.frames_in, k, config.gauss_weights, fm["gauss"].scale,
+                          config.power_table, self._alphas, fm["alpha"].scale,
+                          np.int64(config.constants["abar"].word), fm["abar"].scale, _POLARITY[p.polarity],
+                          _LI_CENTRE, _LI_RING, *self._codes, self._state,
+                          *(arrays[n] for n in names), counts)
+        self.frames_in += T
+        self.frames_out = self.frames_in
+        chunk = dict(zip(COUNTERS, counts.tolist()))
+        for name, n in chunk.items():
+            self.overflow[name] += n
+        formats = {n: fm[OUTPUT_FORMATS[n]] for n in names}
+        return IntResult(arrays, formats, chunk, config)
+
+    def flush(self):
+        """End of the clip; nothing is held back, so the result is empty."""
+        return self.process(None, last=True)

@@ -24,19 +24,24 @@ import numba
 import numpy as np
 
 from golden.clip import check_clip
-from golden.errors import ParameterError
+from golden.errors import InputError, ParameterError
 
 from .config import PixelEMDConfig
 from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift
 from .result import IntResult
 
-__all__ = ["pixel_emd", "OUTPUTS", "OVERFLOW_STAGES"]
+__all__ = ["pixel_emd", "PixelEMDStepper", "OUTPUTS", "OVERFLOW_STAGES", "STATE_BITS", "STATE_WORDS"]
 
 #: Output arrays, under the golden model's names, in the order the kernel fills them.
 OUTPUTS = ("mask", "hx", "gx", "yr", "yl", "yd", "yu", "dh", "dv", "ch", "cv", "c", "d")
 #: Stages with an overflow counter, in the order of the kernel's counter array.
 OVERFLOW_STAGES = ("lp_state", "hx", "gx", "y", "direction", "correlation", "d", "c")
 _LP, _HX, _GX, _Y, _DIR, _CORR, _D, _C = range(8)
+#: The kernel's per-pixel state carried between chunks: uint8 planes (strong/weak bits of frames
+#: t-1, t; the 3x3-dilated strong maps of three frames; the last input frame) ...
+STATE_BITS = ("sw0", "sw1", "dil0", "dil1", "dil2", "prev")
+#: ... and int64 words (the FIR's mask history, the recursive lowpass states).
+STATE_WORDS = ("hist", "l1", "l2", "l3")
 
 _NEIGHBORHOOD_CODE = {26: 0, 18: 1, 8: 2}
 _C_POOL_CODE = {"vector": 0, "sum": 1, "product": 2}
@@ -56,15 +61,16 @@ def _root(n, shift, f):
 
 
 @numba.njit(cache=True)
-def _strong_weak(frames, t, t_low, t_high, sw, dil, tmp):
-    """Stages 1-2 of input frame ``t``: strong/weak bits into ``sw``, 3x3-dilated strong into ``dil``."""
-    H, W = frames.shape[1], frames.shape[2]
+def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
+    """Stages 1-2 of an input frame ``cur`` after ``prev``: strong/weak bits into ``sw``,
+    3x3-dilated strong into ``dil``."""
+    H, W = cur.shape
     for y in range(H):
         for x in range(W):
-            if t == 0:
+            if first:
                 a = 0  # dp = 0 on frame 0
             else:
-                a = abs(np.int64(frames[t, y, x]) - np.int64(frames[t - 1, y, x]))
+                a = abs(np.int64(cur[y, x]) - np.int64(prev[y, x]))
             s = 1 if a > t_high else 0
             w = 1 if a > t_low else 0
             sw[y, x] = s | (w << 1)
@@ -88,19 +94,24 @@ def _strong_weak(frames, t, t_low, t_high, sw, dil, tmp):
 
 
 @numba.njit(cache=True)
-def _kernel(frames, t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, taps_scale,
-            a_l, a_h, a_lp, alpha_scale, shift, c_pool,
+def _kernel(frames, t0, last, bits, words, t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask,
+            taps_scale, a_l, a_h, a_lp, alpha_scale, shift, c_pool,
             f_lp, f_hx, f_gx, f_y, f_dir, f_corr, f_d, f_c,
             mask_o, hx_o, gx_o, yr_o, yl_o, yd_o, yu_o, dh_o, dv_o, ch_o, cv_o, c_o, d_o, ovf):
+    """Input frames ``t0 .. t0 + T - 1`` of a clip (``last``: and its end); the state is carried
+    in place in ``bits`` (:data:`STATE_BITS`) and ``words`` (:data:`STATE_WORDS`). Output row 0
+    is output frame ``max(t0 - lag, 0)``."""
     T, H, W = frames.shape
     lag = 1 if nb_code == 0 else 0  # 26: output frame t is decided when input frame t+1 arrives
-    sw = np.zeros((2, H, W), np.uint8)     # bit 0 strong, bit 1 weak; slot = frame & 1
-    dil = np.zeros((3, H, W), np.uint8)    # 3x3-dilated strong; slot = frame % 3
+    sw = bits[0:2]      # bit 0 strong, bit 1 weak; slot = frame & 1
+    dil = bits[2:5]     # 3x3-dilated strong; slot = frame % 3
+    prev = bits[5]      # the last input frame (for dp)
     tmp = np.zeros((H, W), np.uint8)
-    hist = np.zeros((H, W), np.int64)      # FIR: bit k = mask[t-k]
-    l1 = np.zeros((H, W), np.int64)        # recursive states
-    l2 = np.zeros((H, W), np.int64)
-    l3 = np.zeros((H, W), np.int64)
+    hist = words[0]     # FIR: bit k = mask[t-k]
+    l1 = words[1]       # recursive states
+    l2 = words[2]
+    l3 = words[3]
+    out0 = max(t0 - lag, 0)
     n_h, n_g = h_lut.shape[0], g_lut.shape[0]
     lp_s, hx_s, gx_s = f_lp[_SCALE], f_hx[_SCALE], f_gx[_SCALE]
     prod_s = hx_s + gx_s
@@ -110,14 +121,17 @@ def _kernel(frames, t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, 
     c_shift = 2 * corr_s - 2 * f_c[_SCALE]
     n_lp = n_hx = n_gx = n_y = n_dir = n_corr = n_d = n_c = 0
 
-    for t in range(T + lag):
-        if t < T:
-            _strong_weak(frames, t, t_low, t_high, sw[t & 1], dil[t % 3], tmp)
+    for i in range(T + (lag if last else 0)):
+        t = t0 + i
+        if i < T:
+            _strong_weak(frames[i], frames[i - 1] if i > 0 else prev, t == 0, t_low, t_high,
+                         sw[t & 1], dil[t % 3], tmp)
         else:
-            dil[t % 3, :, :] = 0  # frame T: no strong voxel after the clip
+            dil[t % 3, :, :] = 0  # the frame after the clip: no strong voxel
         tau = t - lag  # the output frame decided now
         if tau < 0:
             continue
+        r = tau - out0  # its output row
         swf = sw[tau & 1]
         d_now = dil[tau % 3]
         d_prev = dil[(tau - 1) % 3]
@@ -135,7 +149,7 @@ def _kernel(frames, t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, 
                 if use_next:
                     win |= d_next[y, x]
                 m = 1 if ((code & 1) != 0 or ((code & 2) != 0 and win != 0)) else 0
-                mask_o[tau, y, x] = m
+                mask_o[r, y, x] = m
                 if not recursive:
                     h = ((hist[y, x] << 1) | m) & hist_mask
                     hist[y, x] = h
@@ -172,14 +186,14 @@ def _kernel(frames, t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, 
                     n_hx += o
                     gv, o = _q(z3, lp_s, f_gx)
                     n_gx += o
-                hx_o[tau, y, x] = hv
-                gx_o[tau, y, x] = gv
+                hx_o[r, y, x] = hv
+                gx_o[r, y, x] = gv
 
         # -- neighbour shift, products, pooling ----------------------------------------------
-        gxf = gx_o[tau]
+        gxf = gx_o[r]
         for y in range(H):
             for x in range(W):
-                hv = hx_o[tau, y, x]
+                hv = hx_o[r, y, x]
                 if hv == 0:
                     continue  # every product is 0 and 0 fits every format; outputs are pre-zeroed
                 g_r = gxf[y, x - shift] if x - shift >= 0 else 0      # for yr: gx[y, x-s]
@@ -211,17 +225,19 @@ def _kernel(frames, t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, 
                 else:
                     cc, o = _q(ch * cv, 2 * corr_s, f_c)
                 n_c += o
-                yr_o[tau, y, x] = yr
-                yl_o[tau, y, x] = yl
-                yd_o[tau, y, x] = yd
-                yu_o[tau, y, x] = yu
-                dh_o[tau, y, x] = dh
-                dv_o[tau, y, x] = dv
-                ch_o[tau, y, x] = ch
-                cv_o[tau, y, x] = cv
-                c_o[tau, y, x] = cc
-                d_o[tau, y, x] = dd
+                yr_o[r, y, x] = yr
+                yl_o[r, y, x] = yl
+                yd_o[r, y, x] = yd
+                yu_o[r, y, x] = yu
+                dh_o[r, y, x] = dh
+                dv_o[r, y, x] = dv
+                ch_o[r, y, x] = ch
+                cv_o[r, y, x] = cv
+                c_o[r, y, x] = cc
+                d_o[r, y, x] = dd
 
+    if T:
+        prev[:, :] = frames[T - 1]
     ovf[_LP] += n_lp
     ovf[_HX] += n_hx
     ovf[_GX] += n_gx
@@ -260,34 +276,99 @@ def pixel_emd(frames_u8, config=None):
         int64 ``(T, H, W)`` arrays ``mask`` (0/1), ``hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d``
         in their formats (``formats[name]``), and overflow counts per stage.
     """
-    if config is None:
-        config = PixelEMDConfig.default()
-    if not isinstance(config, PixelEMDConfig):
-        raise ParameterError(f"config must be a PixelEMDConfig, got {type(config).__name__}")
-    frames = np.ascontiguousarray(check_clip(frames_u8, allow_float=False))
-    p, f = config.params, config.formats
-    t_low, t_high = config.thresholds
-    H_taps, G_taps = config.taps
-    recursive = p.filters == "recursive"
-    # Bits of mask history the FIR reads (the config keeps it <= 62); the recursive filters keep none.
-    n_hist = 0 if recursive else max(len(H_taps), len(G_taps))
-    h_lut = _byte_tables(H_taps, (len(H_taps) + 7) // 8)
-    g_lut = _byte_tables(G_taps, (len(G_taps) + 7) // 8)
-    a_l, a_h, a_lp = config.alphas
+    return PixelEMDStepper(config).process(check_clip(frames_u8, allow_float=False), last=True)
 
-    T, Hh, Ww = frames.shape
-    out = {name: np.zeros((T, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
-    ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)
-    _kernel(frames, np.int64(t_low), np.int64(t_high), _NEIGHBORHOOD_CODE[p.neighborhood],
-            recursive, h_lut, g_lut, np.int64((1 << n_hist) - 1), f["taps"].scale,
-            np.int64(a_l), np.int64(a_h), np.int64(a_lp), f["alpha"].scale, p.shift,
-            _C_POOL_CODE[p.c_pool],
-            _fmt(f["lp_state"]), _fmt(f["hx"]), _fmt(f["gx"]), _fmt(f["y"]), _fmt(f["direction"]),
-            _fmt(f["correlation"]), _fmt(f["d"]), _fmt(f["c"]),
-            *(out[name] for name in OUTPUTS), ovf)
 
-    formats = {"mask": None, "hx": f["hx"], "gx": f["gx"], "dh": f["direction"], "dv": f["direction"],
-               "ch": f["correlation"], "cv": f["correlation"], "c": f["c"], "d": f["d"]}
-    formats.update({name: f["y"] for name in ("yr", "yl", "yd", "yu")})
-    overflow = {stage: int(n) for stage, n in zip(OVERFLOW_STAGES, ovf)}
-    return IntResult(out, {name: formats[name] for name in OUTPUTS}, overflow, config)
+class PixelEMDStepper:
+    """The integer pixelEMD over a clip given in chunks of frames, with its state carried.
+
+    ``process(chunk)`` returns an :class:`IntResult` of the output frames completed by the chunk
+    (its ``overflow`` the chunk's counts; :attr:`overflow` the running totals). Concatenated
+    along axis 0, with :meth:`flush` (or ``last=True``) at the end, the arrays are bit for bit
+    those of :func:`pixel_emd` on the whole clip, for any chunk boundaries: the kernel keeps its
+    per-pixel state in two arrays that live here between calls, ``bits`` (:data:`STATE_BITS`,
+    uint8) and ``words`` (:data:`STATE_WORDS`, int64).
+
+    Parameters
+    ----------
+    config : PixelEMDConfig, optional
+
+    Attributes
+    ----------
+    lag : int
+        1 with ``neighborhood=26``: the mask of frame ``t`` needs input frame ``t + 1``, so after
+        input frames ``0 .. n-1`` the outputs ``0 .. n-2`` are out, and the flush decides the
+        last frame with an all-zero frame after the clip (as the whole-clip call). 0 otherwise.
+    frames_in, frames_out : int
+    overflow : dict
+    """
+
+    def __init__(self, config=None):
+        if config is None:
+            config = PixelEMDConfig.default()
+        if not isinstance(config, PixelEMDConfig):
+            raise ParameterError(f"config must be a PixelEMDConfig, got {type(config).__name__}")
+        self.config = config
+        p, f = config.params, config.formats
+        self.lag = 1 if p.neighborhood == 26 else 0
+        self.frames_in = 0
+        self.frames_out = 0
+        self.overflow = dict.fromkeys(OVERFLOW_STAGES, 0)
+        self._finished = False
+        self._bits = self._words = None
+        t_low, t_high = config.thresholds
+        H_taps, G_taps = config.taps
+        recursive = p.filters == "recursive"
+        # Bits of mask history the FIR reads (the config keeps it <= 62); the recursive filters keep none.
+        n_hist = 0 if recursive else max(len(H_taps), len(G_taps))
+        a_l, a_h, a_lp = config.alphas
+        self._args = (np.int64(t_low), np.int64(t_high), _NEIGHBORHOOD_CODE[p.neighborhood], recursive,
+                      _byte_tables(H_taps, (len(H_taps) + 7) // 8), _byte_tables(G_taps, (len(G_taps) + 7) // 8),
+                      np.int64((1 << n_hist) - 1), f["taps"].scale,
+                      np.int64(a_l), np.int64(a_h), np.int64(a_lp), f["alpha"].scale, p.shift,
+                      _C_POOL_CODE[p.c_pool],
+                      _fmt(f["lp_state"]), _fmt(f["hx"]), _fmt(f["gx"]), _fmt(f["y"]), _fmt(f["direction"]),
+                      _fmt(f["correlation"]), _fmt(f["d"]), _fmt(f["c"]))
+        formats = {"mask": None, "hx": f["hx"], "gx": f["gx"], "dh": f["direction"], "dv": f["direction"],
+                   "ch": f["correlation"], "cv": f["correlation"], "c": f["c"], "d": f["d"]}
+        formats.update({name: f["y"] for name in ("yr", "yl", "yd", "yu")})
+        self._formats = {name: formats[name] for name in OUTPUTS}
+
+    def process(self, frames_u8, last=False):
+        """Take the next chunk of ``n >= 1`` uint8 frames ``(n, H, W)``; return the completed outputs.
+
+        ``last=True``: the clip ends with this chunk (``frames_u8`` may then be ``None``); the
+        frame held back is emitted and the stepper takes no more frames.
+        """
+        if self._finished:
+            raise ParameterError("this PixelEMDStepper was flushed (last=True); make a new one for another clip")
+        if frames_u8 is None:
+            if self._bits is None:
+                raise InputError("PixelEMDStepper: no frame was given before the flush")
+            frames = np.zeros((0,) + self._bits.shape[1:], np.uint8)
+        else:
+            frames = np.ascontiguousarray(check_clip(frames_u8, allow_float=False, min_frames=1))
+        T, Hh, Ww = frames.shape
+        if self._bits is None:
+            self._bits = np.zeros((len(STATE_BITS), Hh, Ww), np.uint8)
+            self._words = np.zeros((len(STATE_WORDS), Hh, Ww), np.int64)
+        elif (Hh, Ww) != self._bits.shape[1:]:
+            raise InputError(f"frames: chunk of {Ww}x{Hh} pixels after chunks of "
+                             f"{self._bits.shape[2]}x{self._bits.shape[1]}")
+        t0 = self.frames_in
+        self.frames_in += T
+        stop = self.frames_in - (0 if last else self.lag)
+        n_out = max(stop - max(t0 - self.lag, 0), 0)
+        out = {name: np.zeros((n_out, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
+        ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)
+        _kernel(frames, t0, last, self._bits, self._words, *self._args, *(out[name] for name in OUTPUTS), ovf)
+        self.frames_out += n_out
+        self._finished = last
+        overflow = {stage: int(n) for stage, n in zip(OVERFLOW_STAGES, ovf)}
+        for stage, n in overflow.items():
+            self.overflow[stage] += n
+        return IntResult(out, self._formats, overflow, self.config)
+
+    def flush(self):
+        """End of the clip: the output frame held back (none unless ``neighborhood=26``)."""
+        return self.process(None, last=True)

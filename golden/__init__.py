@@ -1,15 +1,16 @@
 """The float golden models: the reference every other model is checked against.
 
 ``pixel_emd`` (Funni 2019, SPEC section 2) and ``estmd`` (Wang et al.'s layers with Wiederman's
-adaptation, SPEC section 3), each with a frozen parameter dataclass. Float64 throughout.
+adaptation, SPEC section 3), each with a frozen parameter dataclass and a stepper (``PixelEMDStepper``, ``ESTMDStepper``)
+that runs a long clip in chunks of frames with its state carried. Float64 throughout.
 """
 
 from .errors import InputError, ParameterError
-from .estmd import ESTMDParams, ESTMDResult, estmd
-from .pixel_emd import PixelEMDParams, PixelEMDResult, pixel_emd
+from .estmd import ESTMDParams, ESTMDResult, ESTMDStepper, estmd
+from .pixel_emd import PixelEMDParams, PixelEMDResult, PixelEMDStepper, pixel_emd
 
 __all__ = [
     "InputError", "ParameterError",
-    "PixelEMDParams", "PixelEMDResult", "pixel_emd",
-    "ESTMDParams", "ESTMDResult", "estmd",
+    "PixelEMDParams", "PixelEMDResult", "PixelEMDStepper", "pixel_emd",
+    "ESTMDParams", "ESTMDResult", "ESTMDStepper", "estmd",
 ]

@@ -27,7 +27,7 @@ from .errors import InputError, ParameterError
 from .lowpass import alpha, lowpass
 
 __all__ = [
-    "ESTMDParams", "ESTMDResult", "estmd",
+    "ESTMDParams", "ESTMDResult", "estmd", "ESTMDStepper",
     "receptor_sampling", "gaussian_kernel", "retina_blur", "photoreceptor", "lamina",
     "medulla_split", "fdsr", "LI_KERNEL", "lateral_inhibition", "lobula", "peak_position",
 ]
@@ -212,13 +212,17 @@ def retina_blur(x, kernel):
     return _conv2(x, kernel)
 
 
-def photoreceptor(I, params):
+def photoreceptor(I, params, zi=None, return_state=False):
     """Lipetz transform with adaptation: ``P = I^u / (I^u + L^u)``, ``L = LP(I, tau_adapt)``.
 
     ``P = 0.5`` where ``I = L = 0`` (the limit along ``I = L``), so a black start stays defined.
+    ``zi`` is the adaptation state ``L`` of the frame before ``I[0]`` (a stream's previous
+    chunk; ``None`` at the clip start); with ``return_state`` the last frame's ``L`` is returned
+    too, as ``(P, L_last)``.
     """
     I = np.asarray(I, dtype=np.float64)
-    L = lowpass(I, alpha(params.tau_adapt, params.fps))
+    L = lowpass(I, alpha(params.tau_adapt, params.fps), zi=zi)
+    state = L[-1].copy() if return_state else None
     # In place: these are whole-clip arrays, and allocation dominates at video sizes.
     P = I ** params.u
     den = np.power(L, params.u, out=L)
@@ -226,14 +230,21 @@ def photoreceptor(I, params):
     dark = den == 0
     np.divide(P, den, out=P, where=~dark)
     P[dark] = 0.5
-    return P
+    return (P, state) if return_state else P
 
 
-def lamina(P, a_delay, a_lmc):
-    """LMC output ``Y = X - LP(X, a_lmc)`` with the delayed photoreceptor ``X = LP(P, a_delay)``."""
-    X = lowpass(P, a_delay)
-    Lc = lowpass(X, a_lmc)
-    return np.subtract(X, Lc, out=Lc)
+def lamina(P, a_delay, a_lmc, zi=None, return_state=False):
+    """LMC output ``Y = X - LP(X, a_lmc)`` with the delayed photoreceptor ``X = LP(P, a_delay)``.
+
+    ``zi = (X, Lc)`` of the frame before ``P[0]`` (``None`` at the clip start); with
+    ``return_state`` also returns the last frame's ``(X, Lc)``.
+    """
+    zx, zc = (None, None) if zi is None else zi
+    X = lowpass(P, a_delay, zi=zx)
+    Lc = lowpass(X, a_lmc, zi=zc)
+    state = (X[-1].copy(), Lc[-1].copy()) if return_state else None
+    Y = np.subtract(X, Lc, out=Lc)
+    return (Y, state) if return_state else Y
 
 
 def medulla_split(Y):
@@ -242,20 +253,27 @@ def medulla_split(Y):
     return np.maximum(Y, 0.0), np.maximum(-Y, 0.0)
 
 
-def fdsr(v, a_fast, a_slow):
+def fdsr(v, a_fast, a_slow, zi=None, return_state=False):
     """Fast-depolarisation slow-repolarisation adaptation, returning ``f = max(v - S, 0)``.
 
     ``S[n] = S[n-1] + a_n (v[n] - S[n-1])`` with ``a_n = a_fast`` where ``v[n] > S[n-1]``,
-    else ``a_slow``; ``S[0] = v[0]`` (so ``f[0] = 0``). Time on axis 0.
+    else ``a_slow``; ``S[0] = v[0]`` (so ``f[0] = 0``). Time on axis 0. ``zi`` is ``S`` of the
+    frame before ``v[0]`` (a stream's previous chunk; ``None`` at the clip start); with
+    ``return_state`` also returns the last ``S``.
     """
     v = np.asarray(v, dtype=np.float64)
     f = np.zeros_like(v)
-    S = v[0].copy()
-    for n in range(1, v.shape[0]):
+    if zi is None:
+        S = v[0].copy()
+        start = 1
+    else:
+        S = np.array(zi, dtype=np.float64)
+        start = 0
+    for n in range(start, v.shape[0]):
         d = v[n] - S
         S += np.where(d > 0, a_fast, a_slow) * d
         np.maximum(v[n] - S, 0.0, out=f[n])
-    return f
+    return (f, S) if return_state else f
 
 
 # Medulla lateral inhibition: centre 2, the eight inner neighbours 0, the outer ring -1.
@@ -275,28 +293,33 @@ def lateral_inhibition(f):
     return np.maximum(g, 0.0, out=g)
 
 
-def lobula(g_on, g_off, a_lobula, polarity="dark"):
+def lobula(g_on, g_off, a_lobula, polarity="dark", zi=None, return_state=False):
     """Correlate one channel with the delayed other.
 
     ``"dark"``: ``g_on * LP(g_off, a_lobula)`` (a dark target's OFF leading edge, delayed, meets
     its ON trailing edge); ``"light"``: ``g_off * LP(g_on, a_lobula)``; ``"both"``: their sum.
+    ``zi = (LP(g_on), LP(g_off))`` of the frame before (either may be None when its polarity
+    does not use it; ``None`` at the clip start); with ``return_state`` also returns the last
+    frame's pair.
     """
     if polarity not in POLARITIES:
         raise ParameterError(f"polarity must be one of {POLARITIES}, got {polarity!r}")
     g_on = np.asarray(g_on, dtype=np.float64)
     g_off = np.asarray(g_off, dtype=np.float64)
+    z_on, z_off = (None, None) if zi is None else zi
+    d_on = d_off = None
+    if polarity != "light":
+        d_off = lowpass(g_off, a_lobula, zi=z_off)
+    if polarity != "dark":
+        d_on = lowpass(g_on, a_lobula, zi=z_on)
+    state = tuple(None if d is None else d[-1].copy() for d in (d_on, d_off)) if return_state else None
     if polarity == "dark":
-        return _correlate(g_on, g_off, a_lobula)
-    if polarity == "light":
-        return _correlate(g_off, g_on, a_lobula)
-    return _correlate(g_on, g_off, a_lobula) + _correlate(g_off, g_on, a_lobula)
-
-
-def _correlate(direct, delayed, a):
-    """``direct * LP(delayed, a)``, in place on the lowpass output."""
-    out = lowpass(delayed, a)
-    out *= direct
-    return out
+        out = d_off * g_on
+    elif polarity == "light":
+        out = d_on * g_off
+    else:
+        out = d_off * g_on + d_on * g_off
+    return (out, state) if return_state else out
 
 
 def peak_position(output_frame):
@@ -309,6 +332,14 @@ def peak_position(output_frame):
 
 
 # --- pipeline ---------------------------------------------------------------------------------
+
+def _check_params(params):
+    if params is None:
+        return ESTMDParams()
+    if not isinstance(params, ESTMDParams):
+        raise ParameterError(f"params must be an ESTMDParams, got {type(params).__name__}")
+    return params
+
 
 def estmd(frames, params=None):
     """Run the ESTMD on a clip.
@@ -324,29 +355,92 @@ def estmd(frames, params=None):
     -------
     ESTMDResult
         Float64 stage outputs of shape ``(T, H // subsample, W // subsample)``.
-    """
-    if params is None:
-        params = ESTMDParams()
-    elif not isinstance(params, ESTMDParams):
-        raise ParameterError(f"params must be an ESTMDParams, got {type(params).__name__}")
-    frames = check_clip(frames)
-    a = params.alphas()
 
-    x = receptor_sampling(to_unit(frames), params.subsample)
-    I = retina_blur(x, gaussian_kernel(params.blur_size, params.blur_sigma))
-    P = photoreceptor(I, params)
-    Y = lamina(P, a["tau_delay"], a["tau_lmc"])
-    on, off = medulla_split(Y)
-    f_on = fdsr(on, a["tau_fast"], a["tau_slow"])
-    f_off = fdsr(off, a["tau_fast"], a["tau_slow"])
-    if params.lateral_inhibition == "kernel":
-        g_on = lateral_inhibition(f_on)
-        g_off = lateral_inhibition(f_off)
-    else:
-        U, V = velocity.motion_field(I, params.block, params.search)
-        w = velocity.velocity_difference(U, V, params.surround)
-        g_on = velocity.velocity_inhibition(f_on, w, params.k1, params.k2)
-        g_off = velocity.velocity_inhibition(f_off, w, params.k1, params.k2)
-    out = lobula(g_on, g_off, a["tau_lobula"], params.polarity)
-    return ESTMDResult(photoreceptor=P, lmc=Y, f_on=f_on, f_off=f_off, li_on=g_on, li_off=g_off,
-                       output=out, params=params)
+    Notes
+    -----
+    Runs :class:`ESTMDStepper` on the whole clip; use the stepper directly to process a long
+    clip in chunks of frames with bounded memory.
+    """
+    params = _check_params(params)
+    return ESTMDStepper(params).process(check_clip(frames))
+
+
+class ESTMDStepper:
+    """The ESTMD over a clip given in chunks of frames, with its state carried.
+
+    Every stage is causal and frame-synchronous, so ``process`` returns as many output frames
+    as it is given input frames; the outputs of all calls, concatenated along axis 0, are
+    exactly those of :func:`estmd` on the whole clip, for any chunk boundaries.
+
+    Parameters
+    ----------
+    params : ESTMDParams, optional
+
+    Attributes
+    ----------
+    lag : int
+        0: no output frame is held back (:meth:`flush` returns an empty result; it exists so
+        that every stepper of the project is driven the same way).
+    frames_in, frames_out : int
+
+    State carried between chunks: the recursions' last outputs (adaptation ``L``, lamina ``X``
+    and ``Lc``, FDSR ``S_on`` and ``S_off``, the lobula's delayed channel(s)) and, with the
+    velocity inhibition, the last retina frame ``I`` (block matching compares ``I[t-1]`` and
+    ``I[t]``).
+    """
+
+    lag = 0
+
+    def __init__(self, params=None):
+        self.params = _check_params(params)
+        self.frames_in = 0
+        self.frames_out = 0
+        self._state = None
+        self._shape = None
+
+    def process(self, frames, last=False):
+        """Take the next chunk of ``n >= 1`` frames ``(n, H, W)``; return its ``n`` output frames.
+
+        ``frames=None`` with ``last=True`` only ends the clip (an empty result).
+        """
+        p = self.params
+        if frames is None:
+            if self._shape is None:
+                raise InputError("ESTMDStepper: no frame was given before the flush")
+            h, w = self._shape
+            empty = np.zeros((0, h // p.subsample, w // p.subsample))
+            return ESTMDResult(*(empty,) * len(ESTMDResult.FIELDS), params=p)
+        frames = check_clip(frames, min_frames=1)
+        if self._shape is None:
+            self._shape = frames.shape[1:]
+        elif frames.shape[1:] != self._shape:
+            raise InputError(f"frames: chunk of {frames.shape[2]}x{frames.shape[1]} pixels after chunks of "
+                             f"{self._shape[1]}x{self._shape[0]}")
+        a = p.alphas()
+        z = self._state or {}
+        x = receptor_sampling(to_unit(frames), p.subsample)
+        I = retina_blur(x, gaussian_kernel(p.blur_size, p.blur_sigma))
+        P, z_adapt = photoreceptor(I, p, zi=z.get("adapt"), return_state=True)
+        Y, z_lamina = lamina(P, a["tau_delay"], a["tau_lmc"], zi=z.get("lamina"), return_state=True)
+        on, off = medulla_split(Y)
+        f_on, z_on = fdsr(on, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_on"), return_state=True)
+        f_off, z_off = fdsr(off, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_off"), return_state=True)
+        if p.lateral_inhibition == "kernel":
+            g_on = lateral_inhibition(f_on)
+            g_off = lateral_inhibition(f_off)
+        else:
+            U, V = velocity.motion_field(I, p.block, p.search, prev=z.get("retina"))
+            w = velocity.velocity_difference(U, V, p.surround)
+            g_on = velocity.velocity_inhibition(f_on, w, p.k1, p.k2)
+            g_off = velocity.velocity_inhibition(f_off, w, p.k1, p.k2)
+        out, z_lobula = lobula(g_on, g_off, a["tau_lobula"], p.polarity, zi=z.get("lobula"), return_state=True)
+        self._state = {"adapt": z_adapt, "lamina": z_lamina, "fdsr_on": z_on, "fdsr_off": z_off,
+                       "lobula": z_lobula, "retina": I[-1].copy()}
+        self.frames_in += frames.shape[0]
+        self.frames_out = self.frames_in
+        return ESTMDResult(photoreceptor=P, lmc=Y, f_on=f_on, f_off=f_off, li_on=g_on, li_off=g_off,
+                           output=out, params=p)
+
+    def flush(self):
+        """End of the clip; the ESTMD holds no frame back, so the result is empty."""
+        return self.process(None, last=True)

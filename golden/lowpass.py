@@ -21,11 +21,28 @@ def alpha(tau, fps):
     return 1.0 - math.exp(-(1000.0 / fps) / tau)
 
 
-def lowpass(x, a, axis=0):
-    """``y[n] = y[n-1] + a (x[n] - y[n-1])`` along ``axis``, with ``y[0] = x[0]``."""
+def lowpass(x, a, axis=0, zi=None):
+    """``y[n] = y[n-1] + a (x[n] - y[n-1])`` along ``axis``, with ``y[0] = x[0]``.
+
+    Parameters
+    ----------
+    x : array_like
+    a : float
+        Recursion coefficient (:func:`alpha`).
+    axis : int
+    zi : array_like, optional
+        The output before ``x[0]`` (``y[-1]``, the last output of the previous chunk of a
+        stream): then ``y[0] = zi + a (x[0] - zi)``, so chunks of a clip filtered one after the
+        other give the whole clip's output exactly. ``None`` loads ``y[0] = x[0]`` (clip start).
+    """
     x = np.moveaxis(np.asarray(x, dtype=np.float64), axis, 0)
     y = np.empty_like(x)
-    y[0] = x[0]
+    if x.shape[0] == 0:
+        return np.moveaxis(y, 0, axis)
+    if zi is None:
+        y[0] = x[0]
+    else:
+        y[0] = zi + a * (x[0] - zi)
     for n in range(1, x.shape[0]):
         y[n] = y[n - 1] + a * (x[n] - y[n - 1])
     return np.moveaxis(y, 0, axis)

@@ -37,11 +37,11 @@ import numpy as np
 from scipy import ndimage
 
 from .clip import check_clip, to_unit
-from .errors import ParameterError
+from .errors import InputError, ParameterError
 from .lowpass import alpha, lowpass
 
 __all__ = [
-    "PixelEMDParams", "PixelEMDResult", "EMDProducts", "pixel_emd",
+    "PixelEMDParams", "PixelEMDResult", "EMDProducts", "pixel_emd", "PixelEMDStepper",
     "temporal_derivative", "hysteresis", "hysteresis_thesis", "relative_thresholds",
     "fir_taps", "fir", "hg_filters", "neighbour_shift", "emd_products", "pooling",
     "histeq", "box_blur",
@@ -557,6 +557,25 @@ def box_blur(x, size):
 # The pipeline
 
 
+def _check_params(params):
+    if params is None:
+        return PixelEMDParams()
+    if not isinstance(params, PixelEMDParams):
+        raise ParameterError(f"params must be a PixelEMDParams, got {type(params).__name__}")
+    return params
+
+
+def _spatial_stages(mask, hx, gx, params):
+    """Stages 4-6 and the display blur: per frame, so any run of frames gives the same values."""
+    p = emd_products(hx, gx, params.shift, wrap=params.wrap, convention=params.convention)
+    c, d = pooling(p.dh, p.dv, p.ch, p.cv, params.c_pool)
+    if params.display_blur and c.shape[0]:
+        c = box_blur(c, params.display_blur)
+        d = box_blur(d, params.display_blur)
+    return PixelEMDResult(mask=mask, hx=hx, gx=gx, yr=p.yr, yl=p.yl, yd=p.yd, yu=p.yu,
+                          dh=p.dh, dv=p.dv, ch=p.ch, cv=p.cv, c=c, d=d, params=params)
+
+
 def pixel_emd(frames, params=None):
     """Run the pixelEMD on a clip.
 
@@ -570,29 +589,171 @@ def pixel_emd(frames, params=None):
     Returns
     -------
     PixelEMDResult
+
+    Notes
+    -----
+    The streaming preset runs :class:`PixelEMDStepper` on the whole clip; to process a long clip
+    in chunks of frames with bounded memory, use the stepper directly. The thesis preset is
+    whole-clip by nature (see :class:`PixelEMDStepper`).
     """
-    if params is None:
-        params = PixelEMDParams()
-    if not isinstance(params, PixelEMDParams):
-        raise ParameterError(f"params must be a PixelEMDParams, got {type(params).__name__}")
+    params = _check_params(params)
     frames = check_clip(frames)
-    if params.histeq:
-        x = histeq(frames)
-    elif params.preset == "thesis":
-        x = to_unit(frames)   # MATLAB: x = double(gray) / 255, then filter
-    else:
-        x = frames            # uint8 stays integer so the difference is exact
+    if params.preset != "thesis":
+        return PixelEMDStepper(params).process(frames, last=True)
+    x = histeq(frames) if params.histeq else to_unit(frames)   # MATLAB: x = double(gray) / 255
     a = np.abs(temporal_derivative(x, params.derivative_start))
-    if params.preset == "thesis":
-        mask = hysteresis_thesis(a, params.tl, params.th, relative=True, connectivity=26)
-    else:
-        mask = hysteresis(a, params.tl, params.th, params.neighborhood)
+    mask = hysteresis_thesis(a, params.tl, params.th, relative=True, connectivity=26)
     mask = mask.astype(np.float64)
     hx, gx = hg_filters(mask, params)
-    p = emd_products(hx, gx, params.shift, wrap=params.wrap, convention=params.convention)
-    c, d = pooling(p.dh, p.dv, p.ch, p.cv, params.c_pool)
-    if params.display_blur:
-        c = box_blur(c, params.display_blur)
-        d = box_blur(d, params.display_blur)
-    return PixelEMDResult(mask=mask, hx=hx, gx=gx, yr=p.yr, yl=p.yl, yd=p.yd, yu=p.yu,
-                          dh=p.dh, dv=p.dv, ch=p.ch, cv=p.cv, c=c, d=d, params=params)
+    return _spatial_stages(mask, hx, gx, params)
+
+
+class PixelEMDStepper:
+    """The streaming pixelEMD over a clip given in chunks of frames, with its state carried.
+
+    ``process`` returns the output frames that are complete after a chunk; the outputs of all
+    calls, concatenated along axis 0 (with :meth:`flush` at the end), are exactly those of
+    :func:`pixel_emd` on the whole clip, for any chunk boundaries.
+
+    Parameters
+    ----------
+    params : PixelEMDParams, optional
+        The streaming preset (default). The thesis preset is refused with a ParameterError: its
+        thresholds are relative to the whole clip's ``|dx|`` range and its hysteresis labels
+        26-connected regions over the whole clip, so no output frame is known before the last
+        input frame; run :func:`pixel_emd` on the whole clip instead.
+
+    Attributes
+    ----------
+    lag : int
+        Output frames held back: 1 with ``neighborhood=26`` (the mask of frame ``t`` needs the
+        strong voxels of input frame ``t + 1``), else 0. After the input frames ``0 .. n-1`` the
+        outputs ``0 .. n-1-lag`` are out; :meth:`flush` (or ``process(..., last=True)``) emits
+        the last frame, deciding it with no strong voxel after the clip, as the whole-clip call.
+    frames_in, frames_out : int
+        Input frames taken and output frames returned so far.
+
+    State carried between chunks: the last input frame (for ``dx``), ``|dx|`` of the last
+    ``lag + 1`` frames (18/26: the hysteresis window's frame ``t - 1``; 26 also the frame held
+    back), the last ``len(taps) - 1`` masks (FIR) or the three lowpass outputs (recursive).
+    """
+
+    def __init__(self, params=None):
+        params = _check_params(params)
+        if params.preset == "thesis":
+            raise ParameterError(
+                "the thesis preset cannot run in chunks: its thresholds are relative to the whole "
+                "clip's |dx| range and its hysteresis labels 26-connected regions over the whole "
+                "clip; run golden.pixel_emd on the whole clip")
+        self.params = params
+        self.lag = 1 if params.neighborhood == 26 else 0
+        self._context = {26: 2, 18: 1, 8: 0}[params.neighborhood]
+        self.frames_in = 0
+        self.frames_out = 0
+        self._finished = False
+        self._shape = None
+        self._prev = None      # last input frame (after histeq), for dx
+        self._a = None         # |dx| of the last self._context input frames
+        self._masks = None     # FIR: masks of the last len(taps) - 1 output frames, uint8
+        self._lp = None        # recursive: last outputs of the three lowpass stages
+
+    def _take(self, frames):
+        if self._finished:
+            raise ParameterError("this PixelEMDStepper was flushed (last=True); make a new one for another clip")
+        if frames is None:
+            if self._shape is None:
+                raise InputError("PixelEMDStepper: no frame was given before the flush")
+            return np.zeros((0,) + self._shape, np.uint8)
+        frames = check_clip(frames, min_frames=1)
+        if self._shape is None:
+            self._shape = frames.shape[1:]
+        elif frames.shape[1:] != self._shape:
+            raise InputError(f"frames: chunk of {frames.shape[2]}x{frames.shape[1]} pixels after chunks of "
+                             f"{self._shape[1]}x{self._shape[0]}")
+        return frames
+
+    def process(self, frames, last=False):
+        """Take the next chunk of frames; return the output frames completed by it.
+
+        Parameters
+        ----------
+        frames : array_like, (n, H, W)
+            The next ``n >= 1`` frames (uint8 or floats in [0, 1], as :func:`pixel_emd`), or
+            ``None`` with ``last=True``.
+        last : bool
+            This is the end of the clip: also emit the frame held back (``lag``); the stepper
+            takes no more frames afterwards.
+
+        Returns
+        -------
+        PixelEMDResult
+            Output frames ``frames_out .. frames_out + m - 1`` (``m`` may be 0).
+        """
+        frames = self._take(frames)
+        p = self.params
+        n = frames.shape[0]
+        if p.histeq:
+            x = histeq(frames)
+        else:
+            x = frames   # uint8 stays integer so the difference is exact
+        # Stage 1 with the previous frame in front (dx[0] = 0 at the clip start only).
+        if self._prev is None:
+            dx = temporal_derivative(x, "zero")
+        else:
+            dx = temporal_derivative(np.concatenate([self._prev[None], x]), "zero")[1:]
+        if n:
+            self._prev = x[-1].copy()
+        a = np.abs(dx)
+        # Stage 2 over the carried |dx| frames and the chunk; ext[i] is input frame ext_start + i.
+        ext = a if self._a is None else np.concatenate([self._a, a])
+        ext_start = self.frames_in - (0 if self._a is None else self._a.shape[0])
+        self.frames_in += n
+        stop = self.frames_in - (0 if last else self.lag)   # output frames frames_out .. stop-1
+        if ext.shape[0]:
+            mask = hysteresis(ext, p.tl, p.th, p.neighborhood)[self.frames_out - ext_start:stop - ext_start]
+        else:
+            mask = np.zeros((0,) + self._shape, bool)
+        keep = min(self._context, ext.shape[0])
+        self._a = ext[ext.shape[0] - keep:].copy()
+        self.frames_out = stop
+        self._finished = last
+        hx, gx = self._filters(mask)
+        return _spatial_stages(mask.astype(np.float64), hx, gx, p)
+
+    def flush(self):
+        """End of the clip: the output frame held back (none unless ``neighborhood=26``)."""
+        return self.process(None, last=True)
+
+    def _filters(self, mask):
+        """Stage 3 on the new mask frames, continuing the filters' state."""
+        p = self.params
+        if p.filters == "fir":
+            H, G = fir_taps(p)
+            k = max(len(H), len(G)) - 1
+            if self._masks is None:   # frames before the clip: mask 0, the zero initial state
+                self._masks = np.zeros((k,) + mask.shape[1:], np.uint8)
+            b = np.concatenate([self._masks, mask.astype(np.uint8)]).astype(np.float64)
+            self._masks = b[b.shape[0] - k:].astype(np.uint8)
+            return _fir_tail(b, H, k), _fir_tail(b, G, k)
+        a_l, a_h, a_lp = (alpha(tau, p.fps) for tau in (p.tau_l, p.tau_h, p.tau_lp))
+        z = self._lp or (None, None, None)
+        l1 = lowpass(mask.astype(np.float64), a_l, zi=z[0])
+        hx = lowpass(l1, a_h, zi=z[1])
+        gx = lowpass(hx, a_lp, zi=z[2])
+        if mask.shape[0]:
+            self._lp = (l1[-1].copy(), hx[-1].copy(), gx[-1].copy())
+        return hx, gx
+
+
+def _fir_tail(b, taps, k):
+    """:func:`fir` of ``b`` for its frames ``k ..`` only: ``b[:k]`` is the history before them.
+
+    The same products added in the same order as :func:`fir` (a missing term there is ``+ 0.0``
+    here, which changes no float), so the values are identical.
+    """
+    n = b.shape[0] - k
+    y = np.zeros((n,) + b.shape[1:])
+    for j, tap in enumerate(taps):
+        if tap != 0.0:
+            y += tap * b[k - j:k - j + n]
+    return y

@@ -116,7 +116,7 @@ def block_matching(prev, cur, block=5, search=4):
     return u, v
 
 
-def motion_field(I, block=5, search=4):
+def motion_field(I, block=5, search=4, prev=None):
     """Motion vectors ``U, V`` of a blurred clip, ``(0, 0)`` on the first frame.
 
     Parameters
@@ -125,6 +125,9 @@ def motion_field(I, block=5, search=4):
         Retina output (after the Gaussian blur), time on axis 0.
     block, search : int
         See :func:`block_matching`.
+    prev : ndarray, shape (H, W), optional
+        The frame before ``I[0]`` (a stream's previous chunk); ``None`` at the clip start,
+        where the motion of ``I[0]`` is ``(0, 0)``.
 
     Returns
     -------
@@ -135,6 +138,8 @@ def motion_field(I, block=5, search=4):
     V = np.zeros(I.shape)
     for t in range(1, I.shape[0]):
         U[t], V[t] = block_matching(I[t - 1], I[t], block, search)
+    if prev is not None and I.shape[0]:
+        U[0], V[0] = block_matching(np.asarray(prev, dtype=np.float64), I[0], block, search)
     return U, V
 
 
