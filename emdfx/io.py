@@ -1,6 +1,9 @@
 """Reading clips from disk into the ``(T, H, W)`` uint8 arrays of SPEC section 1.
 
-One entry point, :func:`read_clip`, takes any of
+Two entry points: :func:`open_clip` opens a clip for reading in chunks of frames (a
+:class:`ClipReader`: a video is decoded as a stream, a ``.npy`` memory-mapped, images read a
+chunk at a time, so memory does not grow with the clip's length), and :func:`read_clip` reads a
+whole clip into one array. Both take any of
 
 - a video file (``.mp4 .mov .avi .mkv .m4v .webm .mpg .mpeg``), decoded by the ffmpeg binary that
   ships with ``imageio-ffmpeg``; the frame rate comes from the container's metadata;
@@ -14,7 +17,7 @@ Colour becomes grey by the SPEC rule ``0.2989 R + 0.5870 G + 0.1140 B``, rounded
 (``np.rint``) and clipped to 0..255, before either model sees it, so the float and integer models
 start from the same integers. A frame range (``--frames A:B``) is applied while reading: a video is
 decoded only up to frame ``B`` and the frames before ``A`` are not converted; an image folder reads
-only the selected files; a ``.npy`` is memory-mapped and only the range is copied.
+only the selected files; a ``.npy`` is memory-mapped and only the range is copied, a chunk at a time.
 
 Every problem with the input (missing, unreadable or corrupt file, empty folder, images of
 different sizes, wrong shape or dtype, NaN, a single frame, an empty range) raises
@@ -33,7 +36,7 @@ from golden.errors import InputError, ParameterError
 
 __all__ = [
     "VIDEO_EXTENSIONS", "IMAGE_EXTENSIONS", "GREY_WEIGHTS",
-    "read_clip", "parse_frames", "rgb_to_grey", "natural_key",
+    "read_clip", "open_clip", "ClipReader", "parse_frames", "rgb_to_grey", "natural_key",
 ]
 
 VIDEO_EXTENSIONS = (".mp4", ".mov", ".avi", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg")
@@ -92,8 +95,54 @@ def natural_key(path):
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)], name
 
 
+def open_clip(path, *, frames=None):
+    """Open a clip for reading in chunks of frames (see :class:`ClipReader`).
+
+    What can be checked before decoding is checked here: the path, the file type, a ``.npy``'s
+    shape and dtype, the image list, a video's stream header.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Video file, folder, glob pattern or ``.npy`` file (see the module docstring).
+    frames : slice or str, optional
+        Frame range to keep, as from :func:`parse_frames` (a string is parsed). Default: all.
+
+    Returns
+    -------
+    ClipReader
+
+    Raises
+    ------
+    InputError
+        For every problem with the input found so far, with the file and the problem named.
+    """
+    rng = parse_frames(frames) if not isinstance(frames, slice) else frames
+    if rng is not None and (rng.step not in (None, 1) or any(v is not None and v < 0 for v in (rng.start, rng.stop))):
+        raise ParameterError(f"frame range {rng}: non-negative start and stop only, no step")
+    path = os.fspath(path)
+    if any(ch in path for ch in "*?[") and not os.path.exists(path):
+        return _ImageReader(path, _glob_files(path), rng)
+    if not os.path.exists(path):
+        raise InputError(f"{path}: no such file or folder")
+    if os.path.isdir(path):
+        return _ImageReader(path, _folder_files(path), rng)
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".npy":
+        return _NpyReader(path, rng)
+    if ext in VIDEO_EXTENSIONS:
+        return _VideoReader(path, rng)
+    if ext in IMAGE_EXTENSIONS:
+        raise InputError(f"{path}: a single image is not a clip; give the folder or a glob of the frames")
+    raise InputError(
+        f"{path}: unsupported file type {ext or '(no extension)'!r}; expected a video "
+        f"({' '.join(VIDEO_EXTENSIONS)}), a folder or glob of images, or a .npy array")
+
+
 def read_clip(path, *, frames=None, progress=False):
-    """Read a clip from a video, an image folder or glob, or a ``.npy`` file.
+    """Read a whole clip from a video, an image folder or glob, or a ``.npy`` file.
+
+    The whole clip is held in memory; for long clips read it in chunks with :func:`open_clip`.
 
     Parameters
     ----------
@@ -115,33 +164,131 @@ def read_clip(path, *, frames=None, progress=False):
     InputError
         For every problem with the input, with the file and the problem named.
     """
-    rng = parse_frames(frames) if not isinstance(frames, slice) else frames
-    if rng is not None and (rng.step not in (None, 1) or any(v is not None and v < 0 for v in (rng.start, rng.stop))):
-        raise ParameterError(f"frame range {rng}: non-negative start and stop only, no step")
-    path = os.fspath(path)
-    if any(ch in path for ch in "*?[") and not os.path.exists(path):
-        clip, fps = _read_images(_glob_files(path), path, rng, progress), None
-    elif not os.path.exists(path):
-        raise InputError(f"{path}: no such file or folder")
-    elif os.path.isdir(path):
-        clip, fps = _read_images(_folder_files(path), path, rng, progress), None
-    else:
-        ext = os.path.splitext(path)[1].lower()
-        if ext == ".npy":
-            clip, fps = _read_npy(path, rng), None
-        elif ext in VIDEO_EXTENSIONS:
-            clip, fps = _read_video(path, rng, progress)
-        elif ext in IMAGE_EXTENSIONS:
-            raise InputError(f"{path}: a single image is not a clip; give the folder or a glob of the frames")
-        else:
-            raise InputError(
-                f"{path}: unsupported file type {ext or '(no extension)'!r}; expected a video "
-                f"({' '.join(VIDEO_EXTENSIONS)}), a folder or glob of images, or a .npy array")
-    if clip.shape[0] == 0:
-        if rng is None or (rng.start is None and rng.stop is None):
-            raise InputError(f"{path}: empty clip of shape {clip.shape} (no frames)")
-        raise InputError(f"{path}: the frame range {_fmt_range(rng)} selects no frames")
-    return check_clip(clip, allow_float=False, name=path), fps
+    from tqdm import tqdm
+
+    reader = open_clip(path, frames=frames)
+    parts = []
+    with tqdm(total=reader.n_frames, desc="read", unit="frame", disable=None if progress else True) as bar:
+        for chunk in reader.chunks(64):
+            parts.append(chunk)
+            bar.update(chunk.shape[0])
+    clip = np.concatenate(parts)
+    return check_clip(clip, allow_float=False, name=reader.path), reader.fps
+
+
+class ClipReader:
+    """A clip opened for reading in chunks of frames.
+
+    Attributes
+    ----------
+    path : str
+    height, width : int
+        Frame size (grey levels, after any rotation of a video).
+    fps : float or None
+        The video's frame rate; ``None`` for images and arrays.
+    n_frames : int or None
+        Number of frames in the selected range, as far as it is known before reading: exact for
+        ``.npy`` files, image folders and arrays (:attr:`n_frames_exact`), an estimate from the
+        container's duration and rate for a video (``None`` when the container says nothing).
+        The frames actually read are what counts; callers must not rely on the estimate.
+    n_frames_exact : bool
+
+    :meth:`chunks` reads the clip from its start on every call, so a clip can be read twice
+    (e.g. once through the model, once for the pictures).
+    """
+
+    path = ""
+    height = width = 0
+    fps = None
+    n_frames = None
+    n_frames_exact = False
+
+    def chunks(self, size):
+        """Yield uint8 ``(n, H, W)`` arrays of ``1 <= n <= size`` consecutive frames, in order.
+
+        Raises InputError for a problem found while reading (a corrupt frame, an image of another
+        size, a range past the end), also after some chunks were yielded.
+        """
+        raise NotImplementedError
+
+    @staticmethod
+    def from_array(frames, fps=None, name="frames"):
+        """A reader over an in-memory uint8 ``(T, H, W)`` clip (or a memory map)."""
+        return _ArrayReader(frames, fps, name)
+
+
+def _check_size(size):
+    if not (isinstance(size, (int, np.integer)) and size >= 1):
+        raise ParameterError(f"chunk size must be an integer >= 1 frames, got {size!r}")
+    return int(size)
+
+
+def _range_bounds(rng, n):
+    """``(start, stop)`` of ``rng`` within ``n`` frames."""
+    return (slice(None) if rng is None else rng).indices(n)[:2]
+
+
+class _ArrayReader(ClipReader):
+    def __init__(self, frames, fps, name):
+        self.path = name
+        self._frames = check_clip(frames, allow_float=False, min_frames=1, name=name)
+        self.n_frames, self.height, self.width = self._frames.shape
+        self.n_frames_exact = True
+        self.fps = fps
+
+    def chunks(self, size):
+        size = _check_size(size)
+        for a in range(0, self.n_frames, size):
+            yield np.ascontiguousarray(self._frames[a:a + size])
+
+
+class _NpyReader(ClipReader):
+    def __init__(self, path, rng):
+        self.path = path
+        _check_readable(path)
+        arr = self._open()
+        if arr.ndim not in (3, 4) or (arr.ndim == 4 and arr.shape[-1] not in (3, 4)):
+            raise InputError(f"{path}: expected a (T, H, W) grey or (T, H, W, 3) colour clip, got shape {arr.shape}")
+        if arr.dtype != np.uint8 and not np.issubdtype(arr.dtype, np.floating):
+            raise InputError(f"{path}: dtype {arr.dtype} refused; use uint8 grey levels or floats in [0, 1]")
+        if 0 in arr.shape:
+            raise InputError(f"{path}: empty clip of shape {arr.shape} (no frames)")
+        self._start, self._stop = _range_bounds(rng, arr.shape[0])
+        self.n_frames = max(self._stop - self._start, 0)
+        if self.n_frames == 0:
+            raise InputError(f"{path}: the frame range {_fmt_range(rng)} selects no frames")
+        self.n_frames_exact = True
+        self.height, self.width = arr.shape[1:3]
+
+    def _open(self):
+        try:
+            # Memory-mapped: only the frames of one chunk are ever copied; no pickles from untrusted files.
+            arr = np.load(self.path, mmap_mode="r", allow_pickle=False)
+        except Exception as exc:
+            raise InputError(f"{self.path}: not a readable .npy array ({_short(exc)})") from None
+        if not isinstance(arr, np.ndarray):
+            raise InputError(f"{self.path}: expected a single array in the .npy file")
+        return arr
+
+    def chunks(self, size):
+        size = _check_size(size)
+        arr = self._open()
+        for a in range(self._start, self._stop, size):
+            yield _npy_to_grey(np.array(arr[a:min(a + size, self._stop)]), self.path)
+
+
+def _npy_to_grey(arr, path):
+    """uint8 ``(n, H, W)`` grey levels of a chunk of a ``.npy`` clip (see the module docstring)."""
+    if np.issubdtype(arr.dtype, np.floating):
+        if not np.all(np.isfinite(arr)):
+            raise InputError(f"{path}: contains NaN or infinite values")
+        if arr.size and (arr.min() < 0.0 or arr.max() > 1.0):
+            raise InputError(f"{path}: float values must lie in [0, 1], got [{arr.min():g}, {arr.max():g}]")
+        arr = np.rint(255.0 * arr.astype(np.float64))  # exact inverse of p / 255
+        arr = arr.astype(np.uint8) if arr.ndim == 3 else arr
+    if arr.ndim == 4:
+        arr = rgb_to_grey(arr)
+    return arr
 
 
 def _fmt_range(rng):
@@ -156,36 +303,6 @@ def _check_readable(path):
 
 
 # --- .npy --------------------------------------------------------------------------------------
-
-def _read_npy(path, rng):
-    _check_readable(path)
-    try:
-        # Memory-mapped so a frame range copies only its frames; no pickles from untrusted files.
-        arr = np.load(path, mmap_mode="r", allow_pickle=False)
-    except Exception as exc:
-        raise InputError(f"{path}: not a readable .npy array ({_short(exc)})") from None
-    if not isinstance(arr, np.ndarray):
-        raise InputError(f"{path}: expected a single array in the .npy file")
-    if arr.ndim not in (3, 4) or (arr.ndim == 4 and arr.shape[-1] not in (3, 4)):
-        raise InputError(f"{path}: expected a (T, H, W) grey or (T, H, W, 3) colour clip, got shape {arr.shape}")
-    if rng is not None:
-        arr = arr[rng]
-    arr = np.array(arr)  # detach from the memory map
-    if arr.dtype == np.uint8:
-        pass
-    elif np.issubdtype(arr.dtype, np.floating):
-        if not np.all(np.isfinite(arr)):
-            raise InputError(f"{path}: contains NaN or infinite values")
-        if arr.size and (arr.min() < 0.0 or arr.max() > 1.0):
-            raise InputError(f"{path}: float values must lie in [0, 1], got [{arr.min():g}, {arr.max():g}]")
-        arr = np.rint(255.0 * arr.astype(np.float64))  # exact inverse of p / 255
-        arr = arr.astype(np.uint8) if arr.ndim == 3 else arr
-    else:
-        raise InputError(f"{path}: dtype {arr.dtype} refused; use uint8 grey levels or floats in [0, 1]")
-    if arr.ndim == 4:
-        arr = rgb_to_grey(arr)
-    return arr
-
 
 # --- images ------------------------------------------------------------------------------------
 
@@ -227,31 +344,44 @@ def _image_to_grey(img, path):
     raise InputError(f"{path}: image of shape {img.shape} is not a grey or colour picture")
 
 
-def _read_images(files, source, rng, progress):
+def _read_image(f):
     import imageio.v3 as iio
-    from tqdm import tqdm
 
-    if rng is not None:
-        files = files[rng]
-    if not files:
-        raise InputError(f"{source}: the frame range {_fmt_range(rng)} selects no frames")
-    out = None
-    for t, f in enumerate(tqdm(files, desc="read", unit="frame", disable=None if progress else True)):
-        _check_readable(f)
-        try:
-            # Pillow for every format (first page of a multi-page TIFF); it needs no extra package.
-            img = np.asarray(iio.imread(f, plugin="pillow", index=0))
-        except Exception as exc:
-            raise InputError(f"{f}: cannot read image ({_short(exc)})") from None
-        grey = _image_to_grey(img, f)
-        if out is None:
-            out = np.empty((len(files),) + grey.shape, dtype=np.uint8)
-        elif grey.shape != out.shape[1:]:
-            raise InputError(
-                f"{f}: image size {grey.shape[1]}x{grey.shape[0]} differs from the first image "
-                f"{os.path.basename(files[0])} ({out.shape[2]}x{out.shape[1]}); all frames must be the same size")
-        out[t] = grey
-    return out
+    _check_readable(f)
+    try:
+        # Pillow for every format (first page of a multi-page TIFF); it needs no extra package.
+        img = np.asarray(iio.imread(f, plugin="pillow", index=0))
+    except Exception as exc:
+        raise InputError(f"{f}: cannot read image ({_short(exc)})") from None
+    return _image_to_grey(img, f)
+
+
+class _ImageReader(ClipReader):
+    def __init__(self, source, files, rng):
+        self.path = source
+        if rng is not None:
+            files = files[rng]
+        if not files:
+            raise InputError(f"{source}: the frame range {_fmt_range(rng)} selects no frames")
+        self._files = files
+        self.n_frames = len(files)
+        self.n_frames_exact = True
+        self.height, self.width = _read_image(files[0]).shape
+
+    def chunks(self, size):
+        size = _check_size(size)
+        files = self._files
+        for a in range(0, len(files), size):
+            part = files[a:a + size]
+            out = np.empty((len(part), self.height, self.width), dtype=np.uint8)
+            for i, f in enumerate(part):
+                grey = _read_image(f)
+                if grey.shape != out.shape[1:]:
+                    raise InputError(
+                        f"{f}: image size {grey.shape[1]}x{grey.shape[0]} differs from the first image "
+                        f"{os.path.basename(files[0])} ({self.width}x{self.height}); all frames must be the same size")
+                out[i] = grey
+            yield out
 
 
 # --- video ------------------------------------------------------------------------------------
@@ -304,37 +434,48 @@ def _probe_video(exe, path):
     return w, h, (fps or None), duration
 
 
-def _read_video(path, rng, progress):
-    import subprocess
-    import tempfile
+class _VideoReader(ClipReader):
+    def __init__(self, path, rng):
+        import imageio_ffmpeg
 
-    import imageio_ffmpeg
-    from tqdm import tqdm
+        self.path = path
+        _check_readable(path)
+        self._exe = imageio_ffmpeg.get_ffmpeg_exe()
+        w, h, fps, duration = _probe_video(self._exe, path)
+        self.width, self.height, self.fps = w, h, fps
+        self._rng = rng
+        self._start = 0 if rng is None or rng.start is None else rng.start
+        self._stop = None if rng is None else rng.stop
+        # The container's duration times its rate: an estimate (variable frame rates, edit lists
+        # and damaged files make it wrong); the frames decoded are what counts.
+        total = int(round(duration * fps)) if fps and duration else None
+        if total is not None and self._stop is not None:
+            total = min(total, self._stop)
+        self.n_frames = None if total is None else max(total - self._start, 0)
+        self.n_frames_exact = False
 
-    _check_readable(path)
-    exe = imageio_ffmpeg.get_ffmpeg_exe()
-    w, h, fps, duration = _probe_video(exe, path)
-    start = 0 if rng is None or rng.start is None else rng.start
-    stop = None if rng is None else rng.stop
-    total = int(round(duration * fps)) if fps and duration else None
-    if total is not None and stop is not None:
-        total = min(total, stop)
-    total = None if total is None else max(total - start, 0)
+    def chunks(self, size):
+        import subprocess
+        import tempfile
 
-    # ffmpeg decodes to RGB; grey is made here by the SPEC weights (not ffmpeg's own luma).
-    # Its stderr goes to a file so a chatty decoder can never block the pipe we read.
-    frame_bytes = w * h * 3
-    kept = []
-    with tempfile.TemporaryFile() as log:
-        cmd = [exe, "-hide_banner", "-nostdin", "-v", "error", "-i", path, "-map", "0:v:0",
-               "-f", "rawvideo", "-pix_fmt", "rgb24", "-"]
-        try:
-            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log)
-        except OSError as exc:
-            raise InputError(f"{path}: cannot run ffmpeg to read the video ({_short(exc)})") from None
-        stopped_early = False
-        try:
-            with tqdm(total=total, desc="decode", unit="frame", disable=None if progress else True) as bar:
+        size = _check_size(size)
+        path, w, h = self.path, self.width, self.height
+        start, stop = self._start, self._stop
+        # ffmpeg decodes to RGB; grey is made here by the SPEC weights (not ffmpeg's own luma).
+        # Its stderr goes to a file so a chatty decoder can never block the pipe we read.
+        frame_bytes = w * h * 3
+        kept = []
+        n_kept = 0
+        with tempfile.TemporaryFile() as log:
+            cmd = [self._exe, "-hide_banner", "-nostdin", "-v", "error", "-i", path, "-map", "0:v:0",
+                   "-f", "rawvideo", "-pix_fmt", "rgb24", "-"]
+            try:
+                proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log)
+            except OSError as exc:
+                raise InputError(f"{path}: cannot run ffmpeg to read the video ({_short(exc)})") from None
+            stopped_early = False
+            finished = False
+            try:
                 t = 0
                 while True:
                     if stop is not None and t >= stop:
@@ -347,27 +488,35 @@ def _read_video(path, rng, progress):
                         raise InputError(f"{path}: corrupt video (frame {t} is cut short)")
                     if t >= start:  # frames before the range are decoded but not converted
                         kept.append(rgb_to_grey(np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3)))
-                        bar.update(1)
+                        if len(kept) == size:
+                            n_kept += len(kept)
+                            yield np.stack(kept)
+                            kept = []
                     t += 1
-        finally:
-            if proc.poll() is None and (stopped_early or sys.exc_info()[0] is not None):
-                proc.kill()
-            proc.stdout.close()
-            rc = proc.wait()
-        log.seek(0)
-        msgs = [ln.strip() for ln in log.read().decode("utf-8", "replace").splitlines() if ln.strip()]
-        damage = [m for m in msgs if any(k in m.lower() for k in _DAMAGE)]
-        if not stopped_early and (rc != 0 or damage):
-            # ffmpeg decodes what it can of a cut or damaged file and often exits 0; a result
-            # built on half a video would pass silently, so refuse and name the intact part.
-            detail = (damage or msgs or [f"ffmpeg exit code {rc}"])[-1]
-            hint = f"; --frames :{t} reads the {t} frames before the damage" if t >= 2 else ""
-            raise InputError(f"{path}: corrupt or truncated video ({_clean_ffmpeg(detail)}){hint}")
-    if not kept:
-        if t > 0:
-            raise InputError(f"{path}: the frame range {_fmt_range(rng)} selects no frames (the video has {t})")
-        raise InputError(f"{path}: corrupt or unreadable video (no frame could be decoded)")
-    return np.stack(kept), fps
+                finished = True
+            finally:
+                # Killed when not read to its end: a range stopped early, an error, or a consumer
+                # that stopped taking chunks (the generator closed).
+                if proc.poll() is None and (stopped_early or not finished):
+                    proc.kill()
+                proc.stdout.close()
+                rc = proc.wait()
+            log.seek(0)
+            msgs = [ln.strip() for ln in log.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+            damage = [m for m in msgs if any(k in m.lower() for k in _DAMAGE)]
+            if not stopped_early and (rc != 0 or damage):
+                # ffmpeg decodes what it can of a cut or damaged file and often exits 0; a result
+                # built on half a video would pass silently, so refuse and name the intact part.
+                detail = (damage or msgs or [f"ffmpeg exit code {rc}"])[-1]
+                hint = f"; --frames :{t} reads the {t} frames before the damage" if t >= 2 else ""
+                raise InputError(f"{path}: corrupt or truncated video ({_clean_ffmpeg(detail)}){hint}")
+        if kept:
+            n_kept += len(kept)
+            yield np.stack(kept)
+        if not n_kept:
+            if t > 0:
+                raise InputError(f"{path}: the frame range {_fmt_range(self._rng)} selects no frames (the video has {t})")
+            raise InputError(f"{path}: corrupt or unreadable video (no frame could be decoded)")
 
 
 def _short(exc):
