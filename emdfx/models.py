@@ -1,8 +1,10 @@
 """The one place that maps ``(pipeline, model)`` to a function, for every command.
 
-:func:`run_model` builds the parameters (preset, then a TOML config, then the frame rate), runs
-the model and returns plain arrays and a JSON-able info dict, so ``run``, ``demo`` and later
-commands never import a model directly.
+:func:`open_model` builds the parameters (preset, then a TOML config, then the frame rate) and
+opens the model's stepper for a clip fed in chunks of frames (a :class:`ModelRun`);
+:func:`run_model` runs it on a whole clip in memory. Both return plain arrays and a JSON-able
+info dict, so ``run``, ``demo`` and later commands never import a model directly.
+:func:`chunk_frames` picks the chunk length that keeps the model's memory bounded.
 
 Models:
 
@@ -28,10 +30,14 @@ import math
 import time
 import tomllib
 
+import numpy as np
+
 import golden
+from golden.clip import check_clip
 from golden.errors import InputError, ParameterError
 
-__all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "run_model"]
+__all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "run_model", "open_model",
+           "ModelRun", "chunk_frames", "CHUNK_BUDGET"]
 
 PIPELINES = ("pixel-emd", "estmd")
 MODELS = ("golden", "fixed")
@@ -125,7 +131,7 @@ def _fixedpoint():
         fp = importlib.import_module("fixedpoint")
     except ImportError as exc:
         raise ParameterError(f"--model fixed is not available yet (cannot import fixedpoint: {exc})") from None
-    needed = ("pixel_emd", "estmd", "PixelEMDConfig", "ESTMDConfig")
+    needed = ("pixel_emd", "estmd", "PixelEMDConfig", "ESTMDConfig", "PixelEMDStepper", "ESTMDStepper")
     if not all(hasattr(fp, n) for n in needed):
         raise ParameterError("--model fixed is not available yet (the fixedpoint package is incomplete)")
     return fp
@@ -152,8 +158,149 @@ def _fixed_config(fp, pipeline, params, config_path, preset, fps_source):
     return config
 
 
+#: Working memory the model may use per chunk (bytes); :func:`chunk_frames` sizes chunks from it.
+CHUNK_BUDGET = 256 * 2 ** 20
+
+# Peak bytes of working memory per input pixel of one frame in a chunk, measured with
+# benchmarks/bench_memory.py (model arrays of the chunk, their temporaries, the float views and
+# the saved float32 copies), rounded up.
+_BYTES_PER_PIXEL = {
+    ("pixel-emd", "golden"): 400, ("pixel-emd", "fixed"): 400,
+    ("estmd", "golden"): 300, ("estmd", "fixed"): 300,
+}
+
+
+def chunk_frames(pipeline, model, height, width, budget=CHUNK_BUDGET):
+    """Frames per chunk so that one chunk's working memory stays within ``budget`` bytes.
+
+    At least 1 (a 1080p pixelEMD chunk is one frame) and at most 256.
+    """
+    per_frame = _BYTES_PER_PIXEL[(pipeline, model)] * max(int(height) * int(width), 1)
+    return int(min(max(budget // per_frame, 1), 256))
+
+
+class ModelRun:
+    """One model opened for one clip, fed in chunks of frames (:func:`open_model`).
+
+    :meth:`process` takes the next chunk and returns the output frames it completed, as a dict
+    name -> array (the SPEC attributes in float64 golden units; for the fixed model also the
+    integer words ``<name>_int``); ``process(..., last=True)`` at the end of the clip also returns
+    the frame held back by the 26-neighbourhood look-ahead. Concatenated, the chunks' arrays are
+    those of the whole-clip model (:func:`run_model`).
+
+    Attributes
+    ----------
+    pipeline, model : str
+    params : golden parameter object (the fixed model's ``config.params``)
+    lag : int
+        Output frames held back until the next chunk (1 for the 26-neighbourhood pixelEMD).
+    whole_clip : bool
+        True for the pixelEMD thesis preset, which is whole-clip by nature (relative thresholds
+        and 26-connected regions over the whole clip): its chunks are collected and the model
+        runs once on the whole clip at ``last=True``, so its memory grows with the clip.
+    names : tuple of str
+        The arrays :meth:`process` returns.
+    info : dict
+        JSON-able: pipeline, model, config, params, fps, fps_source; after the last chunk also
+        ``seconds`` (model time) and, for the fixed model, ``overflow`` and ``formats``.
+    """
+
+    def __init__(self, pipeline, model, params, fps_source, config_path, config, names):
+        self.pipeline, self.model, self.params = pipeline, model, params
+        self.names = names
+        self.whole_clip = pipeline == "pixel-emd" and params.preset == "thesis"
+        self.info = {"pipeline": pipeline, "model": model, "config": str(config_path) if config_path else None,
+                     "seconds": 0.0, "params": _jsonable(dataclasses.asdict(params)), "fps": params.fps,
+                     "fps_source": fps_source}
+        self._held = []
+        if model == "golden":
+            self._stepper = None if self.whole_clip else (
+                golden.PixelEMDStepper if pipeline == "pixel-emd" else golden.ESTMDStepper)(params)
+        else:
+            fp = _fixedpoint()
+            self._stepper = (fp.PixelEMDStepper if pipeline == "pixel-emd" else fp.ESTMDStepper)(config)
+            self.info["overflow"] = dict(self._stepper.overflow)
+            self.info["formats"] = None
+        self.lag = 0 if self._stepper is None else self._stepper.lag
+
+    def process(self, frames, last=False):
+        """Run the next chunk (uint8 ``(n, H, W)``, or None with ``last``); return the completed outputs."""
+        start = time.perf_counter()
+        if self.whole_clip:
+            if frames is not None:
+                self._held.append(frames)
+            if not last:
+                return self._empty(frames)
+            clip = np.concatenate(self._held)
+            self._held = []
+            result = golden.pixel_emd(clip, self.params)
+        else:
+            result = self._stepper.process(frames, last=last)
+        if self.model == "golden":
+            arrays = {name: getattr(result, name) for name in self.names}
+        else:
+            arrays = {}
+            for name in self.names:
+                base = name[:-4] if name.endswith("_int") else name
+                words = getattr(result, base)
+                if name.endswith("_int"):
+                    arrays[name] = words
+                else:
+                    fmt = result.formats.get(base)
+                    arrays[name] = words.astype(np.float64) if fmt is None else fmt.to_float(words)
+            self.info["overflow"] = dict(self._stepper.overflow)
+            self.info["formats"] = {k: (f.label() if f is not None else None) for k, f in result.formats.items()}
+        self.info["seconds"] += time.perf_counter() - start
+        return arrays
+
+    def _empty(self, frames):
+        shape = (0,) + tuple(frames.shape[1:]) if frames is not None else (0, 0, 0)
+        return {name: np.zeros(shape) for name in self.names}
+
+
+def open_model(pipeline, model, *, preset=None, config_path=None, fps=None, clip_fps=None, names=None):
+    """Build the parameters and open one model for a clip fed in chunks.
+
+    Parameters
+    ----------
+    pipeline : {"pixel-emd", "estmd"}
+    model : {"golden", "fixed"}
+    preset, config_path, fps, clip_fps
+        As :func:`run_model`.
+    names : sequence of str, optional
+        The arrays to return per chunk: SPEC attributes (:data:`SPEC_ATTRIBUTES`), and for the
+        fixed model ``<name>_int``. Default: every SPEC attribute, and for the fixed model also
+        every ``<name>_int``.
+
+    Returns
+    -------
+    ModelRun
+
+    Raises
+    ------
+    ParameterError
+        For bad parameters, a bad config, or an unknown name; all before any frame is processed.
+    """
+    _check_choice("pipeline", pipeline, PIPELINES)
+    _check_choice("--model", model, MODELS)
+    params, fps_source = golden_params(pipeline, preset=preset, config_path=config_path, fps=fps,
+                                       clip_fps=clip_fps)
+    config = None
+    if model == "fixed":
+        config = _fixed_config(_fixedpoint(), pipeline, params, config_path, preset, fps_source)
+        params = config.params
+    spec = SPEC_ATTRIBUTES[pipeline]
+    valid = spec + (tuple(f"{n}_int" for n in spec) if model == "fixed" else ())
+    names = valid if names is None else tuple(names)
+    unknown = [n for n in names if n not in valid]
+    if unknown:
+        raise ParameterError(f"{pipeline} ({model} model) has no output {', '.join(unknown)}; "
+                             f"valid: {', '.join(valid)}")
+    return ModelRun(pipeline, model, params, fps_source, config_path, config, names)
+
+
 def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=None, clip_fps=None):
-    """Run one model on a uint8 ``(T, H, W)`` clip.
+    """Run one model on a whole uint8 ``(T, H, W)`` clip.
 
     Parameters
     ----------
@@ -177,38 +324,14 @@ def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=Non
         JSON-able: pipeline, model, params, fps, fps_source, seconds, and for ``"fixed"`` the
         overflow counts and the stage formats.
     """
-    _check_choice("pipeline", pipeline, PIPELINES)
-    _check_choice("--model", model, MODELS)
-    params, fps_source = golden_params(pipeline, preset=preset, config_path=config_path, fps=fps,
-                                       clip_fps=clip_fps)
-    info = {"pipeline": pipeline, "model": model, "config": str(config_path) if config_path else None}
-    start = time.perf_counter()
-    if model == "golden":
-        fn = golden.pixel_emd if pipeline == "pixel-emd" else golden.estmd
-        result = fn(frames, params)
-        arrays = {name: getattr(result, name) for name in SPEC_ATTRIBUTES[pipeline]}
-    else:
-        fp = _fixedpoint()
-        config = _fixed_config(fp, pipeline, params, config_path, preset, fps_source)
-        params = config.params
-        fn = fp.pixel_emd if pipeline == "pixel-emd" else fp.estmd
-        try:
-            result = fn(frames, config)
-        except NotImplementedError:
-            raise ParameterError(f"--model fixed is not available yet for {pipeline} "
-                                 "(the integer model has not landed)") from None
-        view = result.to_float()
-        arrays = {}
-        for name in SPEC_ATTRIBUTES[pipeline]:
-            arrays[name] = getattr(view, name)
-            arrays[f"{name}_int"] = getattr(result, name)
-        info["overflow"] = {k: int(v) for k, v in result.overflow.items()}
-        info["formats"] = {k: (f.label() if f is not None else None) for k, f in result.formats.items()}
-    info["seconds"] = time.perf_counter() - start
-    info["params"] = _jsonable(dataclasses.asdict(params))
-    info["fps"] = params.fps
-    info["fps_source"] = fps_source
-    return arrays, info
+    run = open_model(pipeline, model, preset=preset, config_path=config_path, fps=fps, clip_fps=clip_fps)
+    frames = check_clip(frames, allow_float=False)
+    try:
+        arrays = run.process(frames, last=True)
+    except NotImplementedError:
+        raise ParameterError(f"--model fixed is not available yet for {pipeline} "
+                             "(the integer model has not landed)") from None
+    return arrays, run.info
 
 
 def _jsonable(d):

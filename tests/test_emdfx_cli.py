@@ -48,7 +48,8 @@ def files(out):
 def test_run_pixel_emd_equals_golden(tmp_path, bar_clip, capsys):
     path, frames = bar_clip
     out = tmp_path / "out"
-    assert cli.main(["run", "pixel-emd", str(path), "--out", str(out)]) == 0
+    assert cli.main(["run", "pixel-emd", str(path), "--out", str(out), "--save", "all,frames",
+                     "--dtype", "float64"]) == 0
     data = load(out)
     ref = golden.pixel_emd(frames, golden.PixelEMDParams.streaming())
     for name in PIXEL:
@@ -71,7 +72,7 @@ def test_run_thesis_preset_frames_and_panel_frames(tmp_path, bar_clip):
     path, frames = bar_clip
     out = tmp_path / "thesis"
     args = ["run", "pixel-emd", str(path), "--out", str(out), "--preset", "thesis", "--frames", "2:10",
-            "--panel-frames", "1,3", "--no-animation"]
+            "--panel-frames", "1,3", "--no-animation", "--save", "all,frames", "--dtype", "float64"]
     assert cli.main(args) == 0
     data = load(out)
     ref = golden.pixel_emd(frames[2:10], golden.PixelEMDParams.thesis())
@@ -85,7 +86,8 @@ def test_run_thesis_preset_frames_and_panel_frames(tmp_path, bar_clip):
 def test_run_estmd_equals_golden(tmp_path, target_clip):
     path, frames = target_clip
     out = tmp_path / "estmd"
-    assert cli.main(["run", "estmd", str(path), "--out", str(out), "--fps", "60", "--panels", "2"]) == 0
+    assert cli.main(["run", "estmd", str(path), "--out", str(out), "--fps", "60", "--panels", "2",
+                     "--save", "all", "--dtype", "float64"]) == 0
     data = load(out)
     ref = golden.estmd(frames, golden.ESTMDParams(fps=60.0))
     for name in ESTMD:
@@ -113,14 +115,14 @@ def test_run_config_and_video_fps(tmp_path, bar_clip):
     cfg.write_text('pipeline = "pixel-emd"\n[params]\nfilters = "recursive"\n')
     out = tmp_path / "video"
     assert cli.main(["run", "pixel-emd", str(video), "--out", str(out), "--config", str(cfg), "--panels", "0",
-                     "--no-animation"]) == 0
+                     "--no-animation", "--save", "hx,frames", "--dtype", "float64"]) == 0
     data = load(out)
     assert data["metadata"]["fps"] == 25.0 and data["metadata"]["fps_source"] == "video"
     ref = golden.pixel_emd(data["frames"], golden.PixelEMDParams.streaming(filters="recursive", fps=25.0))
     np.testing.assert_array_equal(data["hx"], ref.hx)
     out2 = tmp_path / "video2"
     assert cli.main(["run", "pixel-emd", str(video), "--out", str(out2), "--config", str(cfg), "--fps", "50",
-                     "--panels", "0", "--no-animation"]) == 0
+                     "--panels", "0", "--no-animation", "--save", "hx"]) == 0
     data2 = load(out2)
     assert data2["metadata"]["fps"] == 50.0 and data2["metadata"]["fps_source"] == "--fps"
     assert not np.array_equal(data2["hx"], data["hx"])  # the recursive filters follow the rate
@@ -217,7 +219,7 @@ def test_entry_point_subprocess(tmp_path, target_clip):
     assert ok.returncode == 0, ok.stderr
     assert "output: max" in ok.stdout
     data = load(out)
-    np.testing.assert_array_equal(data["output"], golden.estmd(frames).output)
+    np.testing.assert_array_equal(data["output"], golden.estmd(frames).output.astype(np.float32))  # the default dtype
     bad = subprocess.run([exe, "run", "estmd", str(tmp_path / "nope.npy"), "--out", str(tmp_path / "x")],
                          capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert bad.returncode == 2
@@ -239,7 +241,7 @@ def test_demo_end_to_end(tmp_path, capsys):
         assert sum(n.endswith(".png") for n in names) == 4
     # The hit rate, recomputed from result.npz (peak and true track, both in input pixels).
     data = load(out / "estmd-target")
-    assert data["peak"].shape == data["track"].shape == (data["frames"].shape[0], 2)
+    assert data["peak"].shape == data["track"].shape == (data["metadata"]["shape"][0], 2)
     dist = np.hypot(*(data["peak"][10:] - data["track"][10:]).T)
     rate = np.mean(np.nan_to_num(dist, nan=np.inf) <= 3.0)
     assert f"hit rate: {rate * 100:.0f}%" in summary
@@ -259,8 +261,10 @@ def test_run_fixed_model_equals_direct_call(tmp_path, bar_clip, target_clip, pip
 
     path, frames = bar_clip if pipeline == "pixel-emd" else target_clip
     out = tmp_path / "fixed"
+    names = PIXEL if pipeline == "pixel-emd" else ESTMD
+    save = ",".join(("all",) + tuple(f"{n}_int" for n in names))
     assert cli.main(["run", pipeline, str(path), "--out", str(out), "--model", "fixed", "--panels", "1",
-                     "--no-animation"]) == 0
+                     "--no-animation", "--save", save, "--dtype", "float64"]) == 0
     data = load(out)
     if pipeline == "pixel-emd":
         ref = fixedpoint.pixel_emd(frames, fixedpoint.PixelEMDConfig.default())

@@ -98,6 +98,9 @@ class _FakeFormat:
     def label(self):
         return f"u0.{self.scale}"
 
+    def to_float(self, words):
+        return words / 2.0 ** self.scale
+
 
 def _fake_fixedpoint(calls):
     """A stand-in with the fixedpoint API shape (SPEC section 7): config, result, to_float, overflow."""
@@ -129,10 +132,29 @@ def _fake_fixedpoint(calls):
         res.to_float = lambda: types.SimpleNamespace(**{n: w / 16.0 for n, w in words.items()})
         return res
 
+    def pixel_emd(frames, config):
+        raise NotImplementedError
+
+    def stepper(fn):
+        class Stepper:  # the stepper API shape: process(chunk, last), lag, running overflow
+            lag = 0
+
+            def __init__(self, config):
+                self.config = config
+                self.overflow = {}
+
+            def process(self, frames, last=False):
+                res = fn(frames, self.config)
+                self.overflow = dict(res.overflow)
+                return res
+        return Stepper
+
     mod = types.ModuleType("fixedpoint")
     mod.PixelEMDConfig = mod.ESTMDConfig = Config
     mod.estmd = estmd
-    mod.pixel_emd = lambda frames, config: (_ for _ in ()).throw(NotImplementedError())
+    mod.pixel_emd = pixel_emd
+    mod.ESTMDStepper = stepper(estmd)
+    mod.PixelEMDStepper = stepper(pixel_emd)
     return mod
 
 

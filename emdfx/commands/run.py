@@ -2,15 +2,27 @@
 
 Writes into ``--out DIR``:
 
-- ``result.npz``: the SPEC attributes (float64 ``(T, H, W)``, golden units; the fixed model adds
-  ``<name>_int`` integer words), ``frames`` (the uint8 input the model saw), for the ESTMD
-  ``peak`` (``(T, 2)`` output peak ``(y, x)`` in input pixels, NaN where the output is all zero),
-  and ``metadata`` (a JSON string: input, frame range, fps and its source, parameters, timing,
-  overflow counts for the fixed model). Loads with ``np.load`` without pickles.
+- ``result.npz``: the attributes named by ``--save`` (default: the final outputs, ``c, d, dh, dv``
+  for the pixelEMD and ``output`` for the ESTMD; ``--save all`` for every SPEC attribute), float32
+  ``(T, H, W)`` in golden units unless ``--dtype float64``; the fixed model's integer words
+  ``<name>_int`` when named (``--save output_int``); ``frames`` (the uint8 input) when named; for
+  the ESTMD always ``peak`` (``(T, 2)`` output peak ``(y, x)`` in input pixels, NaN where the
+  output is all zero); and ``metadata`` (a JSON string: input, frame range, fps and its source,
+  parameters, timing, saved names, overflow counts for the fixed model). Deflate-compressed;
+  loads with ``np.load`` without pickles.
 - ``panel_NNNN.png``: one jet-colormap panel per chosen frame (``--panels N`` evenly spaced,
   default 4, or ``--panel-frames 3,10,20``).
 - ``animation.mp4`` (``animation.gif`` when ffmpeg cannot write MP4): the outputs beside the input.
 - ``summary.txt``: the summary printed at the end.
+
+Memory does not grow with the clip's length: the clip is read in chunks of frames
+(:func:`emdfx.io.open_clip`), the model carries its state from chunk to chunk
+(:func:`emdfx.models.open_model`), each saved array is appended to a file of its own and the files
+are zipped into ``result.npz`` at the end (:class:`NpzStream`). The pictures need the clip-wide
+maximum of the outputs, known only after the last chunk, so they are drawn in a second pass that
+reads the clip again beside the saved outputs (memory-mapped). The thesis preset is whole-clip by
+nature (relative thresholds, 26-connected regions over the whole clip): it holds the clip in
+memory.
 
 Everything is staged in a temporary sibling folder and moved in only when complete, with
 ``result.npz`` last (:mod:`emdfx.atomic`): a failed run leaves no partial result behind.
@@ -19,19 +31,28 @@ Everything is staged in a temporary sibling folder and moved in only when comple
 import argparse
 import json
 import os
+import shutil
 import sys
 import time
+import zipfile
 
 import numpy as np
 
-from golden.errors import ParameterError
+from golden.errors import InputError, ParameterError
 
 from .. import pictures
 from ..atomic import atomic_dir, atomic_write, check_out_dir
-from ..io import parse_frames, read_clip
-from ..models import MODELS, PIPELINES, PRESETS, run_model
+from ..io import ClipReader, open_clip, parse_frames
+from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, chunk_frames, open_model
 
-__all__ = ["add_parser", "run", "write_run", "save_npz", "estmd_peaks", "summarize"]
+__all__ = ["add_parser", "run", "write_run", "stream_run", "estmd_peaks", "summarize", "Summary",
+           "NpzStream", "parse_save", "DEFAULT_SAVE", "DTYPES", "Progress"]
+
+#: The attributes saved by default: the final outputs (the ESTMD's peak track is always saved).
+DEFAULT_SAVE = {"pixel-emd": ("c", "d", "dh", "dv"), "estmd": ("output",)}
+#: The outputs the pictures show.
+DISPLAY = {"pixel-emd": ("c", "d"), "estmd": ("output",)}
+DTYPES = ("float32", "float64")
 
 DESCRIPTION = """\
 Run the pixelEMD or the ESTMD on a clip and write result.npz, jet-colormap panel PNGs and an
@@ -42,6 +63,9 @@ INPUT is a video file (mp4, mov, avi, mkv, ...), a folder of images or a quoted 
 (T, H, W, 3) colour, or float in [0, 1] converted with rint(255 x)). Colour is made grey with
 0.2989 R + 0.5870 G + 0.1140 B, rounded to uint8.
 
+The clip is processed in chunks of frames with the model's state carried from one to the next,
+so memory does not grow with the clip's length (except for the whole-clip thesis preset).
+
 The frame rate is --fps if given, else the config file's fps, else the video's own, else the
 parameter default (30)."""
 
@@ -50,7 +74,8 @@ examples:
   emdfx run pixel-emd clip.mp4 --out out/bar
   emdfx run pixel-emd clip.mp4 --out out/thesis --preset thesis --frames 0:60
   emdfx run estmd 'frames/*.png' --out out/estmd --fps 30 --panel-frames 10,20,30
-  emdfx run estmd clip.npy --out out/fixed --model fixed --config estmd.toml
+  emdfx run estmd clip.npy --out out/fixed --model fixed --config estmd.toml --save output,output_int
+  emdfx run pixel-emd clip.mp4 --out out/all --save all,frames --dtype float64
 
 exit status: 0 on success, 2 on bad input or parameters (one-line message, nothing written)."""
 
@@ -65,18 +90,57 @@ def add_parser(sub):
     p.add_argument("--model", choices=MODELS, default="golden",
                    help="float golden model (default) or the bit-exact integer model")
     p.add_argument("--preset", choices=PRESETS, default=None,
-                   help="pixel-emd only: streaming (default; what the hardware does) or thesis (the MATLAB appendix)")
+                   help="pixel-emd only: streaming (default; what the hardware does) or thesis (the MATLAB "
+                        "appendix; whole-clip, so the clip is held in memory)")
     p.add_argument("--config", metavar="FILE", default=None,
                    help="TOML parameters ([params] table; the fixed model also reads [formats])")
     p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
     p.add_argument("--frames", metavar="A:B", default=None,
                    help="frame range, half-open, either side optional (e.g. 10:50, :100, 200:)")
+    p.add_argument("--save", metavar="NAMES", default=None,
+                   help="comma-separated arrays for result.npz: SPEC attributes, 'all' (every one), "
+                        "<name>_int (fixed model words), 'frames' (the input); default c,d,dh,dv "
+                        "(pixel-emd) or output (estmd; peak is always saved)")
+    p.add_argument("--dtype", choices=DTYPES, default="float32",
+                   help="float type of the saved attributes (default float32)")
+    p.add_argument("--chunk", type=int, default=None, metavar="N",
+                   help="frames per chunk (default: from the frame size, so a chunk needs ~256 MiB)")
     p.add_argument("--panels", type=int, default=4, metavar="N",
                    help="number of evenly spaced panel PNGs (default 4; 0 for none)")
     p.add_argument("--panel-frames", metavar="LIST", default=None,
                    help="comma-separated frame numbers for the panels (overrides --panels)")
     p.add_argument("--no-animation", action="store_true", help="skip the MP4/GIF")
     return p
+
+
+def parse_save(text, pipeline, model):
+    """The ``--save`` list as ``(model array names, save frames)``.
+
+    ``None`` gives :data:`DEFAULT_SAVE`. ``all`` stands for every SPEC attribute; ``peak`` is
+    accepted for the ESTMD (it is always saved).
+
+    Raises
+    ------
+    ParameterError
+        For an unknown name, with the valid ones listed.
+    """
+    spec = SPEC_ATTRIBUTES[pipeline]
+    if text is None:
+        return DEFAULT_SAVE[pipeline], False
+    words = [w.strip() for w in str(text).split(",") if w.strip()]
+    ints = tuple(f"{n}_int" for n in spec) if model == "fixed" else ()
+    extra = ("frames",) + (("peak",) if pipeline == "estmd" else ())
+    valid = ("all",) + spec + ints + extra
+    bad = [w for w in words if w not in valid]
+    if bad or not words:
+        raise ParameterError(f"--save {text!r}: " + (f"unknown name(s) {', '.join(bad)}" if bad else "no names")
+                             + f"; valid for {pipeline} ({model} model): {', '.join(valid)}")
+    names = []
+    for w in words:
+        for n in (spec if w == "all" else (w,)):
+            if n not in names and n not in extra:
+                names.append(n)
+    return tuple(names), "frames" in words
 
 
 def estmd_peaks(output, subsample=1):
@@ -87,7 +151,7 @@ def estmd_peaks(output, subsample=1):
     """
     T = output.shape[0]
     flat = output.reshape(T, -1)
-    idx = np.argmax(flat, axis=1)
+    idx = np.argmax(flat, axis=1) if T else np.zeros(0, np.intp)
     y, x = np.unravel_index(idx, output.shape[1:])
     k = float(subsample)
     peaks = np.stack([y * k + (k - 1) / 2, x * k + (k - 1) / 2], axis=1).astype(np.float64)
@@ -99,146 +163,385 @@ def _fmt(v):
     return f"{v:.4g}"
 
 
-def summarize(pipeline, arrays, info, peaks=None):
-    """Lines describing the outputs: where they peak and, for the pixelEMD, the mean direction."""
-    lines = []
-    if pipeline == "pixel-emd":
-        for name in ("c", "d"):
+class Summary:
+    """The summary figures of a run, accumulated chunk by chunk (:meth:`add`), as :meth:`lines`."""
+
+    def __init__(self, pipeline):
+        self.pipeline = pipeline
+        self.frames = 0
+        self.peak = {}   # name -> (max, (t, y, x))
+        self.sums = {}   # name -> sum of all values
+        self.responding = 0
+
+    def add(self, arrays):
+        """Take the next output frames (a dict with the pipeline's displayed outputs)."""
+        names = ("c", "d", "dh", "dv") if self.pipeline == "pixel-emd" else ("output",)
+        n = arrays[names[0]].shape[0]
+        for name in names:
             a = arrays[name]
-            t, y, x = np.unravel_index(int(np.argmax(a)), a.shape)
-            lines.append(f"{name}: max {_fmt(a.max())} at frame {t} (y {y}, x {x}); mean {_fmt(a.mean())}")
-        dh, dv = float(arrays["dh"].mean()), float(arrays["dv"].mean())
-        lines.append(f"mean dh {dh:+.4g} ({'rightward' if dh > 0 else 'leftward' if dh < 0 else 'none'}), "
-                     f"mean dv {dv:+.4g} ({'downward' if dv > 0 else 'upward' if dv < 0 else 'none'})")
-    else:
-        out = arrays["output"]
-        t, y, x = np.unravel_index(int(np.argmax(out)), out.shape)
-        lines.append(f"output: max {_fmt(out.max())} at frame {t} (y {y}, x {x} in receptors); "
-                     f"{int(np.sum(out.reshape(out.shape[0], -1).max(axis=1) > 0))} of {out.shape[0]} frames respond")
-    if info.get("overflow") is not None:
-        bad = {k: v for k, v in info["overflow"].items() if v}
-        lines.append("overflow: " + (", ".join(f"{k} {v}" for k, v in bad.items()) if bad else "none"))
-    return lines
+            self.sums[name] = self.sums.get(name, 0.0) + float(np.sum(a, dtype=np.float64))
+            if n and name in ("c", "d", "output"):
+                t, y, x = np.unravel_index(int(np.argmax(a)), a.shape)
+                if name not in self.peak or a[t, y, x] > self.peak[name][0]:   # the first maximum wins
+                    self.peak[name] = (float(a[t, y, x]), (int(t) + self.frames, int(y), int(x)))
+        if self.pipeline == "estmd" and n:
+            self.responding += int(np.sum(arrays["output"].reshape(n, -1).max(axis=1) > 0))
+        self._size = arrays[names[0]].shape[1:]
+        self.frames += n
+
+    def maximum(self, name):
+        return self.peak[name][0]
+
+    def lines(self, info):
+        count = max(self.frames * int(np.prod(self._size)), 1)
+        lines = []
+        if self.pipeline == "pixel-emd":
+            for name in ("c", "d"):
+                m, (t, y, x) = self.peak[name]
+                lines.append(f"{name}: max {_fmt(m)} at frame {t} (y {y}, x {x}); mean {_fmt(self.sums[name] / count)}")
+            dh, dv = self.sums["dh"] / count, self.sums["dv"] / count
+            lines.append(f"mean dh {dh:+.4g} ({'rightward' if dh > 0 else 'leftward' if dh < 0 else 'none'}), "
+                         f"mean dv {dv:+.4g} ({'downward' if dv > 0 else 'upward' if dv < 0 else 'none'})")
+        else:
+            m, (t, y, x) = self.peak["output"]
+            lines.append(f"output: max {_fmt(m)} at frame {t} (y {y}, x {x} in receptors); "
+                         f"{self.responding} of {self.frames} frames respond")
+        if info.get("overflow") is not None:
+            bad = {k: v for k, v in info["overflow"].items() if v}
+            lines.append("overflow: " + (", ".join(f"{k} {v}" for k, v in bad.items()) if bad else "none"))
+        return lines
 
 
-def save_npz(path, arrays):
-    """``np.savez``-compatible archive, deflating (level 1) only the mostly-zero arrays.
+def summarize(pipeline, arrays, info, peaks=None):
+    """Lines describing whole-clip outputs: where they peak and, for the pixelEMD, the mean direction."""
+    s = Summary(pipeline)
+    s.add(arrays)
+    return s.lines(info)
 
-    Model outputs are often sparse (the pixelEMD mask and everything after it, the ESTMD after the
-    LMC): deflate makes them ~70x smaller at no cost in time. Dense arrays (photoreceptor, LMC) hardly
-    compress and deflate would take several times longer than storing them, so they are stored.
-    ``np.load`` reads the file as any ``.npz``.
+
+class NpzStream:
+    """``result.npz`` written a chunk at a time, in bounded memory.
+
+    Each array is appended, chunk by chunk along axis 0, to a raw file of its own in ``folder``;
+    :meth:`write` then zips them into an ``.npz`` (deflate), writing each member's ``.npy`` header
+    from the final shape, so the number of frames need not be known in advance. :meth:`view`
+    memory-maps what was appended (the pictures read the outputs back from there).
     """
-    import zipfile
 
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as zf:
-        for name, value in arrays.items():
-            value = np.asanyarray(value)
-            sparse = value.size > 0 and np.count_nonzero(value) < value.size // 2
-            # A name opens a member with the archive's deflate level; a ZipInfo sets "stored".
-            member = f"{name}.npy"
-            if not sparse:
-                member = zipfile.ZipInfo(member, date_time=time.localtime()[:6])
-                member.compress_type = zipfile.ZIP_STORED
-            with zf.open(member, "w", force_zip64=True) as fh:
-                np.lib.format.write_array(fh, value, allow_pickle=False)
+    def __init__(self, folder):
+        self.folder = folder
+        os.makedirs(folder, exist_ok=True)
+        self._parts = {}   # name -> [file, dtype, frame shape, frames]
+        self._small = {}
+
+    def append(self, name, chunk, dtype=None):
+        """Append ``chunk`` (``(n, ...)``) to the array ``name``, cast to ``dtype`` (its first dtype)."""
+        chunk = np.asarray(chunk)
+        part = self._parts.get(name)
+        if part is None:
+            dt = np.dtype(dtype or chunk.dtype)
+            part = self._parts[name] = [open(os.path.join(self.folder, f"{name}.raw"), "wb"), dt, chunk.shape[1:], 0]
+        fh, dt, shape, _ = part
+        if chunk.shape[1:] != shape:
+            raise ValueError(f"{name}: chunk of shape {chunk.shape} after chunks of frames {shape}")
+        fh.write(np.ascontiguousarray(chunk, dtype=dt).tobytes())
+        part[3] += chunk.shape[0]
+
+    def put(self, name, value):
+        """A small array written whole (metadata, a track)."""
+        self._small[name] = np.asanyarray(value)
+
+    def shape(self, name):
+        _, _, shape, n = self._parts[name]
+        return (n,) + tuple(shape)
+
+    def view(self, name):
+        """Read-only memory map of what was appended to ``name``."""
+        fh, dt, shape, n = self._parts[name]
+        fh.flush()
+        if n == 0 or 0 in shape:
+            return np.zeros((n,) + tuple(shape), dt)
+        return np.memmap(fh.name, dtype=dt, mode="r", shape=(n,) + tuple(shape))
+
+    def write(self, path, names):
+        """Zip the arrays ``names`` (appended or put) into the ``.npz`` at ``path``, in that order."""
+        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as zf:
+            for name in names:
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as out:
+                    if name in self._small:
+                        np.lib.format.write_array(out, self._small[name], allow_pickle=False)
+                        continue
+                    fh, dt, shape, n = self._parts[name]
+                    fh.flush()
+                    header = {"descr": np.lib.format.dtype_to_descr(dt), "fortran_order": False,
+                              "shape": (n,) + tuple(shape)}
+                    np.lib.format.write_array_header_2_0(out, header)
+                    with open(fh.name, "rb") as raw:
+                        shutil.copyfileobj(raw, out, 16 * 2 ** 20)
+
+    def close(self):
+        for fh, *_ in self._parts.values():
+            fh.close()
+        shutil.rmtree(self.folder, ignore_errors=True)
 
 
-def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=None, truth=None,
-              animate=True, summary_lines=(), extra=None, progress=True):
-    """Write ``result.npz``, panels, animation and ``summary.txt`` into ``out`` atomically.
+class Progress:
+    """One line per chunk on stderr: ``label: done/total frames, frames/s``.
+
+    On a terminal it is a tqdm bar; otherwise plain lines (at most one every ``interval`` s,
+    and the last one), so logs of batch jobs show progress too.
+    """
+
+    def __init__(self, label, total, enabled=True, interval=1.0, stream=None):
+        self.label, self.total, self.enabled, self.interval = label, total, enabled, interval
+        self.stream = stream or sys.stderr
+        self.done = 0
+        self._printed = 0
+        self.start = self._last = time.perf_counter()
+        self._bar = None
+        if enabled and getattr(self.stream, "isatty", lambda: False)():
+            from tqdm import tqdm
+            self._bar = tqdm(total=total, desc=label, unit="frame", file=self.stream, mininterval=0.5)
+
+    def update(self, n, final=False):
+        self.done += n
+        if not self.enabled:
+            return
+        if self._bar is not None:
+            if self.total is not None and self.done > self.total:
+                self._bar.total = None  # the container's estimate was short
+            self._bar.update(n)
+            return
+        now = time.perf_counter()
+        if (final and self._printed != self.done) or now - self._last >= self.interval:
+            self._last = now
+            self._printed = self.done
+            rate = self.done / max(now - self.start, 1e-9)
+            total = self.total if self.total is not None and self.total >= self.done else "?"
+            print(f"{self.label}: {self.done}/{total} frames, {rate:.1f} frames/s", file=self.stream, flush=True)
+
+    def close(self):
+        if self._bar is not None:
+            self._bar.close()
+        elif self.enabled:
+            self.update(0, final=True)
+
+
+def _movie(pipeline, reader, views, peaks, truth, k, maxima, chunk, bar):
+    """RGB animation frames, reading the clip again beside the saved outputs (memory-mapped)."""
+    t = 0
+    for frames in reader.chunks(chunk):
+        n = frames.shape[0]
+        sl = slice(t, t + n)
+        if pipeline == "pixel-emd":
+            imgs = pictures.pixel_emd_movie(frames, np.asarray(views["c"][sl]), np.asarray(views["d"][sl]),
+                                            c_max=maxima["c"], d_max=maxima["d"])
+        else:
+            imgs = pictures.estmd_movie(frames, np.asarray(views["output"][sl]), peaks=peaks[sl],
+                                        truth=None if truth is None else truth[sl], scale=k,
+                                        out_max=maxima["output"])
+        for img in imgs:
+            bar.update(1)
+            yield img
+        t += n
+
+
+def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False, dtype="float32",
+               panels=4, panel_frames=None, truth=None, animate=True, head_lines=(), figures=True,
+               extra=None, meta=None, chunk=None, progress=True):
+    """Run ``model_run`` over ``reader`` chunk by chunk and write a result folder atomically.
 
     Parameters
     ----------
     out : str
         Output folder.
     pipeline : {"pixel-emd", "estmd"}
-    frames : ndarray of uint8 (T, H, W)
-        The clip the model saw.
-    arrays, info : as returned by :func:`emdfx.models.run_model`
+    reader : emdfx.io.ClipReader
+        The clip; read once for the model and once more for the pictures.
+    model_run : emdfx.models.ModelRun
+        The opened model (its ``names`` must include the saved and the displayed outputs).
+    save : sequence of str, optional
+        Model arrays for ``result.npz`` (default :data:`DEFAULT_SAVE`).
+    save_frames : bool
+        Also save the input frames.
+    dtype : {"float32", "float64"}
+        Float type of the saved float arrays (integer words stay int64).
     panels, panel_frames : see :func:`emdfx.pictures.select_frames`
     truth : ndarray (T, 2) or None
         True target centre per frame, marked on the ESTMD pictures (the demo knows it).
     animate : bool
-    summary_lines : sequence of str
-        Text for ``summary.txt``.
+    head_lines : sequence of str, or callable
+        Lines before the summary figures in ``summary.txt``; a callable is called as
+        ``head_lines(frames, info)`` after the model's pass (when the frame count and the
+        model time are known).
+    figures : bool
+        Append the summary figures (:class:`Summary`) to ``summary.txt``.
     extra : dict, optional
-        More arrays to save in ``result.npz``.
+        More (small) arrays to save in ``result.npz``.
+    meta : dict, optional
+        More metadata (merged into ``model_run.info``).
+    chunk : int, optional
+        Frames per chunk (default :func:`emdfx.models.chunk_frames`).
+    progress : bool
+        Progress lines on stderr.
 
     Returns
     -------
-    dict
-        ``{"result": path, "panels": [paths], "animation": path or None, "summary": path}``, the
-        final paths.
+    paths : dict
+        ``{"result", "panels", "animation", "summary"}``, the final paths.
+    lines : list of str
+        The summary (``head_lines`` and the figures).
+    frames : int
+        Number of frames processed.
     """
-    from tqdm import tqdm
-
-    T = frames.shape[0]
-    chosen = pictures.select_frames(T, panels, panel_frames)
+    if dtype not in DTYPES:
+        raise ParameterError(f"--dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
+    save = tuple(DEFAULT_SAVE[pipeline] if save is None else save)
+    H, W = reader.height, reader.width
+    chunk = chunk_frames(pipeline, model_run.model, H, W) if chunk is None else int(chunk)
+    if chunk < 1:
+        raise ParameterError(f"--chunk must be >= 1 frames, got {chunk}")
+    known = reader.n_frames if reader.n_frames_exact else None
+    if known is not None:
+        if known < 2:
+            raise InputError(f"{reader.path}: {known} frame(s); at least 2 are needed for motion")
+        if panel_frames is not None:
+            pictures.select_frames(known, panel_frames=panel_frames)  # fail before the model runs
+    # Frames kept for the panels: chosen from the frame count known up front (re-chosen at the
+    # end if the container's count was wrong; the missing frames are read in the pictures pass).
+    guess = reader.n_frames
+    wanted = set(pictures.select_frames(guess, panels, panel_frames if known else None)) if guess else set()
+    if panel_frames is not None and not known:
+        wanted = set(int(i) for i in panel_frames)
+    captured = {}
+    k = int(model_run.params.subsample) if pipeline == "estmd" else 1
+    info = model_run.info
     fps = info.get("fps") or 30.0
     written = {"panels": [], "animation": None}
-    save = dict(arrays)
-    peaks = None
-    if pipeline == "estmd":
-        k = int(info.get("params", {}).get("subsample", 1) or 1)
-        peaks = estmd_peaks(arrays["output"], k)
-        save["peak"] = peaks
-    if extra:
-        save.update(extra)
-    steps = len(chosen) + (T if animate else 0)
-    with atomic_dir(out) as stage, tqdm(total=steps, desc="pictures", unit="img",
-                                        disable=None if progress else True, file=sys.stderr) as bar:
-        if pipeline == "pixel-emd":
-            c, d = arrays["c"], arrays["d"]
-            c_max, d_max = float(c.max()), float(d.max())
+    summary = Summary(pipeline)
+    display = DISPLAY[pipeline]
+    with atomic_dir(out) as stage:
+        npz = NpzStream(os.path.join(stage, ".parts"))
+        try:
+            bar = Progress(f"{pipeline} ({model_run.model})", reader.n_frames, enabled=progress)
+            t_in = 0
+            t_out = 0
+            chunks = reader.chunks(chunk)
+            pending = next(chunks)
+            while pending is not None:
+                frames = pending
+                pending = next(chunks, None)
+                last = pending is None
+                for i in wanted & set(range(t_in, t_in + frames.shape[0])):
+                    captured[i] = frames[i - t_in].copy()
+                if save_frames:
+                    npz.append("frames", frames)
+                t_in += frames.shape[0]
+                if last and t_in < 2:
+                    raise InputError(f"{reader.path}: {t_in} frame(s); at least 2 are needed for motion")
+                arrays = model_run.process(frames, last=last)
+                n = arrays[model_run.names[0]].shape[0]
+                if n:
+                    for name in save:
+                        a = arrays[name]
+                        npz.append(name, a, dtype if a.dtype.kind == "f" else None)
+                    for name in display:
+                        if name not in save:
+                            npz.append(f".{name}", arrays[name], np.float32)
+                    summary.add(arrays)
+                    if pipeline == "estmd":
+                        npz.append("peak", estmd_peaks(arrays["output"], k))
+                    t_out += n
+                bar.update(frames.shape[0], final=last)
+            bar.close()
+            T = t_out
+            chosen = pictures.select_frames(T, panels, panel_frames)
+            views = {name: npz.view(name if name in save else f".{name}") for name in display}
+            peaks = npz.view("peak") if pipeline == "estmd" else None
+            maxima = {name: summary.maximum(name) for name in display}
+            if truth is not None:
+                truth = np.asarray(truth, dtype=np.float64)
+            missing = set(chosen) - set(captured)
+            if missing:   # the frame count known up front was wrong: fetch those frames again
+                t = 0
+                for frames in reader.chunks(chunk):
+                    for i in missing & set(range(t, t + frames.shape[0])):
+                        captured[i] = frames[i - t].copy()
+                    t += frames.shape[0]
             for t in chosen:
                 name = f"panel_{t:04d}.png"
-                pictures.pixel_emd_panel(os.path.join(stage, name), frames[t], c[t], d[t], t=t,
-                                         c_max=c_max, d_max=d_max, title=f"pixelEMD ({info['model']} model)")
+                title = f"{'pixelEMD' if pipeline == 'pixel-emd' else 'ESTMD'} ({model_run.model} model)"
+                if pipeline == "pixel-emd":
+                    pictures.pixel_emd_panel(os.path.join(stage, name), captured[t], np.asarray(views["c"][t]),
+                                             np.asarray(views["d"][t]), t=t, c_max=maxima["c"], d_max=maxima["d"],
+                                             title=title)
+                else:
+                    pk = None if np.isnan(peaks[t, 0]) else np.asarray(peaks[t])
+                    tr = None if truth is None else truth[t]
+                    # Scaled to the frame's own maximum: the output is sparse and its peak varies by
+                    # orders of magnitude between frames, so a clip-wide scale often shows nothing.
+                    pictures.estmd_panel(os.path.join(stage, name), captured[t], np.asarray(views["output"][t]),
+                                         t=t, peak=pk, truth=tr, scale=k, out_max=None, title=title)
                 written["panels"].append(name)
-                bar.update(1)
-
-            def movie():
-                for img in pictures.pixel_emd_movie(frames, c, d, c_max=c_max, d_max=d_max):
-                    bar.update(1)
-                    yield img
-        else:
-            o = arrays["output"]
-            o_max = float(o.max())
-            k = int(info.get("params", {}).get("subsample", 1) or 1)
-            for t in chosen:
-                name = f"panel_{t:04d}.png"
-                pk = None if np.isnan(peaks[t, 0]) else peaks[t]
-                tr = None if truth is None else truth[t]
-                # Scaled to the frame's own maximum: the output is sparse and its peak varies by
-                # orders of magnitude between frames, so a clip-wide scale often shows nothing.
-                pictures.estmd_panel(os.path.join(stage, name), frames[t], o[t], t=t, peak=pk, truth=tr,
-                                     scale=k, out_max=None, title=f"ESTMD ({info['model']} model)")
-                written["panels"].append(name)
-                bar.update(1)
-
-            def movie():
-                for img in pictures.estmd_movie(frames, o, peaks=peaks, truth=truth, scale=k, out_max=o_max):
-                    bar.update(1)
-                    yield img
-        if animate:
-            path = pictures.animation(os.path.join(stage, "animation.mp4"), movie, fps)
-            written["animation"] = os.path.basename(path)
-        with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
-            fh.write("\n".join(summary_lines) + "\n")
-        listed = written["panels"] + ([written["animation"]] if written["animation"] else []) + ["summary.txt"]
-        meta = dict(info, panels=chosen, files=sorted(listed))
-        save["frames"] = frames
-        save["metadata"] = np.array(json.dumps(meta, sort_keys=True))
-        # The commit marker: written last, and atomic_dir moves it into place last.
-        save_npz(os.path.join(stage, "result.npz"), save)
+            if animate:
+                movie_bar = Progress("animation", T, enabled=progress)
+                path = pictures.animation(
+                    os.path.join(stage, "animation.mp4"),
+                    lambda: _movie(pipeline, reader, views, peaks, truth, k, maxima, chunk, movie_bar), fps)
+                movie_bar.close()
+                written["animation"] = os.path.basename(path)
+            lines = list(head_lines(T, info) if callable(head_lines) else head_lines)
+            lines += summary.lines(info) if figures else []
+            with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
+                fh.write("\n".join(lines) + "\n")
+            listed = written["panels"] + ([written["animation"]] if written["animation"] else []) + ["summary.txt"]
+            names = list(save) + (["frames"] if save_frames else []) + (["peak"] if pipeline == "estmd" else [])
+            for name, value in (extra or {}).items():
+                npz.put(name, value)
+                names.append(name)
+            metadata = dict(info, **(meta or {}), panels=chosen, files=sorted(listed), saved=names,
+                            dtype=dtype, chunk_frames=chunk, shape=[T, H, W])
+            npz.put("metadata", np.array(json.dumps(metadata, sort_keys=True)))
+            # The commit marker: written last, and atomic_dir moves it into place last.
+            npz.write(os.path.join(stage, "result.npz"), names + ["metadata"])
+        finally:
+            npz.close()
     final = os.path.abspath(out)
-    return {
+    paths = {
         "result": os.path.join(final, "result.npz"),
         "panels": [os.path.join(final, n) for n in written["panels"]],
         "animation": None if written["animation"] is None else os.path.join(final, written["animation"]),
         "summary": os.path.join(final, "summary.txt"),
     }
+    return paths, lines, T
+
+
+def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=None, truth=None,
+              animate=True, summary_lines=(), extra=None, progress=True, save=None, save_frames=False,
+              dtype="float32"):
+    """Write the result folder of a whole-clip run already in memory (the demo's stimuli).
+
+    ``arrays, info`` are as returned by :func:`emdfx.models.run_model`; the rest as
+    :func:`stream_run`. ``summary_lines`` is the complete text of ``summary.txt``.
+    """
+
+    class _Done:   # the model already ran: hand its arrays over as one chunk
+        model = info["model"]
+        params = type("P", (), {"subsample": int(info.get("params", {}).get("subsample", 1) or 1)})
+        names = tuple(arrays)
+
+        def __init__(self):
+            self.info = info
+
+        def process(self, chunk, last=False):
+            return arrays
+
+    reader = ClipReader.from_array(frames, fps=info.get("fps"))
+    paths, _, _ = stream_run(out, pipeline, reader, _Done(), save=save, save_frames=save_frames, dtype=dtype,
+                             panels=panels, panel_frames=panel_frames, truth=truth, animate=animate,
+                             head_lines=summary_lines, figures=False, extra=extra, chunk=max(frames.shape[0], 1),
+                             progress=progress)
+    return paths
 
 
 def run(args):
@@ -248,30 +551,39 @@ def run(args):
     panel_frames = pictures.parse_panel_frames(args.panel_frames)
     if args.panels < 0:
         raise ParameterError(f"--panels must be >= 0, got {args.panels}")
+    if args.chunk is not None and args.chunk < 1:
+        raise ParameterError(f"--chunk must be >= 1 frames, got {args.chunk}")
     if args.preset is not None and args.pipeline != "pixel-emd":
         raise ParameterError("--preset applies to pixel-emd only (the ESTMD has one parameter set)")
-    frames, clip_fps = read_clip(args.input, frames=rng, progress=True)
-    if panel_frames is not None:
-        pictures.select_frames(frames.shape[0], panel_frames=panel_frames)  # fail before the model runs
-    print(f"emdfx run {args.pipeline}: {args.input}: {frames.shape[0]} frames of "
-          f"{frames.shape[2]}x{frames.shape[1]}" + (f" at {clip_fps:g} fps" if clip_fps else ""), file=sys.stderr)
-    arrays, info = run_model(args.pipeline, args.model, frames, preset=args.preset,
-                             config_path=args.config, fps=args.fps, clip_fps=clip_fps)
-    info.update(input=os.path.abspath(args.input) if os.path.exists(args.input) else args.input,
-                frame_range=args.frames, clip_fps=clip_fps, shape=list(frames.shape),
-                command="emdfx run " + " ".join(_argv(args)))
+    save, save_frames = parse_save(args.save, args.pipeline, args.model)
+    reader = open_clip(args.input, frames=rng)
+    needed = tuple(dict.fromkeys(save + DISPLAY[args.pipeline] + (("dh", "dv") if args.pipeline == "pixel-emd" else ())))
+    model_run = open_model(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps,
+                           clip_fps=reader.fps, names=needed)
+    chunk = args.chunk or chunk_frames(args.pipeline, args.model, reader.height, reader.width)
+    count = f"{reader.n_frames}" if reader.n_frames_exact else (
+        f"~{reader.n_frames}" if reader.n_frames is not None else "an unknown number of")
+    print(f"emdfx run {args.pipeline}: {args.input}: {count} frames of {reader.width}x{reader.height}"
+          + (f" at {reader.fps:g} fps" if reader.fps else "")
+          + (f", in chunks of {chunk} frames" if not model_run.whole_clip else
+             "; the thesis preset is whole-clip, the clip is held in memory"), file=sys.stderr)
+    info = model_run.info
     head = (f"emdfx run {args.pipeline} ({args.model} model"
             + (f", {info['params'].get('preset')} preset" if args.pipeline == "pixel-emd" else "")
             + f"): {args.input}")
-    lines = [head,
-             f"clip: {frames.shape[0]} frames of {frames.shape[2]}x{frames.shape[1]}"
-             + (f", frames {args.frames}" if args.frames else "")
-             + f"; fps {info['fps']:g} ({info['fps_source']})",
-             f"model time: {info['seconds']:.2f} s "
-             f"({frames.shape[0] / max(info['seconds'], 1e-9):.1f} frames/s)"]
-    lines += summarize(args.pipeline, arrays, info)
-    paths = write_run(out, args.pipeline, frames, arrays, info, panels=args.panels, panel_frames=panel_frames,
-                      animate=not args.no_animation, summary_lines=lines)
+    meta = {"input": os.path.abspath(args.input) if os.path.exists(args.input) else args.input,
+            "frame_range": args.frames, "clip_fps": reader.fps, "command": "emdfx run " + " ".join(_argv(args))}
+
+    def head_lines(T, info):
+        return [head,
+                f"clip: {T} frames of {reader.width}x{reader.height}"
+                + (f", frames {args.frames}" if args.frames else "")
+                + f"; fps {info['fps']:g} ({info['fps_source']})",
+                f"model time: {info['seconds']:.2f} s ({T / max(info['seconds'], 1e-9):.1f} frames/s)"]
+
+    paths, lines, T = stream_run(out, args.pipeline, reader, model_run, save=save, save_frames=save_frames,
+                                 dtype=args.dtype, panels=args.panels, panel_frames=panel_frames,
+                                 animate=not args.no_animation, head_lines=head_lines, meta=meta, chunk=chunk)
     lines.append(f"wrote {out}: result.npz, {len(paths['panels'])} panel PNG(s)"
                  + (f", {os.path.basename(paths['animation'])}" if paths["animation"] else "")
                  + f", summary.txt ({time.perf_counter() - start:.1f} s in all)")
@@ -282,7 +594,10 @@ def run(args):
 def _argv(args):
     parts = [args.pipeline, args.input, "--out", args.out, "--model", args.model]
     for flag, value in (("--preset", args.preset), ("--config", args.config), ("--fps", args.fps),
-                        ("--frames", args.frames), ("--panel-frames", args.panel_frames)):
+                        ("--frames", args.frames), ("--panel-frames", args.panel_frames),
+                        ("--save", args.save), ("--chunk", args.chunk)):
         if value is not None:
             parts += [flag, str(value)]
+    if args.dtype != "float32":
+        parts += ["--dtype", args.dtype]
     return parts
