@@ -272,9 +272,13 @@ class _NpyReader(ClipReader):
 
     def chunks(self, size):
         size = _check_size(size)
-        arr = self._open()
         for a in range(self._start, self._stop, size):
-            yield _npy_to_grey(np.array(arr[a:min(a + size, self._stop)]), self.path)
+            # Mapped afresh for each chunk and unmapped after the copy, so the pages read do not
+            # pile up in the resident memory of a long run.
+            arr = self._open()
+            part = np.array(arr[a:min(a + size, self._stop)])
+            del arr
+            yield _npy_to_grey(part, self.path)
 
 
 def _npy_to_grey(arr, path):

@@ -20,7 +20,7 @@ Memory does not grow with the clip's length: the clip is read in chunks of frame
 (:func:`emdfx.models.open_model`), each saved array is appended to a file of its own and the files
 are zipped into ``result.npz`` at the end (:class:`NpzStream`). The pictures need the clip-wide
 maximum of the outputs, known only after the last chunk, so they are drawn in a second pass that
-reads the clip again beside the saved outputs (memory-mapped). The thesis preset is whole-clip by
+reads the clip again beside the saved outputs, a chunk at a time. The thesis preset is whole-clip by
 nature (relative thresholds, 26-connected regions over the whole clip): it holds the clip in
 memory.
 
@@ -224,8 +224,8 @@ class NpzStream:
 
     Each array is appended, chunk by chunk along axis 0, to a raw file of its own in ``folder``;
     :meth:`write` then zips them into an ``.npz`` (deflate), writing each member's ``.npy`` header
-    from the final shape, so the number of frames need not be known in advance. :meth:`view`
-    memory-maps what was appended (the pictures read the outputs back from there).
+    from the final shape, so the number of frames need not be known in advance. :meth:`read`
+    reads frames back (the pictures take the outputs from there).
     """
 
     def __init__(self, folder):
@@ -255,13 +255,23 @@ class NpzStream:
         _, _, shape, n = self._parts[name]
         return (n,) + tuple(shape)
 
-    def view(self, name):
-        """Read-only memory map of what was appended to ``name``."""
+    def read(self, name, start=0, stop=None):
+        """A copy of frames ``start .. stop - 1`` of what was appended to ``name``.
+
+        Mapped for the copy and unmapped again, so reading a long array piece by piece does not
+        accumulate its pages in the process's resident memory.
+        """
         fh, dt, shape, n = self._parts[name]
         fh.flush()
-        if n == 0 or 0 in shape:
-            return np.zeros((n,) + tuple(shape), dt)
-        return np.memmap(fh.name, dtype=dt, mode="r", shape=(n,) + tuple(shape))
+        stop = n if stop is None else min(stop, n)
+        count = max(stop - start, 0)
+        frame = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
+        if count == 0 or frame == 0:
+            return np.zeros((count,) + tuple(shape), dt)
+        view = np.memmap(fh.name, dtype=dt, mode="r", offset=start * frame, shape=(count,) + tuple(shape))
+        out = np.array(view)
+        del view
+        return out
 
     def write(self, path, names):
         """Zip the arrays ``names`` (appended or put) into the ``.npz`` at ``path``, in that order."""
@@ -327,17 +337,17 @@ class Progress:
             self.update(0, final=True)
 
 
-def _movie(pipeline, reader, views, peaks, truth, k, maxima, chunk, bar):
-    """RGB animation frames, reading the clip again beside the saved outputs (memory-mapped)."""
+def _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, bar):
+    """RGB animation frames, reading the clip again beside the saved outputs (``view(name, a, b)``)."""
     t = 0
     for frames in reader.chunks(chunk):
         n = frames.shape[0]
         sl = slice(t, t + n)
         if pipeline == "pixel-emd":
-            imgs = pictures.pixel_emd_movie(frames, np.asarray(views["c"][sl]), np.asarray(views["d"][sl]),
+            imgs = pictures.pixel_emd_movie(frames, view("c", t, t + n), view("d", t, t + n),
                                             c_max=maxima["c"], d_max=maxima["d"])
         else:
-            imgs = pictures.estmd_movie(frames, np.asarray(views["output"][sl]), peaks=peaks[sl],
+            imgs = pictures.estmd_movie(frames, view("output", t, t + n), peaks=peaks[sl],
                                         truth=None if truth is None else truth[sl], scale=k,
                                         out_max=maxima["output"])
         for img in imgs:
@@ -456,8 +466,11 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             bar.close()
             T = t_out
             chosen = pictures.select_frames(T, panels, panel_frames)
-            views = {name: npz.view(name if name in save else f".{name}") for name in display}
-            peaks = npz.view("peak") if pipeline == "estmd" else None
+
+            def view(name, start, stop):
+                return npz.read(name if name in save else f".{name}", start, stop)
+
+            peaks = npz.read("peak") if pipeline == "estmd" else None
             maxima = {name: summary.maximum(name) for name in display}
             if truth is not None:
                 truth = np.asarray(truth, dtype=np.float64)
@@ -472,22 +485,22 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 name = f"panel_{t:04d}.png"
                 title = f"{'pixelEMD' if pipeline == 'pixel-emd' else 'ESTMD'} ({model_run.model} model)"
                 if pipeline == "pixel-emd":
-                    pictures.pixel_emd_panel(os.path.join(stage, name), captured[t], np.asarray(views["c"][t]),
-                                             np.asarray(views["d"][t]), t=t, c_max=maxima["c"], d_max=maxima["d"],
+                    pictures.pixel_emd_panel(os.path.join(stage, name), captured[t], view("c", t, t + 1)[0],
+                                             view("d", t, t + 1)[0], t=t, c_max=maxima["c"], d_max=maxima["d"],
                                              title=title)
                 else:
                     pk = None if np.isnan(peaks[t, 0]) else np.asarray(peaks[t])
                     tr = None if truth is None else truth[t]
                     # Scaled to the frame's own maximum: the output is sparse and its peak varies by
                     # orders of magnitude between frames, so a clip-wide scale often shows nothing.
-                    pictures.estmd_panel(os.path.join(stage, name), captured[t], np.asarray(views["output"][t]),
+                    pictures.estmd_panel(os.path.join(stage, name), captured[t], view("output", t, t + 1)[0],
                                          t=t, peak=pk, truth=tr, scale=k, out_max=None, title=title)
                 written["panels"].append(name)
             if animate:
                 movie_bar = Progress("animation", T, enabled=progress)
                 path = pictures.animation(
                     os.path.join(stage, "animation.mp4"),
-                    lambda: _movie(pipeline, reader, views, peaks, truth, k, maxima, chunk, movie_bar), fps)
+                    lambda: _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, movie_bar), fps)
                 movie_bar.close()
                 written["animation"] = os.path.basename(path)
             lines = list(head_lines(T, info) if callable(head_lines) else head_lines)
