@@ -492,3 +492,45 @@ def test_power_table_is_the_quantised_power(rounding):
     expect = [data.quantize_const(float(v)) if v < data.value_range()[1] else data.hi for v in a ** cfg.params.u]
     np.testing.assert_array_equal(table, expect)
     assert np.all(np.diff(table) >= 0)
+
+
+# --- chunked runs (ESTMDStepper): bit for bit the whole-clip result, any chunk boundaries -----
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from fixedpoint import ESTMDStepper  # noqa: E402
+from fixedpoint.estmd import STATE_WORDS  # noqa: E402
+
+from .stream_helpers import cuts, run_chunks  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2 ** 32 - 1), data=st.data())
+def test_stepper_any_chunks_equal_whole_clip(seed, data):
+    rng = np.random.default_rng(seed)
+    cfg = random_config(rng) if seed % 2 else ESTMDConfig.default(
+        golden.ESTMDParams(polarity=str(rng.choice(["dark", "light", "both"]))))
+    clip = (stimuli.small_target(T=13, H=12, W=16, seed=seed % 100).frames if seed % 3
+            else rng.integers(0, 256, (13, 10, 12), dtype=np.uint8))
+    whole = estmd(clip, cfg)
+    stepper = ESTMDStepper(cfg)
+    got = run_chunks(stepper, clip, data.draw(cuts(13)), whole.names)
+    for name in whole.names:
+        assert np.array_equal(got[name], getattr(whole, name)), name
+    assert stepper.overflow == dict(whole.overflow)
+
+
+def test_stepper_state_and_errors():
+    assert STATE_WORDS == ("L", "X", "Lc", "S_on", "S_off", "D_on", "D_off")
+    stepper = ESTMDStepper()
+    with pytest.raises(InputError, match="no frame"):
+        stepper.flush()
+    with pytest.raises(InputError, match="smaller than one"):
+        ESTMDStepper(ESTMDConfig.default(golden.ESTMDParams(subsample=4))).process(np.zeros((1, 3, 8), np.uint8))
+    assert stepper.process(np.zeros((1, 6, 6), np.uint8)).output.shape == (1, 6, 6)
+    assert stepper.flush().output.shape == (0, 6, 6)
+    with pytest.raises(InputError, match="pixels after chunks"):
+        stepper.process(np.zeros((1, 6, 7), np.uint8))
+    with pytest.raises(ParameterError, match="ESTMDConfig"):
+        ESTMDStepper(golden.ESTMDParams())

@@ -452,3 +452,44 @@ def test_refuses_anything_but_uint8_clips(bad, match):
 def test_refuses_a_config_of_the_wrong_kind():
     with pytest.raises(ParameterError, match="PixelEMDConfig"):
         pixel_emd(np.zeros((3, 4, 5), np.uint8), golden.PixelEMDParams.streaming())
+
+
+# --- chunked runs (PixelEMDStepper): bit for bit the whole-clip result, any chunk boundaries --
+
+from fixedpoint import PixelEMDStepper  # noqa: E402
+
+from .stream_helpers import cuts, run_chunks  # noqa: E402
+
+
+@settings(max_examples=80, deadline=None)
+@given(cfg=random_configs(), kind=st.sampled_from(["noise", "small_steps", "square"]),
+       seed=st.integers(0, 2 ** 32 - 1), data=st.data())
+def test_stepper_any_chunks_equal_whole_clip(cfg, kind, seed, data):
+    frames = random_clip(kind, seed)
+    whole = pixel_emd(frames, cfg)
+    stepper = PixelEMDStepper(cfg)
+    assert stepper.lag == (1 if cfg.params.neighborhood == 26 else 0)
+    got = run_chunks(stepper, frames, data.draw(cuts(frames.shape[0])), OUTPUTS)
+    for name in OUTPUTS:
+        assert np.array_equal(got[name], getattr(whole, name)), name
+    assert stepper.overflow == dict(whole.overflow)   # the running totals of the chunks' counts
+
+
+def test_stepper_chunk_results_and_errors():
+    frames = random_clip("square", 5)
+    cfg = PixelEMDConfig.default()
+    stepper = PixelEMDStepper(cfg)
+    r = stepper.process(frames[:1])
+    assert isinstance(r, IntResult) and r.mask.shape == (0,) + frames.shape[1:]   # frame 0 waits for 1
+    assert stepper.process(frames[1:3]).mask.shape == (2,) + frames.shape[1:]
+    with pytest.raises(InputError, match="pixels after chunks"):
+        stepper.process(frames[3:4, :, :-1])
+    with pytest.raises(InputError, match="uint8"):
+        stepper.process(frames[3:4].astype(np.float64))
+    assert stepper.process(None, last=True).mask.shape == (1,) + frames.shape[1:]
+    with pytest.raises(ParameterError, match="flushed"):
+        stepper.flush()
+    with pytest.raises(InputError, match="no frame"):
+        PixelEMDStepper(cfg).flush()
+    with pytest.raises(ParameterError, match="PixelEMDConfig"):
+        PixelEMDStepper(golden.PixelEMDParams())

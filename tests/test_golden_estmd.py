@@ -467,3 +467,42 @@ def test_subsample_larger_than_frame_is_input_error():
 def test_params_of_wrong_type():
     with pytest.raises(ParameterError, match="ESTMDParams"):
         estmd(np.zeros((3, 4, 4), np.uint8), {"fps": 30})
+
+
+# --- chunked runs (ESTMDStepper): any chunk boundaries give the whole-clip result -------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from golden.estmd import ESTMDResult, ESTMDStepper, estmd  # noqa: E402
+
+from .stream_helpers import cuts, run_chunks  # noqa: E402
+
+_STREAM_OPTIONS = [
+    {}, {"polarity": "light"}, {"polarity": "both", "subsample": 2}, {"fps": 60.0, "blur_size": 5},
+    {"lateral_inhibition": "velocity", "block": 3, "search": 2, "surround": 5},
+]
+
+
+@settings(max_examples=40, deadline=None)
+@given(options=st.sampled_from(_STREAM_OPTIONS), seed=st.integers(0, 2 ** 16), data=st.data())
+def test_stepper_any_chunks_equal_whole_clip(options, seed, data):
+    rng = np.random.default_rng(seed)
+    clip = rng.integers(0, 256, (14, 12, 14), dtype=np.uint8)
+    clip[:, 4:7, 3 + np.arange(14) % 8] = 10   # a dark blob moving right, so the lobula responds
+    params = ESTMDParams(**options)
+    whole = estmd(clip, params)
+    got = run_chunks(ESTMDStepper(params), clip, data.draw(cuts(14)), ESTMDResult.FIELDS)
+    for name in ESTMDResult.FIELDS:
+        np.testing.assert_array_equal(got[name], getattr(whole, name), err_msg=f"{options} {name}")
+    assert np.any(whole.output > 0)
+
+
+def test_stepper_flush_and_shape_checks():
+    st = ESTMDStepper()
+    with pytest.raises(InputError, match="no frame"):
+        st.flush()
+    assert st.process(np.zeros((1, 6, 6), np.uint8)).output.shape == (1, 6, 6)
+    assert st.flush().output.shape == (0, 6, 6)
+    with pytest.raises(InputError, match="pixels after chunks"):
+        st.process(np.zeros((1, 6, 7), np.uint8))

@@ -670,3 +670,67 @@ def test_bad_inputs(frames, match):
     for params in (PixelEMDParams.streaming(), PixelEMDParams.thesis()):
         with pytest.raises(InputError, match=match):
             pixel_emd(frames, params)
+
+
+# ---------------------------------------------------------------------------------------------
+# Chunked runs (PixelEMDStepper): any chunk boundaries give the whole-clip result
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from golden.pixel_emd import PixelEMDStepper  # noqa: E402
+
+from .stream_helpers import cuts, run_chunks  # noqa: E402
+
+_STREAM_OPTIONS = [
+    {}, {"neighborhood": 18}, {"neighborhood": 8}, {"filters": "recursive"},
+    {"filters": "recursive", "neighborhood": 8, "fps": 60.0}, {"histeq": True, "display_blur": 3},
+    {"c_pool": "sum", "g_delay": 0, "shift": 2, "h_len": 1}, {"c_pool": "product", "g_len": 14},
+]
+
+
+@settings(max_examples=60, deadline=None)
+@given(options=st.sampled_from(_STREAM_OPTIONS), seed=st.integers(0, 2 ** 16), data=st.data(),
+       floats=st.booleans())
+def test_stepper_any_chunks_equal_whole_clip(options, seed, data, floats):
+    clip = structured_clip((17, 10, 13), seed)
+    if floats:
+        clip = clip / 255.0
+    params = PixelEMDParams.streaming(**options)
+    whole = pixel_emd(clip, params)
+    got = run_chunks(PixelEMDStepper(params), clip, data.draw(cuts(17)), ALL_ATTRIBUTES)
+    for name in ALL_ATTRIBUTES:
+        # Bit for bit: the state carry repeats the whole-clip arithmetic exactly.
+        np.testing.assert_array_equal(got[name], getattr(whole, name), err_msg=f"{options} {name}")
+
+
+def test_stepper_lag_and_flush():
+    clip = structured_clip((6, 8, 9), 3)
+    whole = pixel_emd(clip)
+    st26 = PixelEMDStepper(PixelEMDParams.streaming())
+    assert st26.lag == 1
+    first = st26.process(clip[:1])
+    assert first.mask.shape == (0, 8, 9)             # frame 0 waits for frame 1
+    rest = st26.process(clip[1:])
+    assert rest.mask.shape == (5, 8, 9)
+    last = st26.flush()                              # frame 5, decided with nothing after the clip
+    np.testing.assert_array_equal(last.mask, whole.mask[5:])
+    with pytest.raises(ParameterError, match="flushed"):
+        st26.process(clip[:2])
+    st8 = PixelEMDStepper(PixelEMDParams.streaming(neighborhood=8))
+    assert st8.lag == 0 and st8.process(clip[:1]).mask.shape == (1, 8, 9)
+    assert st8.flush().mask.shape == (0, 8, 9)
+
+
+def test_stepper_refuses_thesis_and_bad_chunks():
+    with pytest.raises(ParameterError, match="thesis preset cannot run in chunks"):
+        PixelEMDStepper(PixelEMDParams.thesis())
+    st = PixelEMDStepper()
+    with pytest.raises(InputError, match="no frame"):
+        st.flush()
+    st.process(np.zeros((2, 4, 5), np.uint8))
+    with pytest.raises(InputError, match="chunk of 4x5 pixels after chunks of 5x4"):
+        st.process(np.zeros((2, 5, 4), np.uint8))
+    with pytest.raises(InputError, match="empty"):
+        st.process(np.zeros((0, 4, 5), np.uint8))
