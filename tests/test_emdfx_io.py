@@ -274,3 +274,71 @@ def test_bmp_tif_jpg_and_one_bit_images(tmp_path):
     clip, _ = read_clip(folder)
     np.testing.assert_array_equal(clip[1], np.eye(4, dtype=np.uint8) * 255)
     assert not clip[0].any()
+
+
+# --- chunked reading (open_clip) ---------------------------------------------------------------
+
+from emdfx.io import ClipReader, open_clip  # noqa: E402
+
+
+def _chunked(reader, size):
+    parts = list(reader.chunks(size))
+    assert all(1 <= p.shape[0] <= size and p.dtype == np.uint8 for p in parts)
+    return np.concatenate(parts)
+
+
+@pytest.mark.parametrize("size", [1, 3, 7, 100])
+def test_open_clip_chunks_equal_read_clip(tmp_path, size):
+    frames = smooth_clip()
+    np.save(tmp_path / "c.npy", frames)
+    np.save(tmp_path / "f.npy", frames / 255.0)
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for t in range(frames.shape[0]):
+        iio.imwrite(folder / f"f{t}.png", frames[t])
+    video = write_video(tmp_path / "v.mp4", frames)
+    for path, rng in ((tmp_path / "c.npy", None), (tmp_path / "f.npy", "2:9"), (folder, "3:"),
+                      (str(folder / "f*.png"), None), (video, ":5"), (video, "4:")):
+        whole, fps = read_clip(path, frames=rng)
+        reader = open_clip(path, frames=rng)
+        assert (reader.height, reader.width, reader.fps) == (H, W, fps)
+        np.testing.assert_array_equal(_chunked(reader, size), whole)
+        np.testing.assert_array_equal(_chunked(reader, size), whole)   # a second pass reads it again
+        if str(path).endswith(".mp4"):
+            assert not reader.n_frames_exact and reader.n_frames == whole.shape[0]   # the container's estimate
+        else:
+            assert reader.n_frames_exact and reader.n_frames == whole.shape[0]
+
+
+def test_open_clip_checks_before_reading(tmp_path):
+    np.save(tmp_path / "i16.npy", np.zeros((3, 4, 4), np.int16))
+    with pytest.raises(InputError, match="dtype int16 refused"):
+        open_clip(tmp_path / "i16.npy")
+    np.save(tmp_path / "u.npy", np.zeros((3, 4, 4), np.uint8))
+    with pytest.raises(InputError, match="selects no frames"):
+        open_clip(tmp_path / "u.npy", frames="5:")
+    with pytest.raises(ParameterError, match="chunk size"):
+        next(open_clip(tmp_path / "u.npy").chunks(0))
+    folder = tmp_path / "mixed"
+    folder.mkdir()
+    iio.imwrite(folder / "a1.png", np.zeros((4, 4), np.uint8))
+    iio.imwrite(folder / "a2.png", np.zeros((5, 4), np.uint8))
+    reader = open_clip(folder)   # the size mismatch shows when the second image is read
+    with pytest.raises(InputError, match="differs from the first image"):
+        list(reader.chunks(1))
+
+
+def test_video_reader_stops_ffmpeg_when_closed_early(tmp_path):
+    video = write_video(tmp_path / "v.mp4", smooth_clip(T=30))
+    chunks = open_clip(video).chunks(2)
+    assert next(chunks).shape[0] == 2
+    chunks.close()   # the decoder is killed and reaped, no error, no zombie
+
+
+def test_array_reader():
+    frames = smooth_clip()
+    reader = ClipReader.from_array(frames, fps=25.0)
+    assert reader.n_frames == T and reader.n_frames_exact and reader.fps == 25.0
+    np.testing.assert_array_equal(_chunked(reader, 4), frames)
+    with pytest.raises(InputError, match="uint8"):
+        ClipReader.from_array(frames.astype(np.float32))

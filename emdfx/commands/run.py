@@ -287,7 +287,7 @@ class NpzStream:
                               "shape": (n,) + tuple(shape)}
                     np.lib.format.write_array_header_2_0(out, header)
                     with open(fh.name, "rb") as raw:
-                        shutil.copyfileobj(raw, out, 16 * 2 ** 20)
+                        shutil.copyfileobj(raw, out, 2 ** 18)
 
     def close(self):
         for fh, *_ in self._parts.values():

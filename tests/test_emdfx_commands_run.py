@@ -1,0 +1,227 @@
+"""Tests of emdfx/commands/run.py's streaming: --save, --dtype, --chunk, chunked == single-chunk
+results, bounded memory (the model only ever sees chunks; no clip-length array is allocated),
+frame counts that are unknown or wrong up front, progress lines."""
+
+import json
+import os
+import tracemalloc
+
+import numpy as np
+import pytest
+
+import fixedpoint
+import golden
+from emdfx import cli
+from emdfx.commands import run as run_cmd
+from emdfx.io import ClipReader
+from emdfx.models import SPEC_ATTRIBUTES, open_model
+from testvectors import stimuli
+
+
+@pytest.fixture(scope="module")
+def clips(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("clips")
+    bar = stimuli.moving_bar(T=14, H=20, W=24, direction="right").frames
+    target = stimuli.small_target(T=15, H=24, W=32).frames
+    np.save(folder / "bar.npy", bar)
+    np.save(folder / "target.npy", target)
+    return {"pixel-emd": (folder / "bar.npy", bar), "estmd": (folder / "target.npy", target)}
+
+
+def load(out):
+    with np.load(os.path.join(out, "result.npz")) as z:
+        data = {k: z[k] for k in z.files}
+    data["metadata"] = json.loads(str(data["metadata"]))
+    return data
+
+
+def quiet(*args):
+    return ["run", *map(str, args), "--panels", "0", "--no-animation"]
+
+
+def test_default_save_is_the_final_outputs_in_float32(tmp_path, clips):
+    path, frames = clips["pixel-emd"]
+    assert cli.main(quiet("pixel-emd", path, "--out", tmp_path / "p")) == 0
+    data = load(tmp_path / "p")
+    assert sorted(data) == ["c", "d", "dh", "dv", "metadata"]    # no intermediate stage, no frames
+    ref = golden.pixel_emd(frames)
+    for name in ("c", "d", "dh", "dv"):
+        assert data[name].dtype == np.float32
+        np.testing.assert_array_equal(data[name], getattr(ref, name).astype(np.float32))
+    assert data["metadata"]["saved"] == ["c", "d", "dh", "dv"] and data["metadata"]["dtype"] == "float32"
+    path, frames = clips["estmd"]
+    assert cli.main(quiet("estmd", path, "--out", tmp_path / "e", "--dtype", "float64")) == 0
+    data = load(tmp_path / "e")
+    assert sorted(data) == ["metadata", "output", "peak"]        # peak is always saved
+    ref = golden.estmd(frames)
+    np.testing.assert_array_equal(data["output"], ref.output)
+    np.testing.assert_array_equal(data["peak"], run_cmd.estmd_peaks(ref.output))
+    # Every member is deflated.
+    import zipfile
+    with zipfile.ZipFile(tmp_path / "e" / "result.npz") as zf:
+        assert {i.compress_type for i in zf.infolist()} == {zipfile.ZIP_DEFLATED}
+
+
+def test_save_names_frames_and_int_words(tmp_path, clips):
+    path, frames = clips["estmd"]
+    out = tmp_path / "fixed"
+    assert cli.main(quiet("estmd", path, "--out", out, "--model", "fixed", "--save", "output_int,lmc,frames")) == 0
+    data = load(out)
+    assert sorted(data) == ["frames", "lmc", "metadata", "output_int", "peak"]
+    ref = fixedpoint.estmd(frames, fixedpoint.ESTMDConfig.default())
+    np.testing.assert_array_equal(data["output_int"], ref.output)
+    assert data["output_int"].dtype == np.int64                   # words stay exact
+    np.testing.assert_array_equal(data["lmc"], ref.to_float().lmc.astype(np.float32))
+    np.testing.assert_array_equal(data["frames"], frames)
+    out = tmp_path / "all"
+    assert cli.main(quiet("pixel-emd", clips["pixel-emd"][0], "--out", out, "--save", "all")) == 0
+    assert sorted(load(out)) == sorted(SPEC_ATTRIBUTES["pixel-emd"] + ("metadata",))
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["--save", "c,bogus"], r"--save 'c,bogus': unknown name\(s\) bogus; valid for pixel-emd \(golden model\): "
+                            r"all, mask, hx, gx, dh, dv, ch, cv, c, d, frames$"),
+    (["--save", "c_int"], "unknown name"),                        # words exist in the fixed model only
+    (["--save", ","], "no names"),
+    (["--dtype", "float16"], "invalid choice"),
+    (["--chunk", "0"], "--chunk must be >= 1"),
+])
+def test_bad_save_dtype_chunk_exit_2(tmp_path, clips, capsys, argv, match):
+    import re
+
+    out = tmp_path / "x"
+    with pytest.raises(SystemExit) if "--dtype" in argv else _nothing():
+        code = cli.main(quiet("pixel-emd", clips["pixel-emd"][0], "--out", out) + argv)
+        assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert re.search(match, err[-1]), err
+    assert not out.exists()
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+@pytest.mark.parametrize("pipeline,model,extra", [
+    ("pixel-emd", "golden", []), ("pixel-emd", "golden", ["--config", "n8"]),
+    ("pixel-emd", "fixed", []), ("estmd", "golden", []), ("estmd", "fixed", []),
+])
+def test_chunked_run_writes_the_single_chunk_arrays(tmp_path, clips, pipeline, model, extra):
+    path, frames = clips[pipeline]
+    if extra:   # the causal 8-neighbourhood (no look-ahead) with the recursive filters
+        cfg = tmp_path / "n8.toml"
+        cfg.write_text('[params]\nneighborhood = 8\nfilters = "recursive"\n')
+        extra = ["--config", str(cfg)]
+    names = SPEC_ATTRIBUTES[pipeline] + ((tuple(f"{n}_int" for n in SPEC_ATTRIBUTES[pipeline])) if model == "fixed" else ())
+    common = ["--model", model, "--save", ",".join(("frames",) + names), "--dtype", "float64", *extra]
+    results = {}
+    for chunk in (1, 4, 1000):
+        out = tmp_path / f"chunk{chunk}"
+        assert cli.main(["run", pipeline, str(path), "--out", str(out), "--chunk", str(chunk), "--panels", "2",
+                         *common]) == 0
+        results[chunk] = load(out)
+        assert results[chunk]["metadata"]["chunk_frames"] == chunk
+        assert sorted(os.listdir(out))[0] == "animation.mp4"
+    for chunk in (1, 4):
+        assert sorted(results[chunk]) == sorted(results[1000])
+        for name in results[1000]:
+            if name != "metadata":
+                np.testing.assert_array_equal(results[chunk][name], results[1000][name], err_msg=name)
+    np.testing.assert_array_equal(results[4]["frames"], frames)
+
+
+def test_model_sees_only_chunks_and_nothing_clip_long_is_allocated(tmp_path, monkeypatch):
+    # A clip 100 chunks long: the stepper is handed chunks of at most --chunk frames, and the
+    # whole run (reading, model, saving, zipping) never holds an array with the clip's length.
+    T, H, W, chunk = 400, 32, 48, 4
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (T, H, W), dtype=np.uint8)
+    path = tmp_path / "long.npy"
+    np.save(path, frames)
+    seen = []
+    process = golden.PixelEMDStepper.process
+
+    def counting(self, chunk_frames, last=False):
+        seen.append(0 if chunk_frames is None else chunk_frames.shape[0])
+        result = process(self, chunk_frames, last)
+        assert result.mask.shape[0] <= chunk + self.lag
+        return result
+
+    monkeypatch.setattr(golden.PixelEMDStepper, "process", counting)
+    argv = quiet("pixel-emd", path, "--out", tmp_path / "warm", "--chunk", chunk)
+    assert cli.main(argv) == 0                                   # warm-up: imports and caches
+    seen.clear()
+    tracemalloc.start()
+    try:
+        assert cli.main(quiet("pixel-emd", path, "--out", tmp_path / "out", "--chunk", chunk, "--save", "all")) == 0
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert max(seen) <= chunk and sum(seen) == T
+    one_float64_clip_array = T * H * W * 8                       # 4.9 MB; the old run held 13 of them
+    assert peak < one_float64_clip_array / 2, peak
+    assert load(tmp_path / "out")["c"].shape == (T, H, W)
+
+
+class _Liar(ClipReader):
+    """A reader whose frame count up front is wrong (or unknown), as a video container's can be."""
+
+    def __init__(self, frames, claimed):
+        self._frames = frames
+        self.path = "liar.mp4"
+        self.height, self.width = frames.shape[1:]
+        self.fps = 30.0
+        self.n_frames = claimed
+        self.n_frames_exact = False
+
+    def chunks(self, size):
+        for a in range(0, self._frames.shape[0], size):
+            yield self._frames[a:a + size]
+
+
+@pytest.mark.parametrize("claimed", [None, 5, 40])
+def test_wrong_or_unknown_frame_count(tmp_path, clips, claimed, capsys):
+    _, frames = clips["pixel-emd"]
+    run = open_model("pixel-emd", "golden", names=("c", "d", "dh", "dv"))
+    out = tmp_path / "out"
+    paths, lines, T = run_cmd.stream_run(str(out), "pixel-emd", _Liar(frames, claimed), run, chunk=3, panels=3,
+                                         animate=False)
+    assert T == frames.shape[0]
+    # The panels are spread over the frames actually read, not over the claimed count.
+    assert [os.path.basename(p) for p in paths["panels"]] == ["panel_0002.png", "panel_0007.png", "panel_0011.png"]
+    np.testing.assert_array_equal(load(out)["c"], golden.pixel_emd(frames).c.astype(np.float32))
+    err = capsys.readouterr().err
+    assert f"{T}/{claimed if claimed and claimed >= T else '?'} frames" in err
+
+
+def test_progress_lines_when_stderr_is_not_a_terminal(tmp_path, clips, capsys):
+    path, frames = clips["estmd"]
+    assert cli.main(quiet("estmd", path, "--out", tmp_path / "o", "--chunk", "5")) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert "in chunks of 5 frames" in err[0]
+    last = [ln for ln in err if ln.startswith("estmd (golden): ")][-1]
+    assert last.startswith(f"estmd (golden): {frames.shape[0]}/{frames.shape[0]} frames, ") and last.endswith("frames/s")
+
+
+def test_one_frame_clip_refused_before_the_model(tmp_path, monkeypatch, capsys):
+    path = tmp_path / "one.npy"
+    np.save(path, np.zeros((1, 8, 8), np.uint8))
+    monkeypatch.setattr(golden.ESTMDStepper, "process", lambda *a, **k: pytest.fail("the model ran"))
+    assert cli.main(quiet("estmd", path, "--out", tmp_path / "o")) == 2
+    assert "at least 2 are needed" in capsys.readouterr().err
+
+
+def test_thesis_preset_runs_whole_clip(tmp_path, clips, capsys):
+    path, frames = clips["pixel-emd"]
+    out = tmp_path / "thesis"
+    assert cli.main(quiet("pixel-emd", path, "--out", out, "--preset", "thesis", "--chunk", "3",
+                          "--save", "all", "--dtype", "float64")) == 0
+    assert "whole-clip" in capsys.readouterr().err
+    data = load(out)
+    ref = golden.pixel_emd(frames, golden.PixelEMDParams.thesis())
+    for name in SPEC_ATTRIBUTES["pixel-emd"]:
+        np.testing.assert_array_equal(data[name], getattr(ref, name))
