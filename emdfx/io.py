@@ -519,7 +519,8 @@ class _VideoReader(ClipReader):
             yield np.stack(kept)
         if not n_kept:
             if t > 0:
-                raise InputError(f"{path}: the frame range {_fmt_range(self._rng)} selects no frames (the video has {t})")
+                raise InputError(f"{path}: the frame range {_fmt_range(self._rng)} selects no frames "
+                                 f"(the video has {t})")
             raise InputError(f"{path}: corrupt or unreadable video (no frame could be decoded)")
 
 

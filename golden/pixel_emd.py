@@ -717,6 +717,7 @@ class PixelEMDStepper:
         self._a = ext[ext.shape[0] - keep:].copy()
         self.frames_out = stop
         self._finished = last
+        del x, dx, a, ext   # frame-sized temporaries: free them before the filters' arrays exist
         hx, gx = self._filters(mask)
         return _spatial_stages(mask.astype(np.float64), hx, gx, p)
 

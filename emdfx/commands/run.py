@@ -35,6 +35,7 @@ import shutil
 import sys
 import time
 import zipfile
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -244,7 +245,7 @@ class NpzStream:
         fh, dt, shape, _ = part
         if chunk.shape[1:] != shape:
             raise ValueError(f"{name}: chunk of shape {chunk.shape} after chunks of frames {shape}")
-        fh.write(np.ascontiguousarray(chunk, dtype=dt).tobytes())
+        fh.write(np.ascontiguousarray(chunk, dtype=dt).data)
         part[3] += chunk.shape[0]
 
     def put(self, name, value):
@@ -529,6 +530,19 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     return paths, lines, T
 
 
+class _Computed:
+    """A finished whole-clip run posing as a :class:`~emdfx.models.ModelRun` of one chunk."""
+
+    def __init__(self, arrays, info):
+        self.arrays, self.info = arrays, info
+        self.model = info["model"]
+        self.names = tuple(arrays)
+        self.params = SimpleNamespace(subsample=int(info.get("params", {}).get("subsample", 1) or 1))
+
+    def process(self, frames, last=False):
+        return self.arrays
+
+
 def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=None, truth=None,
               animate=True, summary_lines=(), extra=None, progress=True, save=None, save_frames=False,
               dtype="float32"):
@@ -538,19 +552,9 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
     :func:`stream_run`. ``summary_lines`` is the complete text of ``summary.txt``.
     """
 
-    class _Done:   # the model already ran: hand its arrays over as one chunk
-        model = info["model"]
-        params = type("P", (), {"subsample": int(info.get("params", {}).get("subsample", 1) or 1)})
-        names = tuple(arrays)
-
-        def __init__(self):
-            self.info = info
-
-        def process(self, chunk, last=False):
-            return arrays
-
     reader = ClipReader.from_array(frames, fps=info.get("fps"))
-    paths, _, _ = stream_run(out, pipeline, reader, _Done(), save=save, save_frames=save_frames, dtype=dtype,
+    paths, _, _ = stream_run(out, pipeline, reader, _Computed(arrays, info), save=save, save_frames=save_frames,
+                             dtype=dtype,
                              panels=panels, panel_frames=panel_frames, truth=truth, animate=animate,
                              head_lines=summary_lines, figures=False, extra=extra, chunk=max(frames.shape[0], 1),
                              progress=progress)
@@ -570,7 +574,9 @@ def run(args):
         raise ParameterError("--preset applies to pixel-emd only (the ESTMD has one parameter set)")
     save, save_frames = parse_save(args.save, args.pipeline, args.model)
     reader = open_clip(args.input, frames=rng)
-    needed = tuple(dict.fromkeys(save + DISPLAY[args.pipeline] + (("dh", "dv") if args.pipeline == "pixel-emd" else ())))
+    # The model returns what is saved, shown, and summed up for the summary.
+    summed = ("dh", "dv") if args.pipeline == "pixel-emd" else ()
+    needed = tuple(dict.fromkeys(save + DISPLAY[args.pipeline] + summed))
     model_run = open_model(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps,
                            clip_fps=reader.fps, names=needed)
     chunk = args.chunk or chunk_frames(args.pipeline, args.model, reader.height, reader.width)
