@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, ParameterError
 
-__all__ = ["check_clip", "to_unit"]
+__all__ = ["check_clip", "to_unit", "check_params"]
 
 
 def check_clip(frames, *, allow_float=True, min_frames=2, name="frames"):
@@ -49,3 +49,13 @@ def to_unit(frames):
     if frames.dtype == np.uint8:
         return frames.astype(np.float64) / 255.0
     return frames.astype(np.float64)
+
+
+def check_params(params, cls):
+    """``params``, or ``cls()`` when it is None; a ParameterError for an object of another type."""
+    if params is None:
+        return cls()
+    if not isinstance(params, cls):
+        raise ParameterError(f"params must be {'an' if cls.__name__[0] in 'AEIOU' else 'a'} {cls.__name__}, "
+                             f"got {type(params).__name__}")
+    return params

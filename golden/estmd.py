@@ -22,7 +22,7 @@ import numpy as np
 from scipy import ndimage
 
 from . import velocity
-from .clip import check_clip, to_unit
+from .clip import check_clip, check_params, to_unit
 from .errors import InputError, ParameterError
 from .lowpass import alpha, lowpass
 
@@ -333,14 +333,6 @@ def peak_position(output_frame):
 
 # --- pipeline ---------------------------------------------------------------------------------
 
-def _check_params(params):
-    if params is None:
-        return ESTMDParams()
-    if not isinstance(params, ESTMDParams):
-        raise ParameterError(f"params must be an ESTMDParams, got {type(params).__name__}")
-    return params
-
-
 def estmd(frames, params=None):
     """Run the ESTMD on a clip.
 
@@ -361,7 +353,7 @@ def estmd(frames, params=None):
     Runs :class:`ESTMDStepper` on the whole clip; use the stepper directly to process a long
     clip in chunks of frames with bounded memory.
     """
-    params = _check_params(params)
+    params = check_params(params, ESTMDParams)
     return ESTMDStepper(params).process(check_clip(frames))
 
 
@@ -392,7 +384,7 @@ class ESTMDStepper:
     lag = 0
 
     def __init__(self, params=None):
-        self.params = _check_params(params)
+        self.params = check_params(params, ESTMDParams)
         self.frames_in = 0
         self.frames_out = 0
         self._state = None

@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy import ndimage
 
-from .clip import check_clip, to_unit
+from .clip import check_clip, check_params, to_unit
 from .errors import InputError, ParameterError
 from .lowpass import alpha, lowpass
 
@@ -557,14 +557,6 @@ def box_blur(x, size):
 # The pipeline
 
 
-def _check_params(params):
-    if params is None:
-        return PixelEMDParams()
-    if not isinstance(params, PixelEMDParams):
-        raise ParameterError(f"params must be a PixelEMDParams, got {type(params).__name__}")
-    return params
-
-
 def _spatial_stages(mask, hx, gx, params):
     """Stages 4-6 and the display blur: per frame, so any run of frames gives the same values."""
     p = emd_products(hx, gx, params.shift, wrap=params.wrap, convention=params.convention)
@@ -596,7 +588,7 @@ def pixel_emd(frames, params=None):
     in chunks of frames with bounded memory, use the stepper directly. The thesis preset is
     whole-clip by nature (see :class:`PixelEMDStepper`).
     """
-    params = _check_params(params)
+    params = check_params(params, PixelEMDParams)
     frames = check_clip(frames)
     if params.preset != "thesis":
         return PixelEMDStepper(params).process(frames, last=True)
@@ -639,7 +631,7 @@ class PixelEMDStepper:
     """
 
     def __init__(self, params=None):
-        params = _check_params(params)
+        params = check_params(params, PixelEMDParams)
         if params.preset == "thesis":
             raise ParameterError(
                 "the thesis preset cannot run in chunks: its thresholds are relative to the whole "
