@@ -2,6 +2,7 @@
 results, bounded memory (the model only ever sees chunks; no clip-length array is allocated),
 frame counts that are unknown or wrong up front, progress lines."""
 
+import contextlib
 import json
 import os
 import tracemalloc
@@ -90,20 +91,13 @@ def test_bad_save_dtype_chunk_exit_2(tmp_path, clips, capsys, argv, match):
     import re
 
     out = tmp_path / "x"
-    with pytest.raises(SystemExit) if "--dtype" in argv else _nothing():
+    # argparse refuses a bad choice itself (SystemExit 2); the rest is ours (exit code 2).
+    with pytest.raises(SystemExit) if "--dtype" in argv else contextlib.nullcontext():
         code = cli.main(quiet("pixel-emd", clips["pixel-emd"][0], "--out", out) + argv)
         assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert re.search(match, err[-1]), err
     assert not out.exists()
-
-
-class _nothing:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 @pytest.mark.parametrize("pipeline,model,extra", [
