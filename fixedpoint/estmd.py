@@ -3,7 +3,8 @@
 One streaming pass over the frames, as the hardware does it: per frame a k x k receptor
 accumulator, a 3x3 (``blur_size``) retina window, per-pixel recursions with their state words
 (``L``, ``X``, ``Lc``, ``S_on``, ``S_off``, ``D``), a 5x5 lateral-inhibition window, and the
-lobula product. Every stage name is the golden one (``golden/estmd.py``)::
+lobula product; :class:`ESTMDStepper` keeps the state words between chunks of a long clip.
+Every stage name is the golden one (``golden/estmd.py``)::
 
     p --receptor_sampling--> R --retina_blur--> I --photoreceptor (adapt L, table, divide)--> P
       --lamina--> Y (lmc) --medulla_split--> on, off --fdsr--> f --lateral_inhibition--> g

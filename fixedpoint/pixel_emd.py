@@ -11,8 +11,10 @@ One pass over the frames with per-pixel state, as the hardware does it:
 
 With ``neighborhood=26`` the mask of frame ``t`` needs the strong voxels of frame ``t+1``: it is
 finalised when frame ``t+1`` arrives, and the last frame with an all-zero frame ``T`` (no strong
-voxel after the clip). Every re-quantisation is :func:`fixedpoint.formats.requantize` with the
-stage's format, and every fit that changes a value is counted for its stage.
+voxel after the clip). :class:`PixelEMDStepper` runs the same kernel chunk by chunk, the state
+above kept between calls (:data:`STATE_BITS`, :data:`STATE_WORDS`). Every re-quantisation is
+:func:`fixedpoint.formats.requantize` with the stage's format, and every fit that changes a value
+is counted for its stage.
 
 Speed: a pixel whose ``hx`` is 0 has every product, difference and root 0 (0 fits every format),
 so the kernel skips that work; the results are the same as computing it. On one core at 480x270
