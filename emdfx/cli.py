@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 
 from . import __version__
 

@@ -28,8 +28,8 @@ import sys
 
 import numpy as np
 
-from golden.clip import check_clip
-from golden.errors import InputError, ParameterError
+from emdfx_base.clip import check_clip
+from emdfx_base.errors import InputError, ParameterError
 
 __all__ = [
     "VIDEO_EXTENSIONS", "IMAGE_EXTENSIONS", "GREY_WEIGHTS",

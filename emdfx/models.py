@@ -29,7 +29,7 @@ import time
 import tomllib
 
 import golden
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 
 __all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "run_model"]
 

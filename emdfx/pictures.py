@@ -21,9 +21,9 @@ import tempfile
 
 import numpy as np
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
-from .atomic import atomic_path
+from emdfx_base.atomic import atomic_path
 
 __all__ = [
     "Tile", "select_frames", "jet", "panel_png", "pixel_emd_panel", "estmd_panel",

@@ -20,7 +20,7 @@ from types import MappingProxyType
 import numpy as np
 
 import golden
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 from golden.lowpass import alpha as lowpass_alpha
 
 from .formats import Format

@@ -18,8 +18,8 @@ The numba kernels below take each stage's format as a tuple
 import numpy as np
 import numba
 
-from golden.clip import check_clip
-from golden.errors import InputError, ParameterError
+from emdfx_base.clip import check_clip
+from emdfx_base.errors import InputError, ParameterError
 from golden.estmd import LI_KERNEL
 
 from .config import ESTMDConfig

@@ -29,7 +29,7 @@ import numba
 import numpy as np
 from numba.cpython.unsafe.numbers import leading_zeros
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 __all__ = [
     "Format", "ROUNDINGS", "OVERFLOWS", "FLOOR", "HALF_UP", "HALF_EVEN",

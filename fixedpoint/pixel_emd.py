@@ -23,8 +23,8 @@ moving; the two bit-serial square roots dominate), see ``benchmarks/bench_fixedp
 import numba
 import numpy as np
 
-from golden.clip import check_clip
-from golden.errors import ParameterError
+from emdfx_base.clip import check_clip
+from emdfx_base.errors import ParameterError
 
 from .config import PixelEMDConfig
 from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift

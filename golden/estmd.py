@@ -22,8 +22,8 @@ import numpy as np
 from scipy import ndimage
 
 from . import velocity
-from .clip import check_clip, to_unit
-from .errors import InputError, ParameterError
+from emdfx_base.clip import check_clip, to_unit
+from emdfx_base.errors import InputError, ParameterError
 from .lowpass import alpha, lowpass
 
 __all__ = [

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from .errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 __all__ = ["alpha", "lowpass"]
 

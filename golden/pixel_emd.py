@@ -36,8 +36,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy import ndimage
 
-from .clip import check_clip, to_unit
-from .errors import ParameterError
+from emdfx_base.clip import check_clip, to_unit
+from emdfx_base.errors import ParameterError
 from .lowpass import alpha, lowpass
 
 __all__ = [

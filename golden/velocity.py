@@ -23,7 +23,7 @@ Conventions (where the SPEC is silent):
 import numpy as np
 from scipy import ndimage
 
-from .errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 __all__ = [
     "displacement_order", "block_matching", "motion_field",

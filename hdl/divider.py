@@ -15,7 +15,7 @@ from amaranth.hdl import Module, Mux, Signal, unsigned
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 from .delay import delay
 from .requantize import fit, shape_of

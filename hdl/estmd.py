@@ -74,7 +74,7 @@ from amaranth.lib.wiring import In, Out
 
 from fixedpoint import ESTMDConfig
 from fixedpoint.estmd import COUNTERS
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 from .fdsr import FDSR
 from .frame_store import FrameStore, FrameStorePort

@@ -86,7 +86,7 @@ from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
 from fixedpoint import PixelEMDConfig
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 from ._signals import register
 from .derivative import TemporalDerivative

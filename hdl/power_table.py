@@ -17,7 +17,7 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 from .delay import delay
 from .requantize import requantize, shape_of

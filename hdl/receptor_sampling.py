@@ -21,7 +21,7 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from fixedpoint.formats import bits_for
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 __all__ = ["ReceptorSampling"]
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from emdfx.io import natural_key, parse_frames, read_clip, rgb_to_grey
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 
 W, H, T, FPS = 64, 48, 12, 25
 

@@ -8,7 +8,7 @@ import pytest
 
 import golden
 from emdfx.models import SPEC_ATTRIBUTES, golden_params, load_config, run_model
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 
 
 def clip(T=8, H=10, W=12, seed=0):

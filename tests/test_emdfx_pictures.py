@@ -8,7 +8,7 @@ import pytest
 
 from emdfx import pictures
 from emdfx.io import read_clip
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 JET_LOW = np.array([0, 0, 128])    # matplotlib's jet at 0: (0, 0, 0.5)
 JET_HIGH = np.array([128, 0, 0])   # and at 1: (0.5, 0, 0)

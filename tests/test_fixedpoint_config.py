@@ -11,7 +11,7 @@ import pytest
 
 import golden
 from fixedpoint import ESTMDConfig, Format, PixelEMDConfig
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 from golden.lowpass import alpha as lowpass_alpha
 from golden.pixel_emd import fir_taps
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import golden
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 from golden.estmd import peak_position
 from fixedpoint import ESTMDConfig, Format, IntResult, estmd
 from fixedpoint.config import _gaussian_kernel, _weights_summing_to

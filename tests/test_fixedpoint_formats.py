@@ -14,7 +14,7 @@ from fixedpoint.formats import (
     FLOOR, HALF_EVEN, HALF_UP, OVERFLOWS, ROUNDINGS, Format, bits_for, fit, isqrt, requantize,
     round_shift,
 )
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 CODE = {"floor": FLOOR, "half_up": HALF_UP, "half_even": HALF_EVEN}
 

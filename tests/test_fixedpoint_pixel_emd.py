@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 import golden
 from fixedpoint import Format, IntResult, PixelEMDConfig, pixel_emd
 from fixedpoint.pixel_emd import OUTPUTS, OVERFLOW_STAGES
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 from testvectors import stimuli
 
 from . import int_reference_pixel_emd as ref

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 from golden.estmd import (
     LI_KERNEL, ESTMDParams, ESTMDResult, estmd, fdsr, gaussian_kernel, lamina, lateral_inhibition,
     lobula, medulla_split, peak_position, photoreceptor, receptor_sampling, retina_blur,

@@ -15,7 +15,7 @@ import pytest
 from scipy import ndimage
 from scipy.signal import lfilter
 
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 from golden.pixel_emd import (
     PixelEMDParams, PixelEMDResult, box_blur, emd_products, fir, fir_taps, hg_filters, histeq,
     hysteresis, hysteresis_thesis, neighbour_shift, pixel_emd, pooling, relative_thresholds,

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from golden.clip import to_unit
-from golden.errors import ParameterError
+from emdfx_base.clip import to_unit
+from emdfx_base.errors import ParameterError
 from golden.estmd import ESTMDParams, estmd, gaussian_kernel, retina_blur
 from golden.velocity import (
     block_matching, displacement_order, motion_field, surround_kernel, velocity_difference,

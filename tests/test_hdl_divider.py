@@ -9,7 +9,7 @@ import pytest
 
 from fixedpoint import ESTMDConfig, Format
 from fixedpoint.estmd import lipetz_divide
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from hdl.divider import Divider
 
 from .hdl_pipeline_harness import run_pipeline

@@ -17,7 +17,7 @@ from amaranth.hdl import Shape
 import fixedpoint
 import golden
 from fixedpoint import ESTMDConfig
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from hdl import ESTMD
 from hdl.simulate import ESTMD_DEBUG_NAMES, frame_beats, run_estmd
 from tests.hdl_helpers import FAULTS, faulty_beats

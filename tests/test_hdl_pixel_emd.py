@@ -16,7 +16,7 @@ from amaranth.lib import wiring
 
 from fixedpoint import Format, PixelEMDConfig
 from golden import PixelEMDParams
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from hdl import FrameStore, PixelEMD
 from hdl.isqrt import Isqrt
 from hdl.pooling import STEPS_PER_STAGE, Pooling

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fixedpoint import ESTMDConfig, Format
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from hdl.power_table import PowerTable
 
 from .hdl_pipeline_harness import run_pipeline

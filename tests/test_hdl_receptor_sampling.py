@@ -9,7 +9,7 @@ from amaranth.sim import Simulator
 
 import golden
 from fixedpoint import ESTMDConfig, estmd
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from hdl.receptor_sampling import ReceptorSampling
 from hdl.retina import RetinaBlur
 from testvectors.stimuli import small_target

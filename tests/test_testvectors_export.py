@@ -70,7 +70,7 @@ def test_hex_coe_mif_text(tmp_path):
 
 
 def test_read_hex_names_a_bad_line(tmp_path):
-    from golden.errors import InputError
+    from emdfx_base.errors import InputError
     path = tmp_path / "bad.hex"
     path.write_text("// c\n12\nzz\n")
     with pytest.raises(InputError, match="line 3"):

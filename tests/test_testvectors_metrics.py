@@ -9,7 +9,7 @@ import fixedpoint
 import golden
 from golden.estmd import peak_position
 from fixedpoint import Format
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 from testvectors.metrics import (
     HYSTERESIS_HISTORY_BITS, hit_rate, mask_agreement, max_abs_error_lsb, memory_bits_per_pixel,
     memory_breakdown, sqnr_db)

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 from testvectors.mutual_information import (
     MIN_SAMPLES, bias_a, bias_hg, mi_discrete, mutual_information, scaled_nbins)
 

@@ -9,7 +9,7 @@ import pytest
 import fixedpoint
 import golden
 from emdfx.cli import main
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from testvectors import stimuli
 from testvectors.optimize import optimize
 

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from testvectors import stimuli
 from testvectors.stimuli import (STIMULI, Stimulus, describe, looming_boxes, make, moving_bar,
                                  panning_texture, small_target, target_size_series)

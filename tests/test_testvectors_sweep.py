@@ -11,7 +11,7 @@ import pytest
 import fixedpoint
 import golden
 from emdfx.cli import main
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from testvectors import stimuli, sweep
 from testvectors.metrics import memory_bits_per_pixel
 from testvectors.mutual_information import mutual_information

@@ -8,7 +8,7 @@ from amaranth.back import verilog
 from amaranth.hdl import Module, Signal
 
 from emdfx.cli import main
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from testvectors import synth
 
 

@@ -152,7 +152,7 @@ def test_estmd_folder_matches_the_integer_model(tmp_path):
 
 
 def test_bad_arguments(tmp_path):
-    from golden.errors import InputError, ParameterError
+    from emdfx_base.errors import InputError, ParameterError
     with pytest.raises(ParameterError, match="pipeline"):
         vectors.write_vectors(tmp_path / "x", "nope", clip())
     with pytest.raises(ParameterError, match="stall"):

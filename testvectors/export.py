@@ -19,7 +19,7 @@ import dataclasses
 import numpy as np
 from amaranth.hdl import Shape
 
-from golden.errors import InputError
+from emdfx_base.errors import InputError
 
 __all__ = ["Field", "Packing", "packing_of", "pack", "unpack", "words_to_ints", "hex_text", "coe_text",
            "mif_text", "bin_bytes", "read_hex"]

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 
 __all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "memory_breakdown",
            "memory_bits_per_pixel", "HYSTERESIS_HISTORY_BITS"]

@@ -65,7 +65,7 @@ import math
 
 import numpy as np
 
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 
 __all__ = ["MIResult", "MIN_SAMPLES", "mutual_information", "mi_discrete", "bias_hg", "bias_a",
            "scaled_nbins"]

@@ -35,8 +35,8 @@ import math
 
 import numpy as np
 
-from golden.clip import check_clip
-from golden.errors import InputError, ParameterError
+from emdfx_base.clip import check_clip
+from emdfx_base.errors import InputError, ParameterError
 
 from . import metrics
 from .sweep import CONFIG_CLASS, DEFAULT_SYNTH_SIZE, GOLDEN_MODEL, INT_MODEL, PIPELINES

@@ -29,7 +29,7 @@ from typing import Callable
 import numpy as np
 import scipy.fft
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 __all__ = [
     "Stimulus",

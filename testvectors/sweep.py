@@ -58,8 +58,8 @@ import numpy as np
 
 import fixedpoint
 import golden
-from golden.clip import check_clip
-from golden.errors import InputError, ParameterError
+from emdfx_base.clip import check_clip
+from emdfx_base.errors import InputError, ParameterError
 
 from . import metrics
 from .mutual_information import MIN_SAMPLES, mutual_information
@@ -720,7 +720,7 @@ def write_report(rows, out_dir, *, meta=None):
     dict
         File name -> final path.
     """
-    from emdfx.atomic import atomic_dir
+    from emdfx_base.atomic import atomic_dir
 
     if not rows:
         raise ParameterError("write_report: no rows")

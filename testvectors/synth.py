@@ -37,7 +37,7 @@ import sys
 import tempfile
 import time
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 from .register_packing import pack_registers
 
@@ -397,7 +397,7 @@ def synthesize_cached(pipeline, config, width, height, device, *, cache_dir=None
     result = synthesize(pipeline, config, width, height, device, timeout=timeout)
     _CACHE[key] = result
     if path is not None:
-        from emdfx.atomic import atomic_write
+        from emdfx_base.atomic import atomic_write
         os.makedirs(os.path.dirname(path), exist_ok=True)
         with atomic_write(path, "w") as f:
             json.dump({"key": list(key), "result": result}, f)

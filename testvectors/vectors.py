@@ -32,8 +32,8 @@ import numpy as np
 from amaranth.hdl import Shape
 
 import fixedpoint
-from golden.clip import check_clip
-from golden.errors import InputError, ParameterError
+from emdfx_base.clip import check_clip
+from emdfx_base.errors import InputError, ParameterError
 
 from . import export
 from .testbench import render_testbench
@@ -160,7 +160,7 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
     """
     from amaranth.back import verilog
 
-    from emdfx.atomic import atomic_dir
+    from emdfx_base.atomic import atomic_dir
     from hdl.axis_top import AXISTop
 
     if pipeline not in PIPELINES:

@@ -50,7 +50,7 @@ import subprocess
 import sys
 import time
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 __all__ = ["SCRIPT", "find_verilator", "CosimRun", "run_verilator"]
 

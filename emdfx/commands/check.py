@@ -17,11 +17,11 @@ import argparse
 import numpy as np
 
 import fixedpoint
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from testvectors import stimuli
 
 from . import add_clip_source
-from ..atomic import atomic_path
+from emdfx_base.atomic import atomic_path
 from ..io import read_clip
 from ..models import integer_config
 

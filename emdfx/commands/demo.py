@@ -35,9 +35,9 @@ from typing import Callable
 
 import numpy as np
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
-from ..atomic import atomic_dir, atomic_write
+from emdfx_base.atomic import atomic_dir, atomic_write
 from ..models import run_model
 from .run import estmd_peaks, summarize, write_run
 

@@ -12,10 +12,10 @@ import json
 import math
 import os
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 from . import add_clip_source
-from ..atomic import atomic_write, check_out_dir
+from emdfx_base.atomic import atomic_write, check_out_dir
 from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
 from .sweep import DEFAULT_STIMULUS, _clip, add_clip_options, parse_size
 

@@ -24,10 +24,10 @@ import time
 
 import numpy as np
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 from .. import pictures
-from ..atomic import atomic_dir, atomic_write, check_out_dir
+from emdfx_base.atomic import atomic_dir, atomic_write, check_out_dir
 from ..io import parse_frames, read_clip
 from ..models import MODELS, PIPELINES, PRESETS, run_model
 

@@ -10,10 +10,10 @@ their error instead of stopping the sweep.
 import argparse
 import math
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 from . import add_clip_source
-from ..atomic import check_out_dir
+from emdfx_base.atomic import check_out_dir
 from ..io import parse_frames, read_clip
 from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
 

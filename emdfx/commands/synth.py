@@ -83,10 +83,10 @@ def report(r):
 def run(args):
     from testvectors.synth import synthesize
 
-    from ..atomic import atomic_write
+    from emdfx_base.atomic import atomic_write
 
     if args.width < 2 or args.height < 2:
-        from golden.errors import ParameterError
+        from emdfx_base.errors import ParameterError
         raise ParameterError(f"--width and --height must be >= 2, got {args.width}x{args.height}")
     try:
         r = synthesize(args.pipeline, _config(args), args.width, args.height, args.device, pnr=args.pnr,

@@ -12,7 +12,7 @@ import argparse
 import os
 import tempfile
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 from . import add_clip_source
 from ..models import integer_config
@@ -58,7 +58,7 @@ def _config(args):
 def run(args):
     from testvectors.vectors import write_vectors
 
-    from ..atomic import check_out_dir
+    from emdfx_base.atomic import check_out_dir
     from .check import _clip
 
     check_out_dir(args.out)

@@ -22,7 +22,7 @@ import os
 import shutil
 import tempfile
 
-from golden.errors import ParameterError
+from .errors import ParameterError
 
 __all__ = ["atomic_write", "atomic_path", "atomic_dir", "check_out_dir"]
 

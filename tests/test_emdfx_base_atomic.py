@@ -4,8 +4,8 @@ import os
 
 import pytest
 
-from emdfx.atomic import atomic_dir, atomic_path, atomic_write, check_out_dir
-from golden.errors import ParameterError
+from emdfx_base.atomic import atomic_dir, atomic_path, atomic_write, check_out_dir
+from emdfx_base.errors import ParameterError
 
 
 def listing(folder):
