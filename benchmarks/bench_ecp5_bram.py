@@ -13,7 +13,7 @@ logic in the same cycle: the pixelEMD's frame stores and line buffers.
 import os
 import tempfile
 
-from testvectors.synth import _NEXTPNR, _YOSYS, DEVICES, SYNTH_COMMANDS, _run_tool, parse_fmax
+from fpga.synth import _NEXTPNR, _YOSYS, DEVICES, SYNTH_COMMANDS, _run_tool, parse_fmax
 
 DESIGN = """module top(input clk, input [17:0] din, output reg [17:0] q);
   reg [9:0] ra = 0, wa = 0;

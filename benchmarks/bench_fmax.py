@@ -14,7 +14,7 @@ import os
 import sys
 import tempfile
 
-from testvectors.synth import synthesize
+from fpga.synth import synthesize
 
 TARGET_MHZ = 150.0
 

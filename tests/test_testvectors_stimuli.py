@@ -445,7 +445,7 @@ def test_default_target_is_what_the_default_estmd_detects(seed):
     # The default target speed is tuned for the default ESTMD (its lateral inhibition cancels a
     # 2 px target at 2 px/frame): the study default must be a detectable target.
     import golden
-    from testvectors.metrics import hit_rate
+    from studies.metrics import hit_rate
 
     s = small_target(seed=seed)
     assert hit_rate(golden.estmd(s.frames).output, s.track) >= 0.9

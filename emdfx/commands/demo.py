@@ -189,7 +189,7 @@ def _estmd_crop(ctx):
 
 def step_integer(ctx):
     import fixedpoint
-    from testvectors.metrics import hit_rate, mask_agreement, sqnr_db
+    from studies.metrics import hit_rate, mask_agreement, sqnr_db
 
     lines = []
     stim, gold, _ = ctx.shared["pixel-emd-looming"]

@@ -53,7 +53,7 @@ exit status: 0 on success, 2 on bad input or parameters (an unreachable budget i
 
 def add_parser(sub):
     # Imported here, not at module level: the CLI starts without numba for other commands.
-    from testvectors.optimize import DEFAULT_DEVICE, DEFAULT_SYNTH_SIZE, DSP_LUT4_WEIGHT, OBJECTIVES
+    from studies.optimize import DEFAULT_DEVICE, DEFAULT_SYNTH_SIZE, DSP_LUT4_WEIGHT, OBJECTIVES
     DESCRIPTION = _DESCRIPTION.format(
         pix=DEFAULT_STIMULUS["pixel-emd"], est=DEFAULT_STIMULUS["estmd"], dspw=DSP_LUT4_WEIGHT,
         device=DEFAULT_DEVICE, size="x".join(map(str, DEFAULT_SYNTH_SIZE)))
@@ -84,8 +84,8 @@ def _json_float(v):
 
 
 def run(args):
-    from testvectors.optimize import optimize
-    from testvectors.synth import DEVICES
+    from studies.optimize import optimize
+    from fpga.synth import DEVICES
     if not math.isfinite(args.min_sqnr):
         raise ParameterError(f"--min-sqnr must be a finite number of dB, got {args.min_sqnr}")
     out = check_out_dir(args.out or f"optimize-{args.pipeline}")

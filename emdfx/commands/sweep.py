@@ -98,7 +98,7 @@ def add_parser(sub):
 
 
 def _devices():
-    from testvectors.synth import DEVICES
+    from fpga.synth import DEVICES
     return tuple(DEVICES)
 
 
@@ -119,8 +119,8 @@ def synth_cost_fn(args, out, base):
     import functools
     import os
 
-    from testvectors.sweep import synth_cost
-    from testvectors.synth import plan
+    from studies.sweep import synth_cost
+    from fpga.synth import plan
     if args.synth is None:
         return None
     width, height = parse_size(args.synth_size)
@@ -165,7 +165,7 @@ def _clip(args):
 
 
 def _variants(args, base):
-    from testvectors import sweep
+    from studies import sweep
     variants = []
     for text in args.vary:
         stage, values = sweep.parse_vary(text)
@@ -187,7 +187,7 @@ def _fmt(v):
 
 
 def run(args):
-    from testvectors import sweep
+    from studies import sweep
     if args.jobs < 1:
         raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
     out = check_out_dir(args.out)

@@ -32,7 +32,7 @@ exit status: 0 on success, 2 on a bad config or parameters, 1 if a tool fails.""
 
 
 def add_parser(sub):
-    from testvectors.synth import DEVICES, PIPELINE_NAMES
+    from fpga.synth import DEVICES, PIPELINE_NAMES
     p = sub.add_parser("synth", help="synthesise the hardware and report FPGA resources (and Fmax)",
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=PIPELINE_NAMES, help="which design")
@@ -81,7 +81,7 @@ def report(r):
 
 
 def run(args):
-    from testvectors.synth import synthesize
+    from fpga.synth import synthesize
 
     from emdfx_base.atomic import atomic_write
 

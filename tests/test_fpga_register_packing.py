@@ -27,8 +27,8 @@ from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
-from testvectors.register_packing import pack_registers
-from testvectors.synth import _YOSYS, SYNTH_COMMANDS, _run_tool
+from fpga.register_packing import pack_registers
+from fpga.synth import _YOSYS, SYNTH_COMMANDS, _run_tool
 
 WIDTH, DEPTH, ABITS = 16, 512, 9          # one DP16KD in 1024 x 18 mode
 OPW = 12                                  # multiplier operand width (signed)

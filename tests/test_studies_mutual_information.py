@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from emdfx_base.errors import InputError, ParameterError
-from testvectors.mutual_information import (
+from studies.mutual_information import (
     MIN_SAMPLES, bias_a, bias_hg, mi_discrete, mutual_information, scaled_nbins)
 
 N = 200_000

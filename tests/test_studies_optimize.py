@@ -11,7 +11,7 @@ import golden
 from emdfx.cli import main
 from emdfx_base.errors import ParameterError
 from testvectors import stimuli
-from testvectors.optimize import optimize
+from studies.optimize import optimize
 
 SHAPE = dict(T=8, H=24, W=32)  # tiny clips: the search runs the integer model ~100 times
 OUTPUTS = {"pixel-emd": ("d", "c", "dh", "dv"), "estmd": ("output",)}
@@ -141,7 +141,7 @@ def test_stages_limits_the_search():
 def test_luts_objective_lowers_synthesised_luts(tmp_path, capsys):
     # Two stages of the pixel-emd, synthesised at 8 x 6 for the ECP5: a handful of syntheses of
     # 10-20 s each (the search's, then the test's own of the default and the result).
-    from testvectors import synth
+    from fpga import synth
     synth.clear_synth_cache()
     frames = _frames("pixel-emd")
     res = optimize("pixel-emd", frames, 30.0, objective="luts", stages=["y", "d"], synth_size=(8, 6),

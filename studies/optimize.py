@@ -118,7 +118,7 @@ def lut_cost(config, *, device=DEFAULT_DEVICE, size=DEFAULT_SYNTH_SIZE, dsp_weig
     ``lut_cost = lut4 + dsp_weight * dsp``; synthesis is cached
     (:func:`testvectors.synth.synthesize_cached`).
     """
-    from . import synth
+    from fpga import synth
     r = synth.synthesize_cached(config.PIPELINE, config, size[0], size[1], device, cache_dir=cache_dir)
     out = {k: int(r[k]) for k in ("lut4", "ff", "dsp", "bram")}
     out["external_stores"] = bool(r["external_stores"])
@@ -251,7 +251,7 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
             raise ParameterError(f"stages: unknown {', '.join(map(repr, unknown)) or '(none given)'}; stages of "
                                  f"{pipeline}: {', '.join(start.STAGES)}")
     if objective == "luts":
-        from .synth import DEVICES
+        from fpga.synth import DEVICES
         if device not in DEVICES:
             raise ParameterError(f"device {device!r}: expected one of {', '.join(DEVICES)}")
         if isinstance(dsp_weight, bool) or not isinstance(dsp_weight, (int, float)) or not dsp_weight >= 0:

@@ -9,7 +9,7 @@ from amaranth.hdl import Module, Signal
 
 from emdfx.cli import main
 from emdfx_base.errors import ParameterError
-from testvectors import synth
+from fpga import synth
 
 
 # -- block-RAM sizing (hand-computed) ---------------------------------------------------------

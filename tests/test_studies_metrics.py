@@ -10,7 +10,7 @@ import golden
 from golden.estmd import peak_position
 from fixedpoint import Format
 from emdfx_base.errors import InputError, ParameterError
-from testvectors.metrics import (
+from studies.metrics import (
     HYSTERESIS_HISTORY_BITS, hit_rate, mask_agreement, max_abs_error_lsb, memory_bits_per_pixel,
     memory_breakdown, sqnr_db)
 

@@ -335,7 +335,7 @@ def synth_cost(config, *, device, width=DEFAULT_SYNTH_SIZE[0], height=DEFAULT_SY
     :func:`testvectors.synth.synthesize_cached` (in memory per process, and in ``cache_dir`` if
     given) and returns ``{"lut4", "ff", "dsp", "bram": int, "external_stores": bool}``.
     """
-    from . import synth
+    from fpga import synth
     r = synth.synthesize_cached(config.PIPELINE, config, width, height, device, cache_dir=cache_dir)
     return {k: (bool(r[k]) if k == "external_stores" else int(r[k])) for k in SYNTH_COST_KEYS}
 

@@ -12,9 +12,10 @@ import fixedpoint
 import golden
 from emdfx.cli import main
 from emdfx_base.errors import ParameterError
-from testvectors import stimuli, sweep
-from testvectors.metrics import memory_bits_per_pixel
-from testvectors.mutual_information import mutual_information
+from studies import sweep
+from studies.metrics import memory_bits_per_pixel
+from studies.mutual_information import mutual_information
+from testvectors import stimuli
 
 T, H, W = 12, 24, 32
 SHIFTS = [-8, -4, 0]
@@ -275,7 +276,7 @@ def test_report_puts_lut4_first_and_plots_no_flag(tmp_path, pixel_rows):
 @pytest.mark.slow
 def test_cli_synth_cost_columns(tmp_path, capsys, monkeypatch):
     # Two pixel-emd configurations synthesised at 8 x 6 pixels for the ECP5 (about 10 s and 20 s).
-    from testvectors import synth
+    from fpga import synth
     synth.clear_synth_cache()
     out = tmp_path / "sweep"
     args = ["sweep", "pixel-emd", "--stimulus", "moving_bar", "--length", "8", "--height", "24", "--width", "32",

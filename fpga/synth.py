@@ -359,7 +359,7 @@ def _flow_fingerprint():
 
 
 def _cache_key(pipeline, config, width, height, device):
-    from .sweep import CONFIG_CLASS   # here: sweep imports this module
+    from studies.sweep import CONFIG_CLASS   # here: sweep imports this module
     if config is None:
         config = CONFIG_CLASS[pipeline].default()
     return (pipeline, config.to_toml(), int(width), int(height), device, _flow_fingerprint())
