@@ -32,6 +32,7 @@ import subprocess
 import tempfile
 import time
 
+import pipelines
 from testvectors import stimuli, vectors
 from testvectors.verilator import find_verilator, run_verilator
 
@@ -99,7 +100,7 @@ def main():
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--width", type=int, default=480)
     ap.add_argument("--height", type=int, default=270)
-    ap.add_argument("--pipeline", default="all", choices=("all", *vectors.PIPELINES))
+    ap.add_argument("--pipeline", default="all", choices=("all", *pipelines.NAMES))
     ap.add_argument("--stall", type=float, default=0.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--target", type=float, default=TARGET_MPX, metavar="MPX",
@@ -107,9 +108,9 @@ def main():
     args = ap.parse_args()
     slow = []
     frames = stimuli.make("panning_texture", T=args.frames, H=args.height, W=args.width).frames
-    pipelines = tuple(vectors.PIPELINES) if args.pipeline == "all" else (args.pipeline,)
+    names = pipelines.NAMES if args.pipeline == "all" else (args.pipeline,)
     px = frames.size
-    for name in pipelines:
+    for name in names:
         with tempfile.TemporaryDirectory() as tmp:
             folder = f"{tmp}/v"
             t0 = time.perf_counter()

@@ -2,7 +2,7 @@
 
 Each subcommand lives in ``emdfx/commands/<name>.py`` with ``add_parser(subparsers)`` returning
 its parser and ``run(args)`` returning the exit code. Bad input and bad parameters
-(:class:`golden.errors.InputError`, :class:`golden.errors.ParameterError`) exit with code 2 and
+(:class:`emdfx_base.errors.InputError`, :class:`emdfx_base.errors.ParameterError`) exit with code 2 and
 a one-line message, never a traceback.
 """
 

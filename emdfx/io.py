@@ -18,7 +18,7 @@ only the selected files; a ``.npy`` is memory-mapped and only the range is copie
 
 Every problem with the input (missing, unreadable or corrupt file, empty folder, images of
 different sizes, wrong shape or dtype, NaN, a single frame, an empty range) raises
-:class:`golden.errors.InputError` with the file named, never a library's own exception.
+:class:`emdfx_base.errors.InputError` with the file named, never a library's own exception.
 """
 
 import glob as _glob

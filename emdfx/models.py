@@ -23,25 +23,22 @@ video's own), then the parameter default; ``info["fps_source"]`` says which one 
 """
 
 import dataclasses
-import importlib
 import math
 import time
 import tomllib
 
-import golden
+import pipelines
 from emdfx_base.errors import InputError, ParameterError
 
 __all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "run_model"]
 
-PIPELINES = ("pixel-emd", "estmd")
+PIPELINES = pipelines.NAMES
 MODELS = ("golden", "fixed")
-PRESETS = ("streaming", "thesis")
+#: Every preset of any pipeline (``--preset`` choices; :func:`golden_params` checks the pipeline's own).
+PRESETS = tuple(dict.fromkeys(name for p in pipelines.PIPELINES.values() for name in p.presets))
 
 #: The attributes SPEC section 7 names, per pipeline, in the order they are saved.
-SPEC_ATTRIBUTES = {
-    "pixel-emd": ("mask", "hx", "gx", "dh", "dv", "ch", "cv", "c", "d"),
-    "estmd": ("photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output"),
-}
+SPEC_ATTRIBUTES = {name: p.outputs for name, p in pipelines.PIPELINES.items()}
 
 
 def _check_choice(what, value, options):
@@ -72,10 +69,6 @@ def load_config(path, pipeline):
     return dict(params)
 
 
-def _params_class(pipeline):
-    return golden.PixelEMDParams if pipeline == "pixel-emd" else golden.ESTMDParams
-
-
 def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps=None):
     """Build the golden parameter object; returns ``(params, fps_source)``.
 
@@ -86,7 +79,7 @@ def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps
         any value the parameter class refuses.
     """
     _check_choice("pipeline", pipeline, PIPELINES)
-    cls = _params_class(pipeline)
+    cls = pipelines.get(pipeline).params_class
     fields = {f.name for f in dataclasses.fields(cls)}
     kwargs = load_config(config_path, pipeline) if config_path else {}
     unknown = sorted(set(kwargs) - fields)
@@ -95,9 +88,11 @@ def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps
             f"--config {config_path}: unknown {pipeline} parameter(s) {', '.join(unknown)}; "
             f"valid: {', '.join(sorted(fields))}")
     if preset is not None:
-        if pipeline != "pixel-emd":
-            raise ParameterError("--preset applies to pixel-emd only (the ESTMD has one parameter set)")
-        _check_choice("--preset", preset, PRESETS)
+        presets = pipelines.get(pipeline).presets
+        if not presets:
+            with_presets = ", ".join(n for n, p in pipelines.PIPELINES.items() if p.presets)
+            raise ParameterError(f"--preset applies to {with_presets} only (the {pipeline} has one parameter set)")
+        _check_choice("--preset", preset, presets)
         kwargs["preset"] = preset
     if fps is not None:
         source = "--fps"
@@ -119,27 +114,14 @@ def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps
     return params, source
 
 
-def _fixedpoint():
-    """The integer model package, or a ParameterError when it is not there yet."""
-    try:
-        fp = importlib.import_module("fixedpoint")
-    except ImportError as exc:
-        raise ParameterError(f"--model fixed is not available yet (cannot import fixedpoint: {exc})") from None
-    needed = ("pixel_emd", "estmd", "PixelEMDConfig", "ESTMDConfig")
-    if not all(hasattr(fp, n) for n in needed):
-        raise ParameterError("--model fixed is not available yet (the fixedpoint package is incomplete)")
-    return fp
-
-
 def integer_config(pipeline, path=None, params=None):
     """The integer-model config of ``pipeline``: the TOML file at ``path``, else the default
     formats (for ``params`` when given). The one place the CLI turns ``--config`` into a config."""
-    import fixedpoint
-    cls = fixedpoint.PixelEMDConfig if pipeline == "pixel-emd" else fixedpoint.ESTMDConfig
+    cls = pipelines.get(pipeline).config_class
     return cls.default(params) if not path else cls.from_toml(str(path))
 
 
-def _fixed_config(fp, pipeline, params, config_path, preset, fps_source):
+def _fixed_config(pipeline, params, config_path, preset, fps_source):
     """The integer model's config: the TOML file's, else the default formats for ``params``."""
     if not config_path:
         return integer_config(pipeline, None, params)
@@ -184,19 +166,12 @@ def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=Non
     info = {"pipeline": pipeline, "model": model, "config": str(config_path) if config_path else None}
     start = time.perf_counter()
     if model == "golden":
-        fn = golden.pixel_emd if pipeline == "pixel-emd" else golden.estmd
-        result = fn(frames, params)
+        result = pipelines.get(pipeline).golden_model(frames, params)
         arrays = {name: getattr(result, name) for name in SPEC_ATTRIBUTES[pipeline]}
     else:
-        fp = _fixedpoint()
-        config = _fixed_config(fp, pipeline, params, config_path, preset, fps_source)
+        config = _fixed_config(pipeline, params, config_path, preset, fps_source)
         params = config.params
-        fn = fp.pixel_emd if pipeline == "pixel-emd" else fp.estmd
-        try:
-            result = fn(frames, config)
-        except NotImplementedError:
-            raise ParameterError(f"--model fixed is not available yet for {pipeline} "
-                                 "(the integer model has not landed)") from None
+        result = pipelines.get(pipeline).int_model(frames, config)
         view = result.to_float()
         arrays = {}
         for name in SPEC_ATTRIBUTES[pipeline]:

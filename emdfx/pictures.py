@@ -21,9 +21,8 @@ import tempfile
 
 import numpy as np
 
-from emdfx_base.errors import ParameterError
-
 from emdfx_base.atomic import atomic_path
+from emdfx_base.errors import ParameterError
 
 __all__ = [
     "Tile", "select_frames", "jet", "panel_png", "pixel_emd_panel", "estmd_panel",

@@ -250,7 +250,7 @@ def pixel_emd(frames_u8, config=None):
     ----------
     frames_u8 : ndarray, uint8, (T, H, W)
         Grey levels; anything else (float, int16, NaN, wrong ndim) is refused with
-        :class:`golden.errors.InputError`.
+        :class:`emdfx_base.errors.InputError`.
     config : PixelEMDConfig, optional
         Float parameters and stage formats; ``PixelEMDConfig.default()`` when omitted.
 

@@ -5,6 +5,7 @@ adaptation, SPEC section 3), each with a frozen parameter dataclass. Float64 thr
 """
 
 from emdfx_base.errors import InputError, ParameterError
+
 from .estmd import ESTMDParams, ESTMDResult, estmd
 from .pixel_emd import PixelEMDParams, PixelEMDResult, pixel_emd
 

@@ -21,9 +21,10 @@ import math
 import numpy as np
 from scipy import ndimage
 
-from . import velocity
 from emdfx_base.clip import check_clip, to_unit
 from emdfx_base.errors import InputError, ParameterError
+
+from . import velocity
 from .lowpass import alpha, lowpass
 
 __all__ = [

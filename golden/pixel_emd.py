@@ -38,6 +38,7 @@ from scipy import ndimage
 
 from emdfx_base.clip import check_clip, to_unit
 from emdfx_base.errors import ParameterError
+
 from .lowpass import alpha, lowpass
 
 __all__ = [

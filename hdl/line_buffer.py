@@ -10,7 +10,7 @@ lines earlier at the same column. One memory of ``width`` rows holds all lines s
 than :data:`MEMORY_WORD_BITS` and one word is not), with one synchronous read port and one write
 port each. The column read at
 beat ``m`` goes into a register with no logic in front of it (on ECP5 the block RAM's own output
-register, see :mod:`testvectors.register_packing`: a block-RAM read leaves no time for logic
+register, see :mod:`fpga.register_packing`: a block-RAM read leaves no time for logic
 behind it), and is written back, shifted down by one line, at beat ``m + 2``. The write-back then
 never meets the read of the same address when ``width >= 3``; narrower lines are registers.
 

@@ -58,7 +58,7 @@ def sum_of_products(m, en, pairs, name):
     """``sum a * b`` over ``pairs``, pipelined over :data:`SUM_BEATS` beats (exact integers).
 
     Beat 1 registers the limb products (each fits one 18 x 18 multiplier, into whose output
-    register :mod:`testvectors.register_packing` moves it; a square's two cross products are one
+    register :mod:`fpga.register_packing` moves it; a square's two cross products are one
     product doubled), beat 2 the sums of
     the products of equal weight, beat 3 the shifted total.
     """

@@ -1,6 +1,6 @@
 """Accuracy and cost metrics of an integer configuration against the float model (SPEC section 6).
 
-Plain functions over arrays: the sweep (:mod:`testvectors.sweep`) calls them per configuration,
+Plain functions over arrays: the sweep (:mod:`studies.sweep`) calls them per configuration,
 and so can anyone comparing two runs.
 
 - :func:`sqnr_db`: signal-to-quantisation-noise ratio of one output.
@@ -13,13 +13,14 @@ and so can anyone comparing two runs.
   stores differ.
 
 The mutual information between float and integer outputs is in
-:mod:`testvectors.mutual_information`.
+:mod:`studies.mutual_information`.
 """
 
 import math
 
 import numpy as np
 
+import pipelines
 from emdfx_base.errors import InputError, ParameterError
 
 __all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "memory_breakdown",
@@ -200,12 +201,11 @@ def memory_breakdown(config):
         Line buffers of the spatial windows (3x3 hysteresis, neighbour shifts, blur, 5x5
         inhibition) are per line, not per pixel, and are not counted.
     """
-    pipeline = getattr(config, "PIPELINE", None)
-    if pipeline not in ("pixel-emd", "estmd") or not hasattr(config, "formats"):
+    if not isinstance(config, pipelines.CONFIG_CLASSES):
         raise ParameterError(f"memory_bits_per_pixel: expected a PixelEMDConfig or ESTMDConfig, got {type(config).__name__}")
     fmts = config.formats
     p = config.params
-    if pipeline == "pixel-emd":
+    if isinstance(config, pipelines.PIXEL_EMD.config_class):
         out = {"previous_pixel": 8, "hysteresis": HYSTERESIS_HISTORY_BITS[p.neighborhood]}
         if p.filters == "fir":
             out["mask_history"] = max(p.h_len, p.g_delay + p.g_len) - 1

@@ -24,7 +24,7 @@ corrected estimate takes the same value at two large ``NBIN``, ``n1 < n2`` (the 
 ``C(n1) - b D(n1) = C(n2) - b D(n2)`` gives ``b = (C(n2) - C(n1)) / (D(n2) - D(n1))``.
 
 Choices where the paper is silent or that differ from it (documented here, checked by
-``tests/test_testvectors_mutual_information.py``):
+``tests/test_studies_mutual_information.py``):
 
 - **Units.** The histogram sums use ``log2`` (bits), as the paper's M.I.(discrete). The bias
   terms are Miller-Madow / Herzel-Grosse expressions ``(M - 1) / (2 N)``, which are in *nats*

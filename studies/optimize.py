@@ -3,7 +3,7 @@
 :func:`optimize` starts from a configuration (the default formats) and narrows one stage at a time
 while the integer model still meets the budget on the clip:
 
-- every output of :data:`BUDGET_OUTPUTS` keeps an SQNR against the golden model of at least
+- every output of the pipeline's ``budget_outputs`` (:mod:`pipelines`) keeps an SQNR against the golden model of at least
   ``min_sqnr_db`` (pixelEMD ``d, c, dh, dv``; ESTMD ``output``);
 - the pixelEMD hysteresis mask stays identical to the golden one.
 
@@ -12,13 +12,13 @@ because the first stages narrowed use up the budget). For each stage the fractio
 lowered by bisection between 0 and the current value (every kept candidate is evaluated, so the
 result meets the budget even where accuracy is not monotonic in the width), then the integer bits
 one at a time; the config class refuses a format too narrow for its stage's known range
-(:class:`golden.errors.ParameterError`), which ends the narrowing of that stage. Passes repeat
+(:class:`emdfx_base.errors.ParameterError`), which ends the narrowing of that stage. Passes repeat
 until no stage can lose a bit.
 
 Objective ``"bits"`` ranks configurations by memory bits per pixel
-(:func:`testvectors.metrics.memory_bits_per_pixel`), then by the sum of all word widths; any
+(:func:`studies.metrics.memory_bits_per_pixel`), then by the sum of all word widths; any
 narrowing that meets the budget is accepted. Objective ``"luts"`` ranks by synthesised
-``LUT4 + dsp_weight * DSP`` (:func:`testvectors.synth.synthesize_cached` of the hardware at a small
+``LUT4 + dsp_weight * DSP`` (:func:`fpga.synth.synthesize_cached` of the hardware at a small
 frame size, default :data:`DSP_LUT4_WEIGHT` = 100 LUT4 per DSP block, a rough price of an 18 x 18
 multiplier built from LUTs on ECP5), then as ``"bits"``. Because each synthesis takes seconds,
 only candidates that already meet the budget are synthesised: per stage, the accuracy search
@@ -35,18 +35,17 @@ import math
 
 import numpy as np
 
+import pipelines
 from emdfx_base.clip import check_clip
 from emdfx_base.errors import InputError, ParameterError
 
 from . import metrics
-from .sweep import CONFIG_CLASS, DEFAULT_SYNTH_SIZE, GOLDEN_MODEL, INT_MODEL, PIPELINES
+from .sweep import DEFAULT_SYNTH_SIZE
 
-__all__ = ["OptimizeResult", "BUDGET_OUTPUTS", "OBJECTIVES", "PIPELINES", "optimize", "evaluate", "cost",
+__all__ = ["OptimizeResult", "OBJECTIVES", "optimize", "evaluate", "cost",
            "width_sum", "lut_cost", "DSP_LUT4_WEIGHT", "DEFAULT_DEVICE", "DEFAULT_SYNTH_SIZE"]
 
 OBJECTIVES = ("bits", "luts")
-#: Outputs whose SQNR must meet the budget.
-BUDGET_OUTPUTS = {"pixel-emd": ("d", "c", "dh", "dv"), "estmd": ("output",)}
 #: LUT4 one DSP block counts for in the "luts" objective.
 DSP_LUT4_WEIGHT = 100
 #: Device the "luts" objective synthesises for by default (frame size: the sweep's
@@ -116,7 +115,7 @@ def lut_cost(config, *, device=DEFAULT_DEVICE, size=DEFAULT_SYNTH_SIZE, dsp_weig
     """Synthesised ``{"lut4", "ff", "dsp", "bram", "external_stores", "lut_cost"}`` of ``config``.
 
     ``lut_cost = lut4 + dsp_weight * dsp``; synthesis is cached
-    (:func:`testvectors.synth.synthesize_cached`).
+    (:func:`fpga.synth.synthesize_cached`).
     """
     from fpga import synth
     r = synth.synthesize_cached(config.PIPELINE, config, size[0], size[1], device, cache_dir=cache_dir)
@@ -157,16 +156,17 @@ def evaluate(pipeline, config, frames, gold):
     -------
     (dict of str -> float, bool or None) or None
     """
+    p = pipelines.get(pipeline)
     try:
-        result = INT_MODEL[pipeline](frames, config)
+        result = p.int_model(frames, config)
     except (ParameterError, InputError):
         return None
     view = result.to_float()
     sq = {name: metrics.sqnr_db(np.asarray(getattr(gold, name), dtype=np.float64),
                                 np.asarray(getattr(view, name), dtype=np.float64))
-          for name in BUDGET_OUTPUTS[pipeline]}
+          for name in p.budget_outputs}
     mask = None
-    if pipeline == "pixel-emd":
+    if p.name == pipelines.PIXEL_EMD.name:
         mask = bool(np.array_equal(np.asarray(gold.mask), np.asarray(result.mask)))
     return sq, mask
 
@@ -207,7 +207,7 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
     pipeline : {"pixel-emd", "estmd"}
     frames : ndarray of uint8, shape (T, H, W)
     min_sqnr_db : float
-        Least SQNR in dB every output of :data:`BUDGET_OUTPUTS` must keep.
+        Least SQNR in dB every output of the pipeline's ``budget_outputs`` must keep.
     start : PixelEMDConfig or ESTMDConfig, optional
         Starting point (default: the default formats).
     objective : {"bits", "luts"}
@@ -221,7 +221,7 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
     stages : sequence of str, optional
         Only narrow these stages (default: all).
     device, synth_size, dsp_weight, cache_dir
-        Objective ``"luts"``: device key of :data:`testvectors.synth.DEVICES`, frame size
+        Objective ``"luts"``: device key of :data:`fpga.synth.DEVICES`, frame size
         ``(width, height)`` synthesised, LUT4 per DSP block, folder for the on-disk synthesis
         cache (None: in memory only).
 
@@ -235,35 +235,12 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
         Unknown pipeline, objective, stage or device, a non-finite budget, or a starting
         configuration that misses the budget already (the message names the output).
     """
-    if pipeline not in PIPELINES:
-        raise ParameterError(f"pipeline must be one of {', '.join(PIPELINES)}; got {pipeline!r}")
-    cls = CONFIG_CLASS[pipeline]
-    if start is None:
-        start = cls.default()
-    if not isinstance(start, cls):
-        raise ParameterError(f"start must be a {cls.__name__}, got {type(start).__name__}")
-    if objective not in OBJECTIVES:
-        raise ParameterError(f"objective must be one of {', '.join(OBJECTIVES)}; got {objective!r}")
-    if stages is not None:
-        stages = tuple(stages)
-        unknown = [s for s in stages if s not in start.STAGES]
-        if unknown or not stages:
-            raise ParameterError(f"stages: unknown {', '.join(map(repr, unknown)) or '(none given)'}; stages of "
-                                 f"{pipeline}: {', '.join(start.STAGES)}")
-    if objective == "luts":
-        from fpga.synth import DEVICES
-        if device not in DEVICES:
-            raise ParameterError(f"device {device!r}: expected one of {', '.join(DEVICES)}")
-        if isinstance(dsp_weight, bool) or not isinstance(dsp_weight, (int, float)) or not dsp_weight >= 0:
-            raise ParameterError(f"dsp_weight must be a number >= 0, got {dsp_weight!r}")
-        if len(tuple(synth_size)) != 2 or not all(isinstance(v, (int, np.integer)) and v >= 2 for v in synth_size):
-            raise ParameterError(f"synth_size must be (width, height), both integers >= 2; got {synth_size!r}")
+    p = pipelines.get(pipeline)
+    start = _check_start(p, start)
+    stages = _check_options(p, start, objective, stages, min_sqnr_db, device, synth_size, dsp_weight)
     synth_options = dict(device=device, size=tuple(synth_size), dsp_weight=dsp_weight, cache_dir=cache_dir)
-    if isinstance(min_sqnr_db, bool) or not isinstance(min_sqnr_db, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(min_sqnr_db):
-        raise ParameterError(f"min_sqnr_db must be a finite number of dB, got {min_sqnr_db!r}")
     frames = check_clip(frames, allow_float=False)
-    gold = golden_result if golden_result is not None else GOLDEN_MODEL[pipeline](frames, start.params)
+    gold = golden_result if golden_result is not None else p.golden_model(frames, start.params)
 
     n_eval = 0
 
@@ -274,16 +251,7 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
 
     start_ev = evaluate(pipeline, start, frames, gold)
     n_eval += 1
-    if not _meets(start_ev, min_sqnr_db):
-        if start_ev is None:
-            raise ParameterError("the integer model refuses the starting configuration")
-        sq, mask = start_ev
-        if mask is False:
-            raise ParameterError("budget not reachable: the starting configuration's hysteresis mask already "
-                                 "differs from the golden model's")
-        worst = min(sq, key=sq.get)
-        raise ParameterError(f"budget of {float(min_sqnr_db):g} dB not reachable: the starting configuration "
-                             f"reaches only {sq[worst]:.2f} dB on output {worst!r}; narrowing cannot add accuracy")
+    _check_reachable(start_ev, min_sqnr_db)
 
     synthesised = {}
 
@@ -309,26 +277,7 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
         changed = False
         for stage in order:
             current = config
-            # Fraction bits: bisection for the lowest value that still meets the budget.
-            f = config.formats[stage].frac_bits
-            lo, hi = 0, f  # hi is known good
-            if not bisect:
-                lo = max(0, f - 1)
-            while lo < hi:
-                mid = (lo + hi) // 2
-                cand = _narrowed(config, stage, frac_bits=mid)
-                if cand is not None and ok(cand):
-                    hi = mid
-                else:
-                    lo = mid + 1
-            if hi < f:
-                config = _narrowed(config, stage, frac_bits=hi)
-            # Integer bits: one at a time, until the config refuses (range) or the budget breaks.
-            while config.formats[stage].int_bits > 0:
-                cand = _narrowed(config, stage, int_bits=config.formats[stage].int_bits - 1)
-                if cand is None or not ok(cand):
-                    break
-                config = cand
+            config = _narrow_stage(config, stage, ok, bisect)
             # Keep the stage's narrowing only if it lowers the objective ("luts": synthesised).
             if config != current and not better(config, current):
                 config = current
@@ -345,3 +294,77 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
         objective=objective, evaluations=n_eval, passes=passes,
         synth=synth_of(config) if objective == "luts" else None, start_synth=start_synth,
         syntheses=len(synthesised))
+
+
+def _check_start(p, start):
+    """``start``, or the default config of pipeline ``p`` when None."""
+    cls = p.config_class
+    if start is None:
+        return cls.default()
+    if not isinstance(start, cls):
+        raise ParameterError(f"start must be a {cls.__name__}, got {type(start).__name__}")
+    return start
+
+
+def _check_options(p, start, objective, stages, min_sqnr_db, device, synth_size, dsp_weight):
+    """Refuse bad options of :func:`optimize` before any model run; returns ``stages`` as a tuple."""
+    if objective not in OBJECTIVES:
+        raise ParameterError(f"objective must be one of {', '.join(OBJECTIVES)}; got {objective!r}")
+    if stages is not None:
+        stages = tuple(stages)
+        unknown = [s for s in stages if s not in start.STAGES]
+        if unknown or not stages:
+            raise ParameterError(f"stages: unknown {', '.join(map(repr, unknown)) or '(none given)'}; stages of "
+                                 f"{p.name}: {', '.join(start.STAGES)}")
+    if objective == "luts":
+        from fpga.synth import DEVICES
+        if device not in DEVICES:
+            raise ParameterError(f"device {device!r}: expected one of {', '.join(DEVICES)}")
+        if isinstance(dsp_weight, bool) or not isinstance(dsp_weight, (int, float)) or not dsp_weight >= 0:
+            raise ParameterError(f"dsp_weight must be a number >= 0, got {dsp_weight!r}")
+        if len(tuple(synth_size)) != 2 or not all(isinstance(v, (int, np.integer)) and v >= 2 for v in synth_size):
+            raise ParameterError(f"synth_size must be (width, height), both integers >= 2; got {synth_size!r}")
+    if isinstance(min_sqnr_db, bool) or not isinstance(min_sqnr_db, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(min_sqnr_db):
+        raise ParameterError(f"min_sqnr_db must be a finite number of dB, got {min_sqnr_db!r}")
+    return stages
+
+
+def _check_reachable(start_ev, min_sqnr_db):
+    """Refuse a budget the starting configuration misses already, naming the output."""
+    if _meets(start_ev, min_sqnr_db):
+        return
+    if start_ev is None:
+        raise ParameterError("the integer model refuses the starting configuration")
+    sq, mask = start_ev
+    if mask is False:
+        raise ParameterError("budget not reachable: the starting configuration's hysteresis mask already "
+                             "differs from the golden model's")
+    worst = min(sq, key=sq.get)
+    raise ParameterError(f"budget of {float(min_sqnr_db):g} dB not reachable: the starting configuration "
+                         f"reaches only {sq[worst]:.2f} dB on output {worst!r}; narrowing cannot add accuracy")
+
+
+def _narrow_stage(config, stage, ok, bisect):
+    """``config`` with ``stage`` as narrow as ``ok(config)`` allows: fraction bits first, then integer bits."""
+    # Fraction bits: bisection for the lowest value that still meets the budget.
+    f = config.formats[stage].frac_bits
+    lo, hi = 0, f  # hi is known good
+    if not bisect:
+        lo = max(0, f - 1)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        cand = _narrowed(config, stage, frac_bits=mid)
+        if cand is not None and ok(cand):
+            hi = mid
+        else:
+            lo = mid + 1
+    if hi < f:
+        config = _narrowed(config, stage, frac_bits=hi)
+    # Integer bits: one at a time, until the config refuses (range) or the budget breaks.
+    while config.formats[stage].int_bits > 0:
+        cand = _narrowed(config, stage, int_bits=config.formats[stage].int_bits - 1)
+        if cand is None or not ok(cand):
+            break
+        config = cand
+    return config

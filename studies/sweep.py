@@ -6,7 +6,7 @@ golden model. :func:`write_report` turns the rows into ``results.csv``, ``result
 and ``report.md``. ``emdfx sweep`` (:mod:`emdfx.commands.sweep`) is the command-line front end.
 
 Configurations
-    :func:`vary_stage` sets one stage's ``frac_bits`` to each value of a list (``--vary y=8,10,12``);
+    :func:`vary_stage` sets one stage's ``frac_bits`` to each value of a list;
     :func:`vary_frac_bits` shifts every stage's ``frac_bits`` by each value of a list relative to
     the base config (``config.widen(bits)``, which stops at 0 fraction bits), or with
     ``absolute=True`` sets every stage's ``frac_bits`` to the value. A configuration the config
@@ -25,7 +25,7 @@ Row fields (``None`` where a metric does not apply or the configuration was refu
     main outputs (pixelEMD ``d, c``; ESTMD ``output``), on at most :data:`MI_MAX_SAMPLES` samples
     drawn once with a fixed seed; ``hit_rate`` and ``hit_rate_golden`` (ESTMD, when a track is
     given); ``overflow_total`` and ``overflow_<stage>``; ``memory_bits_per_pixel``
-    (:func:`testvectors.metrics.memory_bits_per_pixel`); and ``cost_<key>`` for every key the
+    (:func:`studies.metrics.memory_bits_per_pixel`); and ``cost_<key>`` for every key the
     optional ``cost_fn(config) -> dict`` returns.
 
 Hardware cost hook
@@ -33,7 +33,7 @@ Hardware cost hook
     that it can be sent to worker processes) adds ``cost_*`` columns, each with its own
     cost-versus-accuracy plot. :func:`synth_cost` is the synthesis one (``emdfx sweep --synth
     DEVICE``): ``cost_lut4, cost_ff, cost_dsp, cost_bram, cost_external_stores`` from
-    :func:`testvectors.synth.synthesize` of the hardware at a small frame size (resources other
+    :func:`fpga.synth.synthesize` of the hardware at a small frame size (resources other
     than the frame stores barely depend on it), cached per (pipeline, config, size, device). The
     report's headline Pareto plot then is LUT4 against accuracy. Without a hook the only cost is
     the memory bits per pixel.
@@ -56,34 +56,21 @@ import os
 
 import numpy as np
 
-import fixedpoint
-import golden
+import pipelines
+from emdfx_base.atomic import atomic_dir
 from emdfx_base.clip import check_clip
 from emdfx_base.errors import InputError, ParameterError
 
 from . import metrics
 from .mutual_information import MIN_SAMPLES, mutual_information
 
-__all__ = ["Variant", "PIPELINES", "CONFIG_CLASS", "INT_MODEL", "GOLDEN_MODEL", "MI_MAX_SAMPLES", "vary_stage",
-           "vary_frac_bits", "parse_int_list",
-           "parse_vary", "evaluate_config", "run_sweep", "pareto_front", "write_report", "synth_cost",
+__all__ = ["Variant", "MI_MAX_SAMPLES", "vary_stage",
+           "vary_frac_bits", "evaluate_config", "run_sweep", "pareto_front", "write_report", "synth_cost",
            "SYNTH_COST_KEYS", "DEFAULT_SYNTH_SIZE"]
 
-PIPELINES = ("pixel-emd", "estmd")
-
-#: Outputs compared by SQNR and max error, per pipeline (ESTMD extras: lmc, li_on).
-SQNR_OUTPUTS = {"pixel-emd": ("dh", "dv", "c", "d"), "estmd": ("output", "lmc", "li_on")}
-#: Main outputs: mutual information, and the accuracy axis of the cost plots (first one).
-MI_OUTPUTS = {"pixel-emd": ("d", "c"), "estmd": ("output",)}
 #: Most samples the MI estimator sees per output (drawn without replacement, fixed seed).
 MI_MAX_SAMPLES = 200_000
 _MI_SEED = 0
-
-# Per pipeline name: its integer config class, integer model and golden model (optimize and
-# synth use these too).
-CONFIG_CLASS = {"pixel-emd": fixedpoint.PixelEMDConfig, "estmd": fixedpoint.ESTMDConfig}
-INT_MODEL = {"pixel-emd": fixedpoint.pixel_emd, "estmd": fixedpoint.estmd}
-GOLDEN_MODEL = {"pixel-emd": golden.pixel_emd, "estmd": golden.estmd}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,13 +101,11 @@ class Variant:
 
 
 def _check_pipeline(pipeline):
-    if pipeline not in PIPELINES:
-        raise ParameterError(f"pipeline must be one of {', '.join(PIPELINES)}; got {pipeline!r}")
-    return pipeline
+    return pipelines.get(pipeline).name
 
 
 def _check_base(base):
-    if not isinstance(base, (fixedpoint.PixelEMDConfig, fixedpoint.ESTMDConfig)):
+    if not isinstance(base, pipelines.CONFIG_CLASSES):
         raise ParameterError(f"base must be a PixelEMDConfig or ESTMDConfig, got {type(base).__name__}")
     return base
 
@@ -141,10 +126,10 @@ def vary_stage(base, stage, values):
     """
     _check_base(base)
     if stage not in base.formats:
-        raise ParameterError(f"--vary: unknown stage {stage!r}; stages of {base.PIPELINE}: {', '.join(base.STAGES)}")
+        raise ParameterError(f"unknown stage {stage!r}; stages of {base.PIPELINE}: {', '.join(base.STAGES)}")
     out = []
     for v in values:
-        v = _int_value(v, f"--vary {stage}")
+        v = _int_value(v, f"stage {stage} frac_bits")
         label = f"{stage}.frac_bits={v}"
         try:
             cfg = base.replace_format(stage, frac_bits=v)
@@ -169,7 +154,7 @@ def vary_frac_bits(base, values, *, absolute=False):
     _check_base(base)
     out = []
     for v in values:
-        v = _int_value(v, "--frac-bits")
+        v = _int_value(v, "frac_bits")
         if absolute:
             label, mode = f"frac_bits={v}", "absolute"
         else:
@@ -185,41 +170,6 @@ def vary_frac_bits(base, values, *, absolute=False):
         else:
             out.append(Variant(label, "*", mode, v, cfg))
     return out
-
-
-def parse_int_list(text, what="list"):
-    """``"8,10,12"`` -> ``[8, 10, 12]``; ``"8:16:2"`` -> ``[8, 10, 12, 14, 16]`` (inclusive).
-
-    Items combine: ``"-8,-4:4:4"`` -> ``[-8, -4, 0, 4]``.
-    """
-    values = []
-    for item in str(text).split(","):
-        item = item.strip()
-        if not item:
-            raise ParameterError(f"{what}: empty item in {text!r}")
-        try:
-            parts = [int(p) for p in item.split(":")] if ":" in item[1:] else [int(item)]
-        except ValueError:
-            raise ParameterError(f"{what}: {item!r} is not an integer or an A:B[:STEP] range") from None
-        if len(parts) == 1:
-            values.append(parts[0])
-            continue
-        if len(parts) not in (2, 3):
-            raise ParameterError(f"{what}: range {item!r} must be A:B or A:B:STEP")
-        lo, hi = parts[0], parts[1]
-        step = parts[2] if len(parts) == 3 else 1
-        if step <= 0 or hi < lo:
-            raise ParameterError(f"{what}: range {item!r} needs A <= B and STEP > 0")
-        values.extend(range(lo, hi + 1, step))
-    return values
-
-
-def parse_vary(text):
-    """``"y=8,10,12"`` -> ``("y", [8, 10, 12])`` (values as :func:`parse_int_list`)."""
-    stage, sep, rest = str(text).partition("=")
-    if not sep or not stage.strip() or not rest.strip():
-        raise ParameterError(f"--vary: expected STAGE=LIST (e.g. y=8,10,12), got {text!r}")
-    return stage.strip(), parse_int_list(rest, f"--vary {stage.strip()}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -247,7 +197,8 @@ def _mi(ref, test, index):
 
 def golden_arrays(pipeline, result):
     """The golden arrays a sweep compares, as a dict of float64 arrays (from a golden result)."""
-    names = ("mask",) + SQNR_OUTPUTS[pipeline] if pipeline == "pixel-emd" else SQNR_OUTPUTS[pipeline]
+    p = pipelines.get(pipeline)
+    names = ("mask",) + p.sqnr_outputs if p.name == pipelines.PIXEL_EMD.name else p.sqnr_outputs
     out = {}
     for name in names:
         if not hasattr(result, name):
@@ -259,11 +210,11 @@ def golden_arrays(pipeline, result):
 def _reference(pipeline, gold, track, subsample, warmup, radius):
     """Per-clip numbers that do not depend on the configuration."""
     ref = {}
-    for name in MI_OUTPUTS[pipeline]:
+    for name in pipelines.get(pipeline).mi_outputs:
         r = gold[name]
         mi = _mi(r, r, _mi_index(r.size))
         ref[f"mi_ref_bits_{name}"] = None if mi is None else mi.bits
-    if pipeline == "estmd" and track is not None:
+    if pipeline == pipelines.ESTMD.name and track is not None:
         ref["hit_rate_golden"] = metrics.hit_rate(gold["output"], track, radius=radius, warmup=warmup,
                                                   subsample=subsample)
     return ref
@@ -281,7 +232,7 @@ def evaluate_config(pipeline, config, frames, gold, *, track=None, warmup=10, ra
         From :func:`golden_arrays`.
     track : ndarray (T, 2) or None
         True target centre (ESTMD hit rate).
-    warmup, radius : see :func:`testvectors.metrics.hit_rate`
+    warmup, radius : see :func:`studies.metrics.hit_rate`
     cost_fn : callable, optional
         ``cost_fn(config) -> dict``; its items become ``cost_<key>`` fields.
 
@@ -290,26 +241,27 @@ def evaluate_config(pipeline, config, frames, gold, *, track=None, warmup=10, ra
     dict
         Metric fields; on a ParameterError or InputError of the integer model, ``{"error": msg}``.
     """
+    p = pipelines.get(pipeline)
     try:
-        result = INT_MODEL[pipeline](frames, config)
+        result = p.int_model(frames, config)
     except (ParameterError, InputError) as exc:
         return {"error": f"integer model refused the configuration: {exc}"}
     view = result.to_float()
     row = {}
-    for name in SQNR_OUTPUTS[pipeline]:
+    for name in p.sqnr_outputs:
         ref, test = gold[name], getattr(view, name)
         if ref.shape != test.shape:
             return {"error": f"output {name}: golden shape {ref.shape} differs from integer shape {test.shape}"}
         row[f"sqnr_db_{name}"] = metrics.sqnr_db(ref, test)
         row[f"max_err_lsb_{name}"] = metrics.max_abs_error_lsb(ref, test, result.formats[name])
-    if pipeline == "pixel-emd":
+    if p.name == pipelines.PIXEL_EMD.name:
         row["mask_agreement"] = metrics.mask_agreement(gold["mask"], result.mask)
-    for name in MI_OUTPUTS[pipeline]:
+    for name in p.mi_outputs:
         ref = gold[name]
         mi = _mi(ref, getattr(view, name), _mi_index(ref.size))
         row[f"mi_bits_{name}"] = None if mi is None else mi.bits
         row[f"mi_b_{name}"] = None if mi is None else mi.b
-    if pipeline == "estmd" and track is not None:
+    if p.name == pipelines.ESTMD.name and track is not None:
         row["hit_rate"] = metrics.hit_rate(view.output, track, radius=radius, warmup=warmup,
                                            subsample=config.params.subsample)
     row["overflow_total"] = int(sum(result.overflow.values()))
@@ -332,7 +284,7 @@ def synth_cost(config, *, device, width=DEFAULT_SYNTH_SIZE[0], height=DEFAULT_SY
     """Synthesis cost of ``config``'s hardware for the ``cost_fn`` hook of :func:`run_sweep`.
 
     Use as ``functools.partial(synth_cost, device="ecp5-25k")``. Calls
-    :func:`testvectors.synth.synthesize_cached` (in memory per process, and in ``cache_dir`` if
+    :func:`fpga.synth.synthesize_cached` (in memory per process, and in ``cache_dir`` if
     given) and returns ``{"lut4", "ff", "dsp", "bram": int, "external_stores": bool}``.
     """
     from fpga import synth
@@ -353,7 +305,7 @@ def _init_worker(payload):
 
 def _evaluate_payload(payload, toml_text):
     pipeline = payload["pipeline"]
-    config = CONFIG_CLASS[pipeline].from_toml(toml_text)
+    config = pipelines.get(pipeline).config_class.from_toml(toml_text)
     return evaluate_config(pipeline, config, payload["frames"], payload["gold"], track=payload["track"],
                            warmup=payload["warmup"], radius=payload["radius"], cost_fn=payload["cost_fn"])
 
@@ -400,13 +352,13 @@ def _run_dask(tasks, payload, scheduler, bar):
     try:
         from dask.distributed import Client, as_completed
     except ImportError as exc:
-        raise ParameterError(f"--scheduler needs dask.distributed (pip install 'emdfx[sweep]'): {exc}") from None
+        raise ParameterError(f"a Dask scheduler needs dask.distributed (pip install 'emdfx[sweep]'): {exc}") from None
     own = isinstance(scheduler, str)
     if own:
         try:
             client = Client(scheduler, timeout="20s", set_as_default=False)
         except (OSError, TimeoutError) as exc:
-            raise ParameterError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+            raise ParameterError(f"scheduler {scheduler}: cannot connect ({exc})") from None
     else:
         client = scheduler
     try:
@@ -427,7 +379,7 @@ def _as_variants(configs):
     for i, c in enumerate(configs):
         if isinstance(c, Variant):
             out.append(c)
-        elif isinstance(c, (fixedpoint.PixelEMDConfig, fixedpoint.ESTMDConfig)):
+        elif isinstance(c, pipelines.CONFIG_CLASSES):
             out.append(Variant(f"config {i}", "", "given", None, c))
         else:
             raise ParameterError(f"configs[{i}]: expected a Variant or a config, got {type(c).__name__}")
@@ -462,7 +414,7 @@ def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs
         tqdm bar on stderr (hidden when stderr is not a terminal).
     cost_fn : callable, optional
         Hardware-cost hook ``cost_fn(config) -> dict`` (module docstring).
-    warmup, radius : see :func:`testvectors.metrics.hit_rate`
+    warmup, radius : see :func:`studies.metrics.hit_rate`
 
     Returns
     -------
@@ -478,7 +430,7 @@ def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs
         if track.shape != (frames.shape[0], 2):
             raise InputError(f"track must have shape ({frames.shape[0]}, 2), got {track.shape}")
     variants = _as_variants(configs)
-    cls = CONFIG_CLASS[pipeline]
+    cls = pipelines.get(pipeline).config_class
     valid = [(i, v.config) for i, v in enumerate(variants) if v.config is not None]
     for i, cfg in valid:
         if not isinstance(cfg, cls):
@@ -495,7 +447,7 @@ def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs
     if valid:
         params = valid[0][1].params
         if golden_result is None:
-            golden_result = GOLDEN_MODEL[pipeline](frames, params)
+            golden_result = pipelines.get(pipeline).golden_model(frames, params)
         gold = golden_arrays(pipeline, golden_result)
         for name, a in gold.items():
             if a.shape[0] != frames.shape[0]:
@@ -703,7 +655,7 @@ def write_report(rows, out_dir, *, meta=None):
     """Write ``results.csv``, ``results.json``, the PNG plots and ``report.md`` into ``out_dir``.
 
     Everything is staged in a temporary sibling folder and moved in when complete, ``report.md``
-    last (:func:`emdfx.atomic.atomic_dir`). Non-finite numbers are written as ``inf``, ``-inf``,
+    last (:func:`emdfx_base.atomic.atomic_dir`). Non-finite numbers are written as ``inf``, ``-inf``,
     ``nan`` (strings in the JSON, which has no such numbers).
 
     Parameters
@@ -720,91 +672,104 @@ def write_report(rows, out_dir, *, meta=None):
     dict
         File name -> final path.
     """
-    from emdfx_base.atomic import atomic_dir
-
     if not rows:
         raise ParameterError("write_report: no rows")
     meta = dict(meta or {})
     pipeline = rows[0].get("pipeline")
     cols = _columns(rows)
-    written = []
+    acc_col = f"sqnr_db_{pipelines.PIPELINES.get(pipeline, pipelines.PIXEL_EMD).mi_outputs[0]}"
     with atomic_dir(out_dir, last=("report.md",)) as stage:
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
-        writer.writeheader()
-        for r in rows:
-            writer.writerow({c: _csv_value(r.get(c)) for c in cols})
-        with open(os.path.join(stage, "results.csv"), "w", newline="") as fh:
-            fh.write(buf.getvalue())
-        written.append("results.csv")
-        doc = {"meta": {k: _json_value(v) for k, v in meta.items()},
-               "columns": cols, "rows": [{c: _json_value(r.get(c)) for c in cols} for r in rows]}
-        with open(os.path.join(stage, "results.json"), "w") as fh:
-            json.dump(doc, fh, indent=1, allow_nan=False)
-            fh.write("\n")
-        written.append("results.json")
-
-        pictures = []
-        for family, ylabel, log in _FAMILIES:
-            fam_cols = [c for c in cols if c == family or (c.startswith(family + "_") and family != "hit_rate")]
-            fam_cols = [c for c in fam_cols if not c.startswith("mi_ref_") and c != "hit_rate_golden"]
-            if not any(not math.isnan(_num(r.get(c))) for r in rows for c in fam_cols if not r.get("error")):
-                continue
-            name = f"{family}.png"
-            _metric_plot(os.path.join(stage, name), rows, family, fam_cols, ylabel, log=log)
-            pictures.append((name, ylabel + " against bit width"))
-        acc_col = f"sqnr_db_{MI_OUTPUTS.get(pipeline, ('d',))[0]}"
-        # LUT4 is the headline cost when synthesis ran; a flag (external stores) is no axis.
-        cost_cols = [c for c in cols if c.startswith("cost_") and
-                     not all(isinstance(r.get(c), (bool, np.bool_)) for r in rows if r.get(c) is not None)]
-        cost_cols = sorted(cost_cols, key=lambda c: c != "cost_lut4") + ["memory_bits_per_pixel"]
-        fronts = {}
-        for cost_col in cost_cols:
-            if not any(not r.get("error") and r.get(cost_col) is not None for r in rows):
-                continue
-            name = f"pareto_{cost_col}.png"
-            fronts[cost_col] = _pareto_plot(os.path.join(stage, name), rows, cost_col, acc_col)
-            pictures.append((name, f"cost ({cost_col}) against accuracy ({acc_col}), Pareto front in red"))
+        written = _write_tables(stage, rows, cols, meta)
+        pictures, fronts = _write_plots(stage, rows, cols, acc_col)
         written.extend(p for p, _ in pictures)
-
-        lines = [f"# Accuracy versus bit width: {pipeline}", ""]
-        for k, v in meta.items():
-            lines.append(f"- {k}: {_fmt_cell(_json_value(v)) if not isinstance(v, str) else v}")
-        n_err = sum(1 for r in rows if r.get("error"))
-        lines.append(f"- configurations: {len(rows)} ({n_err} refused)")
-        ref_cols = [c for c in cols if c.startswith("mi_ref_bits_") or c == "hit_rate_golden"]
-        for c in ref_cols:
-            vals = [r[c] for r in rows if r.get(c) is not None]
-            if vals:
-                lines.append(f"- {c} (golden reference): {_fmt_cell(vals[0])}")
-        lines.append("")
-        table_cols = ["label", "bits", "width"] + [c for c in cols if c.startswith("sqnr_db_")] + \
-                     [c for c in cols if c.startswith("mi_bits_")] + \
-                     [c for c in ("mask_agreement", "hit_rate", "overflow_total", "memory_bits_per_pixel") if c in cols] + \
-                     [c for c in cols if c.startswith("cost_")] + ["error"]
-        lines.append("| " + " | ".join(table_cols) + " |")
-        lines.append("|" + "---|" * len(table_cols))
-        for r in rows:
-            lines.append("| " + " | ".join(_fmt_cell(r.get(c)) for c in table_cols) + " |")
-        lines.append("")
-        lines.append("Full columns (max error in LSBs, per-stage overflow, MI interpolation weights, formats) "
-                     "are in `results.csv` and `results.json`.")
-        lines.append("")
-        for cost_col, front in fronts.items():
-            lines.append(f"Pareto front for {cost_col} against {acc_col}: {', '.join(front) if front else '(none)'}.")
-        if not any(c.startswith("cost_") for c in cols):
-            lines.append("")
-            lines.append("No synthesis cost (LUT/FF/DSP/BRAM) in this report: the cost axis is the frame-store "
-                         "memory per pixel only (`emdfx sweep --synth DEVICE`, or `run_sweep(..., "
-                         "cost_fn=synth_cost)`, adds synthesis columns).")
-        lines.append("")
-        for name, caption in pictures:
-            lines.append(f"## {caption}")
-            lines.append("")
-            lines.append(f"![{caption}]({name})")
-            lines.append("")
         with open(os.path.join(stage, "report.md"), "w") as fh:
-            fh.write("\n".join(lines))
+            fh.write("\n".join(_report_lines(rows, cols, meta, pipeline, acc_col, pictures, fronts)))
         written.append("report.md")
     final = os.path.abspath(os.fspath(out_dir))
     return {name: os.path.join(final, name) for name in written}
+
+
+def _write_tables(stage, rows, cols, meta):
+    """``results.csv`` and ``results.json`` in ``stage``; returns their names."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=cols, lineterminator="\n")
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({c: _csv_value(r.get(c)) for c in cols})
+    with open(os.path.join(stage, "results.csv"), "w", newline="") as fh:
+        fh.write(buf.getvalue())
+    doc = {"meta": {k: _json_value(v) for k, v in meta.items()},
+           "columns": cols, "rows": [{c: _json_value(r.get(c)) for c in cols} for r in rows]}
+    with open(os.path.join(stage, "results.json"), "w") as fh:
+        json.dump(doc, fh, indent=1, allow_nan=False)
+        fh.write("\n")
+    return ["results.csv", "results.json"]
+
+
+def _write_plots(stage, rows, cols, acc_col):
+    """One PNG per metric family against bit width, one cost-versus-accuracy PNG per cost column.
+
+    Returns ``(pictures, fronts)``: ``[(file name, caption)]`` and ``{cost column: Pareto labels}``.
+    """
+    pictures = []
+    for family, ylabel, log in _FAMILIES:
+        fam_cols = [c for c in cols if c == family or (c.startswith(family + "_") and family != "hit_rate")]
+        fam_cols = [c for c in fam_cols if not c.startswith("mi_ref_") and c != "hit_rate_golden"]
+        if not any(not math.isnan(_num(r.get(c))) for r in rows for c in fam_cols if not r.get("error")):
+            continue
+        name = f"{family}.png"
+        _metric_plot(os.path.join(stage, name), rows, family, fam_cols, ylabel, log=log)
+        pictures.append((name, ylabel + " against bit width"))
+    # LUT4 is the headline cost when synthesis ran; a flag (external stores) is no axis.
+    cost_cols = [c for c in cols if c.startswith("cost_") and
+                 not all(isinstance(r.get(c), (bool, np.bool_)) for r in rows if r.get(c) is not None)]
+    cost_cols = sorted(cost_cols, key=lambda c: c != "cost_lut4") + ["memory_bits_per_pixel"]
+    fronts = {}
+    for cost_col in cost_cols:
+        if not any(not r.get("error") and r.get(cost_col) is not None for r in rows):
+            continue
+        name = f"pareto_{cost_col}.png"
+        fronts[cost_col] = _pareto_plot(os.path.join(stage, name), rows, cost_col, acc_col)
+        pictures.append((name, f"cost ({cost_col}) against accuracy ({acc_col}), Pareto front in red"))
+    return pictures, fronts
+
+
+def _report_lines(rows, cols, meta, pipeline, acc_col, pictures, fronts):
+    """The lines of ``report.md``: the sweep, the table of rows, the Pareto fronts, the pictures."""
+    lines = [f"# Accuracy versus bit width: {pipeline}", ""]
+    for k, v in meta.items():
+        lines.append(f"- {k}: {_fmt_cell(_json_value(v)) if not isinstance(v, str) else v}")
+    n_err = sum(1 for r in rows if r.get("error"))
+    lines.append(f"- configurations: {len(rows)} ({n_err} refused)")
+    ref_cols = [c for c in cols if c.startswith("mi_ref_bits_") or c == "hit_rate_golden"]
+    for c in ref_cols:
+        vals = [r[c] for r in rows if r.get(c) is not None]
+        if vals:
+            lines.append(f"- {c} (golden reference): {_fmt_cell(vals[0])}")
+    lines.append("")
+    table_cols = ["label", "bits", "width"] + [c for c in cols if c.startswith("sqnr_db_")] + \
+                 [c for c in cols if c.startswith("mi_bits_")] + \
+                 [c for c in ("mask_agreement", "hit_rate", "overflow_total", "memory_bits_per_pixel") if c in cols] + \
+                 [c for c in cols if c.startswith("cost_")] + ["error"]
+    lines.append("| " + " | ".join(table_cols) + " |")
+    lines.append("|" + "---|" * len(table_cols))
+    for r in rows:
+        lines.append("| " + " | ".join(_fmt_cell(r.get(c)) for c in table_cols) + " |")
+    lines.append("")
+    lines.append("Full columns (max error in LSBs, per-stage overflow, MI interpolation weights, formats) "
+                 "are in `results.csv` and `results.json`.")
+    lines.append("")
+    for cost_col, front in fronts.items():
+        lines.append(f"Pareto front for {cost_col} against {acc_col}: {', '.join(front) if front else '(none)'}.")
+    if not any(c.startswith("cost_") for c in cols):
+        lines.append("")
+        lines.append("No synthesis cost (LUT/FF/DSP/BRAM) in this report: the cost axis is the frame-store "
+                     "memory per pixel only (`emdfx sweep --synth DEVICE`, or `run_sweep(..., "
+                     "cost_fn=synth_cost)`, adds synthesis columns).")
+    lines.append("")
+    for name, caption in pictures:
+        lines.append(f"## {caption}")
+        lines.append("")
+        lines.append(f"![{caption}]({name})")
+        lines.append("")
+    return lines

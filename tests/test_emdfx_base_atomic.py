@@ -1,4 +1,4 @@
-"""Tests of emdfx.atomic: complete outputs or none, never partial ones."""
+"""Tests of emdfx_base.atomic: complete outputs or none, never partial ones."""
 
 import os
 

@@ -1,11 +1,13 @@
 """emdfx check: hardware versus integer model from the command line (small sizes)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 import fixedpoint
+import pipelines
 from emdfx.cli import main
-from emdfx.commands import check
 
 
 def last_line(capsys):
@@ -49,19 +51,14 @@ def test_mismatch_is_reported_and_exit_1(monkeypatch, capsys):
         result.mask[0, 0, 0] ^= 1
         return result
 
-    monkeypatch.setattr(check.fixedpoint, "pixel_emd", off_by_one)
+    monkeypatch.setitem(pipelines.PIPELINES, "pixel-emd",
+                        dataclasses.replace(pipelines.PIXEL_EMD, int_model=off_by_one))
     rc = main(["check", "pixel-emd", "--stimulus", "panning_texture", "--width", "6", "--height", "4",
                "--frames", "3"])
     out, last = last_line(capsys)
     assert rc == 1 and last == "mismatches: 2"
     assert "  d: 1 mismatches" in out and "  mask: 1 mismatches" in out
     assert "mask[t=0, y=0, x=0]" in out and "d[t=1, y=2, x=3]" in out
-
-
-def test_compare_counts_missing_frames():
-    want = {"d": np.zeros((3, 2, 2), np.int64)}
-    counts, first = check.compare({"d": np.zeros((2, 2, 2), np.int64)}, want)
-    assert counts == {"d": 4} and first == []
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -99,7 +96,7 @@ def test_estmd_config_with_subsampling_and_mismatch_exit_1(tmp_path, monkeypatch
         result.output[2, 1, 3] += 1
         return result
 
-    monkeypatch.setattr(check.fixedpoint, "estmd", off_by_one)
+    monkeypatch.setitem(pipelines.PIPELINES, "estmd", dataclasses.replace(pipelines.ESTMD, int_model=off_by_one))
     rc = main(["check", "estmd", "--stimulus", "panning_texture", "--width", "12", "--height", "8",
                "--frames", "3", "--config", str(tmp_path / "cfg.toml")])
     out, last = last_line(capsys)

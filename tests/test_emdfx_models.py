@@ -1,11 +1,9 @@
 """Tests of emdfx.models: parameter building (preset, config, fps precedence) and model dispatch."""
 
-import sys
-import types
-
 import numpy as np
 import pytest
 
+import fixedpoint
 import golden
 from emdfx.models import SPEC_ATTRIBUTES, golden_params, load_config, run_model
 from emdfx_base.errors import InputError, ParameterError
@@ -91,74 +89,21 @@ def test_bad_choices():
         run_model("estmd", "float", clip())
 
 
-class _FakeFormat:
-    def __init__(self, scale):
-        self.scale = scale
-
-    def label(self):
-        return f"u0.{self.scale}"
-
-
-def _fake_fixedpoint(calls):
-    """A stand-in with the fixedpoint API shape (SPEC section 7): config, result, to_float, overflow."""
-
-    class Config:
-        def __init__(self, params):
-            self.params = params
-
-        @classmethod
-        def default(cls, params=None):
-            calls.append(("default", params))
-            return cls(params)
-
-        @classmethod
-        def from_toml(cls, path):
-            calls.append(("from_toml", path))
-            return cls(golden.ESTMDParams(fps=12.0))
-
-        def replace_params(self, **kw):
-            import dataclasses
-            return type(self)(dataclasses.replace(self.params, **kw))
-
-    def estmd(frames, config):
-        calls.append(("estmd", config.params.fps))
-        words = {n: np.full(frames.shape, i + 1, np.int64) for i, n in enumerate(SPEC_ATTRIBUTES["estmd"])}
-        res = types.SimpleNamespace(**words)
-        res.formats = {n: _FakeFormat(4) for n in words}
-        res.overflow = {"li": 3, "output": 0}
-        res.to_float = lambda: types.SimpleNamespace(**{n: w / 16.0 for n, w in words.items()})
-        return res
-
-    mod = types.ModuleType("fixedpoint")
-    mod.PixelEMDConfig = mod.ESTMDConfig = Config
-    mod.estmd = estmd
-    mod.pixel_emd = lambda frames, config: (_ for _ in ()).throw(NotImplementedError())
-    return mod
-
-
-def test_fixed_model_wiring(monkeypatch, tmp_path):
-    calls = []
-    monkeypatch.setitem(sys.modules, "fixedpoint", _fake_fixedpoint(calls))
-    frames = clip()
-    arrays, info = run_model("estmd", "fixed", frames, clip_fps=50.0)
-    assert ("default", golden.ESTMDParams(fps=50.0)) in calls
-    for i, name in enumerate(SPEC_ATTRIBUTES["estmd"]):
-        np.testing.assert_array_equal(arrays[f"{name}_int"], np.full(frames.shape, i + 1))
-        np.testing.assert_array_equal(arrays[name], np.full(frames.shape, (i + 1) / 16.0))  # the float view
-    assert info["overflow"] == {"li": 3, "output": 0}
-    assert info["formats"]["output"] == "u0.4"
+def test_fixed_model_equals_direct_call(tmp_path):
+    frames = clip(T=6, H=6, W=8)
+    arrays, info = run_model("estmd", "fixed", frames, clip_fps=25.0)
+    ref = fixedpoint.estmd(frames, fixedpoint.ESTMDConfig.default(golden.ESTMDParams(fps=25.0)))
+    view = ref.to_float()
+    for name in SPEC_ATTRIBUTES["estmd"]:
+        np.testing.assert_array_equal(arrays[f"{name}_int"], getattr(ref, name))
+        np.testing.assert_array_equal(arrays[name], getattr(view, name))  # the float view
+    assert info["overflow"] == {k: int(v) for k, v in ref.overflow.items()}
+    assert info["formats"]["output"] == ref.formats["output"].label()
+    assert (info["fps"], info["fps_source"]) == (25.0, "video")
     # A config file: its fps stands unless --fps (or the video's rate) says otherwise.
     cfg = tmp_path / "e.toml"
-    cfg.write_text('pipeline = "estmd"\n[params]\nfps = 12.0\n')
+    cfg.write_text(fixedpoint.ESTMDConfig.default(golden.ESTMDParams(fps=24.0)).to_toml())
     _, info = run_model("estmd", "fixed", frames, config_path=str(cfg))
-    assert info["fps"] == 12.0 and calls[-1] == ("estmd", 12.0)
-    _, info = run_model("estmd", "fixed", frames, config_path=str(cfg), fps=90.0)
-    assert info["fps"] == 90.0 and calls[-1] == ("estmd", 90.0)
-    with pytest.raises(ParameterError, match="not available yet"):
-        run_model("pixel-emd", "fixed", frames)
-
-
-def test_fixed_model_missing(monkeypatch):
-    monkeypatch.setitem(sys.modules, "fixedpoint", types.ModuleType("fixedpoint"))
-    with pytest.raises(ParameterError, match="--model fixed is not available yet"):
-        run_model("estmd", "fixed", clip())
+    assert (info["fps"], info["fps_source"]) == (24.0, "config")
+    _, info = run_model("estmd", "fixed", frames, config_path=str(cfg), fps=20.0)
+    assert (info["fps"], info["fps_source"]) == (20.0, "--fps")

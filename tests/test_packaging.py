@@ -12,7 +12,7 @@ import zipfile
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PACKAGES = ("emdfx_base", "golden", "fixedpoint", "hdl", "testvectors", "fpga", "studies", "emdfx")
+PACKAGES = ("emdfx_base", "golden", "fixedpoint", "hdl", "pipelines", "testvectors", "fpga", "studies", "emdfx")
 
 
 def _source_files():

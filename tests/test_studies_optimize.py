@@ -1,4 +1,4 @@
-"""Greedy word-length search (testvectors.optimize) and ``emdfx optimize``."""
+"""Greedy word-length search (studies.optimize) and ``emdfx optimize``."""
 
 import json
 import math
@@ -19,7 +19,7 @@ CLIP = {"pixel-emd": "moving_bar", "estmd": "small_target"}
 
 
 def _sqnr(ref, test):
-    # Straight from the definition, independent of testvectors.metrics.
+    # Straight from the definition, independent of studies.metrics.
     ref = np.asarray(ref, dtype=np.float64)
     test = np.asarray(test, dtype=np.float64)
     noise = np.sum((ref - test) ** 2)

@@ -199,16 +199,7 @@ def test_pareto_front_hand_computed():
     assert sweep.pareto_front(cost, value) == [0, 2, 4]
 
 
-def test_parsing_and_validation(bar):
-    assert sweep.parse_int_list("8,10,12") == [8, 10, 12]
-    assert sweep.parse_int_list("8:16:4") == [8, 12, 16]
-    assert sweep.parse_int_list("-8,-4:4:4") == [-8, -4, 0, 4]
-    assert sweep.parse_vary("y=6, 8") == ("y", [6, 8])
-    for bad in ("a", "4:2", "1,,2", "1:2:0"):
-        with pytest.raises(ParameterError):
-            sweep.parse_int_list(bad)
-    with pytest.raises(ParameterError):
-        sweep.parse_vary("y")
+def test_validation(bar):
     base = fixedpoint.PixelEMDConfig.default()
     with pytest.raises(ParameterError, match="unknown stage"):
         sweep.vary_stage(base, "nope", [8])

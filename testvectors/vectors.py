@@ -1,6 +1,6 @@
 """Test-vector folders: the exported hardware, its stimulus and expected outputs, a testbench, a manifest.
 
-:func:`write_vectors` writes, atomically (:func:`emdfx.atomic.atomic_dir`; ``manifest.json`` last)::
+:func:`write_vectors` writes, atomically (:func:`emdfx_base.atomic.atomic_dir`; ``manifest.json`` last)::
 
     dut.v              the design in an AXI4-Stream-named top (hdl.axis_top.AXISTop), from
                        amaranth.back.verilog; module emdfx_<pipeline>
@@ -18,11 +18,10 @@
     run_iverilog.sh    build + run with Icarus Verilog
     manifest.json      pipeline, geometry, frame counts, latency, config, packings, sha256 of every file
 
-The pipelines are a table (:data:`PIPELINES`): design class, integer model, output fields.
+The pipelines (config class, hardware, integer model) come from the registry, :mod:`pipelines`.
 :func:`verify` re-checks a folder against its manifest.
 """
 
-import dataclasses
 import hashlib
 import json
 import os
@@ -31,7 +30,7 @@ import tomllib
 import numpy as np
 from amaranth.hdl import Shape
 
-import fixedpoint
+import pipelines
 from emdfx_base.clip import check_clip
 from emdfx_base.errors import InputError, ParameterError
 
@@ -39,44 +38,21 @@ from . import export
 from .testbench import render_testbench
 from .verilator import SCRIPT as VERILATOR_SCRIPT
 
-__all__ = ["Pipeline", "PIPELINES", "build_design", "write_vectors", "verify", "expected_arrays",
+__all__ = ["build_design", "write_vectors", "verify", "expected_arrays",
            "IVERILOG_SCRIPT", "MANIFEST_VERSION"]
 
 MANIFEST_VERSION = 1
 
 
-def _pixel_emd(config, width, height):
-    from hdl import PixelEMD
-    return PixelEMD(config, width, height)
+def _out_geometry(dut):
+    """``(width, height)`` of an output frame."""
+    return getattr(dut, "out_width", dut.width), getattr(dut, "out_height", dut.height)
 
 
-def _estmd(config, width, height):
-    from hdl import ESTMD
-    return ESTMD(config, width, height)
+def _out_frames(dut, frames):
+    """Output frames for ``frames`` input frames (pixelEMD 26: one fewer)."""
+    return frames - getattr(dut, "frame_delay", 0)
 
-
-@dataclasses.dataclass(frozen=True)
-class Pipeline:
-    """How one pipeline is exported: its config class, hardware, integer model and output geometry."""
-
-    name: str
-    config_class: type
-    design: object           # (config, width, height) -> wiring.Component with i, o, status, overflow
-    model: object            # (frames_u8, config) -> IntResult
-
-    def out_geometry(self, dut):
-        """``(width, height)`` of an output frame."""
-        return getattr(dut, "out_width", dut.width), getattr(dut, "out_height", dut.height)
-
-    def out_frames(self, dut, frames):
-        """Output frames for ``frames`` input frames (pixelEMD 26: one fewer)."""
-        return frames - getattr(dut, "frame_delay", 0)
-
-
-PIPELINES = {
-    "pixel-emd": Pipeline("pixel-emd", fixedpoint.PixelEMDConfig, _pixel_emd, fixedpoint.pixel_emd),
-    "estmd": Pipeline("estmd", fixedpoint.ESTMDConfig, _estmd, fixedpoint.estmd),
-}
 
 IVERILOG_SCRIPT = r"""#!/bin/sh
 # Build tb.v + dut.v with Icarus Verilog and run the self-checking testbench (exit 0 = PASS).
@@ -98,17 +74,15 @@ def _module_name(pipeline):
 
 def build_design(pipeline, config, width, height):
     """The pipeline's design for ``config`` at ``width x height`` (errors as ParameterError)."""
-    if pipeline not in PIPELINES:
-        raise ParameterError(f"pipeline {pipeline!r}: expected one of {', '.join(PIPELINES)}")
-    p = PIPELINES[pipeline]
+    p = pipelines.get(pipeline)
     if not isinstance(config, p.config_class):
         raise ParameterError(f"{pipeline}: config must be a {p.config_class.__name__}, got {type(config).__name__}")
-    return p.design(config, width, height)
+    return p.hardware(config, width, height)
 
 
 def expected_arrays(pipeline, dut, result, frames):
     """Expected output fields ``{name: int64 (T', h, w)}`` from the integer-model ``result``."""
-    n = PIPELINES[pipeline].out_frames(dut, frames)
+    n = _out_frames(dut, frames)
     return {name: np.asarray(getattr(result, name))[:n].astype(np.int64) for name, _ in dut.result_layout}
 
 
@@ -163,9 +137,7 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
     from emdfx_base.atomic import atomic_dir
     from hdl.axis_top import AXISTop
 
-    if pipeline not in PIPELINES:
-        raise ParameterError(f"pipeline {pipeline!r}: expected one of {', '.join(PIPELINES)}")
-    p = PIPELINES[pipeline]
+    p = pipelines.get(pipeline)
     config = p.config_class.default() if config is None else config
     frames = check_clip(frames, allow_float=False, name="frames")
     if frames.dtype != np.uint8:
@@ -177,9 +149,9 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
     T, H, W = frames.shape
     dut = build_design(pipeline, config, W, H)
     top = AXISTop(dut)
-    out_w, out_h = p.out_geometry(dut)
-    t_out = p.out_frames(dut, T)
-    result = p.model(frames, config)
+    out_w, out_h = _out_geometry(dut)
+    t_out = _out_frames(dut, T)
+    result = p.int_model(frames, config)
     want = expected_arrays(pipeline, dut, result, T)
 
     in_pack = export.packing_of(8, top.tdata_in, name="pixel")
@@ -307,9 +279,9 @@ def verify(folder):
 def _consistency(folder, m, mpath):
     problems = []
     pipeline = m["pipeline"]
-    if pipeline not in PIPELINES:
+    if pipeline not in pipelines.PIPELINES:
         return [f"{mpath}: unknown pipeline {pipeline!r}"]
-    p = PIPELINES[pipeline]
+    p = pipelines.PIPELINES[pipeline]
     cpath = os.path.join(folder, "config.toml")
     with open(cpath) as fh:
         toml_text = fh.read()
@@ -324,8 +296,8 @@ def _consistency(folder, m, mpath):
     from hdl.axis_top import AXISTop
     top = AXISTop(dut)
     dut._MustUse__silence = top._MustUse__silence = True  # built only for its numbers
-    out_w, out_h = p.out_geometry(dut)
-    t_out = p.out_frames(dut, inp["frames"])
+    out_w, out_h = _out_geometry(dut)
+    t_out = _out_frames(dut, inp["frames"])
     checks = [("output.width", outp["width"], out_w), ("output.height", outp["height"], out_h),
               ("output.frames", outp["frames"], t_out),
               ("input.beats", inp["beats"], inp["frames"] * inp["width"] * inp["height"]),

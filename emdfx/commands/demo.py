@@ -2,7 +2,7 @@
 
 The demo is a list of :class:`Step` objects (:data:`STEPS`); each runs something, writes its files
 into its own sub-folder and returns summary lines. Later work appends steps (integer model,
-hardware check, test vectors) with :func:`add_step`, without touching the ones here.
+hardware check, test vectors).
 
 Steps:
 
@@ -35,13 +35,13 @@ from typing import Callable
 
 import numpy as np
 
-from emdfx_base.errors import ParameterError
-
+import pipelines
 from emdfx_base.atomic import atomic_dir, atomic_write
+
 from ..models import run_model
 from .run import estmd_peaks, summarize, write_run
 
-__all__ = ["Step", "STEPS", "add_step", "add_parser", "run", "HIT_RADIUS", "WARM_UP"]
+__all__ = ["Step", "STEPS", "add_parser", "run", "HIT_RADIUS", "WARM_UP"]
 
 HIT_RADIUS = 3.0   # px: a detection counts when the output peak is this close to the target
 WARM_UP = 10       # frames ignored at the start while the ESTMD's filters settle
@@ -110,7 +110,7 @@ def step_pixel_emd_bar(ctx):
     from testvectors import stimuli
 
     stim = stimuli.moving_bar(T=24, H=48, W=64, direction="right", speed=1.0, width=3)
-    arrays, _ = _run_stimulus(ctx, "pixel-emd-bar", "pixel-emd", stim)
+    arrays, _ = _run_stimulus(ctx, "pixel-emd-bar", pipelines.PIXEL_EMD.name, stim)
     dh, dv = float(arrays["dh"].mean()), float(arrays["dv"].mean())
     ok = dh > 0 and abs(dv) < 1e-3 * abs(dh)
     tc, yc, xc = _peak(arrays["c"])
@@ -127,7 +127,7 @@ def step_pixel_emd_looming(ctx):
     from testvectors import stimuli
 
     stim = stimuli.looming_boxes()
-    arrays, _ = _run_stimulus(ctx, "pixel-emd-looming", "pixel-emd", stim)
+    arrays, _ = _run_stimulus(ctx, "pixel-emd-looming", pipelines.PIXEL_EMD.name, stim)
     W = stim.frames.shape[2]
     left, right = float(arrays["dh"][..., : W // 2].mean()), float(arrays["dh"][..., W // 2:].mean())
     ok = left < 0 < right
@@ -147,7 +147,7 @@ def step_estmd_target(ctx):
 
     stim = stimuli.small_target(T=60, H=64, W=128, size=2, polarity="dark", background="clutter",
                                 target_velocity=(0.3, 1.2), background_velocity=(0.0, -1.0))
-    arrays, info = _run_stimulus(ctx, "estmd-target", "estmd", stim, truth=stim.track)
+    arrays, info = _run_stimulus(ctx, "estmd-target", pipelines.ESTMD.name, stim, truth=stim.track)
     peaks = estmd_peaks(arrays["output"], int(info["params"]["subsample"]))
     dist = np.hypot(*(peaks - stim.track).T)
     valid = dist[WARM_UP:]
@@ -210,7 +210,7 @@ def step_integer(ctx):
 def step_hardware(ctx):
     import fixedpoint
     from hdl.simulate import RESULT_NAMES, run_estmd, run_pixel_emd
-    from .check import compare
+    from testvectors.check import compare
 
     lines, total = [], 0
     clip = _crop(ctx, "pixel-emd-bar")
@@ -240,7 +240,8 @@ def step_vectors(ctx):
     from testvectors.verilator import run_verilator
 
     lines, failures = [], 0
-    for pipeline, clip in (("pixel-emd", _crop(ctx, "pixel-emd-bar")), ("estmd", _estmd_crop(ctx))):
+    for pipeline, clip in ((pipelines.PIXEL_EMD.name, _crop(ctx, "pixel-emd-bar")),
+                           (pipelines.ESTMD.name, _estmd_crop(ctx))):
         folder = os.path.join(ctx.folder("vectors"), pipeline)
         write_vectors(folder, pipeline, clip, stall=HW_STALL, seed=1, source="emdfx demo")
         problems = verify(folder)
@@ -262,14 +263,6 @@ STEPS = [
     Step("hardware", "streaming hardware against the integer models (Amaranth simulator)", step_hardware),
     Step("vectors", "test vectors exported, verified, and run in Verilator", step_vectors),
 ]
-
-
-def add_step(step, before=None):
-    """Append ``step`` to :data:`STEPS` (or insert it before the step named ``before``)."""
-    names = [s.name for s in STEPS]
-    if step.name in names:
-        raise ParameterError(f"demo step {step.name!r} exists already")
-    STEPS.insert(names.index(before) if before in names else len(STEPS), step)
 
 
 DESCRIPTION = """\

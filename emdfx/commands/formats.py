@@ -9,9 +9,9 @@ what the stage is; then per constant its float value, its integer word and the q
 import argparse
 from pathlib import Path
 
-__all__ = ["add_parser", "run", "format_table", "constant_table"]
+import pipelines
 
-PIPELINES = ("pixel-emd", "estmd")
+__all__ = ["add_parser", "run", "format_table", "constant_table"]
 
 DESCRIPTION = """\
 Print the fixed-point format of every stage of the integer model (format, width, rounding,
@@ -33,16 +33,14 @@ def add_parser(sub):
     p = sub.add_parser(
         "formats", help="print the stage formats and quantised constants of the integer model",
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
+    p.add_argument("pipeline", choices=pipelines.NAMES, help="which motion detector")
     p.add_argument("--config", metavar="FILE", default=None,
                    help="TOML integer-model config (default: the default formats)")
     return p
 
 
 def _config(pipeline, path):
-    import fixedpoint
-
-    cls = fixedpoint.PixelEMDConfig if pipeline == "pixel-emd" else fixedpoint.ESTMDConfig
+    cls = pipelines.get(pipeline).config_class
     return cls.default() if path is None else cls.from_toml(Path(path))
 
 

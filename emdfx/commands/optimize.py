@@ -1,6 +1,6 @@
 """``emdfx optimize``: narrowest fixed-point formats meeting an SQNR budget on one clip.
 
-Runs :func:`testvectors.optimize.optimize` (a greedy per-stage word-length search, as MATLAB's
+Runs :func:`studies.optimize.optimize` (a greedy per-stage word-length search, as MATLAB's
 ``fxpopt``) from the default formats (or ``--config``), writes ``config.toml`` (loadable with
 ``from_toml``, written atomically by ``to_toml``) and the sidecar ``optimize.json`` (measured SQNR
 per output, memory bits per pixel, sum of word widths, per-stage formats) into ``--out``, and
@@ -12,12 +12,13 @@ import json
 import math
 import os
 
+import pipelines
+from emdfx_base.atomic import atomic_write, check_out_dir
 from emdfx_base.errors import ParameterError
 
 from . import add_clip_source
-from emdfx_base.atomic import atomic_write, check_out_dir
-from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
-from .sweep import DEFAULT_STIMULUS, _clip, add_clip_options, parse_size
+from ..models import _fixed_config, golden_params
+from .sweep import _clip, add_clip_options, parse_size
 
 __all__ = ["add_parser", "run"]
 
@@ -55,12 +56,12 @@ def add_parser(sub):
     # Imported here, not at module level: the CLI starts without numba for other commands.
     from studies.optimize import DEFAULT_DEVICE, DEFAULT_SYNTH_SIZE, DSP_LUT4_WEIGHT, OBJECTIVES
     DESCRIPTION = _DESCRIPTION.format(
-        pix=DEFAULT_STIMULUS["pixel-emd"], est=DEFAULT_STIMULUS["estmd"], dspw=DSP_LUT4_WEIGHT,
+        pix=pipelines.PIXEL_EMD.default_stimulus, est=pipelines.ESTMD.default_stimulus, dspw=DSP_LUT4_WEIGHT,
         device=DEFAULT_DEVICE, size="x".join(map(str, DEFAULT_SYNTH_SIZE)))
     p = sub.add_parser(
         "optimize", help="narrowest formats meeting an SQNR budget (greedy word-length search)",
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
+    p.add_argument("pipeline", choices=pipelines.NAMES, help="which motion detector")
     add_clip_source(p, "video file, image folder or glob, or .npy clip (instead of --stimulus)")
     p.add_argument("--min-sqnr", type=float, required=True, metavar="DB", help="least SQNR in dB of every main output")
     p.add_argument("--objective", choices=OBJECTIVES, default="bits", help="cost to minimise (default bits)")
@@ -89,10 +90,9 @@ def run(args):
     if not math.isfinite(args.min_sqnr):
         raise ParameterError(f"--min-sqnr must be a finite number of dB, got {args.min_sqnr}")
     out = check_out_dir(args.out or f"optimize-{args.pipeline}")
-    fp = _fixedpoint()
     frames, _track, clip_fps, source = _clip(args)
     params, fps_source = golden_params(args.pipeline, config_path=args.config, fps=args.fps, clip_fps=clip_fps)
-    start = _fixed_config(fp, args.pipeline, params, args.config, None, fps_source)
+    start = _fixed_config(args.pipeline, params, args.config, None, fps_source)
     size = parse_size(args.synth_size)
     if args.device not in DEVICES:
         raise ParameterError(f"--device {args.device!r}: expected one of {', '.join(DEVICES)}")

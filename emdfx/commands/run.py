@@ -13,7 +13,7 @@ Writes into ``--out DIR``:
 - ``summary.txt``: the summary printed at the end.
 
 Everything is staged in a temporary sibling folder and moved in only when complete, with
-``result.npz`` last (:mod:`emdfx.atomic`): a failed run leaves no partial result behind.
+``result.npz`` last (:mod:`emdfx_base.atomic`): a failed run leaves no partial result behind.
 """
 
 import argparse
@@ -24,10 +24,11 @@ import time
 
 import numpy as np
 
+import pipelines
+from emdfx_base.atomic import atomic_dir, atomic_write, check_out_dir
 from emdfx_base.errors import ParameterError
 
 from .. import pictures
-from emdfx_base.atomic import atomic_dir, atomic_write, check_out_dir
 from ..io import parse_frames, read_clip
 from ..models import MODELS, PIPELINES, PRESETS, run_model
 
@@ -102,7 +103,7 @@ def _fmt(v):
 def summarize(pipeline, arrays, info, peaks=None):
     """Lines describing the outputs: where they peak and, for the pixelEMD, the mean direction."""
     lines = []
-    if pipeline == "pixel-emd":
+    if pipeline == pipelines.PIXEL_EMD.name:
         for name in ("c", "d"):
             a = arrays[name]
             t, y, x = np.unravel_index(int(np.argmax(a)), a.shape)
@@ -179,7 +180,7 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
     written = {"panels": [], "animation": None}
     save = dict(arrays)
     peaks = None
-    if pipeline == "estmd":
+    if pipeline == pipelines.ESTMD.name:
         k = int(info.get("params", {}).get("subsample", 1) or 1)
         peaks = estmd_peaks(arrays["output"], k)
         save["peak"] = peaks
@@ -188,7 +189,7 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
     steps = len(chosen) + (T if animate else 0)
     with atomic_dir(out) as stage, tqdm(total=steps, desc="pictures", unit="img",
                                         disable=None if progress else True, file=sys.stderr) as bar:
-        if pipeline == "pixel-emd":
+        if pipeline == pipelines.PIXEL_EMD.name:
             c, d = arrays["c"], arrays["d"]
             c_max, d_max = float(c.max()), float(d.max())
             for t in chosen:
@@ -248,7 +249,7 @@ def run(args):
     panel_frames = pictures.parse_panel_frames(args.panel_frames)
     if args.panels < 0:
         raise ParameterError(f"--panels must be >= 0, got {args.panels}")
-    if args.preset is not None and args.pipeline != "pixel-emd":
+    if args.preset is not None and not pipelines.get(args.pipeline).presets:
         raise ParameterError("--preset applies to pixel-emd only (the ESTMD has one parameter set)")
     frames, clip_fps = read_clip(args.input, frames=rng, progress=True)
     if panel_frames is not None:
@@ -261,7 +262,7 @@ def run(args):
                 frame_range=args.frames, clip_fps=clip_fps, shape=list(frames.shape),
                 command="emdfx run " + " ".join(_argv(args)))
     head = (f"emdfx run {args.pipeline} ({args.model} model"
-            + (f", {info['params'].get('preset')} preset" if args.pipeline == "pixel-emd" else "")
+            + (f", {info['params'].get('preset')} preset" if pipelines.get(args.pipeline).presets else "")
             + f"): {args.input}")
     lines = [head,
              f"clip: {frames.shape[0]} frames of {frames.shape[2]}x{frames.shape[1]}"

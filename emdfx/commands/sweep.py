@@ -1,8 +1,8 @@
 """``emdfx sweep``: accuracy of the integer model against the float model, over bit widths.
 
 Builds the configurations (``--vary STAGE=LIST`` one stage at a time, or ``--frac-bits LIST`` for
-every stage at once), runs :func:`testvectors.sweep.run_sweep` on one clip and writes
-:func:`testvectors.sweep.write_report`'s ``results.csv``, ``results.json``, plots and
+every stage at once), runs :func:`studies.sweep.run_sweep` on one clip and writes
+:func:`studies.sweep.write_report`'s ``results.csv``, ``results.json``, plots and
 ``report.md`` into ``--out`` atomically. Configurations the config class refuses are listed with
 their error instead of stopping the sweep.
 """
@@ -10,17 +10,17 @@ their error instead of stopping the sweep.
 import argparse
 import math
 
+import pipelines
+from emdfx_base.atomic import check_out_dir
 from emdfx_base.errors import ParameterError
 
 from . import add_clip_source
-from emdfx_base.atomic import check_out_dir
 from ..io import parse_frames, read_clip
-from ..models import PIPELINES, _fixed_config, _fixedpoint, golden_params
+from ..models import _fixed_config, golden_params
 
-__all__ = ["add_parser", "run", "DEFAULT_STIMULUS", "DEFAULT_FRAC_BITS", "DEFAULT_SYNTH_SIZE", "parse_size"]
+__all__ = ["add_parser", "run", "DEFAULT_FRAC_BITS", "DEFAULT_SYNTH_SIZE", "parse_size", "parse_int_list",
+           "parse_vary"]
 
-#: Clip used when neither INPUT nor --stimulus is given.
-DEFAULT_STIMULUS = {"pixel-emd": "moving_bar", "estmd": "small_target"}
 #: --frac-bits default when neither --vary nor --frac-bits is given.
 DEFAULT_FRAC_BITS = "-8,-4,0,4"
 #: --synth-size default (small: synthesis time grows with the line buffers and stores).
@@ -55,7 +55,7 @@ for pixel-emd, {est} for estmd) of --width x --height x --length.
 
 Writes into --out: results.csv, results.json, one PNG per metric against bit width, a cost versus
 accuracy PNG with the Pareto front, and report.md embedding them (written last).""".format(
-    default=DEFAULT_FRAC_BITS, pix=DEFAULT_STIMULUS["pixel-emd"], est=DEFAULT_STIMULUS["estmd"],
+    default=DEFAULT_FRAC_BITS, pix=pipelines.PIXEL_EMD.default_stimulus, est=pipelines.ESTMD.default_stimulus,
     synth=DEFAULT_SYNTH_SIZE)
 
 EPILOG = """\
@@ -74,7 +74,7 @@ def add_parser(sub):
     p = sub.add_parser(
         "sweep", help="accuracy versus bit width of the integer model (csv, json, plots, report)",
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
+    p.add_argument("pipeline", choices=pipelines.NAMES, help="which motion detector")
     add_clip_source(p, "video file, image folder or glob, or .npy clip (instead of --stimulus)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; files of the same name replaced)")
     p.add_argument("--vary", action="append", default=[], metavar="STAGE=LIST",
@@ -114,6 +114,41 @@ def parse_size(text, what="--synth-size"):
     return size
 
 
+def parse_int_list(text, what="list"):
+    """``"8,10,12"`` -> ``[8, 10, 12]``; ``"8:16:2"`` -> ``[8, 10, 12, 14, 16]`` (inclusive).
+
+    Items combine: ``"-8,-4:4:4"`` -> ``[-8, -4, 0, 4]``.
+    """
+    values = []
+    for item in str(text).split(","):
+        item = item.strip()
+        if not item:
+            raise ParameterError(f"{what}: empty item in {text!r}")
+        try:
+            parts = [int(p) for p in item.split(":")] if ":" in item[1:] else [int(item)]
+        except ValueError:
+            raise ParameterError(f"{what}: {item!r} is not an integer or an A:B[:STEP] range") from None
+        if len(parts) == 1:
+            values.append(parts[0])
+            continue
+        if len(parts) not in (2, 3):
+            raise ParameterError(f"{what}: range {item!r} must be A:B or A:B:STEP")
+        lo, hi = parts[0], parts[1]
+        step = parts[2] if len(parts) == 3 else 1
+        if step <= 0 or hi < lo:
+            raise ParameterError(f"{what}: range {item!r} needs A <= B and STEP > 0")
+        values.extend(range(lo, hi + 1, step))
+    return values
+
+
+def parse_vary(text):
+    """``"y=8,10,12"`` -> ``("y", [8, 10, 12])`` (values as :func:`parse_int_list`)."""
+    stage, sep, rest = str(text).partition("=")
+    if not sep or not stage.strip() or not rest.strip():
+        raise ParameterError(f"--vary: expected STAGE=LIST (e.g. y=8,10,12), got {text!r}")
+    return stage.strip(), parse_int_list(rest, f"--vary {stage.strip()}")
+
+
 def synth_cost_fn(args, out, base):
     """The sweep's ``cost_fn`` for --synth (None without it)."""
     import functools
@@ -150,7 +185,7 @@ def _clip(args):
                 raise ParameterError(f"--{opt} applies to --stimulus only")
         frames, fps = read_clip(args.input, frames=args.frames, progress=not args.no_progress)
         return frames, None, fps, str(args.input)
-    name = args.stimulus or DEFAULT_STIMULUS[args.pipeline]
+    name = args.stimulus or pipelines.get(args.pipeline).default_stimulus
     kwargs = {k: v for k, v in (("W", args.width), ("H", args.height), ("T", args.length), ("seed", args.seed))
               if v is not None}
     stim = stimuli.make(name, **kwargs)
@@ -168,10 +203,13 @@ def _variants(args, base):
     from studies import sweep
     variants = []
     for text in args.vary:
-        stage, values = sweep.parse_vary(text)
-        variants.extend(sweep.vary_stage(base, stage, values))
+        stage, values = parse_vary(text)
+        try:
+            variants.extend(sweep.vary_stage(base, stage, values))
+        except ParameterError as exc:
+            raise ParameterError(f"--vary: {exc}") from None
     if args.frac_bits is not None or not args.vary:
-        values = sweep.parse_int_list(args.frac_bits or DEFAULT_FRAC_BITS, "--frac-bits")
+        values = parse_int_list(args.frac_bits or DEFAULT_FRAC_BITS, "--frac-bits")
         variants.extend(sweep.vary_frac_bits(base, values, absolute=args.absolute))
     elif args.absolute:
         raise ParameterError("--absolute applies to --frac-bits")
@@ -191,14 +229,23 @@ def run(args):
     if args.jobs < 1:
         raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
     out = check_out_dir(args.out)
-    fp = _fixedpoint()
+    if args.scheduler is not None:
+        try:
+            import dask.distributed  # noqa: F401  (fail before any work)
+        except ImportError as exc:
+            raise ParameterError(f"--scheduler needs dask.distributed (pip install 'emdfx[sweep]'): {exc}") from None
     frames, track, clip_fps, source = _clip(args)
     params, fps_source = golden_params(args.pipeline, config_path=args.config, fps=args.fps, clip_fps=clip_fps)
-    base = _fixed_config(fp, args.pipeline, params, args.config, None, fps_source)
+    base = _fixed_config(args.pipeline, params, args.config, None, fps_source)
     cost_fn = synth_cost_fn(args, out, base)
     variants = _variants(args, base)
-    rows = sweep.run_sweep(args.pipeline, frames, variants, track=track, jobs=args.jobs, scheduler=args.scheduler,
-                           progress=not args.no_progress, warmup=args.warmup, radius=args.radius, cost_fn=cost_fn)
+    try:
+        rows = sweep.run_sweep(args.pipeline, frames, variants, track=track, jobs=args.jobs, scheduler=args.scheduler,
+                               progress=not args.no_progress, warmup=args.warmup, radius=args.radius, cost_fn=cost_fn)
+    except ParameterError as exc:
+        if args.scheduler is not None and str(exc).startswith(f"scheduler {args.scheduler}:"):
+            raise ParameterError(f"--{exc}") from None
+        raise
     meta = {"pipeline": args.pipeline, "clip": source, "shape": "x".join(map(str, frames.shape)),
             "fps": base.params.fps,
             # golden_params calls any clip's own rate "video"; a stimulus carries its rate too.
@@ -207,7 +254,7 @@ def run(args):
     if cost_fn is not None:
         meta["synth"] = f"{args.synth} at {args.synth_size} pixels (yosys, no place and route)"
     paths = sweep.write_report(rows, out, meta=meta)
-    main = sweep.MI_OUTPUTS[args.pipeline][0]
+    main = pipelines.get(args.pipeline).mi_outputs[0]
     synth_head = f" {'LUT4':>6} {'DSP':>4}" if cost_fn is not None else ""
     print(f"{'config':<22} {'SQNR ' + main + ' dB':>12} {'MI ' + main + ' bits':>12} {'overflow':>9} {'mem b/px':>9}"
           + synth_head)

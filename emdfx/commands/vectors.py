@@ -12,9 +12,10 @@ import argparse
 import os
 import tempfile
 
+import pipelines
 from emdfx_base.errors import ParameterError
 
-from . import add_clip_source
+from . import add_clip_source, clip_from_args
 from ..models import integer_config
 
 __all__ = ["add_parser", "run", "check_verilator"]
@@ -38,7 +39,7 @@ exit status: 0 written, 2 on bad input or parameters."""
 def add_parser(sub):
     p = sub.add_parser("vectors", help="export Verilog, a self-checking testbench and test vectors",
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("pipeline", choices=("pixel-emd", "estmd"), help="which design")
+    p.add_argument("pipeline", choices=pipelines.NAMES, help="which design")
     add_clip_source(p, "clip to crop (video, image folder or glob, .npy); or use --stimulus")
     p.add_argument("--out", metavar="DIR", required=True, help="output folder")
     p.add_argument("--config", metavar="FILE", default=None, help="integer-model TOML config (default: the default config)")
@@ -59,12 +60,11 @@ def run(args):
     from testvectors.vectors import write_vectors
 
     from emdfx_base.atomic import check_out_dir
-    from .check import _clip
 
     check_out_dir(args.out)
     if not 0 <= args.seed < 2**31:
         raise ParameterError(f"--seed must be in [0, 2**31), got {args.seed}")
-    clip, source = _clip(args)
+    clip, source = clip_from_args(args)
     m = write_vectors(args.out, args.pipeline, clip, _config(args), stall=args.stall, seed=args.seed, source=source)
     o = m["output"]
     print(f"emdfx vectors {args.pipeline}: {source}, {clip.shape[2]}x{clip.shape[1]}, {clip.shape[0]} frames "

@@ -1,0 +1,119 @@
+"""The pipeline registry: every fact that differs between the pixelEMD and the ESTMD, once.
+
+One frozen :class:`Pipeline` per motion detector names its golden model and parameter class, its
+integer model and config class, its hardware top level, the outputs it saves and the ones the
+studies compare, and the stimulus it is shown by default. Everything that takes a pipeline name
+(the CLI, the vector export, the studies, the FPGA flow) looks it up here with :func:`get`;
+adding a pipeline means adding one entry to :data:`PIPELINES`
+(``tests/test_architecture.py`` checks that no other module spells a pipeline name).
+
+Layer: above ``hdl`` (the hardware classes live there) and below everything that uses the
+registry. The golden and integer models are imported at the top; the hardware is imported
+when :attr:`Pipeline.hardware` is first read, so that commands which never build hardware do
+not load Amaranth.
+"""
+
+import dataclasses
+
+import fixedpoint
+import golden
+from emdfx_base.errors import ParameterError
+
+__all__ = ["Pipeline", "PIXEL_EMD", "ESTMD", "PIPELINES", "NAMES", "CONFIG_CLASSES", "get"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Pipeline:
+    """One motion detector in its three forms, and what the tools need to know about it.
+
+    Attributes
+    ----------
+    name : str
+        The command-line name (``emdfx run NAME``), also ``config_class.PIPELINE``.
+    golden_model, params_class
+        The float model ``(frames, params) -> result`` and its parameter dataclass.
+    int_model, config_class
+        The bit-exact integer model ``(frames_u8, config) -> IntResult`` and its config class.
+    hardware_name : str
+        The top-level class in :mod:`hdl` (see :attr:`hardware`).
+    outputs : tuple of str
+        The attributes SPEC section 7 names, in the order they are saved.
+    sqnr_outputs : tuple of str
+        Outputs the sweep compares by SQNR and max error.
+    mi_outputs : tuple of str
+        Main outputs: mutual information in the sweep; the first is the accuracy axis of the
+        cost plots.
+    budget_outputs : tuple of str
+        Outputs whose SQNR the word-length search keeps above its budget.
+    presets : tuple of str
+        Named parameter sets of ``params_class`` (``--preset``); empty when there are none.
+    default_stimulus : str
+        The :mod:`testvectors.stimuli` clip the sweep and the optimiser use unless told otherwise.
+    """
+
+    name: str
+    golden_model: object
+    params_class: type
+    int_model: object
+    config_class: type
+    hardware_name: str
+    outputs: tuple
+    sqnr_outputs: tuple
+    mi_outputs: tuple
+    budget_outputs: tuple
+    presets: tuple
+    default_stimulus: str
+
+    @property
+    def hardware(self):
+        """The :mod:`hdl` top-level class ``(config, width, height, *, external_stores=False)``."""
+        import hdl
+        return getattr(hdl, self.hardware_name)
+
+
+PIXEL_EMD = Pipeline(
+    name=fixedpoint.PixelEMDConfig.PIPELINE,
+    golden_model=golden.pixel_emd, params_class=golden.PixelEMDParams,
+    int_model=fixedpoint.pixel_emd, config_class=fixedpoint.PixelEMDConfig,
+    hardware_name="PixelEMD",
+    outputs=golden.PixelEMDResult.SPEC_ATTRIBUTES,
+    sqnr_outputs=("dh", "dv", "c", "d"),
+    mi_outputs=("d", "c"),
+    budget_outputs=("d", "c", "dh", "dv"),
+    presets=("streaming", "thesis"),
+    default_stimulus="moving_bar",
+)
+
+ESTMD = Pipeline(
+    name=fixedpoint.ESTMDConfig.PIPELINE,
+    golden_model=golden.estmd, params_class=golden.ESTMDParams,
+    int_model=fixedpoint.estmd, config_class=fixedpoint.ESTMDConfig,
+    hardware_name="ESTMD",
+    outputs=("photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output"),
+    sqnr_outputs=("output", "lmc", "li_on"),
+    mi_outputs=("output",),
+    budget_outputs=("output",),
+    presets=(),
+    default_stimulus="small_target",
+)
+
+#: Every pipeline by name, in the order the command line lists them.
+PIPELINES = {p.name: p for p in (PIXEL_EMD, ESTMD)}
+#: The pipeline names (``argparse`` choices).
+NAMES = tuple(PIPELINES)
+#: The integer-model config classes (``isinstance`` checks of "any pipeline's config").
+CONFIG_CLASSES = tuple(p.config_class for p in PIPELINES.values())
+
+
+def get(name, what="pipeline"):
+    """The :class:`Pipeline` called ``name``.
+
+    Raises
+    ------
+    ParameterError
+        ``"<what> must be one of pixel-emd, estmd; got 'name'"`` for any other value.
+    """
+    try:
+        return PIPELINES[name]
+    except (KeyError, TypeError):
+        raise ParameterError(f"{what} must be one of {', '.join(NAMES)}; got {name!r}") from None
