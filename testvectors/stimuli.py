@@ -16,7 +16,7 @@ Conventions shared by all generators (the SPEC is silent on them):
 - Intensities are computed as floats in [0, 1], then clipped and rounded once:
   ``p = rint(clip(x, 0, 1) * 255)``. The generators are designed so that the clip is a no-op
   except for the sub-LSB overshoot of band-limited interpolation.
-- Every argument is validated; a bad one raises :class:`golden.errors.ParameterError` naming it.
+- Every argument is validated; a bad one raises :class:`emdfx_base.errors.ParameterError` naming it.
 """
 
 from __future__ import annotations
@@ -454,6 +454,7 @@ _BOX_H = (0.6, 0.5, 0.9, 0.7)    # all taller than _EYE, so box tops are never v
 _BOX_D = 0.4                # box extent along the track
 _CELL = 0.08                # texture cell on the box faces
 _GROUND_CELL = 0.2
+_GROUND_MEAN = 0.45         # the floor's cells are uniform in [0.3, 0.6]
 _SKY = 0.75
 _SS = 4                     # supersampling per axis (anti-aliasing of edges and texture)
 _MIN_RANGE = 0.5            # closest a box front may come to the camera
@@ -532,6 +533,44 @@ def looming_boxes(T=30, H=90, W=160, *, depths=(3.0, 6.0, 12.0), approach_speed=
     """
     T, H, W, fps, seed = _common(T, H, W, fps, seed)
     approach_speed = _real("approach_speed", approach_speed, 0.0)
+    depths = _check_depths(depths, approach_speed, T)
+    if not isinstance(ground, (bool, np.bool_)):
+        raise ParameterError(f"ground: expected True or False, got {ground!r}")
+    texture = _choice("texture", texture, ("blocks", "checker"))
+
+    rng = np.random.default_rng(seed)
+    f = (W / 2.0) / math.tan(math.radians(_HFOV_DEG) / 2.0)
+    cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
+    a = _sample_axis(W, cx, f)   # x / z of each sample column's ray
+    b = _sample_axis(H, cy, f)   # y / z of each sample row's ray
+    boxes = _box_layout(depths, W, f)
+    _box_textures(boxes, texture, rng)
+    ground_table = rng.uniform(0.3, 0.6, (64, 64))
+
+    out = np.empty((T, H, W))
+    horizon = np.searchsorted(b, 0.0, "right")  # first sample row below the horizon
+    for t in range(T):
+        zc = approach_speed * t
+        val = np.full((H * _SS, W * _SS), _SKY)
+        dist = np.full((H * _SS, W * _SS), np.inf)
+        if ground:
+            _draw_ground(val, dist, a, b[horizon:], horizon, zc, f, ground_table)
+        for box in boxes:
+            zf = box["depth"] - zc                          # front face, camera-relative
+            _draw_front(val, dist, a, b, box, zf)
+            _draw_side(val, dist, a, b, box, zf)
+        out[t] = val.reshape(H, _SS, W, _SS).mean(axis=(1, 3))
+
+    track = _box_track(boxes[0], approach_speed, T, H, W, f)
+    params = dict(T=T, H=H, W=W, depths=depths, approach_speed=approach_speed, ground=bool(ground),
+                  texture=texture, fps=fps, seed=seed)
+    desc = (f"{len(depths)} {texture} boxes at depths {', '.join(f'{d:g}' for d in sorted(depths))}, "
+            f"camera approaching at {approach_speed:g}/frame")
+    return Stimulus("looming_boxes", _to_u8(out), fps, desc, track, params)
+
+
+def _check_depths(depths, approach_speed, T):
+    """The box depths as floats; the camera must stay _MIN_RANGE short of the nearest box."""
     try:
         depths = tuple(depths)
     except TypeError:
@@ -544,18 +583,13 @@ def looming_boxes(T=30, H=90, W=160, *, depths=(3.0, 6.0, 12.0), approach_speed=
         raise ParameterError(f"approach_speed: the camera comes within {closest:g} of the nearest box "
                              f"(depth {min(depths):g}) by frame {T - 1}; keep it >= {_MIN_RANGE:g} "
                              "(lower approach_speed or T, or move the boxes further)")
-    if not isinstance(ground, (bool, np.bool_)):
-        raise ParameterError(f"ground: expected True or False, got {ground!r}")
-    texture = _choice("texture", texture, ("blocks", "checker"))
+    return depths
 
-    rng = np.random.default_rng(seed)
-    f = (W / 2.0) / math.tan(math.radians(_HFOV_DEG) / 2.0)
-    cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
-    a = _sample_axis(W, cx, f)   # x / z of each sample column's ray
-    b = _sample_axis(H, cy, f)   # y / z of each sample row's ray
-    boxes = _box_layout(depths, W, f)
+
+def _box_textures(boxes, texture, rng):
+    """Face patterns of every box as cell tables (``box["front"]``, ``box["side"]``)."""
     for box in boxes:
-        # Face patterns as cell tables; one spare cell so edge samples never index past the end.
+        # One spare cell so edge samples never index past the end.
         nw = math.ceil((box["x1"] - box["x0"]) / _CELL) + 1
         nh = math.ceil((box["bottom"] - box["top"]) / _CELL) + 1
         nd = math.ceil(_BOX_D / _CELL) + 1
@@ -565,70 +599,66 @@ def looming_boxes(T=30, H=90, W=160, *, depths=(3.0, 6.0, 12.0), approach_speed=
         else:
             box["front"] = (np.add.outer(np.arange(nh), np.arange(nw)) % 2).astype(np.float64)
             box["side"] = (np.add.outer(np.arange(nh), np.arange(nd)) % 2).astype(np.float64)
-    ground_table = rng.uniform(0.3, 0.6, (64, 64))
-    ground_mean = 0.45
 
-    out = np.empty((T, H, W))
-    horizon = np.searchsorted(b, 0.0, "right")  # first sample row below the horizon
-    for t in range(T):
-        zc = approach_speed * t
-        val = np.full((H * _SS, W * _SS), _SKY)
-        dist = np.full((H * _SS, W * _SS), np.inf)
-        if ground:
-            bg = b[horizon:, None]
-            z = _EYE / bg                                  # ray parameter = depth on the floor
-            gx, gz = a[None, :] * z, z + zc
-            iy = np.floor(gz / _GROUND_CELL).astype(np.int64) % 64
-            ix = np.floor(gx / _GROUND_CELL).astype(np.int64) % 64
-            # Cell size in pixels along the image rows: f * eye * cell / z^2 (the smaller axis).
-            fade = np.clip((f * _EYE * _GROUND_CELL / z**2 - 1.0) / 2.0, 0.0, 1.0)
-            val[horizon:] = ground_mean + fade * (ground_table[iy, ix] - ground_mean)
-            dist[horizon:] = z
-        for box in boxes:
-            zf = box["depth"] - zc                          # front face, camera-relative
-            # Front face z = zf: x = a zf, y = b zf.
-            rows = _span(b, box["top"] / zf, box["bottom"] / zf)
-            cols = _span(a, box["x0"] / zf, box["x1"] / zf)
-            if rows.stop > rows.start and cols.stop > cols.start:
-                iy = np.floor((b[rows] * zf - box["top"]) / _CELL).astype(np.int64)
-                ix = np.floor((a[cols] * zf - box["x0"]) / _CELL).astype(np.int64)
-                tex = box["front"][np.clip(iy, 0, None)[:, None], np.clip(ix, 0, None)[None, :]]
-                win = dist[rows, cols] > zf
-                val[rows, cols] = np.where(win, tex, val[rows, cols])
-                dist[rows, cols] = np.where(win, zf, dist[rows, cols])
-            # Inner side face x = xe (the one facing the track), z in [zf, zf + D].
-            if box["x1"] < 0.0:
-                xe = box["x1"]
-            elif box["x0"] > 0.0:
-                xe = box["x0"]
-            else:
-                continue
-            za, zb = zf, zf + _BOX_D
-            cols = _span(a, min(xe / za, xe / zb), max(xe / za, xe / zb))
-            rows = _span(b, box["top"] / za, box["bottom"] / za)
-            if rows.stop <= rows.start or cols.stop <= cols.start:
-                continue
-            z = xe / a[cols][None, :]                       # depth where each column's ray meets x = xe
-            y = b[rows][:, None] * z
-            inside = (z >= za) & (z <= zb) & (y >= box["top"]) & (y <= box["bottom"])
-            iy = np.clip(np.floor((y - box["top"]) / _CELL).astype(np.int64), 0, box["side"].shape[0] - 1)
-            iz = np.clip(np.floor((z - za) / _CELL).astype(np.int64), 0, box["side"].shape[1] - 1)
-            win = inside & (dist[rows, cols] > z)
-            val[rows, cols] = np.where(win, box["side"][iy, iz], val[rows, cols])
-            dist[rows, cols] = np.where(win, z, dist[rows, cols])
-        out[t] = val.reshape(H, _SS, W, _SS).mean(axis=(1, 3))
 
-    near = boxes[0]
+def _draw_ground(val, dist, a, bg, horizon, zc, f, table):
+    """The block floor into the sample rows from ``horizon`` down (``bg``: their y / z)."""
+    bg = bg[:, None]
+    z = _EYE / bg                                  # ray parameter = depth on the floor
+    gx, gz = a[None, :] * z, z + zc
+    iy = np.floor(gz / _GROUND_CELL).astype(np.int64) % 64
+    ix = np.floor(gx / _GROUND_CELL).astype(np.int64) % 64
+    # Cell size in pixels along the image rows: f * eye * cell / z^2 (the smaller axis).
+    fade = np.clip((f * _EYE * _GROUND_CELL / z**2 - 1.0) / 2.0, 0.0, 1.0)
+    val[horizon:] = _GROUND_MEAN + fade * (table[iy, ix] - _GROUND_MEAN)
+    dist[horizon:] = z
+
+
+def _draw_front(val, dist, a, b, box, zf):
+    """The front face z = zf (x = a zf, y = b zf) where it is nearer than what is drawn."""
+    rows = _span(b, box["top"] / zf, box["bottom"] / zf)
+    cols = _span(a, box["x0"] / zf, box["x1"] / zf)
+    if rows.stop > rows.start and cols.stop > cols.start:
+        iy = np.floor((b[rows] * zf - box["top"]) / _CELL).astype(np.int64)
+        ix = np.floor((a[cols] * zf - box["x0"]) / _CELL).astype(np.int64)
+        tex = box["front"][np.clip(iy, 0, None)[:, None], np.clip(ix, 0, None)[None, :]]
+        win = dist[rows, cols] > zf
+        val[rows, cols] = np.where(win, tex, val[rows, cols])
+        dist[rows, cols] = np.where(win, zf, dist[rows, cols])
+
+
+def _draw_side(val, dist, a, b, box, zf):
+    """The inner side face x = xe (the one facing the track), z in [zf, zf + D]."""
+    if box["x1"] < 0.0:
+        xe = box["x1"]
+    elif box["x0"] > 0.0:
+        xe = box["x0"]
+    else:
+        return
+    za, zb = zf, zf + _BOX_D
+    cols = _span(a, min(xe / za, xe / zb), max(xe / za, xe / zb))
+    rows = _span(b, box["top"] / za, box["bottom"] / za)
+    if rows.stop <= rows.start or cols.stop <= cols.start:
+        return
+    z = xe / a[cols][None, :]                       # depth where each column's ray meets x = xe
+    y = b[rows][:, None] * z
+    inside = (z >= za) & (z <= zb) & (y >= box["top"]) & (y <= box["bottom"])
+    iy = np.clip(np.floor((y - box["top"]) / _CELL).astype(np.int64), 0, box["side"].shape[0] - 1)
+    iz = np.clip(np.floor((z - za) / _CELL).astype(np.int64), 0, box["side"].shape[1] - 1)
+    win = inside & (dist[rows, cols] > z)
+    val[rows, cols] = np.where(win, box["side"][iy, iz], val[rows, cols])
+    dist[rows, cols] = np.where(win, z, dist[rows, cols])
+
+
+def _box_track(near, approach_speed, T, H, W, f):
+    """Image position ``(y, x)`` per frame of the front-face centre of box ``near``, NaN outside."""
+    cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
     zt = near["depth"] - approach_speed * np.arange(T)
     track = np.stack([cy + f * ((near["top"] + near["bottom"]) / 2.0) / zt,
                       cx + f * ((near["x0"] + near["x1"]) / 2.0) / zt], axis=1)
     outside = (track[:, 0] < -0.5) | (track[:, 0] > H - 0.5) | (track[:, 1] < -0.5) | (track[:, 1] > W - 0.5)
     track[outside] = np.nan
-    params = dict(T=T, H=H, W=W, depths=depths, approach_speed=approach_speed, ground=bool(ground),
-                  texture=texture, fps=fps, seed=seed)
-    desc = (f"{len(depths)} {texture} boxes at depths {', '.join(f'{d:g}' for d in sorted(depths))}, "
-            f"camera approaching at {approach_speed:g}/frame")
-    return Stimulus("looming_boxes", _to_u8(out), fps, desc, track, params)
+    return track
 
 
 # --------------------------------------------------------------------------------------------
