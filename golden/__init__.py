@@ -1,16 +1,14 @@
 """The float golden models: the reference every other model is checked against.
 
 ``pixel_emd`` (Funni 2019, SPEC section 2) and ``estmd`` (Wang et al.'s layers with Wiederman's
-adaptation, SPEC section 3), each with a frozen parameter dataclass. Float64 throughout.
+adaptation, SPEC section 3), each with a frozen parameter dataclass. Float64 throughout. Bad
+input raises :mod:`emdfx_base.errors`' ``InputError`` / ``ParameterError``.
 """
-
-from emdfx_base.errors import InputError, ParameterError
 
 from .estmd import ESTMDParams, ESTMDResult, estmd
 from .pixel_emd import PixelEMDParams, PixelEMDResult, pixel_emd
 
 __all__ = [
-    "InputError", "ParameterError",
     "PixelEMDParams", "PixelEMDResult", "pixel_emd",
     "ESTMDParams", "ESTMDResult", "estmd",
 ]

@@ -18,6 +18,7 @@ import dataclasses
 import fixedpoint
 import golden
 from emdfx_base.errors import ParameterError
+from golden.pixel_emd import PRESETS as PIXEL_EMD_PRESETS
 
 __all__ = ["Pipeline", "PIXEL_EMD", "ESTMD", "PIPELINES", "NAMES", "CONFIG_CLASSES", "get"]
 
@@ -80,7 +81,7 @@ PIXEL_EMD = Pipeline(
     sqnr_outputs=("dh", "dv", "c", "d"),
     mi_outputs=("d", "c"),
     budget_outputs=("d", "c", "dh", "dv"),
-    presets=("streaming", "thesis"),
+    presets=PIXEL_EMD_PRESETS,
     default_stimulus="moving_bar",
 )
 

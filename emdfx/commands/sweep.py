@@ -239,13 +239,8 @@ def run(args):
     base = _fixed_config(args.pipeline, params, args.config, None, fps_source)
     cost_fn = synth_cost_fn(args, out, base)
     variants = _variants(args, base)
-    try:
-        rows = sweep.run_sweep(args.pipeline, frames, variants, track=track, jobs=args.jobs, scheduler=args.scheduler,
-                               progress=not args.no_progress, warmup=args.warmup, radius=args.radius, cost_fn=cost_fn)
-    except ParameterError as exc:
-        if args.scheduler is not None and str(exc).startswith(f"scheduler {args.scheduler}:"):
-            raise ParameterError(f"--{exc}") from None
-        raise
+    rows = sweep.run_sweep(args.pipeline, frames, variants, track=track, jobs=args.jobs, scheduler=args.scheduler,
+                           progress=not args.no_progress, warmup=args.warmup, radius=args.radius, cost_fn=cost_fn)
     meta = {"pipeline": args.pipeline, "clip": source, "shape": "x".join(map(str, frames.shape)),
             "fps": base.params.fps,
             # golden_params calls any clip's own rate "video"; a stimulus carries its rate too.
