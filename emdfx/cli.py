@@ -2,10 +2,10 @@
 
 Each subcommand lives in ``emdfx/commands/<name>.py`` with ``add_parser(subparsers)`` returning
 its parser and ``run(args)`` returning the exit code. Bad input and bad parameters
-(:class:`golden.errors.InputError`, :class:`golden.errors.ParameterError`) exit with code 2 and
-a one-line message, never a traceback. SIGTERM (``timeout``, ``kill``, batch schedulers) is
+(:class:`emdfx_base.errors.InputError`, :class:`emdfx_base.errors.ParameterError`) exit with code 2
+and a one-line message, never a traceback. SIGTERM (``timeout``, ``kill``, batch schedulers) is
 handled like SIGINT: it raises :class:`Terminated` in the main thread, so the atomic writers of
-:mod:`emdfx.atomic` remove their staging files; the exit code is 143 (SIGTERM) or 130 (SIGINT).
+:mod:`emdfx_base.atomic` remove their staging files; the exit code is 143 (SIGTERM) or 130 (SIGINT).
 """
 
 import argparse
@@ -14,7 +14,7 @@ import signal
 import sys
 import threading
 
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 
 from . import __version__
 

@@ -21,7 +21,7 @@ only the selected files; a ``.npy`` is memory-mapped and only the range is copie
 
 Every problem with the input (missing, unreadable or corrupt file, empty folder, images of
 different sizes, wrong shape or dtype, NaN, a single frame, an empty range) raises
-:class:`golden.errors.InputError` with the file named, never a library's own exception.
+:class:`emdfx_base.errors.InputError` with the file named, never a library's own exception.
 """
 
 import glob as _glob
@@ -31,8 +31,8 @@ import sys
 
 import numpy as np
 
-from golden.clip import check_clip
-from golden.errors import InputError, ParameterError
+from emdfx_base.clip import check_clip
+from emdfx_base.errors import InputError, ParameterError
 
 __all__ = [
     "VIDEO_EXTENSIONS", "IMAGE_EXTENSIONS", "GREY_WEIGHTS",

@@ -25,29 +25,26 @@ video's own), then the parameter default; ``info["fps_source"]`` says which one 
 """
 
 import dataclasses
-import importlib
 import math
 import time
 
 import numpy as np
 
-import golden
-from golden.clip import check_clip
-from golden.errors import InputError, ParameterError
-from golden.toml_types import check_toml_types, param_types, read_toml
+import pipelines
+from emdfx_base.clip import check_clip
+from emdfx_base.errors import InputError, ParameterError
+from emdfx_base.toml_types import check_toml_types, param_types, read_toml
 
 __all__ = ["PIPELINES", "MODELS", "PRESETS", "SPEC_ATTRIBUTES", "golden_params", "check_config", "run_model",
            "open_model", "ModelRun", "chunk_frames", "CHUNK_BUDGET"]
 
-PIPELINES = ("pixel-emd", "estmd")
+PIPELINES = pipelines.NAMES
 MODELS = ("golden", "fixed")
-PRESETS = ("streaming", "thesis")
+#: Every preset of any pipeline (``--preset`` choices; :func:`golden_params` checks the pipeline's own).
+PRESETS = tuple(dict.fromkeys(name for p in pipelines.PIPELINES.values() for name in p.presets))
 
 #: The attributes SPEC section 7 names, per pipeline, in the order they are saved.
-SPEC_ATTRIBUTES = {
-    "pixel-emd": ("mask", "hx", "gx", "dh", "dv", "ch", "cv", "c", "d"),
-    "estmd": ("photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output"),
-}
+SPEC_ATTRIBUTES = {name: p.outputs for name, p in pipelines.PIPELINES.items()}
 
 
 def _check_choice(what, value, options):
@@ -72,7 +69,7 @@ def load_config(path, pipeline):
 
 
 def _params_class(pipeline):
-    return golden.PixelEMDParams if pipeline == "pixel-emd" else golden.ESTMDParams
+    return pipelines.get(pipeline).params_class
 
 
 def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps=None):
@@ -94,9 +91,11 @@ def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps
             f"--config {config_path}: unknown {pipeline} parameter(s) {', '.join(unknown)}; "
             f"valid: {', '.join(sorted(fields))}")
     if preset is not None:
-        if pipeline != "pixel-emd":
-            raise ParameterError("--preset applies to pixel-emd only (the ESTMD has one parameter set)")
-        _check_choice("--preset", preset, PRESETS)
+        presets = pipelines.get(pipeline).presets
+        if not presets:
+            with_presets = ", ".join(n for n, p in pipelines.PIPELINES.items() if p.presets)
+            raise ParameterError(f"--preset applies to {with_presets} only (the {pipeline} has one parameter set)")
+        _check_choice("--preset", preset, presets)
         kwargs["preset"] = preset
     if fps is not None:
         source = "--fps"
@@ -122,27 +121,14 @@ def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps
     return params, source
 
 
-def _fixedpoint():
-    """The integer model package, or a ParameterError when it is not there yet."""
-    try:
-        fp = importlib.import_module("fixedpoint")
-    except ImportError as exc:
-        raise ParameterError(f"--model fixed is not available yet (cannot import fixedpoint: {exc})") from None
-    needed = ("pixel_emd", "estmd", "PixelEMDConfig", "ESTMDConfig", "PixelEMDStepper", "ESTMDStepper")
-    if not all(hasattr(fp, n) for n in needed):
-        raise ParameterError("--model fixed is not available yet (the fixedpoint package is incomplete)")
-    return fp
-
-
 def integer_config(pipeline, path=None, params=None):
     """The integer-model config of ``pipeline``: the TOML file at ``path``, else the default
     formats (for ``params`` when given). The one place the CLI turns ``--config`` into a config."""
-    import fixedpoint
-    cls = fixedpoint.PixelEMDConfig if pipeline == "pixel-emd" else fixedpoint.ESTMDConfig
+    cls = pipelines.get(pipeline).config_class
     return cls.default(params) if not path else cls.from_toml(path)
 
 
-def _fixed_config(fp, pipeline, params, config_path, preset, fps_source):
+def _fixed_config(pipeline, params, config_path, preset, fps_source):
     """The integer model's config: the TOML file's, else the default formats for ``params``."""
     if not config_path:
         return integer_config(pipeline, None, params)
@@ -162,7 +148,7 @@ def check_config(pipeline, model, *, preset=None, config_path=None, fps=None):
     _check_choice("--model", model, MODELS)
     params, source = golden_params(pipeline, preset=preset, config_path=config_path, fps=fps)
     if model == "fixed":
-        _fixed_config(_fixedpoint(), pipeline, params, config_path, preset, source)
+        _fixed_config(pipeline, params, config_path, preset, source)
 
 
 #: Working memory the model may use per chunk (bytes); :func:`chunk_frames` sizes chunks from it.
@@ -171,10 +157,7 @@ CHUNK_BUDGET = 256 * 2 ** 20
 # Peak bytes of working memory per input pixel of one frame in a chunk, measured with
 # benchmarks/bench_memory.py (model arrays of the chunk, their temporaries, the float views and
 # the saved float32 copies), rounded up.
-_BYTES_PER_PIXEL = {
-    ("pixel-emd", "golden"): 400, ("pixel-emd", "fixed"): 400,
-    ("estmd", "golden"): 300, ("estmd", "fixed"): 300,
-}
+# The same for the golden and the fixed model (:attr:`pipelines.Pipeline.chunk_bytes_per_pixel`).
 
 
 def chunk_frames(pipeline, model, height, width, budget=CHUNK_BUDGET):
@@ -182,7 +165,7 @@ def chunk_frames(pipeline, model, height, width, budget=CHUNK_BUDGET):
 
     At least 1 (a 1080p pixelEMD chunk is one frame) and at most 256.
     """
-    per_frame = _BYTES_PER_PIXEL[(pipeline, model)] * max(int(height) * int(width), 1)
+    per_frame = pipelines.get(pipeline).chunk_bytes_per_pixel * max(int(height) * int(width), 1)
     return int(min(max(budget // per_frame, 1), 256))
 
 
@@ -215,18 +198,17 @@ class ModelRun:
     def __init__(self, pipeline, model, params, fps_source, config_path, config, names):
         self.pipeline, self.model, self.params = pipeline, model, params
         self.names = names
-        self.whole_clip = pipeline == "pixel-emd" and params.preset == "thesis"
+        # The pixelEMD thesis preset: relative thresholds and 26-connected regions over the clip.
+        self.whole_clip = getattr(params, "preset", None) == "thesis"
         self.info = {"pipeline": pipeline, "model": model, "config": str(config_path) if config_path else None,
                      "seconds": 0.0, "params": _jsonable(dataclasses.asdict(params)), "fps": params.fps,
                      "fps_source": fps_source}
         self._held = []
         self._config, self._checked = config, False
         if model == "golden":
-            self._stepper = None if self.whole_clip else (
-                golden.PixelEMDStepper if pipeline == "pixel-emd" else golden.ESTMDStepper)(params)
+            self._stepper = None if self.whole_clip else pipelines.get(pipeline).golden_stepper(params)
         else:
-            fp = _fixedpoint()
-            self._stepper = (fp.PixelEMDStepper if pipeline == "pixel-emd" else fp.ESTMDStepper)(config)
+            self._stepper = pipelines.get(pipeline).int_stepper(config)
             self.info["overflow"] = dict(self._stepper.overflow)
             self.info["formats"] = None
         self.lag = 0 if self._stepper is None else self._stepper.lag
@@ -244,7 +226,7 @@ class ModelRun:
                 return self._empty(frames)
             clip = np.concatenate(self._held)
             self._held = []
-            result = golden.pixel_emd(clip, self.params)
+            result = pipelines.get(pipeline).golden_model(clip, self.params)
         else:
             result = self._stepper.process(frames, last=last)
         if self.model == "golden":
@@ -298,7 +280,7 @@ def open_model(pipeline, model, *, preset=None, config_path=None, fps=None, clip
                                        clip_fps=clip_fps)
     config = None
     if model == "fixed":
-        config = _fixed_config(_fixedpoint(), pipeline, params, config_path, preset, fps_source)
+        config = _fixed_config(pipeline, params, config_path, preset, fps_source)
         params = config.params
     spec = SPEC_ATTRIBUTES[pipeline]
     valid = spec + (tuple(f"{n}_int" for n in spec) if model == "fixed" else ())
@@ -337,11 +319,7 @@ def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=Non
     """
     run = open_model(pipeline, model, preset=preset, config_path=config_path, fps=fps, clip_fps=clip_fps)
     frames = check_clip(frames, allow_float=False)
-    try:
-        arrays = run.process(frames, last=True)
-    except NotImplementedError:
-        raise ParameterError(f"--model fixed is not available yet for {pipeline} "
-                             "(the integer model has not landed)") from None
+    arrays = run.process(frames, last=True)
     return arrays, run.info
 
 

@@ -22,9 +22,9 @@ from types import MappingProxyType
 import numpy as np
 
 import golden
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 from golden.estmd import LI_CENTRE, LI_RING, LI_RING_CELLS
-from golden.toml_types import check_toml_types, param_types, read_toml
+from emdfx_base.toml_types import check_toml_types, param_types, read_toml
 from golden.lowpass import alpha as lowpass_alpha
 
 from .formats import Format, round_up

@@ -28,7 +28,7 @@ import math
 import numba
 import numpy as np
 
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 __all__ = [
     "Format", "ROUNDINGS", "OVERFLOWS", "FLOOR", "HALF_UP", "HALF_EVEN",

@@ -25,8 +25,8 @@ moving; the two bit-serial square roots dominate), see ``benchmarks/bench_fixedp
 import numba
 import numpy as np
 
-from golden.clip import check_clip
-from golden.errors import InputError, ParameterError
+from emdfx_base.clip import check_clip
+from emdfx_base.errors import InputError, ParameterError
 
 from .config import PixelEMDConfig
 from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift
@@ -268,7 +268,7 @@ def pixel_emd(frames_u8, config=None):
     ----------
     frames_u8 : ndarray, uint8, (T, H, W)
         Grey levels; anything else (float, int16, NaN, wrong ndim) is refused with
-        :class:`golden.errors.InputError`.
+        :class:`emdfx_base.errors.InputError`.
     config : PixelEMDConfig, optional
         Float parameters and stage formats; ``PixelEMDConfig.default()`` when omitted.
 

@@ -3,15 +3,13 @@
 ``pixel_emd`` (Funni 2019, SPEC section 2) and ``estmd`` (Wang et al.'s layers with Wiederman's
 adaptation, SPEC section 3), each with a frozen parameter dataclass and a stepper (``PixelEMDStepper``,
 ``ESTMDStepper``) that runs a long clip in chunks of frames with its state carried. Float64
-throughout.
+throughout. Bad input raises :mod:`emdfx_base.errors`' ``InputError`` / ``ParameterError``.
 """
 
-from .errors import InputError, ParameterError
 from .estmd import ESTMDParams, ESTMDResult, ESTMDStepper, estmd
 from .pixel_emd import PixelEMDParams, PixelEMDResult, PixelEMDStepper, pixel_emd
 
 __all__ = [
-    "InputError", "ParameterError",
     "PixelEMDParams", "PixelEMDResult", "PixelEMDStepper", "pixel_emd",
     "ESTMDParams", "ESTMDResult", "ESTMDStepper", "estmd",
 ]

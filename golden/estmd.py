@@ -21,9 +21,10 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from emdfx_base.clip import check_clip, check_params, to_unit
+from emdfx_base.errors import InputError, ParameterError
+
 from . import velocity
-from .clip import check_clip, check_params, to_unit
-from .errors import InputError, ParameterError
 from .lowpass import alpha, lowpass
 
 __all__ = [

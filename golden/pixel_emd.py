@@ -36,8 +36,9 @@ from typing import NamedTuple
 import numpy as np
 from scipy import ndimage
 
-from .clip import check_clip, check_params, to_unit
-from .errors import InputError, ParameterError
+from emdfx_base.clip import check_clip, check_params, to_unit
+from emdfx_base.errors import InputError, ParameterError
+
 from .lowpass import alpha, lowpass
 
 __all__ = [

@@ -96,7 +96,7 @@ from amaranth.lib.wiring import In, Out
 
 from fixedpoint import PixelEMDConfig
 from fixedpoint.pixel_emd import OVERFLOW_STAGES
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 
 from ._signals import register
 from .temporal_derivative import TemporalDerivative

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import emdfx.atomic as atomic
+import emdfx_base.atomic as atomic
 from emdfx import cli
 from testvectors import stimuli, vectors
 

@@ -154,7 +154,7 @@ def test_out_folder_that_is_not_an_emdfx_output_is_refused(tmp_path, bar_clip, c
 
 def test_out_whose_parent_is_not_writable(tmp_path, bar_clip, capsys, monkeypatch):
     """--out writable, parent not (issue 12: PermissionError after the compute)."""
-    import emdfx.atomic as atomic
+    import emdfx_base.atomic as atomic
 
     parent = tmp_path / "ro"
     (parent / "out").mkdir(parents=True)

@@ -15,7 +15,7 @@ import pytest
 from scipy import ndimage
 from scipy.signal import lfilter
 
-from golden.errors import InputError, ParameterError
+from emdfx_base.errors import InputError, ParameterError
 from golden.pixel_emd import (
     PixelEMDParams, PixelEMDResult, box_blur, emd_products, fir, fir_taps, hg_filters, histeq,
     hysteresis, hysteresis_thesis, neighbour_shift, pixel_emd, pooling, relative_thresholds,
@@ -674,7 +674,7 @@ def test_bad_inputs(frames, match):
 
 def test_shift_must_fit_the_frame():
     import golden
-    from golden.errors import ParameterError
+    from emdfx_base.errors import ParameterError
 
     frames = np.zeros((3, 2, 8), np.uint8)
     golden.pixel_emd(frames, golden.PixelEMDParams(shift=6))      # 6 <= 8 - 2; the height does not matter

@@ -25,7 +25,7 @@ nature (relative thresholds, 26-connected regions over the whole clip): it holds
 memory.
 
 Everything is staged in a temporary sibling folder and moved in only when complete, with
-``result.npz`` last (:mod:`emdfx.atomic`): a failed run leaves no partial result behind.
+``result.npz`` last (:mod:`emdfx_base.atomic`): a failed run leaves no partial result behind.
 """
 
 import argparse
@@ -39,10 +39,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from golden.errors import InputError, ParameterError
+import pipelines
+from emdfx_base.atomic import atomic_dir, atomic_write, check_out_dir
+from emdfx_base.errors import InputError, ParameterError
 
 from .. import pictures
-from ..atomic import atomic_dir, atomic_write, check_out_dir
 from ..io import ClipReader, open_clip, parse_frames
 from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, check_config, chunk_frames, open_model
 
@@ -50,9 +51,9 @@ __all__ = ["add_parser", "run", "write_run", "stream_run", "estmd_peaks", "summa
            "NpzStream", "parse_save", "DEFAULT_SAVE", "DTYPES", "Progress"]
 
 #: The attributes saved by default: the final outputs (the ESTMD's peak track is always saved).
-DEFAULT_SAVE = {"pixel-emd": ("c", "d", "dh", "dv"), "estmd": ("output",)}
+DEFAULT_SAVE = {pipelines.PIXEL_EMD.name: ("c", "d", "dh", "dv"), pipelines.ESTMD.name: ("output",)}
 #: The outputs the pictures show.
-DISPLAY = {"pixel-emd": ("c", "d"), "estmd": ("output",)}
+DISPLAY = {pipelines.PIXEL_EMD.name: ("c", "d"), pipelines.ESTMD.name: ("output",)}
 DTYPES = ("float32", "float64")
 
 DESCRIPTION = """\
@@ -132,7 +133,7 @@ def parse_save(text, pipeline, model):
         return DEFAULT_SAVE[pipeline], False
     words = [w.strip() for w in str(text).split(",") if w.strip()]
     ints = tuple(f"{n}_int" for n in spec) if model == "fixed" else ()
-    extra = ("frames",) + (("peak",) if pipeline == "estmd" else ())
+    extra = ("frames",) + (("peak",) if pipeline == pipelines.ESTMD.name else ())
     valid = ("all",) + spec + ints + extra
     bad = [w for w in words if w not in valid]
     if bad or not words:
@@ -178,7 +179,7 @@ class Summary:
 
     def add(self, arrays):
         """Take the next output frames (a dict with the pipeline's displayed outputs)."""
-        names = ("c", "d", "dh", "dv") if self.pipeline == "pixel-emd" else ("output",)
+        names = ("c", "d", "dh", "dv") if self.pipeline == pipelines.PIXEL_EMD.name else ("output",)
         n = arrays[names[0]].shape[0]
         for name in names:
             a = arrays[name]
@@ -187,7 +188,7 @@ class Summary:
                 t, y, x = np.unravel_index(int(np.argmax(a)), a.shape)
                 if name not in self.peak or a[t, y, x] > self.peak[name][0]:   # the first maximum wins
                     self.peak[name] = (float(a[t, y, x]), (int(t) + self.frames, int(y), int(x)))
-        if self.pipeline == "estmd" and n:
+        if self.pipeline == pipelines.ESTMD.name and n:
             self.responding += int(np.sum(arrays["output"].reshape(n, -1).max(axis=1) > 0))
         self._size = arrays[names[0]].shape[1:]
         self.frames += n
@@ -198,7 +199,7 @@ class Summary:
     def lines(self, info):
         count = max(self.frames * int(np.prod(self._size)), 1)
         lines = []
-        if self.pipeline == "pixel-emd":
+        if self.pipeline == pipelines.PIXEL_EMD.name:
             for name in ("c", "d"):
                 m, (t, y, x) = self.peak[name]
                 lines.append(f"{name}: max {_fmt(m)} at frame {t} (y {y}, x {x}); mean {_fmt(self.sums[name] / count)}")
@@ -346,7 +347,7 @@ def _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, bar):
     for frames in reader.chunks(chunk):
         n = frames.shape[0]
         sl = slice(t, t + n)
-        if pipeline == "pixel-emd":
+        if pipeline == pipelines.PIXEL_EMD.name:
             imgs = pictures.pixel_emd_movie(frames, view("c", t, t + n), view("d", t, t + n),
                                             c_max=maxima["c"], d_max=maxima["d"])
         else:
@@ -427,7 +428,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     if panel_frames is not None and not known:
         wanted = set(int(i) for i in panel_frames)
     captured = {}
-    k = int(model_run.params.subsample) if pipeline == "estmd" else 1
+    k = int(model_run.params.subsample) if pipeline == pipelines.ESTMD.name else 1
     info = model_run.info
     fps = info.get("fps") or 30.0
     written = {"panels": [], "animation": None}
@@ -462,7 +463,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                         if name not in save:
                             npz.append(f".{name}", arrays[name], np.float32)
                     summary.add(arrays)
-                    if pipeline == "estmd":
+                    if pipeline == pipelines.ESTMD.name:
                         npz.append("peak", estmd_peaks(arrays["output"], k))
                     t_out += n
                 bar.update(frames.shape[0], final=last)
@@ -473,7 +474,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             def view(name, start, stop):
                 return npz.read(name if name in save else f".{name}", start, stop)
 
-            peaks = npz.read("peak") if pipeline == "estmd" else None
+            peaks = npz.read("peak") if pipeline == pipelines.ESTMD.name else None
             maxima = {name: summary.maximum(name) for name in display}
             if truth is not None:
                 truth = np.asarray(truth, dtype=np.float64)
@@ -486,8 +487,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                     t += frames.shape[0]
             for t in chosen:
                 name = f"panel_{t:04d}.png"
-                title = f"{'pixelEMD' if pipeline == 'pixel-emd' else 'ESTMD'} ({model_run.model} model)"
-                if pipeline == "pixel-emd":
+                title = f"{'pixelEMD' if pipeline == pipelines.PIXEL_EMD.name else 'ESTMD'} ({model_run.model} model)"
+                if pipeline == pipelines.PIXEL_EMD.name:
                     pictures.pixel_emd_panel(os.path.join(stage, name), captured[t], view("c", t, t + 1)[0],
                                              view("d", t, t + 1)[0], t=t, c_max=maxima["c"], d_max=maxima["d"],
                                              title=title)
@@ -511,7 +512,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
                 fh.write("\n".join(lines) + "\n")
             listed = written["panels"] + ([written["animation"]] if written["animation"] else []) + ["summary.txt"]
-            names = list(save) + (["frames"] if save_frames else []) + (["peak"] if pipeline == "estmd" else [])
+            names = list(save) + (["frames"] if save_frames else []) + (["peak"] if pipeline == pipelines.ESTMD.name else [])
             for name, value in (extra or {}).items():
                 npz.put(name, value)
                 names.append(name)
@@ -572,14 +573,14 @@ def run(args):
         raise ParameterError(f"--panels must be >= 0, got {args.panels}")
     if args.chunk is not None and args.chunk < 1:
         raise ParameterError(f"--chunk must be >= 1 frames, got {args.chunk}")
-    if args.preset is not None and args.pipeline != "pixel-emd":
+    if args.preset is not None and not pipelines.get(args.pipeline).presets:
         raise ParameterError("--preset applies to pixel-emd only (the ESTMD has one parameter set)")
     save, save_frames = parse_save(args.save, args.pipeline, args.model)
     # Every check that needs no clip, before a long video is opened.
     check_config(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps)
     reader = open_clip(args.input, frames=rng)
     # The model returns what is saved, shown, and summed up for the summary.
-    summed = ("dh", "dv") if args.pipeline == "pixel-emd" else ()
+    summed = ("dh", "dv") if args.pipeline == pipelines.PIXEL_EMD.name else ()
     needed = tuple(dict.fromkeys(save + DISPLAY[args.pipeline] + summed))
     model_run = open_model(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps,
                            clip_fps=reader.fps, names=needed)
@@ -592,7 +593,7 @@ def run(args):
              "; the thesis preset is whole-clip, the clip is held in memory"), file=sys.stderr)
     info = model_run.info
     head = (f"emdfx run {args.pipeline} ({args.model} model"
-            + (f", {info['params'].get('preset')} preset" if args.pipeline == "pixel-emd" else "")
+            + (f", {info['params'].get('preset')} preset" if pipelines.get(args.pipeline).presets else "")
             + f"): {args.input}")
     meta = {"input": os.path.abspath(args.input) if os.path.exists(args.input) else args.input,
             "frame_range": args.frames, "clip_fps": reader.fps, "command": "emdfx run " + " ".join(_argv(args))}

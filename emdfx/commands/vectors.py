@@ -12,9 +12,10 @@ import argparse
 import os
 import tempfile
 
-from golden.errors import ParameterError
+import pipelines
+from emdfx_base.errors import ParameterError
 
-from . import add_clip_source
+from . import add_clip_source, clip_from_args
 from ..models import integer_config
 
 __all__ = ["add_parser", "run", "check_verilator"]
@@ -42,7 +43,7 @@ exit status: 0 written, 2 on bad input or parameters."""
 def add_parser(sub):
     p = sub.add_parser("vectors", help="export Verilog, a self-checking testbench and test vectors",
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("pipeline", choices=("pixel-emd", "estmd"), help="which design")
+    p.add_argument("pipeline", choices=pipelines.NAMES, help="which design")
     add_clip_source(p, "clip (video, image folder or glob, .npy), exported whole unless cropped; or use --stimulus")
     p.add_argument("--out", metavar="DIR", required=True,
                    help="output folder (created; an existing emdfx output folder is replaced as a whole; "
@@ -69,8 +70,7 @@ def _config(args):
 def run(args):
     from testvectors.vectors import write_vectors
 
-    from ..atomic import check_out_dir
-    from .check import _clip
+    from emdfx_base.atomic import check_out_dir
 
     check_out_dir(args.out)
     if not 0 <= args.seed < 2**31:
@@ -80,7 +80,7 @@ def run(args):
         for name, default in STIMULUS_SIZE.items():
             if getattr(args, name) is None:
                 setattr(args, name, default)
-    clip, source = _clip(args)
+    clip, source = clip_from_args(args)
     if args.input is not None:
         _check_crop(args, clip)
     config.check_frame(clip.shape[2], clip.shape[1])

@@ -12,7 +12,7 @@ concerns and exits 1 on any; exits 0 and prints ``ok`` otherwise.
 import argparse
 import os
 
-from golden.errors import InputError
+from emdfx_base.errors import InputError
 
 __all__ = ["add_parser", "run"]
 

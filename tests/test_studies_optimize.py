@@ -1,4 +1,4 @@
-"""Greedy word-length search (testvectors.optimize) and ``emdfx optimize``."""
+"""Greedy word-length search (studies.optimize) and ``emdfx optimize``."""
 
 import json
 import math
@@ -9,9 +9,9 @@ import pytest
 import fixedpoint
 import golden
 from emdfx.cli import main
-from golden.errors import ParameterError
+from emdfx_base.errors import ParameterError
 from testvectors import stimuli
-from testvectors.optimize import optimize
+from studies.optimize import optimize
 
 SHAPE = dict(T=8, H=24, W=32)  # tiny clips: the search runs the integer model ~100 times
 OUTPUTS = {"pixel-emd": ("d", "c", "dh", "dv"), "estmd": ("output",)}
@@ -19,7 +19,7 @@ CLIP = {"pixel-emd": "moving_bar", "estmd": "small_target"}
 
 
 def _sqnr(ref, test):
-    # Straight from the definition, independent of testvectors.metrics.
+    # Straight from the definition, independent of studies.metrics.
     ref = np.asarray(ref, dtype=np.float64)
     test = np.asarray(test, dtype=np.float64)
     noise = np.sum((ref - test) ** 2)
@@ -141,7 +141,7 @@ def test_stages_limits_the_search():
 def test_luts_objective_lowers_synthesised_luts(tmp_path, capsys):
     # Two stages of the pixel-emd, synthesised at 8 x 6 for the ECP5: a handful of syntheses of
     # 10-20 s each (the search's, then the test's own of the default and the result).
-    from testvectors import synth
+    from fpga import synth
     synth.clear_synth_cache()
     frames = _frames("pixel-emd")
     res = optimize("pixel-emd", frames, 30.0, objective="luts", stages=["y", "d"], synth_size=(8, 6),

@@ -11,10 +11,11 @@ import pytest
 import fixedpoint
 import golden
 from emdfx.cli import main
-from golden.errors import ParameterError
-from testvectors import stimuli, sweep
-from testvectors.metrics import memory_bits_per_pixel
-from testvectors.mutual_information import mutual_information
+from emdfx_base.errors import ParameterError
+from studies import sweep
+from studies.metrics import memory_bits_per_pixel
+from studies.mutual_information import mutual_information
+from testvectors import stimuli
 
 T, H, W = 12, 24, 32
 SHIFTS = [-8, -4, 0]
@@ -198,16 +199,7 @@ def test_pareto_front_hand_computed():
     assert sweep.pareto_front(cost, value) == [0, 2, 4]
 
 
-def test_parsing_and_validation(bar):
-    assert sweep.parse_int_list("8,10,12") == [8, 10, 12]
-    assert sweep.parse_int_list("8:16:4") == [8, 12, 16]
-    assert sweep.parse_int_list("-8,-4:4:4") == [-8, -4, 0, 4]
-    assert sweep.parse_vary("y=6, 8") == ("y", [6, 8])
-    for bad in ("a", "4:2", "1,,2", "1:2:0"):
-        with pytest.raises(ParameterError):
-            sweep.parse_int_list(bad)
-    with pytest.raises(ParameterError):
-        sweep.parse_vary("y")
+def test_validation(bar):
     base = fixedpoint.PixelEMDConfig.default()
     with pytest.raises(ParameterError, match="unknown stage"):
         sweep.vary_stage(base, "nope", [8])
@@ -275,7 +267,7 @@ def test_report_puts_lut4_first_and_plots_no_flag(tmp_path, pixel_rows):
 @pytest.mark.slow
 def test_cli_synth_cost_columns(tmp_path, capsys, monkeypatch):
     # Two pixel-emd configurations synthesised at 8 x 6 pixels for the ECP5 (about 10 s and 20 s).
-    from testvectors import synth
+    from fpga import synth
     synth.clear_synth_cache()
     out = tmp_path / "sweep"
     args = ["sweep", "pixel-emd", "--stimulus", "moving_bar", "--length", "8", "--height", "24", "--width", "32",

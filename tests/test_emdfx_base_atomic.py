@@ -1,11 +1,11 @@
-"""Tests of emdfx.atomic: complete outputs or none, never partial ones."""
+"""Tests of emdfx_base.atomic: complete outputs or none, never partial ones."""
 
 import os
 
 import pytest
 
-from emdfx.atomic import atomic_dir, atomic_path, atomic_write, check_out_dir
-from golden.errors import ParameterError
+from emdfx_base.atomic import atomic_dir, atomic_path, atomic_write, check_out_dir
+from emdfx_base.errors import ParameterError
 
 
 def listing(folder):
@@ -90,7 +90,7 @@ def test_atomic_dir_refuses_a_folder_that_is_not_an_emdfx_output(tmp_path):
 
 def test_atomic_dir_parent_not_writable_stages_inside(tmp_path, monkeypatch):
     """--out writable, its parent not: stage inside --out, old content out, markers last."""
-    import emdfx.atomic as atomic
+    import emdfx_base.atomic as atomic
 
     final = tmp_path / "out"
     final.mkdir()
@@ -161,7 +161,7 @@ def test_check_out_dir(tmp_path):
 
 
 def test_synth_cache_survives_the_replacement(tmp_path, monkeypatch):
-    import emdfx.atomic as atomic
+    import emdfx_base.atomic as atomic
 
     for inside in (False, True):
         final = tmp_path / f"sweep{inside}"

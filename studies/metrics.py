@@ -1,6 +1,6 @@
 """Accuracy and cost metrics of an integer configuration against the float model (SPEC section 6).
 
-Plain functions over arrays: the sweep (:mod:`testvectors.sweep`) calls them per configuration,
+Plain functions over arrays: the sweep (:mod:`studies.sweep`) calls them per configuration,
 and so can anyone comparing two runs.
 
 - :func:`sqnr_db`: signal-to-quantisation-noise ratio of one output.
@@ -12,7 +12,7 @@ and so can anyone comparing two runs.
   ``hdl.ESTMD.store_layouts``), so the study counts what the hardware stores.
 
 The mutual information between float and integer outputs is in
-:mod:`testvectors.mutual_information`.
+:mod:`studies.mutual_information`.
 """
 
 import math
@@ -20,7 +20,8 @@ import math
 import numpy as np
 from amaranth.hdl import Shape
 
-from golden.errors import InputError, ParameterError
+import pipelines
+from emdfx_base.errors import InputError, ParameterError
 from golden.pixel_emd import NEIGHBORHOODS
 from hdl import ESTMD, PixelEMD
 from hdl.hysteresis import history_layout
@@ -204,11 +205,10 @@ def memory_breakdown(config):
         Line buffers of the spatial windows (3x3 hysteresis, neighbour shifts, blur, 5x5
         inhibition) are per line, not per pixel, and are not counted.
     """
-    pipeline = getattr(config, "PIPELINE", None)
-    if pipeline not in ("pixel-emd", "estmd") or not hasattr(config, "formats"):
+    if not isinstance(config, pipelines.CONFIG_CLASSES):
         raise ParameterError(f"memory_bits_per_pixel: expected a PixelEMDConfig or ESTMDConfig, got {type(config).__name__}")
     # The words of the hardware's frame stores (hdl.PixelEMD / hdl.ESTMD.store_layouts), item by item.
-    if pipeline == "pixel-emd":
+    if isinstance(config, pipelines.PIXEL_EMD.config_class):
         layouts = PixelEMD.store_layouts(config)
         pixel = layouts["pixel_store"]
         filters = "mask_history" if config.params.filters == "fir" else "lp_state"

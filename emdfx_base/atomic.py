@@ -32,7 +32,7 @@ import signal
 import tempfile
 import threading
 
-from golden.errors import ParameterError
+from .errors import ParameterError
 
 __all__ = ["atomic_write", "atomic_path", "atomic_dir", "check_out_dir", "check_out_file", "remove_stale",
            "OUTPUT_MARKERS", "CACHES"]
