@@ -265,7 +265,7 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         (None without ``pnr``), ``synth_seconds``,
         ``pnr_seconds``, and the arguments.
     """
-    from testvectors.export import design_verilog
+    from amaranth.back import verilog
 
     dev = _device(device)
     if pnr and not dev.nextpnr:
@@ -274,7 +274,8 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         raise ParameterError(f"freq must be a positive number of MHz, got {freq!r}")
     design, p = plan(pipeline, config, width, height, device)
     stores, store_blocks_total, fits = p["frame_stores"], p["frame_store_blocks"], p["stores_fit"]
-    text = design_verilog(design, "top", store_depth=width * height)
+    # Plain convert (with its attributes): the register packing reads the netlist's names.
+    text = verilog.convert(design, name="top")
 
     with tempfile.TemporaryDirectory(prefix="emdfx_synth_") as tmp:
         wd = workdir or tmp
