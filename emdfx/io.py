@@ -248,7 +248,7 @@ class _NpyReader(ClipReader):
         _check_readable(path)
         arr = self._open()
         if arr.ndim not in (3, 4) or (arr.ndim == 4 and arr.shape[-1] not in (3, 4)):
-            raise InputError(f"{path}: expected a (T, H, W) grey or (T, H, W, 3) colour clip, got shape {arr.shape}")
+            raise InputError(f"{path}: expected a (T, H, W) grey or (T, H, W, 3|4) RGB/RGBA colour clip, got shape {arr.shape}")
         if arr.dtype != np.uint8 and not np.issubdtype(arr.dtype, np.floating):
             raise InputError(f"{path}: dtype {arr.dtype} refused; use uint8 grey levels or floats in [0, 1]")
         if 0 in arr.shape:

@@ -226,7 +226,7 @@ class ModelRun:
                 return self._empty(frames)
             clip = np.concatenate(self._held)
             self._held = []
-            result = pipelines.get(pipeline).golden_model(clip, self.params)
+            result = pipelines.get(self.pipeline).golden_model(clip, self.params)
         else:
             result = self._stepper.process(frames, last=last)
         if self.model == "golden":

@@ -166,7 +166,7 @@ def test_out_whose_parent_is_not_writable(tmp_path, bar_clip, capsys, monkeypatc
     assert sorted(os.listdir(parent)) == ["out"]
     # A new --out in that parent: refused before the model runs.
     calls = []
-    monkeypatch.setattr(run_cmd, "run_model", lambda *a, **k: calls.append(1))
+    monkeypatch.setattr(run_cmd, "open_model", lambda *a, **k: calls.append(1))
     assert cli.main(["run", "pixel-emd", str(bar_clip[0]), "--out", str(parent / "new")]) == 2
     assert "is not writable" in capsys.readouterr().err and not calls
     assert sorted(os.listdir(parent)) == ["out"]
@@ -195,7 +195,8 @@ def test_sigterm_during_run_leaves_nothing_and_exits_143(tmp_path, bar_clip):
             assert proc.poll() is None, proc.stderr.read()
             time.sleep(0.05)
         staged = [n for n in os.listdir(tmp_path) if n.startswith(".out.")]
-        assert len(staged) == 1 and len(os.listdir(tmp_path / staged[0])) == 2   # two panels staged
+        panels = [n for n in os.listdir(tmp_path / staged[0]) if n.startswith("panel_")]
+        assert len(staged) == 1 and len(panels) == 2   # two panels staged
         proc.send_signal(signal.SIGTERM)
         err = proc.communicate(timeout=120)[1]
     finally:
