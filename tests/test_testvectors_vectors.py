@@ -212,3 +212,22 @@ def test_dut_has_no_machine_paths_and_hashes_the_same_from_another_checkout(pixe
     here = json.loads((out / "manifest.json").read_text())["files"]
     there = json.loads((tmp_path / "vec2" / "manifest.json").read_text())["files"]
     assert here == there
+
+
+@pytest.mark.parametrize("external", [False, True])
+def test_builder_output_is_what_the_writer_writes(tmp_path, external):
+    frames = clip(T=2)
+    built = vectors.build_vectors("pixel-emd", frames, stall=0.25, seed=9, source="s", external_stores=external)
+    m = vectors.write_vectors(tmp_path / "v", "pixel-emd", frames, stall=0.25, seed=9, source="s",
+                              external_stores=external)
+    assert m == built.manifest
+    assert list(built.files)[-1] == "manifest.json"
+    assert sorted(built.files) == sorted(os.listdir(tmp_path / "v"))
+    for name, content in built.files.items():
+        assert (tmp_path / "v" / name).read_bytes() == content, name
+        assert os.access(tmp_path / "v" / name, os.X_OK) == (name in built.executable), name
+    assert built.executable == {"run_verilator.sh", "run_iverilog.sh"}
+    assert bool(m["external_stores"]) == external
+    assert vectors.verify(tmp_path / "v") == []
+    # The rebuild takes the folder's frame-store choice from its manifest.
+    assert vectors.rebuild(tmp_path / "v") == []

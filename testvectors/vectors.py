@@ -2,7 +2,9 @@
 # (designs built here only for their numbers are never elaborated; see verify)
 """Test-vector folders: the exported hardware, its stimulus and expected outputs, a testbench, a manifest.
 
-:func:`write_vectors` writes, atomically (:func:`emdfx_base.atomic.atomic_dir`; ``manifest.json`` last)::
+:func:`build_vectors` makes the folder in memory (:class:`VectorFolder`: file name -> bytes and the
+manifest); :func:`write_vectors` writes it, atomically (:func:`emdfx_base.atomic.atomic_dir`;
+``manifest.json`` last)::
 
     dut.v              the design in an AXI4-Stream-named top (hdl.axis_top.AXISTop), from
                        amaranth.back.verilog; module emdfx_<pipeline>
@@ -26,9 +28,11 @@ The pipelines (config class, hardware, integer model) come from the registry, :m
 """
 
 import hashlib
+import io
 import json
 import os
 import tomllib
+from typing import NamedTuple
 
 import numpy as np
 from amaranth.hdl import Shape
@@ -41,7 +45,7 @@ from . import export
 from .testbench import render_testbench
 from .verilator import SCRIPT as VERILATOR_SCRIPT
 
-__all__ = ["build_design", "write_vectors", "verify", "rebuild", "expected_arrays",
+__all__ = ["build_design", "build_vectors", "write_vectors", "VectorFolder", "verify", "rebuild", "expected_arrays",
            "IVERILOG_SCRIPT", "MANIFEST_VERSION", "BUILD_PRODUCTS"]
 
 MANIFEST_VERSION = 1
@@ -117,31 +121,29 @@ def _timeout(n_in, frames, flush, stall):
     return int(4 * work / max(1e-3, (1 - stall)) ** 2) + 100_000
 
 
-def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, source=None, external_stores=False):
-    """Write the vector folder ``out`` (module docstring); returns the manifest dict.
+class VectorFolder(NamedTuple):
+    """An export in memory: what :func:`write_vectors` puts in the folder.
 
-    Parameters
+    Attributes
     ----------
-    out : path
-        Output folder (created; an earlier export there is replaced as a whole; on failure nothing of
-        this run is left in it).
-    pipeline : {"pixel-emd", "estmd"}
-    frames : ndarray, uint8, (T, H, W)
-    config : PixelEMDConfig or ESTMDConfig, optional
-        Default: the pipeline's default config.
-    stall : float
-        Default input-gap and output back-pressure probability of the testbench, in [0, 1).
-    seed : int
-        Default LFSR seed of the testbench (non-negative).
-    source : str, optional
-        Where the frames came from (recorded in the manifest).
-    external_stores : bool
-        Build the design with its frame stores as ports of ``dut.v`` (names
-        ``<store>_read_addr`` ..., :class:`hdl.axis_top.AXISTop`) instead of on chip; ``tb.v``
-        then connects each to a memory model with the port's timing
-        (:class:`hdl.frame_store.FrameStorePort`).
+    files : dict of str to bytes
+        File name -> content, in write order, ``manifest.json`` last.
+    executable : frozenset of str
+        The files written with mode 0o755 (the run scripts).
+    manifest : dict
+        ``manifest.json`` as a dict (its ``files`` entry: sha256 and size of every other file).
     """
-    from emdfx_base.atomic import atomic_dir
+
+    files: dict
+    executable: frozenset
+    manifest: dict
+
+
+def build_vectors(pipeline, frames, config=None, *, stall=0.0, seed=1, source=None, external_stores=False):
+    """The vector folder of ``frames`` in memory (:class:`VectorFolder`); nothing is written.
+
+    Parameters as :func:`write_vectors`, which writes this description to disk.
+    """
     from hdl.axis_top import AXISTop
 
     p = pipelines.get(pipeline)
@@ -175,66 +177,106 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
     toml_text = config.to_toml()
     timeout = _timeout(n_in, T, dut.flush, stall)
 
+    texts = {
+        "dut.v": export.design_verilog(top, module, store_depth=W * H),
+        "tb.v": render_testbench(dut=module, pipeline=pipeline, n_in=n_in, n_out=n_out, frames_out=t_out,
+                                 in_packing=in_pack, out_packing=out_pack, out_w=out_w, out_h=out_h,
+                                 status_bits=top.status.shape().width, overflow_bits=overflow_bits,
+                                 expect_overflow=overflow_word, seed=seed, stall=stall, timeout=timeout,
+                                 drain=2 * dut.flush + 64, stores=stores),
+    }
+    files = {name: text.encode() for name, text in texts.items()}
+    for kind, pack, words, what in (("stimulus", in_pack, stim_words, f"{pipeline} input, {T} frames of {W}x{H}"),
+                                    ("expected", out_pack, exp_words,
+                                     f"{pipeline} expected output (integer model), {t_out} frames of {out_w}x{out_h}")):
+        files[f"{kind}.hex"] = export.hex_text(pack, words, f"emdfx {kind}: {what}").encode()
+        files[f"{kind}.coe"] = export.coe_text(pack, words, f"emdfx {kind}: {what}").encode()
+        files[f"{kind}.mif"] = export.mif_text(pack, words, f"emdfx {kind}: {what}").encode()
+        files[f"{kind}.bin"] = export.bin_bytes(pack, words)  # written after the .hex: not older
+    npz = io.BytesIO()
+    np.savez(npz, frames=frames, stimulus_words=stim_words,
+             expected_words=exp_words, **{f"expected_{k}": v for k, v in want.items()})
+    files["vectors.npz"] = npz.getvalue()
+    files["config.toml"] = toml_text.encode()
+    files["run_verilator.sh"] = VERILATOR_SCRIPT.encode()
+    files["run_iverilog.sh"] = IVERILOG_SCRIPT.encode()
+
+    manifest = {
+        "emdfx_vectors": MANIFEST_VERSION,
+        "pipeline": pipeline,
+        "module": module,
+        "source": source,
+        "input": {"width": W, "height": H, "frames": T, "beats": n_in},
+        "output": {"width": out_w, "height": out_h, "frames": t_out, "beats": n_out,
+                   "fields": [f.name for f in out_pack.fields]},
+        "latency": dut.latency,
+        "flush": dut.flush,
+        "external_stores": stores,
+        "frame_delay": T - t_out,
+        "testbench": {"seed": int(seed), "stall": stall, "timeout_cycles": timeout,
+                      "expected_status": 0, "expected_overflow": overflow_word,
+                      "overflow_fields": [n for n, _ in dut.overflow.shape()] if overflow_bits else []},
+        "config": tomllib.loads(toml_text),
+        "packing": {
+            "stimulus": in_pack.to_dict(),
+            "expected": out_pack.to_dict(),
+            "files": {"hex": "$readmemh, one word per line, // header comments",
+                      "coe": "Xilinx memory_initialization_vector, radix 16",
+                      "mif": "Intel MIF, WIDTH = word_bits, hex address and data",
+                      "bin": "raw words for $fread, ceil(word_bits/8) bytes each, most significant first",
+                      "npz": "frames uint8 (T,H,W); expected_<field> int64 (T',h,w); "
+                             "<kind>_words uint32 (n, ceil(word_bits/32)), limb 0 = bits 31:0"},
+        },
+        "files": {name: {"sha256": hashlib.sha256(files[name]).hexdigest(), "bytes": len(files[name])}
+                  for name in sorted(files)},
+    }
+    files["manifest.json"] = (json.dumps(manifest, indent=2) + "\n").encode()
+    return VectorFolder(files, frozenset(("run_verilator.sh", "run_iverilog.sh")), manifest)
+
+
+def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, source=None, external_stores=False):
+    """Write the vector folder ``out`` (module docstring); returns the manifest dict.
+
+    The content is :func:`build_vectors`'; this writes it atomically, ``manifest.json`` last.
+
+    Parameters
+    ----------
+    out : path
+        Output folder (created; an earlier export there is replaced as a whole; on failure nothing of
+        this run is left in it).
+    pipeline : {"pixel-emd", "estmd"}
+    frames : ndarray, uint8, (T, H, W)
+    config : PixelEMDConfig or ESTMDConfig, optional
+        Default: the pipeline's default config.
+    stall : float
+        Default input-gap and output back-pressure probability of the testbench, in [0, 1).
+    seed : int
+        Default LFSR seed of the testbench (non-negative).
+    source : str, optional
+        Where the frames came from (recorded in the manifest).
+    external_stores : bool
+        Build the design with its frame stores as ports of ``dut.v`` (names
+        ``<store>_read_addr`` ..., :class:`hdl.axis_top.AXISTop`) instead of on chip; ``tb.v``
+        then connects each to a memory model with the port's timing
+        (:class:`hdl.frame_store.FrameStorePort`).
+    """
+    folder = build_vectors(pipeline, frames, config, stall=stall, seed=seed, source=source,
+                           external_stores=external_stores)
+    _write_folder(out, folder)
+    return folder.manifest
+
+
+def _write_folder(out, folder):
+    """Write a :class:`VectorFolder` into ``out`` atomically, in its file order (manifest last)."""
+    from emdfx_base.atomic import atomic_dir
+
     with atomic_dir(out, last=("manifest.json",)) as stage:
-        def put(name, text, mode=None):
+        for name, content in folder.files.items():
             path = os.path.join(stage, name)
-            with open(path, "w") as fh:
-                fh.write(text)
-            if mode:
-                os.chmod(path, mode)
-
-        put("dut.v", export.design_verilog(top, module, store_depth=W * H))
-        put("tb.v", render_testbench(dut=module, pipeline=pipeline, n_in=n_in, n_out=n_out, frames_out=t_out,
-                              in_packing=in_pack, out_packing=out_pack, out_w=out_w, out_h=out_h,
-                              status_bits=top.status.shape().width, overflow_bits=overflow_bits,
-                              expect_overflow=overflow_word, seed=seed, stall=stall, timeout=timeout,
-                              drain=2 * dut.flush + 64, stores=stores))
-        for kind, pack, words, what in (("stimulus", in_pack, stim_words, f"{pipeline} input, {T} frames of {W}x{H}"),
-                                        ("expected", out_pack, exp_words,
-                                         f"{pipeline} expected output (integer model), {t_out} frames of {out_w}x{out_h}")):
-            put(f"{kind}.hex", export.hex_text(pack, words, f"emdfx {kind}: {what}"))
-            put(f"{kind}.coe", export.coe_text(pack, words, f"emdfx {kind}: {what}"))
-            put(f"{kind}.mif", export.mif_text(pack, words, f"emdfx {kind}: {what}"))
-            with open(os.path.join(stage, f"{kind}.bin"), "wb") as fh:  # after the .hex: not older
-                fh.write(export.bin_bytes(pack, words))
-        np.savez(os.path.join(stage, "vectors.npz"), frames=frames, stimulus_words=stim_words,
-                 expected_words=exp_words, **{f"expected_{k}": v for k, v in want.items()})
-        put("config.toml", toml_text)
-        put("run_verilator.sh", VERILATOR_SCRIPT, 0o755)
-        put("run_iverilog.sh", IVERILOG_SCRIPT, 0o755)
-
-        names = sorted(os.listdir(stage))
-        manifest = {
-            "emdfx_vectors": MANIFEST_VERSION,
-            "pipeline": pipeline,
-            "module": module,
-            "source": source,
-            "input": {"width": W, "height": H, "frames": T, "beats": n_in},
-            "output": {"width": out_w, "height": out_h, "frames": t_out, "beats": n_out,
-                       "fields": [f.name for f in out_pack.fields]},
-            "latency": dut.latency,
-            "flush": dut.flush,
-            "external_stores": stores,
-            "frame_delay": T - t_out,
-            "testbench": {"seed": int(seed), "stall": stall, "timeout_cycles": timeout,
-                          "expected_status": 0, "expected_overflow": overflow_word,
-                          "overflow_fields": [n for n, _ in dut.overflow.shape()] if overflow_bits else []},
-            "config": tomllib.loads(toml_text),
-            "packing": {
-                "stimulus": in_pack.to_dict(),
-                "expected": out_pack.to_dict(),
-                "files": {"hex": "$readmemh, one word per line, // header comments",
-                          "coe": "Xilinx memory_initialization_vector, radix 16",
-                          "mif": "Intel MIF, WIDTH = word_bits, hex address and data",
-                          "bin": "raw words for $fread, ceil(word_bits/8) bytes each, most significant first",
-                          "npz": "frames uint8 (T,H,W); expected_<field> int64 (T',h,w); "
-                                 "<kind>_words uint32 (n, ceil(word_bits/32)), limb 0 = bits 31:0"},
-            },
-            "files": {name: {"sha256": _sha256(os.path.join(stage, name)),
-                             "bytes": os.path.getsize(os.path.join(stage, name))} for name in names},
-        }
-        put("manifest.json", json.dumps(manifest, indent=2) + "\n")
-    return manifest
+            with open(path, "wb") as fh:
+                fh.write(content)
+            if name in folder.executable:
+                os.chmod(path, 0o755)
 
 
 def _count_words(path):
@@ -344,54 +386,49 @@ def _extra_files(folder, files):
 def rebuild(folder):
     """Problems found by re-exporting ``folder`` from its own ``config.toml`` and stimulus.
 
-    Runs :func:`write_vectors` (the builder ``emdfx vectors`` uses) into a temporary folder with
-    the folder's config, its frames (``vectors.npz``), the testbench seed and stall and the
-    source of its manifest, and compares every file byte for byte: ``dut.v`` re-elaborated, the
-    expected outputs recomputed by the integer model, the testbench, the scripts. ``vectors.npz``
-    is compared array by array (a zip archive carries its write time) and ``manifest.json``
-    without its checksums (the files are compared themselves). Run :func:`verify` first: this assumes a consistent folder.
+    Runs :func:`build_vectors` (the builder ``emdfx vectors`` uses) with the folder's config,
+    its frames (``vectors.npz``), the testbench seed and stall, the source of its manifest and
+    its frame stores (on chip or external), and compares every file byte for byte: ``dut.v``
+    re-elaborated, the expected outputs recomputed by the integer model, the testbench, the
+    scripts. ``vectors.npz`` is compared array by array (a zip archive may carry its write time)
+    and ``manifest.json`` without its checksums (the files are compared themselves). Run
+    :func:`verify` first: this assumes a consistent folder.
     """
-    import tempfile
-
     folder = os.fspath(folder)
     with open(os.path.join(folder, "manifest.json")) as fh:
         m = json.load(fh)
     p = pipelines.get(m["pipeline"])
-    cpath = os.path.join(folder, "config.toml")
-    config = p.config_class.from_toml(cpath)
+    config = p.config_class.from_toml(os.path.join(folder, "config.toml"))
     with np.load(os.path.join(folder, "vectors.npz")) as z:
         frames = z["frames"]
     tb = m["testbench"]
+    again = build_vectors(m["pipeline"], frames, config, stall=tb["stall"], seed=tb["seed"], source=m["source"],
+                          external_stores=bool(m.get("external_stores")))
     problems = []
-    with tempfile.TemporaryDirectory(prefix="emdfx-rebuild-") as tmp:
-        again = os.path.join(tmp, "vectors")
-        write_vectors(again, m["pipeline"], frames, config, stall=tb["stall"], seed=tb["seed"], source=m["source"])
-        names = sorted(set(os.listdir(again)) | set(m["files"]) | {"manifest.json"})
-        for name in names:
-            mine, theirs = os.path.join(folder, name), os.path.join(again, name)
-            if not os.path.isfile(theirs):
-                problems.append(f"{mine}: the rebuilt export has no such file")
-            elif not os.path.isfile(mine):
-                problems.append(f"{mine}: missing (the rebuilt export has it)")
-            elif name.endswith(".npz"):
-                with np.load(mine) as a, np.load(theirs) as b:
-                    same = sorted(a.files) == sorted(b.files) and all(
-                        a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k]) for k in a.files)
-                if not same:
-                    problems.append(f"{mine}: differs from the rebuilt export")
-            elif name == "manifest.json":
-                with open(theirs) as fh:
-                    want = json.load(fh)
-                for doc in (m, want):  # the files themselves are compared one by one
-                    doc.pop("files")
-                if m != want:
-                    keys = sorted(k for k in set(m) | set(want) if m.get(k) != want.get(k))
-                    problems.append(f"{mine}: differs from the rebuilt export's manifest ({', '.join(keys)})")
-            else:
-                with open(mine, "rb") as fa, open(theirs, "rb") as fb:
-                    if fa.read() != fb.read():
-                        what = "the design re-elaborated from config.toml" if name == "dut.v" else "the rebuilt export"
-                        problems.append(f"{mine}: differs from {what}")
+    for name in sorted(set(again.files) | set(m["files"]) | {"manifest.json"}):
+        mine, theirs = os.path.join(folder, name), again.files.get(name)
+        if theirs is None:
+            problems.append(f"{mine}: the rebuilt export has no such file")
+        elif not os.path.isfile(mine):
+            problems.append(f"{mine}: missing (the rebuilt export has it)")
+        elif name.endswith(".npz"):
+            with np.load(mine) as a, np.load(io.BytesIO(theirs)) as b:
+                same = sorted(a.files) == sorted(b.files) and all(
+                    a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k]) for k in a.files)
+            if not same:
+                problems.append(f"{mine}: differs from the rebuilt export")
+        elif name == "manifest.json":
+            want = json.loads(theirs)   # as written: JSON types (lists, not tuples)
+            for doc in (m, want):  # the files themselves are compared one by one
+                doc.pop("files")
+            if m != want:
+                keys = sorted(k for k in set(m) | set(want) if m.get(k) != want.get(k))
+                problems.append(f"{mine}: differs from the rebuilt export's manifest ({', '.join(keys)})")
+        else:
+            with open(mine, "rb") as fh:
+                if fh.read() != theirs:
+                    what = "the design re-elaborated from config.toml" if name == "dut.v" else "the rebuilt export"
+                    problems.append(f"{mine}: differs from {what}")
     return problems
 
 
