@@ -22,6 +22,9 @@ this runs at about 40 Mpx/s on natural motion and 10 Mpx/s on full-frame noise (
 moving; the two bit-serial square roots dominate), see ``benchmarks/bench_fixedpoint.py``.
 """
 
+from collections import namedtuple
+from typing import NamedTuple
+
 import numba
 import numpy as np
 
@@ -50,6 +53,34 @@ _C_POOL_CODE = {"vector": 0, "sum": 1, "product": 2}
 
 # A format travels into the kernels as (lo, hi, width, signed, wrap, scale, rounding).
 _LO, _HI, _WIDTH, _SIGNED, _WRAP, _SCALE, _ROUND = range(7)
+
+
+# The kernel's arguments under their stage names: numba takes named tuples as typed records
+# (attribute access is resolved at compile time, no cost per pixel).
+class _Constants(NamedTuple):
+    """The config's quantised constants, as the kernel uses them."""
+
+    t_low: np.int64          # hysteresis thresholds on |dp|
+    t_high: np.int64
+    nb_code: int             # _NEIGHBORHOOD_CODE
+    recursive: bool          # filters == "recursive" (else the FIR)
+    h_lut: np.ndarray        # FIR tap sums per history byte (_byte_tables)
+    g_lut: np.ndarray
+    hist_mask: np.int64      # the mask-history bits the FIR keeps
+    taps_scale: int
+    a_l: np.int64            # recursive lowpass coefficients (config.alphas)
+    a_h: np.int64
+    a_lp: np.int64
+    alpha_scale: int
+    shift: int               # neighbour distance of the products
+    c_pool: int              # _C_POOL_CODE
+
+
+#: Each stage's ``Format.kernel_code()``, one field per :data:`OVERFLOW_STAGES` entry.
+_Formats = namedtuple("_Formats", OVERFLOW_STAGES)
+
+#: The output arrays, one field per :data:`OUTPUTS` entry (int64, (frames, H, W)).
+_Outputs = namedtuple("_Outputs", OUTPUTS)
 
 
 def _fmt(fmt):
@@ -96,14 +127,22 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
 
 
 @numba.njit(cache=True)
-def _kernel(frames, t0, last, bits, words, t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask,
-            taps_scale, a_l, a_h, a_lp, alpha_scale, shift, c_pool,
-            f_lp, f_hx, f_gx, f_y, f_dir, f_corr, f_d, f_c,
-            mask_o, hx_o, gx_o, yr_o, yl_o, yd_o, yu_o, dh_o, dv_o, ch_o, cv_o, c_o, d_o, ovf):
+def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
     """Input frames ``t0 .. t0 + T - 1`` of a clip (``last``: and its end); the state is carried
-    in place in ``bits`` (:data:`STATE_BITS`) and ``words`` (:data:`STATE_WORDS`). Output row 0
-    is output frame ``max(t0 - lag, 0)``."""
+    in place in ``bits`` (:data:`STATE_BITS`) and ``words`` (:data:`STATE_WORDS`). ``k``: the
+    constants (:class:`_Constants`), ``fmt``: the stage formats (:class:`_Formats`), ``out``: the
+    output arrays (:data:`_Outputs`), ``ovf``: the counters (:data:`OVERFLOW_STAGES`). Output row
+    0 is output frame ``max(t0 - lag, 0)``."""
     T, H, W = frames.shape
+    # Local names for the loops below (one read of each record field).
+    t_low, t_high, nb_code, recursive = k.t_low, k.t_high, k.nb_code, k.recursive
+    h_lut, g_lut, hist_mask, taps_scale = k.h_lut, k.g_lut, k.hist_mask, k.taps_scale
+    a_l, a_h, a_lp, alpha_scale, shift, c_pool = k.a_l, k.a_h, k.a_lp, k.alpha_scale, k.shift, k.c_pool
+    f_lp, f_hx, f_gx, f_y = fmt.lp_state, fmt.hx, fmt.gx, fmt.y
+    f_dir, f_corr, f_d, f_c = fmt.direction, fmt.correlation, fmt.d, fmt.c
+    mask_o, hx_o, gx_o = out.mask, out.hx, out.gx
+    yr_o, yl_o, yd_o, yu_o, dh_o, dv_o = out.yr, out.yl, out.yd, out.yu, out.dh, out.dv
+    ch_o, cv_o, c_o, d_o = out.ch, out.cv, out.c, out.d
     lag = 1 if nb_code == 0 else 0  # 26: output frame t is decided when input frame t+1 arrives
     sw = bits[0:2]      # bit 0 strong, bit 1 weak; slot = frame & 1
     dil = bits[2:5]     # 3x3-dilated strong; slot = frame % 3
@@ -324,13 +363,14 @@ class PixelEMDStepper:
         # Bits of mask history the FIR reads (the config keeps it <= 62); the recursive filters keep none.
         n_hist = 0 if recursive else max(len(H_taps), len(G_taps))
         a_l, a_h, a_lp = config.alphas
-        self._args = (np.int64(t_low), np.int64(t_high), _NEIGHBORHOOD_CODE[p.neighborhood], recursive,
-                      _byte_tables(H_taps, (len(H_taps) + 7) // 8), _byte_tables(G_taps, (len(G_taps) + 7) // 8),
-                      np.int64((1 << n_hist) - 1), f["taps"].scale,
-                      np.int64(a_l), np.int64(a_h), np.int64(a_lp), f["alpha"].scale, p.shift,
-                      _C_POOL_CODE[p.c_pool],
-                      _fmt(f["lp_state"]), _fmt(f["hx"]), _fmt(f["gx"]), _fmt(f["y"]), _fmt(f["direction"]),
-                      _fmt(f["correlation"]), _fmt(f["d"]), _fmt(f["c"]))
+        self._constants = _Constants(
+            t_low=np.int64(t_low), t_high=np.int64(t_high), nb_code=_NEIGHBORHOOD_CODE[p.neighborhood],
+            recursive=recursive,
+            h_lut=_byte_tables(H_taps, (len(H_taps) + 7) // 8), g_lut=_byte_tables(G_taps, (len(G_taps) + 7) // 8),
+            hist_mask=np.int64((1 << n_hist) - 1), taps_scale=f["taps"].scale,
+            a_l=np.int64(a_l), a_h=np.int64(a_h), a_lp=np.int64(a_lp), alpha_scale=f["alpha"].scale,
+            shift=p.shift, c_pool=_C_POOL_CODE[p.c_pool])
+        self._kernel_formats = _Formats(*(_fmt(f[stage]) for stage in _Formats._fields))
         formats = {"mask": None, "hx": f["hx"], "gx": f["gx"], "dh": f["direction"], "dv": f["direction"],
                    "ch": f["correlation"], "cv": f["correlation"], "c": f["c"], "d": f["d"]}
         formats.update({name: f["y"] for name in ("yr", "yl", "yd", "yu")})
@@ -363,7 +403,8 @@ class PixelEMDStepper:
         n_out = max(stop - max(t0 - self.lag, 0), 0)
         out = {name: np.zeros((n_out, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
         ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)
-        _kernel(frames, t0, last, self._bits, self._words, *self._args, *(out[name] for name in OUTPUTS), ovf)
+        _kernel(frames, t0, last, self._bits, self._words, self._constants, self._kernel_formats,
+                _Outputs(**out), ovf)
         self.frames_out += n_out
         self._finished = last
         overflow = {stage: int(n) for stage, n in zip(OVERFLOW_STAGES, ovf)}
