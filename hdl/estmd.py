@@ -76,7 +76,7 @@ Numbers (exact, from the properties of an instance)
   the Lipetz table ROM is ``2**width(pow_addr) x width(pow_data)`` bits (:attr:`table_bits`).
 """
 
-from amaranth.hdl import Module, Mux, Shape, Signal
+from amaranth.hdl import Module, Shape, Signal
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -85,7 +85,7 @@ from fixedpoint.estmd import COUNTERS
 from emdfx_base.errors import ParameterError
 
 from .fdsr import FDSR
-from .frame_store import FrameStore, FrameStorePort
+from .frame_store import FrameStorePort, frame_store, read_at, write_at
 from .framing import FrameController, FramingStatus, RasterCounter, drive_output_valid
 from .lamina import Lamina
 from .lateral_inhibition import LateralInhibition
@@ -324,16 +324,11 @@ class ESTMD(wiring.Component):
         n = self.out_width * self.out_height
         stores = {}
         for name in self.store_names:
-            if self.external_stores:
-                port = getattr(self, name)
-            else:
-                port = FrameStorePort(self.store_shapes[name], n).create(path=(name,))
-                m.submodules[name] = fs = FrameStore(self.store_shapes[name], n)
-                wiring.connect(m, port, fs.port)
+            port = frame_store(m, name, self.store_shapes[name], n, getattr(self, name) if self.external_stores else None)
             lag_in, lat = self._state_lags[name]
             rd, wr = at(lag_in - 1), at(lag_in + lat)
-            m.d.comb += [port.read_addr.eq(Mux(rd.valid, rd.pos, 0)), port.read_en.eq(rstep & rd.valid),
-                         port.write_addr.eq(Mux(wr.valid, wr.pos, 0)), port.write_en.eq(rstep & wr.valid)]
+            read_at(m, port, rstep, rd)
+            write_at(m, port, rstep, wr)
             stores[name] = port
         return stores
 

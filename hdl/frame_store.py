@@ -26,13 +26,17 @@ prefetch FIFO plus a write FIFO, as long as ``read_data`` is there one cycle aft
 one synchronous read port and one write port. Its contents are not reset: the pipelines never
 use a stored word before they have written it in the current run (the first frame after a
 (re)start ignores ``read_data``).
+
+Both tops wire their stores the same way: :func:`frame_store` gives the pipeline's side of a
+store (the top's external port, or a port connected to an on-chip :class:`FrameStore`), and
+:func:`read_at` / :func:`write_at` drive its addresses and enables from a raster position.
 """
 
-from amaranth.hdl import Module
+from amaranth.hdl import Module, Mux
 from amaranth.lib import memory, wiring
 from amaranth.lib.wiring import In, Out
 
-__all__ = ["FrameStorePort", "FrameStore"]
+__all__ = ["FrameStorePort", "FrameStore", "frame_store", "read_at", "write_at"]
 
 
 class FrameStorePort(wiring.Signature):
@@ -85,3 +89,39 @@ class FrameStore(wiring.Component):
             wr.addr.eq(p.write_addr), wr.data.eq(p.write_data), wr.en.eq(p.write_en),
         ]
         return m
+
+
+def frame_store(m, name, shape, depth, external=None):
+    """The pipeline's side of the frame store ``name`` (a :class:`FrameStorePort` interface).
+
+    Parameters
+    ----------
+    m : Module
+        The top's module; an on-chip store becomes its submodule ``name``.
+    name : str
+    shape, depth
+        Word shape and number of words.
+    external : interface, optional
+        The top's own port member (``external_stores=True``): returned as it is, no store built.
+    """
+    if external is not None:
+        return external
+    port = FrameStorePort(shape, depth).create(path=(name,))
+    m.submodules[name] = store = FrameStore(shape, depth)
+    wiring.connect(m, port, store.port)
+    return port
+
+
+def read_at(m, port, step, at):
+    """Read ``port`` at the raster position ``at`` (``.valid``, ``.pos``) on the beats ``step``.
+
+    The address is 0 between frames so that the port only moves on beats.
+    """
+    m.d.comb += [port.read_addr.eq(Mux(at.valid, at.pos, 0)), port.read_en.eq(step & at.valid)]
+
+
+def write_at(m, port, step, at, data=None):
+    """Write ``port`` at the raster position ``at`` on the beats ``step`` (``data``: the word,
+    when the caller does not drive ``write_data`` itself)."""
+    data = [] if data is None else [port.write_data.eq(data)]
+    m.d.comb += [port.write_addr.eq(Mux(at.valid, at.pos, 0)), *data, port.write_en.eq(step & at.valid)]

@@ -90,7 +90,7 @@ Numbers (all from the properties of an instance)
   480 wide, default FIR vector: 28888 bits.
 """
 
-from amaranth.hdl import Module, Mux, Shape, Signal
+from amaranth.hdl import Module, Shape, Signal
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -100,7 +100,7 @@ from emdfx_base.errors import ParameterError
 
 from ._signals import register
 from .temporal_derivative import TemporalDerivative
-from .frame_store import FrameStore, FrameStorePort
+from .frame_store import FrameStorePort, frame_store, read_at, write_at
 from .framing import FrameController, FramingStatus, RasterCounter, drive_output_valid
 from .hg_filters import HGFilters
 from .hysteresis import Hysteresis, frame_delay, history_layout
@@ -242,19 +242,13 @@ class PixelEMD(wiring.Component):
         emit = ctrl.frame >= self.frame_delay
 
         # Frame stores: on chip, or the external ports.
-        if self.external_stores:
-            pixel_store, filter_store = self.pixel_store, self.filter_store
-        else:
-            pixel_store = FrameStorePort(self.pixel_store_shape, W * H).create(path=("pixel_store",))
-            filter_store = FrameStorePort(self.filter_store_shape, W * H).create(path=("filter_store",))
-            m.submodules.pixel_store = ps = FrameStore(self.pixel_store_shape, W * H)
-            m.submodules.filter_store = fs = FrameStore(self.filter_store_shape, W * H)
-            wiring.connect(m, pixel_store, ps.port)
-            wiring.connect(m, filter_store, fs.port)
+        pixel_store = frame_store(m, "pixel_store", self.pixel_store_shape, W * H,
+                                  self.pixel_store if self.external_stores else None)
+        filter_store = frame_store(m, "filter_store", self.filter_store_shape, W * H,
+                                   self.filter_store if self.external_stores else None)
 
         # lag 0: input pixel, read what this pixel left in the previous frame.
-        m.d.comb += [pixel_store.read_addr.eq(Mux(ctrl.valid, ctrl.pos, 0)),
-                     pixel_store.read_en.eq(step & ctrl.valid)]
+        read_at(m, pixel_store, step, ctrl)
         pixel = register(m, step, ctrl.data, "pixel")
 
         # lag 1: register what the store returned; lag 2: derivative, registered.
@@ -278,15 +272,10 @@ class PixelEMD(wiring.Component):
         word = Signal(self.pixel_store_shape, name="pixel_store_word_next")
         m.d.comb += [word.prev.eq(pixel3), word.past.eq(hyst.past_next)]
         word = register(m, step, word, "pixel_store_word", reset=False)
-        m.d.comb += [
-            pixel_store.write_addr.eq(Mux(at_write.valid, at_write.pos, 0)),
-            pixel_store.write_data.eq(word),
-            pixel_store.write_en.eq(step & at_write.valid),
-        ]
+        write_at(m, pixel_store, step, at_write, word)
 
         # lag W + 6: the mask at the window centre; read this pixel's filter state.
-        m.d.comb += [filter_store.read_addr.eq(Mux(at_mask.valid, at_mask.pos, 0)),
-                     filter_store.read_en.eq(step & at_mask.valid)]
+        read_at(m, filter_store, step, at_mask)
         mask = register(m, step, hyst.mask, "mask")
         state = register(m, step, filter_store.read_data, "filter_state", reset=False)
         mask = register(m, step, mask, "mask2")
@@ -295,10 +284,8 @@ class PixelEMD(wiring.Component):
         m.submodules.hg_filters = hg = HGFilters(self.config)
         m.d.comb += [
             hg.en.eq(step), hg.mask.eq(mask), hg.first.eq(first_out), hg.state.eq(state),
-            filter_store.write_addr.eq(Mux(at_fout.valid, at_fout.pos, 0)),
-            filter_store.write_data.eq(hg.state_next),
-            filter_store.write_en.eq(step & at_fout.valid),
         ]
+        write_at(m, filter_store, step, at_fout, hg.state_next)
 
         # Products and pooling.
         m.submodules.emd_products = prod = EMDProducts(self.config, W, H, y_shape=self._y_shape)

@@ -58,3 +58,72 @@ def test_port_signature_and_connect():
     assert store.signature.members["port"].signature == sig.flip()
     with pytest.raises(ValueError, match="depth >= 2"):
         FrameStore(4, 1)
+
+
+class _Wiring(wiring.Component):
+    """A store through the shared top-level wiring: read at ``rd``, write ``data`` at ``wr``."""
+
+    def __init__(self, depth, external):
+        self.depth, self.external = depth, external
+        members = {"step": wiring.In(1), "rd_valid": wiring.In(1), "rd_pos": wiring.In(range(depth)),
+                   "wr_valid": wiring.In(1), "wr_pos": wiring.In(range(depth)), "data": wiring.In(6),
+                   "q": wiring.Out(6)}
+        if external:
+            members["store"] = wiring.Out(FrameStorePort(6, depth))
+        super().__init__(members)
+
+    def elaborate(self, platform):
+        from types import SimpleNamespace
+
+        from amaranth.hdl import Module
+
+        from hdl.frame_store import frame_store, read_at, write_at
+        m = Module()
+        port = frame_store(m, "store", 6, self.depth, self.store if self.external else None)
+        assert (port is getattr(self, "store", None)) == self.external
+        read_at(m, port, self.step, SimpleNamespace(valid=self.rd_valid, pos=self.rd_pos))
+        write_at(m, port, self.step, SimpleNamespace(valid=self.wr_valid, pos=self.wr_pos), self.data)
+        m.d.comb += self.q.eq(port.read_data)
+        if self.external:   # a clock domain to simulate in (no memory here)
+            from amaranth.hdl import Signal
+            tick = Signal()
+            m.d.sync += tick.eq(~tick)
+        return m
+
+
+@pytest.mark.parametrize("external", [False, True])
+def test_shared_wiring_drives_addresses_and_enables_only_on_valid_beats(external):
+    depth = 8
+    dut = _Wiring(depth, external)
+    rng = random.Random(3)
+    log = []
+
+    async def testbench(ctx):
+        for _ in range(300):
+            op = [rng.random() < 0.7, rng.random() < 0.7, rng.randrange(depth), rng.random() < 0.7,
+                  rng.randrange(depth), rng.randrange(64)]
+            for sig, v in zip((dut.step, dut.rd_valid, dut.rd_pos, dut.wr_valid, dut.wr_pos, dut.data), op):
+                ctx.set(sig, v)
+            ports = None
+            if external:
+                s = dut.store
+                ports = tuple(ctx.get(x) for x in (s.read_addr, s.read_en, s.write_addr, s.write_en, s.write_data))
+            log.append((op, ports, ctx.get(dut.q)))
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(testbench)
+    sim.run()
+
+    words, shown = [0] * depth, 0
+    for (step, rv, rp, wv, wp, d), ports, q in log:
+        if external:   # the address is 0 off a valid position; the enables need a beat too
+            assert ports == (rp if rv else 0, int(step and rv), wp if wv else 0, int(step and wv), d)
+            continue
+        assert q == shown
+        if step and rv:
+            shown = words[rp]
+        if step and wv:
+            words[wp] = d
+    assert external or any(w for w in words)
