@@ -42,7 +42,7 @@ from emdfx_base.errors import InputError, ParameterError
 from . import metrics
 from .sweep import DEFAULT_SYNTH_SIZE
 
-__all__ = ["OptimizeResult", "OBJECTIVES", "optimize", "evaluate", "cost",
+__all__ = ["OptimizeResult", "SynthOptions", "OBJECTIVES", "optimize", "evaluate", "cost",
            "width_sum", "lut_cost", "DSP_LUT4_WEIGHT", "DEFAULT_DEVICE", "DEFAULT_SYNTH_SIZE"]
 
 OBJECTIVES = ("bits", "luts")
@@ -51,6 +51,45 @@ DSP_LUT4_WEIGHT = 100
 #: Device the "luts" objective synthesises for by default (frame size: the sweep's
 #: ``DEFAULT_SYNTH_SIZE``).
 DEFAULT_DEVICE = "ecp5-25k"
+
+
+@dataclasses.dataclass(frozen=True)
+class SynthOptions:
+    """How the ``"luts"`` objective synthesises a candidate (:func:`lut_cost`).
+
+    Attributes
+    ----------
+    device : str
+        Device key of :data:`fpga.synth.DEVICES`.
+    size : (int, int)
+        Frame ``(width, height)`` synthesised.
+    dsp_weight : float
+        LUT4 one DSP block counts for.
+    cache_dir : path or None
+        Folder of the on-disk synthesis cache (None: in memory only).
+    """
+
+    device: str = DEFAULT_DEVICE
+    size: tuple = DEFAULT_SYNTH_SIZE
+    dsp_weight: float = DSP_LUT4_WEIGHT
+    cache_dir: object = None
+
+    def check(self):
+        """Refuse an unknown device, a negative DSP weight or a bad frame size (ParameterError)."""
+        from fpga.synth import DEVICES
+        if self.device not in DEVICES:
+            raise ParameterError(f"device {self.device!r}: expected one of {', '.join(DEVICES)}")
+        w = self.dsp_weight
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not w >= 0:
+            raise ParameterError(f"dsp_weight must be a number >= 0, got {w!r}")
+        size = self.size
+        if len(tuple(size)) != 2 or not all(isinstance(v, (int, np.integer)) and v >= 2 for v in size):
+            raise ParameterError(f"synth_size must be (width, height), both integers >= 2; got {size!r}")
+
+    def lut_cost(self, config):
+        """:func:`lut_cost` of ``config`` with these options."""
+        return lut_cost(config, device=self.device, size=tuple(self.size), dsp_weight=self.dsp_weight,
+                        cache_dir=self.cache_dir)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -198,8 +237,7 @@ def _stage_order(config, objective):
 
 
 def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", golden_result=None, bisect=True,
-             max_passes=50, stages=None, device=DEFAULT_DEVICE, synth_size=DEFAULT_SYNTH_SIZE,
-             dsp_weight=DSP_LUT4_WEIGHT, cache_dir=None):
+             max_passes=50, stages=None, synth_options=None):
     """Narrowest configuration (greedy, per stage) meeting an SQNR budget on one clip.
 
     Parameters
@@ -220,10 +258,9 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
         Safety bound on passes over the stages.
     stages : sequence of str, optional
         Only narrow these stages (default: all).
-    device, synth_size, dsp_weight, cache_dir
-        Objective ``"luts"``: device key of :data:`fpga.synth.DEVICES`, frame size
-        ``(width, height)`` synthesised, LUT4 per DSP block, folder for the on-disk synthesis
-        cache (None: in memory only).
+    synth_options : SynthOptions, optional
+        Objective ``"luts"``: the device, frame size, DSP weight and cache folder of the
+        syntheses (default: ``SynthOptions()``).
 
     Returns
     -------
@@ -237,8 +274,8 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
     """
     p = pipelines.get(pipeline)
     start = _check_start(p, start)
-    stages = _check_options(p, start, objective, stages, min_sqnr_db, device, synth_size, dsp_weight)
-    synth_options = dict(device=device, size=tuple(synth_size), dsp_weight=dsp_weight, cache_dir=cache_dir)
+    synth_options = SynthOptions() if synth_options is None else synth_options
+    stages = _check_options(p, start, objective, stages, min_sqnr_db, synth_options)
     frames = check_clip(frames, allow_float=False)
     gold = golden_result if golden_result is not None else p.golden_model(frames, start.params)
 
@@ -258,7 +295,7 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
     def synth_of(cfg):
         key = cfg.to_toml()
         if key not in synthesised:
-            synthesised[key] = lut_cost(cfg, **synth_options)
+            synthesised[key] = synth_options.lut_cost(cfg)
         return synthesised[key]
 
     def better(trial, current):
@@ -306,7 +343,7 @@ def _check_start(p, start):
     return start
 
 
-def _check_options(p, start, objective, stages, min_sqnr_db, device, synth_size, dsp_weight):
+def _check_options(p, start, objective, stages, min_sqnr_db, synth_options):
     """Refuse bad options of :func:`optimize` before any model run; returns ``stages`` as a tuple."""
     if objective not in OBJECTIVES:
         raise ParameterError(f"objective must be one of {', '.join(OBJECTIVES)}; got {objective!r}")
@@ -317,13 +354,9 @@ def _check_options(p, start, objective, stages, min_sqnr_db, device, synth_size,
             raise ParameterError(f"stages: unknown {', '.join(map(repr, unknown)) or '(none given)'}; stages of "
                                  f"{p.name}: {', '.join(start.STAGES)}")
     if objective == "luts":
-        from fpga.synth import DEVICES
-        if device not in DEVICES:
-            raise ParameterError(f"device {device!r}: expected one of {', '.join(DEVICES)}")
-        if isinstance(dsp_weight, bool) or not isinstance(dsp_weight, (int, float)) or not dsp_weight >= 0:
-            raise ParameterError(f"dsp_weight must be a number >= 0, got {dsp_weight!r}")
-        if len(tuple(synth_size)) != 2 or not all(isinstance(v, (int, np.integer)) and v >= 2 for v in synth_size):
-            raise ParameterError(f"synth_size must be (width, height), both integers >= 2; got {synth_size!r}")
+        if not isinstance(synth_options, SynthOptions):
+            raise ParameterError(f"synth_options must be a SynthOptions, got {type(synth_options).__name__}")
+        synth_options.check()
     if isinstance(min_sqnr_db, bool) or not isinstance(min_sqnr_db, (int, float, np.integer, np.floating)) \
             or not math.isfinite(min_sqnr_db):
         raise ParameterError(f"min_sqnr_db must be a finite number of dB, got {min_sqnr_db!r}")

@@ -11,7 +11,7 @@ import golden
 from emdfx.cli import main
 from emdfx_base.errors import ParameterError
 from testvectors import stimuli
-from studies.optimize import optimize
+from studies.optimize import SynthOptions, optimize
 
 SHAPE = dict(T=8, H=24, W=32)  # tiny clips: the search runs the integer model ~100 times
 OUTPUTS = {"pixel-emd": ("d", "c", "dh", "dv"), "estmd": ("output",)}
@@ -123,9 +123,13 @@ def test_bad_objective_stage_device():
     with pytest.raises(ParameterError, match="unknown 'nope'"):
         optimize("pixel-emd", frames, 40.0, stages=["y", "nope"])
     with pytest.raises(ParameterError, match="device"):
-        optimize("pixel-emd", frames, 40.0, objective="luts", device="xc7")
+        optimize("pixel-emd", frames, 40.0, objective="luts", synth_options=SynthOptions(device="xc7"))
     with pytest.raises(ParameterError, match="dsp_weight"):
-        optimize("pixel-emd", frames, 40.0, objective="luts", dsp_weight=-1)
+        optimize("pixel-emd", frames, 40.0, objective="luts", synth_options=SynthOptions(dsp_weight=-1))
+    with pytest.raises(ParameterError, match="synth_size"):
+        optimize("pixel-emd", frames, 40.0, objective="luts", synth_options=SynthOptions(size=(8, 1)))
+    with pytest.raises(ParameterError, match="synth_options must be a SynthOptions"):
+        optimize("pixel-emd", frames, 40.0, objective="luts", synth_options={"device": "ecp5-25k"})
 
 
 def test_stages_limits_the_search():
@@ -144,8 +148,8 @@ def test_luts_objective_lowers_synthesised_luts(tmp_path, capsys):
     from fpga import synth
     synth.clear_synth_cache()
     frames = _frames("pixel-emd")
-    res = optimize("pixel-emd", frames, 30.0, objective="luts", stages=["y", "d"], synth_size=(8, 6),
-                   device="ecp5-25k", cache_dir=tmp_path / "cache")
+    res = optimize("pixel-emd", frames, 30.0, objective="luts", stages=["y", "d"],
+                   synth_options=SynthOptions(device="ecp5-25k", size=(8, 6), cache_dir=tmp_path / "cache"))
     sq, mask = _measure("pixel-emd", frames, res.config)
     assert mask and min(sq.values()) >= 30.0
     # The command line runs the same search; every synthesis is in the in-memory cache by now.

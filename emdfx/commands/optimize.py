@@ -85,7 +85,7 @@ def _json_float(v):
 
 
 def run(args):
-    from studies.optimize import optimize
+    from studies.optimize import SynthOptions, optimize
     from fpga.synth import DEVICES
     if not math.isfinite(args.min_sqnr):
         raise ParameterError(f"--min-sqnr must be a finite number of dB, got {args.min_sqnr}")
@@ -98,8 +98,9 @@ def run(args):
         raise ParameterError(f"--device {args.device!r}: expected one of {', '.join(DEVICES)}")
     stages = None if args.stages is None else [s.strip() for s in args.stages.split(",")]
     res = optimize(args.pipeline, frames, args.min_sqnr, start=start, objective=args.objective,
-                   bisect=not args.no_bisect, stages=stages, device=args.device, synth_size=size,
-                   dsp_weight=args.dsp_weight, cache_dir=os.path.join(out, "synth_cache"))
+                   bisect=not args.no_bisect, stages=stages,
+                   synth_options=SynthOptions(device=args.device, size=size, dsp_weight=args.dsp_weight,
+                                              cache_dir=os.path.join(out, "synth_cache")))
 
     os.makedirs(out, exist_ok=True)
     doc = {
