@@ -18,6 +18,8 @@
     config.toml        the integer-model config
     run_verilator.sh   build + run with Verilator 5 (testvectors.verilator)
     run_iverilog.sh    build + run with Icarus Verilog
+    test_dut.py        cocotb 2.x testbench with cocotbext-axi source/sink (testvectors/cocotb_test_dut.py)
+    run_cocotb.py      builds dut.v with Verilator and runs test_dut.py (testvectors/cocotb_runner.py)
     manifest.json      pipeline, geometry, frame counts, latency, external stores ({} when on
                        chip, else name -> word width and depth), config, packings, sha256 of every file
 
@@ -26,6 +28,7 @@ The pipelines (config class, hardware, integer model) come from the registry, :m
 """
 
 import hashlib
+import importlib.resources
 import json
 import os
 import tomllib
@@ -68,6 +71,11 @@ VVP="${VVP:-vvp}"
 "$VVP" -n tb.vvp "$@" | tee iverilog.log
 grep -q '^PASS' iverilog.log
 """
+
+
+#: The cocotb testbench and its runner: folder file -> module file of this package (copied as they are;
+#: both read manifest.json at run time).
+COCOTB_FILES = {"test_dut.py": "cocotb_test_dut.py", "run_cocotb.py": "cocotb_runner.py"}
 
 
 def _module_name(pipeline):
@@ -202,6 +210,8 @@ def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, sour
         put("config.toml", toml_text)
         put("run_verilator.sh", VERILATOR_SCRIPT, 0o755)
         put("run_iverilog.sh", IVERILOG_SCRIPT, 0o755)
+        for name, source_file in COCOTB_FILES.items():
+            put(name, importlib.resources.files(__package__).joinpath(source_file).read_text(), 0o755)
 
         names = sorted(os.listdir(stage))
         manifest = {
@@ -291,7 +301,8 @@ def verify(folder):
 
 
 #: What run_verilator.sh and run_iverilog.sh build inside the folder: not reported as extra files.
-BUILD_PRODUCTS = ("obj_dir", "obj_dir.build.log", "tb.vvp", "iverilog.log", "verilator.log")
+BUILD_PRODUCTS = ("obj_dir", "obj_dir.build.log", "tb.vvp", "iverilog.log", "verilator.log",
+                  "sim_build", "results.xml", "__pycache__")
 
 _INT = (int,)
 _NUM = (int, float)

@@ -1,0 +1,268 @@
+"""cocotb 2.x testbench of an emdfx vector folder (``test_dut.py``, written by ``emdfx vectors``).
+
+Run it with ``python run_cocotb.py`` in the folder (Verilator through ``cocotb_tools.runner``).
+It needs only cocotb, cocotbext-axi and the folder: ``manifest.json`` (geometry, packing,
+expected status and overflow), ``stimulus.hex`` and ``expected.hex`` (one word per beat,
+``{tlast, tuser, tdata}``; edit ``expected.hex`` and the comparison follows it).
+
+Tests:
+
+* ``stream_bit_exact``: the whole stimulus through an AXI4-Stream source with random input
+  pauses into a sink with random back-pressure (both from a seeded generator); every output
+  word, ``tuser`` and ``tlast`` included, equals ``expected.hex``; the first mismatches are
+  reported with frame/row/column. ``status`` is 0 and ``overflow`` the expected value.
+* ``reset_mid_stream``: a reset in the middle of the stream, then the whole stimulus again,
+  bit-exact (frame-0 semantics after reset).
+* ``short_line_fault``: one line of the last frame ends early (``tlast``); the output frames
+  stay well formed (every line ``W`` beats with ``tlast``, ``H`` lines, ``tuser`` on the first
+  beat only), frames before the broken one are exact, and ``status`` is ``short_line`` only.
+
+A protocol monitor runs in every test: ``m_axis_tvalid`` and the payload (``tdata``, ``tuser``,
+``tlast``) held while ``tvalid & !tready`` (on both streams), and no X/Z on any output after
+reset. Environment: ``EMDFX_SEED`` (pause generators), ``EMDFX_PAUSE`` (pause probability).
+"""
+
+import json
+import os
+import random
+
+import cocotb
+from cocotb.clock import Clock
+from cocotb.triggers import ClockCycles, ReadOnly, RisingEdge, with_timeout
+from cocotb.utils import get_sim_time
+from cocotbext.axi import AxiStreamBus, AxiStreamFrame, AxiStreamSink, AxiStreamSource
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+with open(os.path.join(HERE, "manifest.json")) as _fh:
+    MANIFEST = json.load(_fh)
+W, H, T = (MANIFEST["input"][k] for k in ("width", "height", "frames"))
+W_OUT, H_OUT, T_OUT = (MANIFEST["output"][k] for k in ("width", "height", "frames"))
+SEED = int(os.environ.get("EMDFX_SEED", MANIFEST["testbench"]["seed"]))
+PAUSE = float(os.environ.get("EMDFX_PAUSE", "0.25"))
+SHORT_LINE = 1 << 0          # status bit 0 (docs/hardware-interface.md)
+RESET_CYCLES = 4
+
+
+def read_hex(path):
+    """Words of a ``$readmemh`` file (``//`` comments and blank lines skipped)."""
+    words = []
+    with open(path) as fh:
+        for line in fh:
+            text = line.split("//", 1)[0].strip()
+            if text:
+                words.append(int(text, 16))
+    return words
+
+
+def beats(name):
+    """``[(tdata, tuser, tlast)]`` of ``<name>.hex`` (packing from the manifest)."""
+    pack = MANIFEST["packing"][name]
+    mask = (1 << pack["tdata_bits"]) - 1
+    return [(w & mask, (w >> pack["tuser_bit"]) & 1, (w >> pack["tlast_bit"]) & 1)
+            for w in read_hex(os.path.join(HERE, f"{name}.hex"))]
+
+
+def lines_of(words):
+    """Split beats at ``tlast`` into AXI4-Stream frames, one per line (``tuser`` per beat)."""
+    lines, cur = [], []
+    for beat in words:
+        cur.append(beat)
+        if beat[2]:
+            lines.append(cur)
+            cur = []
+    if cur:
+        lines.append(cur)
+    return lines
+
+
+def axis_frame(line):
+    return AxiStreamFrame(tdata=[b[0] for b in line], tuser=[b[1] for b in line])
+
+
+def received_beats(frame):
+    """``[(tdata, tuser, tlast)]`` of a frame the sink received (``tuser`` list or one value)."""
+    n = len(frame.tdata)
+    tuser = frame.tuser if isinstance(frame.tuser, list) else [int(frame.tuser or 0)] * n
+    return [(int(frame.tdata[k]), int(tuser[k]), int(k == n - 1)) for k in range(n)]
+
+
+def pauses(rng, p):
+    """Endless seeded pause pattern: True (pause) with probability ``p`` each cycle."""
+    while True:
+        yield rng.random() < p
+
+
+class Bench:
+    """Clock, reset, source, sink and protocol monitor around the DUT."""
+
+    def __init__(self, dut, seed):
+        self.dut = dut
+        self.errors = []
+        rng = random.Random(seed)
+        dut.aresetn.value = 0
+        Clock(dut.aclk, 10, unit="ns").start()
+        # byte_lanes=1: one beat is one sample, whatever the tdata width (no tkeep).
+        self.source = AxiStreamSource(AxiStreamBus.from_prefix(dut, "s_axis"), dut.aclk, dut.aresetn,
+                                      reset_active_level=False, byte_lanes=1)
+        self.sink = AxiStreamSink(AxiStreamBus.from_prefix(dut, "m_axis"), dut.aclk, dut.aresetn,
+                                  reset_active_level=False, byte_lanes=1)
+        self.source.set_pause_generator(pauses(random.Random(rng.random()), PAUSE))
+        self.sink.set_pause_generator(pauses(random.Random(rng.random()), PAUSE))
+        self.rng = rng
+        self.out_of_reset = False
+        cocotb.start_soon(self.monitor())
+
+    async def reset(self):
+        self.dut.aresetn.value = 0
+        self.out_of_reset = False
+        await ClockCycles(self.dut.aclk, RESET_CYCLES)
+        self.source.clear()
+        self.sink.clear()
+        self.dut.aresetn.value = 1
+        await RisingEdge(self.dut.aclk)
+        self.out_of_reset = True
+
+    def _sample(self, prefix):
+        d = self.dut
+        return tuple(getattr(d, f"{prefix}_{s}").value for s in ("tvalid", "tready", "tdata", "tuser", "tlast"))
+
+    async def monitor(self):
+        """AXI4-Stream handshake rules on both streams and no X/Z on the outputs after reset."""
+        d = self.dut
+        outputs = [d.m_axis_tvalid, d.m_axis_tdata, d.m_axis_tuser, d.m_axis_tlast, d.s_axis_tready, d.status]
+        if hasattr(d, "overflow"):
+            outputs.append(d.overflow)
+        prev = {}
+        while True:
+            await RisingEdge(d.aclk)
+            await ReadOnly()
+            if not (self.out_of_reset and str(d.aresetn.value) == "1"):
+                prev = {}
+                continue
+            for sig in outputs:
+                if any(c not in "01" for c in str(sig.value)):
+                    self.error(f"{sig._name} = {sig.value} (X/Z) after reset")
+            for prefix in ("m_axis", "s_axis"):
+                cur = [str(v) for v in self._sample(prefix)]
+                old = prev.get(prefix)
+                if old is not None and old[0] == "1" and old[1] == "0":
+                    if cur[0] != "1":
+                        self.error(f"{prefix}_tvalid dropped before tready")
+                    elif cur[2:] != old[2:]:
+                        self.error(f"{prefix} payload changed while tvalid & !tready: {old[2:]} -> {cur[2:]}")
+                prev[prefix] = cur
+
+    def error(self, message):
+        if len(self.errors) < 20:
+            self.dut._log.error("PROTOCOL %s (at %d ns)", message, get_sim_time("ns"))
+        self.errors.append(message)
+
+    async def send_lines(self, lines):
+        for line in lines:
+            await self.source.send(axis_frame(line))
+
+    async def receive(self, n_lines, cycles):
+        """``n_lines`` lines from the sink (fails after ``cycles`` clock periods)."""
+        async def take():
+            return [await self.sink.recv() for _ in range(n_lines)]
+        return await with_timeout(take(), cycles * 10, "ns")
+
+    async def drain(self):
+        """Wait until the source is idle and the DUT has flushed (a frame's worth of margin)."""
+        await self.source.wait()
+        await ClockCycles(self.dut.aclk, int((2 * MANIFEST["flush"] + 64 + W * H) / max(0.05, 1 - PAUSE)))
+
+    def check_protocol(self):
+        assert not self.errors, f"{len(self.errors)} protocol violations, first: {self.errors[:5]}"
+
+
+def budget(n_beats):
+    """Clock periods for ``n_beats`` input beats with pauses and back-pressure (with margin)."""
+    return int(4 * (n_beats + (T + 2) * (MANIFEST["flush"] + 64)) / max(0.05, 1 - PAUSE) ** 2) + 10_000
+
+
+def compare(got, want, log):
+    """Mismatch count of two beat lists, the first ones logged with frame/row/column."""
+    bad = 0
+    frame_beats = W_OUT * H_OUT
+    for k, (g, e) in enumerate(zip(got, want)):
+        if g != e:
+            if bad < 10:
+                f, r, c = k // frame_beats, (k % frame_beats) // W_OUT, k % W_OUT
+                log.error("MISMATCH frame %d row %d col %d: got tdata=%#x tuser=%d tlast=%d, "
+                          "expected tdata=%#x tuser=%d tlast=%d", f, r, c, *g, *e)
+            bad += 1
+    return bad + abs(len(got) - len(want))
+
+
+async def run_whole_stream(bench):
+    stim, want = beats("stimulus"), beats("expected")
+    out_lines = len(lines_of(want))
+    cocotb.start_soon(bench.send_lines(lines_of(stim)))
+    frames = await bench.receive(out_lines, budget(len(stim)))
+    await bench.drain()
+    got = [b for f in frames for b in received_beats(f)]
+    extra = bench.sink.count()
+    bad = compare(got, want, bench.dut._log)
+    assert bad == 0, f"{bad} mismatching output words of {len(want)}"
+    assert extra == 0, f"{extra} output lines beyond the {out_lines} expected"
+    assert int(bench.dut.status.value) == MANIFEST["testbench"]["expected_status"], \
+        f"status = {int(bench.dut.status.value):#x}"
+    if hasattr(bench.dut, "overflow"):
+        assert int(bench.dut.overflow.value) == MANIFEST["testbench"]["expected_overflow"], \
+            f"overflow = {int(bench.dut.overflow.value):#x}"
+    bench.dut._log.info("%d output words bit-exact", len(want))
+
+
+@cocotb.test()
+async def stream_bit_exact(dut):
+    bench = Bench(dut, SEED)
+    await bench.reset()
+    await run_whole_stream(bench)
+    bench.check_protocol()
+
+
+@cocotb.test()
+async def reset_mid_stream(dut):
+    bench = Bench(dut, SEED + 1)
+    await bench.reset()
+    stim = beats("stimulus")
+    sender = cocotb.start_soon(bench.send_lines(lines_of(stim)))
+    # Somewhere in the second half of the stream: state in every stage, output in flight.
+    await ClockCycles(dut.aclk, bench.rng.randrange(len(stim) // 2, len(stim)))
+    sender.cancel()
+    await bench.reset()
+    await run_whole_stream(bench)
+    bench.check_protocol()
+
+
+@cocotb.test()
+async def short_line_fault(dut):
+    bench = Bench(dut, SEED + 2)
+    await bench.reset()
+    lines = lines_of(beats("stimulus"))
+    bad_frame = T - 1
+    bad = bad_frame * H + H // 2
+    cut = lines[bad][:max(1, W // 2)]
+    lines[bad] = cut[:-1] + [(cut[-1][0], cut[-1][1], 1)]
+    lines += lines_of(beats("stimulus"))[:H]      # one good frame after the fault: the restart
+    await bench.send_lines(lines)
+    await bench.drain()
+    got = [received_beats(bench.sink.recv_nowait()) for _ in range(bench.sink.count())]
+    log = dut._log
+    for k, line in enumerate(got):
+        assert len(line) == W_OUT, f"output line {k}: {len(line)} beats, expected {W_OUT}"
+        first = k % H_OUT == 0
+        assert [b[1] for b in line] == [int(first)] + [0] * (W_OUT - 1), f"output line {k}: tuser {[b[1] for b in line]}"
+    assert len(got) % H_OUT == 0, f"{len(got)} output lines: not whole frames of {H_OUT}"
+    # Output frames finished before the broken input frame began are the exact results.
+    want = beats("expected")
+    exact = max(0, bad_frame - 1 - MANIFEST["frame_delay"]) * W_OUT * H_OUT
+    flat = [b for line in got for b in line]
+    mismatches = compare(flat[:exact], want[:exact], log)
+    assert mismatches == 0, f"{mismatches} mismatches in the output frames before the fault"
+    status = int(dut.status.value)
+    assert status == SHORT_LINE, f"status = {status:#x}, expected {SHORT_LINE:#x} (short_line)"
+    log.info("%d output frames well formed after a short line in frame %d; status %#x",
+             len(got) // H_OUT, bad_frame, status)
+    bench.check_protocol()
