@@ -37,3 +37,19 @@ def test_cocotb_testbench_passes(tmp_path, pipeline, stimulus):
         assert re.search(rf"test_dut\.{test}\s+PASS", out), out[-4000:]
     # The run's build products do not count as extra files of the export.
     assert vectors.verify(folder) == []
+    if pipeline == "pixel-emd":
+        # One wrong expected word (the lowest tdata bit of frame 1, row 2, column 3) is found and named.
+        m = vectors.json.loads((folder / "manifest.json").read_text())
+        w_out, h_out = m["output"]["width"], m["output"]["height"]
+        hex_path = folder / "expected.hex"
+        lines = hex_path.read_text().splitlines()
+        words = [k for k, line in enumerate(lines) if line.split("//", 1)[0].strip()]
+        k = words[w_out * h_out + 2 * w_out + 3]
+        digits = len(lines[k].strip())
+        lines[k] = format(int(lines[k], 16) ^ 1, f"0{digits}x")
+        hex_path.write_text("\n".join(lines) + "\n")
+        code, out = _run(folder, "--tests", "stream_bit_exact")
+        assert code == 1, out[-4000:]
+        assert "MISMATCH frame 1 row 2 col 3" in out
+        assert "1 mismatching output words" in out
+        assert "FAIL: 0 of 1 cocotb tests passed" in out
