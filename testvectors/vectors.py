@@ -20,6 +20,8 @@ manifest); :func:`write_vectors` writes it, atomically (:func:`emdfx_base.atomic
     config.toml        the integer-model config
     run_verilator.sh   build + run with Verilator 5 (testvectors.verilator)
     run_iverilog.sh    build + run with Icarus Verilog
+    test_dut.py        cocotb 2.x testbench with cocotbext-axi source/sink (testvectors/cocotb_test_dut.py)
+    run_cocotb.py      builds dut.v with Verilator and runs test_dut.py (testvectors/cocotb_runner.py)
     manifest.json      pipeline, geometry, frame counts, latency, external stores ({} when on
                        chip, else name -> word width and depth), config, packings, sha256 of every file
 
@@ -28,6 +30,7 @@ The pipelines (config class, hardware, integer model) come from the registry, :m
 """
 
 import hashlib
+import importlib.resources
 import io
 import json
 import os
@@ -72,6 +75,11 @@ VVP="${VVP:-vvp}"
 "$VVP" -n tb.vvp "$@" | tee iverilog.log
 grep -q '^PASS' iverilog.log
 """
+
+
+#: The cocotb testbench and its runner: folder file -> module file of this package (copied as they are;
+#: both read manifest.json at run time).
+COCOTB_FILES = {"test_dut.py": "cocotb_test_dut.py", "run_cocotb.py": "cocotb_runner.py"}
 
 
 def _module_name(pipeline):
@@ -200,6 +208,8 @@ def build_vectors(pipeline, frames, config=None, *, stall=0.0, seed=1, source=No
     files["config.toml"] = toml_text.encode()
     files["run_verilator.sh"] = VERILATOR_SCRIPT.encode()
     files["run_iverilog.sh"] = IVERILOG_SCRIPT.encode()
+    for name, source_file in COCOTB_FILES.items():
+        files[name] = importlib.resources.files(__package__).joinpath(source_file).read_bytes()
 
     manifest = {
         "emdfx_vectors": MANIFEST_VERSION,
@@ -231,7 +241,7 @@ def build_vectors(pipeline, frames, config=None, *, stall=0.0, seed=1, source=No
                   for name in sorted(files)},
     }
     files["manifest.json"] = (json.dumps(manifest, indent=2) + "\n").encode()
-    return VectorFolder(files, frozenset(("run_verilator.sh", "run_iverilog.sh")), manifest)
+    return VectorFolder(files, frozenset(("run_verilator.sh", "run_iverilog.sh", *COCOTB_FILES)), manifest)
 
 
 def write_vectors(out, pipeline, frames, config=None, *, stall=0.0, seed=1, source=None, external_stores=False):
@@ -333,7 +343,8 @@ def verify(folder):
 
 
 #: What run_verilator.sh and run_iverilog.sh build inside the folder: not reported as extra files.
-BUILD_PRODUCTS = ("obj_dir", "obj_dir.build.log", "tb.vvp", "iverilog.log", "verilator.log")
+BUILD_PRODUCTS = ("obj_dir", "obj_dir.build.log", "tb.vvp", "iverilog.log", "verilator.log",
+                  "sim_build", "results.xml", "__pycache__")
 
 _INT = (int,)
 _NUM = (int, float)
