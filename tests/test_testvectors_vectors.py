@@ -226,7 +226,7 @@ def test_builder_output_is_what_the_writer_writes(tmp_path, external):
     for name, content in built.files.items():
         assert (tmp_path / "v" / name).read_bytes() == content, name
         assert os.access(tmp_path / "v" / name, os.X_OK) == (name in built.executable), name
-    assert built.executable == {"run_verilator.sh", "run_iverilog.sh"}
+    assert built.executable == {"run_verilator.sh", "run_iverilog.sh", "run_cocotb.py", "test_dut.py"}
     assert bool(m["external_stores"]) == external
     assert vectors.verify(tmp_path / "v") == []
     # The rebuild takes the folder's frame-store choice from its manifest.
