@@ -6,7 +6,8 @@ and so can anyone comparing two runs.
 - :func:`sqnr_db`: signal-to-quantisation-noise ratio of one output.
 - :func:`max_abs_error_lsb`: worst error in units of the output format's LSB.
 - :func:`mask_agreement`: fraction of equal samples (the pixelEMD hysteresis mask).
-- :func:`hit_rate`: ESTMD detection, the output peak within ``radius`` px of the true target.
+- :func:`hit_rate`: ESTMD detection, the output peak within ``radius`` px of the true target
+  (:func:`distance`: Euclidean or box).
 - :func:`memory_bits_per_pixel` (and :func:`memory_breakdown`): the frame-store cost of a config,
   read off the word layouts of the hardware's frame stores (``hdl.PixelEMD.store_layouts``,
   ``hdl.ESTMD.store_layouts``), so the study counts what the hardware stores.
@@ -26,7 +27,7 @@ from golden.pixel_emd import NEIGHBORHOODS
 from hdl import ESTMD, PixelEMD
 from hdl.hysteresis import history_layout
 
-__all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "memory_breakdown",
+__all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "distance", "NORMS", "memory_breakdown",
            "memory_bits_per_pixel", "HYSTERESIS_HISTORY_BITS"]
 
 #: Hysteresis bits stored per pixel, per neighbourhood, as the hardware stores them
@@ -123,7 +124,7 @@ def mask_agreement(a, b):
     return float(np.count_nonzero(a == b)) / a.size
 
 
-def hit_rate(output, track, *, radius=3, warmup=10, subsample=1):
+def hit_rate(output, track, *, radius=3, warmup=10, subsample=1, norm="euclidean"):
     """Fraction of frames whose output peak lies within ``radius`` px of the true target.
 
     Parameters
@@ -139,6 +140,10 @@ def hit_rate(output, track, *, radius=3, warmup=10, subsample=1):
     subsample : int
         The ESTMD's receptor sampling ``k``: a peak at receptor ``i`` is at input pixel
         ``k i + (k - 1) / 2``, the centre of its block.
+    norm : {"euclidean", "box"}
+        How the distance is measured: ``"euclidean"`` (SPEC) or ``"box"``, the larger of the row
+        and the column distance (a hit lies within ``radius`` px in both row and column, as the
+        real clips' ``track_dev.csv`` are scored).
 
     Returns
     -------
@@ -163,6 +168,8 @@ def hit_rate(output, track, *, radius=3, warmup=10, subsample=1):
         raise ParameterError(f"hit_rate: radius must be a number >= 0, got {radius!r}")
     if isinstance(subsample, bool) or not isinstance(subsample, (int, np.integer)) or subsample < 1:
         raise ParameterError(f"hit_rate: subsample must be an integer >= 1, got {subsample!r}")
+    if norm not in NORMS:
+        raise ParameterError(f"hit_rate: norm must be one of {NORMS}, got {norm!r}")
     T = out.shape[0]
     flat = out.reshape(T, -1)
     idx = np.argmax(flat, axis=1)
@@ -173,9 +180,24 @@ def hit_rate(output, track, *, radius=3, warmup=10, subsample=1):
     scored = (np.arange(T) >= warmup) & np.all(np.isfinite(track), axis=1)
     if not scored.any():
         return math.nan
-    dist = np.hypot(peak[:, 0] - track[:, 0], peak[:, 1] - track[:, 1])
+    dist = distance(peak, track, norm)
     hits = scored & (peak_value > 0) & (dist <= radius)
     return float(np.count_nonzero(hits)) / float(np.count_nonzero(scored))
+
+
+NORMS = ("euclidean", "box")
+
+
+def distance(a, b, norm="euclidean"):
+    """Per-frame distance between two ``(T, 2)`` tracks of ``(row, col)``: ``"euclidean"``, or
+    ``"box"`` (the larger of the row and column distances). NaN where either is NaN."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    dr, dc = np.abs(a[..., 0] - b[..., 0]), np.abs(a[..., 1] - b[..., 1])
+    if norm == "euclidean":
+        return np.hypot(dr, dc)
+    if norm == "box":
+        return np.maximum(dr, dc)
+    raise ParameterError(f"distance: norm must be one of {NORMS}, got {norm!r}")
 
 
 def memory_breakdown(config):
