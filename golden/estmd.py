@@ -30,7 +30,8 @@ from .lowpass import alpha, lowpass
 __all__ = [
     "ESTMDParams", "ESTMDResult", "estmd", "ESTMDStepper",
     "receptor_sampling", "gaussian_kernel", "retina_blur", "photoreceptor", "lamina",
-    "medulla_split", "fdsr", "LI_KERNEL", "LI_CENTRE", "LI_RING", "LI_RING_CELLS", "lateral_inhibition", "lobula", "peak_position",
+    "medulla_split", "fdsr", "LI_KERNEL", "LI_CENTRE", "LI_RING", "LI_RING_CELLS", "li_kernel", "li_anchor",
+    "lateral_inhibition", "lobula", "peak_position", "MAX_LI_SCALE",
 ]
 
 POLARITIES = ("dark", "light", "both")
@@ -73,6 +74,10 @@ class ESTMDParams:
         Target contrast the lobula correlates for.
     lateral_inhibition : {"kernel", "velocity"}
         The fixed 5x5 kernel (all models) or Wang's velocity inhibition (golden only).
+    li_scale : int
+        Scale ``s`` of the inhibition kernel: ``kron(LI_KERNEL, ones((s, s)))``, ``5 s x 5 s``
+        receptors, every ``s x s`` block weighted as the original cell (1 = the thesis kernel).
+        :meth:`for_target` derives it from the target size.
     block, search, surround, k1, k2
         Velocity inhibition: SAD block side, search range, centre-surround kernel side, gains.
     """
@@ -90,6 +95,7 @@ class ESTMDParams:
     fps: float = 30.0
     polarity: str = "dark"
     lateral_inhibition: str = "kernel"
+    li_scale: int = 1
     block: int = 5
     search: int = 4
     surround: int = 7
@@ -116,6 +122,9 @@ class ESTMDParams:
         if self.lateral_inhibition not in LATERAL_INHIBITIONS:
             raise ParameterError(
                 f"lateral_inhibition must be one of {LATERAL_INHIBITIONS}, got {self.lateral_inhibition!r}")
+        if not _is_int(self.li_scale) or not 1 <= self.li_scale <= MAX_LI_SCALE:
+            raise ParameterError(f"li_scale must be an integer in 1..{MAX_LI_SCALE} (receptors per side of one "
+                                 f"inhibition-kernel cell), got {self.li_scale!r}")
         for name in ("block", "surround"):
             n = getattr(self, name)
             if not _is_int(n) or n < 3 or n % 2 == 0:
@@ -126,6 +135,68 @@ class ESTMDParams:
             k = getattr(self, name)
             if not _is_real(k) or not math.isfinite(k):
                 raise ParameterError(f"{name} must be a finite number, got {k!r}")
+
+    #: Largest ``li_scale`` :meth:`for_target` picks before it subsamples instead (a kernel of
+    #: at most 20 x 20 receptors).
+    TARGET_MAX_LI_SCALE = 4
+
+    @classmethod
+    def for_target(cls, size_px, fps=30.0, subsample=None, **overrides):
+        """Parameters set up for a target of ``size_px`` input pixels (docs/models.md, "Target scale").
+
+        The rule, with ``d`` the target's larger side in input pixels:
+
+        1. kernel cell ``n = ceil(d / 3)`` input pixels: the target then fits the kernel's
+           uninhibited centre (the 3 x 3 cells weighted 2 and 0), and the inhibitory ring starts
+           just outside it;
+        2. receptor spacing ``k = subsample``; by default (None) ``ceil(n / 4)``: one receptor
+           per input pixel while the kernel stays within :attr:`TARGET_MAX_LI_SCALE` receptors
+           per cell, coarser for larger targets (give ``subsample`` to trade resolution for
+           ``k**2`` less state memory);
+        3. ``li_scale = max(1, round(n / k))`` (half up), so that ``k * li_scale`` is about ``n``;
+        4. retina blur: the thesis's optics (a Gaussian of 1 px on a 1 px pixel, total variance
+           ``1 + 1/12`` px**2) kept in input pixels; the ``k x k`` block average supplies
+           ``k**2 / 12`` of it, the Gaussian (in receptors) the rest:
+           ``blur_sigma**2 = (13 - k**2) / (12 k**2)``, ``blur_size = 3``; where that is below
+           ``0.3**2`` (``k >= 3``) ``blur_size = 1`` (the block average alone).
+
+        ``k = 1`` and ``d <= 3`` give the defaults (the thesis kernel and blur).
+
+        Parameters
+        ----------
+        size_px : float or (float, float)
+            Target size in input pixels: one number, or ``(height, width)``.
+        fps : float
+            The clip's frame rate.
+        subsample : int, optional
+            Receptor spacing ``k``; None for the rule's choice.
+        **overrides
+            Any other :class:`ESTMDParams` field (also one of the derived ones, which then wins).
+
+        Returns
+        -------
+        ESTMDParams
+        """
+        sizes = size_px if isinstance(size_px, (tuple, list)) else (size_px,)
+        if not 1 <= len(sizes) <= 2 or not all(_is_real(v) and v > 0 and math.isfinite(v) for v in sizes):
+            raise ParameterError(f"target size must be a positive number of pixels or a (height, width) pair, "
+                                 f"got {size_px!r}")
+        d = float(max(sizes))
+        n = max(1, math.ceil(d / 3 - 1e-9))
+        if subsample is None:
+            k = math.ceil(n / cls.TARGET_MAX_LI_SCALE)
+        elif _is_int(subsample) and subsample >= 1:
+            k = int(subsample)
+        else:
+            raise ParameterError(f"subsample must be an integer >= 1 (pixels per receptor side), got {subsample!r}")
+        s = max(1, math.floor(n / k + 0.5))
+        var = (13 - k * k) / (12 * k * k)
+        blur = {"blur_size": 3, "blur_sigma": math.sqrt(var)} if var >= 0.09 else {"blur_size": 1}
+        if k == 1:
+            blur["blur_sigma"] = 1.0   # exactly the default (var = 1)
+        kw = {"subsample": k, "li_scale": s, "fps": fps, **blur}
+        kw.update(overrides)
+        return cls(**kw)
 
     def alphas(self):
         """Recursion coefficients of the six lowpass stages at ``fps``, keyed by the tau's name.
@@ -291,9 +362,78 @@ LI_KERNEL[tuple(zip(*LI_RING_CELLS))] = LI_RING
 LI_KERNEL.flags.writeable = False  # a shared constant: the integer model reads it too
 
 
-def lateral_inhibition(f):
-    """``g = max(conv2(f, LI_KERNEL), 0)`` per frame, zero padding."""
-    g = _conv2(f, LI_KERNEL)
+MAX_LI_SCALE = 16
+"""Largest :attr:`ESTMDParams.li_scale` (an 80 x 80 receptor kernel)."""
+
+
+def li_kernel(li_scale=1):
+    """The lateral-inhibition kernel at scale ``s``: ``kron(LI_KERNEL, ones((s, s)))``.
+
+    ``5 s x 5 s`` integer weights: an ``s x s`` centre block of 2, the 8 blocks around it 0, the
+    16 outer blocks -1; ``li_kernel(1)`` is :data:`LI_KERNEL`. It is applied at the anchor
+    :func:`li_anchor` (the centre for odd ``s``). Not normalised: the sum of a block's ``s**2``
+    cells stands for the one cell of the scale-1 kernel, so ``g`` grows as ``s**2`` for a target
+    that fills the centre block (the integer model's ``li`` gain follows, ``fixedpoint.config``).
+    """
+    if not _is_int(li_scale) or li_scale < 1:
+        raise ParameterError(f"li_scale must be an integer >= 1, got {li_scale!r}")
+    k = np.kron(np.asarray(LI_KERNEL), np.ones((li_scale, li_scale)))
+    k.flags.writeable = False
+    return k
+
+
+def li_anchor(li_scale=1):
+    """Row (and column) of :func:`li_kernel` that stands for the output pixel: ``(5 s - 1) // 2``.
+
+    The centre for odd ``s``; for even ``s`` the kernel has no centre cell, and the centre block
+    covers offsets ``-(s - 1) // 2 .. s // 2`` around the pixel (it reaches one more cell down and
+    right than up and left).
+    """
+    return (5 * li_scale - 1) // 2
+
+
+def _block_sums(f, s, pad):
+    """``B[..., i, j] = sum of the s x s block of f zero-padded by pad whose top-left is (i, j)``."""
+    T, H, W = f.shape
+    P = np.zeros((T, H + 2 * pad, W + 2 * pad))
+    P[:, pad:pad + H, pad:pad + W] = f
+    n_r, n_c = P.shape[1] - s + 1, P.shape[2] - s + 1
+    rows = P[:, :n_r].copy()
+    for u in range(1, s):
+        rows += P[:, u:u + n_r]
+    B = rows[:, :, :n_c].copy()
+    for v in range(1, s):
+        B += rows[:, :, v:v + n_c]
+    return B
+
+
+def lateral_inhibition(f, li_scale=1):
+    """``g = max(conv2(f, li_kernel(s)), 0)`` per frame, zero padding, anchored at :func:`li_anchor`.
+
+    ``g[y, x] = sum K[i, j] f[y + i - a, x + j - a]`` (``K = li_kernel(s)``, ``a = li_anchor(s)``;
+    the kernel is symmetric for odd ``s``, so this is also the convolution). Computed as
+    ``s x s`` block sums of ``f``, of which the centre block counts twice and the 16 outer
+    blocks once, negatively.
+    """
+    f = np.asarray(f, dtype=np.float64)
+    if f.ndim == 2:
+        return lateral_inhibition(f[None], li_scale)[0]
+    s = li_scale
+    if not _is_int(s) or s < 1:
+        raise ParameterError(f"li_scale must be an integer >= 1, got {s!r}")
+    T, H, W = f.shape
+    c = li_anchor(s) - 2 * s          # the centre block starts c cells up and left of the pixel
+    pad = 3 * s
+    B = _block_sums(f, s, pad)
+
+    def block(bi, bj):
+        y0, x0 = pad - c + (bi - 2) * s, pad - c + (bj - 2) * s
+        return B[:, y0:y0 + H, x0:x0 + W]
+
+    ring = np.zeros_like(f)
+    for bi, bj in LI_RING_CELLS:
+        ring += block(bi, bj)
+    g = LI_CENTRE * block(2, 2) + LI_RING * ring
     return np.maximum(g, 0.0, out=g)
 
 
@@ -422,8 +562,8 @@ class ESTMDStepper:
         f_on, z_on = fdsr(on, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_on"), return_state=True)
         f_off, z_off = fdsr(off, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_off"), return_state=True)
         if p.lateral_inhibition == "kernel":
-            g_on = lateral_inhibition(f_on)
-            g_off = lateral_inhibition(f_off)
+            g_on = lateral_inhibition(f_on, p.li_scale)
+            g_off = lateral_inhibition(f_off, p.li_scale)
         else:
             U, V = velocity.motion_field(I, p.block, p.search, prev=z.get("retina"))
             w = velocity.velocity_difference(U, V, p.surround)
