@@ -551,7 +551,7 @@ class ESTMDConfig(_Config):
     ``fdsr_state``     ``S`` per channel
     ``abar``           the constant ``1 - alpha(tau_fast)``, with the FDSR gain
     ``fdsr``           ``f = (1 - a_fast) (v - S[n-1])`` where ``v > S[n-1]``, else 0
-    ``li``             ``g = max(conv2(f, K), 0)``
+    ``li``             ``g = max(conv2(f, K), 0)``, ``K = kron(LI_KERNEL, ones((s, s)))`` (``li_scale = s``)
     ``lobula_state``   ``D = LP(g, tau_lobula)``
     ``output``         ``g_on * D_off`` (dark), ``g_off * D_on`` (light), or their sum
     """
@@ -577,15 +577,32 @@ class ESTMDConfig(_Config):
 
     def check_frame(self, width, height):
         """Refuse a frame size this config cannot run or build at: the hardware needs at least two
-        receptors per row and one row (``subsample`` against the frame)."""
+        receptors per row and one row (``subsample`` against the frame), and a scaled inhibition
+        kernel (``5 li_scale`` receptors a side, ``li_scale > 1``) must fit the receptor frame (the
+        thesis kernel, ``li_scale = 1``, runs at any frame size)."""
         k = self.params.subsample
         if width // k < 2 or height // k < 1:
             raise ParameterError(f"subsample={k} needs a frame at least {2 * k}x{k} pixels (2 receptors wide, "
                                  f"1 high); the frame is {width}x{height}")
+        n = 5 * self.params.li_scale
+        if self.params.li_scale > 1 and (width // k < n or height // k < n):
+            raise ParameterError(f"li_scale={self.params.li_scale} makes a {n}x{n}-receptor inhibition kernel, larger "
+                                 f"than the {width // k}x{height // k} receptors of a {width}x{height} frame at "
+                                 f"subsample={k}; lower li_scale")
+
+    @staticmethod
+    def li_shift(params):
+        """Power-of-two normalisation of the scaled inhibition kernel: ``2 ceil(log2 li_scale)``.
+
+        ``g`` sums ``s**2`` cells per kernel cell, so it reaches ``s**2`` times the scale-1 range;
+        the default ``li`` format lowers its gain by this many bits (``4**b >= s**2``), so its word
+        keeps its width, and ``lobula_state`` and ``output`` follow. 0 at ``li_scale = 1``.
+        """
+        return 2 * (params.li_scale - 1).bit_length()
 
     def _check_params(self, params):
         if params.lateral_inhibition != "kernel":
-            raise ParameterError("lateral_inhibition='velocity' is golden-only; the integer model implements the fixed 5x5 kernel")
+            raise ParameterError("lateral_inhibition='velocity' is golden-only; the integer model implements the (scaled) 5x5 kernel")
 
     @staticmethod
     def fdsr_gain(params):
@@ -606,7 +623,8 @@ class ESTMDConfig(_Config):
         The photoreceptor is the precision bottleneck: ``I`` and ``L`` read the Lipetz table at a
         14-bit address (``POW_ADDR_BITS``; 6 fraction bits of a grey level at ``subsample = 1``),
         so ``retina`` keeps those 6 bits. After it the FDSR gain ``g`` (16 at 30 fps) brings the
-        tiny medulla signals into the words. Multiplier operands (widest): gauss 16 x R 8 + 2
+        tiny medulla signals into the words; ``li``, ``lobula_state`` and ``output`` carry it less
+        :meth:`li_shift` (per product) with ``li_scale > 1``. Multiplier operands (widest): gauss 16 x R 8 + 2
         log2(k), alpha 24 x state difference 26, abar 24 x d 26, li 21 x lobula_state 25; the
         divider makes a 20-bit quotient from a 37-bit numerator.
         """
@@ -614,6 +632,7 @@ class ESTMDConfig(_Config):
         grey = max(1, math.ceil(math.log2(255 * k2 + 1)))  # integer bits of a receptor sum
         unit = 1.0 / (255.0 * k2)
         g = ESTMDConfig.fdsr_gain(params)
+        gl = g - ESTMDConfig.li_shift(params)   # the li gain: g, less the scaled kernel's sum
         out_int = 3 if params.polarity == "both" else 2
         # A blur whose centre weight rounds to 1 (blur_size 1, tiny sigma) needs an integer bit.
         kern = _gaussian_kernel(params.blur_size, params.blur_sigma)
@@ -634,9 +653,9 @@ class ESTMDConfig(_Config):
             "fdsr_state": Format(False, 1, 24),
             "abar": Format(False, 0, 24, gain=g),
             "fdsr": Format(False, 0, 20, gain=g),
-            "li": Format(False, 1, 20, gain=g),
-            "lobula_state": Format(False, 1, 24, gain=g),
-            "output": Format(False, out_int, 32, gain=2 * g),
+            "li": Format(False, 1, 20, gain=gl),
+            "lobula_state": Format(False, 1, 24, gain=gl),
+            "output": Format(False, out_int, 32, gain=2 * gl),
         }
 
     @cached_property
@@ -739,7 +758,8 @@ class ESTMDConfig(_Config):
         abar = self.constants["abar"].word
         out["fdsr_product"] = max(abar * d, max(a["a_fast"], a["a_slow"]) * d)
         out["fdsr_shifted"] = sh(abar * d, fm["abar"].scale + fm["fdsr_state"].scale - fm["fdsr"].scale)
-        li_acc = (abs(LI_CENTRE) + abs(LI_RING) * len(LI_RING_CELLS)) * m["fdsr"]  # |weights| summed
+        s2 = p.li_scale ** 2
+        li_acc = (abs(LI_CENTRE) + abs(LI_RING) * len(LI_RING_CELLS)) * s2 * m["fdsr"]  # |weights| summed
         out["li_sum"] = li_acc
         out["li_shifted"] = sh(li_acc, fm["fdsr"].scale - fm["li"].scale)
         xd = sh(m["li"], fm["li"].scale - fm["lobula_state"].scale)
@@ -755,7 +775,7 @@ class ESTMDConfig(_Config):
         grey_max = 255.0 * p.subsample ** 2 * fr.unit  # = 1.0 in golden units
         abar_q = self.constants["abar"].word * self.formats["abar"].lsb
         f_hi = abar_q  # v - S <= 1
-        g_hi = LI_CENTRE * f_hi  # the centre alone (the ring only subtracts from f >= 0)
+        g_hi = LI_CENTRE * p.li_scale ** 2 * f_hi  # the centre block alone (the ring only subtracts from f >= 0)
         out_hi = (2 if p.polarity == "both" else 1) * g_hi * g_hi
         return {
             "retina": (0.0, grey_max),

@@ -2,7 +2,8 @@
 
 One streaming pass over the frames, as the hardware does it: per frame a k x k receptor
 accumulator, a 3x3 (``blur_size``) retina window, per-pixel recursions with their state words
-(``L``, ``X``, ``Lc``, ``S_on``, ``S_off``, ``D``), a 5x5 lateral-inhibition window, and the
+(``L``, ``X``, ``Lc``, ``S_on``, ``S_off``, ``D``), a 5x5 lateral-inhibition window (of
+``s x s`` block sums with ``li_scale = s``), and the
 lobula product; :class:`ESTMDStepper` keeps the state words between chunks of a long clip.
 Every stage name is the golden one (``golden/estmd.py``)::
 
@@ -267,8 +268,8 @@ def _temporal(I, first, table, alphas, a_scale, abar, abar_scale, FR, FA, FP_ADD
 
 
 @numba.njit(cache=True)
-def lateral_inhibition(f, centre, ring, FF, FLI, g):
-    """``g = q_li(max(centre f + ring * (sum of the 5x5 outer ring), 0), fdsr.scale)``. Returns overflows."""
+def _ring_5x5(f, centre, ring, FF, FLI, g):
+    """:func:`lateral_inhibition` at ``s = 1``: the 5x5 kernel directly. Returns overflows."""
     h, w = f.shape
     count = 0
     for y in range(h):
@@ -290,6 +291,71 @@ def lateral_inhibition(f, centre, ring, FF, FLI, g):
                         if 0 <= xx < w and (i == -2 or i == 2 or j == -2 or j == 2):
                             ring_sum += f[yy, xx]
             acc = centre * f[y, x] + ring * ring_sum
+            if acc < 0:
+                acc = 0
+            v, o = _q(acc, FF[5], FLI)
+            g[y, x] = v
+            count += o
+    return count
+
+
+@numba.njit(cache=True)
+def _block_sums(f, s, pad):
+    """``B[i, j]``: sum of the ``s x s`` block of ``f`` zero-padded by ``pad`` whose top-left
+    cell is ``(i, j)`` (running sums along rows, then columns; exact in integers)."""
+    h, w = f.shape
+    n_c = w + 2 * pad - s + 1
+    n_r = h + 2 * pad - s + 1
+    hs = np.zeros((h + 2 * pad, n_c), np.int64)   # row sums of s cells; zero rows outside f
+    for y in range(h):
+        acc = np.int64(0)
+        for j in range(w + 2 * pad):
+            xx = j - pad
+            if 0 <= xx < w:
+                acc += f[y, xx]
+            xo = j - s - pad
+            if 0 <= xo < w:
+                acc -= f[y, xo]
+            if j >= s - 1:
+                hs[y + pad, j - s + 1] = acc
+    B = np.zeros((n_r, n_c), np.int64)
+    for x in range(n_c):
+        acc = np.int64(0)
+        for i in range(h + 2 * pad):
+            acc += hs[i, x]
+            if i >= s:
+                acc -= hs[i - s, x]
+            if i >= s - 1:
+                B[i - s + 1, x] = acc
+    return B
+
+
+@numba.njit(cache=True)
+def lateral_inhibition(f, s, centre, ring, FF, FLI, g):
+    """``g = q_li(max(centre B_c + ring * (sum of the 16 outer blocks B), 0), fdsr.scale)``.
+
+    ``B`` are the ``s x s`` block sums of ``f`` (zero padding) of ``kron(LI_KERNEL, ones((s,
+    s)))`` anchored at ``(5 s - 1) // 2`` (``golden.estmd.li_anchor``): the centre block of pixel
+    ``(y, x)`` starts ``c = (s - 1) // 2`` cells up and left of it. ``s = 1`` is the 5x5
+    kernel. Returns overflows.
+    """
+    if s == 1:
+        return _ring_5x5(f, centre, ring, FF, FLI, g)
+    h, w = f.shape
+    c = (5 * s - 1) // 2 - 2 * s
+    pad = 3 * s
+    B = _block_sums(f, s, pad)
+    count = 0
+    for y in range(h):
+        y0 = y + pad - c
+        for x in range(w):
+            x0 = x + pad - c
+            ring_sum = np.int64(0)
+            for bj in range(-2, 3):
+                ring_sum += B[y0 - 2 * s, x0 + bj * s] + B[y0 + 2 * s, x0 + bj * s]
+            for bi in range(-1, 2):
+                ring_sum += B[y0 + bi * s, x0 - 2 * s] + B[y0 + bi * s, x0 + 2 * s]
+            acc = centre * B[y0, x0] + ring * ring_sum
             if acc < 0:
                 acc = 0
             v, o = _q(acc, FF[5], FLI)
@@ -344,7 +410,7 @@ STATE_WORDS = ("L", "X", "Lc", "S_on", "S_off", "D_on", "D_off")
 
 @numba.njit(cache=True)
 def _estmd_kernel(frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale,
-                  polarity, li_centre, li_ring,
+                  polarity, li_scale, li_centre, li_ring,
                   FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
                   state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
                   counts):
@@ -360,8 +426,8 @@ def _estmd_kernel(frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar,
         _temporal(out_I[t], first, table, alphas, a_scale, abar, abar_scale,
                   FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF,
                   L, X, Lc, S_on, S_off, out_L[t], out_P[t], out_Y[t], out_fon[t], out_foff[t], counts)
-        counts[_LI] += lateral_inhibition(out_fon[t], li_centre, li_ring, FF, FLI, out_gon[t])
-        counts[_LI] += lateral_inhibition(out_foff[t], li_centre, li_ring, FF, FLI, out_goff[t])
+        counts[_LI] += lateral_inhibition(out_fon[t], li_scale, li_centre, li_ring, FF, FLI, out_gon[t])
+        counts[_LI] += lateral_inhibition(out_foff[t], li_scale, li_centre, li_ring, FF, FLI, out_goff[t])
         n_state, n_out = lobula(out_gon[t], out_goff[t], first, polarity, alphas[5], a_scale, FLI, FD, FO,
                                 D_on, D_off, out_out[t])
         counts[_LOBULA] += n_state
@@ -473,7 +539,7 @@ class ESTMDStepper:
             _estmd_kernel(np.ascontiguousarray(frames), self.frames_in, k, config.gauss_weights, fm["gauss"].scale,
                           config.power_table, self._alphas, fm["alpha"].scale,
                           np.int64(config.constants["abar"].word), fm["abar"].scale, _POLARITY[p.polarity],
-                          _LI_CENTRE, _LI_RING, *self._codes, self._state,
+                          p.li_scale, _LI_CENTRE, _LI_RING, *self._codes, self._state,
                           *(arrays[n] for n in names), counts)
         self.frames_in += T
         self.frames_out = self.frames_in

@@ -52,10 +52,10 @@ class _Counter:
         return self.fit(stage, z + rs(a * (x - z), a_scale, Z.rounding))
 
 
-def shifted_sum(R, weights):
-    """``sum w[i, j] R[y + i - c, x + j - c]`` with zero padding (``c = n // 2``)."""
+def shifted_sum(R, weights, c=None):
+    """``sum w[i, j] R[y + i - c, x + j - c]`` with zero padding (``c = n // 2`` by default)."""
     n = weights.shape[0]
-    c = n // 2
+    c = n // 2 if c is None else c
     h, w = R.shape
     pad = np.zeros((h + 2 * c, w + 2 * c), dtype=np.int64)
     pad[c:c + h, c:c + w] = R
@@ -78,7 +78,9 @@ def reference_estmd(frames, config):
     abar = config.constants["abar"].word
     table = config.power_table
     wts = config.gauss_weights
-    K = np.asarray(LI_KERNEL).astype(np.int64)
+    # the scaled kernel written out: every cell of LI_KERNEL an s x s block, anchored at (5 s - 1) // 2
+    K = np.kron(np.asarray(LI_KERNEL).astype(np.int64), np.ones((p.li_scale, p.li_scale), np.int64))
+    li_anchor = (5 * p.li_scale - 1) // 2
     names = ("retina", "adapt", "photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output")
     out = {n: np.zeros((T, h, w), dtype=np.int64) for n in names}
     L = X = Lc = D_on = D_off = None
@@ -122,7 +124,7 @@ def reference_estmd(frames, config):
             a = np.where(rising, al["a_fast"], al["a_slow"])
             S[ch] = c.fit("fdsr_state", S[ch] + rs(a * d, A, Fs.rounding))
         # lateral_inhibition
-        g = {ch: c.q("li", np.maximum(shifted_sum(f[ch], K), 0), F["fdsr"].scale) for ch in ("on", "off")}
+        g = {ch: c.q("li", np.maximum(shifted_sum(f[ch], K, li_anchor), 0), F["fdsr"].scale) for ch in ("on", "off")}
         # lobula
         Fd = F["lobula_state"]
         acc = np.zeros((h, w), dtype=np.int64)

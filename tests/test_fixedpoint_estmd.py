@@ -184,7 +184,7 @@ def _li(f, FF=None, FLI=None):
     FF = FF or format_code(Format(False, 16, 0))
     FLI = FLI or format_code(Format(False, 16, 0))
     g = np.empty_like(f)
-    n = lateral_inhibition(f, 2, -1, FF, FLI, g)
+    n = lateral_inhibition(f, 1, 2, -1, FF, FLI, g)
     return g, n
 
 
