@@ -48,8 +48,9 @@ this table against the design)::
     + Lamina.latency             Y        Y (X, Lc store)                                   [7]
     + MedullaSplit.latency       M        on, off                                           [1]
     + FDSR.latency               F        f_on, f_off (S_on, S_off store)                   [3]
-    + 2 w + 4                    G_in     two 5x5 windows                               [2 w + 4]
-    + LateralInhibition.latency  G        g_on, g_off                                       [3]
+    + LateralInhibition.lag      G        g_on, g_off: per channel the 5s x 5s kernel   [2 w + 9]
+                                          (s = li_scale) as a column window, block sums
+                                          and a row window (hdl.lateral_inhibition)
     + Lobula.latency             O        output (D store); output register                 [5]
 
 Each stage knows its raster position from a :class:`~hdl.framing.RasterCounter` of its lag;
@@ -63,16 +64,19 @@ stage of a frame finishes inside that frame's cycle.
 Numbers (exact, from the properties of an instance)
 ---------------------------------------------------
 - flush beats per frame (:attr:`flush`) = ``receptor_flush + 1`` with ``receptor_flush`` the lag
-  of the last stage = ``(c + 2) w + c + 6 + retina + photoreceptor + lamina + 1 + fdsr + li +
-  lobula`` latencies, i.e. ``3 w + 58`` for the default config (``S = 19`` divider). A frame takes
-  ``width * height + flush`` cycles without stalls (480 x 270, k = 1: 1498 flush beats, 1.2 %).
+  of the last stage = ``c w + c + 3 + retina + photoreceptor + lamina + 1 + fdsr + li + lobula``
+  latencies and lags, i.e. ``3 w + 60`` for the default config (``S = 19`` divider; with
+  ``li_scale = s`` the inhibition's lag grows by ``(5 s - 1 - a) (w + 1)`` beats,
+  ``a = (5 s - 1) // 2``). A frame takes ``width * height + flush`` cycles without stalls
+  (480 x 270, k = 1: 1500 flush beats, 1.2 %).
 - latency (:attr:`latency`): ``flush + 1`` beats from a pixel's input beat to its result on
   ``o`` (``k = 1``); with ``k > 1`` the receptor pipeline's ``receptor_flush`` receptor beats.
 - frame stores, bits per receptor (:attr:`store_bits`): ``L`` adapt_state (24), ``X, Lc``
   2 lamina_state (50), ``S_on, S_off`` 2 fdsr_state (50), ``D`` one or two lobula_state (25 dark
   or light, 50 both): 149 bits per receptor by default.
-- line buffers (:attr:`line_buffer_bits`): ``2 c w`` receptor words (retina window) + ``2 * 4 w``
-  fdsr words (the two 5x5 windows) + the receptor-sampling line (``w`` block sums, ``k > 1``);
+- line buffers (:attr:`line_buffer_bits`, by part :attr:`line_buffer_breakdown`): ``2 c w``
+  receptor words (retina window) + ``2 (5 s - 1) w`` fdsr words (the two inhibition column
+  windows, ``s = li_scale``) + the receptor-sampling line (``w`` block sums, ``k > 1``);
   the Lipetz table ROM is ``2**width(pow_addr) x width(pow_data)`` bits (:attr:`table_bits`).
 """
 
@@ -165,10 +169,7 @@ class ESTMD(wiring.Component):
         for name, v in (("width", width), ("height", height)):
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ParameterError(f"{name} must be a positive integer, got {v!r}")
-        k = config.params.subsample
-        if width // k < 2 or height // k < 1:
-            raise ParameterError(f"{width}x{height} pixels give {width // k}x{height // k} receptors at "
-                                 f"subsample={k}; at least 2x1 are needed")
+        config.check_frame(width, height)   # receptors (2x1 at least) and the inhibition kernel
 
     def _build(self, config, width, height, external_stores, debug):
         k = config.params.subsample
@@ -183,7 +184,6 @@ class ESTMD(wiring.Component):
         n = config.params.blur_size
         c = n // 2
         self._retina_lag = tap_lag(w, n, n, c, c)     # the blur window's centre
-        self._li_window_lag = tap_lag(w, 5, 5, 2, 2)  # the same for 5x5
         lags = {"R": 0, "blur_in": self._retina_lag}
         lags["I"] = lags["blur_in"] + _probe(RetinaBlur, config).latency
         photo = _probe(Photoreceptor, config)
@@ -191,8 +191,7 @@ class ESTMD(wiring.Component):
         lags["Y"] = lags["P"] + Lamina.latency
         lags["M"] = lags["Y"] + MedullaSplit.latency
         lags["F"] = lags["M"] + FDSR.latency
-        lags["G_in"] = lags["F"] + self._li_window_lag
-        lags["G"] = lags["G_in"] + LateralInhibition.latency
+        lags["G"] = lags["F"] + _probe(LateralInhibition, config, w, self.out_height).lag
         lags["O"] = lags["G"] + Lobula.latency
         self.lags = lags
         self._state_lags = {"adapt_store": (lags["I"], Photoreceptor.state_latency),
@@ -243,17 +242,25 @@ class ESTMD(wiring.Component):
         return {name: Shape.cast(s).width for name, s in self.store_shapes.items()}
 
     @property
-    def line_buffer_bits(self):
-        """Bits in line buffers and the receptor-sampling line (whole design, not per pixel)."""
+    def line_buffer_breakdown(self):
+        """Line-buffer bits by part (whole design): ``receptor_sampling`` (the line of partial
+        block sums, ``k > 1``), ``retina_window`` (``blur_size - 1`` lines of receptor words),
+        ``li_windows`` (both channels' ``5 li_scale - 1`` lines of ``fdsr`` words) and, with
+        ``debug``, ``debug_delays``."""
         f = self.config.formats
         w, n = self.out_width, self.config.params.blur_size
-        rs = _probe(ReceptorSampling, self.config, self.width).line_memory_bits
-        debug = 0
+        out = {"receptor_sampling": _probe(ReceptorSampling, self.config, self.width).line_memory_bits,
+               "retina_window": Window.bits(self._receptor_bits, w, n),
+               "li_windows": 2 * _probe(LateralInhibition, self.config, w, self.out_height).line_buffer_bits}
         if self.debug:
-            debug = (Delay.bits(shape_of(f["lmc"]), self.lags["O"] - self.lags["Y"])
-                     + 2 * Delay.bits(shape_of(f["li"]), self.lags["O"] - self.lags["G"]))
-        return (rs + Window.bits(self._receptor_bits, w, n)
-                + 2 * Window.bits(shape_of(f["fdsr"]), w, 5) + debug)
+            out["debug_delays"] = (Delay.bits(shape_of(f["lmc"]), self.lags["O"] - self.lags["Y"])
+                                   + 2 * Delay.bits(shape_of(f["li"]), self.lags["O"] - self.lags["G"]))
+        return out
+
+    @property
+    def line_buffer_bits(self):
+        """Bits in line buffers and the receptor-sampling line (whole design, not per pixel)."""
+        return sum(self.line_buffer_breakdown.values())
 
     @property
     def table_bits(self):
@@ -380,19 +387,14 @@ class ESTMD(wiring.Component):
         return fdsr
 
     def _lateral_inhibition(self, m, rstep, at, f):
-        """Per channel a 5x5 window of ``f`` and the kernel sum: ``{ch: unit}``."""
+        """Per channel the inhibition of the ``f`` stream (its windows inside the unit): ``{ch: unit}``."""
         at_f = at(self.lags["F"])
         li = {}
         for ch in ("on", "off"):
-            m.submodules[f"li_window_{ch}"] = win = Window(shape_of(self.config.formats["fdsr"]), self.out_width,
-                                                           self.out_height, 5, 5, y_shape=self._y_shape)
-            assert win.lag() == self._li_window_lag
-            m.d.comb += [win.en.eq(rstep), win.i.eq(f[ch]), win.y.eq(at_f.y), win.x.eq(at_f.x)]
-            m.submodules[f"lateral_inhibition_{ch}"] = u = LateralInhibition(self.config)
-            m.d.comb += [u.en.eq(rstep), u.valid.eq(at(self.lags["G_in"]).valid)]
-            for i in range(5):
-                for j in range(5):
-                    m.d.comb += u.window[i][j].eq(win.taps[i][j])
+            m.submodules[f"lateral_inhibition_{ch}"] = u = LateralInhibition(
+                self.config, self.out_width, self.out_height, y_shape=self._y_shape)
+            assert self.lags["F"] + u.lag == self.lags["G"]
+            m.d.comb += [u.en.eq(rstep), u.i.eq(f[ch]), u.y.eq(at_f.y), u.x.eq(at_f.x)]
             li[ch] = u
         return li
 

@@ -1,76 +1,148 @@
-"""The arithmetic of the 5x5 lateral inhibition of one FDSR channel.
+"""The lateral inhibition of one FDSR channel: the scaled 5x5 kernel over the ``f`` stream.
 
 ``docs/integer-model.md``, stage "lateral_inhibition"::
 
-    g = q_li(max(sum K[i,j] f[y+i-2, x+j-2], 0), fdsr.scale)
+    g = q_li(max(sum K[i,j] f[y+i-a, x+j-a], 0), fdsr.scale)
 
-with ``K = golden.estmd.LI_KERNEL``: centre 2, inner ring 0, outer ring -1, so
-``g = q_li(max(2 f_centre - sum(outer ring), 0))``. This unit takes the 25 window cells as inputs;
-the 5x5 window itself (line buffers, zero padding outside the frame) is the shared window
-module's job. The ON and OFF channels are two instances.
+with ``K = golden.estmd.li_kernel(s) = kron(LI_KERNEL, ones((s, s)))`` (``s = li_scale``; centre
+block 2, inner blocks 0, outer blocks -1) and ``a = golden.estmd.li_anchor(s)``, zero padding.
+So ``g = q_li(max(2 (centre block sum) - (sum of the 16 outer blocks), 0))``.
+
+Separable, so that the cost grows as ``s`` and not ``s**2``:
+
+1. a ``5 s x 1`` column window of ``f`` (:class:`~hdl.window.Window`: ``5 s - 1`` line buffers,
+   zero rows outside the frame) and, per block row ``r = 0..4``, the sum ``V_r`` of its ``s``
+   cells (adder trees of ``s`` terms);
+2. the vertical sums the kernel needs, per column: ``U = V_0 + V_4`` (the outer block rows, all
+   five block columns), ``M = V_1 + V_2 + V_3`` (the middle block rows, outer block columns
+   only) and ``C = V_2`` (the centre block row);
+3. a ``1 x 5 s`` row window of each (shift registers, zero columns outside the frame) and the
+   horizontal sums: ``ring`` = all ``5 s`` columns of ``U`` plus the ``2 s`` outer columns of
+   ``M`` (one adder tree of ``7 s`` terms), ``centre`` = the ``s`` centre columns of ``C``;
+4. ``acc = 2 centre - ring``, ``max(acc, 0)`` and ``q_li``, registered.
+
+At ``s = 1`` that is the thesis kernel: ``U`` are the outer rows' cells, ``M`` the middle rows'.
+The ON and OFF channels are two instances. No multiplier (the weights 2 and -1 are a shift and a
+negation); ``25 s**2`` window cells would need ``17 s**2`` adder inputs, this needs
+``5 s + 8 s`` (``s = 3``: 39 against 153).
 """
 
-from amaranth.hdl import Module, Mux
-from amaranth.lib import wiring
+from amaranth.hdl import Module, Mux, signed
+from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
-from golden.estmd import LI_CENTRE, LI_RING, LI_RING_CELLS
+from golden.estmd import LI_CENTRE, LI_RING, LI_RING_CELLS, li_anchor
 
 from .adder_tree import adder_tree, adder_tree_depth
 from .delay import delay
 from .requantize import requantize, shape_of
-from .stream import stage_members
+from .window import Window, tap_lag
 
 __all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS"]
 
 # The hardware takes the kernel apart as golden defines it (as the integer model does).
 CENTRE_WEIGHT, RING_WEIGHT, RING_CELLS = LI_CENTRE, LI_RING, LI_RING_CELLS
-
+# The ring taken apart by block rows: the outer rows 0 and 4 count in all five block columns (U),
+# the middle rows 1..3 in the outer block columns 0 and 4 only (M).
+_OUTER_ROWS, _MIDDLE_ROWS, _OUTER_COLS = (0, 4), (1, 2, 3), (0, 4)
+assert set(RING_CELLS) == ({(i, j) for i in _OUTER_ROWS for j in range(5)}
+                           | {(i, j) for i in _MIDDLE_ROWS for j in _OUTER_COLS})
 
 class LateralInhibition(wiring.Component):
-    """Lateral inhibition of one window per enabled clock.
-
-    Latency: 3 enabled cycles (two levels of the 16-input ring adder tree, then the weighted
-    difference, ``max(., 0)`` and ``q_li``). Widths (default ESTMD config): window cells 20 bits
-    (``fdsr`` u0.20, gain 16), ring sum 24 bits, ``g`` 21 bits (``li`` u1.20, gain 16). No
-    multiplier (the weights 2 and -1 are a shift and a negation).
+    """Lateral inhibition of one channel's raster stream of ``f`` words, one per beat.
 
     Parameters
     ----------
     config : fixedpoint.ESTMDConfig
-        Formats ``fdsr`` (window cells) and ``li`` (result).
+        ``params.li_scale`` and the formats ``fdsr`` (input words) and ``li`` (result).
+    width, height : int
+        Receptor frame size.
+    y_shape : shape-like
+        Shape of the row position (signed; it runs outside the frame on flush beats).
 
     Members
     -------
     en : In(1)
-        Clock enable of every register.
-    valid : In(1)
-        ``window`` holds a sample.
-    window : In(fdsr).array(5, 5)
-        ``window[i][j] = f[y + i - 2, x + j - 2]`` (0 outside the frame).
+        Beat enable of every register.
+    i : In(fdsr)
+        The ``f`` word at raster position ``(y, x)`` (any position; outside the frame never read).
+    y, x : In
+        Its position (from the stage's :class:`~hdl.framing.RasterCounter`).
     valid_out : Out(1)
-        ``g`` and the flag hold a sample.
+        ``g`` is a receptor of the frame.
     g : Out(li)
-        ``q_li(max(2 f[y, x] - sum(outer ring), 0))``.
+        ``g`` of the position :attr:`lag` beats before the current input's.
     overflow.li : Out(1)
-        The re-quantisation of ``g`` saturated or wrapped.
+        The re-quantisation of ``g`` saturated or wrapped (qualified by ``valid_out``).
+
+    Attributes
+    ----------
+    lag : int
+        Beats from an ``f`` word's input to its ``g``: the column window's anchor lag
+        ``LAG + (5 s - 1 - a) width``, the vertical trees, the row window's
+        ``LAG + 5 s - 1 - a``, the ring tree and the output register (``2 width + 9`` at
+        ``s = 1``).
+    line_buffer_bits : int
+        ``(5 s - 1) width`` words of ``fdsr`` (the column window; the row windows are registers).
     """
 
-    latency = adder_tree_depth(len(RING_CELLS)) + 1
-
-    def __init__(self, config):
+    def __init__(self, config, width, height, *, y_shape=signed(16)):
         self._fdsr = config.formats["fdsr"]
         self._li = config.formats["li"]
-        super().__init__(stage_members(
-            {"window": In(shape_of(self._fdsr)).array(5, 5)}, {"g": shape_of(self._li)}, overflow=("li",)))
+        s = config.params.li_scale
+        self.s, self.width, self.height, self._y_shape = s, width, height, y_shape
+        self._a = li_anchor(s)
+        self._depth_v = adder_tree_depth(s)
+        self._depth_ring = adder_tree_depth(5 * s + len(_OUTER_COLS) * s)
+        self.lag = (tap_lag(width, 5 * s, 1, self._a, 0) + self._depth_v
+                    + tap_lag(width, 1, 5 * s, 0, self._a) + self._depth_ring + 1)
+        self.line_buffer_bits = Window.bits(shape_of(self._fdsr), width, 5 * s)
+        super().__init__({
+            "en": In(1),
+            "i": In(shape_of(self._fdsr)),
+            "y": In(y_shape),
+            "x": In(range(width)),
+            "valid_out": Out(1),
+            "g": Out(shape_of(self._li)),
+            "overflow": Out(data.StructLayout({"li": 1})),
+        })
 
     def elaborate(self, platform):
         m = Module()
-        en = self.en
-        ring, depth = adder_tree(m, en, [self.window[i][j] for i, j in RING_CELLS], name="ring")
-        centre = delay(m, en, self.window[2][2], depth, name="centre")
-        valid = delay(m, en, self.valid, depth, name="valid")
+        en, s, a, W, H = self.en, self.s, self._a, self.width, self.height
+        n = 5 * s
 
+        # 1. the column window and the block-row sums V_r
+        m.submodules.column = col = Window(shape_of(self._fdsr), W, H, n, 1, anchor=(a, 0), y_shape=self._y_shape)
+        m.d.comb += [col.en.eq(en), col.i.eq(self.i), col.y.eq(self.y), col.x.eq(self.x)]
+        v = []
+        for r in range(5):
+            total, depth = adder_tree(m, en, [col.taps[r * s + u][0] for u in range(s)], name=f"v{r}")
+            assert depth == self._depth_v
+            v.append(total)
+        y = delay(m, en, col.anchor_y, self._depth_v, name="row_y")
+        x = delay(m, en, col.anchor_x, self._depth_v, name="row_x")
+
+        # 2. the vertical sums, 3. their row windows and the horizontal sums
+        sums = {"u": v[0] + v[4], "m": v[1] + v[2] + v[3], "c": v[2]}
+        blocks = {"u": range(5), "m": _OUTER_COLS, "c": [2]}
+        taps = {}
+        for name, value in sums.items():
+            cols = [b * s + j for b in blocks[name] for j in range(s)]
+            win = Window(value.shape(), W, H, 1, n, taps=[(0, c) for c in cols], anchor=(0, a),
+                         y_shape=self._y_shape)
+            m.submodules[f"row_{name}"] = win
+            m.d.comb += [win.en.eq(en), win.i.eq(value), win.y.eq(y), win.x.eq(x)]
+            taps[name] = [win.taps[0][c] for c in cols]
+            if name == "u":
+                valid_row = win.anchor_valid
+        ring, depth = adder_tree(m, en, taps["u"] + taps["m"], name="ring")
+        assert depth == self._depth_ring
+        centre, depth_c = adder_tree(m, en, taps["c"], name="centre")
+        centre = delay(m, en, centre, self._depth_ring - depth_c, name="centre_align")
+        valid = delay(m, en, valid_row, self._depth_ring, name="valid")
+
+        # 4. the weighted difference, max(., 0), q_li
         acc = centre * CENTRE_WEIGHT + ring * RING_WEIGHT
         g, over = requantize(Mux(acc < 0, 0, acc), self._fdsr.scale, self._li)
         with m.If(en):

@@ -33,12 +33,16 @@ def _configs():
              .replace_format("fdsr", rounding="floor")
              .replace_format("pow_addr", int_bits=7, frac_bits=3, overflow="wrap"))
     both = ESTMDConfig.default(golden.ESTMDParams(polarity="both", subsample=2))
-    return {"default": ESTMDConfig.default(), "light_narrow": light, "both_k2": both}
+    # scaled inhibition kernels (10 x 10 and 15 x 15 receptors), the second one with k = 2
+    s2 = ESTMDConfig.default(golden.ESTMDParams(li_scale=2))
+    s3 = ESTMDConfig.default(golden.ESTMDParams(li_scale=3, subsample=2, blur_size=1))
+    return {"default": ESTMDConfig.default(), "light_narrow": light, "both_k2": both, "li_s2": s2, "li_s3_k2": s3}
 
 
 CONFIGS = _configs()
-# The k = 2 run gets 12 x 8 pixels (6 x 4 receptors): a 5 x 4 receptor frame is all border.
-SIZES = {"default": (H, W), "light_narrow": (H, W), "both_k2": (8, 12)}
+# The k = 2 run gets 12 x 8 pixels (6 x 4 receptors): a 5 x 4 receptor frame is all border. A
+# scaled kernel needs 5 s receptors a side (ESTMDConfig.check_frame).
+SIZES = {"default": (H, W), "light_narrow": (H, W), "both_k2": (8, 12), "li_s2": (10, 12), "li_s3_k2": (30, 32)}
 
 
 def clip(kind, shape, seed=0):
@@ -46,6 +50,16 @@ def clip(kind, shape, seed=0):
     if kind == "random":
         return np.random.default_rng(seed).integers(0, 256, (T, h, w), dtype=np.uint8)
     return stimuli.small_target(T=T, H=h, W=w, size=1, seed=seed).frames
+
+
+def clip_for(name, kind, seed=0):
+    """The clip of a case: a scaled kernel sees a target of about its centre block."""
+    h, w = SIZES[name]
+    p = CONFIGS[name].params
+    if kind == "target" and p.li_scale > 1:
+        n = p.li_scale * p.subsample
+        return stimuli.small_target(T=T, H=h, W=w, size=n, target_velocity=(0.3, n / 2), seed=seed).frames
+    return clip(kind, (h, w), seed)
 
 
 def model(frames, config, names=ESTMD_DEBUG_NAMES):
@@ -100,13 +114,16 @@ CASES = [  # (config, clip, stall, debug payload)
     ("light_narrow", "target", 0.0, True),
     ("both_k2", "random", 0.35, True),
     ("both_k2", "target", 0.0, False),
+    ("li_s2", "random", 0.35, True),
+    ("li_s2", "target", 0.2, True),
+    ("li_s3_k2", "target", 0.0, True),
 ]
 
 
 @pytest.mark.parametrize("name, kind, stall, debug", CASES)
 def test_bit_exact_with_and_without_stalls(name, kind, stall, debug):
     config = CONFIGS[name]
-    frames = clip(kind, SIZES[name], seed=len(name))
+    frames = clip_for(name, kind, seed=len(name))
     hw = run_estmd(config, frames, stall=stall, seed=3, debug=debug)
     want, overflow = model(frames, config, ESTMD_DEBUG_NAMES if debug else ("output",))
     assert hw.incomplete == 0
@@ -120,7 +137,7 @@ def test_bit_exact_with_and_without_stalls(name, kind, stall, debug):
     assert want["output"].any()
 
 
-@pytest.mark.parametrize("name", ["default", "both_k2"])
+@pytest.mark.parametrize("name", ["default", "both_k2", "li_s2"])
 def test_throughput_and_flush_bound(name):
     config = CONFIGS[name]
     h, w = SIZES[name]
@@ -139,10 +156,14 @@ def test_throughput_and_flush_bound(name):
     photo = 3 + 2 + (S + 3)     # LP update, table, divider (docs of hdl.photoreceptor)
     retina = 4                  # 3x3 default blur (docs of hdl.retina_blur)
     window = 2                  # the line buffer's registered read (hdl.line_buffer.LAG)
+    s = config.params.li_scale
+    up = 5 * s - 1 - (5 * s - 1) // 2   # rows (and columns) of the kernel after its anchor
+    li = (window + up * rw) + (s > 1) + (window + up) + (2 if s < 3 else 3) + 1   # hdl.lateral_inhibition
     expect_flush = ((window + c * rw + c) + retina + photo + Lamina.latency + 1 + FDSR.latency
-                    + (window + 2 * rw + 2) + LateralInhibition.latency + Lobula.latency + 1)
+                    + li + Lobula.latency + 1)
     assert d.flush == expect_flush
-    assert d.flush == 3 * rw + 58   # the docstring's figure for the default formats (S = 19)
+    if s == 1:
+        assert d.flush == 3 * rw + 60   # the docstring's figure for the default formats (S = 19)
     # Without stalls every frame takes exactly W * H + flush cycles (the input slice takes frame
     # 1's sof as soon as frame 0's last pixel leaves it, before the flush); two register slices
     # add a cycle each.
@@ -206,7 +227,11 @@ def test_memory_numbers_and_external_stores():
         k = config.params.subsample
         rb = (255 * k * k).bit_length()      # receptor word: a k x k sum of 8-bit pixels
         rs_line = rw * rb if k > 1 else 0    # receptor sampling's line of partial block sums
-        assert d.line_buffer_bits == rs_line + 2 * rw * rb + 2 * 4 * rw * f["fdsr"].width
+        blur_lines = config.params.blur_size - 1
+        li_lines = 5 * config.params.li_scale - 1   # per channel: the column window of the 5s x 5s kernel
+        assert d.line_buffer_breakdown == {"receptor_sampling": rs_line, "retina_window": blur_lines * rw * rb,
+                                           "li_windows": 2 * li_lines * rw * f["fdsr"].width}
+        assert d.line_buffer_bits == rs_line + blur_lines * rw * rb + 2 * li_lines * rw * f["fdsr"].width
         assert d.table_bits == (1 << f["pow_addr"].width) * f["pow_data"].width
     assert sum(_numbers_only(ESTMD(CONFIGS["default"], 16, 8)).store_bits.values()) == 149
 
@@ -218,6 +243,8 @@ def test_bad_parameters():
         ESTMD(CONFIGS["both_k2"], 3, 8)
     with pytest.raises(ParameterError, match="width"):
         ESTMD(CONFIGS["default"], 0, 8)
+    with pytest.raises(ParameterError, match="li_scale=2 makes a 10x10-receptor inhibition kernel"):
+        ESTMD(CONFIGS["li_s2"], 12, 9)
 
 
 def test_verilog_export_without_warnings():
@@ -247,7 +274,8 @@ def test_docstring_lag_table_is_the_design(name):
     d = ESTMD(cfg, w_in, h)
     w, c = d.out_width, cfg.params.blur_size // 2
     names = {"w": w, "c": c, "RetinaBlur": RetinaBlur(cfg), "Photoreceptor": Photoreceptor(cfg), "Lamina": Lamina,
-             "MedullaSplit": MedullaSplit, "FDSR": FDSR, "LateralInhibition": LateralInhibition, "Lobula": Lobula}
+             "MedullaSplit": MedullaSplit, "FDSR": FDSR, "LateralInhibition": LateralInhibition(cfg, w, d.out_height),
+             "Lobula": Lobula}
     rows = docstring_lag_table(importlib.import_module("hdl.estmd").__doc__)
     assert [key for _, key, _ in rows] == list(d.lags)
     lag = 0
