@@ -255,7 +255,8 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         (per store: ``width, depth, bits, blocks``), ``frame_store_bits``,
         ``frame_store_blocks``, ``stores_fit`` (the stores fit the device's block RAMs),
         ``external_stores`` (synthesised with the stores as external ports, iff they do not
-        fit), ``line_buffer_bits``, ``capacity`` and ``over_capacity`` (resources whose count
+        fit), ``line_buffer_bits`` (and by part, ``line_buffers``: the ESTMD's
+        ``line_buffer_breakdown``, empty for the pixelEMD), ``capacity`` and ``over_capacity`` (resources whose count
         exceeds the device), ``packed_registers`` (ECP5: what
         :func:`~fpga.register_packing.pack_registers` moved, else None), ``fmax_mhz``
         (None without ``pnr``), ``synth_seconds``,
@@ -318,6 +319,7 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         "frame_stores": stores, "frame_store_bits": sum(s["bits"] for s in stores.values()),
         "frame_store_blocks": store_blocks_total, "stores_fit": fits, "external_stores": not fits,
         "line_buffer_bits": design.line_buffer_bits,
+        "line_buffers": dict(getattr(design, "line_buffer_breakdown", {})),
         "capacity": capacity, "over_capacity": sorted(k for k, v in capacity.items() if counts[k] > v),
         "packed_registers": packed, "fmax_mhz": fmax, "freq_mhz": float(freq) if pnr else None,
         "synth_seconds": round(synth_seconds, 1), "pnr_seconds": None if pnr_seconds is None else round(pnr_seconds, 1),

@@ -241,17 +241,25 @@ class ESTMD(wiring.Component):
         """Frame-store bits per receptor, ``{store name: bits}``."""
         return {name: Shape.cast(s).width for name, s in self.store_shapes.items()}
 
+    @staticmethod
+    def line_buffer_bits_per_column(config):
+        """Line-buffer bits per receptor column (the frame's ``width // k``), by part:
+        ``receptor_sampling`` (a partial block sum, ``k > 1``), ``retina_window``
+        (``blur_size - 1`` receptor words), ``li_windows`` (both channels' ``5 li_scale - 1``
+        ``fdsr`` words). Every part is a whole line per receptor column, so the design's total is
+        these times ``width // k`` (:attr:`line_buffer_breakdown`)."""
+        p = config.params
+        probe = _probe(ReceptorSampling, config, 2 * p.subsample)
+        return {"receptor_sampling": probe.line_memory_bits // probe.blocks,
+                "retina_window": Window.bits(probe.receptor_bits, 1, p.blur_size),
+                "li_windows": 2 * _probe(LateralInhibition, config, 1, 1).line_buffer_bits}
+
     @property
     def line_buffer_breakdown(self):
-        """Line-buffer bits by part (whole design): ``receptor_sampling`` (the line of partial
-        block sums, ``k > 1``), ``retina_window`` (``blur_size - 1`` lines of receptor words),
-        ``li_windows`` (both channels' ``5 li_scale - 1`` lines of ``fdsr`` words) and, with
-        ``debug``, ``debug_delays``."""
+        """Line-buffer bits by part (whole design): :meth:`line_buffer_bits_per_column` times the
+        receptor columns, and with ``debug`` the ``debug_delays``."""
         f = self.config.formats
-        w, n = self.out_width, self.config.params.blur_size
-        out = {"receptor_sampling": _probe(ReceptorSampling, self.config, self.width).line_memory_bits,
-               "retina_window": Window.bits(self._receptor_bits, w, n),
-               "li_windows": 2 * _probe(LateralInhibition, self.config, w, self.out_height).line_buffer_bits}
+        out = {part: bits * self.out_width for part, bits in self.line_buffer_bits_per_column(self.config).items()}
         if self.debug:
             out["debug_delays"] = (Delay.bits(shape_of(f["lmc"]), self.lags["O"] - self.lags["Y"])
                                    + 2 * Delay.bits(shape_of(f["li"]), self.lags["O"] - self.lags["G"]))

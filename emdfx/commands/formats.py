@@ -11,13 +11,15 @@ from pathlib import Path
 
 import pipelines
 
-__all__ = ["add_parser", "run", "format_table", "constant_table"]
+__all__ = ["add_parser", "run", "format_table", "constant_table", "line_buffer_line"]
 
 DESCRIPTION = """\
 Print the fixed-point format of every stage of the integer model (format, width, rounding,
 overflow rule, the golden range the format holds and the range the stage reaches, the LSB in
 golden units, what the stage is) and every quantised constant (float value, integer word,
-quantisation error in golden units). The config is the default one, or --config FILE (the TOML
+quantisation error in golden units), and for the ESTMD the hardware's line-buffer bits per
+receptor column (the retina window and the two lateral-inhibition windows, which grow with
+li_scale). The config is the default one, or --config FILE (the TOML
 layout of PixelEMDConfig.to_toml() / ESTMDConfig.to_toml()). A config with a format too narrow
 for its stage is refused with the stage named."""
 
@@ -79,6 +81,19 @@ def constant_table(config):
     return _table(header, rows)
 
 
+def line_buffer_line(config):
+    """The ESTMD hardware's line-buffer cost per receptor column, by part (None for the pixelEMD,
+    whose line buffers do not depend on the formats alone)."""
+    if config.PIPELINE != pipelines.ESTMD.name:
+        return None
+    per = pipelines.ESTMD.hardware.line_buffer_bits_per_column(config)
+    p = config.params
+    parts = ", ".join(f"{k} {v}" for k, v in per.items() if v)
+    return (f"line buffers (hardware): {sum(per.values())} bits per receptor column ({parts}; li_scale={p.li_scale}: "
+            f"{5 * p.li_scale - 1} lines per channel), times width // subsample (subsample={p.subsample}) "
+            "for a frame")
+
+
 def run(args):
     config = _config(args.pipeline, args.config)
     source = f"config {args.config}" if args.config else "default config"
@@ -87,4 +102,8 @@ def run(args):
     print(format_table(config))
     print()
     print(constant_table(config))
+    lb = line_buffer_line(config)
+    if lb:
+        print()
+        print(lb)
     return 0

@@ -69,7 +69,9 @@ def report(r):
                        ("bram", "block RAMs"), ("lutram", "distributed RAM")):
         of = f" / {cap[key]}" if key in cap else ""
         lines.append(f"  {label:<16}{r[key]:>8}{of}")
-    lines.append(f"  multipliers in the Verilog: {r['multipliers']}; line buffers {r['line_buffer_bits']} bits")
+    parts = ", ".join(f"{k} {v}" for k, v in r.get("line_buffers", {}).items() if v)
+    lines.append(f"  multipliers in the Verilog: {r['multipliers']}; line buffers {r['line_buffer_bits']} bits"
+                 + (f" ({parts})" if parts else ""))
     packed = r.get("packed_registers")
     if packed:
         lines.append(f"  registers packed into hard blocks: {packed['bram_output_registers']} block-RAM outputs, "
