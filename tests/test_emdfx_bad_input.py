@@ -52,6 +52,8 @@ def make_files(folder):
         "tl.toml": "[params]\ntl = -1.0\n",
         "broken.toml": "[params\n",
         "estmd_wide.toml": 'pipeline = "estmd"\n[params]\nsubsample = 9\n',
+        "li_zero.toml": 'pipeline = "estmd"\n[params]\nli_scale = 0\n',
+        "li_wide.toml": 'pipeline = "estmd"\n[params]\nli_scale = 3\n',
     }
     for name, text in configs.items():
         (folder / name).write_text(text)

@@ -13,10 +13,12 @@ from scipy import ndimage
 
 from emdfx_base.errors import InputError, ParameterError
 from golden.estmd import (
-    LI_KERNEL, ESTMDParams, ESTMDResult, estmd, fdsr, gaussian_kernel, lamina, lateral_inhibition,
+    LI_KERNEL, ESTMDParams, ESTMDResult, estmd, fdsr, gaussian_kernel, lamina, lateral_inhibition, li_anchor,
+    li_kernel,
     lobula, medulla_split, peak_position, photoreceptor, receptor_sampling, retina_blur,
 )
 from golden.lowpass import alpha
+from testvectors import stimuli
 
 # --- stimuli ----------------------------------------------------------------------------------
 
@@ -332,6 +334,106 @@ def test_lateral_inhibition_against_5x5_loop():
     np.testing.assert_allclose(lateral_inhibition(f), ref, rtol=1e-13, atol=1e-15)
 
 
+def test_li_kernel_is_the_kron_of_the_thesis_kernel():
+    np.testing.assert_array_equal(li_kernel(1), LI_KERNEL)
+    K2 = li_kernel(2)
+    assert K2.shape == (10, 10) and not K2.flags.writeable
+    # centre block rows/cols 4..5 weigh 2, the inner ring 2..7 (outside the centre) 0, the rest -1
+    assert (K2[4:6, 4:6] == 2).all() and K2.sum() == 4 * LI_KERNEL.sum() == -56
+    assert (K2[2:8, 2:8][K2[2:8, 2:8] != 2] == 0).all() and (K2 == -1).sum() == 16 * 4
+    assert [li_anchor(s) for s in (1, 2, 3, 4)] == [2, 4, 7, 9]
+    with pytest.raises(ParameterError, match="li_scale"):
+        li_kernel(0)
+
+
+def _li_reference(f, s):
+    """Independent: every cell of kron(K, ones((s, s))) as a shifted, zero-padded frame."""
+    K = np.kron(np.asarray(LI_KERNEL), np.ones((s, s)))
+    a = (5 * s - 1) // 2
+    T, H, W = f.shape
+    pad = np.zeros((T, H + 5 * s, W + 5 * s))
+    pad[:, a:a + H, a:a + W] = f
+    acc = np.zeros_like(f)
+    for i in range(5 * s):
+        for j in range(5 * s):
+            acc += K[i, j] * pad[:, i:i + H, j:j + W]
+    return np.maximum(acc, 0.0)
+
+
+@pytest.mark.parametrize("s", [1, 2, 3, 4])
+def test_scaled_lateral_inhibition_against_kron_reference(s):
+    rng = np.random.default_rng(10 + s)
+    f = np.maximum(rng.standard_normal((2, 5 * s + 3, 5 * s + 6)), 0.0) * (rng.random((2, 1, 1)) + 0.1)
+    np.testing.assert_allclose(lateral_inhibition(f, s), _li_reference(f, s), rtol=1e-12, atol=1e-14)
+    if s % 2:  # odd s: the anchor is the centre, so scipy's correlate (origin 0) agrees too
+        from scipy import ndimage
+        K = np.kron(np.asarray(LI_KERNEL), np.ones((s, s)))
+        ref = np.maximum(ndimage.correlate(f, K[None], mode="constant"), 0.0)
+        np.testing.assert_allclose(lateral_inhibition(f, s), ref, rtol=1e-12, atol=1e-14)
+
+
+def test_scaled_inhibition_passes_a_target_of_its_centre_block():
+    # A 3x3 spot on zeros: at s = 1 the ring cancels the spot's own corner pixels (5 of its cells
+    # lie on the corner's outer ring: 2 - 5 < 0), at s = 3 the spot is the centre block: 2 * 9.
+    f = np.zeros((1, 25, 25))
+    f[0, 11:14, 11:14] = 1.0
+    assert lateral_inhibition(f, 3)[0, 12, 12] == 18.0
+    assert lateral_inhibition(f, 1)[0, 12, 12] == 2.0
+    assert lateral_inhibition(f, 1)[0, 11, 11] == 0.0
+    assert lateral_inhibition(f, 3)[0, 11, 11] == 2.0 * 4     # its centre block holds 4 spot cells
+    g = lateral_inhibition(np.ones((1, 30, 30)), 2)            # uniform: 2*4 - 16*4 < 0 inside
+    assert g[0, 10:20, 10:20].max() == 0.0
+    # the pipeline passes li_scale through
+    clip = stimuli.small_target(T=6, H=20, W=24, size=4, seed=1).frames
+    r2 = estmd(clip, ESTMDParams(li_scale=2))
+    np.testing.assert_allclose(r2.li_on, lateral_inhibition(r2.f_on, 2))
+
+
+@pytest.mark.parametrize("size, expect", [
+    # (size_px, (subsample, li_scale, blur_size, blur_sigma)); n = ceil(d / 3) px per kernel cell
+    (2, (1, 1, 3, 1.0)),                   # n = 1: the defaults
+    (3.0, (1, 1, 3, 1.0)),                 # exactly 3 px still fits the 3-cell centre
+    (4, (1, 2, 3, 1.0)),                   # n = 2
+    ((6, 10), (1, 4, 3, 1.0)),             # the larger side: n = ceil(10 / 3) = 4 <= 4 receptors per cell
+    (13, (2, 3, 3, math.sqrt(9 / 48))),    # n = 5: k = ceil(5 / 4) = 2, s = round(2.5) = 3, var (13 - 4) / 48
+    (30, (3, 3, 1, 1.0)),                  # n = 10: k = 3, s = round(3.33) = 3, var 4 / 108 < 0.09: no Gaussian
+])
+def test_for_target_rule_by_hand(size, expect):
+    p = ESTMDParams.for_target(size, fps=60.0)
+    assert (p.subsample, p.li_scale, p.blur_size) == expect[:3] and p.fps == 60.0
+    assert p.blur_sigma == pytest.approx(expect[3], rel=1e-12)
+
+
+def test_for_target_with_subsample_and_overrides():
+    assert ESTMDParams.for_target(2) == ESTMDParams()          # small targets: the thesis defaults
+    p = ESTMDParams.for_target(8, subsample=3)                 # n = 3 at k = 3: s = 1, block average only
+    assert (p.subsample, p.li_scale, p.blur_size) == (3, 1, 1)
+    p = ESTMDParams.for_target(8, subsample=2)                 # s = round(1.5) = 2, sigma^2 = 9 / 48
+    assert (p.subsample, p.li_scale, p.blur_size) == (2, 2, 3) and p.blur_sigma == pytest.approx(0.4330127)
+    p = ESTMDParams.for_target(8, fps=120.0, li_scale=2, polarity="both")
+    assert (p.li_scale, p.polarity, p.fps) == (2, "both", 120.0)
+
+
+@pytest.mark.parametrize("size, subsample", [(0, None), (-3, None), (float("nan"), None), ("8", None),
+                                             ((1, 2, 3), None), ((), None), (True, None), (8, 0), (8, 1.5)])
+def test_for_target_bad_values(size, subsample):
+    with pytest.raises(ParameterError, match="target size|subsample"):
+        ESTMDParams.for_target(size, subsample=subsample)
+
+
+def test_for_target_detects_targets_the_defaults_miss():
+    # Synthetic 6 px and 8 px targets: the thesis kernel inhibits them away; the rule's kernel
+    # keeps them (the peak sits on the target's trailing edge, so the radius is ~ the target size).
+    for size in (6, 8):
+        s = stimuli.small_target(T=30, H=48, W=72, size=size, target_velocity=(0.5, 2.0), seed=0)
+        default = estmd(s.frames, ESTMDParams(fps=s.fps)).output
+        scaled_p = ESTMDParams.for_target(size, fps=s.fps)
+        scaled = estmd(s.frames, scaled_p).output
+        assert scaled_p.li_scale == size // 3 + (size % 3 > 0)
+        assert hits(default, s.track, tol=5.0).mean() == 0.0
+        assert hits(scaled, s.track, tol=5.0).mean() >= 0.9
+
+
 @pytest.mark.parametrize("polarity", ["dark", "light", "both"])
 def test_lobula_per_polarity(polarity):
     rng = np.random.default_rng(5)
@@ -429,6 +531,7 @@ def test_post_photoreceptor_stages_are_positively_homogeneous(k):
     ("polarity", "bright"), ("lateral_inhibition", "wang"),
     ("block", 4), ("block", 1), ("surround", 6), ("surround", 1), ("search", -1), ("search", 2.0),
     ("k1", float("nan")), ("k2", float("inf")), ("k1", "1"),
+    ("li_scale", 0), ("li_scale", -1), ("li_scale", 1.5), ("li_scale", True), ("li_scale", 17),
 ])
 def test_bad_parameter_is_named(name, value):
     with pytest.raises(ParameterError, match=name):
