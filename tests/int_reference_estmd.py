@@ -57,7 +57,7 @@ def shifted_sum(R, weights, c=None):
     n = weights.shape[0]
     c = n // 2 if c is None else c
     h, w = R.shape
-    pad = np.zeros((h + 2 * c, w + 2 * c), dtype=np.int64)
+    pad = np.zeros((h + n - 1, w + n - 1), dtype=np.int64)
     pad[c:c + h, c:c + w] = R
     acc = np.zeros((h, w), dtype=np.int64)
     for i in range(n):

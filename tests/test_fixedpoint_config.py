@@ -395,3 +395,40 @@ def test_check_frame_refuses_what_the_design_cannot_build():
         e.check_frame(7, 4)
     with pytest.raises(ParameterError, match="subsample=4"):
         e.check_frame(8, 3)
+
+
+def test_check_frame_refuses_a_scaled_kernel_larger_than_the_frame():
+    ESTMDConfig.default().check_frame(4, 1)                     # the thesis kernel: any frame
+    e = ESTMDConfig(golden.ESTMDParams(li_scale=2, subsample=2))
+    e.check_frame(20, 20)                                       # 10 x 10 receptors: the kernel fits
+    with pytest.raises(ParameterError, match=r"li_scale=2 makes a 10x10-receptor inhibition kernel, larger than "
+                                             r"the 9x10 receptors of a 19x20 frame at subsample=2; lower li_scale"):
+        e.check_frame(19, 20)
+    with pytest.raises(ParameterError, match="li_scale=2"):
+        e.check_frame(20, 19)
+
+
+@pytest.mark.parametrize("s, shift", [(1, 0), (2, 2), (3, 4), (4, 4), (5, 6), (8, 6), (9, 8)])
+def test_scaled_kernel_lowers_the_li_gain_by_a_power_of_two(s, shift):
+    # g sums s**2 cells per kernel cell: the li format's gain drops by 2 ceil(log2 s) bits so that
+    # 4**(shift / 2) >= s**2, and the words keep their widths; lobula_state and output follow.
+    p = golden.ESTMDParams(li_scale=s)
+    assert ESTMDConfig.li_shift(p) == shift and 4 ** (shift // 2) >= s * s
+    base, c = ESTMDConfig.default().formats, ESTMDConfig.default(p).formats
+    g = ESTMDConfig.fdsr_gain(p)
+    assert (c["li"].gain, c["lobula_state"].gain, c["output"].gain) == (g - shift, g - shift, 2 * (g - shift))
+    for stage in ("li", "lobula_state", "output"):
+        assert c[stage].width == base[stage].width
+    lo, hi = ESTMDConfig.default(p).stage_ranges()["li"]
+    f_hi = ESTMDConfig.default(p).stage_ranges()["fdsr"][1]
+    assert hi == 2 * s * s * f_hi and c["li"].holds(lo, hi)
+    b = ESTMDConfig.default(p).intermediate_bounds()
+    assert b["li_sum"] == 18 * s * s * c["fdsr"].hi
+
+
+def test_li_scale_round_trips_through_toml():
+    c = ESTMDConfig.default(golden.ESTMDParams(li_scale=3, fps=60.0))
+    assert "li_scale = 3" in c.to_toml()
+    assert ESTMDConfig.from_toml_string(c.to_toml()) == c
+    with pytest.raises(ParameterError, match=r"\[params\]: li_scale must be an integer in 1..16"):
+        ESTMDConfig.from_toml_string('pipeline = "estmd"\n[params]\nli_scale = 0\n')

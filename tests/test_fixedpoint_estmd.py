@@ -15,6 +15,8 @@ import pytest
 
 import golden
 from emdfx_base.errors import InputError, ParameterError
+from golden.estmd import lateral_inhibition as golden_li
+from studies.metrics import hit_rate as metrics_hit_rate
 from golden.estmd import peak_position
 from fixedpoint import ESTMDConfig, Format, IntResult, estmd
 from fixedpoint.config import _gaussian_kernel, _weights_summing_to
@@ -216,6 +218,42 @@ def test_lateral_inhibition_on_impulses():
     assert g[0, 0] == 14 and np.count_nonzero(g) == 1
 
 
+def test_scaled_lateral_inhibition_by_hand():
+    # s = 2: the kernel is 10x10, anchored at 4: the centre block of (y, x) is rows y..y+1, cols
+    # x..x+1; the outer blocks start 4 cells up/left (rows y-4..y-3) and end 5 down/right.
+    FF = format_code(Format(False, 16, 0))
+    f = np.zeros((16, 16), np.int64)
+    f[8, 8] = 10
+    g = np.empty_like(f)
+    assert lateral_inhibition(f, 2, 2, -1, FF, FF, g) == 0
+    # the impulse lies in the centre block of (7..8, 7..8): 2 * 10 each; elsewhere ring or 0
+    expect = np.zeros((16, 16), np.int64)
+    expect[7:9, 7:9] = 20
+    np.testing.assert_array_equal(g, expect)
+    # a second impulse of 8 in the outer ring of (8, 8) (4 columns right: block column +2)
+    f[8, 12] = 8
+    lateral_inhibition(f, 2, 2, -1, FF, FF, g)
+    # column offsets of the blocks: -4..-3 outer, -2..-1 zero, 0..1 centre, 2..3 zero, 4..5 outer
+    assert g[8, 8] == 2 * 10 - 8                  # 8 at +4: outer
+    assert g[8, 7] == 2 * 10 - 8                  # 8 at +5: outer (the even kernel reaches one further right)
+    assert g[8, 11] == 2 * 8 - 10                 # 10 at -3: outer
+    assert g[8, 12] == 2 * 8 - 10                 # 10 at -4: outer
+    assert g[8, 13] == 0                          # 8 at -1 (zero ring), 10 at -5: outside; centre empty
+    # a 2x2 target filling the centre block of (3, 3): 2 * (5 + 6 + 7 + 8), the corner (0, 0) pads
+    f = np.zeros((12, 12), np.int64)
+    f[3:5, 3:5] = [[5, 6], [7, 8]]
+    lateral_inhibition(f, 2, 2, -1, FF, FF, g := np.empty_like(f))
+    assert g[3, 3] == 52 and g[0, 0] == 0
+    # equal to golden's float kernel on random words (exact: small integers)
+    rng = np.random.default_rng(9)
+    for s in (2, 3, 4):
+        f = rng.integers(0, 50, (5 * s + 2, 5 * s + 5)).astype(np.int64)
+        f[rng.random(f.shape) < 0.6] = 0
+        g = np.empty_like(f)
+        lateral_inhibition(f, s, 2, -1, FF, FF, g)
+        np.testing.assert_array_equal(g, golden_li(f.astype(np.float64), s).astype(np.int64))
+
+
 def test_lateral_inhibition_requantises_and_counts():
     # li two bits coarser than fdsr, half_up: 2 * 5 = 10 -> 10 / 4 = 2.5 -> 3; li u0.1 holds 0..1,
     # so 3 saturates to 1 and counts once.
@@ -306,6 +344,7 @@ def random_config(rng):
         params = golden.ESTMDParams(
             polarity=str(rng.choice(["dark", "light", "both"])),
             subsample=int(rng.integers(1, 3)),
+            li_scale=int(rng.choice([1, 1, 2, 3])),
             blur_size=int(rng.choice([1, 3, 5])),
             blur_sigma=float(rng.uniform(0.5, 2.0)),
             fps=float(rng.choice([20.0, 30.0, 60.0, 250.0])),
@@ -333,14 +372,14 @@ def test_kernel_equals_reference_on_default_configs():
     rng = np.random.default_rng(11)
     clips = [rng.integers(0, 256, (8, 9, 10), dtype=np.uint8),
              stimuli.small_target(T=10, H=12, W=16, seed=4).frames]
-    for polarity in ("dark", "light", "both"):
+    for polarity, li_scale in (("dark", 1), ("light", 1), ("both", 1), ("dark", 2), ("both", 3)):
         for k in (1, 2):
-            cfg = ESTMDConfig.default(golden.ESTMDParams(polarity=polarity, subsample=k))
+            cfg = ESTMDConfig.default(golden.ESTMDParams(polarity=polarity, subsample=k, li_scale=li_scale))
             for clip in clips:
                 r = estmd(clip, cfg)
                 ref, overflow = reference_estmd(clip, cfg)
                 for name, words in ref.items():
-                    np.testing.assert_array_equal(getattr(r, name), words, err_msg=f"{polarity} k={k} {name}")
+                    np.testing.assert_array_equal(getattr(r, name), words, err_msg=f"{polarity} k={k} s={li_scale} {name}")
                 assert dict(r.overflow) == overflow
 
 
@@ -391,6 +430,24 @@ def test_default_formats_reach_40_db_on_every_stage(cases):
         assert r.total_overflow == 0 and r.overflow_report() == ""
         db = _sqnrs(r, ref)
         assert min(db.values()) >= 40.0, (name, db)
+
+
+@pytest.mark.parametrize("size, fps", [(4, 30.0), (8, 60.0), (13, 30.0)])
+def test_scaled_kernel_default_formats_reach_40_db_and_the_golden_hits(size, fps):
+    # for_target: size 4 -> li_scale 2; 8 -> 3; 13 -> subsample 2, li_scale 3 (the li gain lowered
+    # by 2 and 4 bits): every stage within 40 dB of golden, no overflow, the same detections.
+    s = stimuli.small_target(T=30, H=48, W=72, size=size, target_velocity=(0.5, 2.0), fps=fps, seed=1)
+    params = golden.ESTMDParams.for_target(size, fps=fps)
+    assert params.li_scale > 1
+    ref = golden.estmd(s.frames, params)
+    r = estmd(s.frames, ESTMDConfig.default(params))
+    assert r.total_overflow == 0
+    db = _sqnrs(r, ref)
+    assert min(db.values()) >= 40.0, (size, db)
+    # the peak sits on the target's trailing edge: a radius of about half the target, in input px
+    hits = [metrics_hit_rate(x, s.track, radius=size / 2 + 1, subsample=params.subsample)
+            for x in (ref.output, r.to_float().output)]
+    assert hits[0] >= 0.9 and hits[1] == hits[0], hits
 
 
 def test_detection_passes_on_the_integer_output(cases):
