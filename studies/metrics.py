@@ -202,8 +202,11 @@ def memory_breakdown(config):
             ``fdsr_state`` two (``S`` of ON and OFF); ``lobula_state`` one (``D`` of the delayed
             channel), two for ``polarity = "both"``.
 
-        Line buffers of the spatial windows (3x3 hysteresis, neighbour shifts, blur, 5x5
-        inhibition) are per line, not per pixel, and are not counted.
+        Line buffers of the spatial windows (3x3 hysteresis, neighbour shifts, blur, the
+        ``5 li_scale`` x ``5 li_scale`` inhibition) are per line, not per pixel, and are not
+        counted here: the hardware reports them (``line_buffer_bits``; for the ESTMD by part,
+        :meth:`hdl.ESTMD.line_buffer_bits_per_column` and ``line_buffer_breakdown``, printed by
+        ``emdfx formats`` and ``emdfx synth``).
     """
     if not isinstance(config, pipelines.CONFIG_CLASSES):
         raise ParameterError(f"memory_bits_per_pixel: expected a PixelEMDConfig or ESTMDConfig, got {type(config).__name__}")

@@ -20,7 +20,8 @@ def table_rows(text, first_column):
 
 def tables(out):
     """(title, stage table, constant table): the three blocks of the output."""
-    title, stages, constants = out.rstrip("\n").split("\n\n")
+    title, stages, constants, *rest = out.rstrip("\n").split("\n\n")
+    assert len(rest) <= 1   # the ESTMD's line-buffer line
     assert stages.splitlines()[0].split()[:2] == ["stage", "format"]
     assert constants.splitlines()[0].split()[:2] == ["constant", "value"]
     return title, stages, constants
@@ -64,6 +65,24 @@ def test_estmd_default_table(capsys):
         assert table_rows(out, row["stage"])[0][1] == row["format"]
     for row in cfg.constant_rows():
         assert table_rows(const_out, row["name"])[0][2] == str(row["word"])
+
+
+@pytest.mark.parametrize("li_scale, subsample, per_column, parts", [
+    # li windows: 2 channels x (5 s - 1) lines x 20 bits (fdsr); retina: 2 lines x receptor word
+    (1, 1, 176, "retina_window 16, li_windows 160; li_scale=1: 4 lines per channel"),
+    (3, 1, 576, "retina_window 16, li_windows 560; li_scale=3: 14 lines per channel"),
+    (2, 2, 390, "receptor_sampling 10, retina_window 20, li_windows 360; li_scale=2: 9 lines per channel"),
+])
+def test_estmd_line_buffer_cost(capsys, tmp_path, li_scale, subsample, per_column, parts):
+    path = tmp_path / "s.toml"
+    ESTMDConfig.default(golden.ESTMDParams(li_scale=li_scale, subsample=subsample)).to_toml(path)
+    code, text, _ = run(capsys, "estmd", "--config", str(path))
+    assert code == 0
+    last = text.rstrip("\n").split("\n\n")[-1]
+    assert last == (f"line buffers (hardware): {per_column} bits per receptor column ({parts}), times "
+                    f"width // subsample (subsample={subsample}) for a frame")
+    code, text, _ = run(capsys, "pixel-emd")
+    assert "line buffers" not in text
 
 
 def test_config_file_is_used(capsys, tmp_path):

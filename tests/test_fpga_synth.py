@@ -149,7 +149,16 @@ def test_synthesize_estmd_ecp5():
     assert r["multipliers"] == 3
     assert r["dsp"] >= r["multipliers"]
     assert r["bram"] + r["lutram"] > 0
-    assert r["line_buffer_bits"] > 0
+    assert r["line_buffer_bits"] == sum(r["line_buffers"].values()) > 0
+    assert r["line_buffers"]["li_windows"] == 2 * 4 * 8 * 20   # two channels, 4 lines of 8 fdsr words
+
+
+def test_report_names_the_line_buffer_parts():
+    from emdfx.commands.synth import report
+    r = fake_result(line_buffer_bits=12000, line_buffers={"receptor_sampling": 0, "retina_window": 1600,
+                                                          "li_windows": 10400})
+    assert "  multipliers in the Verilog: 2; line buffers 12000 bits (retina_window 1600, li_windows 10400)" in report(r)
+    assert "  multipliers in the Verilog: 2; line buffers 0 bits" in report(fake_result())
 
 
 @pytest.mark.slow
