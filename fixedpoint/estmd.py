@@ -267,6 +267,15 @@ def _temporal(I, first, table, alphas, a_scale, abar, abar_scale, FR, FA, FP_ADD
     counts[_FDSR] += n_f
 
 
+@numba.njit(cache=True, inline="always")
+def _li_word(centre_sum, ring_sum, centre, ring, FF, FLI):
+    """``q_li(max(centre centre_sum + ring ring_sum, 0), fdsr.scale)`` and its overflow."""
+    acc = centre * centre_sum + ring * ring_sum
+    if acc < 0:
+        acc = 0
+    return _q(acc, FF[5], FLI)
+
+
 @numba.njit(cache=True)
 def _ring_5x5(f, centre, ring, FF, FLI, g):
     """:func:`lateral_inhibition` at ``s = 1``: the 5x5 kernel directly. Returns overflows."""
@@ -290,10 +299,7 @@ def _ring_5x5(f, centre, ring, FF, FLI, g):
                         xx = x + j
                         if 0 <= xx < w and (i == -2 or i == 2 or j == -2 or j == 2):
                             ring_sum += f[yy, xx]
-            acc = centre * f[y, x] + ring * ring_sum
-            if acc < 0:
-                acc = 0
-            v, o = _q(acc, FF[5], FLI)
+            v, o = _li_word(f[y, x], ring_sum, centre, ring, FF, FLI)
             g[y, x] = v
             count += o
     return count
@@ -355,10 +361,7 @@ def lateral_inhibition(f, s, centre, ring, FF, FLI, g):
                 ring_sum += B[y0 - 2 * s, x0 + bj * s] + B[y0 + 2 * s, x0 + bj * s]
             for bi in range(-1, 2):
                 ring_sum += B[y0 + bi * s, x0 - 2 * s] + B[y0 + bi * s, x0 + 2 * s]
-            acc = centre * B[y0, x0] + ring * ring_sum
-            if acc < 0:
-                acc = 0
-            v, o = _q(acc, FF[5], FLI)
+            v, o = _li_word(B[y0, x0], ring_sum, centre, ring, FF, FLI)
             g[y, x] = v
             count += o
     return count

@@ -100,6 +100,21 @@ def test_random_frames_bit_exact(s, shape, seed):
     assert g[1].max() > 0 and (g == 0).any()
 
 
+@pytest.mark.parametrize("seed", range(20, 24))
+def test_random_seeds_s2(seed):
+    # random frame sizes (odd and even, wider and taller than the 10x10 kernel), densities, stalls
+    rng = np.random.default_rng(seed)
+    h, w = (int(v) for v in rng.integers(10, 15, 2))
+    c = config(2)
+    hi = c.formats["fdsr"].hi
+    frames = rng.integers(0, hi + 1, (1, h, w))
+    frames[rng.random(frames.shape) < rng.uniform(0.5, 0.95)] = 0
+    g, over = stream(c, frames, seed=seed, p_stall=float(rng.uniform(0.0, 0.5)))
+    want, n = reference(c, frames[0], 2)
+    np.testing.assert_array_equal(g[0], want)
+    assert not over.any() and n == 0
+
+
 def test_narrow_result_rounds_and_overflows():
     # li narrower than 2 s**2 max(f) (refused by the config classes): the rule and the flag anyway
     c = SimpleNamespace(formats={"fdsr": Format(False, 0, 8, gain=16),
