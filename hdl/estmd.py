@@ -3,7 +3,7 @@
 """``ESTMD``: the streaming ESTMD, bit-exact with ``fixedpoint.estmd``.
 
 One input pixel per clock sustained. Elaborated from a :class:`fixedpoint.ESTMDConfig` (any
-formats, blur size, ``subsample = k``, polarity dark/light/both) and the input frame size.
+formats, blur size, ``subsample = k``, ``li_scale``, polarity dark/light/both) and the input frame size.
 
 Interfaces
 ----------
