@@ -7,6 +7,12 @@ fractions allowed). Frames that are not listed have no known target and are not 
 
 :func:`read_truth` reads and checks such a file; :func:`truth_track` turns it into the
 ``(T, 2)`` array the scoring and the pictures take (NaN where the target is unknown).
+:func:`peak_track` puts a detector's output peaks in the same coordinates.
+
+Coordinate convention (truth and peaks alike): ``(row, col)`` in full-resolution input pixels,
+pixel centres at integers. A detector that samples the input in ``k x k`` receptor blocks (the
+ESTMD's ``subsample``) reports receptor ``i`` at the centre of its block, input pixel
+``k i + (k - 1) / 2``.
 """
 
 import csv
@@ -16,7 +22,7 @@ import numpy as np
 
 from .errors import InputError, ParameterError
 
-__all__ = ["HEADER", "read_truth", "truth_track", "write_truth"]
+__all__ = ["HEADER", "read_truth", "truth_track", "write_truth", "peak_track"]
 
 #: The header line of a truth file, in this order.
 HEADER = ("frame", "row", "col")
@@ -119,3 +125,38 @@ def write_truth(path, track, first_frame=0):
         for t, (r, c) in enumerate(track):
             if math.isfinite(r) and math.isfinite(c):
                 w.writerow((first_frame + t, repr(float(r)), repr(float(c))))
+
+
+def peak_track(output, subsample=1):
+    """Per-frame peak ``(row, col)`` of a ``(T, H', W')`` output in input pixels.
+
+    Parameters
+    ----------
+    output : array_like, shape (T, H', W')
+        A detector's output on a receptor grid of block side ``subsample`` (any units: only
+        where the maximum lies matters).
+    subsample : int
+        Block side ``k``: output pixel ``(i, j)`` is reported at the centre of its block,
+        ``(k i + (k - 1) / 2, k j + (k - 1) / 2)``.
+
+    Returns
+    -------
+    ndarray of float64, shape (T, 2)
+        NaN where a frame's maximum is not positive (an all-zero output has no peak). Ties go to
+        the first maximum in raster order (as :func:`golden.estmd.peak_position`).
+    """
+    output = np.asarray(output)
+    if output.ndim != 3:
+        raise InputError(f"peak_track: output must be a (T, H, W) array, got shape {output.shape}")
+    if isinstance(subsample, bool) or not isinstance(subsample, (int, np.integer)) or subsample < 1:
+        raise ParameterError(f"peak_track: subsample must be an integer >= 1, got {subsample!r}")
+    T = output.shape[0]
+    flat = output.reshape(T, -1)
+    if T == 0 or flat.shape[1] == 0:
+        return np.full((T, 2), np.nan)
+    idx = np.argmax(flat, axis=1)
+    y, x = np.unravel_index(idx, output.shape[1:])
+    k = float(subsample)
+    peaks = np.stack([y * k + (k - 1) / 2, x * k + (k - 1) / 2], axis=1).astype(np.float64)
+    peaks[~(flat[np.arange(T), idx] > 0)] = np.nan
+    return peaks

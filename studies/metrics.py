@@ -7,7 +7,7 @@ and so can anyone comparing two runs.
 - :func:`max_abs_error_lsb`: worst error in units of the output format's LSB.
 - :func:`mask_agreement`: fraction of equal samples (the pixelEMD hysteresis mask).
 - :func:`hit_rate`: ESTMD detection, the output peak within ``radius`` px of the true target
-  (:func:`distance`: Euclidean or box).
+  (:func:`distance`: Euclidean or box); :func:`track_hit_rate` the same from per-frame peaks.
 - :func:`memory_bits_per_pixel` (and :func:`memory_breakdown`): the frame-store cost of a config,
   read off the word layouts of the hardware's frame stores (``hdl.PixelEMD.store_layouts``,
   ``hdl.ESTMD.store_layouts``), so the study counts what the hardware stores.
@@ -23,11 +23,12 @@ from amaranth.hdl import Shape
 
 import pipelines
 from emdfx_base.errors import InputError, ParameterError
+from emdfx_base.truth import peak_track
 from golden.pixel_emd import NEIGHBORHOODS
 from hdl import ESTMD, PixelEMD
 from hdl.hysteresis import history_layout
 
-__all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "distance", "NORMS", "memory_breakdown",
+__all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "track_hit_rate", "distance", "NORMS", "memory_breakdown",
            "memory_bits_per_pixel", "HYSTERESIS_HISTORY_BITS"]
 
 #: Hysteresis bits stored per pixel, per neighbourhood, as the hardware stores them
@@ -162,26 +163,34 @@ def hit_rate(output, track, *, radius=3, warmup=10, subsample=1, norm="euclidean
         raise InputError(f"hit_rate: output must be a non-empty (T, H, W) array, got shape {out.shape}")
     if track.shape != (out.shape[0], 2):
         raise InputError(f"hit_rate: track must have shape ({out.shape[0]}, 2), got {track.shape}")
+    if isinstance(subsample, bool) or not isinstance(subsample, (int, np.integer)) or subsample < 1:
+        raise ParameterError(f"hit_rate: subsample must be an integer >= 1, got {subsample!r}")
+    return track_hit_rate(peak_track(out, subsample), track, radius=radius, warmup=warmup, norm=norm)
+
+
+def track_hit_rate(peaks, track, *, radius=3, warmup=10, norm="euclidean"):
+    """:func:`hit_rate` from per-frame peaks ``(T, 2)`` in input pixels (NaN: no peak, a miss).
+
+    The peaks are :func:`emdfx_base.truth.peak_track` of an output (or any detector's); the rest
+    as :func:`hit_rate`.
+    """
+    peaks = np.asarray(peaks, dtype=np.float64)
+    track = np.asarray(track, dtype=np.float64)
+    if peaks.ndim != 2 or peaks.shape[1:] != (2,):
+        raise InputError(f"track_hit_rate: peaks must have shape (T, 2), got {peaks.shape}")
+    if track.shape != peaks.shape:
+        raise InputError(f"hit_rate: track must have shape ({peaks.shape[0]}, 2), got {track.shape}")
     if isinstance(warmup, bool) or not isinstance(warmup, (int, np.integer)) or warmup < 0:
         raise ParameterError(f"hit_rate: warmup must be an integer >= 0, got {warmup!r}")
     if isinstance(radius, bool) or not isinstance(radius, (int, float, np.integer, np.floating)) or not radius >= 0:
         raise ParameterError(f"hit_rate: radius must be a number >= 0, got {radius!r}")
-    if isinstance(subsample, bool) or not isinstance(subsample, (int, np.integer)) or subsample < 1:
-        raise ParameterError(f"hit_rate: subsample must be an integer >= 1, got {subsample!r}")
     if norm not in NORMS:
         raise ParameterError(f"hit_rate: norm must be one of {NORMS}, got {norm!r}")
-    T = out.shape[0]
-    flat = out.reshape(T, -1)
-    idx = np.argmax(flat, axis=1)
-    peak_value = flat[np.arange(T), idx]
-    py, px = np.unravel_index(idx, out.shape[1:])
-    k = float(subsample)
-    peak = np.stack([py * k + (k - 1) / 2, px * k + (k - 1) / 2], axis=1)
-    scored = (np.arange(T) >= warmup) & np.all(np.isfinite(track), axis=1)
+    scored = (np.arange(peaks.shape[0]) >= warmup) & np.all(np.isfinite(track), axis=1)
     if not scored.any():
         return math.nan
-    dist = distance(peak, track, norm)
-    hits = scored & (peak_value > 0) & (dist <= radius)
+    with np.errstate(invalid="ignore"):
+        hits = scored & (distance(peaks, track, norm) <= radius)   # a NaN peak is no hit
     return float(np.count_nonzero(hits)) / float(np.count_nonzero(scored))
 
 

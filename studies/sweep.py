@@ -63,6 +63,7 @@ from emdfx_base.errors import InputError, ParameterError
 
 from . import metrics
 from .mutual_information import MIN_SAMPLES, mutual_information
+from .scheduling import run_tasks
 
 __all__ = ["Variant", "MI_MAX_SAMPLES", "vary_stage",
            "vary_frac_bits", "evaluate_config", "run_sweep", "pareto_front", "write_report", "synth_cost",
@@ -293,85 +294,22 @@ def synth_cost(config, *, device, width=DEFAULT_SYNTH_SIZE[0], height=DEFAULT_SY
 
 
 # --------------------------------------------------------------------------------------------
-# Workers (module level so that spawned processes and Dask workers can import them)
-
-_WORKER = {}
-
-
-def _init_worker(payload):
-    _WORKER.clear()
-    _WORKER.update(payload)
+# Workers (module level so that spawned processes and Dask workers can import them; the
+# scheduling itself is studies.scheduling.run_tasks)
 
 
-def _evaluate_payload(payload, toml_text):
+def _evaluate_payload(payload, item):
+    """One configuration's metrics; ``item`` is the config, or its TOML text in a worker."""
     pipeline = payload["pipeline"]
-    config = pipelines.get(pipeline).config_class.from_toml_string(toml_text)
+    config = item if not isinstance(item, str) else pipelines.get(pipeline).config_class.from_toml_string(item)
     return evaluate_config(pipeline, config, payload["frames"], payload["gold"], track=payload["track"],
                            warmup=payload["warmup"], radius=payload["radius"], cost_fn=payload["cost_fn"])
-
-
-def _process_task(toml_text):
-    return _evaluate_payload(_WORKER, toml_text)
-
-
-def _dask_task(toml_text, payload):
-    return _evaluate_payload(payload, toml_text)
 
 
 def _progress_bar(total, enabled, pipeline):
     from tqdm import tqdm
     # disable=None hides the bar when stderr is not a terminal (CI logs, pipes).
     return tqdm(total=total, desc=f"sweep {pipeline}", unit="config", disable=None if enabled else True)
-
-
-def _run_serial(tasks, payload, bar):
-    out = {}
-    for i, config in tasks:
-        out[i] = evaluate_config(payload["pipeline"], config, payload["frames"], payload["gold"],
-                                 track=payload["track"], warmup=payload["warmup"], radius=payload["radius"],
-                                 cost_fn=payload["cost_fn"])
-        bar.update(1)
-    return out
-
-
-def _run_processes(tasks, payload, jobs, bar):
-    import concurrent.futures
-    import multiprocessing
-    ctx = multiprocessing.get_context("spawn")
-    out = {}
-    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init_worker,
-                                                initargs=(payload,)) as pool:
-        futures = {pool.submit(_process_task, cfg.to_toml()): i for i, cfg in tasks}
-        for fut in concurrent.futures.as_completed(futures):
-            out[futures[fut]] = fut.result()
-            bar.update(1)
-    return out
-
-
-def _run_dask(tasks, payload, scheduler, bar):
-    try:
-        from dask.distributed import Client, as_completed
-    except ImportError as exc:
-        raise ParameterError(f"a Dask scheduler needs dask.distributed (pip install 'emdfx[sweep]'): {exc}") from None
-    own = isinstance(scheduler, str)
-    if own:
-        try:
-            client = Client(scheduler, timeout="20s", set_as_default=False)
-        except (OSError, TimeoutError) as exc:
-            raise ParameterError(f"scheduler {scheduler}: cannot connect ({exc})") from None
-    else:
-        client = scheduler
-    try:
-        [shared] = client.scatter([payload], broadcast=True)
-        futures = {client.submit(_dask_task, cfg.to_toml(), shared, pure=False): i for i, cfg in tasks}
-        out = {}
-        for fut in as_completed(list(futures), loop=client.loop):
-            out[futures[fut]] = fut.result()
-            bar.update(1)
-        return out
-    finally:
-        if own:
-            client.close()
 
 
 def _as_variants(configs):
@@ -458,12 +396,10 @@ def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs
                    "radius": radius, "cost_fn": cost_fn}
         bar = _progress_bar(len(valid), progress, pipeline)
         try:
-            if scheduler is not None:
-                results = _run_dask(valid, payload, scheduler, bar)
-            elif jobs > 1:
-                results = _run_processes(valid, payload, min(jobs, len(valid)), bar)
-            else:
-                results = _run_serial(valid, payload, bar)
+            parallel = scheduler is not None or jobs > 1   # workers get the configs as TOML text
+            done = run_tasks(_evaluate_payload, [cfg.to_toml() if parallel else cfg for _, cfg in valid], payload,
+                             jobs=jobs, scheduler=scheduler, on_result=lambda i, r: bar.update(1))
+            results = {i: r for (i, _), r in zip(valid, done)}
         finally:
             bar.close()
 

@@ -42,6 +42,7 @@ import numpy as np
 import pipelines
 from emdfx_base.atomic import atomic_dir, atomic_write, check_out_dir
 from emdfx_base.errors import InputError, ParameterError
+from emdfx_base.truth import peak_track, read_truth, truth_track
 
 from .. import pictures
 from ..io import ClipReader, open_clip, parse_frames
@@ -114,6 +115,10 @@ def add_parser(sub):
     p.add_argument("--panel-frames", metavar="LIST", default=None,
                    help="comma-separated frame numbers for the panels (overrides --panels)")
     p.add_argument("--no-animation", action="store_true", help="skip the MP4/GIF")
+    p.add_argument("--truth", metavar="FILE", default=None,
+                   help="truth track CSV frame,row,col (clip frame numbers, input pixels): scored in summary.txt "
+                        "(hit: peak within 6 px in both row and column, frames >= 10 of the run; estmd: the output "
+                        "peak, pixel-emd: the peak of d) and marked on the estmd panels and animation")
     return p
 
 
@@ -151,16 +156,10 @@ def estmd_peaks(output, subsample=1):
     """Per-frame output peak ``(y, x)`` in input pixels; NaN where a frame's output is all zero.
 
     Ties go to the first maximum in raster order (as ``golden.estmd.peak_position``). With receptor
-    subsampling ``k`` the peak is the centre ``k i + (k - 1) / 2`` of the receptor's block.
+    subsampling ``k`` the peak is the centre ``k i + (k - 1) / 2`` of the receptor's block
+    (:func:`emdfx_base.truth.peak_track`).
     """
-    T = output.shape[0]
-    flat = output.reshape(T, -1)
-    idx = np.argmax(flat, axis=1) if T else np.zeros(0, np.intp)
-    y, x = np.unravel_index(idx, output.shape[1:])
-    k = float(subsample)
-    peaks = np.stack([y * k + (k - 1) / 2, x * k + (k - 1) / 2], axis=1).astype(np.float64)
-    peaks[flat[np.arange(T), idx] <= 0] = np.nan
-    return peaks
+    return peak_track(output, subsample)
 
 
 def _fmt(v):
@@ -362,7 +361,7 @@ def _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, bar):
 
 def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False, dtype="float32",
                panels=4, panel_frames=None, truth=None, animate=True, head_lines=(), figures=True,
-               extra=None, meta=None, chunk=None, progress=True):
+               extra=None, meta=None, chunk=None, progress=True, score_lines=None):
     """Run ``model_run`` over ``reader`` chunk by chunk and write a result folder atomically.
 
     Parameters
@@ -381,8 +380,10 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     dtype : {"float32", "float64"}
         Float type of the saved float arrays (integer words stay int64).
     panels, panel_frames : see :func:`emdfx.pictures.select_frames`
-    truth : ndarray (T, 2) or None
-        True target centre per frame, marked on the ESTMD pictures (the demo knows it).
+    truth : ndarray (T, 2), callable, or None
+        True target centre per frame, marked on the ESTMD pictures (the demo knows it); a
+        callable is called as ``truth(frames)`` after the model's pass (``emdfx run --truth``).
+        With a truth the pixelEMD's ``peak`` (of ``d``) is saved too.
     animate : bool
     head_lines : sequence of str, or callable
         Lines before the summary figures in ``summary.txt``; a callable is called as
@@ -398,6 +399,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
         Frames per chunk (default :func:`emdfx.models.chunk_frames`).
     progress : bool
         Progress lines on stderr.
+    score_lines : callable, optional
+        ``score_lines(peaks, truth) -> lines`` appended to the summary when there is a truth.
 
     Returns
     -------
@@ -434,6 +437,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     written = {"panels": [], "animation": None}
     summary = Summary(pipeline)
     display = DISPLAY[pipeline]
+    # The ESTMD's output peak is always kept; the pixelEMD's (of d) to be scored against a truth.
+    peaked = pipeline == pipelines.ESTMD.name or truth is not None
     with atomic_dir(out) as stage:
         npz = NpzStream(os.path.join(stage, ".parts"))
         try:
@@ -463,8 +468,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                         if name not in save:
                             npz.append(f".{name}", arrays[name], np.float32)
                     summary.add(arrays)
-                    if pipeline == pipelines.ESTMD.name:
-                        npz.append("peak", estmd_peaks(arrays["output"], k))
+                    if peaked:
+                        npz.append("peak", estmd_peaks(arrays["output" if pipeline == pipelines.ESTMD.name else "d"], k))
                     t_out += n
                 bar.update(frames.shape[0], final=last)
             bar.close()
@@ -474,8 +479,10 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             def view(name, start, stop):
                 return npz.read(name if name in save else f".{name}", start, stop)
 
-            peaks = npz.read("peak") if pipeline == pipelines.ESTMD.name else None
+            peaks = npz.read("peak") if peaked else None
             maxima = {name: summary.maximum(name) for name in display}
+            if callable(truth):
+                truth = truth(T)
             if truth is not None:
                 truth = np.asarray(truth, dtype=np.float64)
             missing = set(chosen) - set(captured)
@@ -509,10 +516,11 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 written["animation"] = None if path is None else os.path.basename(path)
             lines = list(head_lines(T, info) if callable(head_lines) else head_lines)
             lines += summary.lines(info) if figures else []
+            lines += score_lines(peaks, truth) if score_lines is not None and truth is not None else []
             with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
                 fh.write("\n".join(lines) + "\n")
             listed = written["panels"] + ([written["animation"]] if written["animation"] else []) + ["summary.txt"]
-            names = list(save) + (["frames"] if save_frames else []) + (["peak"] if pipeline == pipelines.ESTMD.name else [])
+            names = list(save) + (["frames"] if save_frames else []) + (["peak"] if peaked else [])
             for name, value in (extra or {}).items():
                 npz.put(name, value)
                 names.append(name)
@@ -578,6 +586,7 @@ def run(args):
     save, save_frames = parse_save(args.save, args.pipeline, args.model)
     # Every check that needs no clip, before a long video is opened.
     check_config(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps)
+    truth = read_truth(args.truth) if args.truth is not None else None
     reader = open_clip(args.input, frames=rng)
     # The model returns what is saved, shown, and summed up for the summary.
     summed = ("dh", "dv") if args.pipeline == pipelines.PIXEL_EMD.name else ()
@@ -597,6 +606,10 @@ def run(args):
             + f"): {args.input}")
     meta = {"input": os.path.abspath(args.input) if os.path.exists(args.input) else args.input,
             "frame_range": args.frames, "clip_fps": reader.fps, "command": "emdfx run " + " ".join(_argv(args))}
+    first = 0 if rng is None or rng.start is None else int(rng.start)
+    if truth is not None:
+        meta["truth"] = os.path.abspath(args.truth)
+        meta["first_frame"] = first
 
     def head_lines(T, info):
         return [head,
@@ -607,7 +620,9 @@ def run(args):
 
     paths, lines, T = stream_run(out, args.pipeline, reader, model_run, save=save, save_frames=save_frames,
                                  dtype=args.dtype, panels=args.panels, panel_frames=panel_frames,
-                                 animate=not args.no_animation, head_lines=head_lines, meta=meta, chunk=chunk)
+                                 animate=not args.no_animation, head_lines=head_lines, meta=meta, chunk=chunk,
+                                 truth=None if truth is None else (lambda T: truth_track(*truth, T, first_frame=first)),
+                                 score_lines=None if truth is None else _truth_lines(args.pipeline, first))
     lines.append(f"wrote {out}: result.npz, {len(paths['panels'])} panel PNG(s)"
                  + (f", {os.path.basename(paths['animation'])}" if paths["animation"] else "")
                  + f", summary.txt ({time.perf_counter() - start:.1f} s in all)")
@@ -615,11 +630,28 @@ def run(args):
     return 0
 
 
+def _truth_lines(pipeline, first):
+    """The ``--truth`` lines of the summary (the hit rule of :mod:`studies.score`)."""
+    def lines(peaks, truth):
+        from studies import score
+        s = score.score(peaks, truth)
+        what = "output peak" if pipeline == pipelines.ESTMD.name else "peak of d (motion energy, not a target detector)"
+        rule = (f"truth: {what} within {s['radius']:g} px of the target in both row and column (norm {s['norm']}; "
+                f"receptor block centre in input pixels), frames >= {s['warmup']} of the run (clip frames "
+                f">= {first + s['warmup']})")
+        if not s["scored"]:
+            return [rule, "truth: no truth frame in the run's frames after the warm-up: nothing scored"]
+        return [rule, f"truth: hit rate {s['hit_rate']:.3f} ({s['hits']} of {s['scored']} frames scored; "
+                      f"{s['no_peak']} without a peak); distance mean {s['mean_distance']:.2f} px, "
+                      f"median {s['median_distance']:.2f} px"]
+    return lines
+
+
 def _argv(args):
     parts = [args.pipeline, args.input, "--out", args.out, "--model", args.model]
     for flag, value in (("--preset", args.preset), ("--config", args.config), ("--fps", args.fps),
                         ("--frames", args.frames), ("--panel-frames", args.panel_frames),
-                        ("--save", args.save), ("--chunk", args.chunk)):
+                        ("--save", args.save), ("--chunk", args.chunk), ("--truth", args.truth)):
         if value is not None:
             parts += [flag, str(value)]
     if args.dtype != "float32":
