@@ -76,7 +76,8 @@ def _run_dask(fn, items, payload, scheduler, on_result):
     else:
         client = scheduler
     try:
-        [shared] = client.scatter([payload], broadcast=True)
+        # hash=False: a fresh key per call, so a later call never races the release of an earlier one
+        [shared] = client.scatter([payload], broadcast=True, hash=False)
         futures = {client.submit(_dask_task, fn, item, shared, pure=False): i for i, item in enumerate(items)}
         out = {}
         for fut in as_completed(list(futures), loop=client.loop):

@@ -506,6 +506,7 @@ def _plots(result, stage, meta):
         ax.axvspan(h[0] - 0.5, h[-1] + 0.5, color="tab:green", alpha=0.12, label="holdout")
     ax.axhline(result.settings["radius"], color="black", lw=0.8, ls="--", label=f"radius {result.settings['radius']:g} px")
     ax.set_yscale("symlog", linthresh=10)
+    ax.set_ylim(bottom=0)
     ax.set_xlabel("clip frame")
     ax.set_ylabel(f"peak-target distance ({result.settings['norm']}, px)")
     ax.set_title("per-frame distance: default and best", fontsize=10)

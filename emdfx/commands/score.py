@@ -149,6 +149,7 @@ def _plot(path, frames, rows, radius, norm):
         ax.plot(frames, d, ".-", ms=3, lw=0.8, color=colour, label=label)
     ax.axhline(radius, color="black", lw=0.8, ls="--", label=f"radius {radius:g} px")
     ax.set_yscale("symlog", linthresh=10)
+    ax.set_ylim(bottom=0)
     ax.set_xlabel("clip frame")
     ax.set_ylabel(f"peak to target ({norm}, px)")
     ax.set_title("per-frame distance of the peak to the truth (scored frames)", fontsize=10)
