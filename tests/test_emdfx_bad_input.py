@@ -56,6 +56,13 @@ def make_files(folder):
     for name, text in configs.items():
         (folder / name).write_text(text)
     (folder / "binary.toml").write_bytes(b"\x00\xff\xfe")
+    (folder / "track.csv").write_text("frame,row,col\n" + "".join(f"{t},5,{2 * t}\n" for t in range(6)))
+    (folder / "far.csv").write_text("frame,row,col\n100,5,5\n")
+    (folder / "header.csv").write_text("t,y,x\n1,2,3\n")
+    for name, arrays in (("scored", {"peak": np.zeros((6, 2))}), ("nopeak", {})):
+        (folder / name).mkdir()
+        meta = {"pipeline": "estmd", "input": str(folder / "clip.npy"), "frame_range": None, "params": {"subsample": 1}}
+        np.savez(folder / name / "result.npz", metadata=np.array(json.dumps(meta)), **arrays)
     (folder / "afile").write_text("a file")
     (folder / "afolder").mkdir()
     (folder / "ro").mkdir()                       # read-only to emdfx (see run_row)

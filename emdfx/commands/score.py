@@ -90,14 +90,14 @@ def load_result(path):
     try:
         with np.load(npz, allow_pickle=False) as data:
             names = set(data.files)
-            if "metadata" not in names:
-                raise InputError(f"{npz}: not an emdfx run result (no metadata)")
-            meta = json.loads(str(data["metadata"]))
-            if "peak" not in names:
-                raise InputError(f"{npz}: the run saved no peak (run estmd, or pixel-emd with --truth)")
-            peaks = np.asarray(data["peak"], dtype=np.float64)
+            meta = json.loads(str(data["metadata"])) if "metadata" in names else None
+            peaks = np.asarray(data["peak"], dtype=np.float64) if "peak" in names else None
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise InputError(f"{npz}: cannot be read as a run's result.npz ({' '.join(str(exc).split())})") from None
+    if not isinstance(meta, dict):
+        raise InputError(f"{npz}: not an emdfx run result (no metadata)")
+    if peaks is None:
+        raise InputError(f"{npz}: the run saved no peak (run estmd, or pixel-emd with --truth)")
     if peaks.ndim != 2 or peaks.shape[1:] != (2,):
         raise InputError(f"{npz}: peak has shape {peaks.shape}, expected (T, 2)")
     return peaks, meta, npz

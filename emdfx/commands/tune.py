@@ -86,12 +86,16 @@ def add_parser(sub):
     return p
 
 
-def _holdout_mask(text, first, T):
+def _holdout_range(text):
     rng = parse_frames(text)
+    if rng is not None and (rng.start is None or rng.stop is None):
+        raise ParameterError(f"--holdout {text!r}: give both ends A:B (clip frame numbers)")
+    return rng
+
+
+def _holdout_mask(rng, first, T):
     if rng is None:
         return None
-    if rng.start is None or rng.stop is None:
-        raise ParameterError(f"--holdout {text!r}: give both ends A:B (clip frame numbers)")
     t = np.arange(first, first + T)
     return (t >= rng.start) & (t < rng.stop)
 
@@ -122,14 +126,13 @@ def run(args):
     stop = int(truth_frames[-1]) + 1 if rng is None or rng.stop is None else int(rng.stop)
     if stop - first < 2:
         raise ParameterError(f"--frames {args.frames}: clip frames {first}..{stop - 1} hold no truth frame to tune on")
-    if args.holdout is not None:
-        parse_frames(args.holdout)   # a bad range fails before the clip is decoded
+    held = _holdout_range(args.holdout)   # a bad range fails before the clip is decoded
     frames, clip_fps = read_clip(args.input, frames=slice(first, stop), progress=not args.no_progress)
     T = frames.shape[0]
     truth = truth_track(truth_frames, truth_pos, T, first_frame=first)
     if not np.isfinite(truth).all(axis=1).any():
         raise InputError(f"truth file {args.truth}: no frame within the processed clip frames {first}..{first + T - 1}")
-    holdout = _holdout_mask(args.holdout, first, T)
+    holdout = _holdout_mask(held, first, T)
     if holdout is not None and not scoring.scored_frames(truth, warmup, holdout).any():
         raise ParameterError(f"--holdout {args.holdout}: holds no truth frame of clip frames {first + warmup}..{first + T - 1}")
     base, fps_source = golden_params(pipelines.ESTMD.name, config_path=args.config, fps=args.fps, clip_fps=clip_fps)
