@@ -43,8 +43,8 @@ Parallelism
     and threads do not survive a fork reliably); ``scheduler="tcp://host:port"`` (or a
     ``dask.distributed.Client``) evaluates them on a Dask cluster. The clip and the golden arrays
     are sent once per worker (process initialiser / ``scatter(broadcast=True)``), the configs as
-    their TOML text. Rows come back in configuration order and are identical whichever way they
-    are computed.
+    their TOML text (:func:`studies.scheduling.run_tasks`). Rows come back in configuration order
+    and are identical whichever way they are computed.
 """
 
 import csv

@@ -219,3 +219,36 @@ def test_thesis_preset_runs_whole_clip(tmp_path, clips, capsys):
     ref = golden.pixel_emd(frames, golden.PixelEMDParams.thesis())
     for name in SPEC_ATTRIBUTES["pixel-emd"]:
         np.testing.assert_array_equal(data[name], getattr(ref, name))
+
+
+def test_truth_reaches_the_panels_and_the_animation(tmp_path, clips, monkeypatch):
+    """--truth FILE: clip frame numbers, so with --frames 3:15 run frame t shows clip frame 3 + t's row."""
+    from emdfx import pictures
+    from emdfx_base.truth import write_truth
+    path, frames = clips["estmd"]
+    track = np.full((frames.shape[0], 2), np.nan)
+    track[5] = [7.0, 9.5]
+    track[8] = [10.0, 12.0]
+    write_truth(tmp_path / "track.csv", track)
+    seen = {}
+    panel, movie = pictures.estmd_panel, pictures.estmd_movie
+
+    def spy_panel(*args, t=None, truth=None, **kw):
+        seen[("panel", t)] = None if truth is None else list(truth)
+        return panel(*args, t=t, truth=truth, **kw)
+
+    def spy_movie(*args, truth=None, **kw):
+        seen["movie"] = truth.copy()
+        return movie(*args, truth=truth, **kw)
+
+    monkeypatch.setattr(pictures, "estmd_panel", spy_panel)
+    monkeypatch.setattr(pictures, "estmd_movie", spy_movie)
+    out = tmp_path / "t"
+    assert cli.main(["run", "estmd", str(path), "--out", str(out), "--frames", "3:15", "--panel-frames", "2,5",
+                     "--truth", str(tmp_path / "track.csv")]) == 0
+    assert seen[("panel", 2)] == [7.0, 9.5] and seen[("panel", 5)] == [10.0, 12.0]
+    want = np.full((12, 2), np.nan)
+    want[2], want[5] = [7.0, 9.5], [10.0, 12.0]
+    np.testing.assert_array_equal(seen["movie"], want)
+    assert "truth: hit rate" in (out / "summary.txt").read_text()
+    assert load(out)["metadata"]["truth"] == str(tmp_path / "track.csv")

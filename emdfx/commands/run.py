@@ -7,13 +7,15 @@ Writes into ``--out DIR``:
   ``(T, H, W)`` in golden units unless ``--dtype float64``; the fixed model's integer words
   ``<name>_int`` when named (``--save output_int``); ``frames`` (the uint8 input) when named; for
   the ESTMD always ``peak`` (``(T, 2)`` output peak ``(y, x)`` in input pixels, NaN where the
-  output is all zero); and ``metadata`` (a JSON string: input, frame range, fps and its source,
+  output is all zero; with ``--truth`` also for the pixelEMD, the peak of ``d``); and ``metadata`` (a JSON string: input, frame range, fps and its source,
   parameters, timing, saved names, overflow counts for the fixed model). Deflate-compressed;
   loads with ``np.load`` without pickles.
 - ``panel_NNNN.png``: one jet-colormap panel per chosen frame (``--panels N`` evenly spaced,
   default 4, or ``--panel-frames 3,10,20``).
 - ``animation.mp4`` (``animation.gif`` when ffmpeg cannot write MP4): the outputs beside the input.
-- ``summary.txt``: the summary printed at the end.
+- ``summary.txt``: the summary printed at the end; with ``--truth FILE`` (a truth track CSV,
+  :mod:`emdfx_base.truth`) also the hit rate, frames scored and distances of the peak
+  (:func:`studies.score.score`), the target being marked on the ESTMD panels and animation too.
 
 Memory does not grow with the clip's length: the clip is read in chunks of frames
 (:func:`emdfx.io.open_clip`), the model carries its state from chunk to chunk
