@@ -28,7 +28,7 @@ from golden.pixel_emd import NEIGHBORHOODS
 from hdl import ESTMD, PixelEMD
 from hdl.hysteresis import history_layout
 
-__all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "track_hit_rate", "distance", "NORMS", "memory_breakdown",
+__all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "track_hit_rate", "check_tracks", "distance", "NORMS", "memory_breakdown",
            "memory_bits_per_pixel", "HYSTERESIS_HISTORY_BITS"]
 
 #: Hysteresis bits stored per pixel, per neighbourhood, as the hardware stores them
@@ -174,12 +174,7 @@ def track_hit_rate(peaks, track, *, radius=3, warmup=10, norm="euclidean"):
     The peaks are :func:`emdfx_base.truth.peak_track` of an output (or any detector's); the rest
     as :func:`hit_rate`.
     """
-    peaks = np.asarray(peaks, dtype=np.float64)
-    track = np.asarray(track, dtype=np.float64)
-    if peaks.ndim != 2 or peaks.shape[1:] != (2,):
-        raise InputError(f"track_hit_rate: peaks must have shape (T, 2), got {peaks.shape}")
-    if track.shape != peaks.shape:
-        raise InputError(f"hit_rate: track must have shape ({peaks.shape[0]}, 2), got {track.shape}")
+    peaks, track = check_tracks(peaks, track, "hit_rate")
     if isinstance(warmup, bool) or not isinstance(warmup, (int, np.integer)) or warmup < 0:
         raise ParameterError(f"hit_rate: warmup must be an integer >= 0, got {warmup!r}")
     if isinstance(radius, bool) or not isinstance(radius, (int, float, np.integer, np.floating)) or not radius >= 0:
@@ -192,6 +187,17 @@ def track_hit_rate(peaks, track, *, radius=3, warmup=10, norm="euclidean"):
     with np.errstate(invalid="ignore"):
         hits = scored & (distance(peaks, track, norm) <= radius)   # a NaN peak is no hit
     return float(np.count_nonzero(hits)) / float(np.count_nonzero(scored))
+
+
+def check_tracks(peaks, track, what):
+    """Both as float64 ``(T, 2)`` arrays of the same shape, or an InputError naming ``what``."""
+    peaks = np.asarray(peaks, dtype=np.float64)
+    track = np.asarray(track, dtype=np.float64)
+    if peaks.ndim != 2 or peaks.shape[1:] != (2,):
+        raise InputError(f"{what}: peaks must have shape (T, 2), got {peaks.shape}")
+    if track.shape != peaks.shape:
+        raise InputError(f"{what}: track must have shape ({peaks.shape[0]}, 2), got {track.shape}")
+    return peaks, track
 
 
 NORMS = ("euclidean", "box")

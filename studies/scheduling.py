@@ -16,7 +16,7 @@ worker processes can import it. Results come back in item order whichever way th
 
 from emdfx_base.errors import ParameterError
 
-__all__ = ["run_tasks", "worker_payload"]
+__all__ = ["run_tasks", "worker_payload", "check_dask"]
 
 _WORKER = {}
 
@@ -24,6 +24,14 @@ _WORKER = {}
 def worker_payload():
     """The payload of the current worker process (empty in the main process)."""
     return _WORKER
+
+
+def check_dask(flag="--scheduler"):
+    """Raise a ParameterError naming ``flag`` when dask.distributed is not installed (before any work)."""
+    try:
+        import dask.distributed  # noqa: F401
+    except ImportError as exc:
+        raise ParameterError(f"{flag} needs dask.distributed (pip install 'emdfx[sweep]'): {exc}") from None
 
 
 def _init_worker(payload):

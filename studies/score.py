@@ -18,9 +18,9 @@ import numpy as np
 
 from emdfx_base.errors import InputError, ParameterError
 
-from .metrics import NORMS, distance, track_hit_rate
+from .metrics import NORMS, check_tracks, distance, track_hit_rate
 
-__all__ = ["score", "track_lag", "scored_frames", "DEFAULT_RADIUS", "DEFAULT_NORM", "DEFAULT_WARMUP",
+__all__ = ["score", "track_lag", "scored_frames", "distance_plot", "DEFAULT_RADIUS", "DEFAULT_NORM", "DEFAULT_WARMUP",
            "MAX_LAG", "LAG_STEP"]
 
 #: Hit radius in px (the data README's rule: within 6 px in both row and column).
@@ -32,16 +32,6 @@ DEFAULT_WARMUP = 10
 #: Largest lag searched by :func:`track_lag`, in frames, and its resolution.
 MAX_LAG = 10.0
 LAG_STEP = 0.05
-
-
-def _pair_tracks(peaks, truth):
-    peaks = np.asarray(peaks, dtype=np.float64)
-    truth = np.asarray(truth, dtype=np.float64)
-    if peaks.ndim != 2 or peaks.shape[1:] != (2,):
-        raise InputError(f"score: peaks must have shape (T, 2), got {peaks.shape}")
-    if truth.shape != peaks.shape:
-        raise InputError(f"score: truth must have the peaks' shape {peaks.shape}, got {truth.shape}")
-    return peaks, truth
 
 
 def scored_frames(truth, warmup=DEFAULT_WARMUP, select=None):
@@ -83,7 +73,7 @@ def score(peaks, truth, *, radius=DEFAULT_RADIUS, norm=DEFAULT_NORM, warmup=DEFA
         ``radius``, ``norm``, ``warmup``, and ``distance``: the ``(T,)`` per-frame distance
         (NaN where either track is NaN).
     """
-    peaks, truth = _pair_tracks(peaks, truth)
+    peaks, truth = check_tracks(peaks, truth, "score")
     if norm not in NORMS:
         raise ParameterError(f"norm must be one of {', '.join(NORMS)}, got {norm!r}")
     mask = scored_frames(truth, warmup, select)
@@ -139,7 +129,7 @@ def track_lag(peaks, truth, *, warmup=DEFAULT_WARMUP, inlier=3 * DEFAULT_RADIUS,
     frames : int
         How many frames took part.
     """
-    peaks, truth = _pair_tracks(peaks, truth)
+    peaks, truth = check_tracks(peaks, truth, "score")
     for name, v in (("max_lag", max_lag), ("step", step), ("inlier", inlier)):
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not v > 0:
             raise ParameterError(f"track_lag: {name} must be a positive number, got {v!r}")
@@ -159,3 +149,27 @@ def track_lag(peaks, truth, *, warmup=DEFAULT_WARMUP, inlier=3 * DEFAULT_RADIUS,
     # Among equal costs the shift nearest zero (then the smaller).
     s = shifts[best[np.argmin(np.abs(shifts[best]))]]
     return float(s), int(np.count_nonzero(mask))
+
+
+def distance_plot(path, frames, series, *, radius, norm, title, shade=None):
+    """PNG of per-frame distances: ``series`` is ``[(label, distances (T,), colour), ...]`` over
+    ``frames`` (clip frame numbers); the radius as a dashed line; ``shade`` an optional
+    ``(first, last, label)`` span of frames (the tuner's holdout). Symmetric-log y above 10 px."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.5, 3.4), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    for label, d, colour in series:
+        ax.plot(frames, d, ".-", ms=3, lw=0.8, color=colour, label=label)
+    if shade is not None:
+        ax.axvspan(shade[0] - 0.5, shade[1] + 0.5, color="tab:green", alpha=0.12, label=shade[2])
+    ax.axhline(radius, color="black", lw=0.8, ls="--", label=f"radius {radius:g} px")
+    ax.set_yscale("symlog", linthresh=10)
+    ax.set_ylim(bottom=0)
+    ax.set_xlabel("clip frame")
+    ax.set_ylabel(f"peak to target ({norm}, px)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7)
+    fig.savefig(path, format="png")

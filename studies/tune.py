@@ -491,28 +491,18 @@ def _plots(result, stage, meta):
     fig.savefig(f"{stage}/parameters.png", format="png")
     files.append("parameters.png")
 
-    fig = Figure(figsize=(7, 3.4), dpi=100, layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.subplots()
     first = int(meta.get("first_frame", 0))
-    t = np.arange(first, first + len(result.default.get("distance_track", [])))
-    for row, label, c in ((result.default, "default", "grey"), (result.rows[result.best], "best", "tab:red")):
-        d = row.get("distance_track")
-        if d is not None:
-            ax.plot(t, d, ".-", ms=3, lw=0.8, color=c, label=label)
-    holdout = meta.get("holdout_mask")
-    if holdout is not None and np.any(holdout):
-        h = np.flatnonzero(holdout) + first
-        ax.axvspan(h[0] - 0.5, h[-1] + 0.5, color="tab:green", alpha=0.12, label="holdout")
-    ax.axhline(result.settings["radius"], color="black", lw=0.8, ls="--", label=f"radius {result.settings['radius']:g} px")
-    ax.set_yscale("symlog", linthresh=10)
-    ax.set_ylim(bottom=0)
-    ax.set_xlabel("clip frame")
-    ax.set_ylabel(f"peak-target distance ({result.settings['norm']}, px)")
-    ax.set_title("per-frame distance: default and best", fontsize=10)
-    ax.legend(fontsize=7)
-    fig.savefig(f"{stage}/distance.png", format="png")
-    files.append("distance.png")
+    series = [(label, row["distance_track"], c)
+              for row, label, c in ((result.default, "default", "grey"), (result.rows[result.best], "best", "tab:red"))
+              if row.get("distance_track") is not None]
+    if series:
+        holdout = meta.get("holdout_mask")
+        h = np.flatnonzero(holdout) + first if holdout is not None and np.any(holdout) else None
+        scoring.distance_plot(f"{stage}/distance.png", np.arange(first, first + len(series[0][1])), series,
+                              radius=result.settings["radius"], norm=result.settings["norm"],
+                              title="per-frame distance: default and best",
+                              shade=None if h is None else (h[0], h[-1], "holdout"))
+        files.append("distance.png")
     return files
 
 

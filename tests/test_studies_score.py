@@ -82,7 +82,7 @@ def test_lag_with_no_usable_frame_is_nan():
 def test_validation():
     with pytest.raises(InputError, match="peaks must have shape"):
         score.score(np.zeros(3), np.zeros((3, 2)))
-    with pytest.raises(InputError, match="truth must have"):
+    with pytest.raises(InputError, match="track must have"):
         score.score(np.zeros((3, 2)), np.zeros((4, 2)))
     with pytest.raises(ParameterError, match="norm"):
         score.score(np.zeros((3, 2)), np.zeros((3, 2)), norm="manhattan")

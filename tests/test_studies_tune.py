@@ -109,8 +109,8 @@ def test_same_seed_same_search_and_best_toml(tmp_path, target, holdout, result):
     assert [r["values"] for r in other.rows[1:]] != [r["values"] for r in result.rows[1:]]
 
 
-def test_best_toml_round_trip(tmp_path, result):
-    tune.write_report(result, tmp_path / "out")
+def test_best_toml_round_trip(tmp_path, target, result):
+    tune.write_report(result, tmp_path / "out", meta={"truth_track": target.track})
     cfg = fixedpoint.ESTMDConfig.from_toml(tmp_path / "out" / "best.toml")
     assert cfg.params == result.params
     assert cfg == fixedpoint.ESTMDConfig.default(result.params)

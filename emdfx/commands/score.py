@@ -138,25 +138,6 @@ def _lines(name, s, lag):
             f"distance mean {_fmt(s['mean_distance'])} px, median {_fmt(s['median_distance'])} px; lag {lag_text}"]
 
 
-def _plot(path, frames, rows, radius, norm):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7.5, 3.4), dpi=100, layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.subplots()
-    for label, d, colour in rows:
-        ax.plot(frames, d, ".-", ms=3, lw=0.8, color=colour, label=label)
-    ax.axhline(radius, color="black", lw=0.8, ls="--", label=f"radius {radius:g} px")
-    ax.set_yscale("symlog", linthresh=10)
-    ax.set_ylim(bottom=0)
-    ax.set_xlabel("clip frame")
-    ax.set_ylabel(f"peak to target ({norm}, px)")
-    ax.set_title("per-frame distance of the peak to the truth (scored frames)", fontsize=10)
-    ax.legend(fontsize=7)
-    fig.savefig(path, format="png")
-
-
 def run(args):
     from studies import score as scoring
     radius = scoring.DEFAULT_RADIUS if args.radius is None else args.radius
@@ -224,7 +205,8 @@ def run(args):
         if base is not None:
             series.append((f"baseline ({base[3]}x{base[3]} frame difference)",
                            np.where(mask, base[1]["distance"], np.nan), "tab:blue"))
-        _plot(os.path.join(stage, "distance.png"), frames, series, radius, norm)
+        scoring.distance_plot(os.path.join(stage, "distance.png"), frames, series, radius=radius, norm=norm,
+                              title="per-frame distance of the peak to the truth (scored frames)")
         with open(os.path.join(stage, "score.txt"), "w", encoding="utf-8") as f:
             f.write("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -230,14 +230,12 @@ def _fmt(v):
 
 def run(args):
     from studies import sweep
+    from studies.scheduling import check_dask
     if args.jobs < 1:
         raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
     out = check_out_dir(args.out)
     if args.scheduler is not None:
-        try:
-            import dask.distributed  # noqa: F401  (fail before any work)
-        except ImportError as exc:
-            raise ParameterError(f"--scheduler needs dask.distributed (pip install 'emdfx[sweep]'): {exc}") from None
+        check_dask()   # fail before any work
     frames, track, clip_fps, source = _clip(args)
     params, fps_source = golden_params(args.pipeline, config_path=args.config, fps=args.fps, clip_fps=clip_fps)
     base = _fixed_config(args.pipeline, params, args.config, None, fps_source)

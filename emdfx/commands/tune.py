@@ -103,6 +103,7 @@ def _holdout_mask(rng, first, T):
 def run(args):
     from studies import score as scoring
     from studies import tune
+    from studies.scheduling import check_dask
     for name, lo in (("trials", 1), ("jobs", 1), ("seed", 0)):
         if getattr(args, name) < lo:
             raise ParameterError(f"--{name} must be >= {lo}, got {getattr(args, name)}")
@@ -115,10 +116,7 @@ def run(args):
         raise ParameterError(f"--warmup must be >= 0, got {warmup}")
     out = check_out_dir(args.out)
     if args.scheduler is not None:
-        try:
-            import dask.distributed  # noqa: F401  (fail before any work)
-        except ImportError as exc:
-            raise ParameterError(f"--scheduler needs dask.distributed (pip install 'emdfx[sweep]'): {exc}") from None
+        check_dask()   # fail before any work
     check_config(pipelines.ESTMD.name, args.model, config_path=args.config, fps=args.fps)
     truth_frames, truth_pos = read_truth(args.truth)
     rng = parse_frames(args.frames)
