@@ -516,8 +516,9 @@ def write_report(result, out, meta=None):
     truth = meta.pop("truth_track", None)
     for row in (result.default, result.rows[result.best]):
         if truth is not None and "peaks" in row:
-            row["distance_track"] = scoring.score(row["peaks"], truth, radius=result.settings["radius"],
-                                                  norm=result.settings["norm"], warmup=0)["distance"]
+            d = scoring.score(row["peaks"], truth, radius=result.settings["radius"], norm=result.settings["norm"],
+                              warmup=0)["distance"]
+            row["distance_track"] = np.where(scoring.scored_frames(truth, result.settings["warmup"]), d, np.nan)
     lines = summary_lines(result, meta)
     comment = [f"emdfx tune: best of {len(result.rows)} trials (seed {result.settings['seed']}); "
                f"hit rate {result.rows[result.best]['hit_rate']:.3f} on the search frames"]
