@@ -503,7 +503,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                                              title=title)
                 else:
                     pk = None if np.isnan(peaks[t, 0]) else np.asarray(peaks[t])
-                    tr = None if truth is None else truth[t]
+                    tr = None if truth is None or not np.all(np.isfinite(truth[t])) else truth[t]
                     # Scaled to the frame's own maximum: the output is sparse and its peak varies by
                     # orders of magnitude between frames, so a clip-wide scale often shows nothing.
                     pictures.estmd_panel(os.path.join(stage, name), captured[t], view("output", t, t + 1)[0],
