@@ -250,5 +250,5 @@ def test_truth_reaches_the_panels_and_the_animation(tmp_path, clips, monkeypatch
     want = np.full((12, 2), np.nan)
     want[2], want[5] = [7.0, 9.5], [10.0, 12.0]
     np.testing.assert_array_equal(seen["movie"], want)
-    assert "truth: hit rate" in (out / "summary.txt").read_text()
+    assert "nothing scored" in (out / "summary.txt").read_text()   # both truth frames are in the warm-up
     assert load(out)["metadata"]["truth"] == str(tmp_path / "track.csv")
