@@ -11,6 +11,11 @@ and so can anyone comparing two runs.
 - :func:`memory_bits_per_pixel` (and :func:`memory_breakdown`): the frame-store cost of a config,
   read off the word layouts of the hardware's frame stores (``hdl.PixelEMD.store_layouts``,
   ``hdl.ESTMD.store_layouts``), so the study counts what the hardware stores.
+- :func:`width_sum`: the sum of every stage's word width, a proxy of the datapath's logic (it
+  also falls when a stage that is not stored, such as the output, narrows).
+
+The metrics of the ESTMD's response that stay informative on real footage (peak agreement, peak
+distance, SQNR and mutual information over the response region) are in :mod:`studies.response`.
 
 The mutual information between float and integer outputs is in
 :mod:`studies.mutual_information`.
@@ -27,8 +32,9 @@ from golden.pixel_emd import NEIGHBORHOODS
 from hdl import ESTMD, PixelEMD
 from hdl.hysteresis import history_layout
 
-__all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "distance", "NORMS", "memory_breakdown",
-           "memory_bits_per_pixel", "HYSTERESIS_HISTORY_BITS"]
+__all__ = ["sqnr_db", "max_abs_error_lsb", "mask_agreement", "hit_rate", "distance", "NORMS",
+           "SPEC_NORM", "SPEC_RADIUS", "TRUTH_NORM", "TRUTH_RADIUS", "memory_breakdown",
+           "memory_bits_per_pixel", "width_sum", "HYSTERESIS_HISTORY_BITS"]
 
 #: Hysteresis bits stored per pixel, per neighbourhood, as the hardware stores them
 #: (:func:`hdl.hysteresis.history_layout`). 26: output frame ``t`` is made while input ``t + 1``
@@ -186,6 +192,10 @@ def hit_rate(output, track, *, radius=3, warmup=10, subsample=1, norm="euclidean
 
 
 NORMS = ("euclidean", "box")
+#: Hit rule of SPEC (synthetic stimuli): Euclidean distance, 3 px.
+SPEC_NORM, SPEC_RADIUS = "euclidean", 3.0
+#: Hit rule of the real clips' truth tracks (``track_dev.csv``): within 6 px in both row and column.
+TRUTH_NORM, TRUTH_RADIUS = "box", 6.0
 
 
 def distance(a, b, norm="euclidean"):
@@ -253,3 +263,8 @@ def memory_bits_per_pixel(config):
     counted).
     """
     return int(sum(memory_breakdown(config).values()))
+
+
+def width_sum(config):
+    """Sum of the word widths of every stage of ``config``."""
+    return int(sum(f.width for f in config.formats.values()))

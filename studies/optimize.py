@@ -5,7 +5,11 @@ while the integer model still meets the budget on the clip:
 
 - every output of the pipeline's ``budget_outputs`` (:mod:`pipelines`) keeps an SQNR against the golden model of at least
   ``min_sqnr_db`` (pixelEMD ``d, c, dh, dv``; ESTMD ``output``);
-- the pixelEMD hysteresis mask stays identical to the golden one.
+- the pixelEMD hysteresis mask stays identical to the golden one;
+- with ``min_hit_rate`` and a target ``track`` (ESTMD): the integer model's hit rate
+  (:func:`studies.metrics.hit_rate`, the strongest output pixel within ``radius`` px of the
+  track) stays at least ``min_hit_rate``. Either bound, or both, may be given: "the cheapest
+  hardware that still finds my target" is ``min_hit_rate`` alone.
 
 Per pass, stages are visited in cost order (the ones that weigh most in the objective first,
 because the first stages narrowed use up the budget). For each stage the fraction bits are
@@ -27,7 +31,13 @@ only if it costs less than the current one. Stages are visited in the ``"bits"``
 ranking by LUTs would need a synthesis per stage and bit).
 
 A budget the starting configuration already misses raises a ParameterError naming the output and
-its SQNR (rather than returning a configuration that does not meet the budget).
+its SQNR, or the hit rate it reaches (rather than returning a configuration that does not meet the
+budget).
+
+Every configuration the search evaluates is kept, with its accuracy and cost, in
+:attr:`OptimizeResult.history` (an :class:`Evaluation` each; a configuration met twice is
+evaluated once): the points of the optimiser's Pareto plot, on which the result is the chosen
+point.
 """
 
 import dataclasses
@@ -40,10 +50,12 @@ from emdfx_base.clip import check_clip
 from emdfx_base.errors import InputError, ParameterError
 
 from . import metrics
+from .metrics import width_sum
 from .sweep import DEFAULT_SYNTH_SIZE
 
-__all__ = ["OptimizeResult", "SynthOptions", "OBJECTIVES", "optimize", "evaluate", "cost",
-           "width_sum", "lut_cost", "DSP_LUT4_WEIGHT", "DEFAULT_DEVICE", "DEFAULT_SYNTH_SIZE"]
+__all__ = ["OptimizeResult", "Evaluation", "SynthOptions", "OBJECTIVES", "optimize", "evaluate", "evaluate_full", "cost",
+           "width_sum", "lut_cost", "DSP_LUT4_WEIGHT", "DEFAULT_DEVICE", "DEFAULT_SYNTH_SIZE", "history_rows",
+           "write_history"]
 
 OBJECTIVES = ("bits", "luts")
 #: LUT4 one DSP block counts for in the "luts" objective.
@@ -93,6 +105,38 @@ class SynthOptions:
 
 
 @dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """One configuration the search evaluated.
+
+    Attributes
+    ----------
+    config : PixelEMDConfig or ESTMDConfig
+    sqnr_db : dict of str -> float
+        SQNR per budget output.
+    mask_identical : bool or None
+        pixelEMD: the hysteresis mask equals the golden one; ESTMD None.
+    hit_rate : float or None
+        With a track (ESTMD), else None.
+    memory_bits_per_pixel, width_sum : int
+    meets : bool
+        It meets every bound of the search.
+    """
+
+    config: object
+    sqnr_db: dict
+    mask_identical: object
+    hit_rate: object
+    memory_bits_per_pixel: int
+    width_sum: int
+    meets: bool = False
+
+    @property
+    def min_sqnr_db(self):
+        """The worst SQNR over the budget outputs."""
+        return min(self.sqnr_db.values())
+
+
+@dataclasses.dataclass(frozen=True)
 class OptimizeResult:
     """Outcome of :func:`optimize`.
 
@@ -107,7 +151,8 @@ class OptimizeResult:
     memory_bits_per_pixel, start_memory_bits_per_pixel : int
     width_sum, start_width_sum : int
         Sum of the word widths of every stage.
-    min_sqnr_db : float
+    min_sqnr_db : float or None
+        The SQNR bound (None: none).
     objective : str
     evaluations : int
         Integer-model runs the search made.
@@ -118,6 +163,15 @@ class OptimizeResult:
         ``config`` / ``start`` (``lut_cost = lut4 + dsp_weight * dsp``); None for ``"bits"``.
     syntheses : int
         Distinct configurations whose synthesis the search used (``"luts"``; cached ones included).
+    min_hit_rate : float or None
+        The hit-rate bound (None: none).
+    hit_rate, start_hit_rate, golden_hit_rate : float or None
+        Hit rate of ``config`` / ``start`` / the golden model on the track (None without one).
+    history : tuple of Evaluation
+        Every configuration evaluated, the start first.
+    synth_history : dict
+        ``config.to_toml()`` -> synthesis result (:func:`lut_cost`) of every configuration
+        synthesised (``"luts"``).
     """
 
     config: object
@@ -136,17 +190,18 @@ class OptimizeResult:
     synth: dict = None
     start_synth: dict = None
     syntheses: int = 0
+    min_hit_rate: object = None
+    hit_rate: object = None
+    start_hit_rate: object = None
+    golden_hit_rate: object = None
+    history: tuple = ()
+    synth_history: dict = dataclasses.field(default_factory=dict)
 
     def stage_rows(self):
         """Per stage: ``{"stage", "default", "optimised", "default_width", "width"}`` (labels, widths)."""
         return [{"stage": s, "default": self.start.formats[s].label(), "optimised": self.config.formats[s].label(),
                  "default_width": self.start.formats[s].width, "width": self.config.formats[s].width}
                 for s in self.config.STAGES]
-
-
-def width_sum(config):
-    """Sum of the word widths of every stage of ``config``."""
-    return int(sum(f.width for f in config.formats.values()))
 
 
 def lut_cost(config, *, device=DEFAULT_DEVICE, size=DEFAULT_SYNTH_SIZE, dsp_weight=DSP_LUT4_WEIGHT,
@@ -195,6 +250,16 @@ def evaluate(pipeline, config, frames, gold):
     -------
     (dict of str -> float, bool or None) or None
     """
+    ev = evaluate_full(pipeline, config, frames, gold)
+    return None if ev is None else (ev.sqnr_db, ev.mask_identical)
+
+
+def evaluate_full(pipeline, config, frames, gold, *, track=None, radius=metrics.SPEC_RADIUS,
+                  norm=metrics.SPEC_NORM, warmup=10):
+    """:func:`evaluate`, and the hit rate on ``track`` (ESTMD), as an :class:`Evaluation`.
+
+    ``meets`` is left False (the bounds are the caller's). None when the model refuses ``config``.
+    """
     p = pipelines.get(pipeline)
     try:
         result = p.int_model(frames, config)
@@ -207,14 +272,22 @@ def evaluate(pipeline, config, frames, gold):
     mask = None
     if p.name == pipelines.PIXEL_EMD.name:
         mask = bool(np.array_equal(np.asarray(gold.mask), np.asarray(result.mask)))
-    return sq, mask
+    hit = None
+    if track is not None and p.name == pipelines.ESTMD.name:
+        hit = metrics.hit_rate(view.output, track, radius=radius, warmup=warmup,
+                               subsample=config.params.subsample, norm=norm)
+    return Evaluation(config, sq, mask, hit, metrics.memory_bits_per_pixel(config), width_sum(config))
 
 
-def _meets(ev, min_sqnr_db):
+def _meets(ev, min_sqnr_db, min_hit_rate=None):
     if ev is None:
         return False
-    sq, mask = ev
-    return mask is not False and all(v >= min_sqnr_db for v in sq.values())
+    sq, mask, hit = ev.sqnr_db, ev.mask_identical, ev.hit_rate
+    if mask is False:
+        return False
+    if min_sqnr_db is not None and not all(v >= min_sqnr_db for v in sq.values()):
+        return False
+    return min_hit_rate is None or (hit is not None and hit >= min_hit_rate)
 
 
 def _narrowed(config, stage, **changes):
@@ -236,16 +309,18 @@ def _stage_order(config, objective):
     return sorted(config.STAGES, key=lambda s: tuple(-v for v in saved[s]))
 
 
-def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", golden_result=None, bisect=True,
-             max_passes=50, stages=None, synth_options=None):
+def optimize(pipeline, frames, min_sqnr_db=None, *, start=None, objective="bits", golden_result=None, bisect=True,
+             max_passes=50, stages=None, synth_options=None, min_hit_rate=None, track=None,
+             radius=metrics.SPEC_RADIUS, norm=metrics.SPEC_NORM, warmup=10):
     """Narrowest configuration (greedy, per stage) meeting an SQNR budget on one clip.
 
     Parameters
     ----------
     pipeline : {"pixel-emd", "estmd"}
     frames : ndarray of uint8, shape (T, H, W)
-    min_sqnr_db : float
-        Least SQNR in dB every output of the pipeline's ``budget_outputs`` must keep.
+    min_sqnr_db : float or None
+        Least SQNR in dB every output of the pipeline's ``budget_outputs`` must keep (None: no
+        SQNR bound; then ``min_hit_rate`` is required).
     start : PixelEMDConfig or ESTMDConfig, optional
         Starting point (default: the default formats).
     objective : {"bits", "luts"}
@@ -261,6 +336,13 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
     synth_options : SynthOptions, optional
         Objective ``"luts"``: the device, frame size, DSP weight and cache folder of the
         syntheses (default: ``SynthOptions()``).
+    min_hit_rate : float, optional
+        ESTMD: least hit rate (fraction of scored frames, 0 to 1) on ``track``.
+    track : array_like (T, 2), optional
+        True target centre per frame in input pixels (NaN: not scored); needed by ``min_hit_rate``
+        and, when given, reported.
+    radius, norm, warmup : see :func:`studies.metrics.hit_rate`
+        SPEC's rule by default (Euclidean, 3 px); the real clips' truth tracks use box, 6 px.
 
     Returns
     -------
@@ -275,20 +357,32 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
     p = pipelines.get(pipeline)
     start = _check_start(p, start)
     synth_options = SynthOptions() if synth_options is None else synth_options
-    stages = _check_options(p, start, objective, stages, min_sqnr_db, synth_options)
+    stages = _check_options(p, start, objective, stages, min_sqnr_db, synth_options, min_hit_rate)
     frames = check_clip(frames, allow_float=False)
+    track = _check_track(p, frames, track, min_hit_rate)
     gold = golden_result if golden_result is not None else p.golden_model(frames, start.params)
+    scoring = {"track": track, "radius": radius, "norm": norm, "warmup": warmup}
+    golden_hit = None
+    if track is not None:
+        golden_hit = metrics.hit_rate(np.asarray(gold.output), track, subsample=start.params.subsample, **{
+            k: v for k, v in scoring.items() if k != "track"})
 
-    n_eval = 0
+    history = {}   # to_toml() -> Evaluation (None: refused), in evaluation order
+
+    def run(cfg):
+        key = cfg.to_toml()
+        if key not in history:
+            ev = evaluate_full(pipeline, cfg, frames, gold, **scoring)
+            history[key] = None if ev is None else dataclasses.replace(
+                ev, meets=_meets(ev, min_sqnr_db, min_hit_rate))
+        return history[key]
 
     def ok(cfg):
-        nonlocal n_eval
-        n_eval += 1
-        return _meets(evaluate(pipeline, cfg, frames, gold), min_sqnr_db)
+        ev = run(cfg)
+        return ev is not None and ev.meets
 
-    start_ev = evaluate(pipeline, start, frames, gold)
-    n_eval += 1
-    _check_reachable(start_ev, min_sqnr_db)
+    start_ev = run(start)
+    _check_reachable(start_ev, min_sqnr_db, min_hit_rate, golden_hit)
 
     synthesised = {}
 
@@ -322,15 +416,19 @@ def optimize(pipeline, frames, min_sqnr_db, *, start=None, objective="bits", gol
         if not changed:
             break
 
-    sq, mask = evaluate(pipeline, config, frames, gold)
+    end = run(config)
     return OptimizeResult(
-        config=config, start=start, sqnr_db=sq, start_sqnr_db=start_ev[0], mask_identical=mask,
-        memory_bits_per_pixel=metrics.memory_bits_per_pixel(config),
-        start_memory_bits_per_pixel=metrics.memory_bits_per_pixel(start),
-        width_sum=width_sum(config), start_width_sum=width_sum(start), min_sqnr_db=float(min_sqnr_db),
-        objective=objective, evaluations=n_eval, passes=passes,
+        config=config, start=start, sqnr_db=end.sqnr_db, start_sqnr_db=start_ev.sqnr_db,
+        mask_identical=end.mask_identical,
+        memory_bits_per_pixel=end.memory_bits_per_pixel,
+        start_memory_bits_per_pixel=start_ev.memory_bits_per_pixel,
+        width_sum=end.width_sum, start_width_sum=start_ev.width_sum,
+        min_sqnr_db=None if min_sqnr_db is None else float(min_sqnr_db),
+        objective=objective, evaluations=len(history), passes=passes,
         synth=synth_of(config) if objective == "luts" else None, start_synth=start_synth,
-        syntheses=len(synthesised))
+        syntheses=len(synthesised), min_hit_rate=None if min_hit_rate is None else float(min_hit_rate),
+        hit_rate=end.hit_rate, start_hit_rate=start_ev.hit_rate, golden_hit_rate=golden_hit,
+        history=tuple(ev for ev in history.values() if ev is not None), synth_history=dict(synthesised))
 
 
 def _check_start(p, start):
@@ -343,10 +441,12 @@ def _check_start(p, start):
     return start
 
 
-def _check_options(p, start, objective, stages, min_sqnr_db, synth_options):
+def _check_options(p, start, objective, stages, min_sqnr_db, synth_options, min_hit_rate=None):
     """Refuse bad options of :func:`optimize` before any model run; returns ``stages`` as a tuple."""
     if objective not in OBJECTIVES:
         raise ParameterError(f"objective must be one of {', '.join(OBJECTIVES)}; got {objective!r}")
+    if min_sqnr_db is None and min_hit_rate is None:
+        raise ParameterError("give a budget: min_sqnr_db, min_hit_rate or both")
     if stages is not None:
         stages = tuple(stages)
         unknown = [s for s in stages if s not in start.STAGES]
@@ -357,25 +457,49 @@ def _check_options(p, start, objective, stages, min_sqnr_db, synth_options):
         if not isinstance(synth_options, SynthOptions):
             raise ParameterError(f"synth_options must be a SynthOptions, got {type(synth_options).__name__}")
         synth_options.check()
-    if isinstance(min_sqnr_db, bool) or not isinstance(min_sqnr_db, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(min_sqnr_db):
+    if min_sqnr_db is not None and (
+            isinstance(min_sqnr_db, bool) or not isinstance(min_sqnr_db, (int, float, np.integer, np.floating))
+            or not math.isfinite(min_sqnr_db)):
         raise ParameterError(f"min_sqnr_db must be a finite number of dB, got {min_sqnr_db!r}")
     return stages
 
 
-def _check_reachable(start_ev, min_sqnr_db):
-    """Refuse a budget the starting configuration misses already, naming the output."""
-    if _meets(start_ev, min_sqnr_db):
+def _check_track(p, frames, track, min_hit_rate):
+    """The track as a float (T, 2) array (or None); checks ``min_hit_rate`` against it."""
+    if min_hit_rate is not None:
+        if p.name != pipelines.ESTMD.name:
+            raise ParameterError(f"min_hit_rate applies to the {pipelines.ESTMD.name} only")
+        if isinstance(min_hit_rate, bool) or not isinstance(min_hit_rate, (int, float, np.integer, np.floating)) \
+                or not 0.0 <= min_hit_rate <= 1.0:
+            raise ParameterError(f"min_hit_rate must be a fraction of frames in [0, 1], got {min_hit_rate!r}")
+        if track is None:
+            raise ParameterError("min_hit_rate needs a target track (track=...)")
+    if track is None:
+        return None
+    track = np.asarray(track, dtype=np.float64)
+    if track.shape != (frames.shape[0], 2):
+        raise InputError(f"track must have shape ({frames.shape[0]}, 2), got {track.shape}")
+    return track
+
+
+def _check_reachable(start_ev, min_sqnr_db, min_hit_rate=None, golden_hit=None):
+    """Refuse a budget the starting configuration misses already, naming the output or the hit rate."""
+    if _meets(start_ev, min_sqnr_db, min_hit_rate):
         return
     if start_ev is None:
         raise ParameterError("the integer model refuses the starting configuration")
-    sq, mask = start_ev
-    if mask is False:
+    if start_ev.mask_identical is False:
         raise ParameterError("budget not reachable: the starting configuration's hysteresis mask already "
                              "differs from the golden model's")
-    worst = min(sq, key=sq.get)
-    raise ParameterError(f"budget of {float(min_sqnr_db):g} dB not reachable: the starting configuration "
-                         f"reaches only {sq[worst]:.2f} dB on output {worst!r}; narrowing cannot add accuracy")
+    sq = start_ev.sqnr_db
+    if min_sqnr_db is not None and not all(v >= min_sqnr_db for v in sq.values()):
+        worst = min(sq, key=sq.get)
+        raise ParameterError(f"budget of {float(min_sqnr_db):g} dB not reachable: the starting configuration "
+                             f"reaches only {sq[worst]:.2f} dB on output {worst!r}; narrowing cannot add accuracy")
+    golden = "" if golden_hit is None else f" (the golden model: {golden_hit:.3f})"
+    raise ParameterError(f"hit rate of {float(min_hit_rate):g} not reachable: the starting configuration finds the "
+                         f"target in {start_ev.hit_rate:.3f} of the scored frames{golden}; narrowing the formats "
+                         "will not make the detector better: change the model's parameters")
 
 
 def _narrow_stage(config, stage, ok, bisect):
@@ -401,3 +525,84 @@ def _narrow_stage(config, stage, ok, bisect):
             break
         config = cand
     return config
+
+
+# --------------------------------------------------------------------------------------------
+# What the search saw: the table of evaluations and the Pareto pictures
+
+
+def _accuracy(result):
+    """``(name, label, value of an Evaluation)``: the hit rate when the search had a hit-rate bound
+    (or a track without an SQNR bound), else the worst budget SQNR."""
+    if result.min_hit_rate is not None or (result.min_sqnr_db is None and result.hit_rate is not None):
+        return "hit_rate", "hit rate (fraction of frames)", lambda ev: ev.hit_rate
+    return "min_sqnr_db", "worst SQNR of the budget outputs (dB)", lambda ev: ev.min_sqnr_db
+
+
+def history_rows(result):
+    """One dict per :attr:`OptimizeResult.history` entry: ``label`` (``#k``, the start ``#0``), its
+    accuracy, costs, whether it meets the budget, is the result, and its formats."""
+    rows = []
+    for k, ev in enumerate(result.history):
+        row = {"label": f"#{k}", "start": ev.config == result.start, "chosen": ev.config == result.config,
+               "meets": ev.meets, "hit_rate": ev.hit_rate}
+        row.update({f"sqnr_db_{o}": v for o, v in ev.sqnr_db.items()})
+        row.update(memory_bits_per_pixel=ev.memory_bits_per_pixel, width_sum=ev.width_sum)
+        syn = result.synth_history.get(ev.config.to_toml())
+        row["lut_cost"] = None if syn is None else syn["lut_cost"]
+        row["formats"] = " ".join(f"{s}={f.label()}" for s, f in ev.config.formats.items())
+        rows.append(row)
+    return rows
+
+
+def write_history(result, folder):
+    """Write ``evaluations.csv`` and one ``pareto_<cost>.png`` per cost into ``folder`` (each file atomic).
+
+    Costs: ``memory_bits_per_pixel`` and ``width_sum``, and ``lut_cost`` (LUT4 + weight x DSP)
+    for objective ``"luts"`` (the synthesised configurations only). Accuracy: the hit rate with a
+    hit-rate bound, else the worst budget SQNR. Every evaluated configuration is a grey point,
+    the Pareto front red, the result a star labelled ``chosen: #k (optimised)``, the bound a dashed
+    line.
+
+    Returns
+    -------
+    dict
+        ``{"files": {name: path}, "fronts": {cost: [labels]}, "chosen": {cost: (x, y)}}``.
+    """
+    import csv
+    import os
+
+    from emdfx_base.atomic import atomic_write
+
+    from . import plots
+
+    rows = history_rows(result)
+    name, acc_label, _ = _accuracy(result)
+    files, fronts, chosen = {}, {}, {}
+    cols = list(rows[0]) if rows else []
+    path = os.path.join(folder, "evaluations.csv")
+    with atomic_write(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols, lineterminator="\n")
+        w.writeheader()
+        for r in rows:
+            w.writerow({c: ("" if r[c] is None else r[c]) for c in cols})
+    files["evaluations.csv"] = path
+    bound = result.min_hit_rate if name == "hit_rate" else result.min_sqnr_db
+    line = None if bound is None else (bound, f"required: {name.replace('_', ' ')} >= {bound:g}")
+    labels = {"memory_bits_per_pixel": "frame store (bits per pixel)", "width_sum": "sum of word widths (bits)",
+              "lut_cost": "LUT4 + dsp_weight x DSP (synthesis)"}
+    for cost_col in ("memory_bits_per_pixel", "width_sum", "lut_cost"):
+        pts = [(r["label"] + (" (optimised)" if r["chosen"] else " (start)" if r["start"] else ""), r[cost_col],
+                r[name]) for r in rows if r[cost_col] is not None]
+        if not pts:
+            continue
+        idx = next((i for i, p in enumerate(pts) if p[0].endswith("(optimised)")), None)
+        fig, info = plots.pareto_figure(
+            pts, labels[cost_col], acc_label, chosen=idx, requirement=line,
+            title=f"optimize ({result.objective}): {len(pts)} configurations evaluated")
+        png = os.path.join(folder, f"pareto_{cost_col}.png")
+        with atomic_write(png, "wb") as fh:
+            fig.savefig(fh, format="png")
+        files[f"pareto_{cost_col}.png"] = png
+        fronts[cost_col], chosen[cost_col] = info["front"], info["chosen"]
+    return {"files": files, "fronts": fronts, "chosen": chosen}

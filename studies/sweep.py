@@ -61,12 +61,14 @@ from emdfx_base.atomic import atomic_dir
 from emdfx_base.clip import check_clip
 from emdfx_base.errors import InputError, ParameterError
 
-from . import metrics
+from . import metrics, plots, response
 from .mutual_information import MIN_SAMPLES, mutual_information
+from .plots import pareto_front
 
 __all__ = ["Variant", "MI_MAX_SAMPLES", "vary_stage",
            "vary_frac_bits", "evaluate_config", "run_sweep", "pareto_front", "write_report", "synth_cost",
-           "SYNTH_COST_KEYS", "DEFAULT_SYNTH_SIZE"]
+           "SYNTH_COST_KEYS", "DEFAULT_SYNTH_SIZE", "choose", "requirement", "cost_key", "accuracy_column",
+           "COST_COLUMNS"]
 
 #: Most samples the MI estimator sees per output (drawn without replacement, fixed seed).
 MI_MAX_SAMPLES = 200_000
@@ -207,20 +209,42 @@ def golden_arrays(pipeline, result):
     return out
 
 
-def _reference(pipeline, gold, track, subsample, warmup, radius):
+def _reference(pipeline, gold, track, subsample, warmup, radius, norm="euclidean"):
     """Per-clip numbers that do not depend on the configuration."""
     ref = {}
     for name in pipelines.get(pipeline).mi_outputs:
         r = gold[name]
         mi = _mi(r, r, _mi_index(r.size))
         ref[f"mi_ref_bits_{name}"] = None if mi is None else mi.bits
-    if pipeline == pipelines.ESTMD.name and track is not None:
-        ref["hit_rate_golden"] = metrics.hit_rate(gold["output"], track, radius=radius, warmup=warmup,
-                                                  subsample=subsample)
+    if pipeline == pipelines.ESTMD.name:
+        out = gold["output"]
+        region, floor = response.response_region(out, warmup=warmup)
+        scored = out[warmup:]
+        ref["region_fraction"] = float(np.count_nonzero(region)) / scored.size if scored.size else math.nan
+        mi = response.region_mutual_information(out, out, region, floor)
+        ref["region_mi_ref_bits_output"] = None if mi is None else mi.bits
+        if track is not None:
+            ref["hit_rate_golden"] = metrics.hit_rate(out, track, radius=radius, warmup=warmup,
+                                                      subsample=subsample, norm=norm)
     return ref
 
 
-def evaluate_config(pipeline, config, frames, gold, *, track=None, warmup=10, radius=3, cost_fn=None):
+def _response_row(gold_output, output, subsample, warmup, norm):
+    """The :mod:`studies.response` fields of one ESTMD configuration."""
+    region, floor = response.response_region(gold_output, warmup=warmup)
+    mi = response.region_mutual_information(gold_output, output, region, floor)
+    return {
+        "region_sqnr_db_output": response.region_sqnr_db(gold_output, output, region),
+        "region_mi_bits_output": None if mi is None else mi.bits,
+        "peak_agreement": response.peak_agreement(gold_output, output, warmup=warmup),
+        "peak_agreement_1": response.peak_agreement(gold_output, output, tolerance=1, warmup=warmup),
+        "peak_distance_px": response.peak_distance(gold_output, output, subsample=subsample, warmup=warmup,
+                                                   norm=norm),
+    }
+
+
+def evaluate_config(pipeline, config, frames, gold, *, track=None, warmup=10, radius=3, cost_fn=None,
+                    norm="euclidean"):
     """Metrics of one configuration against the golden arrays (the config-dependent row fields).
 
     Parameters
@@ -232,7 +256,7 @@ def evaluate_config(pipeline, config, frames, gold, *, track=None, warmup=10, ra
         From :func:`golden_arrays`.
     track : ndarray (T, 2) or None
         True target centre (ESTMD hit rate).
-    warmup, radius : see :func:`studies.metrics.hit_rate`
+    warmup, radius, norm : see :func:`studies.metrics.hit_rate`
     cost_fn : callable, optional
         ``cost_fn(config) -> dict``; its items become ``cost_<key>`` fields.
 
@@ -261,13 +285,16 @@ def evaluate_config(pipeline, config, frames, gold, *, track=None, warmup=10, ra
         mi = _mi(ref, getattr(view, name), _mi_index(ref.size))
         row[f"mi_bits_{name}"] = None if mi is None else mi.bits
         row[f"mi_b_{name}"] = None if mi is None else mi.b
-    if p.name == pipelines.ESTMD.name and track is not None:
-        row["hit_rate"] = metrics.hit_rate(view.output, track, radius=radius, warmup=warmup,
-                                           subsample=config.params.subsample)
+    if p.name == pipelines.ESTMD.name:
+        row.update(_response_row(gold["output"], view.output, config.params.subsample, warmup, norm))
+        if track is not None:
+            row["hit_rate"] = metrics.hit_rate(view.output, track, radius=radius, warmup=warmup,
+                                               subsample=config.params.subsample, norm=norm)
     row["overflow_total"] = int(sum(result.overflow.values()))
     for stage, n in result.overflow.items():
         row[f"overflow_{stage}"] = int(n)
     row["memory_bits_per_pixel"] = metrics.memory_bits_per_pixel(config)
+    row["width_sum"] = metrics.width_sum(config)
     if cost_fn is not None:
         for key, value in dict(cost_fn(config)).items():
             row[f"cost_{key}"] = value
@@ -307,7 +334,8 @@ def _evaluate_payload(payload, toml_text):
     pipeline = payload["pipeline"]
     config = pipelines.get(pipeline).config_class.from_toml_string(toml_text)
     return evaluate_config(pipeline, config, payload["frames"], payload["gold"], track=payload["track"],
-                           warmup=payload["warmup"], radius=payload["radius"], cost_fn=payload["cost_fn"])
+                           warmup=payload["warmup"], radius=payload["radius"], cost_fn=payload["cost_fn"],
+                           norm=payload["norm"])
 
 
 def _process_task(toml_text):
@@ -329,7 +357,7 @@ def _run_serial(tasks, payload, bar):
     for i, config in tasks:
         out[i] = evaluate_config(payload["pipeline"], config, payload["frames"], payload["gold"],
                                  track=payload["track"], warmup=payload["warmup"], radius=payload["radius"],
-                                 cost_fn=payload["cost_fn"])
+                                 cost_fn=payload["cost_fn"], norm=payload["norm"])
         bar.update(1)
     return out
 
@@ -391,7 +419,7 @@ def _formats_text(config):
 
 
 def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs=1, scheduler=None,
-              progress=True, cost_fn=None, warmup=10, radius=3):
+              progress=True, cost_fn=None, warmup=10, radius=3, norm="euclidean"):
     """Evaluate integer-model configurations against the golden model on one clip.
 
     Parameters
@@ -414,7 +442,8 @@ def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs
         tqdm bar on stderr (hidden when stderr is not a terminal).
     cost_fn : callable, optional
         Hardware-cost hook ``cost_fn(config) -> dict`` (module docstring).
-    warmup, radius : see :func:`studies.metrics.hit_rate`
+    warmup, radius, norm : see :func:`studies.metrics.hit_rate` (SPEC: Euclidean, 3 px; the real
+        clips' truth tracks are scored with ``norm="box"``, 6 px)
 
     Returns
     -------
@@ -453,9 +482,9 @@ def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs
             if a.shape[0] != frames.shape[0]:
                 raise InputError(f"golden_result.{name} has {a.shape[0]} frames; the clip has {frames.shape[0]}")
         subsample = getattr(params, "subsample", 1)
-        reference = _reference(pipeline, gold, track, subsample, warmup, radius)
+        reference = _reference(pipeline, gold, track, subsample, warmup, radius, norm)
         payload = {"pipeline": pipeline, "frames": frames, "gold": gold, "track": track, "warmup": warmup,
-                   "radius": radius, "cost_fn": cost_fn}
+                   "radius": radius, "cost_fn": cost_fn, "norm": norm}
         bar = _progress_bar(len(valid), progress, pipeline)
         try:
             if scheduler is not None:
@@ -486,29 +515,6 @@ def run_sweep(pipeline, frames, configs, *, golden_result=None, track=None, jobs
 
 # --------------------------------------------------------------------------------------------
 # Report
-
-
-def pareto_front(cost, value):
-    """Indices of the Pareto-optimal points: no other point is as cheap and more accurate.
-
-    Minimises ``cost``, maximises ``value`` (``+inf`` counts as best); points with a NaN or None
-    are ignored. Returned in increasing cost.
-    """
-    pts = []
-    for i, (c, v) in enumerate(zip(cost, value)):
-        if c is None or v is None:
-            continue
-        c, v = float(c), float(v)
-        if math.isnan(c) or math.isnan(v):
-            continue
-        pts.append((c, -v, i))
-    pts.sort()
-    front, best = [], -math.inf
-    for c, negv, i in pts:
-        if -negv > best:
-            front.append(i)
-            best = -negv
-    return front
 
 
 def _columns(rows):
@@ -542,101 +548,79 @@ def _num(v):
     return float(v)
 
 
-def _groups(rows):
-    """Valid rows grouped by what was varied, in first-appearance order."""
-    groups = {}
-    for r in rows:
+#: Cost columns of the Pareto plots, headline first (those a sweep has; LUT4 and DSP with --synth).
+COST_COLUMNS = ("cost_lut4", "cost_dsp", "memory_bits_per_pixel", "width_sum")
+
+
+def cost_key(row):
+    """What :func:`choose` minimises: ``(LUT4, DSP, memory bits per pixel, sum of widths)``, the
+    synthesis columns only when the rows have them (missing ones count as 0)."""
+    return tuple(_num(row.get(c)) if row.get(c) is not None else 0.0 for c in COST_COLUMNS)
+
+
+def requirement(rows, *, min_hit_rate=None, min_sqnr_db=None):
+    """The requirement :func:`choose` applies, as ``{"min_hit_rate", "min_sqnr_db", "text"}``.
+
+    Without either bound but with a hit rate in the rows, the hit rate must reach the golden
+    model's (``hit_rate_golden``): the cheapest hardware that finds the target as often as the
+    float model. Without either and without a hit rate there is no requirement (None).
+    """
+    if min_hit_rate is None and min_sqnr_db is None:
+        golden = next((r["hit_rate_golden"] for r in rows if r.get("hit_rate_golden") is not None), None)
+        if golden is None or math.isnan(_num(golden)):
+            return None
+        return {"min_hit_rate": float(golden), "min_sqnr_db": None,
+                "text": f"hit rate >= golden model's {float(golden):.3g}"}
+    parts = []
+    if min_hit_rate is not None:
+        parts.append(f"hit rate >= {float(min_hit_rate):g}")
+    if min_sqnr_db is not None:
+        parts.append(f"SQNR >= {float(min_sqnr_db):g} dB")
+    return {"min_hit_rate": min_hit_rate, "min_sqnr_db": min_sqnr_db, "text": " and ".join(parts)}
+
+
+def choose(rows, *, min_hit_rate=None, min_sqnr_db=None):
+    """Index of the cheapest valid row meeting the requirement (:func:`requirement`), or None.
+
+    ``min_hit_rate`` bounds ``hit_rate`` (rows without one fail it); ``min_sqnr_db`` bounds the
+    SQNR of every budget output of the pipeline (:data:`pipelines.Pipeline.budget_outputs`; the
+    ESTMD: ``output``). Cheapest by :func:`cost_key`; ties go to the first row.
+    """
+    req = requirement(rows, min_hit_rate=min_hit_rate, min_sqnr_db=min_sqnr_db)
+    if req is None:
+        return None
+    best = None
+    for i, r in enumerate(rows):
         if r.get("error"):
             continue
-        key = (r["stage"], r["mode"])
-        groups.setdefault(key, []).append(r)
-    return groups
-
-
-def _group_name(key):
-    stage, mode = key
-    return {"frac_bits": f"{stage} frac_bits", "shift": "all stages, frac_bits shift",
-            "absolute": "all stages, frac_bits", "given": "given configs"}[mode]
-
-
-def _new_figure(size=(6.4, 4.2)):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=size, dpi=100, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.add_subplot(1, 1, 1)
-
-
-def _metric_plot(path, rows, family, columns, ylabel, *, log=False):
-    """One metric family (e.g. every sqnr_db_* column) against bit width, one line per group and output."""
-    fig, ax = _new_figure()
-    groups = _groups(rows)
-    finite = [_num(r.get(c)) for g in groups.values() for r in g for c in columns]
-    finite = [v for v in finite if math.isfinite(v)]
-    cap = (max(finite) + 6.0) if finite else 1.0  # where exact (+inf) points are drawn
-    drew_inf = False
-    for key, grp in groups.items():
-        x = np.array([_num(r["bits"]) if r["bits"] is not None else float(r["index"]) for r in grp])
-        for col in columns:
-            y = np.array([_num(r.get(col)) for r in grp])
-            if np.all(np.isnan(y)):
+        if req["min_hit_rate"] is not None and not _num(r.get("hit_rate")) >= req["min_hit_rate"]:
+            continue
+        if req["min_sqnr_db"] is not None:
+            outs = pipelines.get(r["pipeline"]).budget_outputs
+            if not all(_num(r.get(f"sqnr_db_{o}")) >= req["min_sqnr_db"] for o in outs):
                 continue
-            inf = np.isposinf(y)
-            name = col[len(family) + 1:] if col.startswith(family + "_") else col
-            label = f"{name} ({_group_name(key)})" if len(groups) > 1 else name
-            line, = ax.plot(x, np.where(inf, cap, np.where(np.isneginf(y), np.nan, y)), marker="o", label=label)
-            if inf.any():
-                ax.plot(x[inf], np.full(int(inf.sum()), cap), linestyle="none", marker="^", markersize=10,
-                        color=line.get_color())
-                drew_inf = True
-    if log and finite and min(finite) > 0:
-        ax.set_yscale("log")
-    xlabels = {_group_name(k) for k in groups}
-    ax.set_xlabel("fraction bits" + (f" ({', '.join(sorted(xlabels))})" if xlabels else ""))
-    ax.set_ylabel(ylabel)
-    title = ylabel + " against bit width"
-    if drew_inf:
-        title += "\n(triangles: exact, +inf)"
-    ax.set_title(title, fontsize=10)
-    ax.grid(True, alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8)
-    fig.savefig(path)
-
-
-def _pareto_plot(path, rows, cost_col, acc_col):
-    fig, ax = _new_figure()
-    ok = [r for r in rows if not r.get("error") and r.get(cost_col) is not None and r.get(acc_col) is not None]
-    cost = np.array([_num(r[cost_col]) for r in ok])
-    acc = np.array([_num(r[acc_col]) for r in ok])
-    finite = acc[np.isfinite(acc)]
-    cap = (finite.max() + 6.0) if finite.size else 1.0
-    shown = np.where(np.isposinf(acc), cap, np.where(np.isneginf(acc), np.nan, acc))
-    ax.scatter(cost, shown, color="0.5", label="configurations", zorder=2)
-    front = pareto_front(cost.tolist(), acc.tolist())
-    if front:
-        pos = np.array(front)
-        ax.plot(cost[pos], shown[pos], color="tab:red", marker="o", drawstyle="steps-post", label="Pareto front", zorder=3)
-        for i in pos:
-            ax.annotate(ok[i]["label"], (cost[i], shown[i]), textcoords="offset points", xytext=(4, 4), fontsize=7)
-    ax.set_xlabel(cost_col.replace("_", " "))
-    ax.set_ylabel(acc_col.replace("_", " ") + (" (exact drawn at top)" if np.isposinf(acc).any() else ""))
-    ax.set_title(f"cost against accuracy: {cost_col} vs {acc_col}", fontsize=10)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.savefig(path)
-    return [ok[i]["label"] for i in front]
+        if best is None or cost_key(r) < cost_key(rows[best]):
+            best = i
+    return best
 
 
 _FAMILIES = (
     ("sqnr_db", "SQNR (dB)", False),
+    ("region_sqnr_db", "SQNR over the response region (dB)", False),
     ("max_err_lsb", "max |error| (output LSBs)", True),
     ("mi_bits", "mutual information float/integer (bits)", False),
+    ("region_mi_bits", "MI over the response region, log values (bits)", False),
     ("mask_agreement", "mask agreement (fraction)", False),
     ("hit_rate", "hit rate (fraction of frames)", False),
+    ("peak_agreement", "peak agreement with the golden model (fraction of frames)", False),
+    ("peak_distance_px", "distance integer peak to golden peak (input px, mean)", False),
     ("overflow_total", "overflowed samples (all stages)", False),
     ("memory_bits_per_pixel", "frame store (bits per pixel)", False),
+    ("width_sum", "sum of word widths (bits)", False),
 )
+
+_COST_LABELS = {"cost_lut4": "LUT4 (synthesis)", "cost_dsp": "DSP blocks (synthesis)",
+                "memory_bits_per_pixel": "frame store (bits per pixel)", "width_sum": "sum of word widths (bits)"}
 
 
 def _fmt_cell(v):
@@ -651,12 +635,26 @@ def _fmt_cell(v):
     return str(v).replace("|", "\\|")
 
 
-def write_report(rows, out_dir, *, meta=None):
+def accuracy_column(rows):
+    """The accuracy of the Pareto plots: ``hit_rate`` when the rows have one, else the SQNR of the
+    pipeline's main output (``sqnr_db_d`` / ``sqnr_db_output``)."""
+    if any(r.get("hit_rate") is not None for r in rows):
+        return "hit_rate"
+    pipeline = rows[0].get("pipeline")
+    return f"sqnr_db_{pipelines.PIPELINES.get(pipeline, pipelines.PIXEL_EMD).mi_outputs[0]}"
+
+
+def write_report(rows, out_dir, *, meta=None, min_hit_rate=None, min_sqnr_db=None):
     """Write ``results.csv``, ``results.json``, the PNG plots and ``report.md`` into ``out_dir``.
 
     Everything is staged in a temporary sibling folder and moved in when complete, ``report.md``
     last (:func:`emdfx_base.atomic.atomic_dir`). Non-finite numbers are written as ``inf``, ``-inf``,
     ``nan`` (strings in the JSON, which has no such numbers).
+
+    Pictures: ``accuracy.png`` (:func:`studies.plots.accuracy_figure`: SQNR and hit rate / peak
+    agreement against bits, one column per varied stage), one ``pareto_<cost>.png`` per cost
+    column (:data:`COST_COLUMNS` the rows have) against :func:`accuracy_column`, with the choice
+    of :func:`choose` marked, and one PNG per metric family against bits.
 
     Parameters
     ----------
@@ -666,6 +664,8 @@ def write_report(rows, out_dir, *, meta=None):
     meta : dict, optional
         JSON-able description of the sweep (clip, base config, ...), stored in ``results.json``
         and listed at the top of the report.
+    min_hit_rate, min_sqnr_db : float, optional
+        The requirement of the marked choice (:func:`choose`).
 
     Returns
     -------
@@ -677,13 +677,15 @@ def write_report(rows, out_dir, *, meta=None):
     meta = dict(meta or {})
     pipeline = rows[0].get("pipeline")
     cols = _columns(rows)
-    acc_col = f"sqnr_db_{pipelines.PIPELINES.get(pipeline, pipelines.PIXEL_EMD).mi_outputs[0]}"
+    acc_col = accuracy_column(rows)
+    req = requirement(rows, min_hit_rate=min_hit_rate, min_sqnr_db=min_sqnr_db)
+    chosen = choose(rows, min_hit_rate=min_hit_rate, min_sqnr_db=min_sqnr_db)
     with atomic_dir(out_dir, last=("report.md",)) as stage:
         written = _write_tables(stage, rows, cols, meta)
-        pictures, fronts = _write_plots(stage, rows, cols, acc_col)
+        pictures, fronts = _write_plots(stage, rows, cols, acc_col, chosen, req)
         written.extend(p for p, _ in pictures)
         with open(os.path.join(stage, "report.md"), "w") as fh:
-            fh.write("\n".join(_report_lines(rows, cols, meta, pipeline, acc_col, pictures, fronts)))
+            fh.write("\n".join(_report_lines(rows, cols, meta, pipeline, acc_col, pictures, fronts, chosen, req)))
         written.append("report.md")
     final = os.path.abspath(os.fspath(out_dir))
     return {name: os.path.join(final, name) for name in written}
@@ -706,66 +708,104 @@ def _write_tables(stage, rows, cols, meta):
     return ["results.csv", "results.json"]
 
 
-def _write_plots(stage, rows, cols, acc_col):
-    """One PNG per metric family against bit width, one cost-versus-accuracy PNG per cost column.
+def _label(col):
+    return {"hit_rate": "hit rate (fraction of frames)"}.get(col, col.replace("_", " "))
+
+
+def _write_plots(stage, rows, cols, acc_col, chosen, req):
+    """``accuracy.png``, one cost-versus-accuracy PNG per cost column, one PNG per metric family.
 
     Returns ``(pictures, fronts)``: ``[(file name, caption)]`` and ``{cost column: Pareto labels}``.
     """
     pictures = []
+    if plots.group_rows(rows):
+        main = pipelines.PIPELINES.get(rows[0].get("pipeline"), pipelines.PIXEL_EMD).mi_outputs[0]
+        plots.accuracy_figure(rows, os.path.join(stage, "accuracy.png"), main=main)
+        pictures.append(("accuracy.png", "accuracy against bit width, per varied stage"))
+    fronts = {}
+    # Every numeric cost column (a flag, external stores, is no axis), LUT4 and DSP first.
+    extra = [c for c in cols if c.startswith("cost_") and c not in COST_COLUMNS and
+             not all(isinstance(r.get(c), (bool, np.bool_)) for r in rows if r.get(c) is not None)]
+    cost_cols = [c for c in COST_COLUMNS[:2] if c in cols] + extra + list(COST_COLUMNS[2:])
+    for cost_col in cost_cols:
+        ok = [i for i, r in enumerate(rows) if not r.get("error") and r.get(cost_col) is not None]
+        if not ok:
+            continue
+        points = [(rows[i]["label"], rows[i].get(cost_col), rows[i].get(acc_col)) for i in ok]
+        mark = ok.index(chosen) if chosen in ok else None
+        line = None
+        if req is not None and acc_col == "hit_rate" and req["min_hit_rate"] is not None:
+            line = (float(req["min_hit_rate"]), f"required: {req['text']}")
+        name = f"pareto_{cost_col}.png"
+        _, info = plots.pareto_figure(points, _COST_LABELS.get(cost_col, _label(cost_col)), _label(acc_col),
+                                      os.path.join(stage, name),
+                                      chosen=mark, requirement=line)
+        fronts[cost_col] = info["front"]
+        pictures.append((name, f"cost ({cost_col}) against accuracy ({acc_col}), Pareto front in red"
+                         + (", the choice starred" if info["chosen"] is not None else "")))
     for family, ylabel, log in _FAMILIES:
-        fam_cols = [c for c in cols if c == family or (c.startswith(family + "_") and family != "hit_rate")]
-        fam_cols = [c for c in fam_cols if not c.startswith("mi_ref_") and c != "hit_rate_golden"]
+        exact = family in ("hit_rate", "peak_distance_px", "memory_bits_per_pixel", "width_sum", "overflow_total")
+        fam_cols = [c for c in cols if c == family or (not exact and c.startswith(family + "_"))]
+        fam_cols = [c for c in fam_cols if not c.startswith(("mi_ref_", "region_mi_ref_")) and c != "hit_rate_golden"]
         if not any(not math.isnan(_num(r.get(c))) for r in rows for c in fam_cols if not r.get("error")):
             continue
         name = f"{family}.png"
-        _metric_plot(os.path.join(stage, name), rows, family, fam_cols, ylabel, log=log)
+        plots.metric_figure(rows, family, fam_cols, ylabel, os.path.join(stage, name), log=log)
         pictures.append((name, ylabel + " against bit width"))
-    # LUT4 is the headline cost when synthesis ran; a flag (external stores) is no axis.
-    cost_cols = [c for c in cols if c.startswith("cost_") and
-                 not all(isinstance(r.get(c), (bool, np.bool_)) for r in rows if r.get(c) is not None)]
-    cost_cols = sorted(cost_cols, key=lambda c: c != "cost_lut4") + ["memory_bits_per_pixel"]
-    fronts = {}
-    for cost_col in cost_cols:
-        if not any(not r.get("error") and r.get(cost_col) is not None for r in rows):
-            continue
-        name = f"pareto_{cost_col}.png"
-        fronts[cost_col] = _pareto_plot(os.path.join(stage, name), rows, cost_col, acc_col)
-        pictures.append((name, f"cost ({cost_col}) against accuracy ({acc_col}), Pareto front in red"))
     return pictures, fronts
 
 
-def _report_lines(rows, cols, meta, pipeline, acc_col, pictures, fronts):
-    """The lines of ``report.md``: the sweep, the table of rows, the Pareto fronts, the pictures."""
+def _report_lines(rows, cols, meta, pipeline, acc_col, pictures, fronts, chosen, req):
+    """The lines of ``report.md``: the sweep, the table of rows, the choice, the Pareto fronts, the pictures."""
     lines = [f"# Accuracy versus bit width: {pipeline}", ""]
     for k, v in meta.items():
         lines.append(f"- {k}: {_fmt_cell(_json_value(v)) if not isinstance(v, str) else v}")
     n_err = sum(1 for r in rows if r.get("error"))
     lines.append(f"- configurations: {len(rows)} ({n_err} refused)")
-    ref_cols = [c for c in cols if c.startswith("mi_ref_bits_") or c == "hit_rate_golden"]
+    ref_cols = [c for c in cols if c.startswith(("mi_ref_bits_", "region_mi_ref_bits_"))
+                or c in ("hit_rate_golden", "region_fraction")]
     for c in ref_cols:
         vals = [r[c] for r in rows if r.get(c) is not None]
         if vals:
             lines.append(f"- {c} (golden reference): {_fmt_cell(vals[0])}")
     lines.append("")
     table_cols = ["label", "bits", "width"] + [c for c in cols if c.startswith("sqnr_db_")] + \
+                 [c for c in ("region_sqnr_db_output", "hit_rate", "peak_agreement", "peak_agreement_1",
+                              "peak_distance_px", "region_mi_bits_output") if c in cols] + \
                  [c for c in cols if c.startswith("mi_bits_")] + \
-                 [c for c in ("mask_agreement", "hit_rate", "overflow_total", "memory_bits_per_pixel") if c in cols] + \
+                 [c for c in ("mask_agreement", "overflow_total", "memory_bits_per_pixel", "width_sum") if c in cols] + \
                  [c for c in cols if c.startswith("cost_")] + ["error"]
     lines.append("| " + " | ".join(table_cols) + " |")
     lines.append("|" + "---|" * len(table_cols))
+    if "hit_rate_golden" in cols:
+        golden = next(r["hit_rate_golden"] for r in rows if r.get("hit_rate_golden") is not None)
+        ref = {"label": "golden model (float)", "hit_rate": golden, "peak_agreement": 1.0, "peak_agreement_1": 1.0,
+               "peak_distance_px": 0.0}
+        lines.append("| " + " | ".join(_fmt_cell(ref.get(c)) for c in table_cols) + " |")
     for r in rows:
         lines.append("| " + " | ".join(_fmt_cell(r.get(c)) for c in table_cols) + " |")
     lines.append("")
     lines.append("Full columns (max error in LSBs, per-stage overflow, MI interpolation weights, formats) "
-                 "are in `results.csv` and `results.json`.")
+                 "are in `results.csv` and `results.json`. The metrics are described in `studies/response.py` "
+                 "and `studies/metrics.py`.")
     lines.append("")
+    if req is not None:
+        if chosen is None:
+            lines.append(f"No configuration meets {req['text']}.")
+        else:
+            c = rows[chosen]
+            lines.append(f"Cheapest configuration meeting {req['text']}: **{c['label']}** ({acc_col} "
+                         f"{_fmt_cell(c.get(acc_col))}, memory {c.get('memory_bits_per_pixel')} bits/pixel, "
+                         f"sum of widths {c.get('width_sum')}"
+                         + (f", LUT4 {c['cost_lut4']}" if c.get("cost_lut4") is not None else "") + ").")
+        lines.append("")
     for cost_col, front in fronts.items():
         lines.append(f"Pareto front for {cost_col} against {acc_col}: {', '.join(front) if front else '(none)'}.")
     if not any(c.startswith("cost_") for c in cols):
         lines.append("")
-        lines.append("No synthesis cost (LUT/FF/DSP/BRAM) in this report: the cost axis is the frame-store "
-                     "memory per pixel only (`emdfx sweep --synth DEVICE`, or `run_sweep(..., "
-                     "cost_fn=synth_cost)`, adds synthesis columns).")
+        lines.append("No synthesis cost (LUT/FF/DSP/BRAM) in this report: the cost axes are the frame-store "
+                     "memory per pixel and the sum of word widths only (`emdfx sweep --synth DEVICE`, or "
+                     "`run_sweep(..., cost_fn=synth_cost)`, adds synthesis columns).")
     lines.append("")
     for name, caption in pictures:
         lines.append(f"## {caption}")

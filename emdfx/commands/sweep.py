@@ -88,8 +88,11 @@ def add_parser(sub):
     p.add_argument("--jobs", type=int, default=1, metavar="N", help="worker processes (default 1)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="Dask scheduler, e.g. tcp://host:8786 (needs the 'sweep' extra); overrides --jobs")
-    p.add_argument("--warmup", type=int, default=10, metavar="N", help="estmd hit rate: frames skipped at the start (10)")
-    p.add_argument("--radius", type=float, default=3.0, metavar="PX", help="estmd hit rate: hit distance in px (3)")
+    add_truth_options(p)
+    p.add_argument("--min-hit-rate", type=float, default=None, metavar="H",
+                   help="estmd: mark the cheapest configuration with hit rate >= H (default: the golden model's)")
+    p.add_argument("--min-sqnr", type=float, default=None, metavar="DB",
+                   help="mark the cheapest configuration whose main outputs keep an SQNR >= DB")
     p.add_argument("--synth", metavar="DEVICE", default=None, choices=_devices(),
                    help=f"add synthesis cost columns for DEVICE ({', '.join(_devices())})")
     p.add_argument("--synth-size", metavar="WxH", default=DEFAULT_SYNTH_SIZE,
@@ -175,6 +178,74 @@ def add_clip_options(p):
     p.add_argument("--seed", type=int, default=None, metavar="S", help="stimulus seed")
 
 
+def add_truth_options(p):
+    """The hit-rate options :func:`hit_scoring` reads: --truth, --radius, --norm, --warmup."""
+    from studies.metrics import NORMS, SPEC_NORM, SPEC_RADIUS, TRUTH_NORM, TRUTH_RADIUS
+    p.add_argument("--truth", metavar="FILE", default=None,
+                   help="estmd: truth track CSV frame,row,col (frame = clip frame number, row/col = target centre "
+                        "in input pixels) to score the hit rate on")
+    p.add_argument("--radius", type=float, default=None, metavar="PX",
+                   help=f"estmd hit rate: hit distance in px (default {TRUTH_RADIUS:g} with --truth, "
+                        f"{SPEC_RADIUS:g} on a stimulus's own track)")
+    p.add_argument("--norm", choices=NORMS, default=None,
+                   help=f"estmd hit rate: distance measure; box = within RADIUS in both row and column "
+                        f"(default {TRUTH_NORM} with --truth, {SPEC_NORM} on a stimulus's own track)")
+    p.add_argument("--warmup", type=int, default=10, metavar="N", help="estmd scoring: frames skipped at the start (10)")
+
+
+def read_truth_arg(args):
+    """``(frames, positions)`` of --truth (None without it); refuses --truth for the pixel-emd."""
+    from emdfx_base.truth import read_truth
+    if args.truth is None:
+        return None
+    if args.pipeline != pipelines.ESTMD.name:
+        raise ParameterError(f"--truth applies to {pipelines.ESTMD.name} only (a target track scores the "
+                             "ESTMD's peak)")
+    return read_truth(args.truth)
+
+
+def hit_scoring(args, truth, n_frames, stimulus_track):
+    """How the hit rate is scored: ``{"track", "radius", "norm", "text"}`` (``track`` None: no hit rate).
+
+    The track is --truth's (its frame numbers are clip frame numbers: the start of --frames is frame
+    ``first``) or else the stimulus's own. Radius and norm default to the real clips' rule (box,
+    6 px) with --truth and to SPEC's (Euclidean, 3 px) on a stimulus's track.
+    """
+    import math
+
+    import numpy as np
+
+    from emdfx_base.truth import truth_track
+    from studies.metrics import SPEC_NORM, SPEC_RADIUS, TRUTH_NORM, TRUTH_RADIUS
+    if args.radius is not None and not (math.isfinite(args.radius) and args.radius >= 0):
+        raise ParameterError(f"--radius must be a finite number of pixels >= 0, got {args.radius:g}")
+    if args.warmup < 0:
+        raise ParameterError(f"--warmup must be >= 0, got {args.warmup}")
+    if truth is not None:
+        rng = parse_frames(args.frames)
+        first = 0 if rng is None or rng.start is None else rng.start
+        track = truth_track(truth[0], truth[1], n_frames, first)
+        scored = np.all(np.isfinite(track), axis=1) & (np.arange(n_frames) >= args.warmup)
+        if not scored.any():
+            raise ParameterError(f"--truth {args.truth}: no listed frame (it lists {truth[0][0]}..{truth[0][-1]}) "
+                                 f"among the scored frames {first + args.warmup}..{first + n_frames - 1} of the clip "
+                                 "(--frames, --warmup)")
+        norm, radius = args.norm or TRUTH_NORM, TRUTH_RADIUS if args.radius is None else args.radius
+        source = f"truth track {args.truth}, {int(scored.sum())} frames scored"
+    elif stimulus_track is not None and args.pipeline == pipelines.ESTMD.name:
+        track = stimulus_track
+        norm, radius = args.norm or SPEC_NORM, SPEC_RADIUS if args.radius is None else args.radius
+        source = "the stimulus's own target track"
+    else:
+        if args.norm is not None or args.radius is not None:
+            raise ParameterError("--radius and --norm score a target track: give --truth FILE (estmd)")
+        return {"track": None, "radius": None, "norm": None, "text": ""}
+    what = "in both row and column (box norm)" if norm == "box" else "(Euclidean distance)"
+    text = (f"hit rate: strongest output pixel within {radius:g} px {what} of {source}, "
+            f"frames >= {args.warmup} of the run")
+    return {"track": track, "radius": float(radius), "norm": norm, "text": text}
+
+
 def _clip(args):
     """``(frames, track, clip_fps, description)`` from INPUT or the stimulus."""
     from testvectors import stimuli
@@ -228,42 +299,88 @@ def _fmt(v):
     return str(v)
 
 
+def _check_bounds(args):
+    """--min-hit-rate in [0, 1] (estmd with a track) and a finite --min-sqnr."""
+    if getattr(args, "min_hit_rate", None) is not None:
+        if args.pipeline != pipelines.ESTMD.name:
+            raise ParameterError(f"--min-hit-rate applies to {pipelines.ESTMD.name} only")
+        if not 0.0 <= args.min_hit_rate <= 1.0:
+            raise ParameterError(f"--min-hit-rate must be a fraction of frames in [0, 1], got {args.min_hit_rate:g}")
+    if getattr(args, "min_sqnr", None) is not None and not math.isfinite(args.min_sqnr):
+        raise ParameterError(f"--min-sqnr must be a finite number of dB, got {args.min_sqnr}")
+
+
 def run(args):
     from studies import sweep
     if args.jobs < 1:
         raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
+    _check_bounds(args)
     out = check_out_dir(args.out)
     if args.scheduler is not None:
         try:
             import dask.distributed  # noqa: F401  (fail before any work)
         except ImportError as exc:
             raise ParameterError(f"--scheduler needs dask.distributed (pip install 'emdfx[sweep]'): {exc}") from None
-    frames, track, clip_fps, source = _clip(args)
+    truth = read_truth_arg(args)
+    frames, stim_track, clip_fps, source = _clip(args)
+    scoring = hit_scoring(args, truth, frames.shape[0], stim_track)
+    if args.min_hit_rate is not None and scoring["track"] is None:
+        raise ParameterError("--min-hit-rate needs a target track: --truth FILE (or a --stimulus with a target)")
     params, fps_source = golden_params(args.pipeline, config_path=args.config, fps=args.fps, clip_fps=clip_fps)
     base = _fixed_config(args.pipeline, params, args.config, None, fps_source)
     cost_fn = synth_cost_fn(args, out, base)
     variants = _variants(args, base)
-    rows = sweep.run_sweep(args.pipeline, frames, variants, track=track, jobs=args.jobs, scheduler=args.scheduler,
-                           progress=not args.no_progress, warmup=args.warmup, radius=args.radius, cost_fn=cost_fn)
+    if scoring["text"]:
+        print(scoring["text"])
+    rows = sweep.run_sweep(args.pipeline, frames, variants, track=scoring["track"], jobs=args.jobs,
+                           scheduler=args.scheduler, progress=not args.no_progress, warmup=args.warmup,
+                           radius=3.0 if scoring["radius"] is None else scoring["radius"],
+                           norm=scoring["norm"] or "euclidean", cost_fn=cost_fn)
     meta = {"pipeline": args.pipeline, "clip": source, "shape": "x".join(map(str, frames.shape)),
+            "frames": args.frames or "all",
             "fps": base.params.fps,
             # golden_params calls any clip's own rate "video"; a stimulus carries its rate too.
             "fps_source": "stimulus" if fps_source == "video" and args.input is None else fps_source, "base_config": args.config or "default formats",
             "base_formats": " ".join(f"{k}={f.label()}" for k, f in base.formats.items())}
+    if scoring["text"]:
+        meta.update(truth=args.truth or "stimulus track", scoring=scoring["text"])
     if cost_fn is not None:
         meta["synth"] = f"{args.synth} at {args.synth_size} pixels (yosys, no place and route)"
-    paths = sweep.write_report(rows, out, meta=meta)
+    paths = sweep.write_report(rows, out, meta=meta, min_hit_rate=args.min_hit_rate, min_sqnr_db=args.min_sqnr)
+    _print_table(args, rows, cost_fn is not None)
+    chosen = sweep.choose(rows, min_hit_rate=args.min_hit_rate, min_sqnr_db=args.min_sqnr)
+    req = sweep.requirement(rows, min_hit_rate=args.min_hit_rate, min_sqnr_db=args.min_sqnr)
+    if req is not None:
+        print(f"cheapest meeting {req['text']}: " + (rows[chosen]["label"] if chosen is not None else "none"))
+    n_err = sum(1 for r in rows if r["error"])
+    print(f"{len(rows)} configurations ({n_err} refused); report: {paths['report.md']}")
+    return 0
+
+
+def _print_table(args, rows, synth):
+    """The sweep's rows on stdout; the ESTMD adds the response metrics and, with a track, the hit
+    rate and a first row for the golden model."""
     main = pipelines.get(args.pipeline).mi_outputs[0]
-    synth_head = f" {'LUT4':>6} {'DSP':>4}" if cost_fn is not None else ""
-    print(f"{'config':<22} {'SQNR ' + main + ' dB':>12} {'MI ' + main + ' bits':>12} {'overflow':>9} {'mem b/px':>9}"
-          + synth_head)
+    cols = [("SQNR " + main + " dB", "sqnr_db_" + main, 12), ("MI " + main + " bits", "mi_bits_" + main, 12)]
+    if args.pipeline == pipelines.ESTMD.name:
+        cols = cols[:1] + [("region dB", "region_sqnr_db_output", 9), ("region MI", "region_mi_bits_output", 9),
+                           ("peak=", "peak_agreement", 6), ("peak+-1", "peak_agreement_1", 7),
+                           ("peak px", "peak_distance_px", 7)] + cols[1:]
+        if any(r.get("hit_rate") is not None for r in rows):
+            cols.insert(1, ("hit rate", "hit_rate", 8))
+    cols += [("overflow", "overflow_total", 9), ("mem b/px", "memory_bits_per_pixel", 9),
+             ("widths", "width_sum", 6)]
+    if synth:
+        cols += [("LUT4", "cost_lut4", 6), ("DSP", "cost_dsp", 4)]
+    print(f"{'config':<22} " + " ".join(f"{h:>{w}}" for h, _, w in cols))
+    golden = next((r["hit_rate_golden"] for r in rows if r.get("hit_rate_golden") is not None), None)
+    if golden is not None:
+        ref = {"hit_rate": golden, "peak_agreement": 1.0, "peak_agreement_1": 1.0, "peak_distance_px": 0.0,
+               "region_mi_bits_output": next((r.get("region_mi_ref_bits_output") for r in rows
+                                              if r.get("region_mi_ref_bits_output") is not None), None)}
+        print(f"{'golden model (float)':<22} " + " ".join(f"{_fmt(ref.get(k)):>{w}}" for _, k, w in cols))
     for r in rows:
         if r["error"]:
             print(f"{r['label']:<22} refused: {r['error']}")
         else:
-            synth_cols = f" {_fmt(r.get('cost_lut4')):>6} {_fmt(r.get('cost_dsp')):>4}" if cost_fn is not None else ""
-            print(f"{r['label']:<22} {_fmt(r.get('sqnr_db_' + main)):>12} {_fmt(r.get('mi_bits_' + main)):>12} "
-                  f"{_fmt(r.get('overflow_total')):>9} {_fmt(r.get('memory_bits_per_pixel')):>9}" + synth_cols)
-    n_err = sum(1 for r in rows if r["error"])
-    print(f"{len(rows)} configurations ({n_err} refused); report: {paths['report.md']}")
-    return 0
+            print(f"{r['label']:<22} " + " ".join(f"{_fmt(r.get(k)):>{w}}" for _, k, w in cols))
