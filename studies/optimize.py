@@ -311,7 +311,7 @@ def _stage_order(config, objective):
 
 def optimize(pipeline, frames, min_sqnr_db=None, *, start=None, objective="bits", golden_result=None, bisect=True,
              max_passes=50, stages=None, synth_options=None, min_hit_rate=None, track=None,
-             radius=metrics.SPEC_RADIUS, norm=metrics.SPEC_NORM, warmup=10):
+             radius=metrics.SPEC_RADIUS, norm=metrics.SPEC_NORM, warmup=10, progress=None):
     """Narrowest configuration (greedy, per stage) meeting an SQNR budget on one clip.
 
     Parameters
@@ -343,6 +343,8 @@ def optimize(pipeline, frames, min_sqnr_db=None, *, start=None, objective="bits"
         and, when given, reported.
     radius, norm, warmup : see :func:`studies.metrics.hit_rate`
         SPEC's rule by default (Euclidean, 3 px); the real clips' truth tracks use box, 6 px.
+    progress : callable, optional
+        ``progress(line)`` after each stage of each pass (``emdfx optimize`` prints it on stderr).
 
     Returns
     -------
@@ -413,6 +415,9 @@ def optimize(pipeline, frames, min_sqnr_db=None, *, start=None, objective="bits"
             if config != current and not better(config, current):
                 config = current
             changed = changed or config != current
+            if progress is not None:
+                progress(f"optimize: pass {passes}, stage {stage}: {current.formats[stage].label()} -> "
+                         f"{config.formats[stage].label()} ({len(history)} runs so far)")
         if not changed:
             break
 
@@ -539,6 +544,13 @@ def _accuracy(result):
     return "min_sqnr_db", "worst SQNR of the budget outputs (dB)", lambda ev: ev.min_sqnr_db
 
 
+def _budget(result):
+    parts = [] if result.min_hit_rate is None else [f"hit rate >= {result.min_hit_rate:g}"]
+    if result.min_sqnr_db is not None:
+        parts.append(f"SQNR >= {result.min_sqnr_db:g} dB")
+    return " and ".join(parts)
+
+
 def history_rows(result):
     """One dict per :attr:`OptimizeResult.history` entry: ``label`` (``#k``, the start ``#0``), its
     accuracy, costs, whether it meets the budget, is the result, and its formats."""
@@ -592,14 +604,15 @@ def write_history(result, folder):
     labels = {"memory_bits_per_pixel": "frame store (bits per pixel)", "width_sum": "sum of word widths (bits)",
               "lut_cost": "LUT4 + dsp_weight x DSP (synthesis)"}
     for cost_col in ("memory_bits_per_pixel", "width_sum", "lut_cost"):
+        use = [r for r in rows if r[cost_col] is not None]
         pts = [(r["label"] + (" (optimised)" if r["chosen"] else " (start)" if r["start"] else ""), r[cost_col],
-                r[name]) for r in rows if r[cost_col] is not None]
+                r[name]) for r in use]
         if not pts:
             continue
         idx = next((i for i, p in enumerate(pts) if p[0].endswith("(optimised)")), None)
         fig, info = plots.pareto_figure(
-            pts, labels[cost_col], acc_label, chosen=idx, requirement=line,
-            title=f"optimize ({result.objective}): {len(pts)} configurations evaluated")
+            pts, labels[cost_col], acc_label, chosen=idx, requirement=line, feasible=[r["meets"] for r in use],
+            title=f"optimize ({result.objective}): {len(pts)} configurations evaluated\nbudget: {_budget(result)}")
         png = os.path.join(folder, f"pareto_{cost_col}.png")
         with atomic_write(png, "wb") as fh:
             fig.savefig(fh, format="png")

@@ -167,7 +167,8 @@ def accuracy_figure(rows, path=None, *, main="output"):
     return fig
 
 
-def pareto_figure(points, cost_label, acc_label, path=None, *, chosen=None, requirement=None, title=None):
+def pareto_figure(points, cost_label, acc_label, path=None, *, chosen=None, requirement=None, title=None,
+                  feasible=None):
     """One cost against one accuracy, the Pareto front and the chosen configuration.
 
     Parameters
@@ -183,6 +184,10 @@ def pareto_figure(points, cost_label, acc_label, path=None, *, chosen=None, requ
     requirement : (float, str), optional
         ``(accuracy, text)``: a dashed horizontal line at the required accuracy.
     title : str, optional
+    feasible : sequence of bool, optional
+        Per point: it meets every bound of the choice (some bounds, an SQNR say, may not be on
+        this axis). The others are drawn as light crosses, "misses the requirement", and the
+        front is drawn through the feasible points only. Default: all feasible.
 
     Returns
     -------
@@ -195,10 +200,14 @@ def pareto_figure(points, cost_label, acc_label, path=None, *, chosen=None, requ
           if math.isfinite(_num(p[1])) and not math.isnan(_num(p[2]))]
     cost = np.array([_num(p[1]) for _, p in ok])
     acc = np.array([_num(p[2]) for _, p in ok])
+    feas = np.array([True if feasible is None else bool(feasible[i]) for i, _ in ok], dtype=bool)
     cap = _cap(acc.tolist())
     shown, inf = _capped(acc, cap)
-    ax.scatter(cost, shown, color="0.6", label="configurations", zorder=2)
-    front = pareto_front(cost.tolist(), acc.tolist())
+    ax.scatter(cost[feas], shown[feas], color="0.45", zorder=2,
+               label="configurations" if feasible is None else "meets the requirement")
+    if not feas.all():
+        ax.scatter(cost[~feas], shown[~feas], color="0.75", marker="x", label="misses the requirement", zorder=2)
+    front = pareto_front(np.where(feas, cost, np.nan).tolist(), acc.tolist())
     if front:
         pos = np.array(front)
         ax.plot(cost[pos], shown[pos], color="tab:red", marker="o", drawstyle="steps-post", label="Pareto front",
@@ -233,7 +242,7 @@ def pareto_figure(points, cost_label, acc_label, path=None, *, chosen=None, requ
     ax.set_ylabel(acc_label + (" (exact drawn at top)" if inf.any() else ""))
     ax.set_title(title or f"cost against accuracy: {cost_label} vs {acc_label}", fontsize=10)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="best")
     if path is not None:
         fig.savefig(path)
     return fig, info

@@ -27,8 +27,8 @@ metrics look where the response is.
   region, on log values. Within the region the response still spans about four decades (RIST:
   1.5e-11 to 1.3e-7, median 6e-10), so equal-width bins of the raw values crowd it into the
   lowest bins (golden with itself: 0.59 bits); on ``log2`` values the bins spread over the
-  decades (3.7 bits). Integer samples below the frame's floor (rounded to 0, say) are clipped to
-  the floor before the log: they land in the lowest bin rather than at ``-inf``.
+  decades (3.7 bits). Integer samples below the lowest frame floor of the region (rounded to 0,
+  say) are raised to it before the log: they land in the lowest bin rather than at ``-inf``.
 
 Frames before ``warmup`` (the filters settling; default 10, as the hit rate) are not scored by
 any of them.
@@ -205,8 +205,9 @@ def region_mutual_information(ref, test, region, floor):
     ----------
     ref, test : array_like, shape (T, H', W')
     region, floor : from :func:`response_region`
-        Samples of both outputs below their frame's floor are raised to it before the log (with
-        ``rel_floor = 0``, to the smallest golden sample of the region).
+        Integer samples below the lowest floor of the region's frames are raised to it before the
+        log (with ``rel_floor = 0``: to the smallest golden sample of the region). One value for
+        the whole clip: a silent integer output then is a constant, with 0 bits.
 
     Returns
     -------
@@ -223,6 +224,8 @@ def region_mutual_information(ref, test, region, floor):
     if np.count_nonzero(region) < MIN_SAMPLES:
         return None
     r = ref[region]
-    f = np.broadcast_to(floor[:, None, None], ref.shape)[region]
-    f = np.where(f > 0, f, r.min())   # rel_floor 0: the smallest region sample (> 0) is the floor
-    return mutual_information(np.log2(np.maximum(r, f)), np.log2(np.maximum(test[region], f)))
+    # One clip value for every sample: a per-frame one would itself carry the golden frame maxima,
+    # and a silent integer output would seem to share information with the golden one.
+    frames = np.any(region, axis=(1, 2))
+    lo = float(floor[frames].min()) if np.all(floor[frames] > 0) else float(r.min())
+    return mutual_information(np.log2(np.maximum(r, lo)), np.log2(np.maximum(test[region], lo)))

@@ -591,17 +591,22 @@ def choose(rows, *, min_hit_rate=None, min_sqnr_db=None):
         return None
     best = None
     for i, r in enumerate(rows):
-        if r.get("error"):
-            continue
-        if req["min_hit_rate"] is not None and not _num(r.get("hit_rate")) >= req["min_hit_rate"]:
-            continue
-        if req["min_sqnr_db"] is not None:
-            outs = pipelines.get(r["pipeline"]).budget_outputs
-            if not all(_num(r.get(f"sqnr_db_{o}")) >= req["min_sqnr_db"] for o in outs):
-                continue
-        if best is None or cost_key(r) < cost_key(rows[best]):
+        if _meets(r, req) and (best is None or cost_key(r) < cost_key(rows[best])):
             best = i
     return best
+
+
+def _meets(row, req):
+    """The valid ``row`` meets the requirement ``req`` (:func:`requirement`)."""
+    if row.get("error"):
+        return False
+    if req["min_hit_rate"] is not None and not _num(row.get("hit_rate")) >= req["min_hit_rate"]:
+        return False
+    if req["min_sqnr_db"] is not None:
+        outs = pipelines.get(row["pipeline"]).budget_outputs
+        if not all(_num(row.get(f"sqnr_db_{o}")) >= req["min_sqnr_db"] for o in outs):
+            return False
+    return True
 
 
 _FAMILIES = (
@@ -732,6 +737,7 @@ def _write_plots(stage, rows, cols, acc_col, chosen, req):
         if not ok:
             continue
         points = [(rows[i]["label"], rows[i].get(cost_col), rows[i].get(acc_col)) for i in ok]
+        feasible = None if req is None else [_meets(rows[i], req) for i in ok]
         mark = ok.index(chosen) if chosen in ok else None
         line = None
         if req is not None and acc_col == "hit_rate" and req["min_hit_rate"] is not None:
@@ -739,7 +745,7 @@ def _write_plots(stage, rows, cols, acc_col, chosen, req):
         name = f"pareto_{cost_col}.png"
         _, info = plots.pareto_figure(points, _COST_LABELS.get(cost_col, _label(cost_col)), _label(acc_col),
                                       os.path.join(stage, name),
-                                      chosen=mark, requirement=line)
+                                      chosen=mark, requirement=line, feasible=feasible)
         fronts[cost_col] = info["front"]
         pictures.append((name, f"cost ({cost_col}) against accuracy ({acc_col}), Pareto front in red"
                          + (", the choice starred" if info["chosen"] is not None else "")))

@@ -12,6 +12,7 @@ import fixedpoint
 import golden
 from emdfx.cli import main
 from emdfx_base.errors import ParameterError
+from emdfx_base.truth import write_truth
 from studies import sweep
 from studies.metrics import memory_bits_per_pixel
 from studies.mutual_information import mutual_information
@@ -64,8 +65,10 @@ PIXEL_FIELDS = {"index", "label", "pipeline", "stage", "mode", "bits", "width", 
                 "mi_bits_d", "mi_b_d", "mi_bits_c", "mi_b_c", "mi_ref_bits_d", "mi_ref_bits_c"} | \
                {f"{m}_{o}" for m in ("sqnr_db", "max_err_lsb") for o in ("dh", "dv", "c", "d")}
 ESTMD_FIELDS = {"index", "label", "pipeline", "stage", "mode", "bits", "width", "error", "formats",
-                "overflow_total", "memory_bits_per_pixel", "mi_bits_output", "mi_b_output",
-                "mi_ref_bits_output", "hit_rate", "hit_rate_golden"} | \
+                "overflow_total", "memory_bits_per_pixel", "width_sum", "mi_bits_output", "mi_b_output",
+                "mi_ref_bits_output", "hit_rate", "hit_rate_golden", "region_fraction", "region_sqnr_db_output",
+                "region_mi_bits_output", "region_mi_ref_bits_output", "peak_agreement", "peak_agreement_1",
+                "peak_distance_px"} | \
                {f"{m}_{o}" for m in ("sqnr_db", "max_err_lsb") for o in ("output", "lmc", "li_on")}
 
 
@@ -193,12 +196,6 @@ def test_cost_hook_and_report(tmp_path, bar, pixel_rows):
     assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]
 
 
-def test_pareto_front_hand_computed():
-    cost = [1, 2, 2, 3, 4, None, 5]
-    value = [10.0, 5.0, 12.0, 12.0, math.inf, 99.0, math.nan]
-    assert sweep.pareto_front(cost, value) == [0, 2, 4]
-
-
 def test_validation(bar):
     base = fixedpoint.PixelEMDConfig.default()
     with pytest.raises(ParameterError, match="unknown stage"):
@@ -300,3 +297,111 @@ def test_cli_synth_cost_columns(tmp_path, capsys, monkeypatch):
     assert main(args) == 0
     again = json.loads((out / "results.json").read_text())["rows"]
     assert [r["cost_lut4"] for r in again] == [narrow["cost_lut4"], wide["cost_lut4"]]
+
+
+def test_estmd_response_fields_match_direct_computation(target, estmd_rows):
+    cfg = fixedpoint.ESTMDConfig.default().widen(-8)
+    g = golden.estmd(target.frames, cfg.params).output
+    o = fixedpoint.estmd(target.frames, cfg).to_float().output
+    row = estmd_rows[0]
+    # Straight from the definitions: argmax per frame, the region 40 dB below each frame's peak.
+    pg = [np.unravel_index(np.argmax(g[t]), g[t].shape) for t in range(T)]
+    po = [np.unravel_index(np.argmax(o[t]), o[t].shape) for t in range(T)]
+    scored = [t for t in range(WARMUP, T)]
+    same = [pg[t] == po[t] if g[t].max() > 0 and o[t].max() > 0 else (g[t].max() > 0) == (o[t].max() > 0)
+            for t in scored]
+    near = [max(abs(pg[t][0] - po[t][0]), abs(pg[t][1] - po[t][1])) <= 1 for t in scored]
+    assert row["peak_agreement"] == pytest.approx(np.mean(same))
+    assert row["peak_agreement_1"] == pytest.approx(np.mean(near))
+    both = [t for t in scored if g[t].max() > 0 and o[t].max() > 0]
+    assert row["peak_distance_px"] == pytest.approx(np.mean([np.hypot(pg[t][0] - po[t][0], pg[t][1] - po[t][1])
+                                                             for t in both]))
+    region = np.zeros(g.shape, dtype=bool)
+    for t in scored:
+        region[t] = g[t] > 0.01 * g[t].max()
+    r, q = g[region], o[region]
+    assert row["region_sqnr_db_output"] == pytest.approx(10 * np.log10(np.sum(r ** 2) / np.sum((r - q) ** 2)))
+    assert row["region_fraction"] == pytest.approx(region.sum() / g[WARMUP:].size)
+    assert row["width_sum"] == sum(f.width for f in cfg.formats.values())
+    # This clip's region is too small for the MI estimator (tests/test_studies_response.py has one).
+    assert region.sum() < 100 and row["region_mi_bits_output"] is None
+
+
+def test_choose_hand_computed():
+    def row(i, hit, sq, mem, widths, **extra):
+        return {"index": i, "label": f"c{i}", "pipeline": "estmd", "stage": "*", "mode": "given", "bits": None,
+                "error": "", "hit_rate": hit, "sqnr_db_output": sq, "memory_bits_per_pixel": mem,
+                "width_sum": widths, "hit_rate_golden": 0.8, **extra}
+    rows = [row(0, 0.9, 60.0, 150, 300), row(1, 0.8, 20.0, 80, 200), row(2, 0.85, 40.0, 100, 250),
+            row(3, 0.95, 50.0, 80, 210), dict(row(4, 1.0, 99.0, 10, 10), error="refused")]
+    assert sweep.choose(rows, min_hit_rate=0.85) == 3            # cheapest memory, then widths
+    assert sweep.choose(rows, min_hit_rate=0.5) == 1
+    assert sweep.choose(rows, min_sqnr_db=45.0) == 3
+    assert sweep.choose(rows, min_hit_rate=0.9, min_sqnr_db=55.0) == 0
+    assert sweep.choose(rows, min_hit_rate=0.99) is None
+    assert sweep.choose(rows) == 1                                # default: the golden model's 0.8
+    assert sweep.requirement(rows)["text"] == "hit rate >= golden model's 0.8"
+    # With synthesis, LUT4 decides first.
+    syn = [dict(r, cost_lut4=lut, cost_dsp=0) for r, lut in zip(rows, (500, 900, 400, 800, 1))]
+    assert sweep.choose(syn, min_hit_rate=0.85) == 2
+    assert sweep.choose([dict(r, hit_rate_golden=None) for r in rows]) is None
+
+
+def _sweep_json(out):
+    return json.loads((out / "results.json").read_text())["rows"]
+
+
+def test_cli_truth_file_equals_the_stimulus_track(tmp_path, capsys):
+    # A truth file holding the stimulus's own track, on the same frames (clip frame numbers, with a
+    # --frames range that does not start at 0), scores the same hit rates as the stimulus track.
+    stim = stimuli.make("small_target", T=16, H=24, W=32)
+    np.save(tmp_path / "clip.npy", stim.frames)
+    write_truth(tmp_path / "track.csv", stim.track)
+    common = ["--frames", "2:16", "--warmup", "3", "--vary", "output=10,14,20", "--fps", str(stim.fps),
+              "--no-progress"]
+    assert main(["sweep", "estmd", "--stimulus", "small_target", "--width", "32", "--height", "24",
+                 "--length", "16", "--out", str(tmp_path / "stim")] + common) == 0
+    assert "3 px (Euclidean distance) of the stimulus's own target track" in capsys.readouterr().out
+    assert main(["sweep", "estmd", str(tmp_path / "clip.npy"), "--truth", str(tmp_path / "track.csv"),
+                 "--radius", "3", "--norm", "euclidean", "--out", str(tmp_path / "file")] + common) == 0
+    capsys.readouterr()
+    a, b = _sweep_json(tmp_path / "stim"), _sweep_json(tmp_path / "file")
+    assert [r["hit_rate"] for r in a] == [r["hit_rate"] for r in b]
+    assert len({r["hit_rate"] for r in a}) > 1                    # the rows do differ
+    for ra, rb in zip(a, b):
+        assert ra == rb
+    # Without --radius / --norm a truth file is scored as the real clips: box norm, 6 px.
+    assert main(["sweep", "estmd", str(tmp_path / "clip.npy"), "--truth", str(tmp_path / "track.csv"),
+                 "--out", str(tmp_path / "box"), "--min-hit-rate", "0.5"] + common) == 0
+    text = capsys.readouterr().out
+    assert "within 6 px in both row and column (box norm) of truth track" in text
+    assert "golden model (float)" in text and "cheapest meeting hit rate >= 0.5" in text
+    cfg = fixedpoint.ESTMDConfig.default()
+    frames, track = stim.frames[2:], stim.track[2:]
+    for r in _sweep_json(tmp_path / "box"):
+        o = fixedpoint.estmd(frames, cfg.replace_format("output", frac_bits=r["bits"])).to_float().output
+        hits = [o[t].max() > 0 and np.max(np.abs(np.array(np.unravel_index(np.argmax(o[t]), o[t].shape))
+                                                 - track[t])) <= 6 for t in range(3, 14)]
+        assert r["hit_rate"] == pytest.approx(np.mean(hits))
+    names = set(os.listdir(tmp_path / "box"))
+    assert {"accuracy.png", "pareto_memory_bits_per_pixel.png", "pareto_width_sum.png", "hit_rate.png",
+            "peak_agreement.png", "region_sqnr_db.png"} <= names
+    report = (tmp_path / "box" / "report.md").read_text()
+    assert "Cheapest configuration meeting hit rate >= 0.5" in report and "| golden model (float) |" in report
+
+
+def test_cli_truth_errors(tmp_path, capsys):
+    stim = stimuli.make("small_target", T=8, H=12, W=16)
+    np.save(tmp_path / "clip.npy", stim.frames)
+    write_truth(tmp_path / "late.csv", np.full((2, 2), 5.0), first_frame=50)
+    (tmp_path / "bad.csv").write_text("t,y,x\n1,2,3\n")
+    base = ["sweep", "estmd", str(tmp_path / "clip.npy"), "--out", str(tmp_path / "o"), "--vary", "output=16"]
+    assert main(base + ["--truth", str(tmp_path / "late.csv")]) == 2
+    assert "no listed frame (it lists 50..51)" in capsys.readouterr().err
+    assert main(base + ["--truth", str(tmp_path / "bad.csv")]) == 2
+    assert "the first line must be 'frame,row,col'" in capsys.readouterr().err
+    assert main(base + ["--min-hit-rate", "0.5"]) == 2
+    assert "--min-hit-rate needs a target track" in capsys.readouterr().err
+    assert main(base + ["--radius", "2"]) == 2
+    assert "give --truth FILE" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

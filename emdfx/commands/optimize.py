@@ -11,6 +11,7 @@ import argparse
 import json
 import math
 import os
+import sys
 
 import pipelines
 from emdfx_base.atomic import atomic_write, check_out_dir
@@ -86,7 +87,7 @@ def add_parser(sub):
                    help="--objective luts: frame size synthesised (default %(default)s)")
     p.add_argument("--dsp-weight", type=float, default=DSP_LUT4_WEIGHT, metavar="N",
                    help=f"--objective luts: LUT4 one DSP block counts for (default {DSP_LUT4_WEIGHT})")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar while reading a video")
+    p.add_argument("--no-progress", action="store_true", help="no progress (video reading bar, one line per stage searched)")
     return p
 
 
@@ -122,6 +123,7 @@ def run(args):
         "track": scoring["track"], "radius": scoring["radius"], "norm": scoring["norm"]}
     res = optimize(args.pipeline, frames, args.min_sqnr, start=start, objective=args.objective,
                    bisect=not args.no_bisect, stages=stages, min_hit_rate=args.min_hit_rate, warmup=args.warmup,
+                   progress=None if args.no_progress else (lambda line: print(line, file=sys.stderr, flush=True)),
                    synth_options=SynthOptions(device=args.device, size=size, dsp_weight=args.dsp_weight,
                                               cache_dir=os.path.join(out, "synth_cache")), **hit_kwargs)
 
