@@ -56,6 +56,9 @@ def make_files(folder):
     for name, text in configs.items():
         (folder / name).write_text(text)
     (folder / "binary.toml").write_bytes(b"\x00\xff\xfe")
+    (folder / "track.csv").write_text("frame,row,col\n" + "".join(f"{t},6,{2 + 2 * t}\n" for t in range(6)))
+    (folder / "late.csv").write_text("frame,row,col\n50,6,8\n51,6,9\n")
+    (folder / "badtrack.csv").write_text("t,y,x\n1,6,8\n")
     (folder / "afile").write_text("a file")
     (folder / "afolder").mkdir()
     (folder / "ro").mkdir()                       # read-only to emdfx (see run_row)

@@ -208,3 +208,115 @@ def test_cli_errors(tmp_path, capsys):
     assert main(["optimize", "estmd", "--min-sqnr", "300"] + args) == 2
     assert "not reachable" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+# --- the hit-rate budget -------------------------------------------------------------------------
+
+HIT = dict(T=24, H=32, W=48)   # the output's hit rate on this clip rises with its fraction bits
+HIT_WARMUP = 4
+
+
+@pytest.fixture(scope="module")
+def hit_clip():
+    return stimuli.make("small_target", **HIT)
+
+
+def _hit_rate(frames, track, config):
+    """Straight from the definition: the first maximum within 3 px (Euclidean) of the track."""
+    o = fixedpoint.estmd(frames, config).to_float().output
+    hits = [o[t].max() > 0 and np.hypot(*(np.array(np.unravel_index(np.argmax(o[t]), o[t].shape)) - track[t])) <= 3
+            for t in range(HIT_WARMUP, len(frames))]
+    return float(np.mean(hits))
+
+
+def test_min_hit_rate_picks_the_cheapest_output_width(hit_clip):
+    from studies import sweep
+    base = fixedpoint.ESTMDConfig.default()
+    values = list(range(4, 33))
+    rows = sweep.run_sweep("estmd", hit_clip.frames, sweep.vary_stage(base, "output", values), track=hit_clip.track,
+                           warmup=HIT_WARMUP, progress=False)
+    hits = [r["hit_rate"] for r in rows]
+    H = 0.8
+    meets = [h >= H for h in hits]
+    first = meets.index(True)
+    assert all(meets[first:]) and not any(meets[:first])   # one threshold: the hand-check below holds
+    chosen = sweep.choose(rows, min_hit_rate=H)
+    assert rows[chosen]["bits"] == values[first]
+    res = optimize("estmd", hit_clip.frames, min_hit_rate=H, track=hit_clip.track, warmup=HIT_WARMUP,
+                   stages=["output"])
+    out = res.config.formats["output"]
+    assert out.frac_bits == values[first]
+    assert res.hit_rate == pytest.approx(_hit_rate(hit_clip.frames, hit_clip.track, res.config))
+    assert res.hit_rate >= H
+    assert _hit_rate(hit_clip.frames, hit_clip.track, res.config.replace_format("output", frac_bits=out.frac_bits - 1)) < H
+    assert res.min_sqnr_db is None and res.min_hit_rate == H
+    assert res.start_hit_rate == pytest.approx(_hit_rate(hit_clip.frames, hit_clip.track, base))
+    # Every evaluation is in the history, once, the start first; the result is the last kept one.
+    assert res.history[0].config == base
+    assert len({ev.config.to_toml() for ev in res.history}) == len(res.history) == res.evaluations
+    assert [ev.meets for ev in res.history if ev.config == res.config] == [True]
+
+
+def test_hit_rate_and_sqnr_budgets_together(hit_clip):
+    res = optimize("estmd", hit_clip.frames, 25.0, min_hit_rate=0.8, track=hit_clip.track, warmup=HIT_WARMUP,
+                   stages=["output", "lmc"])
+    sq, _ = _measure("estmd", hit_clip.frames, res.config)
+    assert sq["output"] >= 25.0 and _hit_rate(hit_clip.frames, hit_clip.track, res.config) >= 0.8
+
+
+def test_history_pictures_mark_the_result(tmp_path, hit_clip):
+    from studies.optimize import history_rows, write_history
+    res = optimize("estmd", hit_clip.frames, min_hit_rate=0.8, track=hit_clip.track, warmup=HIT_WARMUP,
+                   stages=["output"])
+    got = write_history(res, tmp_path)
+    assert set(got["files"]) == {"evaluations.csv", "pareto_memory_bits_per_pixel.png", "pareto_width_sum.png"}
+    for name, path in got["files"].items():
+        if name.endswith(".png"):
+            with open(path, "rb") as fh:
+                assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+    # The star sits at the result's cost and hit rate.
+    assert got["chosen"]["memory_bits_per_pixel"] == (res.memory_bits_per_pixel, res.hit_rate)
+    assert got["chosen"]["width_sum"] == (res.width_sum, res.hit_rate)
+    rows = history_rows(res)
+    assert sum(r["chosen"] for r in rows) == 1 and rows[0]["start"]
+    assert (tmp_path / "evaluations.csv").read_text().count("\n") == len(rows) + 1
+
+
+def test_hit_rate_budget_errors(hit_clip):
+    f, tr = hit_clip.frames, hit_clip.track
+    with pytest.raises(ParameterError, match="give a budget"):
+        optimize("estmd", f)
+    with pytest.raises(ParameterError, match="needs a target track"):
+        optimize("estmd", f, min_hit_rate=0.5)
+    with pytest.raises(ParameterError, match=r"in \[0, 1\]"):
+        optimize("estmd", f, min_hit_rate=1.5, track=tr)
+    with pytest.raises(ParameterError, match="applies to the estmd only"):
+        optimize("pixel-emd", _frames("pixel-emd"), min_hit_rate=0.5, track=tr)
+    with pytest.raises(ParameterError, match="hit rate of 1 not reachable: the starting configuration finds"):
+        optimize("estmd", f, min_hit_rate=1.0, track=tr, warmup=HIT_WARMUP)
+
+
+def test_cli_min_hit_rate_with_truth_file(tmp_path, capsys, hit_clip):
+    from emdfx_base.truth import write_truth
+    np.save(tmp_path / "clip.npy", hit_clip.frames)
+    write_truth(tmp_path / "track.csv", hit_clip.track)
+    out = tmp_path / "opt"
+    rc = main(["optimize", "estmd", str(tmp_path / "clip.npy"), "--fps", str(hit_clip.fps), "--truth",
+               str(tmp_path / "track.csv"), "--min-hit-rate", "0.8", "--stages", "output", "--warmup", "4",
+               "--radius", "3", "--norm", "euclidean", "--out", str(out)])
+    assert rc == 0
+    cap = capsys.readouterr()
+    assert "hit rate 0.950 (start) ->" in cap.out and "golden model" in cap.out
+    assert "optimize: pass 1, stage output" in cap.err
+    doc = json.loads((out / "optimize.json").read_text())
+    config = fixedpoint.ESTMDConfig.from_toml(out / "config.toml")
+    assert doc["hit_rate"] == pytest.approx(_hit_rate(hit_clip.frames, hit_clip.track, config))
+    assert doc["hit_rate"] >= 0.8
+    assert doc["min_hit_rate"] == 0.8 and doc["min_sqnr_db"] is None and doc["norm"] == "euclidean"
+    assert doc["pictures"] == ["pareto_memory_bits_per_pixel.png", "pareto_width_sum.png"]
+    assert (out / "evaluations.csv").exists()
+    assert main(["optimize", "estmd", str(tmp_path / "clip.npy"), "--min-hit-rate", "0.8",
+                 "--out", str(tmp_path / "o2")]) == 2
+    assert "--min-hit-rate needs a target track" in capsys.readouterr().err
+    assert main(["optimize", "estmd", str(tmp_path / "clip.npy"), "--out", str(tmp_path / "o2")]) == 2
+    assert "give a budget: --min-sqnr DB, --min-hit-rate H or both" in capsys.readouterr().err

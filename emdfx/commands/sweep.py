@@ -224,6 +224,8 @@ def hit_scoring(args, truth, n_frames, stimulus_track):
     if truth is not None:
         rng = parse_frames(args.frames)
         first = 0 if rng is None or rng.start is None else rng.start
+        if args.warmup >= n_frames:
+            raise ParameterError(f"--warmup {args.warmup} leaves none of the clip's {n_frames} frames to score")
         track = truth_track(truth[0], truth[1], n_frames, first)
         scored = np.all(np.isfinite(track), axis=1) & (np.arange(n_frames) >= args.warmup)
         if not scored.any():
