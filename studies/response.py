@@ -4,8 +4,8 @@ On a real clip about 95-98 % of the ESTMD output is exactly 0 and the rest spans
 metrics over every sample say little: the mutual information float/integer of
 :mod:`studies.mutual_information` (equal-width histogram bins over the whole range) puts nearly
 every sample in the first bin and gives about 0.01 bits for every configuration, good or broken
-(measured figures: ``docs/integer-model.md``, "Bit-width studies on real footage"). These
-metrics look where the response is.
+(measured figures: ``docs/studies.md``, "On real footage"). These metrics look where the
+response is.
 
 - :func:`peaks`: each frame's peak receptor (the first maximum in raster order, as
   :func:`golden.estmd.peak_position` and :func:`studies.metrics.hit_rate`) and whether the frame

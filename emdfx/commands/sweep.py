@@ -29,9 +29,17 @@ DEFAULT_SYNTH_SIZE = "16x12"
 DESCRIPTION = """\
 Run the bit-exact integer model once per fixed-point configuration and compare it with the float
 golden model on the same clip: SQNR per output, maximum error in output LSBs, mask agreement
-(pixel-emd), mutual information float/integer in bits (pixel-emd: d, c; estmd: output), detection
-hit rate (estmd on a stimulus with a known target), overflow counts, and frame-store memory bits
-per pixel as the hardware cost. With --synth DEVICE, every configuration's hardware is also
+(pixel-emd), mutual information float/integer in bits (pixel-emd: d, c; estmd: output), overflow
+counts, and frame-store memory bits per pixel and the sum of word widths as the hardware cost.
+The estmd adds metrics that stay informative on real footage, where almost all of the output is
+exactly 0: peak agreement with the golden model (same receptor; within 1), mean distance between
+the integer and the golden peak in input pixels, and SQNR and mutual information (of log values)
+over the response region (samples above 1 % of their frame's golden maximum); and, with a target
+track, the detection hit rate beside the golden model's: --truth FILE (CSV frame,row,col; frame =
+the clip's frame number, also under --frames; scored by default within --radius 6 px in both row
+and column, --norm box) or a stimulus's own target (SPEC: Euclidean, 3 px). The rule used is
+printed. --min-hit-rate H and --min-sqnr DB mark the cheapest configuration meeting them (with a
+track and neither given: the golden model's hit rate). With --synth DEVICE, every configuration's hardware is also
 synthesised (Yosys, as `emdfx synth`) at a small frame size, --synth-size WxH (default {synth}:
 logic and DSP barely depend on the frame size, synthesis time does), adding the columns
 cost_lut4, cost_ff, cost_dsp, cost_bram and cost_external_stores (frame stores too big for the
@@ -53,8 +61,10 @@ Configurations:
 The clip is INPUT (video, image folder or glob, .npy) or a synthetic --stimulus (default: {pix}
 for pixel-emd, {est} for estmd) of --width x --height x --length.
 
-Writes into --out: results.csv, results.json, one PNG per metric against bit width, a cost versus
-accuracy PNG with the Pareto front, and report.md embedding them (written last).""".format(
+Writes into --out: results.csv, results.json, accuracy.png (SQNR, hit rate and peak agreement
+against bits, one column per varied stage), pareto_<cost>.png (memory bits per pixel, sum of word
+widths, LUT4 and DSP with --synth, against the hit rate or the SQNR; Pareto front red, the choice
+starred), one PNG per metric against bit width, and report.md embedding them (written last).""".format(
     default=DEFAULT_FRAC_BITS, pix=pipelines.PIXEL_EMD.default_stimulus, est=pipelines.ESTMD.default_stimulus,
     synth=DEFAULT_SYNTH_SIZE)
 
@@ -64,6 +74,8 @@ examples:
   emdfx sweep pixel-emd clip.mp4 --frames 0:60 --out out/sweep --frac-bits=-8,-4,0,4 --jobs 2
   emdfx sweep estmd --stimulus small_target --out out/estmd --vary lmc=8:20:4 --vary output=8,12,16
   emdfx sweep estmd --out out/estmd --frac-bits 12,16,20 --absolute
+  emdfx sweep estmd clip.mp4 --fps 60 --config rist.toml --truth track.csv --frames 0:100 \
+      --out out/real --frac-bits=-12,-8,-4,0 --vary output=8,12,16,24 --min-hit-rate 0.9 --min-sqnr 30
   emdfx sweep pixel-emd --out out/sweep-luts --frac-bits=-8,-4,0 --synth ecp5-25k --jobs 2
   emdfx sweep estmd --out out/estmd --frac-bits=-8:4:2 --scheduler tcp://10.0.0.5:8786
 
