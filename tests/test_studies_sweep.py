@@ -397,6 +397,8 @@ def test_cli_truth_errors(tmp_path, capsys):
     (tmp_path / "bad.csv").write_text("t,y,x\n1,2,3\n")
     base = ["sweep", "estmd", str(tmp_path / "clip.npy"), "--out", str(tmp_path / "o"), "--vary", "output=16"]
     assert main(base + ["--truth", str(tmp_path / "late.csv")]) == 2
+    assert "--warmup 10 leaves none of the clip's 8 frames to score" in capsys.readouterr().err
+    assert main(base + ["--truth", str(tmp_path / "late.csv"), "--warmup", "2"]) == 2
     assert "no listed frame (it lists 50..51)" in capsys.readouterr().err
     assert main(base + ["--truth", str(tmp_path / "bad.csv")]) == 2
     assert "the first line must be 'frame,row,col'" in capsys.readouterr().err
