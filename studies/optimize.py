@@ -559,6 +559,7 @@ def history_rows(result):
         row = {"label": f"#{k}", "start": ev.config == result.start, "chosen": ev.config == result.config,
                "meets": ev.meets, "hit_rate": ev.hit_rate}
         row.update({f"sqnr_db_{o}": v for o, v in ev.sqnr_db.items()})
+        row["min_sqnr_db"] = ev.min_sqnr_db
         row.update(memory_bits_per_pixel=ev.memory_bits_per_pixel, width_sum=ev.width_sum)
         syn = result.synth_history.get(ev.config.to_toml())
         row["lut_cost"] = None if syn is None else syn["lut_cost"]

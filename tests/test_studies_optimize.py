@@ -195,6 +195,10 @@ def test_cli_end_to_end(tmp_path, capsys):
         assert row["width"] == config.formats[row["stage"]].width <= default.formats[row["stage"]].width
     text = capsys.readouterr().out
     assert "taps" in text and "SQNR" in text
+    # Without a hit-rate bound the pictures show the worst budget SQNR.
+    assert doc["pictures"] == ["pareto_memory_bits_per_pixel.png", "pareto_width_sum.png"]
+    with open(out / "evaluations.csv") as fh:
+        assert "min_sqnr_db" in fh.readline()
 
 
 def test_cli_errors(tmp_path, capsys):
