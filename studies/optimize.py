@@ -601,7 +601,8 @@ def write_history(result, folder):
             w.writerow({c: ("" if r[c] is None else r[c]) for c in cols})
     files["evaluations.csv"] = path
     bound = result.min_hit_rate if name == "hit_rate" else result.min_sqnr_db
-    line = None if bound is None else (bound, f"required: {name.replace('_', ' ')} >= {bound:g}")
+    line = None if bound is None else (
+        bound, f"required: hit rate >= {bound:g}" if name == "hit_rate" else f"required: worst SQNR >= {bound:g} dB")
     labels = {"memory_bits_per_pixel": "frame store (bits per pixel)", "width_sum": "sum of word widths (bits)",
               "lut_cost": "LUT4 + dsp_weight x DSP (synthesis)"}
     for cost_col in ("memory_bits_per_pixel", "width_sum", "lut_cost"):
