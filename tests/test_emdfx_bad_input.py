@@ -65,6 +65,7 @@ def make_files(folder):
         (folder / name).mkdir()
         meta = {"pipeline": "estmd", "input": str(folder / "clip.npy"), "frame_range": None, "params": {"subsample": 1}}
         np.savez(folder / name / "result.npz", metadata=np.array(json.dumps(meta)), **arrays)
+    (folder / "late.csv").write_text("frame,row,col\n50,6,8\n51,6,9\n")
     (folder / "afile").write_text("a file")
     (folder / "afolder").mkdir()
     (folder / "ro").mkdir()                       # read-only to emdfx (see run_row)
