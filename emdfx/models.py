@@ -20,8 +20,12 @@ The TOML ``--config`` file has the layout of ``fixedpoint``'s ``to_toml()``: an 
 parameters when there is no ``[params]`` table). The golden model ignores ``[formats]``; the fixed
 model reads the whole file with ``.from_toml()``.
 
-Frame-rate precedence: ``fps`` (``--fps``), then the config's ``fps``, then ``clip_fps`` (the
-video's own), then the parameter default; ``info["fps_source"]`` says which one won.
+Parameters: the pipeline's defaults, then the config file's ``[params]``, then the command line's
+``--set NAME=VALUE`` and its shortcuts (an :class:`emdfx.overrides.Overrides`), then ``--preset``.
+
+Frame-rate precedence: ``fps`` (``--fps``), then ``--set fps=...``, then the config's ``fps``,
+then ``clip_fps`` (the video's own), then the parameter default (30); ``info["fps_source"]`` says
+which one won (``"--fps"``, ``"--set"``, ``"config"``, ``"video"``, ``"default"``).
 """
 
 import dataclasses
@@ -72,8 +76,12 @@ def _params_class(pipeline):
     return pipelines.get(pipeline).params_class
 
 
-def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps=None):
+def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps=None, overrides=None):
     """Build the golden parameter object; returns ``(params, fps_source)``.
+
+    The config file's ``[params]`` first, then ``overrides`` (:class:`emdfx.overrides.Overrides`,
+    from ``--set`` and its shortcuts), then ``preset``, then the frame rate (see the module
+    docstring).
 
     Raises
     ------
@@ -90,6 +98,10 @@ def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps
         raise ParameterError(
             f"--config {config_path}: unknown {pipeline} parameter(s) {', '.join(unknown)}; "
             f"valid: {', '.join(sorted(fields))}")
+    over = overrides.params if overrides else {}
+    if preset is not None and over.get("preset", preset) != preset:
+        raise ParameterError(f"--preset {preset} disagrees with {overrides.sources['preset']}")
+    kwargs.update(over)
     if preset is not None:
         presets = pipelines.get(pipeline).presets
         if not presets:
@@ -99,6 +111,8 @@ def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps
         kwargs["preset"] = preset
     if fps is not None:
         source = "--fps"
+    elif "fps" in over:
+        source = "--set"
     elif "fps" in kwargs:
         source = "config"
     elif clip_fps is not None:
@@ -115,6 +129,9 @@ def golden_params(pipeline, *, preset=None, config_path=None, fps=None, clip_fps
     except TypeError as exc:  # a wrongly typed value the dataclass cannot take
         raise ParameterError(f"{pipeline} parameters: {exc}") from None
     except ParameterError as exc:
+        by = overrides.source_of(exc) if overrides else None
+        if by:
+            raise ParameterError(f"{by}: {exc}") from None
         if config_path:
             raise ParameterError(f"--config {config_path}: {exc}") from None
         raise
@@ -128,27 +145,44 @@ def integer_config(pipeline, path=None, params=None):
     return cls.default(params) if not path else cls.from_toml(path)
 
 
-def _fixed_config(pipeline, params, config_path, preset, fps_source):
-    """The integer model's config: the TOML file's, else the default formats for ``params``."""
+def _fixed_config(pipeline, params, config_path, preset, fps_source, overrides=None):
+    """The integer model's config: the TOML file's, else the default formats for ``params``;
+    then the ``--set`` parameters and format changes of ``overrides``."""
     if not config_path:
-        return integer_config(pipeline, None, params)
-    config = integer_config(pipeline, config_path)
-    if preset is not None and config.params.preset != preset:
-        raise ParameterError(f"--preset {preset} disagrees with --config {config_path} "
-                             f"(its preset is {config.params.preset!r})")
-    if fps_source in ("--fps", "video") and config.params.fps != params.fps:
-        config = config.replace_params(fps=params.fps)
+        config = integer_config(pipeline, None, params)
+    else:
+        config = integer_config(pipeline, config_path)
+        if preset is not None and config.params.preset != preset:
+            raise ParameterError(f"--preset {preset} disagrees with --config {config_path} "
+                                 f"(its preset is {config.params.preset!r})")
+        changes = dict(overrides.params) if overrides else {}
+        if fps_source in ("--fps", "video") and config.params.fps != params.fps:
+            changes["fps"] = params.fps
+        if changes:
+            try:
+                config = config.replace_params(**changes)
+            except ParameterError as exc:
+                why = (f"its [formats] were made for {config.params.fps:g} fps and do not hold the model's "
+                       f"constants at {params.fps:g} fps ({fps_source}); write a config at this rate with "
+                       f"emdfx config {pipeline} --fps {params.fps:g} --out FILE" if "fps" in changes else "")
+                raise ParameterError(f"--config {config_path}: {exc}" + (f"; {why}" if why else "")) from None
+    for stage, change in (overrides.formats.items() if overrides else ()):
+        try:
+            config = config.replace_format(stage, **change)
+        except ParameterError as exc:
+            by = ", ".join(overrides.sources[f"formats.{stage}.{k}"] for k in change)
+            raise ParameterError(f"{by}: {exc}") from None
     return config
 
 
-def check_config(pipeline, model, *, preset=None, config_path=None, fps=None):
+def check_config(pipeline, model, *, preset=None, config_path=None, fps=None, overrides=None):
     """Build (and throw away) the parameters and, for ``"fixed"``, the integer config: every
     check that needs no clip, run before a long video is decoded. Raises as :func:`run_model`."""
     _check_choice("pipeline", pipeline, PIPELINES)
     _check_choice("--model", model, MODELS)
-    params, source = golden_params(pipeline, preset=preset, config_path=config_path, fps=fps)
+    params, source = golden_params(pipeline, preset=preset, config_path=config_path, fps=fps, overrides=overrides)
     if model == "fixed":
-        _fixed_config(pipeline, params, config_path, preset, source)
+        _fixed_config(pipeline, params, config_path, preset, source, overrides)
 
 
 #: Working memory the model may use per chunk (bytes); :func:`chunk_frames` sizes chunks from it.
@@ -251,14 +285,15 @@ class ModelRun:
         return {name: np.zeros(shape) for name in self.names}
 
 
-def open_model(pipeline, model, *, preset=None, config_path=None, fps=None, clip_fps=None, names=None):
+def open_model(pipeline, model, *, preset=None, config_path=None, fps=None, clip_fps=None, names=None,
+               overrides=None):
     """Build the parameters and open one model for a clip fed in chunks.
 
     Parameters
     ----------
     pipeline : {"pixel-emd", "estmd"}
     model : {"golden", "fixed"}
-    preset, config_path, fps, clip_fps
+    preset, config_path, fps, clip_fps, overrides
         As :func:`run_model`.
     names : sequence of str, optional
         The arrays to return per chunk: SPEC attributes (:data:`SPEC_ATTRIBUTES`), and for the
@@ -277,10 +312,10 @@ def open_model(pipeline, model, *, preset=None, config_path=None, fps=None, clip
     _check_choice("pipeline", pipeline, PIPELINES)
     _check_choice("--model", model, MODELS)
     params, fps_source = golden_params(pipeline, preset=preset, config_path=config_path, fps=fps,
-                                       clip_fps=clip_fps)
+                                       clip_fps=clip_fps, overrides=overrides)
     config = None
     if model == "fixed":
-        config = _fixed_config(pipeline, params, config_path, preset, fps_source)
+        config = _fixed_config(pipeline, params, config_path, preset, fps_source, overrides)
         params = config.params
     spec = SPEC_ATTRIBUTES[pipeline]
     valid = spec + (tuple(f"{n}_int" for n in spec) if model == "fixed" else ())
@@ -289,10 +324,12 @@ def open_model(pipeline, model, *, preset=None, config_path=None, fps=None, clip
     if unknown:
         raise ParameterError(f"{pipeline} ({model} model) has no output {', '.join(unknown)}; "
                              f"valid: {', '.join(valid)}")
-    return ModelRun(pipeline, model, params, fps_source, config_path, config, names)
+    run = ModelRun(pipeline, model, params, fps_source, config_path, config, names)
+    run.info["set"] = overrides.words() if overrides else []
+    return run
 
 
-def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=None, clip_fps=None):
+def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=None, clip_fps=None, overrides=None):
     """Run one model on a whole uint8 ``(T, H, W)`` clip.
 
     Parameters
@@ -308,6 +345,8 @@ def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=Non
         Explicit frame rate (``--fps``); wins over everything.
     clip_fps : float, optional
         The clip's own frame rate, used when neither ``fps`` nor the config sets one.
+    overrides : emdfx.overrides.Overrides, optional
+        Parameters (over the config's) and integer-model format changes from ``--set``.
 
     Returns
     -------
@@ -317,7 +356,8 @@ def run_model(pipeline, model, frames, *, preset=None, config_path=None, fps=Non
         JSON-able: pipeline, model, params, fps, fps_source, seconds, and for ``"fixed"`` the
         overflow counts and the stage formats.
     """
-    run = open_model(pipeline, model, preset=preset, config_path=config_path, fps=fps, clip_fps=clip_fps)
+    run = open_model(pipeline, model, preset=preset, config_path=config_path, fps=fps, clip_fps=clip_fps,
+                     overrides=overrides)
     frames = check_clip(frames, allow_float=False)
     arrays = run.process(frames, last=True)
     return arrays, run.info

@@ -7,10 +7,11 @@ e.g. ``int("yes")``, would name none of them).
 """
 
 import dataclasses
+import math
 
 from .errors import ParameterError
 
-__all__ = ["check_toml_types", "param_types", "read_toml"]
+__all__ = ["check_toml_types", "param_types", "read_toml", "toml_value"]
 
 
 def read_toml(path, what):
@@ -74,3 +75,19 @@ def _toml_type_name(value):
     return type(value).__name__
 
 
+def toml_value(v):
+    """A bool, int, float or str as a TOML value (``true``, ``3``, ``1.5``, ``"a"``); the exact
+    float (``repr``); ParameterError for anything TOML cannot hold (None, inf, nan, other types)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isinf(v) or math.isnan(v):
+            raise ParameterError(f"cannot write {v!r} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if v is None:
+        raise ParameterError("cannot write None to TOML")
+    raise ParameterError(f"cannot write {type(v).__name__} to TOML")

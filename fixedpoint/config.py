@@ -25,6 +25,7 @@ import golden
 from emdfx_base.errors import InputError, ParameterError
 from golden.estmd import LI_CENTRE, LI_RING, LI_RING_CELLS
 from emdfx_base.toml_types import check_toml_types, param_types, read_toml
+from emdfx_base.toml_types import toml_value as _toml_value
 from golden.lowpass import alpha as lowpass_alpha
 
 from .formats import Format, round_up
@@ -263,22 +264,6 @@ class _Config:
 #: TOML types of the format keys (a float key also takes an integer).
 FORMAT_TYPES = {"signed": bool, "int_bits": int, "frac_bits": int, "rounding": str, "overflow": str,
                 "gain": int, "unit": float}
-
-def _toml_value(v):
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isinf(v) or math.isnan(v):
-            raise ParameterError(f"cannot write {v!r} to TOML")
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if v is None:
-        raise ParameterError("cannot write None to TOML")
-    raise ParameterError(f"cannot write {type(v).__name__} to TOML")
-
 
 def _alpha_word(fmt, tau, fps, name):
     a = lowpass_alpha(tau, fps)

@@ -54,27 +54,39 @@ class ESTMDParams:
     Attributes
     ----------
     subsample : int
-        Receptor sampling: average each ``k x k`` block into one receptor (1 = off).
-    blur_size, blur_sigma : int, float
-        Retina Gaussian: odd side and standard deviation (px).
+        Receptor sampling: average each ``k x k`` block of input pixels into one receptor (1 = off).
+    blur_size : int
+        Retina Gaussian: odd side of the kernel (receptors).
+    blur_sigma : float
+        Retina Gaussian: standard deviation (receptors).
     tau_adapt : float
-        Photoreceptor adaptation lowpass, the Lipetz mid-level ``L``.
+        Photoreceptor adaptation lowpass, the Lipetz mid-level ``L`` (ms).
     u : float
-        Lipetz exponent.
-    tau_delay, tau_lmc : float
-        Lamina delay lowpass and LMC highpass.
-    tau_fast, tau_slow : float
-        FDSR rise (depolarisation) and fall (repolarisation).
+        Lipetz exponent (dimensionless).
+    tau_delay : float
+        Lamina delay lowpass (ms).
+    tau_lmc : float
+        LMC highpass (ms).
+    tau_fast : float
+        FDSR rise, depolarisation (ms).
+    tau_slow : float
+        FDSR fall, repolarisation (ms).
     tau_lobula : float
-        Lobula delay of the correlated channel.
+        Lobula delay of the correlated channel (ms).
     fps : float
-        Frame rate; the CLI replaces it with the clip's own rate.
+        Frame rate (frames/s); the CLI replaces it with the clip's own rate.
     polarity : {"dark", "light", "both"}
         Target contrast the lobula correlates for.
     lateral_inhibition : {"kernel", "velocity"}
         The fixed 5x5 kernel (all models) or Wang's velocity inhibition (golden only).
-    block, search, surround, k1, k2
-        Velocity inhibition: SAD block side, search range, centre-surround kernel side, gains.
+    block : int
+        Velocity inhibition: side of the SAD block (receptors, odd).
+    search : int
+        Velocity inhibition: search range of the block match (receptors).
+    surround : int
+        Velocity inhibition: side of the centre-surround kernel (receptors, odd).
+    k1, k2 : float
+        Velocity inhibition: gains (dimensionless).
     """
 
     subsample: int = 1

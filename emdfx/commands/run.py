@@ -46,9 +46,10 @@ from emdfx_base.errors import InputError, ParameterError
 from .. import pictures
 from ..io import ClipReader, open_clip, parse_frames
 from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, check_config, chunk_frames, open_model
+from ..overrides import SHORTCUTS, add_param_options, from_args
 
 __all__ = ["add_parser", "run", "write_run", "stream_run", "estmd_peaks", "summarize", "Summary",
-           "NpzStream", "parse_save", "DEFAULT_SAVE", "DTYPES", "Progress"]
+           "NpzStream", "parse_save", "DEFAULT_SAVE", "DTYPES", "Progress", "fps_line", "FPS_PRECEDENCE"]
 
 #: The attributes saved by default: the final outputs (the ESTMD's peak track is always saved).
 DEFAULT_SAVE = {pipelines.PIXEL_EMD.name: ("c", "d", "dh", "dv"), pipelines.ESTMD.name: ("output",)}
@@ -92,12 +93,16 @@ def add_parser(sub):
                    "a non-empty folder that is not one is refused)")
     p.add_argument("--model", choices=MODELS, default="golden",
                    help="float golden model (default) or the bit-exact integer model")
+    with_presets = ", ".join(n for n, q in pipelines.PIPELINES.items() if q.presets)
     p.add_argument("--preset", choices=PRESETS, default=None,
-                   help="pixel-emd only: streaming (default; what the hardware does) or thesis (the MATLAB "
+                   help=f"{with_presets} only: streaming (default; what the hardware does) or thesis (the MATLAB "
                         "appendix; whole-clip, so the clip is held in memory)")
     p.add_argument("--config", metavar="FILE", default=None,
-                   help="TOML parameters ([params] table; the fixed model also reads [formats])")
-    p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
+                   help="TOML parameters ([params] table; the fixed model also reads [formats]); "
+                        "`emdfx config` writes a commented one to start from")
+    add_param_options(p)
+    p.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="frame rate; wins over --set fps=, the config's fps and the video's own rate")
     p.add_argument("--frames", metavar="A:B", default=None,
                    help="frame range, half-open, either side optional (e.g. 10:50, :100, 200:); a single "
                    "number N is frame N alone (too short for a motion model: use N:M)")
@@ -573,17 +578,17 @@ def run(args):
         raise ParameterError(f"--panels must be >= 0, got {args.panels}")
     if args.chunk is not None and args.chunk < 1:
         raise ParameterError(f"--chunk must be >= 1 frames, got {args.chunk}")
-    if args.preset is not None and not pipelines.get(args.pipeline).presets:
-        raise ParameterError("--preset applies to pixel-emd only (the ESTMD has one parameter set)")
     save, save_frames = parse_save(args.save, args.pipeline, args.model)
+    overrides = from_args(args, args.pipeline, args.model)
     # Every check that needs no clip, before a long video is opened.
-    check_config(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps)
+    check_config(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps,
+                 overrides=overrides)
     reader = open_clip(args.input, frames=rng)
     # The model returns what is saved, shown, and summed up for the summary.
     summed = ("dh", "dv") if args.pipeline == pipelines.PIXEL_EMD.name else ()
     needed = tuple(dict.fromkeys(save + DISPLAY[args.pipeline] + summed))
     model_run = open_model(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps,
-                           clip_fps=reader.fps, names=needed)
+                           clip_fps=reader.fps, names=needed, overrides=overrides)
     chunk = args.chunk or chunk_frames(args.pipeline, args.model, reader.height, reader.width)
     count = f"{reader.n_frames}" if reader.n_frames_exact else (
         f"~{reader.n_frames}" if reader.n_frames is not None else "an unknown number of")
@@ -598,12 +603,16 @@ def run(args):
     meta = {"input": os.path.abspath(args.input) if os.path.exists(args.input) else args.input,
             "frame_range": args.frames, "clip_fps": reader.fps, "command": "emdfx run " + " ".join(_argv(args))}
 
+    rate = fps_line(info, reader.fps)
+    print(rate, file=sys.stderr)
+
     def head_lines(T, info):
         return [head,
                 f"clip: {T} frames of {reader.width}x{reader.height}"
-                + (f", frames {args.frames}" if args.frames else "")
-                + f"; fps {info['fps']:g} ({info['fps_source']})",
-                f"model time: {info['seconds']:.2f} s ({T / max(info['seconds'], 1e-9):.1f} frames/s)"]
+                + (f", frames {args.frames}" if args.frames else ""),
+                rate]\
+            + ([f"set on the command line: {', '.join(info['set'])}"] if info.get("set") else [])\
+            + [f"model time: {info['seconds']:.2f} s ({T / max(info['seconds'], 1e-9):.1f} frames/s)"]
 
     paths, lines, T = stream_run(out, args.pipeline, reader, model_run, save=save, save_frames=save_frames,
                                  dtype=args.dtype, panels=args.panels, panel_frames=panel_frames,
@@ -615,13 +624,33 @@ def run(args):
     return 0
 
 
+#: Where the frame rate can come from, first wins (``info["fps_source"]`` names one).
+FPS_PRECEDENCE = ("--fps", "--set", "config", "video", "default")
+_FPS_SOURCE_WORDS = {"--fps": "--fps", "--set": "--set fps=", "config": "the config's fps", "video": "the video's own rate",
+                     "default": "the default"}
+
+
+def fps_line(info, clip_fps):
+    """``fps 60 (the video's own rate; precedence: ...)``, with a note when a config's fps
+    overrides a video's different rate."""
+    src = info["fps_source"]
+    line = (f"fps {info['fps']:g} (from {_FPS_SOURCE_WORDS[src]}; precedence: "
+            + " > ".join(_FPS_SOURCE_WORDS[s] for s in FPS_PRECEDENCE) + ")")
+    if src in ("config", "--set") and clip_fps and abs(clip_fps - info["fps"]) > 1e-6 * clip_fps:
+        line += f"; note: the video says {clip_fps:g} fps"
+    return line
+
+
 def _argv(args):
     parts = [args.pipeline, args.input, "--out", args.out, "--model", args.model]
     for flag, value in (("--preset", args.preset), ("--config", args.config), ("--fps", args.fps),
+                        *((f"--{n}", getattr(args, n, None)) for n in SHORTCUTS),
                         ("--frames", args.frames), ("--panel-frames", args.panel_frames),
                         ("--save", args.save), ("--chunk", args.chunk)):
         if value is not None:
             parts += [flag, str(value)]
+    for text in getattr(args, "set", None) or ():
+        parts += ["--set", text]
     if args.dtype != "float32":
         parts += ["--dtype", args.dtype]
     return parts
