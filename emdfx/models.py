@@ -247,6 +247,11 @@ class ModelRun:
             self.info["formats"] = None
         self.lag = 0 if self._stepper is None else self._stepper.lag
 
+    @property
+    def config(self):
+        """The integer model's config (None for the golden model)."""
+        return self._config
+
     def process(self, frames, last=False):
         """Run the next chunk (uint8 ``(n, H, W)``, or None with ``last``); return the completed outputs."""
         start = time.perf_counter()

@@ -1,19 +1,29 @@
-"""Pictures of a run: jet-colormap panels like the thesis figures, and an animation of the outputs.
+"""Pictures of a run: panels that show where the target is and which way things move, and an
+animation of the outputs.
 
-- :func:`pixel_emd_panel`: intensity (grey) | ``c`` (jet) | ``d`` (jet), each with a colour bar.
-- :func:`estmd_panel`: intensity with the output peak marked | ``output`` (jet) with the peak (and
-  the true target position, when known) marked.
-- :func:`pixel_emd_movie` / :func:`estmd_movie`: the same tiles side by side, one video frame per
-  clip frame, rendered with numpy (no figure per frame, so a long clip stays fast).
+- :func:`estmd_figure` / :func:`estmd_panel`: intensity, with the true target's track (when
+  known) and the output peak marked | the output on a log scale (the :data:`DECADES` decades below
+  the frame's maximum, colour bar in the output's units, zeros black) with a zoomed inset around
+  the peak. The peak is marked by an open ring around it and the target by an open square, so
+  neither hides the response. Small clips are drawn larger: a panel is at least
+  :data:`PANEL_WIDTH` pixels wide whatever the clip's size.
+- :func:`pixel_emd_figure` / :func:`pixel_emd_panel`: intensity | the direction ``(dh, dv)`` as
+  optic-flow colours (:func:`flow_colours`, the Middlebury colour wheel of Baker et al. 2011: hue =
+  direction, saturation = magnitude, white = no motion) with the wheel drawn as its legend |
+  ``c`` and ``d`` (jet, clip-wide scale, as the thesis figures).
+- :func:`pixel_emd_movie` / :func:`estmd_movie`: the same images side by side, one video frame per
+  clip frame, rendered with numpy (no figure per frame, so a long clip stays fast); the ESTMD's
+  output is on the same per-frame log scale as the panels, so every frame shows where the
+  response is.
 - :func:`animation`: writes RGB frames as MP4 (H.264, via the ffmpeg of ``imageio-ffmpeg``), or
   as a GIF when ffmpeg fails; odd sizes are padded to even ones, as yuv420p needs, and frames of
   extreme shapes decimated to at most 4096 pixels a side.
 
-Colour scales run from 0 to the maximum given by the caller: ``emdfx run`` uses the clip's
-maximum for the pixelEMD (panels of different frames compare directly) and each frame's own
-maximum for the ESTMD panels (its output is sparse and its peak varies by orders of magnitude
-between frames); the movies use the clip's maximum throughout. matplotlib is used through its object API with the Agg canvas: no
-display, no global ``pyplot`` state. Every file is written atomically.
+The figure functions return the matplotlib :class:`~matplotlib.figure.Figure` and a dict of its
+parts (axes, colour bars, inset, legend), which the tests inspect. matplotlib is used through its
+object API with the Agg canvas: no display, no global ``pyplot`` state. Every file is written
+atomically. Coordinates are ``(row, col)`` = ``(y, x)`` in input pixels; a track is a float
+array ``(T, 2)`` with NaN where the position is unknown.
 """
 
 import os
@@ -27,48 +37,25 @@ from emdfx_base.atomic import atomic_path
 from emdfx_base.errors import ParameterError
 
 __all__ = [
-    "Tile", "select_frames", "jet", "panel_png", "pixel_emd_panel", "estmd_panel",
-    "pixel_emd_movie", "estmd_movie", "animation", "PANEL_DPI", "TILE_INCHES",
+    "select_frames", "parse_panel_frames", "jet", "log_scale", "robust_max", "ROBUST_PERCENTILE", "flow_box", "local_mean", "flow_wheel", "flow_colours", "flow_scale",
+    "estmd_figure", "estmd_panel", "pixel_emd_figure", "pixel_emd_panel", "save_figure",
+    "pixel_emd_movie", "estmd_movie", "animation", "PANEL_DPI", "PANEL_WIDTH", "DECADES",
+    "PEAK_COLOUR", "TRUTH_COLOUR", "OUTPUT_CMAP", "OUTPUT_UNITS", "MAX_SIDE",
 ]
 
-#: Panel geometry: each tile is ``TILE_INCHES`` at ``PANEL_DPI``, so a panel of ``n`` tiles is
-#: exactly ``(n * 320) x 280`` pixels (width x height).
 PANEL_DPI = 100
-TILE_INCHES = (3.2, 2.8)
+#: Width of every panel PNG in pixels (small clips are drawn larger to fill it).
+PANEL_WIDTH = 1280
+#: The ESTMD output is shown over this many decades below the frame's own maximum.
+DECADES = 3
+#: The ESTMD output's colour map (on the log scale; values more than DECADES below the maximum,
+#: and zeros, are black).
+OUTPUT_CMAP = "inferno"
+#: The ESTMD output's units (docs/models.md section 8).
+OUTPUT_UNITS = "(change of P)$^2$"
 
-PEAK_COLOUR = (255, 255, 255)   # white cross: where the output peaks
-TRUTH_COLOUR = (255, 0, 255)    # magenta ring: where the target really is
-
-
-class Tile:
-    """One image of a panel.
-
-    Parameters
-    ----------
-    image : ndarray (h, w)
-    title : str
-    cmap : str
-        ``"gray"`` for intensity, ``"jet"`` for model outputs.
-    vmin, vmax : float
-    scale : float
-        Input pixels per image pixel (the ESTMD's ``subsample``): the tile is drawn in input
-        pixel coordinates so markers and intensity line up.
-    markers : list of (y, x, kind)
-        ``kind`` is ``"peak"`` or ``"truth"``; coordinates in input pixels.
-    colorbar : bool
-    """
-
-    def __init__(self, image, title, cmap="jet", vmin=0.0, vmax=None, scale=1.0, markers=(), colorbar=True):
-        self.image = np.asarray(image, dtype=np.float64)
-        self.title = title
-        self.cmap = cmap
-        self.vmin = float(vmin)
-        self.vmax = float(self.image.max() if vmax is None else vmax)
-        if not self.vmax > self.vmin:
-            self.vmax = self.vmin + 1.0  # an all-zero output still gets a valid colour bar
-        self.scale = float(scale)
-        self.markers = list(markers)
-        self.colorbar = colorbar
+PEAK_COLOUR = (0, 229, 255)     # cyan open ring: where the output peaks
+TRUTH_COLOUR = (255, 0, 255)    # magenta open square and track: where the target really is
 
 
 def select_frames(n_frames, panels=4, panel_frames=None):
@@ -121,85 +108,417 @@ def jet(values, vmin=0.0, vmax=1.0, cmap="jet"):
     return _lut(cmap)[np.rint(idx * 255.0).astype(np.intp)]
 
 
+def log_scale(values, vmax=None, decades=DECADES):
+    """``values`` on the log scale of the panels: ``log10(v / vmax)`` mapped from ``-decades .. 0``
+    to ``0 .. 1``; ``vmax`` defaults to the maximum. Returns ``(scaled, below)``, ``below`` true
+    where a value is zero or more than ``decades`` below ``vmax`` (drawn black)."""
+    v = np.asarray(values, dtype=np.float64)
+    top = float(v.max()) if vmax is None and v.size else float(vmax or 0.0)
+    if not top > 0:
+        return np.zeros(v.shape), np.ones(v.shape, bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (np.log10(np.maximum(v, 0.0) / top) + decades) / decades
+    below = ~(s > 0)
+    return np.clip(np.nan_to_num(s, nan=0.0, neginf=0.0), 0.0, 1.0), below
+
+
+# --- the optic-flow colour wheel ---------------------------------------------------------------
+
+def flow_wheel():
+    """The 55 colours of the Middlebury optic-flow colour wheel (Baker et al. 2011, the
+    ``colorcode.cpp`` of the Middlebury flow benchmark), float RGB in [0, 1], (55, 3).
+
+    Red, yellow, green, cyan, blue, magenta in segments of 15, 6, 4, 11, 13 and 6 colours.
+    """
+    # (length, channel held at 255, channel ramped, ramped up or down), as colorcode.cpp.
+    segments = ((15, 0, 1, True), (6, 1, 0, False), (4, 1, 2, True), (11, 2, 1, False), (13, 2, 0, True),
+                (6, 0, 2, False))
+    rows = []
+    for n, hold, ramp, up in segments:
+        for i in range(n):
+            c = [0.0, 0.0, 0.0]
+            c[hold] = 255.0
+            c[ramp] = np.floor(255.0 * i / n) if up else 255.0 - np.floor(255.0 * i / n)
+            rows.append(c)
+    return np.array(rows) / 255.0
+
+
+#: Panels without a given scale show ``c`` and ``d`` up to this percentile of the frame's nonzero values.
+ROBUST_PERCENTILE = 99.5
+
+
+def robust_max(img, percentile=ROBUST_PERCENTILE):
+    """The ``percentile`` of the nonzero values of ``img`` (its maximum when few; 1 when all zero)."""
+    nz = np.asarray(img, np.float64)
+    nz = nz[nz > 0]
+    if not nz.size:
+        return 1.0
+    return float(np.percentile(nz, percentile)) if nz.size >= 100 else float(nz.max())
+
+
+def flow_scale(u, v, percentile=75.0):
+    """A robust full-colour magnitude: the ``percentile`` of the nonzero ``|(u, v)|`` (1 if none)."""
+    mag = np.hypot(np.asarray(u, np.float64), np.asarray(v, np.float64))
+    nz = mag[mag > 0]
+    return float(np.percentile(nz, percentile)) if nz.size else 1.0
+
+
+def flow_colours(u, v, max_mag=None):
+    """Optic-flow colours of image motion ``(u, v)`` (``u > 0`` rightward, ``v > 0`` downward).
+
+    The Middlebury coding: hue from the direction (rightward red, downward yellow-orange, leftward
+    cyan, upward blue-violet), saturation from the magnitude relative to ``max_mag`` (white at
+    zero, full colour at ``max_mag``), and 0.75 of the full colour beyond it. ``max_mag``
+    defaults to :func:`flow_scale`. Returns uint8 RGB of shape ``u.shape + (3,)``.
+    """
+    u = np.asarray(u, np.float64)
+    v = np.asarray(v, np.float64)
+    if max_mag is None:
+        max_mag = flow_scale(u, v)
+    max_mag = float(max_mag) if max_mag and max_mag > 0 else 1.0
+    u, v = u / max_mag, v / max_mag
+    wheel = flow_wheel()
+    n = wheel.shape[0]
+    rad = np.hypot(u, v)
+    a = np.arctan2(-v, -u) / np.pi
+    fk = (a + 1.0) / 2.0 * (n - 1)
+    k0 = np.floor(fk).astype(np.intp)
+    k1 = np.where(k0 + 1 == n, 0, k0 + 1)
+    f = (fk - k0)[..., None]
+    col = (1.0 - f) * wheel[k0] + f * wheel[k1]
+    inside = (rad <= 1.0)[..., None]
+    col = np.where(inside, 1.0 - np.minimum(rad, 1.0)[..., None] * (1.0 - col), col * 0.75)
+    return np.floor(255.0 * col).astype(np.uint8)
+
+
+def flow_box(shape):
+    """Side of the box over which the flow tile averages ``(u, v)``: about a thirtieth of the
+    frame's smaller side, odd, at least 3. The pixelEMD's direction is sparse and alternates in
+    sign across an edge; the local mean shows the direction a region moves in."""
+    n = max(3, int(round(min(shape) / 30.0)))
+    return n + (n % 2 == 0)
+
+
+def local_mean(a, box):
+    """Mean of ``a`` over a ``box x box`` window (zero padding), the flow tile's smoothing."""
+    from scipy import ndimage
+
+    a = np.asarray(a, np.float64)
+    return a if box <= 1 else ndimage.uniform_filter(a, size=box, mode="constant")
+
+
+def _wheel_image(size=101):
+    """The colour wheel legend: ``flow_colours`` over a disk of radius 1 (white outside)."""
+    r = np.linspace(-1.0, 1.0, size)
+    x, y = np.meshgrid(r, r)   # image coordinates: x rightward, y downward
+    img = flow_colours(x, y, 1.0)
+    img[np.hypot(x, y) > 1.0] = 255
+    return img
+
+
 # --- panels ------------------------------------------------------------------------------------
 
-def panel_png(path, tiles, title=None):
-    """Render ``tiles`` side by side (each with a colour bar) into a PNG at ``path``.
-
-    The PNG is ``len(tiles) * 320`` x ``280`` pixels (:data:`TILE_INCHES` at :data:`PANEL_DPI`).
-    Returns ``path``.
-    """
+def _figure(cols, rows, frame_shape, extra_width=0.0, max_tile_height=7.0):
+    """A Figure :data:`PANEL_WIDTH` pixels wide for ``rows x cols`` image tiles of ``frame_shape``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    # Constrained layout keeps titles, colour bars and their offset text inside the fixed size.
-    fig = Figure(figsize=(TILE_INCHES[0] * len(tiles), TILE_INCHES[1]), dpi=PANEL_DPI, layout="constrained")
+    h, w = frame_shape
+    width = PANEL_WIDTH / PANEL_DPI
+    tile_w = width / (cols + extra_width) * 0.86
+    tile_h = min(max(tile_w * h / max(w, 1), 1.2), max_tile_height)
+    fig = Figure(figsize=(width, rows * (tile_h + 0.55) + 0.35), dpi=PANEL_DPI, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, len(tiles), squeeze=False)[0]
-    for ax, tile in zip(axes, tiles):
-        h, w = tile.image.shape
-        extent = (-0.5, w * tile.scale - 0.5, h * tile.scale - 0.5, -0.5)
-        im = ax.imshow(tile.image, cmap=tile.cmap, vmin=tile.vmin, vmax=tile.vmax,
-                       interpolation="nearest", extent=extent)
-        for y, x, kind in tile.markers:
-            if kind == "peak":
-                ax.plot([x], [y], marker="+", markersize=12, markeredgewidth=2, color="white",
-                        linestyle="none", label="output peak")
-            else:
-                ax.plot([x], [y], marker="o", markersize=12, markeredgewidth=1.5, markerfacecolor="none",
-                        color="magenta", linestyle="none", label="true target")
-        if tile.markers:
-            ax.legend(loc="lower right", fontsize=6, framealpha=0.6)
-        ax.set_title(tile.title, fontsize=9)
-        ax.tick_params(labelsize=7)
-        if tile.colorbar:
-            cb = fig.colorbar(im, ax=ax, shrink=0.9)
-            cb.ax.tick_params(labelsize=6)
+    return fig
+
+
+def _plain_ticks(colorbar):
+    """Colour-bar tick labels as plain numbers, no detached offset or ``1e-14`` multiplier."""
+    from matplotlib.ticker import FuncFormatter
+
+    colorbar.formatter = FuncFormatter(lambda value, _: f"{value:.3g}")
+    colorbar.update_ticks()
+
+
+def _finite(p):
+    return p is not None and np.all(np.isfinite(np.asarray(p, np.float64)))
+
+
+def _marker_radius(shape):
+    """Radius of the peak ring and half side of the target square (input pixels)."""
+    return max(3.0, 0.035 * max(shape))
+
+
+def _draw_marks(ax, peak, truth, track, radius, legend=True):
+    """Peak ring, target square and track on ``ax``; returns the legend handles."""
+    from matplotlib.patches import Circle, Rectangle
+
+    handles = []
+    if track is not None:
+        tr = np.asarray(track, np.float64).reshape(-1, 2)
+        if np.isfinite(tr).all(axis=1).any():
+            (line,) = ax.plot(tr[:, 1], tr[:, 0], color=np.array(TRUTH_COLOUR) / 255, linewidth=1.0,
+                              linestyle=":", alpha=0.9, label="target track")
+            handles.append(line)
+    if _finite(truth):
+        y, x = truth
+        sq = Rectangle((x - radius, y - radius), 2 * radius, 2 * radius, fill=False,
+                       edgecolor=np.array(TRUTH_COLOUR) / 255, linewidth=1.5, label="true target")
+        ax.add_patch(sq)
+        handles.append(sq)
+    if _finite(peak):
+        y, x = peak
+        ring = Circle((x, y), 1.6 * radius, fill=False, edgecolor=np.array(PEAK_COLOUR) / 255, linewidth=1.5,
+                      label="output peak")
+        ax.add_patch(ring)
+        handles.append(ring)
+    if legend and handles:
+        ax.legend(handles=handles, loc="lower left", fontsize=7, framealpha=0.7)
+    return handles
+
+
+def _output_norm(output, decades):
+    from matplotlib.colors import LogNorm
+
+    top = float(np.max(output)) if output.size else 0.0
+    if not top > 0:
+        return None
+    return LogNorm(vmin=top * 10.0 ** -decades, vmax=top, clip=False)
+
+
+def _inset_corner(peak, shape):
+    """Inset bounds (axes fraction) in the corner farthest from the peak."""
+    h, w = shape
+    y, x = peak
+    left = x > w / 2
+    top = y > h / 2
+    size = 0.38
+    return [0.02 if left else 1 - size - 0.02, 1 - size - 0.02 if top else 0.02, size, size]
+
+
+def estmd_figure(frame, output, *, t=None, peak=None, truth=None, track=None, scale=1, title=None,
+                 decades=DECADES, zoom=None):
+    """The ESTMD panel of one frame as a Figure and its parts.
+
+    Parameters
+    ----------
+    frame : ndarray (H, W) uint8
+        The input frame.
+    output : ndarray (H // scale, W // scale)
+        The ESTMD output of that frame.
+    t : int, optional
+        Frame number (titles).
+    peak, truth : (y, x) or None
+        Output peak and true target position in input pixels (NaN or None: not drawn).
+    track : ndarray (n, 2), optional
+        The true target's positions so far (drawn as a dotted line; NaN rows skipped).
+    scale : int
+        Receptor subsampling ``k``: output pixel ``(i, j)`` covers input pixels ``k i .. k i + k - 1``.
+    title : str, optional
+    decades : float
+        The log scale spans this many decades below the frame's maximum.
+    zoom : int, optional
+        Side of the inset's window in input pixels (default: an eighth of the frame's larger
+        side, at least 24).
+
+    Returns
+    -------
+    fig : matplotlib.figure.Figure
+    parts : dict
+        ``intensity``, ``output`` (axes), ``colorbar``, ``inset`` (the output's zoom around the
+        peak; None when the frame has no response), ``intensity_inset`` (the same window of the
+        intensity), ``legend`` (of the intensity axes, or None), ``norm``.
+    """
+    import matplotlib
+
+    frame = np.asarray(frame)
+    output = np.asarray(output, dtype=np.float64)
+    H, W = frame.shape
+    k = float(scale)
+    r = _marker_radius((H, W))
+    fig = _figure(2, 1, (H, W), extra_width=0.15)
+    ax_in, ax_out = fig.subplots(1, 2)
+    where = "" if t is None else f" (frame {t})"
+    ax_in.imshow(frame, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+    ax_in.set_title(f"intensity{where}", fontsize=10)
+    _draw_marks(ax_in, peak, truth, track, r)
+    legend = ax_in.get_legend()
+    cmap = matplotlib.colormaps[OUTPUT_CMAP].with_extremes(under="black", bad="black")
+    norm = _output_norm(output, decades)
+    oh, ow = output.shape
+    extent = (-0.5, ow * k - 0.5, oh * k - 0.5, -0.5)
+    shown = np.where(output > 0, output, np.nan)
+    if norm is None:
+        im = ax_out.imshow(np.zeros_like(output), cmap=cmap, vmin=0, vmax=1, interpolation="nearest", extent=extent)
+        ax_out.text(0.5, 0.5, "no response in this frame", color="white", ha="center", va="center",
+                    transform=ax_out.transAxes, fontsize=10)
+    else:
+        im = ax_out.imshow(shown, cmap=cmap, norm=norm, interpolation="nearest", extent=extent)
+    ax_out.set_xlim(-0.5, W - 0.5)
+    ax_out.set_ylim(H - 0.5, -0.5)
+    ax_out.set_title(f"ESTMD output, log scale ({decades:g} decades below the frame's maximum)", fontsize=10)
+    _draw_marks(ax_out, peak, truth, None, r, legend=False)
+    cb = fig.colorbar(im, ax=ax_out, shrink=0.9, extend="min" if norm is not None else "neither")
+    cb.set_label(f"output, {OUTPUT_UNITS}", fontsize=9)
+    cb.ax.tick_params(labelsize=8)
+    inset = zoom_in = None
+    if norm is not None and _finite(peak):
+        side = zoom or max(24, int(max(H, W) / 8))
+        y, x = peak
+        inset = ax_out.inset_axes(_inset_corner(peak, (H, W)))
+        inset.imshow(shown, cmap=cmap, norm=norm, interpolation="nearest", extent=extent)
+        inset.set_xlim(x - side / 2, x + side / 2)
+        inset.set_ylim(y + side / 2, y - side / 2)
+        _draw_marks(inset, peak, truth, None, r / 3, legend=False)
+        inset.set_xticks([])
+        inset.set_yticks([])
+        for spine in inset.spines.values():
+            spine.set_edgecolor("white")
+        inset.text(0.5, 0.02, f"zoom: {side} x {side} px", fontsize=7, color="white", ha="center", va="bottom",
+                   transform=inset.transAxes)
+        ax_out.indicate_inset_zoom(inset, edgecolor="white", alpha=0.8)
+        zoom_in = ax_in.inset_axes(_inset_corner(peak, (H, W)))
+        zoom_in.imshow(frame, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+        zoom_in.set_xlim(x - side / 2, x + side / 2)
+        zoom_in.set_ylim(y + side / 2, y - side / 2)
+        _draw_marks(zoom_in, peak, truth, None, r / 3, legend=False)
+        zoom_in.set_xticks([])
+        zoom_in.set_yticks([])
+        ax_in.indicate_inset_zoom(zoom_in, edgecolor="yellow", alpha=0.8)
+    for ax in (ax_in, ax_out):
+        ax.tick_params(labelsize=8)
     if title:
-        fig.suptitle(title, fontsize=9)
+        fig.suptitle(title, fontsize=10)
+    return fig, {"intensity": ax_in, "output": ax_out, "colorbar": cb, "inset": inset, "intensity_inset": zoom_in,
+                 "legend": legend,
+                 "norm": norm}
+
+
+def save_figure(fig, path):
+    """Write ``fig`` as a PNG at ``path`` atomically; returns ``path``."""
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=PANEL_DPI, format="png")
     return path
 
 
-def pixel_emd_panel(path, frame, c, d, *, t=None, c_max=None, d_max=None, title=None):
-    """Panel ``intensity | c | d`` for one frame (``c_max``/``d_max``: the clip-wide scales)."""
-    where = "" if t is None else f" (frame {t})"
-    tiles = [
-        Tile(frame, f"intensity{where}", cmap="gray", vmin=0, vmax=255),
-        Tile(c, "c (product, pooled)", vmax=c_max),
-        Tile(d, "d (direction, pooled)", vmax=d_max),
-    ]
-    return panel_png(path, tiles, title=title)
+def estmd_panel(path, frame, output, *, t=None, peak=None, truth=None, track=None, scale=1, title=None,
+                out_max=None):
+    """Write :func:`estmd_figure` as a PNG at ``path``; returns ``path``.
 
-
-def estmd_panel(path, frame, output, *, t=None, peak=None, truth=None, scale=1, out_max=None, title=None):
-    """Panel ``intensity | output`` for one frame, with the output peak and the true target marked.
-
-    ``peak`` and ``truth`` are ``(y, x)`` in input pixels (``None`` to leave out); ``scale`` is the
-    receptor subsampling ``k`` (output pixel ``(i, j)`` covers input pixels ``k i .. k i + k - 1``).
+    ``out_max`` is accepted for compatibility and ignored: the log scale is the frame's own.
     """
-    marks = []
-    if peak is not None:
-        marks.append((peak[0], peak[1], "peak"))
-    if truth is not None:
-        marks.append((truth[0], truth[1], "truth"))
+    fig, _ = estmd_figure(frame, output, t=t, peak=peak, truth=truth, track=track, scale=scale, title=title)
+    return save_figure(fig, path)
+
+
+def _direction_words(u, v):
+    """``"rightward and downward"`` from mean image motion (empty when there is none)."""
+    words = []
+    for value, pos, neg in ((u, "rightward", "leftward"), (v, "downward", "upward")):
+        if value > 0:
+            words.append(pos)
+        elif value < 0:
+            words.append(neg)
+    return " and ".join(words) or "none"
+
+
+def pixel_emd_figure(frame, c, d, dh, dv, *, t=None, c_max=None, d_max=None, preset="streaming", title=None,
+                     flow_max=None, box=None):
+    """The pixelEMD panel of one frame as a Figure and its parts.
+
+    Layout: intensity | direction ``(dh, dv)`` as optic-flow colours | the colour wheel (legend);
+    ``c`` | ``d`` (jet, 0 .. ``c_max`` / ``d_max``, or when None the frame's :func:`robust_max`) |
+    the frame's mean direction in words. ``preset`` says how ``dh, dv`` map to image motion
+    (:func:`golden.pixel_emd.image_motion`); ``flow_max`` is the magnitude drawn in full colour
+    (default :func:`flow_scale` of the frame); ``box`` the side of the local mean of the image motion
+    (default :func:`flow_box`; 1 for none).
+
+    Returns
+    -------
+    fig : matplotlib.figure.Figure
+    parts : dict
+        ``intensity``, ``flow``, ``wheel``, ``c``, ``d``, ``words`` (axes), ``c_colorbar``,
+        ``d_colorbar``, ``flow_max``, ``box``, ``uv`` (the image motion drawn, after the local mean).
+    """
+    from golden.pixel_emd import image_motion
+
+    frame = np.asarray(frame)
+    H, W = frame.shape
+    box = flow_box((H, W)) if box is None else int(box)
+    u, v = (local_mean(a, box) for a in image_motion(np.asarray(dh, np.float64), np.asarray(dv, np.float64), preset))
+    flow_max = flow_scale(u, v) if flow_max is None else float(flow_max)
+    fig = _figure(2, 2, (H, W), extra_width=0.45)
+    grid = fig.add_gridspec(2, 3, width_ratios=[1, 1, 0.42])
+    axes = {"intensity": fig.add_subplot(grid[0, 0]), "flow": fig.add_subplot(grid[0, 1]),
+            "wheel": fig.add_subplot(grid[0, 2]), "c": fig.add_subplot(grid[1, 0]),
+            "d": fig.add_subplot(grid[1, 1]), "words": fig.add_subplot(grid[1, 2])}
     where = "" if t is None else f" (frame {t})"
-    tiles = [
-        Tile(frame, f"intensity{where}", cmap="gray", vmin=0, vmax=255, markers=marks),
-        Tile(output, "ESTMD output", vmax=out_max, scale=scale, markers=marks),
-    ]
-    return panel_png(path, tiles, title=title)
+    axes["intensity"].imshow(frame, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+    axes["intensity"].set_title(f"intensity{where}", fontsize=10)
+    axes["flow"].imshow(flow_colours(u, v, flow_max), interpolation="nearest")
+    axes["flow"].set_title("direction (dh, dv) as optic-flow colour"
+                           + (f", mean over {box}x{box} px" if box > 1 else ""), fontsize=10)
+    wheel = axes["wheel"]
+    wheel.imshow(_wheel_image(), extent=(-1, 1, 1, -1), interpolation="bilinear")
+    wheel.set_xticks([])
+    wheel.set_yticks([])
+    for s in wheel.spines.values():
+        s.set_visible(False)
+    for (x, y, text, ha, va) in ((1.08, 0, "right", "left", "center"), (-1.08, 0, "left", "right", "center"),
+                                 (0, 1.1, "down", "center", "top"), (0, -1.1, "up", "center", "bottom")):
+        wheel.text(x, y, text, ha=ha, va=va, fontsize=8)
+    wheel.set_xlim(-1.7, 1.7)
+    wheel.set_ylim(1.45, -1.45)
+    wheel.set_title(f"colour wheel (Middlebury)\nfull colour at |v| = {flow_max:.3g}", fontsize=8)
+    bars = {}
+    for name, img, top, what in (("c", c, c_max, "c (correlation, pooled)"), ("d", d, d_max, "d (direction magnitude)")):
+        img = np.asarray(img, np.float64)
+        robust = top is None
+        top = robust_max(img) if robust else float(top)
+        top = top if top > 0 else 1.0
+        im = axes[name].imshow(img, cmap="jet", vmin=0, vmax=top, interpolation="nearest")
+        axes[name].set_title(what + (f" (scale: this frame's {ROBUST_PERCENTILE:g}th percentile)" if robust else ""),
+                             fontsize=9 if robust else 10)
+        bars[name] = fig.colorbar(im, ax=axes[name], shrink=0.9, extend="max" if robust and img.max() > top else "neither")
+        bars[name].set_label(f"{name} (dimensionless)", fontsize=9)
+        bars[name].ax.tick_params(labelsize=8)
+        _plain_ticks(bars[name])
+    mu, mv = float(np.mean(u)), float(np.mean(v))
+    words = axes["words"]
+    words.axis("off")
+    naming = ("thesis preset (MATLAB naming):\ndh > 0 upward, dv > 0 leftward" if preset == "thesis"
+              else "streaming preset:\ndh > 0 rightward, dv > 0 downward")
+    words.text(0.0, 0.9, f"{naming}\n\nthis frame's mean motion:\n{_direction_words(mu, mv)}\n"
+               f"(mean dh {float(np.mean(dh)):+.3g},\n mean dv {float(np.mean(dv)):+.3g})",
+               va="top", ha="left", fontsize=8, transform=words.transAxes)
+    for name in ("intensity", "flow", "c", "d"):
+        axes[name].tick_params(labelsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig, dict(axes, c_colorbar=bars["c"], d_colorbar=bars["d"], flow_max=flow_max, box=box, uv=(u, v))
+
+
+def pixel_emd_panel(path, frame, c, d, dh=None, dv=None, *, t=None, c_max=None, d_max=None, preset="streaming",
+                    title=None, flow_max=None):
+    """Write :func:`pixel_emd_figure` as a PNG at ``path``; returns ``path`` (``dh, dv`` default
+    to zeros)."""
+    dh = np.zeros(np.shape(c)) if dh is None else dh
+    dv = np.zeros(np.shape(c)) if dv is None else dv
+    fig, _ = pixel_emd_figure(frame, c, d, dh, dv, t=t, c_max=c_max, d_max=d_max, preset=preset, title=title,
+                              flow_max=flow_max)
+    return save_figure(fig, path)
 
 
 # --- movies ------------------------------------------------------------------------------------
 
 _GAP = 4  # pixels of dark grey between tiles
+#: Movie tiles are zoomed by an integer factor to at least this many rows.
+MOVIE_ROWS = 240
 
 
 def _upscale(n_rows):
-    """Integer zoom so that small synthetic clips are not postage stamps (tiles >= 160 px high)."""
-    return max(1, min(8, -(-160 // max(n_rows, 1))))
+    """Integer zoom so that small clips are not postage stamps (tiles >= :data:`MOVIE_ROWS` high)."""
+    return max(1, min(16, -(-MOVIE_ROWS // max(n_rows, 1))))
 
 
 def _zoom(img, k):
@@ -221,48 +540,70 @@ def _grey_rgb(frame):
     return np.repeat(np.asarray(frame, np.uint8)[..., None], 3, axis=2)
 
 
-def _draw_cross(img, y, x, colour, r):
+def _draw_square(img, y, x, colour, r):
     h, w = img.shape[:2]
-    y, x = int(round(y)), int(round(x))
-    if not (0 <= y < h and 0 <= x < w):
-        return
-    img[y, max(x - r, 0):min(x + r + 1, w)] = colour
-    img[max(y - r, 0):min(y + r + 1, h), x] = colour
+    y0, y1, x0, x1 = (int(round(v)) for v in (y - r, y + r, x - r, x + r))
+    for yy in (y0, y1):
+        if 0 <= yy < h:
+            img[yy, max(x0, 0):min(x1 + 1, w)] = colour
+    for xx in (x0, x1):
+        if 0 <= xx < w:
+            img[max(y0, 0):min(y1 + 1, h), xx] = colour
 
 
 def _draw_ring(img, y, x, colour, r):
     h, w = img.shape[:2]
-    for a in np.linspace(0.0, 2 * np.pi, 8 * r + 8, endpoint=False):
+    for a in np.linspace(0.0, 2 * np.pi, int(8 * r) + 8, endpoint=False):
         yy, xx = int(round(y + r * np.sin(a))), int(round(x + r * np.cos(a)))
         if 0 <= yy < h and 0 <= xx < w:
             img[yy, xx] = colour
 
 
-def pixel_emd_movie(frames, c, d, *, c_max=None, d_max=None):
-    """Yield one RGB frame ``intensity | jet(c) | jet(d)`` per clip frame."""
+def pixel_emd_movie(frames, c, d, dh=None, dv=None, *, c_max=None, d_max=None, preset="streaming", flow_max=None):
+    """Yield one RGB frame ``intensity | flow colours of (dh, dv) | jet(c) | jet(d)`` per clip frame
+    (without ``dh, dv``: ``intensity | c | d``). The flow tile is the :func:`local_mean` over
+    :func:`flow_box`; ``flow_max``: its full-colour magnitude (default per frame, :func:`flow_scale`)."""
+    from golden.pixel_emd import image_motion
+
     c_max = (float(c.max()) or 1.0) if c_max is None else c_max
     d_max = (float(d.max()) or 1.0) if d_max is None else d_max
     k = _upscale(frames.shape[1])
+    box = flow_box(frames.shape[1:])
     for t in range(frames.shape[0]):
-        yield _hstack([_zoom(_grey_rgb(frames[t]), k), _zoom(jet(c[t], 0, c_max), k),
-                       _zoom(jet(d[t], 0, d_max), k)])
+        tiles = [_zoom(_grey_rgb(frames[t]), k)]
+        if dh is not None and dv is not None:
+            u, v = (local_mean(a, box) for a in image_motion(dh[t], dv[t], preset))
+            tiles.append(_zoom(flow_colours(u, v, flow_max), k))
+        tiles += [_zoom(jet(c[t], 0, c_max), k), _zoom(jet(d[t], 0, d_max), k)]
+        yield _hstack(tiles)
 
 
-def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None):
-    """Yield one RGB frame ``intensity | jet(output)`` per clip frame, peak and target marked.
+def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None, decades=DECADES):
+    """Yield one RGB frame ``intensity | output`` per clip frame, peak and target marked.
 
-    ``peaks`` and ``truth`` are ``(T, 2)`` arrays of ``(y, x)`` in input pixels, or ``None``.
+    The output is on each frame's own log scale (:func:`log_scale`, :data:`OUTPUT_CMAP`, black
+    below it), so every frame shows where its response is; ``out_max`` is accepted for
+    compatibility and ignored. ``peaks`` and ``truth`` are ``(T, 2)`` arrays of ``(y, x)`` in
+    input pixels (NaN where unknown), or ``None``: the peak gets an open cyan ring, the target an
+    open magenta square, both on both tiles.
     """
-    out_max = (float(output.max()) or 1.0) if out_max is None else out_max
+    lut = _lut(OUTPUT_CMAP)
     k = _upscale(frames.shape[1])
+    r = _marker_radius(frames.shape[1:]) * k
     for t in range(frames.shape[0]):
         left = _zoom(_grey_rgb(frames[t]), k)
-        right = _zoom(_zoom(jet(output[t], 0, out_max), int(scale)), k)
+        s, below = log_scale(output[t], decades=decades)
+        rgb = lut[np.rint(s * 255.0).astype(np.intp)]
+        rgb[below] = 0
+        right = _zoom(_zoom(rgb, int(scale)), k)
+        if right.shape[:2] != left.shape[:2]:   # frames not a multiple of the subsampling
+            pad = ((0, left.shape[0] - right.shape[0]), (0, left.shape[1] - right.shape[1]), (0, 0))
+            right = np.pad(right, pad)
         for img in (left, right):
-            if truth is not None and np.all(np.isfinite(truth[t])):
-                _draw_ring(img, (truth[t][0] + 0.5) * k - 0.5, (truth[t][1] + 0.5) * k - 0.5, TRUTH_COLOUR, 3 * k)
-            if peaks is not None and np.all(np.isfinite(peaks[t])):
-                _draw_cross(img, (peaks[t][0] + 0.5) * k - 0.5, (peaks[t][1] + 0.5) * k - 0.5, PEAK_COLOUR, 2 * k)
+            if truth is not None and _finite(truth[t]):
+                _draw_square(img, (truth[t][0] + 0.5) * k - 0.5, (truth[t][1] + 0.5) * k - 0.5, TRUTH_COLOUR, r)
+            if peaks is not None and _finite(peaks[t]):
+                _draw_ring(img, (peaks[t][0] + 0.5) * k - 0.5, (peaks[t][1] + 0.5) * k - 0.5, PEAK_COLOUR, 1.6 * r)
         yield _hstack([left, right])
 
 

@@ -45,7 +45,7 @@ __all__ = [
     "PixelEMDParams", "PixelEMDResult", "EMDProducts", "pixel_emd", "PixelEMDStepper", "check_frame_size",
     "temporal_derivative", "hysteresis", "hysteresis_thesis", "relative_thresholds",
     "fir_taps", "fir", "hg_filters", "neighbour_shift", "emd_products", "pooling",
-    "histeq", "box_blur",
+    "histeq", "box_blur", "image_motion",
 ]
 
 PRESETS = ("streaming", "thesis")
@@ -562,6 +562,21 @@ def box_blur(x, size):
 
 # ---------------------------------------------------------------------------------------------
 # The pipeline
+
+
+def image_motion(dh, dv, preset="streaming"):
+    """The direction outputs as image motion ``(u, v)``: ``u > 0`` rightward, ``v > 0`` downward.
+
+    The streaming preset's ``dh, dv`` are already that. Under ``thesis`` they carry MATLAB's
+    naming (module docstring): ``dh`` responds to vertical motion and is negative for downward
+    motion, ``dv`` to horizontal motion and is positive for leftward motion, so
+    ``(u, v) = (-dv, -dh)`` (checked on bars moving right, left, down and up in the tests).
+    """
+    if preset not in PRESETS:
+        raise ParameterError(f"preset must be one of {PRESETS}, got {preset!r}")
+    if preset == "thesis":
+        return -np.asarray(dv), -np.asarray(dh)
+    return np.asarray(dh), np.asarray(dv)
 
 
 def check_frame_size(params, height, width):

@@ -44,17 +44,19 @@ from emdfx_base.atomic import atomic_dir, atomic_write, check_out_dir
 from emdfx_base.errors import InputError, ParameterError
 
 from .. import pictures
+from ..degenerate import MAIN, Degeneracy
 from ..io import ClipReader, open_clip, parse_frames
 from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, check_config, chunk_frames, open_model
 from ..overrides import SHORTCUTS, add_param_options, from_args
 
 __all__ = ["add_parser", "run", "write_run", "stream_run", "estmd_peaks", "summarize", "Summary",
-           "NpzStream", "parse_save", "DEFAULT_SAVE", "DTYPES", "Progress", "fps_line", "FPS_PRECEDENCE"]
+           "NpzStream", "parse_save", "DEFAULT_SAVE", "DTYPES", "Progress", "fps_line", "FPS_PRECEDENCE",
+           "direction_line"]
 
 #: The attributes saved by default: the final outputs (the ESTMD's peak track is always saved).
 DEFAULT_SAVE = {pipelines.PIXEL_EMD.name: ("c", "d", "dh", "dv"), pipelines.ESTMD.name: ("output",)}
 #: The outputs the pictures show.
-DISPLAY = {pipelines.PIXEL_EMD.name: ("c", "d"), pipelines.ESTMD.name: ("output",)}
+DISPLAY = {pipelines.PIXEL_EMD.name: ("c", "d", "dh", "dv"), pipelines.ESTMD.name: ("output",)}
 DTYPES = ("float32", "float64")
 
 DESCRIPTION = """\
@@ -209,8 +211,7 @@ class Summary:
                 m, (t, y, x) = self.peak[name]
                 lines.append(f"{name}: max {_fmt(m)} at frame {t} (y {y}, x {x}); mean {_fmt(self.sums[name] / count)}")
             dh, dv = self.sums["dh"] / count, self.sums["dv"] / count
-            lines.append(f"mean dh {dh:+.4g} ({'rightward' if dh > 0 else 'leftward' if dh < 0 else 'none'}), "
-                         f"mean dv {dv:+.4g} ({'downward' if dv > 0 else 'upward' if dv < 0 else 'none'})")
+            lines.append(direction_line(dh, dv, (info.get("params") or {}).get("preset", "streaming")))
         else:
             m, (t, y, x) = self.peak["output"]
             lines.append(f"output: max {_fmt(m)} at frame {t} (y {y}, x {x} in receptors); "
@@ -219,6 +220,22 @@ class Summary:
             bad = {k: v for k, v in info["overflow"].items() if v}
             lines.append("overflow: " + (", ".join(f"{k} {v}" for k, v in bad.items()) if bad else "none"))
         return lines
+
+
+def direction_line(dh, dv, preset="streaming"):
+    """The mean ``dh``, ``dv`` with the image motion they mean under ``preset``
+    (:func:`golden.pixel_emd.image_motion`: the thesis preset keeps MATLAB's naming)."""
+    from golden.pixel_emd import image_motion
+
+    u, v = (float(x) for x in image_motion(dh, dv, preset))
+    words = [w for w in (("rightward" if u > 0 else "leftward" if u < 0 else ""),
+                         ("downward" if v > 0 else "upward" if v < 0 else "")) if w]
+    if preset == "thesis":
+        naming = "thesis preset, MATLAB's naming: dh is vertical, > 0 upward; dv is horizontal, > 0 leftward"
+    else:
+        naming = "dh > 0 rightward, dv > 0 downward"
+    return (f"mean dh {dh:+.4g}, mean dv {dv:+.4g} ({naming}): net image motion "
+            f"{' and '.join(words) or 'none'}")
 
 
 def summarize(pipeline, arrays, info, peaks=None):
@@ -346,19 +363,19 @@ class Progress:
             self.update(0, final=True)
 
 
-def _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, bar):
+def _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, bar, preset):
     """RGB animation frames, reading the clip again beside the saved outputs (``view(name, a, b)``)."""
     t = 0
     for frames in reader.chunks(chunk):
         n = frames.shape[0]
         sl = slice(t, t + n)
         if pipeline == pipelines.PIXEL_EMD.name:
-            imgs = pictures.pixel_emd_movie(frames, view("c", t, t + n), view("d", t, t + n),
-                                            c_max=maxima["c"], d_max=maxima["d"])
+            imgs = pictures.pixel_emd_movie(frames, view("c", t, t + n), view("d", t, t + n), view("dh", t, t + n),
+                                            view("dv", t, t + n), c_max=maxima["c"], d_max=maxima["d"],
+                                            preset=preset)
         else:
             imgs = pictures.estmd_movie(frames, view("output", t, t + n), peaks=peaks[sl],
-                                        truth=None if truth is None else truth[sl], scale=k,
-                                        out_max=maxima["output"])
+                                        truth=None if truth is None else truth[sl], scale=k)
         for img in imgs:
             bar.update(1)
             yield img
@@ -438,7 +455,15 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     fps = info.get("fps") or 30.0
     written = {"panels": [], "animation": None}
     summary = Summary(pipeline)
+    out_stage = MAIN[pipeline]
+    lsb = model_run.config.formats[out_stage].lsb if getattr(model_run, "config", None) is not None else None
+    degenerate = Degeneracy(pipeline, model_run.model, model_run.params, lsb=lsb)
     display = DISPLAY[pipeline]
+
+    def note(line):
+        if progress:
+            print(line, file=sys.stderr, flush=True)
+
     with atomic_dir(out) as stage:
         npz = NpzStream(os.path.join(stage, ".parts"))
         try:
@@ -458,6 +483,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 t_in += frames.shape[0]
                 if last and t_in < 2:
                     raise InputError(f"{reader.path}: {t_in} frame(s); at least 2 are needed for motion")
+                if last and getattr(model_run, "whole_clip", False):
+                    note(f"{pipeline} ({model_run.model}): the whole clip of {t_in} frames at once (thesis preset)")
                 arrays = model_run.process(frames, last=last)
                 n = arrays[model_run.names[0]].shape[0]
                 if n:
@@ -468,6 +495,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                         if name not in save:
                             npz.append(f".{name}", arrays[name], np.float32)
                     summary.add(arrays)
+                    degenerate.add(arrays)
                     if pipeline == pipelines.ESTMD.name:
                         npz.append("peak", estmd_peaks(arrays["output"], k))
                     t_out += n
@@ -480,7 +508,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 return npz.read(name if name in save else f".{name}", start, stop)
 
             peaks = npz.read("peak") if pipeline == pipelines.ESTMD.name else None
-            maxima = {name: summary.maximum(name) for name in display}
+            maxima = {name: summary.maximum(name) for name in display if name in summary.peak}
+            preset = getattr(model_run.params, "preset", "streaming")
             if truth is not None:
                 truth = np.asarray(truth, dtype=np.float64)
             missing = set(chosen) - set(captured)
@@ -490,30 +519,39 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                     for i in missing & set(range(t, t + frames.shape[0])):
                         captured[i] = frames[i - t].copy()
                     t += frames.shape[0]
-            for t in chosen:
+            for i, t in enumerate(chosen, 1):
                 name = f"panel_{t:04d}.png"
+                t_panel = time.perf_counter()
                 title = f"{'pixelEMD' if pipeline == pipelines.PIXEL_EMD.name else 'ESTMD'} ({model_run.model} model)"
                 if pipeline == pipelines.PIXEL_EMD.name:
                     pictures.pixel_emd_panel(os.path.join(stage, name), captured[t], view("c", t, t + 1)[0],
-                                             view("d", t, t + 1)[0], t=t, c_max=maxima["c"], d_max=maxima["d"],
-                                             title=title)
+                                             view("d", t, t + 1)[0], view("dh", t, t + 1)[0], view("dv", t, t + 1)[0],
+                                             t=t, preset=preset, title=title)   # c, d on the frame's robust scale
                 else:
                     pk = None if np.isnan(peaks[t, 0]) else np.asarray(peaks[t])
                     tr = None if truth is None else truth[t]
-                    # Scaled to the frame's own maximum: the output is sparse and its peak varies by
+                    # On the frame's own log scale: the output is sparse and its peak varies by
                     # orders of magnitude between frames, so a clip-wide scale often shows nothing.
                     pictures.estmd_panel(os.path.join(stage, name), captured[t], view("output", t, t + 1)[0],
-                                         t=t, peak=pk, truth=tr, scale=k, out_max=None, title=title)
+                                         t=t, peak=pk, truth=tr, track=None if truth is None else truth[:t + 1],
+                                         scale=k, title=title)
                 written["panels"].append(name)
+                note(f"panel {i}/{len(chosen)}: {name} ({time.perf_counter() - t_panel:.1f} s)")
             if animate:
                 movie_bar = Progress("animation", T, enabled=progress)
                 path = pictures.animation(
                     os.path.join(stage, "animation.mp4"),
-                    lambda: _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, movie_bar), fps)
+                    lambda: _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, movie_bar, preset), fps)
                 movie_bar.close()
                 written["animation"] = None if path is None else os.path.basename(path)
             lines = list(head_lines(T, info) if callable(head_lines) else head_lines)
             lines += summary.lines(info) if figures else []
+            if figures and degenerate.responding and model_run.model != "fixed" and pipeline == pipelines.ESTMD.name:
+                note("checking the output against the noise floor (the model on a small synthetic target)")
+            warnings = degenerate.warnings() if figures else []
+            for line in warnings:
+                print(line, file=sys.stderr)
+            lines += warnings
             with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
                 fh.write("\n".join(lines) + "\n")
             listed = written["panels"] + ([written["animation"]] if written["animation"] else []) + ["summary.txt"]
@@ -525,7 +563,11 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                             dtype=dtype, chunk_frames=chunk, shape=[T, H, W])
             npz.put("metadata", np.array(json.dumps(metadata, sort_keys=True)))
             # The commit marker: written last, and atomic_dir moves it into place last.
+            note(f"writing result.npz ({', '.join(names)})")
+            t_npz = time.perf_counter()
             npz.write(os.path.join(stage, "result.npz"), names + ["metadata"])
+            note(f"wrote result.npz ({os.path.getsize(os.path.join(stage, 'result.npz')) / 2 ** 20:.1f} MiB, "
+                 f"{time.perf_counter() - t_npz:.1f} s)")
         finally:
             npz.close()
     final = os.path.abspath(out)
