@@ -42,74 +42,200 @@ def test_jet_endpoints_and_middle():
     assert np.abs(pictures.jet(x).astype(int) - ref).max() <= 5
 
 
-def test_pixel_emd_panel_size_and_colours(tmp_path):
-    frame = np.tile(np.arange(64, dtype=np.uint8) * 4, (48, 1))
-    c = np.zeros((48, 64))
-    hot = c.copy()
-    hot[20:28, 30:34] = 0.7          # one hot spot: dark red in jet at the scale's maximum
-    d = np.linspace(0, 1, 64)[None, :].repeat(48, 0)
-    imgs = []
-    for name, cc in (("cold", c), ("hot", hot)):
-        path = pictures.pixel_emd_panel(tmp_path / f"{name}.png", frame, cc, d, t=3, c_max=0.7, d_max=1.0, title="t")
-        imgs.append(iio.imread(path))
-    cold, img = imgs
-    assert img.shape[:2] == (280, 3 * 320)   # 3 tiles of 3.2 x 2.8 inches at 100 dpi
-    tile_c, tile_d = img[:, 320:640], img[:, 640:]
-    assert near(tile_c, JET_LOW).sum() > 10000   # the zero background of c
-    # The hot spot (8 x 4 px of the image, drawn larger) adds dark red beyond the colour bar's.
-    assert near(tile_c, JET_HIGH).sum() - near(cold[:, 320:640], JET_HIGH).sum() > 32
-    assert near(tile_d, np.array([0, 255, 255]), 40).sum() > 200  # the d ramp passes through cyan
-    grey = img[:, :320, :3].astype(int)
-    greyish = (grey[..., 0] == grey[..., 1]) & (grey[..., 1] == grey[..., 2])
-    assert greyish.mean() > 0.9                 # the intensity tile is drawn in grey
+def _rgba(fig):
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(int)
 
 
-def test_estmd_panel_size_and_markers(tmp_path):
-    frame = np.full((32, 40), 128, np.uint8)
-    out = np.zeros((16, 20))
-    out[8, 10] = 1e-13
-    plain = iio.imread(pictures.estmd_panel(tmp_path / "plain.png", frame, np.zeros_like(out), t=5, scale=2))
-    img = iio.imread(pictures.estmd_panel(tmp_path / "e.png", frame, out, t=5, peak=(16.5, 20.5),
-                                          truth=(17.0, 21.0), scale=2))
-    assert img.shape[:2] == plain.shape[:2] == (280, 2 * 320)
-    magenta = np.array([255, 0, 255])
-    assert near(plain, magenta, 30).sum() == 0
-    assert near(img, magenta, 30).sum() > 20    # the true-target rings (and their legend entry)
-    # The single response shows as dark red inside the output tile, beyond the colour bar's.
-    assert near(img[:, 320:], JET_HIGH).sum() > near(plain[:, 320:], JET_HIGH).sum()
+def _pixels_of(fig, ax, img):
+    """Pixel box ``(rows, cols)`` slices of ``ax`` in the rendered image ``img`` (row 0 at the top)."""
+    b = ax.get_window_extent()
+    h = img.shape[0]
+    return slice(int(h - b.y1) + 1, int(h - b.y0) - 1), slice(int(b.x0) + 1, int(b.x1) - 1)
 
 
-def test_pixel_emd_movie_frames_are_the_jet_maps():
+def _to_data(fig, ax, img, rows, cols):
+    """Rendered pixel ``(row, col)`` -> data ``(y, x)`` of ``ax``."""
+    h = img.shape[0]
+    x, y = ax.transData.inverted().transform(np.stack([cols + 0.5, h - rows - 0.5], axis=1)).T
+    return y, x
+
+
+def _hue(rgb):
+    import colorsys
+    r, g, b = (np.asarray(rgb, float) / 255.0)
+    return colorsys.rgb_to_hsv(r, g, b)[0] * 360.0
+
+
+@pytest.fixture(scope="module")
+def target_run():
+    from golden import ESTMDParams, estmd
+    from testvectors import stimuli
+
+    stim = stimuli.small_target(T=40, H=64, W=128, size=2, polarity="dark", background="clutter",
+                                target_velocity=(0.3, 1.2), background_velocity=(0.0, -1.0))
+    out = estmd(stim.frames, ESTMDParams(fps=stim.fps)).output
+    return stim, out
+
+
+def test_estmd_figure_has_its_parts(target_run):
+    from matplotlib.colors import LogNorm
+
+    stim, out = target_run
+    t = 30
+    y, x = np.unravel_index(np.argmax(out[t]), out[t].shape)
+    fig, parts = pictures.estmd_figure(stim.frames[t], out[t], t=t, peak=(y, x), truth=stim.track[t],
+                                       track=stim.track[:t + 1], title="x")
+    assert fig.get_size_inches()[0] * fig.dpi == pictures.PANEL_WIDTH >= 960
+    assert parts["intensity"].get_title() == f"intensity (frame {t})"
+    assert "log scale" in parts["output"].get_title()
+    assert isinstance(parts["norm"], LogNorm)
+    assert parts["norm"].vmax == pytest.approx(out[t].max())
+    assert parts["norm"].vmin == pytest.approx(out[t].max() * 10.0 ** -pictures.DECADES)
+    cb = parts["colorbar"]
+    assert "change of P" in cb.ax.get_ylabel()
+    fig.canvas.draw()
+    assert cb.ax.yaxis.get_offset_text().get_text() == ""   # no detached "1e-14"
+    assert parts["inset"] is not None and parts["inset"] in parts["output"].child_axes
+    assert parts["intensity_inset"] in parts["intensity"].child_axes
+    x0, x1 = sorted(parts["inset"].get_xlim())
+    assert x0 < x < x1                                      # the inset is centred on the peak
+    labels = [t.get_text() for t in parts["legend"].get_texts()]
+    assert labels == ["target track", "true target", "output peak"]
+
+
+def test_estmd_panel_brightest_region_lies_at_the_target(target_run, tmp_path):
+    """The top colour of the output's scale appears, outside the zoom inset, only at the target."""
+    stim, out = target_run
+    top = (np.array(matplotlib.colormaps[pictures.OUTPUT_CMAP](1.0)[:3]) * 255).round().astype(int)
+    for t in (20, 30, 39):
+        y, x = np.unravel_index(np.argmax(out[t]), out[t].shape)
+        fig, parts = pictures.estmd_figure(stim.frames[t], out[t], t=t, peak=(y, x), truth=stim.track[t])
+        img = _rgba(fig)
+        rows, cols = _pixels_of(fig, parts["output"], img)
+        tile = img[rows, cols]
+        hot = near(tile, top, 12)
+        ir, ic = _pixels_of(fig, parts["inset"], img)
+        hot[max(ir.start - rows.start - 3, 0):ir.stop - rows.start + 3, max(ic.start - cols.start - 3, 0):ic.stop - cols.start + 3] = False
+        rr, cc = np.nonzero(hot)
+        assert rr.size > 4
+        yy, xx = _to_data(fig, parts["output"], img, rr + rows.start, cc + cols.start)
+        dist = np.hypot(yy - stim.track[t, 0], xx - stim.track[t, 1])
+        assert np.median(dist) <= 3.0, (t, np.median(dist))
+    path = pictures.estmd_panel(tmp_path / "p.png", stim.frames[30], out[30], t=30, peak=(1, 1))
+    png = iio.imread(path)
+    assert png.shape[1] == pictures.PANEL_WIDTH
+
+
+def test_estmd_figure_without_response():
+    fig, parts = pictures.estmd_figure(np.zeros((20, 30), np.uint8), np.zeros((20, 30)), peak=None)
+    assert parts["inset"] is None and parts["norm"] is None
+    assert any("no response" in t.get_text() for t in parts["output"].texts)
+
+
+def test_estmd_figure_subsampled_output_covers_the_frame():
+    out = np.zeros((10, 15))
+    out[4, 7] = 2e-9
+    fig, parts = pictures.estmd_figure(np.zeros((30, 45), np.uint8), out, peak=(13.0, 22.0), scale=3)
+    (im,) = parts["output"].get_images()
+    assert im.get_extent() == [-0.5, 44.5, 29.5, -0.5]
+
+
+def test_flow_colours_follow_the_middlebury_wheel():
+    """Full-magnitude colours by hand from the wheel of colorcode.cpp (55 colours)."""
+    wheel = pictures.flow_wheel()
+    assert wheel.shape == (55, 3)
+    assert (wheel[0] * 255).tolist() == [255, 0, 0] and (wheel[15] * 255).tolist() == [255, 255, 0]
+    assert pictures.flow_colours(1.0, 0.0, 1.0).tolist() == [255, 0, 0]       # rightward: red (wheel[0])
+    assert pictures.flow_colours(1.0, -1e-9, 1.0).tolist() == [255, 0, 43]    # a hair upward: wheel[54]
+    assert pictures.flow_colours(0.0, 1.0, 1.0).tolist() == [255, 229, 0]     # downward: yellow-orange
+    assert pictures.flow_colours(-1.0, 0.0, 1.0).tolist() == [0, 209, 255]    # leftward: cyan-blue (wheel[27])
+    assert pictures.flow_colours(0.0, 0.0, 1.0).tolist() == [255, 255, 255]   # no motion: white
+    half = pictures.flow_colours(0.5, 0.0, 1.0).astype(int)
+    assert half.tolist() == [255, 127, 127]                                   # half magnitude: paler
+    assert pictures.flow_colours(3.0, 0.0, 1.0).tolist() == [191, 0, 0]       # beyond the scale: 0.75 x
+
+
+@pytest.mark.parametrize("preset", ["streaming", "thesis"])
+@pytest.mark.parametrize("direction, hue", [("right", 356), ("down", 54), ("left", 192)])
+def test_pixel_emd_panel_flow_colour_of_a_moving_bar(direction, hue, preset, tmp_path):
+    """The flow tile of a bar moving right, down or left has the wheel's hue for that direction,
+    under both presets (the thesis preset's MATLAB naming is undone)."""
+    from golden import PixelEMDParams, pixel_emd
+    from testvectors import stimuli
+
+    stim = stimuli.moving_bar(T=24, H=48, W=64, direction=direction, speed=1.0, width=3)
+    r = pixel_emd(stim.frames, getattr(PixelEMDParams, preset)())
+    t = 14
+    fig, parts = pictures.pixel_emd_figure(stim.frames[t], r.c[t], r.d[t], r.dh[t], r.dv[t], t=t, preset=preset)
+    img = _rgba(fig)
+    rows, cols = _pixels_of(fig, parts["flow"], img)
+    tile = img[rows, cols]
+    mx, mn = tile.max(axis=-1), tile.min(axis=-1)
+    strong = (mx - mn) > 0.5 * 255                                   # well-saturated pixels
+    hues = np.array([_hue(p) for p in tile[strong]])
+    assert hues.size > 50
+    off = (hues - hue + 180.0) % 360.0 - 180.0                      # circular difference
+    assert abs(np.median(off)) <= 8.0, np.median(off)
+    words = " ".join(t.get_text() for t in parts["words"].texts)
+    assert {"right": "rightward", "down": "downward", "left": "leftward"}[direction] in words
+    assert parts["wheel"].get_images()                                # the wheel legend is drawn
+    assert [t.get_text() for t in parts["wheel"].texts] == ["right", "left", "down", "up"]
+    for name in ("c", "d"):
+        assert parts[f"{name}_colorbar"].ax.get_ylabel() == f"{name} (dimensionless)"
+    path = pictures.pixel_emd_panel(tmp_path / "p.png", stim.frames[t], r.c[t], r.d[t], r.dh[t], r.dv[t], preset=preset)
+    assert iio.imread(path).shape[1] == pictures.PANEL_WIDTH
+
+
+def test_pixel_emd_movie_frames():
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, size=(3, 20, 30), dtype=np.uint8)
     c = rng.random((3, 20, 30))
     d = rng.random((3, 20, 30)) * 2
-    movie = list(pictures.pixel_emd_movie(frames, c, d))
-    k = -(-160 // 20)  # zoom to >= 160 rows
+    dh = np.full((3, 20, 30), 0.1)   # uniform rightward motion
+    dv = np.zeros((3, 20, 30))
+    k = -(-pictures.MOVIE_ROWS // 20)
     gap = 4
+    movie = list(pictures.pixel_emd_movie(frames, c, d, dh, dv))
     assert len(movie) == 3
-    assert movie[0].shape == (20 * k, 3 * 30 * k + 2 * gap, 3)
+    assert movie[0].shape == (20 * k, 4 * 30 * k + 3 * gap, 3)
     for t, img in enumerate(movie):
         left = img[::k, : 30 * k : k]
         np.testing.assert_array_equal(left, np.repeat(frames[t][..., None], 3, axis=2))
-        mid = img[::k, 30 * k + gap: 60 * k + gap: k].astype(int)
+        flow = img[::k, 30 * k + gap: 60 * k + gap: k]
+        assert (flow[8:12, 10:20] == [255, 0, 0]).all()      # rightward red away from the zero-padded border
+        mid = img[::k, 60 * k + 2 * gap: 90 * k + 2 * gap: k].astype(int)
         ref = (matplotlib.colormaps["jet"](c[t] / c.max())[..., :3] * 255).round().astype(int)
         assert np.abs(mid - ref).max() <= 5
+    assert list(pictures.pixel_emd_movie(frames, c, d))[0].shape == (20 * k, 3 * 30 * k + 2 * gap, 3)
 
 
-def test_estmd_movie_marks_peak_and_truth():
+def test_estmd_movie_each_frame_on_its_own_log_scale():
     frames = np.full((2, 40, 40), 100, np.uint8)
     out = np.zeros((2, 40, 40))
-    out[1, 20, 12] = 1.0
-    peaks = np.array([[np.nan, np.nan], [20.0, 12.0]])
-    truth = np.array([[10.0, 10.0], [21.0, 14.0]])
+    out[0, 10, 30] = 1e-14            # maxima six orders of magnitude apart: both frames show theirs
+    out[1, 20, 12] = 1e-8
+    out[1, 5, 5] = 1e-13              # more than DECADES below frame 1's maximum: black
+    peaks = np.array([[10.0, 30.0], [20.0, 12.0]])
+    truth = np.array([[np.nan, np.nan], [21.0, 14.0]])
     movie = list(pictures.estmd_movie(frames, out, peaks=peaks, truth=truth))
-    k = 4
-    img = movie[1]
-    cy, cx = (20 + 0.5) * k - 0.5, (12 + 0.5) * k - 0.5
-    assert img[int(round(cy)), int(round(cx))].tolist() == list(pictures.PEAK_COLOUR)
-    assert (img[:, : 40 * k] == pictures.TRUTH_COLOUR).all(axis=-1).sum() > 10
-    assert not (movie[0] == pictures.PEAK_COLOUR).all(axis=-1).any()  # no peak drawn where there is none
+    k = -(-pictures.MOVIE_ROWS // 40)
+    top = pictures._lut(pictures.OUTPUT_CMAP)[255]
+    for t, (y, x) in enumerate([(10, 30), (20, 12)]):
+        right = movie[t][:, 40 * k + 4:]
+        assert right[y * k + k // 2, x * k + k // 2].tolist() == top.tolist()   # the peak pixel is not covered
+        assert (right == pictures.PEAK_COLOUR).all(axis=-1).sum() > 10          # its ring is drawn around it
+    assert movie[1][:, 40 * k + 4:][5 * k + 1, 5 * k + 1].tolist() == [0, 0, 0]
+    assert (movie[1] == pictures.TRUTH_COLOUR).all(axis=-1).sum() > 10
+    assert not (movie[0] == pictures.TRUTH_COLOUR).all(axis=-1).any()   # unknown truth is not drawn
+
+
+def test_log_scale():
+    s, below = pictures.log_scale(np.array([1e-9, 1e-10, 1e-12, 1e-13, 0.0]))
+    np.testing.assert_allclose(s, [1.0, 2 / 3, 0.0, 0.0, 0.0], atol=1e-12)
+    assert below.tolist() == [False, False, True, True, True]
+    s, below = pictures.log_scale(np.zeros(3))
+    assert below.all()
 
 
 def test_animation_mp4_even_size(tmp_path):
