@@ -151,6 +151,7 @@ def parse_sets(texts, pipeline, *, model="golden", shortcuts=None):
             check_toml_types({key: value}, FORMAT_TYPES, f"{source}: [formats.{stage}]")
             put(key, value, source, formats.setdefault(stage, {}), f"formats.{stage}.{key}")
             continue
+        name = path[0] if len(path) == 1 else name
         if len(path) != 1 or name not in fields:
             raise ParameterError(f"{source}: unknown {pipeline} parameter {name!r}; valid: {', '.join(fields)}")
         types = param_types(cls)

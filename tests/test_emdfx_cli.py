@@ -65,7 +65,8 @@ def test_run_pixel_emd_equals_golden(tmp_path, bar_clip, capsys):
     for name in files(out):
         assert os.path.getsize(out / name) > 0
     printed = capsys.readouterr().out
-    assert "mean dh +" in printed and "(rightward)" in printed  # the bar moves right
+    assert "mean dh +" in printed and "net image motion rightward" in printed  # the bar moves right
+    assert "precedence: --fps > --set fps= > the config's fps > the video's own rate > the default" in printed
     assert f"wrote {out}" in printed
 
 

@@ -327,6 +327,23 @@ def test_direction_signs_thesis_matlab_naming():
     assert abs(right.dh.sum()) < 1e-9 * abs(right.dv.sum())
 
 
+@pytest.mark.parametrize("preset", ["streaming", "thesis"])
+def test_image_motion_of_bars_in_both_presets(preset):
+    """image_motion undoes the thesis naming: (u, v) is rightward/downward for both presets."""
+    from golden.pixel_emd import image_motion
+
+    params = getattr(PixelEMDParams, preset)()
+    expect = {"right": (1, 0), "left": (-1, 0), "down": (0, 1), "up": (0, -1)}
+    for direction, (su, sv) in expect.items():
+        r = pixel_emd(bar_clip(direction), params)
+        u, v = (float(np.sum(a)) for a in image_motion(r.dh, r.dv, preset))
+        main, other = (u, v) if su else (v, u)
+        assert np.sign(main) == (su or sv), (direction, u, v)
+        assert abs(other) < 1e-9 * abs(main)
+    with pytest.raises(ParameterError, match="preset must be one of"):
+        image_motion(0.0, 0.0, "matlab")
+
+
 # ---------------------------------------------------------------------------------------------
 # 4. Stages by hand, pooling, options
 
