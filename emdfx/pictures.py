@@ -204,7 +204,11 @@ def local_mean(a, box):
     from scipy import ndimage
 
     a = np.asarray(a, np.float64)
-    return a if box <= 1 else ndimage.uniform_filter(a, size=box, mode="constant")
+    if box <= 1:
+        return a
+    # A direct box correlation (not uniform_filter's running sums, whose rounding leaves ~1e-17
+    # where the window holds only zeros): exactly zero where there is no motion.
+    return ndimage.correlate(a, np.full((box, box), 1.0 / (box * box)), mode="constant")
 
 
 def _wheel_image(size=101):

@@ -228,7 +228,7 @@ def step_estmd_target(ctx):
     lines = [f"stimulus: {stim.description}",
              f"hit rate: {hits.mean() * 100:.0f}% of frames {WARM_UP}..{len(dist) - 1} have the output peak within "
              f"{HIT_RADIUS:g} px of the target (median distance {np.nanmedian(valid):.2f} px)",
-             "per-frame target and peak positions: estmd-target/peaks.csv (and the table in summary.txt)"]
+             "per-frame target and peak positions: estmd-target/peaks.csv (and the table in the top-level summary.txt)"]
     detail = [f"{'frame':>5}  {'target (y, x)':>14}  {'peak (y, x)':>14}  {'distance':>8}"]
     for t in range(len(dist)):
         target = f"({stim.track[t, 0]:5.1f}, {stim.track[t, 1]:5.1f})"

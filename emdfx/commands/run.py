@@ -10,8 +10,10 @@ Writes into ``--out DIR``:
   output is all zero); and ``metadata`` (a JSON string: input, frame range, fps and its source,
   parameters, timing, saved names, overflow counts for the fixed model). Deflate-compressed;
   loads with ``np.load`` without pickles.
-- ``panel_NNNN.png``: one jet-colormap panel per chosen frame (``--panels N`` evenly spaced,
-  default 4, or ``--panel-frames 3,10,20``).
+- ``panel_NNNN.png``: one panel per chosen frame (``--panels N`` evenly spaced, default 4, or
+  ``--panel-frames 3,10,20``): for the ESTMD the output on a per-frame log scale with a zoom
+  around the peak, for the pixelEMD the direction as optic-flow colours beside ``c`` and ``d``
+  (:mod:`emdfx.pictures`).
 - ``animation.mp4`` (``animation.gif`` when ffmpeg cannot write MP4): the outputs beside the input.
 - ``summary.txt``: the summary printed at the end.
 
@@ -60,8 +62,10 @@ DISPLAY = {pipelines.PIXEL_EMD.name: ("c", "d", "dh", "dv"), pipelines.ESTMD.nam
 DTYPES = ("float32", "float64")
 
 DESCRIPTION = """\
-Run the pixelEMD or the ESTMD on a clip and write result.npz, jet-colormap panel PNGs and an
-animation of the outputs beside the input.
+Run the pixelEMD or the ESTMD on a clip and write result.npz, panel PNGs and an animation of
+the outputs beside the input (ESTMD: output on a per-frame log scale, a zoom around the peak;
+pixelEMD: the direction as optic-flow colours with the colour wheel, c and d), and summary.txt
+(with a WARNING line when the result looks degenerate).
 
 INPUT is a video file (mp4, mov, avi, mkv, ...), a folder of images or a quoted glob of images
 (png, jpg, bmp, tif; sorted naturally by name), or a .npy array (T, H, W) uint8 (also
@@ -71,8 +75,11 @@ rint(255 x)). Colour is made grey with 0.2989 R + 0.5870 G + 0.1140 B, rounded t
 The clip is processed in chunks of frames with the model's state carried from one to the next,
 so memory does not grow with the clip's length (except for the whole-clip thesis preset).
 
-The frame rate is --fps if given, else the config file's fps, else the video's own, else the
-parameter default (30)."""
+Parameters: the defaults, then --config's [params], then --set NAME=VALUE (and --subsample,
+--polarity), then --preset. `emdfx config` writes a commented config with every parameter.
+
+The frame rate is --fps if given, else --set fps=, else the config file's fps, else the video's
+own, else the parameter default (30); the summary says which one won."""
 
 EPILOG = """\
 examples:
@@ -81,6 +88,8 @@ examples:
   emdfx run estmd 'frames/*.png' --out out/estmd --fps 30 --panel-frames 10,20,30
   emdfx run estmd clip.npy --out out/fixed --model fixed --config estmd.toml --save output,output_int
   emdfx run pixel-emd clip.mp4 --out out/all --save all,frames --dtype float64
+  emdfx run estmd clip.mp4 --out out/k3 --fps 60 --subsample 3 --set blur_size=1 --polarity light
+  emdfx run estmd clip.npy --out out/f --model fixed --set formats.li.frac_bits=18
 
 exit status: 0 on success, 2 on bad input or parameters (one-line message, nothing written)."""
 
