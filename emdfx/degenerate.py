@@ -11,19 +11,22 @@ pixelEMD's ``d``) and says, at the end, when:
   constants) or the outputs' full scale 1 (pixelEMD);
 - **the peak sits on the frame border** in more than :data:`BORDER_SHARE` of the responding
   frames: within :data:`BORDER` output pixels of an edge, typically an edge effect or a scene
-  moving in from one side rather than a target.
+  moving in from one side rather than a target;
+- **few frames respond**: fewer than :data:`FEW_SHARE` of them (for the pixelEMD, whose
+  thresholds are absolute, with a hint to lower them for a low-contrast or high-frame-rate clip).
 """
 
 import numpy as np
 
 import pipelines
 
-__all__ = ["Degeneracy", "reference_peak", "NOISE_LSBS", "NOISE_RELATIVE", "BORDER", "BORDER_SHARE"]
+__all__ = ["Degeneracy", "reference_peak", "NOISE_LSBS", "NOISE_RELATIVE", "BORDER", "BORDER_SHARE", "FEW_SHARE"]
 
 NOISE_LSBS = 1
 NOISE_RELATIVE = 1e-9
 BORDER = 1
 BORDER_SHARE = 0.5
+FEW_SHARE = 0.25
 #: The main output each pipeline is judged by.
 MAIN = {pipelines.PIXEL_EMD.name: "d", pipelines.ESTMD.name: "output"}
 
@@ -96,6 +99,13 @@ class Degeneracy:
                     else f"{NOISE_RELATIVE:g} x the {self._reference_words()}")
             out.append(f"WARNING: {self.name} never rises above numerical noise: its maximum {self.maximum:.3g} "
                        f"is below {floor:.3g} ({what})")
+        if self.responding < FEW_SHARE * self.frames:
+            hint = ""
+            if self.pipeline == pipelines.PIXEL_EMD.name and getattr(self.params, "preset", "") == "streaming":
+                hint = (f"; the streaming thresholds are absolute (tl {self.params.tl:g}, th {self.params.th:g} of full "
+                        "scale per frame): a low-contrast or high-frame-rate clip may need lower ones, e.g. "
+                        f"--set tl={self.params.tl / 4:g} --set th={self.params.th / 4:g}")
+            out.append(f"WARNING: only {self.responding} of {self.frames} frames respond ({self.name} > 0)" + hint)
         if self.on_border > BORDER_SHARE * self.responding:
             out.append(f"WARNING: the {self.name} peak sits on the frame border (within {BORDER} px of an edge) "
                        f"in {self.on_border} of {self.responding} responding frames: an edge effect or motion "

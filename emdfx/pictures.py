@@ -460,6 +460,9 @@ def pixel_emd_figure(frame, c, d, dh, dv, *, t=None, c_max=None, d_max=None, pre
     axes["intensity"].imshow(frame, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
     axes["intensity"].set_title(f"intensity{where}", fontsize=10)
     axes["flow"].imshow(flow_colours(u, v, flow_max), interpolation="nearest")
+    if not np.any(u) and not np.any(v):
+        axes["flow"].text(0.5, 0.5, "no motion detected in this frame", ha="center", va="center",
+                          transform=axes["flow"].transAxes, fontsize=10)
     axes["flow"].set_title("direction (dh, dv) as optic-flow colour"
                            + (f", mean over {box}x{box} px" if box > 1 else ""), fontsize=10)
     wheel = axes["wheel"]

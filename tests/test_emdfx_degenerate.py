@@ -53,3 +53,16 @@ def test_peak_on_the_border():
     out[5, 0, 12] = 0.0
     out[5, 10, 12] = 1.0               # 5 of 10: not most
     assert _warn(PIXEL, out) == []
+
+
+def test_few_frames_respond():
+    out = np.zeros((10, 20, 30))
+    out[:2, 10, 12] = 0.5
+    (w,) = _warn(PIXEL, out)
+    assert w.startswith("WARNING: only 2 of 10 frames respond (d > 0); the streaming thresholds are absolute")
+    assert "--set tl=0.0125 --set th=0.0625" in w
+    out[:3, 10, 12] = 0.5
+    assert _warn(PIXEL, out) == []     # 3 of 10 is not few
+    est = np.zeros((10, 20, 30))
+    est[:1, 10, 12] = 1e-14
+    assert _warn(ESTMD, est) == ["WARNING: only 1 of 10 frames respond (output > 0)"]

@@ -278,3 +278,12 @@ def test_animation_that_cannot_be_written_warns_and_returns_none(tmp_path, monke
     err = capsys.readouterr().err
     assert "warning: no animation written" in err and "too big" in err and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_flow_box_and_local_mean():
+    assert pictures.flow_box((48, 64)) == 3 and pictures.flow_box((270, 480)) == 9 and pictures.flow_box((300, 300)) == 11
+    a = np.zeros((20, 20))
+    a[10, 10] = 9.0
+    m = pictures.local_mean(a, 3)
+    assert m[9:12, 9:12].tolist() == [[1.0] * 3] * 3
+    assert (m[:8] == 0).all() and (m[13:] == 0).all()    # exactly zero where the window holds only zeros
