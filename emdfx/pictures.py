@@ -449,7 +449,8 @@ def pixel_emd_figure(frame, c, d, dh, dv, *, t=None, c_max=None, d_max=None, pre
     frame = np.asarray(frame)
     H, W = frame.shape
     box = flow_box((H, W)) if box is None else int(box)
-    u, v = (local_mean(a, box) for a in image_motion(np.asarray(dh, np.float64), np.asarray(dv, np.float64), preset))
+    raw = image_motion(np.asarray(dh, np.float64), np.asarray(dv, np.float64), preset)
+    u, v = (local_mean(a, box) for a in raw)
     flow_max = flow_scale(u, v) if flow_max is None else float(flow_max)
     fig = _figure(2, 2, (H, W), extra_width=0.45)
     grid = fig.add_gridspec(2, 3, width_ratios=[1, 1, 0.42])
@@ -490,7 +491,7 @@ def pixel_emd_figure(frame, c, d, dh, dv, *, t=None, c_max=None, d_max=None, pre
         bars[name].set_label(f"{name} (dimensionless)", fontsize=9)
         bars[name].ax.tick_params(labelsize=8)
         _plain_ticks(bars[name])
-    mu, mv = float(np.mean(u)), float(np.mean(v))
+    mu, mv = float(np.mean(raw[0])), float(np.mean(raw[1]))   # before the local mean, which leaks at the border
     words = axes["words"]
     words.axis("off")
     naming = ("thesis preset (MATLAB naming):\ndh > 0 upward, dv > 0 leftward" if preset == "thesis"

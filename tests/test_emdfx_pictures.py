@@ -287,3 +287,15 @@ def test_flow_box_and_local_mean():
     m = pictures.local_mean(a, 3)
     assert m[9:12, 9:12].tolist() == [[1.0] * 3] * 3
     assert (m[:8] == 0).all() and (m[13:] == 0).all()    # exactly zero where the window holds only zeros
+
+
+def test_pixel_emd_direction_words_come_from_the_raw_motion():
+    """The words use the frame's mean dh, dv, not the box mean (which loses motion at the border)."""
+    dv = np.zeros((48, 64))
+    dv[0, :] = -1.0                  # upward along the top edge: sum -64, of which the box mean keeps ~2/3
+    dv[20:30, 20:30] = 0.5           # downward inside: sum +50
+    z = np.zeros_like(dv)
+    fig, parts = pictures.pixel_emd_figure(np.zeros((48, 64), np.uint8), z, z, z, dv, box=3)
+    assert np.sum(parts["uv"][1]) > 0                        # the box mean would say downward
+    words = " ".join(t.get_text() for t in parts["words"].texts)
+    assert "mean motion:\nupward" in words
