@@ -10,8 +10,10 @@ Writes into ``--out DIR``:
   output is all zero; with ``--truth`` also for the pixelEMD, the peak of ``d``); and ``metadata`` (a JSON string: input, frame range, fps and its source,
   parameters, timing, saved names, overflow counts for the fixed model). Deflate-compressed;
   loads with ``np.load`` without pickles.
-- ``panel_NNNN.png``: one jet-colormap panel per chosen frame (``--panels N`` evenly spaced,
-  default 4, or ``--panel-frames 3,10,20``).
+- ``panel_NNNN.png``: one panel per chosen frame (``--panels N`` evenly spaced, default 4, or
+  ``--panel-frames 3,10,20``): for the ESTMD the output on a per-frame log scale with a zoom
+  around the peak, for the pixelEMD the direction as optic-flow colours beside ``c`` and ``d``
+  (:mod:`emdfx.pictures`).
 - ``animation.mp4`` (``animation.gif`` when ffmpeg cannot write MP4): the outputs beside the input.
 - ``summary.txt``: the summary printed at the end; with ``--truth FILE`` (a truth track CSV,
   :mod:`emdfx_base.truth`) also the hit rate, frames scored and distances of the peak
@@ -47,21 +49,26 @@ from emdfx_base.errors import InputError, ParameterError
 from emdfx_base.truth import peak_track, read_truth, truth_track
 
 from .. import pictures
+from ..degenerate import MAIN, Degeneracy
 from ..io import ClipReader, open_clip, parse_frames
 from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, check_config, chunk_frames, open_model
+from ..overrides import SHORTCUTS, add_param_options, from_args
 
 __all__ = ["add_parser", "run", "write_run", "stream_run", "estmd_peaks", "summarize", "Summary",
-           "NpzStream", "parse_save", "DEFAULT_SAVE", "DTYPES", "Progress"]
+           "NpzStream", "parse_save", "DEFAULT_SAVE", "DTYPES", "Progress", "fps_line", "FPS_PRECEDENCE",
+           "direction_line"]
 
 #: The attributes saved by default: the final outputs (the ESTMD's peak track is always saved).
 DEFAULT_SAVE = {pipelines.PIXEL_EMD.name: ("c", "d", "dh", "dv"), pipelines.ESTMD.name: ("output",)}
 #: The outputs the pictures show.
-DISPLAY = {pipelines.PIXEL_EMD.name: ("c", "d"), pipelines.ESTMD.name: ("output",)}
+DISPLAY = {pipelines.PIXEL_EMD.name: ("c", "d", "dh", "dv"), pipelines.ESTMD.name: ("output",)}
 DTYPES = ("float32", "float64")
 
 DESCRIPTION = """\
-Run the pixelEMD or the ESTMD on a clip and write result.npz, jet-colormap panel PNGs and an
-animation of the outputs beside the input.
+Run the pixelEMD or the ESTMD on a clip and write result.npz, panel PNGs and an animation of
+the outputs beside the input (ESTMD: output on a per-frame log scale, a zoom around the peak;
+pixelEMD: the direction as optic-flow colours with the colour wheel, c and d), and summary.txt
+(with a WARNING line when the result looks degenerate).
 
 INPUT is a video file (mp4, mov, avi, mkv, ...), a folder of images or a quoted glob of images
 (png, jpg, bmp, tif; sorted naturally by name), or a .npy array (T, H, W) uint8 (also
@@ -71,8 +78,11 @@ rint(255 x)). Colour is made grey with 0.2989 R + 0.5870 G + 0.1140 B, rounded t
 The clip is processed in chunks of frames with the model's state carried from one to the next,
 so memory does not grow with the clip's length (except for the whole-clip thesis preset).
 
-The frame rate is --fps if given, else the config file's fps, else the video's own, else the
-parameter default (30)."""
+Parameters: the defaults, then --config's [params], then --set NAME=VALUE (and --subsample,
+--polarity), then --preset. `emdfx config` writes a commented config with every parameter.
+
+The frame rate is --fps if given, else --set fps=, else the config file's fps, else the video's
+own, else the parameter default (30); the summary says which one won."""
 
 EPILOG = """\
 examples:
@@ -81,6 +91,8 @@ examples:
   emdfx run estmd 'frames/*.png' --out out/estmd --fps 30 --panel-frames 10,20,30
   emdfx run estmd clip.npy --out out/fixed --model fixed --config estmd.toml --save output,output_int
   emdfx run pixel-emd clip.mp4 --out out/all --save all,frames --dtype float64
+  emdfx run estmd clip.mp4 --out out/k3 --fps 60 --subsample 3 --set blur_size=1 --polarity light
+  emdfx run estmd clip.npy --out out/f --model fixed --set formats.li.frac_bits=18
 
 exit status: 0 on success, 2 on bad input or parameters (one-line message, nothing written)."""
 
@@ -95,12 +107,16 @@ def add_parser(sub):
                    "a non-empty folder that is not one is refused)")
     p.add_argument("--model", choices=MODELS, default="golden",
                    help="float golden model (default) or the bit-exact integer model")
+    with_presets = ", ".join(n for n, q in pipelines.PIPELINES.items() if q.presets)
     p.add_argument("--preset", choices=PRESETS, default=None,
-                   help="pixel-emd only: streaming (default; what the hardware does) or thesis (the MATLAB "
+                   help=f"{with_presets} only: streaming (default; what the hardware does) or thesis (the MATLAB "
                         "appendix; whole-clip, so the clip is held in memory)")
     p.add_argument("--config", metavar="FILE", default=None,
-                   help="TOML parameters ([params] table; the fixed model also reads [formats])")
-    p.add_argument("--fps", type=float, default=None, metavar="F", help="frame rate, overriding the clip's")
+                   help="TOML parameters ([params] table; the fixed model also reads [formats]); "
+                        "`emdfx config` writes a commented one to start from")
+    add_param_options(p)
+    p.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="frame rate; wins over --set fps=, the config's fps and the video's own rate")
     p.add_argument("--frames", metavar="A:B", default=None,
                    help="frame range, half-open, either side optional (e.g. 10:50, :100, 200:); a single "
                    "number N is frame N alone (too short for a motion model: use N:M)")
@@ -205,8 +221,7 @@ class Summary:
                 m, (t, y, x) = self.peak[name]
                 lines.append(f"{name}: max {_fmt(m)} at frame {t} (y {y}, x {x}); mean {_fmt(self.sums[name] / count)}")
             dh, dv = self.sums["dh"] / count, self.sums["dv"] / count
-            lines.append(f"mean dh {dh:+.4g} ({'rightward' if dh > 0 else 'leftward' if dh < 0 else 'none'}), "
-                         f"mean dv {dv:+.4g} ({'downward' if dv > 0 else 'upward' if dv < 0 else 'none'})")
+            lines.append(direction_line(dh, dv, (info.get("params") or {}).get("preset", "streaming")))
         else:
             m, (t, y, x) = self.peak["output"]
             lines.append(f"output: max {_fmt(m)} at frame {t} (y {y}, x {x} in receptors); "
@@ -215,6 +230,22 @@ class Summary:
             bad = {k: v for k, v in info["overflow"].items() if v}
             lines.append("overflow: " + (", ".join(f"{k} {v}" for k, v in bad.items()) if bad else "none"))
         return lines
+
+
+def direction_line(dh, dv, preset="streaming"):
+    """The mean ``dh``, ``dv`` with the image motion they mean under ``preset``
+    (:func:`golden.pixel_emd.image_motion`: the thesis preset keeps MATLAB's naming)."""
+    from golden.pixel_emd import image_motion
+
+    u, v = (float(x) for x in image_motion(dh, dv, preset))
+    words = [w for w in (("rightward" if u > 0 else "leftward" if u < 0 else ""),
+                         ("downward" if v > 0 else "upward" if v < 0 else "")) if w]
+    if preset == "thesis":
+        naming = "thesis preset, MATLAB's naming: dh is vertical, > 0 upward; dv is horizontal, > 0 leftward"
+    else:
+        naming = "dh > 0 rightward, dv > 0 downward"
+    return (f"mean dh {dh:+.4g}, mean dv {dv:+.4g} ({naming}): net image motion "
+            f"{' and '.join(words) or 'none'}")
 
 
 def summarize(pipeline, arrays, info, peaks=None):
@@ -342,19 +373,19 @@ class Progress:
             self.update(0, final=True)
 
 
-def _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, bar):
+def _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, bar, preset):
     """RGB animation frames, reading the clip again beside the saved outputs (``view(name, a, b)``)."""
     t = 0
     for frames in reader.chunks(chunk):
         n = frames.shape[0]
         sl = slice(t, t + n)
         if pipeline == pipelines.PIXEL_EMD.name:
-            imgs = pictures.pixel_emd_movie(frames, view("c", t, t + n), view("d", t, t + n),
-                                            c_max=maxima["c"], d_max=maxima["d"])
+            imgs = pictures.pixel_emd_movie(frames, view("c", t, t + n), view("d", t, t + n), view("dh", t, t + n),
+                                            view("dv", t, t + n), c_max=maxima["c"], d_max=maxima["d"],
+                                            preset=preset)
         else:
             imgs = pictures.estmd_movie(frames, view("output", t, t + n), peaks=peaks[sl],
-                                        truth=None if truth is None else truth[sl], scale=k,
-                                        out_max=maxima["output"])
+                                        truth=None if truth is None else truth[sl], scale=k)
         for img in imgs:
             bar.update(1)
             yield img
@@ -438,9 +469,17 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     fps = info.get("fps") or 30.0
     written = {"panels": [], "animation": None}
     summary = Summary(pipeline)
+    out_stage = MAIN[pipeline]
+    lsb = model_run.config.formats[out_stage].lsb if getattr(model_run, "config", None) is not None else None
+    degenerate = Degeneracy(pipeline, model_run.model, model_run.params, lsb=lsb)
     display = DISPLAY[pipeline]
     # The ESTMD's output peak is always kept; the pixelEMD's (of d) to be scored against a truth.
     peaked = pipeline == pipelines.ESTMD.name or truth is not None
+
+    def note(line):
+        if progress:
+            print(line, file=sys.stderr, flush=True)
+
     with atomic_dir(out) as stage:
         npz = NpzStream(os.path.join(stage, ".parts"))
         try:
@@ -460,6 +499,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 t_in += frames.shape[0]
                 if last and t_in < 2:
                     raise InputError(f"{reader.path}: {t_in} frame(s); at least 2 are needed for motion")
+                if last and getattr(model_run, "whole_clip", False):
+                    note(f"{pipeline} ({model_run.model}): the whole clip of {t_in} frames at once (thesis preset)")
                 arrays = model_run.process(frames, last=last)
                 n = arrays[model_run.names[0]].shape[0]
                 if n:
@@ -470,6 +511,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                         if name not in save:
                             npz.append(f".{name}", arrays[name], np.float32)
                     summary.add(arrays)
+                    degenerate.add(arrays)
                     if peaked:
                         npz.append("peak", estmd_peaks(arrays["output" if pipeline == pipelines.ESTMD.name else "d"], k))
                     t_out += n
@@ -482,9 +524,10 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 return npz.read(name if name in save else f".{name}", start, stop)
 
             peaks = npz.read("peak") if peaked else None
-            maxima = {name: summary.maximum(name) for name in display}
+            maxima = {name: summary.maximum(name) for name in display if name in summary.peak}
             if callable(truth):
                 truth = truth(T)
+            preset = getattr(model_run.params, "preset", "streaming")
             if truth is not None:
                 truth = np.asarray(truth, dtype=np.float64)
             missing = set(chosen) - set(captured)
@@ -494,31 +537,40 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                     for i in missing & set(range(t, t + frames.shape[0])):
                         captured[i] = frames[i - t].copy()
                     t += frames.shape[0]
-            for t in chosen:
+            for i, t in enumerate(chosen, 1):
                 name = f"panel_{t:04d}.png"
+                t_panel = time.perf_counter()
                 title = f"{'pixelEMD' if pipeline == pipelines.PIXEL_EMD.name else 'ESTMD'} ({model_run.model} model)"
                 if pipeline == pipelines.PIXEL_EMD.name:
                     pictures.pixel_emd_panel(os.path.join(stage, name), captured[t], view("c", t, t + 1)[0],
-                                             view("d", t, t + 1)[0], t=t, c_max=maxima["c"], d_max=maxima["d"],
-                                             title=title)
+                                             view("d", t, t + 1)[0], view("dh", t, t + 1)[0], view("dv", t, t + 1)[0],
+                                             t=t, preset=preset, title=title)   # c, d on the frame's robust scale
                 else:
                     pk = None if np.isnan(peaks[t, 0]) else np.asarray(peaks[t])
                     tr = None if truth is None or not np.all(np.isfinite(truth[t])) else truth[t]
-                    # Scaled to the frame's own maximum: the output is sparse and its peak varies by
+                    # On the frame's own log scale: the output is sparse and its peak varies by
                     # orders of magnitude between frames, so a clip-wide scale often shows nothing.
                     pictures.estmd_panel(os.path.join(stage, name), captured[t], view("output", t, t + 1)[0],
-                                         t=t, peak=pk, truth=tr, scale=k, out_max=None, title=title)
+                                         t=t, peak=pk, truth=tr, track=None if truth is None else truth[:t + 1],
+                                         scale=k, title=title)
                 written["panels"].append(name)
+                note(f"panel {i}/{len(chosen)}: {name} ({time.perf_counter() - t_panel:.1f} s)")
             if animate:
                 movie_bar = Progress("animation", T, enabled=progress)
                 path = pictures.animation(
                     os.path.join(stage, "animation.mp4"),
-                    lambda: _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, movie_bar), fps)
+                    lambda: _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, movie_bar, preset), fps)
                 movie_bar.close()
                 written["animation"] = None if path is None else os.path.basename(path)
             lines = list(head_lines(T, info) if callable(head_lines) else head_lines)
             lines += summary.lines(info) if figures else []
             lines += score_lines(peaks, truth) if score_lines is not None and truth is not None else []
+            if figures and degenerate.responding and model_run.model != "fixed" and pipeline == pipelines.ESTMD.name:
+                note("checking the output against the noise floor (the model on a small synthetic target)")
+            warnings = degenerate.warnings() if figures else []
+            for line in warnings:
+                print(line, file=sys.stderr)
+            lines += warnings
             with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
                 fh.write("\n".join(lines) + "\n")
             listed = written["panels"] + ([written["animation"]] if written["animation"] else []) + ["summary.txt"]
@@ -530,7 +582,11 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                             dtype=dtype, chunk_frames=chunk, shape=[T, H, W])
             npz.put("metadata", np.array(json.dumps(metadata, sort_keys=True)))
             # The commit marker: written last, and atomic_dir moves it into place last.
+            note(f"writing result.npz ({', '.join(names)})")
+            t_npz = time.perf_counter()
             npz.write(os.path.join(stage, "result.npz"), names + ["metadata"])
+            note(f"wrote result.npz ({os.path.getsize(os.path.join(stage, 'result.npz')) / 2 ** 20:.1f} MiB, "
+                 f"{time.perf_counter() - t_npz:.1f} s)")
         finally:
             npz.close()
     final = os.path.abspath(out)
@@ -583,18 +639,18 @@ def run(args):
         raise ParameterError(f"--panels must be >= 0, got {args.panels}")
     if args.chunk is not None and args.chunk < 1:
         raise ParameterError(f"--chunk must be >= 1 frames, got {args.chunk}")
-    if args.preset is not None and not pipelines.get(args.pipeline).presets:
-        raise ParameterError("--preset applies to pixel-emd only (the ESTMD has one parameter set)")
     save, save_frames = parse_save(args.save, args.pipeline, args.model)
+    overrides = from_args(args, args.pipeline, args.model)
     # Every check that needs no clip, before a long video is opened.
-    check_config(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps)
+    check_config(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps,
+                 overrides=overrides)
     truth = read_truth(args.truth) if args.truth is not None else None
     reader = open_clip(args.input, frames=rng)
     # The model returns what is saved, shown, and summed up for the summary.
     summed = ("dh", "dv") if args.pipeline == pipelines.PIXEL_EMD.name else ()
     needed = tuple(dict.fromkeys(save + DISPLAY[args.pipeline] + summed))
     model_run = open_model(args.pipeline, args.model, preset=args.preset, config_path=args.config, fps=args.fps,
-                           clip_fps=reader.fps, names=needed)
+                           clip_fps=reader.fps, names=needed, overrides=overrides)
     chunk = args.chunk or chunk_frames(args.pipeline, args.model, reader.height, reader.width)
     count = f"{reader.n_frames}" if reader.n_frames_exact else (
         f"~{reader.n_frames}" if reader.n_frames is not None else "an unknown number of")
@@ -613,12 +669,16 @@ def run(args):
         meta["truth"] = os.path.abspath(args.truth)
         meta["first_frame"] = first
 
+    rate = fps_line(info, reader.fps)
+    print(rate, file=sys.stderr)
+
     def head_lines(T, info):
         return [head,
                 f"clip: {T} frames of {reader.width}x{reader.height}"
-                + (f", frames {args.frames}" if args.frames else "")
-                + f"; fps {info['fps']:g} ({info['fps_source']})",
-                f"model time: {info['seconds']:.2f} s ({T / max(info['seconds'], 1e-9):.1f} frames/s)"]
+                + (f", frames {args.frames}" if args.frames else ""),
+                rate]\
+            + ([f"set on the command line: {', '.join(info['set'])}"] if info.get("set") else [])\
+            + [f"model time: {info['seconds']:.2f} s ({T / max(info['seconds'], 1e-9):.1f} frames/s)"]
 
     paths, lines, T = stream_run(out, args.pipeline, reader, model_run, save=save, save_frames=save_frames,
                                  dtype=args.dtype, panels=args.panels, panel_frames=panel_frames,
@@ -649,13 +709,33 @@ def _truth_lines(pipeline, first):
     return lines
 
 
+#: Where the frame rate can come from, first wins (``info["fps_source"]`` names one).
+FPS_PRECEDENCE = ("--fps", "--set", "config", "video", "default")
+_FPS_SOURCE_WORDS = {"--fps": "--fps", "--set": "--set fps=", "config": "the config's fps", "video": "the video's own rate",
+                     "default": "the default"}
+
+
+def fps_line(info, clip_fps):
+    """``fps 60 (the video's own rate; precedence: ...)``, with a note when a config's fps
+    overrides a video's different rate."""
+    src = info["fps_source"]
+    line = (f"fps {info['fps']:g} (from {_FPS_SOURCE_WORDS[src]}; precedence: "
+            + " > ".join(_FPS_SOURCE_WORDS[s] for s in FPS_PRECEDENCE) + ")")
+    if src in ("config", "--set") and clip_fps and abs(clip_fps - info["fps"]) > 1e-6 * clip_fps:
+        line += f"; note: the video says {clip_fps:g} fps"
+    return line
+
+
 def _argv(args):
     parts = [args.pipeline, args.input, "--out", args.out, "--model", args.model]
     for flag, value in (("--preset", args.preset), ("--config", args.config), ("--fps", args.fps),
+                        *((f"--{n}", getattr(args, n, None)) for n in SHORTCUTS),
                         ("--frames", args.frames), ("--panel-frames", args.panel_frames),
                         ("--save", args.save), ("--chunk", args.chunk), ("--truth", args.truth)):
         if value is not None:
             parts += [flag, str(value)]
+    for text in getattr(args, "set", None) or ():
+        parts += ["--set", text]
     if args.dtype != "float32":
         parts += ["--dtype", args.dtype]
     return parts
