@@ -19,7 +19,7 @@ from emdfx_base.errors import InputError, ParameterError
 from . import __version__
 
 # Order is the order of ``emdfx --help``.
-COMMANDS = ["run", "demo", "sweep", "formats", "check", "vectors", "verify", "optimize", "synth"]
+COMMANDS = ["run", "demo", "sweep", "formats", "check", "vectors", "verify", "optimize", "synth", "formal"]
 
 
 class Terminated(BaseException):
