@@ -12,8 +12,13 @@ import pytest
 from testvectors import stimuli, vectors
 
 
-def _export(folder, pipeline, stimulus):
-    vectors.write_vectors(folder, pipeline, stimuli.make(stimulus, T=4, H=12, W=16).frames, seed=3)
+TESTS = ("stream_bit_exact", "reset_mid_stream", "short_line_fault", "long_line_fault", "short_frame_fault",
+         "long_frame_fault", "sof_mid_line_fault", "reset_after_fault")
+
+
+def _export(folder, pipeline, stimulus, external_stores=False):
+    vectors.write_vectors(folder, pipeline, stimuli.make(stimulus, T=4, H=12, W=16).frames, seed=3,
+                          external_stores=external_stores)
     return folder
 
 
@@ -32,8 +37,8 @@ def test_cocotb_testbench_passes(tmp_path, pipeline, stimulus):
     folder = _export(tmp_path / pipeline, pipeline, stimulus)
     code, out = _run(folder)
     assert code == 0, out[-4000:]
-    assert "PASS: 3 of 3 cocotb tests passed" in out
-    for test in ("stream_bit_exact", "reset_mid_stream", "short_line_fault"):
+    assert f"PASS: {len(TESTS)} of {len(TESTS)} cocotb tests passed" in out
+    for test in TESTS:
         assert re.search(rf"test_dut\.{test}\s+PASS", out), out[-4000:]
     # The run's build products do not count as extra files of the export.
     assert vectors.verify(folder) == []
@@ -53,3 +58,18 @@ def test_cocotb_testbench_passes(tmp_path, pipeline, stimulus):
         assert "MISMATCH frame 1 row 2 col 3" in out
         assert "1 mismatching output words" in out
         assert "FAIL: 0 of 1 cocotb tests passed" in out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pipeline, stimulus", [("pixel-emd", "moving_bar"), ("estmd", "small_target")])
+def test_cocotb_testbench_with_external_stores(tmp_path, pipeline, stimulus):
+    # The frame stores are ports: the bench's memory models hold the temporal state, so a stream
+    # is bit-exact only if they follow the documented timing (and after a reset and a fault too).
+    folder = _export(tmp_path / pipeline, pipeline, stimulus, external_stores=True)
+    assert set(vectors.json.loads((folder / "manifest.json").read_text())["external_stores"])
+    subset = ("stream_bit_exact", "reset_mid_stream", "reset_after_fault")
+    code, out = _run(folder, "--tests", ",".join(subset))
+    assert code == 0, out[-4000:]
+    assert f"PASS: {len(subset)} of {len(subset)} cocotb tests passed" in out
+    for test in subset:
+        assert re.search(rf"test_dut\.{test}\s+PASS", out), out[-4000:]

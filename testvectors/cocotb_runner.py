@@ -75,7 +75,7 @@ def main(argv=None):
         runner.build(sources=[os.path.join(HERE, "dut.v")], hdl_toplevel=module, build_dir=build_dir,
                      build_args=["-Wno-fatal", "-O2"], timescale=("1ns", "1ps"))
         results = runner.test(hdl_toplevel=module, test_module="test_dut", build_dir=build_dir, test_dir=HERE,
-                              testcase=args.tests)
+                              testcase=args.tests.split(",") if args.tests else None)
     n_tests, n_failed = get_results(results)
     print(f"{'PASS' if n_failed == 0 and n_tests else 'FAIL'}: {n_tests - n_failed} of {n_tests} cocotb tests passed")
     return 0 if n_failed == 0 and n_tests else 1

@@ -13,9 +13,18 @@ Tests:
   reported with frame/row/column. ``status`` is 0 and ``overflow`` the expected value.
 * ``reset_mid_stream``: a reset in the middle of the stream, then the whole stimulus again,
   bit-exact (frame-0 semantics after reset).
-* ``short_line_fault``: one line of the last frame ends early (``tlast``); the output frames
-  stay well formed (every line ``W`` beats with ``tlast``, ``H`` lines, ``tuser`` on the first
-  beat only), frames before the broken one are exact, and ``status`` is ``short_line`` only.
+* ``short_line_fault``, ``long_line_fault``, ``short_frame_fault``, ``long_frame_fault``,
+  ``sof_mid_line_fault``: the five framing faults the hardware detects (docs/hardware-interface.md),
+  each in the last frame of the stimulus, then one good frame: the output frames stay well formed
+  (every line ``W`` beats with ``tlast``, ``H`` lines, ``tuser`` on the first beat only), the
+  frames before the broken one are exact, and ``status`` holds exactly the fault's bits (a stray
+  ``tuser`` mid-line sets ``sof_mid_line`` and ``short_line``, as documented).
+* ``reset_after_fault``: a fault sets a status bit; a reset clears it, and the whole stimulus
+  after it is bit-exact.
+
+A folder exported with ``--external-stores`` has its frame stores as ports: the bench connects
+each to a memory model with the documented timing (one clock read latency, the read data held
+until the next read, read before write on the same edge).
 
 A protocol monitor runs in every test: ``m_axis_tvalid`` and the payload (``tdata``, ``tuser``,
 ``tlast``) held while ``tvalid & !tready`` (on both streams), and no X/Z on any output after
@@ -39,7 +48,9 @@ W, H, T = (MANIFEST["input"][k] for k in ("width", "height", "frames"))
 W_OUT, H_OUT, T_OUT = (MANIFEST["output"][k] for k in ("width", "height", "frames"))
 SEED = int(os.environ.get("EMDFX_SEED", MANIFEST["testbench"]["seed"]))
 PAUSE = float(os.environ.get("EMDFX_PAUSE", "0.25"))
-SHORT_LINE = 1 << 0          # status bit 0 (docs/hardware-interface.md)
+# status bits (docs/hardware-interface.md, hdl.framing.FramingStatus), low bit first
+SHORT_LINE, LONG_LINE, SHORT_FRAME, LONG_FRAME, SOF_MID_LINE = (1 << k for k in range(5))
+STORES = MANIFEST.get("external_stores") or {}
 RESET_CYCLES = 4
 
 
@@ -111,6 +122,30 @@ class Bench:
         self.rng = rng
         self.out_of_reset = False
         cocotb.start_soon(self.monitor())
+        for name in STORES:
+            cocotb.start_soon(self.memory(name))
+
+    async def memory(self, name):
+        """Memory model of an external frame store (hdl.frame_store.FrameStorePort timing): on an
+        edge with ``read_en`` the word at ``read_addr`` appears on ``read_data`` after the edge and
+        stays until the next read; a write of the same edge is not seen (read before write)."""
+        d = self.dut
+        port = {f: getattr(d, f"{name}_{f}") for f in ("read_addr", "read_en", "read_data", "write_addr",
+                                                       "write_data", "write_en")}
+        words = {}
+        port["read_data"].value = 0
+        await RisingEdge(d.aclk)
+        while True:
+            await ReadOnly()                  # what the next edge samples
+            read = str(port["read_en"].value) == "1"
+            write = str(port["write_en"].value) == "1"
+            raddr = int(port["read_addr"].value) if read else None
+            waddr, wdata = (int(port["write_addr"].value), int(port["write_data"].value)) if write else (None, None)
+            await RisingEdge(d.aclk)
+            if read:
+                port["read_data"].value = words.get(raddr, 0)
+            if write:
+                words[waddr] = wdata
 
     async def reset(self):
         self.dut.aresetn.value = 0
@@ -236,16 +271,40 @@ async def reset_mid_stream(dut):
     bench.check_protocol()
 
 
-@cocotb.test()
-async def short_line_fault(dut):
-    bench = Bench(dut, SEED + 2)
-    await bench.reset()
+def faulty_lines(kind):
+    """Input lines: the stimulus with one framing fault of ``kind`` in its last frame, then the
+    first frame again (the restart); returns ``(lines, status bits the fault sets)``."""
     lines = lines_of(beats("stimulus"))
     bad_frame = T - 1
-    bad = bad_frame * H + H // 2
-    cut = lines[bad][:max(1, W // 2)]
-    lines[bad] = cut[:-1] + [(cut[-1][0], cut[-1][1], 1)]
-    lines += lines_of(beats("stimulus"))[:H]      # one good frame after the fault: the restart
+    bad = bad_frame * H + H // 2              # a line in the middle of the last frame
+    first_line = bad_frame * H
+    if kind == "short_line":                  # tlast before the last column
+        cut = lines[bad][:max(1, W // 2)]
+        lines[bad] = cut[:-1] + [(cut[-1][0], cut[-1][1], 1)]
+        bits = SHORT_LINE
+    elif kind == "long_line":                 # no tlast on the last column: two lines in one
+        lines[bad] = lines[bad][:-1] + [(lines[bad][-1][0], 0, 0)] + lines[bad + 1]
+        del lines[bad + 1]
+        bits = LONG_LINE
+    elif kind == "short_frame":               # the next frame's tuser after H // 2 lines
+        del lines[first_line + max(1, H // 2):first_line + H]
+        bits = SHORT_FRAME
+    elif kind == "long_frame":                # one line more than H, without tuser
+        lines.insert(first_line + H, [(b[0], 0, b[2]) for b in lines[first_line + H - 1]])
+        bits = LONG_FRAME
+    elif kind == "sof_mid_line":              # a stray tuser inside a good line
+        k = max(1, W // 2)
+        lines[bad] = lines[bad][:k] + [(lines[bad][k][0], 1, lines[bad][k][2])] + lines[bad][k + 1:]
+        bits = SOF_MID_LINE | SHORT_LINE      # the frame it starts ends its first line early
+    else:
+        raise ValueError(kind)
+    return lines + lines_of(beats("stimulus"))[:H], bits
+
+
+async def run_fault(dut, kind, seed):
+    bench = Bench(dut, seed)
+    await bench.reset()
+    lines, bits = faulty_lines(kind)
     await bench.send_lines(lines)
     await bench.drain()
     got = [received_beats(bench.sink.recv_nowait()) for _ in range(bench.sink.count())]
@@ -257,12 +316,47 @@ async def short_line_fault(dut):
     assert len(got) % H_OUT == 0, f"{len(got)} output lines: not whole frames of {H_OUT}"
     # Output frames finished before the broken input frame began are the exact results.
     want = beats("expected")
-    exact = max(0, bad_frame - 1 - MANIFEST["frame_delay"]) * W_OUT * H_OUT
+    exact = max(0, T - 2 - MANIFEST["frame_delay"]) * W_OUT * H_OUT
     flat = [b for line in got for b in line]
     mismatches = compare(flat[:exact], want[:exact], log)
     assert mismatches == 0, f"{mismatches} mismatches in the output frames before the fault"
     status = int(dut.status.value)
-    assert status == SHORT_LINE, f"status = {status:#x}, expected {SHORT_LINE:#x} (short_line)"
-    log.info("%d output frames well formed after a short line in frame %d; status %#x",
-             len(got) // H_OUT, bad_frame, status)
+    assert status == bits, f"status = {status:#x}, expected {bits:#x} ({kind})"
+    log.info("%d output frames well formed after a %s fault in frame %d; status %#x",
+             len(got) // H_OUT, kind, T - 1, status)
+    bench.check_protocol()
+    return bench
+
+
+@cocotb.test()
+async def short_line_fault(dut):
+    await run_fault(dut, "short_line", SEED + 2)
+
+
+@cocotb.test()
+async def long_line_fault(dut):
+    await run_fault(dut, "long_line", SEED + 3)
+
+
+@cocotb.test()
+async def short_frame_fault(dut):
+    await run_fault(dut, "short_frame", SEED + 4)
+
+
+@cocotb.test()
+async def long_frame_fault(dut):
+    await run_fault(dut, "long_frame", SEED + 5)
+
+
+@cocotb.test()
+async def sof_mid_line_fault(dut):
+    await run_fault(dut, "sof_mid_line", SEED + 6)
+
+
+@cocotb.test()
+async def reset_after_fault(dut):
+    bench = await run_fault(dut, "long_line", SEED + 7)
+    await bench.reset()
+    assert int(dut.status.value) == 0, f"status = {int(dut.status.value):#x} after reset"
+    await run_whole_stream(bench)
     bench.check_protocol()
