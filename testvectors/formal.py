@@ -218,16 +218,16 @@ def _yosys_script(prefix, abstract):
         "read_rtlil design.il",
         "prep -flatten -top formal",
         "memory_nordff",
+        "async2sync", "dffunmap",      # every flip-flop a plain $dff (enables and resets as logic)
         # registered: the forward combinational cone of the inputs reaches no output.
-        f"tee -q -o comb_paths.txt select -list i:* %co*:-$dff,$adff,$sdff,$dffe,$sdffe,$adffe"
-        f":-$mem_v2[WR_ADDR,WR_DATA,WR_EN,WR_CLK] o:* %i",
+        "tee -q -o comb_paths.txt select -list i:* %co*:-$dff,$ff:-$mem_v2[WR_ADDR,WR_DATA,WR_EN,WR_CLK] o:* %i",
     ]
     if abstract:
         data = f"w:{prefix}.output_slice.i__payload.data"
         lines += [
             f"select -assert-min 1 {data}",
             f"cutpoint {data} w:{prefix}.*.overflow",
-            "async2sync", "dffunmap", "opt_clean",
+            "opt_clean",
             # The output register holds data and framing bits in one word: split it (and its
             # input multiplexers) into bits so that the cut data bits and what fed them go.
             f"simplemap w:{prefix}.output_slice.i__payload %ci*:+$dff,$mux",
