@@ -6,6 +6,7 @@ selectivity, detection over clutter) on small synthetic clips built here.
 
 import dataclasses
 import math
+import os
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from golden.estmd import (
     lobula, medulla_split, peak_position, photoreceptor, receptor_sampling, retina_blur,
 )
 from golden.lowpass import alpha
+from testvectors import stimuli
 
 # --- stimuli ----------------------------------------------------------------------------------
 
@@ -506,3 +508,20 @@ def test_stepper_flush_and_shape_checks():
     assert st.flush().output.shape == (0, 6, 6)
     with pytest.raises(InputError, match="pixels after chunks"):
         st.process(np.zeros((1, 6, 7), np.uint8))
+
+
+def test_estmd_output_is_pinned_to_1e12_of_its_recorded_values():
+    # tests/golden_estmd_pin.npz: every stage of golden.estmd on a small synthetic target clip
+    # (testvectors.stimuli.small_target(T=10, H=18, W=24, seed=3)), recorded before the model was
+    # sped up (issue #18). A faster implementation may reorder floating-point operations, but each
+    # stage stays within 1e-12 of its recorded values (relative to the stage's largest magnitude).
+    pin = np.load(os.path.join(os.path.dirname(__file__), "golden_estmd_pin.npz"))
+    clip = stimuli.small_target(T=10, H=18, W=24, seed=3).frames
+    np.testing.assert_array_equal(clip, pin["frames"])
+    for polarity in ("dark", "both"):
+        got = estmd(clip, ESTMDParams(polarity=polarity))
+        for name in got.FIELDS:
+            ref = pin[f"{polarity}_{name}"]
+            scale = np.abs(ref).max()
+            assert scale > 0, name
+            assert np.abs(getattr(got, name) - ref).max() <= 1e-12 * scale, (polarity, name)
