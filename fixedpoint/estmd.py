@@ -28,7 +28,7 @@ from .formats import fit_code, lp_step, q_code, round_shift
 from .result import IntResult
 
 __all__ = [
-    "estmd", "ESTMDStepper", "COUNTERS", "STATE_WORDS", "OUTPUT_FORMATS", "format_code", "lp_update", "lipetz_divide",
+    "estmd", "ESTMDStepper", "COUNTERS", "OUTPUTS", "STATE_WORDS", "BAND_ROWS", "OUTPUT_FORMATS", "format_code", "lp_update", "lipetz_divide",
     "receptor_sampling", "retina_blur", "fdsr_step", "lateral_inhibition", "lobula",
 ]
 
@@ -37,6 +37,11 @@ COUNTERS = ("retina", "adapt_state", "pow_addr", "photoreceptor", "lamina_state"
             "fdsr_state", "fdsr", "li", "lobula_state", "output")
 (_RETINA, _ADAPT, _ADDR, _PHOTO, _LAMINA, _LMC, _FDSR_STATE, _FDSR, _LI, _LOBULA,
  _OUTPUT) = range(len(COUNTERS))
+
+#: The arrays of a result, in kernel order (:func:`estmd`'s ``outputs`` picks from them).
+OUTPUTS = ("retina", "adapt", "photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output")
+# Outputs that the kernel needs only a row at a time (not kept: no frame of storage).
+_ROW_LOCAL = ("retina", "adapt", "photoreceptor", "lmc")
 
 #: Output name -> the config stage whose format its words are in.
 OUTPUT_FORMATS = {
@@ -133,37 +138,59 @@ def receptor_sampling(frame, k, R):
 
 
 @numba.njit(cache=True)
-def retina_blur(R, wts, gauss_scale, FR, I):
-    """``I = q_retina(sum w[i,j] R[y+i-c, x+j-c], gauss.scale)``, zero padding. Returns overflows."""
+def _retina_blur_row(R, y, wts, gauss_scale, FR, out):
+    """Row ``y`` of :func:`retina_blur` into ``out``: the border pixels by the general rule, the
+    inside unrolled for the default 3x3 (a straight loop). Returns its overflows."""
     h, w = R.shape
     n = wts.shape[0]
     c = n // 2
-    count = 0
-    for y in range(h):
-        inner_y = c <= y < h - c
-        for x in range(w):
-            acc = np.int64(0)
-            if n == 3 and inner_y and 1 <= x < w - 1:  # the default blur, unrolled
-                acc = (wts[0, 0] * R[y - 1, x - 1] + wts[0, 1] * R[y - 1, x]
-                       + wts[0, 2] * R[y - 1, x + 1] + wts[1, 0] * R[y, x - 1]
-                       + wts[1, 1] * R[y, x] + wts[1, 2] * R[y, x + 1]
-                       + wts[2, 0] * R[y + 1, x - 1] + wts[2, 1] * R[y + 1, x]
-                       + wts[2, 2] * R[y + 1, x + 1])
-            elif inner_y and c <= x < w - c:
+    n_ret = 0
+    inner_y = c <= y < h - c
+    for x in range(w):
+        if inner_y and c <= x < w - c:
+            continue
+        acc = np.int64(0)
+        for i in range(n):
+            yy = y + i - c
+            if 0 <= yy < h:
+                for j in range(n):
+                    xx = x + j - c
+                    if 0 <= xx < w:
+                        acc += wts[i, j] * R[yy, xx]
+        v, o = _q(acc, gauss_scale, FR)
+        out[x] = v
+        n_ret += o
+    if inner_y:
+        if n == 3:
+            w00, w01, w02 = wts[0, 0], wts[0, 1], wts[0, 2]
+            w10, w11, w12 = wts[1, 0], wts[1, 1], wts[1, 2]
+            w20, w21, w22 = wts[2, 0], wts[2, 1], wts[2, 2]
+            r0, r1, r2 = R[y - 1], R[y], R[y + 1]
+            for x in range(1, w - 1):
+                acc = (w00 * np.int64(r0[x - 1]) + w01 * np.int64(r0[x]) + w02 * np.int64(r0[x + 1])
+                       + w10 * np.int64(r1[x - 1]) + w11 * np.int64(r1[x]) + w12 * np.int64(r1[x + 1])
+                       + w20 * np.int64(r2[x - 1]) + w21 * np.int64(r2[x]) + w22 * np.int64(r2[x + 1]))
+                v, o = _q(acc, gauss_scale, FR)
+                out[x] = v
+                n_ret += o
+        else:
+            for x in range(c, w - c):
+                acc = np.int64(0)
                 for i in range(n):
                     for j in range(n):
                         acc += wts[i, j] * R[y + i - c, x + j - c]
-            else:
-                for i in range(n):
-                    yy = y + i - c
-                    if 0 <= yy < h:
-                        for j in range(n):
-                            xx = x + j - c
-                            if 0 <= xx < w:
-                                acc += wts[i, j] * R[yy, xx]
-            v, o = _q(acc, gauss_scale, FR)
-            I[y, x] = v
-            count += o
+                v, o = _q(acc, gauss_scale, FR)
+                out[x] = v
+                n_ret += o
+    return n_ret
+
+
+@numba.njit(cache=True)
+def retina_blur(R, wts, gauss_scale, FR, I):
+    """``I = q_retina(sum w[i,j] R[y+i-c, x+j-c], gauss.scale)``, zero padding. Returns overflows."""
+    count = 0
+    for y in range(R.shape[0]):
+        count += _retina_blur_row(R, y, wts, gauss_scale, FR, I[y])
     return count
 
 
@@ -188,90 +215,161 @@ def fdsr_step(v, first, s_prev, a_fast, a_slow, a_scale, abar, abar_scale, FL, F
     return f, s, int(o), int(of)
 
 
-@numba.njit(cache=True)
-def _temporal(I, first, table, alphas, a_scale, abar, abar_scale, FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF,
-              L, X, Lc, S_on, S_off, out_L, out_P, out_Y, f_on, f_off, counts):
-    """Per-pixel stages of one frame, photoreceptor to FDSR, updating the state words in place.
+@numba.njit(cache=True, inline="always")
+def _lipetz_divide_fast(iu, lu, scale, by_float):
+    """:func:`lipetz_divide` by one hardware division: ``floor(Iu 2**scale / (Iu + Lu))``, ``0/0`` one half.
 
-    Each row goes through three loops (adapt and table, divide, lamina to FDSR) so that the
-    divider runs on a whole row at once.
+    ``by_float`` (the numerator is below ``2**53``, so exact in a double): the double quotient,
+    corrected by one where its rounding crossed an integer, so exactly the floor; otherwise the
+    64-bit integer division. Both equal the restoring division bit for bit (tested).
     """
+    den = iu + lu
+    if den == 0:
+        return np.int64(1) << (scale - 1)
+    num = iu << scale
+    if by_float:
+        q = np.int64(np.float64(num) / np.float64(den))
+        r = num - q * den
+        q -= np.int64(r < 0)
+        q += np.int64(r >= den)
+        return q
+    return num // den
+
+
+@numba.njit(cache=True)
+def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar_scale, by_float,
+               FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, L, X, Lc, S_on, S_off,
+               o_I, o_L, o_P, o_Y, f_on, f_off, cnt, rows):
+    """Row ``y`` of one frame, retina blur to FDSR, fused: the state words updated in place.
+
+    ``o_I``, ``o_L``, ``o_P``, ``o_Y``: this frame's output planes, or empty (not kept: the row
+    lives only in registers and ``i_row``). ``f_on``, ``f_off``: the frame's FDSR planes (the
+    lateral inhibition reads them next). ``cnt``: this row band's counters; ``rows``: (6, w)
+    scratch.
+    """
+    i_row, iu, lu, p_row, y_row, off_row = rows[0], rows[1], rows[2], rows[3], rows[4], rows[5]
     a_adapt, a_delay, a_lmc, a_fast, a_slow, a_lobula = alphas
-    h, w = I.shape
-    iu = np.empty(w, np.int64)
-    lu = np.empty(w, np.int64)
-    q = np.empty(w, np.int64)
-    rem = np.empty(w, np.int64)
-    den = np.empty(w, np.int64)
+    h, w = R.shape
+    cnt[_RETINA] += _retina_blur_row(R, y, wts, gauss_scale, FR, i_row)
     n_adapt = n_addr = n_photo = n_lamina = n_lmc = n_state = n_f = 0
-    for y in range(h):
+    Ly, Xy, Lcy, Sony, Soffy = L[y], X[y], Lc[y], S_on[y], S_off[y]
+    fony, foffy = f_on[y], f_off[y]
+    sh_a = FR[5] - FA[5]
+    sh_p = FP[5] - FLAM[5]
+    # Separate loops, each free of stores that depend on a flag, so that the compiler vectorises them.
+    for x in range(w):
+        # photoreceptor: adapt, then the power by table
+        Iv = i_row[x]
+        xl = round_shift(Iv, sh_a, FA[6])
+        if first:  # loop-invariant: the compiler moves it out of the loop
+            l, o = _fit(xl, FA)
+        else:
+            l, o = lp_update(Ly[x], xl, a_adapt, a_scale, FA)
+        Ly[x] = l
+        n_adapt += o
+        ai, o1 = _q(Iv, FR[5], FP_ADDR)
+        al, o2 = _q(l, FA[5], FP_ADDR)
+        n_addr += o1 + o2
+        iu[x] = table[ai]
+        lu[x] = table[al]
+    # photoreceptor: divide (branch-free, so vectorised)
+    scale = FP[5]
+    half = np.int64(1) << (scale - 1)
+    if by_float:
         for x in range(w):
-            # photoreceptor: adapt, then the power by table
-            xl = round_shift(I[y, x], FR[5] - FA[5], FA[6])
-            if first:
-                l, o = _fit(xl, FA)
-            else:
-                l, o = lp_update(L[y, x], xl, a_adapt, a_scale, FA)
-            L[y, x] = l
-            out_L[y, x] = l
-            n_adapt += o
-            ai, o1 = _q(I[y, x], FR[5], FP_ADDR)
-            al, o2 = _q(l, FA[5], FP_ADDR)
-            n_addr += o1 + o2
-            iu[x] = table[ai]
-            lu[x] = table[al]
-        # photoreceptor: divide
-        _lipetz_divide_row(iu, lu, FP[5], q, rem, den)
+            den = iu[x] + lu[x]
+            d = den if den != 0 else np.int64(1)
+            num = iu[x] << scale
+            q = np.int64(np.float64(num) / np.float64(d))
+            r = num - q * d
+            q = q - np.int64(r < 0) + np.int64(r >= d)
+            p_row[x] = q if den != 0 else half
+    else:
         for x in range(w):
-            p, o = _fit(q[x], FP)
-            out_P[y, x] = p
-            n_photo += o
+            p_row[x] = _lipetz_divide_fast(iu[x], lu[x], scale, False)
+    for x in range(w):
+        p, o = _fit(p_row[x], FP)
+        p_row[x] = p
+        n_photo += o
+    # lamina: delay lowpass, then the LMC highpass against a slower lowpass of it (the frame-0
+    # load and the update in loops of their own: the compiler vectorises a loop without branches)
+    if first:
         for x in range(w):
-            # lamina: delay lowpass, then the LMC highpass against a slower lowpass of it
-            xp = round_shift(out_P[y, x], FP[5] - FLAM[5], FLAM[6])
-            if first:
-                xv, o1 = _fit(xp, FLAM)
-                lc, o2 = _fit(xv, FLAM)
-            else:
-                xv, o1 = lp_update(X[y, x], xp, a_delay, a_scale, FLAM)
-                lc, o2 = lp_update(Lc[y, x], xv, a_lmc, a_scale, FLAM)
+            xp = round_shift(p_row[x], sh_p, FLAM[6])
+            xv, o1 = _fit(xp, FLAM)
+            lc, o2 = _fit(xv, FLAM)
             X[y, x] = xv
             Lc[y, x] = lc
             n_lamina += o1 + o2
             yv, o = _q(xv - lc, FLAM[5], FL)
-            out_Y[y, x] = yv
+            y_row[x] = yv
             n_lmc += o
-            # medulla_split, then the FDSR of each channel
-            on = yv if yv > 0 else np.int64(0)
-            off, o = _fit(-yv if yv < 0 else np.int64(0), FL)
+    else:
+        for x in range(w):
+            xp = round_shift(p_row[x], sh_p, FLAM[6])
+            xv, o1 = lp_update(X[y, x], xp, a_delay, a_scale, FLAM)
+            lc, o2 = lp_update(Lc[y, x], xv, a_lmc, a_scale, FLAM)
+            X[y, x] = xv
+            Lc[y, x] = lc
+            n_lamina += o1 + o2
+            yv, o = _q(xv - lc, FLAM[5], FL)
+            y_row[x] = yv
             n_lmc += o
-            f, s, o1, o2 = fdsr_step(on, first, S_on[y, x], a_fast, a_slow, a_scale, abar, abar_scale,
-                                     FL, FS, FF)
-            f_on[y, x] = f
-            S_on[y, x] = s
-            n_state += o1
-            n_f += o2
-            f, s, o1, o2 = fdsr_step(off, first, S_off[y, x], a_fast, a_slow, a_scale, abar, abar_scale,
-                                     FL, FS, FF)
-            f_off[y, x] = f
-            S_off[y, x] = s
-            n_state += o1
-            n_f += o2
-    counts[_ADAPT] += n_adapt
-    counts[_ADDR] += n_addr
-    counts[_PHOTO] += n_photo
-    counts[_LAMINA] += n_lamina
-    counts[_LMC] += n_lmc
-    counts[_FDSR_STATE] += n_state
-    counts[_FDSR] += n_f
+    # medulla_split, then the FDSR of each channel
+    for x in range(w):
+        yv = y_row[x]
+        off, o = _fit(-yv if yv < 0 else np.int64(0), FL)
+        n_lmc += o
+        off_row[x] = off
+    for x in range(w):
+        yv = y_row[x]
+        on = yv if yv > 0 else np.int64(0)
+        if first:
+            f, s, o1, o2 = fdsr_step(on, True, S_on[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+        else:
+            f, s, o1, o2 = fdsr_step(on, False, S_on[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+        f_on[y, x] = f
+        S_on[y, x] = s
+        n_state += o1
+        n_f += o2
+    for x in range(w):
+        if first:
+            f, s, o1, o2 = fdsr_step(off_row[x], True, S_off[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+        else:
+            f, s, o1, o2 = fdsr_step(off_row[x], False, S_off[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+        f_off[y, x] = f
+        S_off[y, x] = s
+        n_state += o1
+        n_f += o2
+    if o_I.shape[0] > 0:
+        o_I[y, :] = i_row
+    if o_L.shape[0] > 0:
+        o_L[y, :] = Ly
+    if o_P.shape[0] > 0:
+        o_P[y, :] = p_row
+    if o_Y.shape[0] > 0:
+        o_Y[y, :] = y_row
+    cnt[_ADAPT] += n_adapt
+    cnt[_ADDR] += n_addr
+    cnt[_PHOTO] += n_photo
+    cnt[_LAMINA] += n_lamina
+    cnt[_LMC] += n_lmc
+    cnt[_FDSR_STATE] += n_state
+    cnt[_FDSR] += n_f
 
 
 @numba.njit(cache=True)
-def lateral_inhibition(f, centre, ring, FF, FLI, g):
-    """``g = q_li(max(centre f + ring * (sum of the 5x5 outer ring), 0), fdsr.scale)``. Returns overflows."""
+def lateral_inhibition(f, centre, ring, FF, FLI, g, y0=0, y1=-1):
+    """``g = q_li(max(centre f + ring * (sum of the 5x5 outer ring), 0), fdsr.scale)``. Returns overflows.
+
+    Rows ``y0 .. y1 - 1`` of ``g`` only (``y1 = -1``: to the last row), so that row bands run
+    on several cores; ``f`` is the whole frame.
+    """
     h, w = f.shape
     count = 0
-    for y in range(h):
+    if y1 < 0:
+        y1 = h
+    for y in range(y0, y1):
         inner_y = 2 <= y < h - 2
         for x in range(w):
             ring_sum = np.int64(0)
@@ -308,32 +406,47 @@ def _delayed(d, g, first, a_lobula, a_scale, FLI, FD):
 
 
 @numba.njit(cache=True)
-def lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D_off, out):
+def lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D_off, out, y0=0, y1=-1):
     """``D = LP(D, g_delayed)``, then ``output = q_output(product(s), li.scale + lobula_state.scale)``.
 
     ``polarity``: 0 dark (``g_on * D_off``), 1 light (``g_off * D_on``), 2 both (their sum).
     Updates the states ``D_on``, ``D_off`` in place; returns the overflow counts
-    ``(lobula_state, output)``.
+    ``(lobula_state, output)``. Rows ``y0 .. y1 - 1`` only (``y1 = -1``: to the last row).
     """
     h, w = g_on.shape
     prod_scale = FLI[5] + FD[5]
     n_state = n_out = 0
-    for y in range(h):
-        for x in range(w):
-            acc = np.int64(0)
-            if polarity != 1:  # dark or both: g_on * LP(g_off)
+    if y1 < 0:
+        y1 = h
+    for y in range(y0, y1):
+        # One loop per polarity (and frame-0 load or update, inside _delayed), so each is a
+        # straight loop the compiler vectorises.
+        if polarity == 0:  # dark: g_on * LP(g_off)
+            for x in range(w):
                 dv, o = _delayed(D_off[y, x], g_off[y, x], first, a_lobula, a_scale, FLI, FD)
                 D_off[y, x] = dv
                 n_state += o
-                acc += g_on[y, x] * dv
-            if polarity != 0:  # light or both: g_off * LP(g_on)
+                v, o = _q(g_on[y, x] * dv, prod_scale, FO)
+                out[y, x] = v
+                n_out += o
+        elif polarity == 1:  # light: g_off * LP(g_on)
+            for x in range(w):
                 dv, o = _delayed(D_on[y, x], g_on[y, x], first, a_lobula, a_scale, FLI, FD)
                 D_on[y, x] = dv
                 n_state += o
-                acc += g_off[y, x] * dv
-            v, o = _q(acc, prod_scale, FO)
-            out[y, x] = v
-            n_out += o
+                v, o = _q(g_off[y, x] * dv, prod_scale, FO)
+                out[y, x] = v
+                n_out += o
+        else:  # both: the sum
+            for x in range(w):
+                d_off, o1 = _delayed(D_off[y, x], g_off[y, x], first, a_lobula, a_scale, FLI, FD)
+                d_on, o2 = _delayed(D_on[y, x], g_on[y, x], first, a_lobula, a_scale, FLI, FD)
+                D_off[y, x] = d_off
+                D_on[y, x] = d_on
+                n_state += o1 + o2
+                v, o = _q(g_on[y, x] * d_off + g_off[y, x] * d_on, prod_scale, FO)
+                out[y, x] = v
+                n_out += o
     return n_state, n_out
 
 
@@ -342,35 +455,66 @@ def lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D
 STATE_WORDS = ("L", "X", "Lc", "S_on", "S_off", "D_on", "D_off")
 
 
-@numba.njit(cache=True)
-def _estmd_kernel(frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale,
+#: Rows per band of the parallel loops (a band's counters are summed at the end, so any number
+#: of threads gives the same words and counts).
+BAND_ROWS = 8
+
+
+@numba.njit(cache=True, parallel=True)
+def _estmd_kernel(frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
                   polarity, li_centre, li_ring,
                   FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
                   state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
                   counts):
-    """Frames ``t0 .. t0 + T - 1`` of a clip; ``state`` (:data:`STATE_WORDS`) is carried in place."""
+    """Frames ``t0 .. t0 + T - 1`` of a clip; ``state`` (:data:`STATE_WORDS`) is carried in place.
+
+    Per frame two parallel passes over bands of :data:`BAND_ROWS` rows (``numba.prange``; the
+    frames stay in order): retina blur to FDSR per row (:func:`_front_row`), then the lateral
+    inhibition and the lobula. An output array with ``T`` frames is filled; one with 0 frames
+    (``out_I .. out_Y``) is not kept; one with 1 frame while ``T > 1`` (``out_fon .. out_out``)
+    is the per-frame scratch of a stage not kept.
+    """
     T = frames.shape[0]
-    h, w = out_I.shape[1], out_I.shape[2]
+    h, w = state.shape[1], state.shape[2]
     R = np.empty((h, w), np.int64)
     L, X, Lc, S_on, S_off, D_on, D_off = state[0], state[1], state[2], state[3], state[4], state[5], state[6]
+    nb = (h + BAND_ROWS - 1) // BAND_ROWS
+    cb = np.zeros((nb, counts.shape[0]), np.int64)
+    rows = np.empty((nb, 6, w), np.int64)
+    empty = np.empty((0, w), np.int64)
     for t in range(T):
         first = t0 + t == 0
         receptor_sampling(frames[t], k, R)
-        counts[_RETINA] += retina_blur(R, wts, gauss_scale, FR, out_I[t])
-        _temporal(out_I[t], first, table, alphas, a_scale, abar, abar_scale,
-                  FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF,
-                  L, X, Lc, S_on, S_off, out_L[t], out_P[t], out_Y[t], out_fon[t], out_foff[t], counts)
-        counts[_LI] += lateral_inhibition(out_fon[t], li_centre, li_ring, FF, FLI, out_gon[t])
-        counts[_LI] += lateral_inhibition(out_foff[t], li_centre, li_ring, FF, FLI, out_goff[t])
-        n_state, n_out = lobula(out_gon[t], out_goff[t], first, polarity, alphas[5], a_scale, FLI, FD, FO,
-                                D_on, D_off, out_out[t])
-        counts[_LOBULA] += n_state
-        counts[_OUTPUT] += n_out
+        oI = out_I[t] if out_I.shape[0] > 0 else empty
+        oL = out_L[t] if out_L.shape[0] > 0 else empty
+        oP = out_P[t] if out_P.shape[0] > 0 else empty
+        oY = out_Y[t] if out_Y.shape[0] > 0 else empty
+        f_on = out_fon[t if out_fon.shape[0] == T else 0]
+        f_off = out_foff[t if out_foff.shape[0] == T else 0]
+        g_on = out_gon[t if out_gon.shape[0] == T else 0]
+        g_off = out_goff[t if out_goff.shape[0] == T else 0]
+        o = out_out[t if out_out.shape[0] == T else 0]
+        for b in numba.prange(nb):
+            for y in range(b * BAND_ROWS, min((b + 1) * BAND_ROWS, h)):
+                _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar_scale, by_float,
+                           FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, L, X, Lc, S_on, S_off,
+                           oI, oL, oP, oY, f_on, f_off, cb[b], rows[b])
+        for b in numba.prange(nb):
+            y0, y1 = b * BAND_ROWS, min((b + 1) * BAND_ROWS, h)
+            cb[b, _LI] += lateral_inhibition(f_on, li_centre, li_ring, FF, FLI, g_on, y0, y1)
+            cb[b, _LI] += lateral_inhibition(f_off, li_centre, li_ring, FF, FLI, g_off, y0, y1)
+            n_state, n_out = lobula(g_on, g_off, first, polarity, alphas[5], a_scale, FLI, FD, FO,
+                                    D_on, D_off, o, y0, y1)
+            cb[b, _LOBULA] += n_state
+            cb[b, _OUTPUT] += n_out
+    for b in range(nb):
+        for j in range(counts.shape[0]):
+            counts[j] += cb[b, j]
 
 
 # --- public entry point ------------------------------------------------------------------------
 
-def estmd(frames_u8, config=None):
+def estmd(frames_u8, config=None, outputs=None):
     """Run the bit-exact integer ESTMD on a uint8 clip.
 
     Parameters
@@ -380,6 +524,10 @@ def estmd(frames_u8, config=None):
         integer model starts from the same 8-bit pixels as the hardware.
     config : ESTMDConfig, optional
         Float parameters and stage formats; ``ESTMDConfig.default()`` when None.
+    outputs : iterable of str, optional
+        The arrays to return (:data:`OUTPUTS`; default all). The others are not kept, which
+        saves their memory and time (``emdfx run`` keeps only what it saves); the words and the
+        overflow counts are the same.
 
     Returns
     -------
@@ -394,9 +542,10 @@ def estmd(frames_u8, config=None):
     InputError
         Not a uint8 (T, H, W) clip of at least two frames, or frames smaller than one receptor.
     ParameterError
-        ``config`` is not an ESTMDConfig (a velocity lateral inhibition is refused by the config).
+        ``config`` is not an ESTMDConfig (a velocity lateral inhibition is refused by the config),
+        or an unknown name in ``outputs``.
     """
-    return ESTMDStepper(config).process(check_clip(frames_u8, allow_float=False))
+    return ESTMDStepper(config, outputs).process(check_clip(frames_u8, allow_float=False))
 
 
 class ESTMDStepper:
@@ -411,6 +560,8 @@ class ESTMDStepper:
     Parameters
     ----------
     config : ESTMDConfig, optional
+    outputs : iterable of str, optional
+        The arrays each result holds (:data:`OUTPUTS`; default all), as :func:`estmd`.
 
     Attributes
     ----------
@@ -423,12 +574,22 @@ class ESTMDStepper:
 
     lag = 0
 
-    def __init__(self, config=None):
+    def __init__(self, config=None, outputs=None):
         if config is None:
             config = ESTMDConfig.default()
         if not isinstance(config, ESTMDConfig):
             raise ParameterError(f"config must be an ESTMDConfig, got {type(config).__name__}")
         self.config = config
+        if outputs is None:
+            outputs = OUTPUTS
+        outputs = tuple(outputs) if not isinstance(outputs, str) else (outputs,)
+        unknown = [n for n in outputs if n not in OUTPUTS]
+        if unknown or not outputs:
+            raise ParameterError(f"outputs: unknown ESTMD output(s) {', '.join(map(repr, unknown))}; "
+                                 f"choose from {', '.join(OUTPUTS)}" if unknown else "outputs: name at least one")
+        self.outputs = tuple(n for n in OUTPUTS if n in outputs)
+        # The photoreceptor division in a double is exact while its numerator is below 2**53.
+        self._by_float = (int(config.power_table.max()) << config.formats["photoreceptor"].scale) < (1 << 53)
         self.frames_in = 0
         self.frames_out = 0
         self.overflow = dict.fromkeys(COUNTERS, 0)
@@ -466,15 +627,18 @@ class ESTMDStepper:
             raise InputError(f"frames: chunk of {W}x{H} pixels after chunks of {self._shape[1]}x{self._shape[0]}")
         h, w = H // k, W // k
         fm = config.formats
-        names = ("retina", "adapt", "photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output")
-        arrays = {n: np.empty((T, h, w), np.int64) for n in names}
+        # Kept outputs: (T, h, w); the first four not kept: no storage; the others: one frame of scratch.
+        arrays = {n: np.empty((T if n in self.outputs else (0 if n in _ROW_LOCAL else 1), h, w), np.int64)
+                  for n in OUTPUTS}
         counts = np.zeros(len(COUNTERS), np.int64)
         if T:
             _estmd_kernel(np.ascontiguousarray(frames), self.frames_in, k, config.gauss_weights, fm["gauss"].scale,
                           config.power_table, self._alphas, fm["alpha"].scale,
-                          np.int64(config.constants["abar"].word), fm["abar"].scale, _POLARITY[p.polarity],
-                          _LI_CENTRE, _LI_RING, *self._codes, self._state,
-                          *(arrays[n] for n in names), counts)
+                          np.int64(config.constants["abar"].word), fm["abar"].scale, self._by_float,
+                          _POLARITY[p.polarity], _LI_CENTRE, _LI_RING, *self._codes, self._state,
+                          *(arrays[n] for n in OUTPUTS), counts)
+        names = self.outputs
+        arrays = {n: arrays[n] for n in names}
         self.frames_in += T
         self.frames_out = self.frames_in
         chunk = dict(zip(COUNTERS, counts.tolist()))
