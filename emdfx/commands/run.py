@@ -44,6 +44,7 @@ from emdfx_base.atomic import atomic_dir, atomic_write, check_out_dir
 from emdfx_base.errors import InputError, ParameterError
 
 from .. import pictures
+from . import run_many
 from ..io import ClipReader, open_clip, parse_frames
 from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, check_config, chunk_frames, open_model
 
@@ -78,6 +79,9 @@ examples:
   emdfx run estmd 'frames/*.png' --out out/estmd --fps 30 --panel-frames 10,20,30
   emdfx run estmd clip.npy --out out/fixed --model fixed --config estmd.toml --save output,output_int
   emdfx run pixel-emd clip.mp4 --out out/all --save all,frames --dtype float64
+  emdfx run estmd clip.mp4 --out out/fast --model fixed --jobs 2
+  emdfx run estmd videos/ --out out/many --model fixed --jobs 2 --no-animation
+  emdfx run pixel-emd --inputs clips.txt --out out/many --scheduler tcp://10.0.0.5:8786
 
 exit status: 0 on success, 2 on bad input or parameters (one-line message, nothing written)."""
 
@@ -87,7 +91,9 @@ def add_parser(sub):
         "run", help="run a pipeline on a clip, write result.npz and pictures",
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
-    p.add_argument("input", metavar="INPUT", help="video file, image folder or glob, or .npy clip")
+    p.add_argument("input", metavar="INPUT", nargs="?", default=None,
+                   help="video file, image folder or glob, or .npy clip; or a folder of videos (one "
+                        "result subfolder each)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; an existing emdfx output folder is replaced as a whole; "
                    "a non-empty folder that is not one is refused)")
     p.add_argument("--model", choices=MODELS, default="golden",
@@ -114,6 +120,7 @@ def add_parser(sub):
     p.add_argument("--panel-frames", metavar="LIST", default=None,
                    help="comma-separated frame numbers for the panels (overrides --panels)")
     p.add_argument("--no-animation", action="store_true", help="skip the MP4/GIF")
+    run_many.add_options(p)
     return p
 
 
@@ -566,6 +573,12 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
 
 def run(args):
     start = time.perf_counter()
+    if getattr(args, "jobs", 1) < 1:
+        raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
+    clips = run_many.clip_list(args) if hasattr(args, "inputs") else None
+    if clips is not None:
+        return run_many.run_many(args, clips)
+    run_many.set_threads(getattr(args, "jobs", 1))
     out = check_out_dir(args.out)
     rng = parse_frames(args.frames)
     panel_frames = pictures.parse_panel_frames(args.panel_frames)
