@@ -31,6 +31,7 @@ import time
 import numpy as np
 
 import pipelines
+from fixedpoint.estmd import OUTPUTS as ESTMD_OUTPUTS
 from emdfx_base.clip import check_clip
 from emdfx_base.errors import InputError, ParameterError
 from emdfx_base.toml_types import check_toml_types, param_types, read_toml
@@ -208,7 +209,13 @@ class ModelRun:
         if model == "golden":
             self._stepper = None if self.whole_clip else pipelines.get(pipeline).golden_stepper(params)
         else:
-            self._stepper = pipelines.get(pipeline).int_stepper(config)
+            stepper = pipelines.get(pipeline).int_stepper
+            keep = {n[:-4] if n.endswith("_int") else n for n in names or ()} & set(ESTMD_OUTPUTS)
+            if pipelines.get(pipeline) is pipelines.ESTMD and keep:
+                # Only the arrays asked for are kept (the others cost memory and time, not words).
+                self._stepper = stepper(config, outputs=keep)
+            else:
+                self._stepper = stepper(config)
             self.info["overflow"] = dict(self._stepper.overflow)
             self.info["formats"] = None
         self.lag = 0 if self._stepper is None else self._stepper.lag

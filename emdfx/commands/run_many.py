@@ -101,15 +101,14 @@ def subfolders(clips):
 
 
 def _task(args_dict):
-    """One clip in a worker: the one-clip ``emdfx run``; returns ``(status, message)``."""
-    from . import run as run_cmd
-
+    """One clip in a worker: the one-clip ``emdfx run`` (``args._run``, set by the CLI's parser);
+    returns ``(status, message)``."""
     args = _Namespace(**args_dict)
     set_threads(1)
     buf = io.StringIO()
     try:
         with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(io.StringIO()):
-            run_cmd.run(args)
+            args._run(args)
     except (InputError, ParameterError) as exc:
         return "failed", str(exc).splitlines()[0]
     return "ok", buf.getvalue().strip().splitlines()[-1] if buf.getvalue().strip() else "ok"
