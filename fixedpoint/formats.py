@@ -287,25 +287,20 @@ def requantize(v, shift, rounding, lo, hi, width, signed, wrap):
 
 @numba.njit(cache=True, inline="always")
 def isqrt(n):
-    """Floor of the square root of a non-negative int64, exactly (bit-by-bit, as the hardware)."""
+    """Floor of the square root of a non-negative int64, exactly (the hardware's bit-serial root).
+
+    The double-precision root, then corrected by one where it landed beside the floor: exact
+    for every ``n < 2**63`` (the root is below ``2**31.5``, and a double's root of a rounded
+    ``n`` is within one of it), and branch-free, so loops of it vectorise. Tested against the
+    exact root (``tests/test_fixedpoint_formats.py``) on edges and random values.
+    """
     if n <= 0:
         return np.int64(0)
-    # Start at the highest power of four <= n: the top set bit by binary search (six compares, as
-    # a priority encoder would find it).
-    top = np.int64(0)
-    for step in (32, 16, 8, 4, 2, 1):
-        if (n >> (top + step)) != 0:
-            top += step
-    bit = np.int64(1) << (top & ~1)
-    root = np.int64(0)
-    while bit != 0:
-        # One result bit per step; written without a branch (take = all ones when the bit is set).
-        trial = root + bit
-        take = -np.int64(n >= trial)
-        n -= trial & take
-        root = (root >> 1) + (bit & take)
-        bit >>= 2
-    return root
+    r = np.int64(np.sqrt(np.float64(n)))
+    r -= np.int64(r * r > n)
+    # 3037000499 = isqrt(2**63 - 1): one more would overflow the square
+    r += np.int64((r < 3037000499) & ((r + 1) * (r + 1) <= n))
+    return r
 
 
 # --- the same rules on a format's kernel_code() tuple (what the integer kernels call) ----------

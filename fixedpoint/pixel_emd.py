@@ -18,8 +18,9 @@ is counted for its stage.
 
 Speed: a pixel whose ``hx`` is 0 has every product, difference and root 0 (0 fits every format),
 so the kernel skips that work; the results are the same as computing it. On one core at 480x270
-this runs at about 40 Mpx/s on natural motion and 10 Mpx/s on full-frame noise (every pixel
-moving; the two bit-serial square roots dominate), see ``benchmarks/bench_fixedpoint.py``.
+this runs at about 40 Mpx/s on natural motion; on full-frame noise (every pixel moving) the two
+square roots dominate (exact, by a corrected double root), see ``benchmarks/run_all.py``. The
+rows of a frame run on ``numba.get_num_threads()`` threads.
 """
 
 from collections import namedtuple
@@ -93,12 +94,12 @@ def _root(n, shift, f):
     return _fit(isqrt(round_shift(n, shift, f[_ROUND])), f)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
     """Stages 1-2 of an input frame ``cur`` after ``prev``: strong/weak bits into ``sw``,
     3x3-dilated strong into ``dil``."""
     H, W = cur.shape
-    for y in range(H):
+    for y in numba.prange(H):
         for x in range(W):
             if first:
                 a = 0  # dp = 0 on frame 0
@@ -108,7 +109,7 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
             w = 1 if a > t_low else 0
             sw[y, x] = s | (w << 1)
     # Separable 3x3 OR with zero padding: along the row, then across rows.
-    for y in range(H):
+    for y in numba.prange(H):
         for x in range(W):
             v = sw[y, x] & 1
             if x > 0:
@@ -116,7 +117,7 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
             if x < W - 1:
                 v |= sw[y, x + 1] & 1
             tmp[y, x] = v
-    for y in range(H):
+    for y in numba.prange(H):
         for x in range(W):
             v = tmp[y, x]
             if y > 0:
@@ -126,13 +127,16 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
             dil[y, x] = v
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
     """Input frames ``t0 .. t0 + T - 1`` of a clip (``last``: and its end); the state is carried
     in place in ``bits`` (:data:`STATE_BITS`) and ``words`` (:data:`STATE_WORDS`). ``k``: the
     constants (:class:`_Constants`), ``fmt``: the stage formats (:class:`_Formats`), ``out``: the
     output arrays (:data:`_Outputs`), ``ovf``: the counters (:data:`OVERFLOW_STAGES`). Output row
-    0 is output frame ``max(t0 - lag, 0)``."""
+    0 is output frame ``max(t0 - lag, 0)``. The frames run in order; within a frame the rows run
+    on ``numba.get_num_threads()`` threads (every pixel's words depend only on its own state and
+    on the frame's earlier stages, and the counters are integer sums, so any thread count gives
+    the same result)."""
     T, H, W = frames.shape
     # Local names for the loops below (one read of each record field).
     t_low, t_high, nb_code, recursive = k.t_low, k.t_high, k.nb_code, k.recursive
@@ -160,7 +164,7 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
     d_shift = 2 * f_dir[_SCALE] - 2 * f_d[_SCALE]
     corr_s = f_corr[_SCALE]
     c_shift = 2 * corr_s - 2 * f_c[_SCALE]
-    n_lp = n_hx = n_gx = n_y = n_dir = n_corr = n_d = n_c = 0
+    rows_ovf = np.zeros((H, ovf.shape[0]), np.int64)  # counters per row, summed at the end
 
     for i in range(T + (lag if last else 0)):
         t = t0 + i
@@ -180,8 +184,9 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
         use_prev = nb_code <= 1 and tau >= 1
         use_next = nb_code == 0
 
-        # -- hysteresis and the temporal filters ---------------------------------------------
-        for y in range(H):
+        # -- hysteresis and the temporal filters (rows in parallel; the counters are sums) ----
+        for y in numba.prange(H):
+            r_lp = r_hx = r_gx = 0  # this row's counters (each row its own: no shared sum)
             for x in range(W):
                 code = swf[y, x]
                 win = d_now[y, x]
@@ -201,38 +206,42 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
                     for j in range(n_g):
                         acc_g += g_lut[j, (h >> (8 * j)) & 255]
                     hv, o = _q(acc_h, taps_scale, f_hx)
-                    n_hx += o
+                    r_hx += o
                     gv, o = _q(acc_g, taps_scale, f_gx)
-                    n_gx += o
+                    r_gx += o
                 else:
                     xin = np.int64(m) << lp_s  # the mask at the state's scale
                     if tau == 0:  # load: y[0] = x[0]
                         z1, o = _fit(xin, f_lp)
-                        n_lp += o
+                        r_lp += o
                         z2, o = _fit(z1, f_lp)
-                        n_lp += o
+                        r_lp += o
                         z3, o = _fit(z2, f_lp)
-                        n_lp += o
+                        r_lp += o
                     else:
                         z1, o = _lp(l1[y, x], xin, a_l, alpha_scale, f_lp)
-                        n_lp += o
+                        r_lp += o
                         z2, o = _lp(l2[y, x], z1, a_h, alpha_scale, f_lp)
-                        n_lp += o
+                        r_lp += o
                         z3, o = _lp(l3[y, x], z2, a_lp, alpha_scale, f_lp)
-                        n_lp += o
+                        r_lp += o
                     l1[y, x] = z1
                     l2[y, x] = z2
                     l3[y, x] = z3
                     hv, o = _q(z2, lp_s, f_hx)
-                    n_hx += o
+                    r_hx += o
                     gv, o = _q(z3, lp_s, f_gx)
-                    n_gx += o
+                    r_gx += o
                 hx_o[r, y, x] = hv
                 gx_o[r, y, x] = gv
+            rows_ovf[y, _LP] += r_lp
+            rows_ovf[y, _HX] += r_hx
+            rows_ovf[y, _GX] += r_gx
 
         # -- neighbour shift, products, pooling ----------------------------------------------
         gxf = gx_o[r]
-        for y in range(H):
+        for y in numba.prange(H):
+            r_y = r_dir = r_corr = r_d = r_c = 0
             for x in range(W):
                 hv = hx_o[r, y, x]
                 if hv == 0:
@@ -242,30 +251,30 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
                 g_d = gxf[y - shift, x] if y - shift >= 0 else 0      # for yd: gx[y-s, x]
                 g_u = gxf[y + shift, x] if y + shift < H else 0       # for yu: gx[y+s, x]
                 yr, o = _q(hv * g_r, prod_s, f_y)
-                n_y += o
+                r_y += o
                 yl, o = _q(hv * g_l, prod_s, f_y)
-                n_y += o
+                r_y += o
                 yd, o = _q(hv * g_d, prod_s, f_y)
-                n_y += o
+                r_y += o
                 yu, o = _q(hv * g_u, prod_s, f_y)
-                n_y += o
+                r_y += o
                 dh, o = _q(yr - yl, y_s, f_dir)
-                n_dir += o
+                r_dir += o
                 dv, o = _q(yd - yu, y_s, f_dir)
-                n_dir += o
+                r_dir += o
                 ch, o = _q(yl * yr, 2 * y_s, f_corr)
-                n_corr += o
+                r_corr += o
                 cv, o = _q(yu * yd, 2 * y_s, f_corr)
-                n_corr += o
+                r_corr += o
                 dd, o = _root(dh * dh + dv * dv, d_shift, f_d)
-                n_d += o
+                r_d += o
                 if c_pool == 0:
                     cc, o = _root(ch * ch + cv * cv, c_shift, f_c)
                 elif c_pool == 1:
                     cc, o = _q(ch + cv, corr_s, f_c)
                 else:
                     cc, o = _q(ch * cv, 2 * corr_s, f_c)
-                n_c += o
+                r_c += o
                 yr_o[r, y, x] = yr
                 yl_o[r, y, x] = yl
                 yd_o[r, y, x] = yd
@@ -276,17 +285,17 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
                 cv_o[r, y, x] = cv
                 c_o[r, y, x] = cc
                 d_o[r, y, x] = dd
+            rows_ovf[y, _Y] += r_y
+            rows_ovf[y, _DIR] += r_dir
+            rows_ovf[y, _CORR] += r_corr
+            rows_ovf[y, _D] += r_d
+            rows_ovf[y, _C] += r_c
 
     if T:
         prev[:, :] = frames[T - 1]
-    ovf[_LP] += n_lp
-    ovf[_HX] += n_hx
-    ovf[_GX] += n_gx
-    ovf[_Y] += n_y
-    ovf[_DIR] += n_dir
-    ovf[_CORR] += n_corr
-    ovf[_D] += n_d
-    ovf[_C] += n_c
+    for y in range(H):
+        for j in range(ovf.shape[0]):
+            ovf[j] += rows_ovf[y, j]
 
 
 def _byte_tables(taps, n_bytes):

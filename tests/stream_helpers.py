@@ -25,3 +25,18 @@ def run_chunks(stepper, frames, boundaries, names):
     parts.append(stepper.flush())
     assert stepper.frames_out == frames.shape[0]
     return {name: np.concatenate([getattr(p, name) for p in parts]) for name in names}
+
+
+def on_threads(fn, *counts):
+    """``[fn() on n numba threads for n in counts]``, the thread count restored afterwards."""
+    import numba
+
+    before = numba.get_num_threads()
+    try:
+        out = []
+        for n in counts:
+            numba.set_num_threads(n)
+            out.append(fn())
+        return out
+    finally:
+        numba.set_num_threads(before)

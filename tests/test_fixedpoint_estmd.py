@@ -502,7 +502,7 @@ from hypothesis import strategies as st  # noqa: E402
 from fixedpoint import ESTMDStepper  # noqa: E402
 from fixedpoint.estmd import STATE_WORDS  # noqa: E402
 
-from .stream_helpers import cuts, run_chunks  # noqa: E402
+from .stream_helpers import cuts, on_threads, run_chunks  # noqa: E402
 
 
 @settings(max_examples=60, deadline=None)
@@ -534,3 +534,32 @@ def test_stepper_state_and_errors():
         stepper.process(np.zeros((1, 6, 7), np.uint8))
     with pytest.raises(ParameterError, match="ESTMDConfig"):
         ESTMDStepper(golden.ESTMDParams())
+
+
+@pytest.mark.parametrize("polarity", ["dark", "both"])
+def test_threads_give_the_same_words_and_counts(polarity):
+    # Row bands run in parallel (numba prange): any thread count gives the one-thread result.
+    import numba
+    n = min(numba.config.NUMBA_NUM_THREADS, 4)
+    if n < 2:
+        pytest.skip("numba has one thread here")
+    cfg = ESTMDConfig.default(golden.ESTMDParams(polarity=polarity))
+    clip = np.random.default_rng(3).integers(0, 256, (5, 41, 23), dtype=np.uint8)  # 41 rows: 6 bands
+    one, many = on_threads(lambda: estmd(clip, cfg), 1, n)
+    for name in one.names:
+        assert np.array_equal(getattr(one, name), getattr(many, name)), name
+    assert dict(one.overflow) == dict(many.overflow)
+
+
+def test_outputs_keeps_only_the_named_arrays_with_the_same_words():
+    cfg = ESTMDConfig.default(golden.ESTMDParams(polarity="both"))
+    clip = stimuli.small_target(T=6, H=12, W=16, seed=2).frames
+    whole = estmd(clip, cfg)
+    for keep in (("output",), ("lmc", "li_off"), ("retina", "f_on", "output")):
+        got = estmd(clip, cfg, outputs=keep)
+        assert got.names == keep
+        for name in keep:
+            assert np.array_equal(getattr(got, name), getattr(whole, name)), name
+        assert dict(got.overflow) == dict(whole.overflow)
+    with pytest.raises(ParameterError, match="unknown ESTMD output"):
+        estmd(clip, cfg, outputs=("nope",))

@@ -308,3 +308,13 @@ def test_round_up_is_the_rule_of_the_compiled_round_shift(rounding):
             x = Fraction(v, 1 << shift)
             assert q + int(round_up(x - q, Fraction(1, 2), q, rounding)) == want
             assert q + int(round_up(float(x - q), 0.5, float(q), rounding)) == want
+
+
+def test_isqrt_at_every_kind_of_square_boundary():
+    # The root is taken in double precision and corrected: check k^2 - 1, k^2, k^2 + 1 and
+    # (k + 1)^2 - 1 for many large k, where a double no longer holds n exactly.
+    rng = np.random.default_rng(1)
+    k = np.concatenate([rng.integers(1 << 26, 3037000499, 3000), np.arange(3037000499 - 300, 3037000500)])
+    n = np.concatenate([k * k - 1, k * k, k * k + 1, (k + 1) * (k + 1) - 1]).astype(np.int64)
+    n = n[n >= 0]  # (k + 1)^2 - 1 wraps for the largest k
+    assert _isqrt_all(n).tolist() == [math.isqrt(int(v)) for v in n]

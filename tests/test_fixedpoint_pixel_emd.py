@@ -25,6 +25,7 @@ from emdfx_base.errors import InputError, ParameterError
 from testvectors import stimuli
 
 from . import int_reference_pixel_emd as ref
+from .stream_helpers import on_threads
 
 ROUNDINGS = ("floor", "half_up", "half_even")
 
@@ -493,3 +494,18 @@ def test_stepper_chunk_results_and_errors():
         PixelEMDStepper(cfg).flush()
     with pytest.raises(ParameterError, match="PixelEMDConfig"):
         PixelEMDStepper(golden.PixelEMDParams())
+
+
+@pytest.mark.parametrize("filters,nb", [("fir", 26), ("recursive", 8)])
+def test_threads_give_the_same_words_and_counts(filters, nb):
+    # Rows run in parallel (numba prange): any thread count gives the one-thread result.
+    import numba
+    n = min(numba.config.NUMBA_NUM_THREADS, 4)
+    if n < 2:
+        pytest.skip("numba has one thread here")
+    cfg = PixelEMDConfig(golden.PixelEMDParams.streaming(filters=filters, neighborhood=nb))
+    frames = np.random.default_rng(4).integers(0, 256, (6, 37, 29), dtype=np.uint8)  # every pixel moving
+    one, many = on_threads(lambda: pixel_emd(frames, cfg), 1, n)
+    for name in OUTPUTS:
+        assert np.array_equal(getattr(one, name), getattr(many, name)), name
+    assert dict(one.overflow) == dict(many.overflow)
