@@ -206,7 +206,8 @@ def _conv2(x, kernel, block=1):
 
     By shifted multiply-adds over the zero-padded frames (zero weights skipped), ``block``
     frames at a time so that the work stays in the processor's cache: the sum of
-    ``scipy.ndimage.convolve`` up to floating-point rounding, about four times faster.
+    ``scipy.ndimage.convolve`` up to floating-point rounding (equal on the pinned clip), about
+    twice as fast at 480x270 (ndimage's 3x3 took 2.5 ms a frame).
     """
     kernel = np.asarray(kernel, dtype=np.float64)[::-1, ::-1]  # convolution: the kernel flipped
     x = np.asarray(x, dtype=np.float64)
