@@ -104,10 +104,14 @@ def cases(T, H, W, n_threads):
 
 
 def table(rows, T, H, W):
+    """The markdown table, with the machine's load average when it was measured."""
     lines = [f"| model ({T} frames of {W}x{H}) | Mpx/s | reference | reference Mpx/s | ratio |",
              "|---|---|---|---|---|"]
     for name, ref_name, mpx_ref, mpx in rows:
         lines.append(f"| {name} | {mpx:.1f} | {ref_name} | {mpx_ref:.1f} | {mpx / mpx_ref:.2f}x |")
+    lines.append("")
+    lines.append(f"Load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs at the end of the run "
+                 f"(`python benchmarks/run_all.py`, {time.strftime('%Y-%m-%d', time.gmtime())}).")
     return "\n".join(lines)
 
 
