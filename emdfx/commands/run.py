@@ -50,6 +50,7 @@ from emdfx_base.truth import peak_track, read_truth, truth_track
 
 from .. import pictures
 from ..degenerate import MAIN, Degeneracy
+from . import run_many
 from ..io import ClipReader, open_clip, parse_frames
 from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, check_config, chunk_frames, open_model
 from ..overrides import SHORTCUTS, add_param_options, from_args
@@ -93,6 +94,9 @@ examples:
   emdfx run pixel-emd clip.mp4 --out out/all --save all,frames --dtype float64
   emdfx run estmd clip.mp4 --out out/k3 --fps 60 --subsample 3 --set blur_size=1 --polarity light
   emdfx run estmd clip.npy --out out/f --model fixed --set formats.li.frac_bits=18
+  emdfx run estmd clip.mp4 --out out/fast --model fixed --jobs 2
+  emdfx run estmd videos/ --out out/many --model fixed --jobs 2 --no-animation
+  emdfx run pixel-emd --inputs clips.txt --out out/many --scheduler tcp://10.0.0.5:8786
 
 exit status: 0 on success, 2 on bad input or parameters (one-line message, nothing written)."""
 
@@ -102,7 +106,9 @@ def add_parser(sub):
         "run", help="run a pipeline on a clip, write result.npz and pictures",
         description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=PIPELINES, help="which motion detector")
-    p.add_argument("input", metavar="INPUT", help="video file, image folder or glob, or .npy clip")
+    p.add_argument("input", metavar="INPUT", nargs="?", default=None,
+                   help="video file, image folder or glob, or .npy clip; or a folder of videos (one "
+                        "result subfolder each)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; an existing emdfx output folder is replaced as a whole; "
                    "a non-empty folder that is not one is refused)")
     p.add_argument("--model", choices=MODELS, default="golden",
@@ -137,6 +143,7 @@ def add_parser(sub):
                    help="truth track CSV frame,row,col (clip frame numbers, input pixels): scored in summary.txt "
                         "(hit: peak within 6 px in both row and column, frames >= 10 of the run; estmd: the output "
                         "peak, pixel-emd: the peak of d) and marked on the estmd panels and animation")
+    run_many.add_options(p)
     return p
 
 
@@ -632,6 +639,12 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
 
 def run(args):
     start = time.perf_counter()
+    if getattr(args, "jobs", 1) < 1:
+        raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
+    clips = run_many.clip_list(args) if hasattr(args, "inputs") else None
+    if clips is not None:
+        return run_many.run_many(args, clips)
+    run_many.set_threads(getattr(args, "jobs", 1))
     out = check_out_dir(args.out)
     rng = parse_frames(args.frames)
     panel_frames = pictures.parse_panel_frames(args.panel_frames)
