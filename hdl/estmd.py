@@ -43,14 +43,14 @@ this table against the design)::
     0                            R        receptor word R (k = 1: one beat after the
                                           input pixel)
     + c w + c + 2                blur_in  blur_size x blur_size window (hdl.window)     [w + 3]
-    + RetinaBlur.latency         I        I; the L frame store is read one beat before      [4]
-    + Photoreceptor.latency      P        P (L written back state_latency beats after)     [27]
-    + Lamina.latency             Y        Y (X, Lc store)                                   [7]
+    + RetinaBlur.latency         I        I; the L frame store is read two beats before     [4]
+    + Photoreceptor.latency      P        P (L written back state_latency beats after)     [33]
+    + Lamina.latency             Y        Y (X, Lc store)                                  [17]
     + MedullaSplit.latency       M        on, off                                           [1]
-    + FDSR.latency               F        f_on, f_off (S_on, S_off store)                   [3]
+    + FDSR.latency               F        f_on, f_off (S_on, S_off store)                   [7]
     + 2 w + 4                    G_in     two 5x5 windows                               [2 w + 4]
     + LateralInhibition.latency  G        g_on, g_off                                       [3]
-    + Lobula.latency             O        output (D store); output register                 [5]
+    + Lobula.latency             O        output (D store); output register                [12]
 
 Each stage knows its raster position from a :class:`~hdl.framing.RasterCounter` of its lag;
 positions outside the frame are not pixels (no memory write, no output, no overflow flag). A
@@ -64,8 +64,8 @@ Numbers (exact, from the properties of an instance)
 ---------------------------------------------------
 - flush beats per frame (:attr:`flush`) = ``receptor_flush + 1`` with ``receptor_flush`` the lag
   of the last stage = ``(c + 2) w + c + 6 + retina + photoreceptor + lamina + 1 + fdsr + li +
-  lobula`` latencies, i.e. ``3 w + 58`` for the default config (``S = 19`` divider). A frame takes
-  ``width * height + flush`` cycles without stalls (480 x 270, k = 1: 1498 flush beats, 1.2 %).
+  lobula`` latencies, i.e. ``3 w + 85`` for the default config (``S = 19`` divider). A frame takes
+  ``width * height + flush`` cycles without stalls (480 x 270, k = 1: 1525 flush beats, 1.2 %).
 - latency (:attr:`latency`): ``flush + 1`` beats from a pixel's input beat to its result on
   ``o`` (``k = 1``); with ``k > 1`` the receptor pipeline's ``receptor_flush`` receptor beats.
 - frame stores, bits per receptor (:attr:`store_bits`): ``L`` adapt_state (24), ``X, Lc``
@@ -76,6 +76,8 @@ Numbers (exact, from the properties of an instance)
   the Lipetz table ROM is ``2**width(pow_addr) x width(pow_data)`` bits (:attr:`table_bits`).
 """
 
+from types import SimpleNamespace
+
 from amaranth.hdl import Module, Shape, Signal
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
@@ -84,6 +86,8 @@ from fixedpoint import ESTMDConfig
 from fixedpoint.estmd import COUNTERS
 from emdfx_base.errors import ParameterError
 
+from .const_product import check_mode
+from ._signals import register
 from .fdsr import FDSR
 from .frame_store import FrameStorePort, frame_store, read_at, write_at
 from .framing import FrameController, FramingStatus, RasterCounter, drive_output_valid
@@ -145,6 +149,9 @@ class ESTMD(wiring.Component):
         Expose the four frame-store ports instead of building on-chip stores.
     debug : bool
         Add ``lmc``, ``li_on``, ``li_off`` to the output payload.
+    multiplier_mode : {"dsp", "logic"}
+        How the products with constant coefficients are built (:mod:`hdl.const_product`:
+        multiplier blocks or shift-add networks); same results, same latencies.
     """
 
     #: Frame stores, in pipeline order (L; X, Lc; S_on, S_off; D_off and/or D_on).
@@ -155,7 +162,8 @@ class ESTMD(wiring.Component):
         cls._check(config, width, height)
         return super().__new__(cls, src_loc_at=1)
 
-    def __init__(self, config, width, height, *, external_stores=False, debug=False):
+    def __init__(self, config, width, height, *, external_stores=False, debug=False, multiplier_mode="dsp"):
+        self.multiplier_mode = check_mode(multiplier_mode)
         self._build(config, width, height, external_stores, debug)
 
     @staticmethod
@@ -319,17 +327,20 @@ class ESTMD(wiring.Component):
         return at
 
     def _frame_stores(self, m, rstep, at):
-        """Frame stores, on chip or the external ports: read one beat before the unit takes the
-        sample, written back when the unit gives the new state (``state_latency`` beats later)."""
+        """Frame stores, on chip or the external ports: read two beats before the unit takes the
+        sample (the word is registered behind the read: the block RAM's output register),
+        written back when the unit gives the new state (``state_latency`` beats later). Each
+        store is ``(read_data, write_data)`` as the units see them."""
         n = self.out_width * self.out_height
         stores = {}
         for name in self.store_names:
             port = frame_store(m, name, self.store_shapes[name], n, getattr(self, name) if self.external_stores else None)
             lag_in, lat = self._state_lags[name]
-            rd, wr = at(lag_in - 1), at(lag_in + lat)
+            rd, wr = at(lag_in - 2), at(lag_in + lat)
             read_at(m, port, rstep, rd)
             write_at(m, port, rstep, wr)
-            stores[name] = port
+            stores[name] = SimpleNamespace(read_data=register(m, rstep, port.read_data, f"{name}_word", reset=False),
+                                           write_data=port.write_data)
         return stores
 
     def _retina_blur(self, m, rstep, at, r):
@@ -349,14 +360,14 @@ class ESTMD(wiring.Component):
 
     def _photoreceptor(self, m, rstep, valid, first, i, store):
         """Adaptation ``L`` (state in ``adapt_store``) and the Lipetz division: ``P``."""
-        m.submodules.photoreceptor = photo = Photoreceptor(self.config)
+        m.submodules.photoreceptor = photo = Photoreceptor(self.config, multiplier_mode=self.multiplier_mode)
         m.d.comb += [photo.en.eq(rstep), photo.valid.eq(valid), photo.first.eq(first),
                      photo.i.eq(i), photo.l_in.eq(store.read_data), store.write_data.eq(photo.l_out)]
         return photo
 
     def _lamina(self, m, rstep, valid, first, p, store):
         """The two lowpasses ``X``, ``Lc`` (state in ``lamina_store``): ``Y = X - Lc``."""
-        m.submodules.lamina = lamina = Lamina(self.config)
+        m.submodules.lamina = lamina = Lamina(self.config, multiplier_mode=self.multiplier_mode)
         m.d.comb += [lamina.en.eq(rstep), lamina.valid.eq(valid), lamina.first.eq(first), lamina.p.eq(p),
                      lamina.x_in.eq(store.read_data.x), lamina.lc_in.eq(store.read_data.lc),
                      store.write_data.x.eq(lamina.x_out), store.write_data.lc.eq(lamina.lc_out)]
@@ -372,7 +383,7 @@ class ESTMD(wiring.Component):
         """One FDSR per channel (states ``S_on``, ``S_off`` in ``fdsr_store``): ``{ch: unit}``."""
         fdsr = {}
         for ch in ("on", "off"):
-            m.submodules[f"fdsr_{ch}"] = u = FDSR(self.config)
+            m.submodules[f"fdsr_{ch}"] = u = FDSR(self.config, multiplier_mode=self.multiplier_mode)
             m.d.comb += [u.en.eq(rstep), u.valid.eq(valid), u.first.eq(first),
                          u.v.eq(getattr(split, ch)), u.s_in.eq(store.read_data[ch]),
                          store.write_data[ch].eq(u.s_out)]
@@ -398,7 +409,7 @@ class ESTMD(wiring.Component):
 
     def _lobula(self, m, rstep, valid, first, li, store):
         """Delay one channel (states ``D`` in ``lobula_store``), correlate with the other: ``output``."""
-        m.submodules.lobula = lob = Lobula(self.config)
+        m.submodules.lobula = lob = Lobula(self.config, multiplier_mode=self.multiplier_mode)
         m.d.comb += [lob.en.eq(rstep), lob.valid.eq(valid), lob.first.eq(first),
                      lob.g_on.eq(li["on"].g), lob.g_off.eq(li["off"].g)]
         for d in self._lob_channels:

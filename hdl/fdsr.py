@@ -11,6 +11,8 @@
 
 The comparator ``d > 0`` selects the coefficient of the one state multiplier; the second
 multiplier makes the output ``f = (1 - a_fast) (v - S[n-1])`` with the FDSR gain in ``abar``.
+Both are products with constants (:func:`hdl.const_product.constant_product`, in multiplier
+blocks or as shift-add networks).
 The per-pixel state ``S`` enters and leaves as ports. The ON and OFF channels are two instances.
 """
 
@@ -18,8 +20,11 @@ from amaranth.hdl import Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from .lp_update import carry, difference_stage, state_update
-from .requantize import fit, requantize, round_shift, shape_of
+from ._signals import register
+from .const_product import PRODUCT_LATENCY, check_mode, constant_product
+from .delay import delay
+from .lp_update import TAIL_LATENCY, carry, difference_stage, state_tail
+from .requantize import fit, round_shift, shape_of
 from .stream import stage_members
 
 __all__ = ["FDSR"]
@@ -28,8 +33,10 @@ __all__ = ["FDSR"]
 class FDSR(wiring.Component):
     """FDSR of one channel, one pixel per enabled clock.
 
-    Latency: 3 enabled cycles for ``f`` and for ``s_out`` (``state_latency = latency``): (1)
-    ``v'`` and ``d = v' - S``, (2) both products, (3) rounding, fits and the selects. Widths
+    Latency: ``1 + PRODUCT_LATENCY + TAIL_LATENCY`` = 7 enabled cycles for ``f`` and for
+    ``s_out`` (``state_latency = latency``): (1) ``v'`` and ``d = v' - S``, (2-4) both products,
+    (5) both roundings, (6) the state sum and the fit of ``f``, (7) the fit of ``S`` and the
+    selects. Widths
     (default ESTMD config): ``v`` 22 (s1.20 lmc word, 21 bits used), ``S`` 25 (u1.24), ``d`` 26
     signed, ``f`` 20 (u0.20 with gain 16). Two multipliers: ``a_fast``/``a_slow`` (24 bits, one of
     two constants) x ``d`` (26 bits signed), and ``abar`` (24-bit constant) x ``d`` (25 bits
@@ -40,11 +47,13 @@ class FDSR(wiring.Component):
     config : fixedpoint.ESTMDConfig
         Formats ``lmc, alpha, fdsr_state, abar, fdsr`` and the constants ``a_fast``, ``a_slow``,
         ``abar``.
+    multiplier_mode : {"dsp", "logic"}
+        How the products are built (:data:`hdl.const_product.MULTIPLIER_MODES`); same result.
 
     Attributes
     ----------
     latency, state_latency : int
-        3 and 3.
+        7 and 7.
     multipliers : dict
         ``name -> (bits, bits)`` of every multiplier's operands.
     state_bits : int
@@ -77,10 +86,11 @@ class FDSR(wiring.Component):
         The re-quantisation of ``f`` saturated or wrapped.
     """
 
-    latency = 3
-    state_latency = 3
+    latency = 1 + PRODUCT_LATENCY + TAIL_LATENCY
+    state_latency = latency
 
-    def __init__(self, config):
+    def __init__(self, config, *, multiplier_mode="dsp"):
+        self._mode = check_mode(multiplier_mode)
         f = config.formats
         self._lmc, self._S, self._alpha, self._abar, self._F = (
             f["lmc"], f["fdsr_state"], f["alpha"], f["abar"], f["fdsr"])
@@ -117,20 +127,19 @@ class FDSR(wiring.Component):
         # (2) the comparator picks the state coefficient; abar scales the positive difference
         rising = d > 0
         d_pos = d.as_unsigned()[:len(d) - 1]  # d itself where rising (its sign bit is 0 there)
-        step = d * Mux(rising, self._a_fast, self._a_slow)
-        out = d_pos * self._abar_word
-        prod_s = Signal(step.shape())
-        prod_f = Signal(out.shape())
-        with m.If(en):
-            m.d.sync += [prod_s.eq(step), prod_f.eq(out)]
-        c2 = carry(m, en, c1, rising=rising)
+        prod_s = constant_product(m, en, d, (self._a_slow, self._a_fast), rising, mode=self._mode, name="prod_s")
+        prod_f = constant_product(m, en, d_pos, self._abar_word, mode=self._mode, name="prod_f")
+        c2 = carry(m, en, c1, PRODUCT_LATENCY, rising=rising)
 
-        # (3) the state step and the output, each with its stage's rounding and overflow rule
-        upd = fit(c2["z"] + round_shift(prod_s, self._alpha.scale, S.rounding), S)
-        s_next, state_over = state_update(c2, *upd)
-        f_word, f_over = requantize(prod_f, self._abar.scale + S.scale, self._F)
-        emit = c2["rising"] & ~c2["first"]
-        valid2 = c2["valid"]
+        # (5-7) the state step and the output, each with its stage's rounding and overflow rule
+        s_next, state_over, c3 = state_tail(m, en, prod_s, c2, self._alpha.scale, S, "step")
+        f_rounded = register(m, en, round_shift(prod_f, self._abar.scale + S.scale - self._F.scale, self._F.rounding),
+                             "f_rounded")
+        f_fit, f_fit_over = fit(f_rounded, self._F)
+        f_word = register(m, en, f_fit, "f_word")
+        f_over = delay(m, en, f_fit_over, 1, name="f_over")
+        emit = c3["rising"] & ~c3["first"]
+        valid2 = c3["valid"]
         with m.If(en):
             m.d.sync += [
                 self.s_out.eq(s_next),

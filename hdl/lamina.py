@@ -13,19 +13,25 @@ from amaranth.hdl import Module
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
+from ._signals import register
+from .const_product import check_mode
 from .delay import delay
 from .lp_update import LPUpdate
-from .requantize import requantize, shape_of
+from .requantize import requantize_rounded, shape_of
 from .stream import stage_members
 
-__all__ = ["Lamina"]
+__all__ = ["Lamina", "Y_LATENCY"]
+
+#: Beats from the new ``Lc`` to ``y``: difference, rounding, overflow rule.
+Y_LATENCY = 3
 
 
 class Lamina(wiring.Component):
     """Lamina of one pixel per enabled clock.
 
-    Latency: ``y`` leaves 7 enabled cycles after ``p`` (``X`` update 3, ``Lc`` update 3, ``Y``
-    re-quantisation 1); ``x_out`` and ``lc_out`` leave ``state_latency = 6`` cycles after ``p``.
+    Latency: ``y`` leaves 17 enabled cycles after ``p`` (``X`` update 7, ``Lc`` update 7, ``Y``
+    difference, rounding and overflow rule 3); ``x_out`` and ``lc_out`` leave
+    ``state_latency = 14`` cycles after ``p``.
     Widths (default ESTMD config): ``p`` 20 (u1.19), ``X, Lc`` 25 (u1.24), ``y`` 22 (s1.20).
     Two multipliers by constants: ``a_delay`` and ``a_lmc`` (24 bits) x a 26-bit signed
     difference.
@@ -35,6 +41,8 @@ class Lamina(wiring.Component):
     config : fixedpoint.ESTMDConfig
         Formats ``photoreceptor, alpha, lamina_state, lmc`` and the coefficients ``a_delay``,
         ``a_lmc``.
+    multiplier_mode : {"dsp", "logic"}
+        How the constant products are built (:mod:`hdl.const_product`); same result.
 
     Attributes
     ----------
@@ -72,10 +80,11 @@ class Lamina(wiring.Component):
         The re-quantisation of ``Y`` saturated or wrapped.
     """
 
-    latency = 2 * LPUpdate.latency + 1
+    latency = 2 * LPUpdate.latency + Y_LATENCY
     state_latency = 2 * LPUpdate.latency
 
-    def __init__(self, config):
+    def __init__(self, config, *, multiplier_mode="dsp"):
+        self._mode = check_mode(multiplier_mode)
         f = config.formats
         self._config = config
         st = f["lamina_state"]
@@ -96,8 +105,8 @@ class Lamina(wiring.Component):
         f = c.formats
         st, A = f["lamina_state"], f["alpha"]
         m.submodules.delay_lp = lp_x = LPUpdate(shape_of(f["photoreceptor"]), f["photoreceptor"].scale, st, A,
-                                                coefficient=c.alphas["a_delay"])
-        m.submodules.lmc_lp = lp_lc = LPUpdate(shape_of(st), st.scale, st, A, coefficient=c.alphas["a_lmc"])
+                                                coefficient=c.alphas["a_delay"], multiplier_mode=self._mode)
+        m.submodules.lmc_lp = lp_lc = LPUpdate(shape_of(st), st.scale, st, A, coefficient=c.alphas["a_lmc"], multiplier_mode=self._mode)
         n = LPUpdate.latency
 
         m.d.comb += [
@@ -115,15 +124,18 @@ class Lamina(wiring.Component):
             self.lc_out.eq(lp_lc.z_out),
         ]
 
-        y, over_y = requantize(x_new - lp_lc.z_out, st.scale, f["lmc"])
+        # Y in three beats: the difference, its rounding, the lmc format's overflow rule
+        diff = register(m, en, x_new - lp_lc.z_out, "y_diff")
+        y, over_y = requantize_rounded(m, en, diff, st.scale, f["lmc"], "y")
+        valid = delay(m, en, lp_lc.valid_out, Y_LATENCY - 1, name="valid_y")
         with m.If(en):
             m.d.sync += [
                 self.y.eq(y),
-                self.overflow.lmc.eq(over_y & lp_lc.valid_out),
-                self.valid_out.eq(lp_lc.valid_out),
+                self.overflow.lmc.eq(over_y & valid),
+                self.valid_out.eq(valid),
             ]
         m.d.comb += [
-            self.overflow.lamina_x.eq(delay(m, en, lp_x.overflow, n + 1, name="over_x")),
-            self.overflow.lamina_lc.eq(delay(m, en, lp_lc.overflow, 1, name="over_lc")),
+            self.overflow.lamina_x.eq(delay(m, en, lp_x.overflow, n + Y_LATENCY, name="over_x")),
+            self.overflow.lamina_lc.eq(delay(m, en, lp_lc.overflow, Y_LATENCY, name="over_lc")),
         ]
         return m

@@ -11,13 +11,14 @@ The products use the new ``D`` (this frame's ``g`` included). The per-pixel stat
 (dark, both) and ``D_on`` (light, both) enter and leave as ports.
 """
 
-from amaranth.hdl import Module, Signal
+from amaranth.hdl import Module
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .delay import delay
+from .const_product import PRODUCT_LATENCY, check_mode, signal_product
 from .lp_update import LPUpdate
-from .requantize import requantize, shape_of
+from .requantize import requantize_rounded, shape_of
 from .stream import stage_members
 
 __all__ = ["Lobula", "PAIRS"]
@@ -29,8 +30,9 @@ PAIRS = {"dark": (("off", "on"),), "light": (("on", "off"),), "both": (("off", "
 class Lobula(wiring.Component):
     """Lobula of one pixel per enabled clock.
 
-    Latency: 5 enabled cycles for ``output`` (``D`` update 3, product 1, sum and ``q_output`` 1);
-    the states leave ``state_latency = 3`` cycles after the sample. Widths (default ESTMD config,
+    Latency: 12 enabled cycles for ``output`` (``D`` update 7, product ``PRODUCT_LATENCY`` = 3
+    in limb products, sum and rounding 1, ``q_output``'s range rule 1); the states leave
+    ``state_latency = 7`` cycles after the sample. Widths (default ESTMD config,
     ``polarity = "dark"``): ``g`` 21 bits (u1.20, gain 16), ``D`` 25 (u1.24, gain 16), product 46
     bits, ``output`` 34 (u2.32, gain 32). Multipliers per correlated pair (one for dark or light,
     two for both): ``g`` (21) x ``D`` (25), and ``a_lobula`` (24-bit constant) x ``g' - D`` (26
@@ -40,11 +42,13 @@ class Lobula(wiring.Component):
     ----------
     config : fixedpoint.ESTMDConfig
         ``params.polarity``, formats ``li, alpha, lobula_state, output``, coefficient ``a_lobula``.
+    multiplier_mode : {"dsp", "logic"}
+        How the constant products are built (:mod:`hdl.const_product`); same result.
 
     Attributes
     ----------
     latency, state_latency : int
-        5 and 3.
+        12 and 7.
     channels : tuple of str
         The delayed channels whose states the unit keeps: ``("off",)``, ``("on",)`` or both.
     multipliers : dict
@@ -79,10 +83,11 @@ class Lobula(wiring.Component):
         The re-quantisation of the output saturated or wrapped.
     """
 
-    latency = LPUpdate.latency + 2
+    latency = LPUpdate.latency + PRODUCT_LATENCY + 2
     state_latency = LPUpdate.latency
 
-    def __init__(self, config):
+    def __init__(self, config, *, multiplier_mode="dsp"):
+        self._mode = check_mode(multiplier_mode)
         f = config.formats
         self._config = config
         self._pairs = PAIRS[config.params.polarity]
@@ -111,7 +116,7 @@ class Lobula(wiring.Component):
         products = []
         valid = None
         for d, g in self._pairs:
-            lp = LPUpdate(shape_of(li), li.scale, D, f["alpha"], coefficient=c.alphas["a_lobula"])
+            lp = LPUpdate(shape_of(li), li.scale, D, f["alpha"], coefficient=c.alphas["a_lobula"], multiplier_mode=self._mode)
             m.submodules[f"lp_{d}"] = lp
             m.d.comb += [
                 lp.en.eq(en), lp.valid.eq(self.valid), lp.first.eq(self.first),
@@ -121,17 +126,15 @@ class Lobula(wiring.Component):
             valid = lp.valid_out
             # the direct channel waits for the new D of the delayed one
             direct = delay(m, en, getattr(self, f"g_{g}"), n, name=f"g_{g}")
-            prod = Signal((direct * lp.z_out).shape(), name=f"prod_{g}_{d}")
-            with m.If(en):
-                m.d.sync += prod.eq(direct * lp.z_out)
-            products.append(prod)
+            products.append(signal_product(m, en, direct, lp.z_out, name=f"prod_{g}_{d}"))
             m.d.comb += self.overflow[f"lobula_state_{d}"].eq(
-                delay(m, en, lp.overflow, 2, name=f"over_{d}"))
+                delay(m, en, lp.overflow, PRODUCT_LATENCY + 2, name=f"over_{d}"))
 
         m.d.comb += self.state_valid.eq(valid)  # the D updates run in lock step
         total = products[0] if len(products) == 1 else products[0] + products[1]
-        out, over = requantize(total, li.scale + D.scale, f["output"])
-        valid2 = delay(m, en, valid, 1, name="valid_prod")
+        # the rounding adder and the range compare in two beats
+        out, over = requantize_rounded(m, en, total, li.scale + D.scale, f["output"], "output")
+        valid2 = delay(m, en, valid, PRODUCT_LATENCY + 1, name="valid_prod")
         with m.If(en):
             m.d.sync += [
                 self.output.eq(out),

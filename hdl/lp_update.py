@@ -12,9 +12,10 @@ coefficient word ``a`` (format ``alpha``, scale ``A``). The unit is a building b
 the coefficient from their :class:`~fixedpoint.ESTMDConfig`.
 
 It computes the same rule as the combinational :class:`hdl.lowpass.LowPass` of the pixelEMD, but
-pipelined in three enable-gated stages, so the multiplier (24 x 26 bits by default, two DSP48
-slices) has registers on both sides and the unit keeps the state-port interface of the ESTMD
-arithmetic units (``valid``/``state``/``overflow`` travel with the sample).
+pipelined in enable-gated stages: the product with the constant coefficient (24 x 26 bits by
+default) is :func:`hdl.const_product.constant_product`, in multiplier blocks or as a shift-add
+network (``multipliers``), with registers on both sides, and the unit keeps the state-port
+interface of the ESTMD arithmetic units (``valid``/``state``/``overflow`` travel with the sample).
 """
 
 from amaranth.hdl import Module, Mux, Signal
@@ -23,11 +24,18 @@ from amaranth.lib.wiring import In, Out
 
 from fixedpoint.formats import Format
 
+from .const_product import PRODUCT_LATENCY, check_mode, constant_product
 from .delay import delay
+from ._signals import register
 from .requantize import fit, round_shift, shape_of
 from .stream import stage_members
 
-__all__ = ["LPUpdate", "difference_stage", "carry", "state_update"]
+__all__ = ["LPUpdate", "TAIL_LATENCY", "difference_stage", "carry", "state_update", "state_tail"]
+
+#: Beats from the product to the new state: the rounded step, its sum with the state, then
+#: the state's overflow rule and the frame-0 select in the caller's output register (one carry
+#: chain per beat).
+TAIL_LATENCY = 3
 
 
 def difference_stage(m, en, xs, z_in, state, diff_shape, first, valid):
@@ -50,9 +58,9 @@ def difference_stage(m, en, xs, z_in, state, diff_shape, first, valid):
     return diff, carried
 
 
-def carry(m, en, carried, **more):
-    """``carried`` (and ``more`` signals) one beat later, for the next stage."""
-    return {name: delay(m, en, value, 1, name=f"{name}_c") for name, value in {**carried, **more}.items()}
+def carry(m, en, carried, n=1, **more):
+    """``carried`` (and ``more`` signals) ``n`` beats later, for the next stage."""
+    return {name: delay(m, en, value, n, name=f"{name}_c") for name, value in {**carried, **more}.items()}
 
 
 def state_update(carried, upd, upd_over):
@@ -62,12 +70,25 @@ def state_update(carried, upd, upd_over):
             carried["valid"] & Mux(first, carried["load_over"], upd_over))
 
 
+def state_tail(m, en, prod, carried, a_scale, state, name):
+    """The stages after the product ``a * (x' - z)``: ``rs(prod, A)`` registered, ``z +`` it
+    registered; returns ``(z_next, overflow, carried)`` for the caller's output register
+    (:func:`state_update` of the fitted sum), ``TAIL_LATENCY`` beats after ``prod``, with
+    ``carried`` advanced to that register."""
+    step = register(m, en, round_shift(prod, a_scale, state.rounding), f"{name}_step")
+    c = carry(m, en, carried)
+    total = register(m, en, c["z"] + step, f"{name}_sum")
+    c = carry(m, en, c)
+    z_next, over = state_update(c, *fit(total, state))
+    return z_next, over, c
+
+
 class LPUpdate(wiring.Component):
     """Pipelined lowpass state update, one pixel per enabled clock.
 
-    Latency: 3 enabled cycles: (1) ``x'`` and ``x' - z``, and the frame-0 load ``fit_Z(x')``;
-    (2) the product ``a * (x' - z)`` (a DSP with its output register); (3) rounding, sum and
-    ``fit_Z``.
+    Latency: ``1 + PRODUCT_LATENCY + TAIL_LATENCY`` = 7 enabled cycles: (1) ``x'`` and
+    ``x' - z``, and the frame-0 load ``fit_Z(x')``; (2-4) the product ``a * (x' - z)``
+    (:func:`~hdl.const_product.constant_product`); (5) rounding, (6) the sum, (7) ``fit_Z``.
 
     Parameters
     ----------
@@ -81,11 +102,13 @@ class LPUpdate(wiring.Component):
         Format of the coefficient word (scale ``A``; its width is the multiplier operand's).
     coefficient : int
         Constant coefficient word (in ``alpha``), as for :class:`hdl.lowpass.LowPass`.
+    multiplier_mode : {"dsp", "logic"}
+        How the product is built (:data:`hdl.const_product.MULTIPLIER_MODES`); same result.
 
     Attributes
     ----------
     latency : int
-        3.
+        7.
     multiplier : tuple of int
         ``(coefficient bits, difference bits)`` of the one multiplier (difference signed).
 
@@ -109,15 +132,16 @@ class LPUpdate(wiring.Component):
         The fit of this result changed it (qualified by ``valid_out``).
     """
 
-    latency = 3
+    latency = 1 + PRODUCT_LATENCY + TAIL_LATENCY
 
-    def __init__(self, x_shape, x_scale, state: Format, alpha: Format, *, coefficient):
+    def __init__(self, x_shape, x_scale, state: Format, alpha: Format, *, coefficient, multiplier_mode="dsp"):
         if not (alpha.lo <= coefficient <= alpha.hi) or coefficient < 0:
             raise ValueError(f"lowpass coefficient word {coefficient} must be >= 0 and fit format {alpha.label()}")
         self._x_scale = x_scale
         self._state = state
         self._a = int(coefficient)
         self._a_scale = alpha.scale
+        self._mode = check_mode(multiplier_mode)
         # The one overflow bit of a building block (as hdl.lowpass.LowPass), not a stage struct.
         members = stage_members({"x": x_shape, "z_in": shape_of(state)}, {"z_out": shape_of(state)}, first=True)
         super().__init__({**members, "overflow": Out(1)})
@@ -140,14 +164,11 @@ class LPUpdate(wiring.Component):
         diff, c1 = difference_stage(m, en, xs, self.z_in, Z, self._diff_shape, self.first, self.valid)
 
         # (2) the product with the coefficient (a constant: the word from the config)
-        prod = Signal((diff * self._a).shape())
-        with m.If(en):
-            m.d.sync += prod.eq(diff * self._a)
-        c2 = carry(m, en, c1)
+        prod = constant_product(m, en, diff, self._a, mode=self._mode, name="prod")
+        c2 = carry(m, en, c1, PRODUCT_LATENCY)
 
-        # (3) round the step, add it, apply the state's overflow rule
-        step = round_shift(prod, self._a_scale, Z.rounding)
-        z_next, overflow = state_update(c2, *fit(c2["z"] + step, Z))
+        # (5-7) round the step, add it, apply the state's overflow rule
+        z_next, overflow, c3 = state_tail(m, en, prod, c2, self._a_scale, Z, "step")
         with m.If(en):
-            m.d.sync += [self.z_out.eq(z_next), self.overflow.eq(overflow), self.valid_out.eq(c2["valid"])]
+            m.d.sync += [self.z_out.eq(z_next), self.overflow.eq(overflow), self.valid_out.eq(c3["valid"])]
         return m

@@ -16,6 +16,7 @@ from amaranth.lib.wiring import In, Out
 
 from .delay import delay
 from .divider import Divider
+from .const_product import check_mode
 from .lp_update import LPUpdate
 from .power_table import PowerTable
 from .requantize import shape_of
@@ -28,8 +29,8 @@ class Photoreceptor(wiring.Component):
     """Photoreceptor of one pixel per enabled clock.
 
     Latency: ``p`` leaves ``LPUpdate.latency + PowerTable.latency + Divider.latency`` =
-    ``3 + 2 + (S + 3)`` enabled cycles after ``i`` (``S = photoreceptor.scale``), 27 with the
-    default ESTMD config (S = 19); ``l_out`` leaves ``state_latency = 3`` enabled cycles after
+    ``7 + 4 + (S + 3)`` enabled cycles after ``i`` (``S = photoreceptor.scale``), 33 with the
+    default ESTMD config (S = 19); ``l_out`` leaves ``state_latency = 7`` enabled cycles after
     ``i``. Widths (default config): ``i`` 14 (u8.6), ``L`` 24 (u8.16), table 16384 x 18, ``p`` 20
     (u1.19). One multiplier ``a_adapt`` (24 bits, a constant) x ``I' - L`` (25 bits signed).
 
@@ -38,6 +39,8 @@ class Photoreceptor(wiring.Component):
     config : fixedpoint.ESTMDConfig
         Formats ``retina, alpha, adapt_state, pow_addr, pow_data, photoreceptor``, the
         coefficient ``a_adapt`` and the power table.
+    multiplier_mode : {"dsp", "logic"}
+        How the constant products are built (:mod:`hdl.const_product`); same result.
 
     Attributes
     ----------
@@ -82,7 +85,8 @@ class Photoreceptor(wiring.Component):
 
     state_latency = LPUpdate.latency
 
-    def __init__(self, config):
+    def __init__(self, config, *, multiplier_mode="dsp"):
+        self._mode = check_mode(multiplier_mode)
         f = config.formats
         self._config = config
         self.latency = LPUpdate.latency + PowerTable.latency + Divider.latency_for(config)
@@ -100,7 +104,7 @@ class Photoreceptor(wiring.Component):
         c = self._config
         f = c.formats
         m.submodules.adapt = adapt = LPUpdate(shape_of(f["retina"]), f["retina"].scale, f["adapt_state"], f["alpha"],
-                                              coefficient=c.alphas["a_adapt"])
+                                              coefficient=c.alphas["a_adapt"], multiplier_mode=self._mode)
         m.submodules.table = table = PowerTable(c)
         m.submodules.divider = divider = Divider(c)
 

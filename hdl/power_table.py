@@ -6,21 +6,23 @@ into the ``pow_addr`` format (its rounding, saturating or wrapping as it says; t
 saturates, so a bright ``L`` reads the last entry), and each address reads ``config.power_table``
 (words of ``(a / 2**width(pow_addr))**u`` in ``pow_data``).
 
-Hardware: one ROM (``lib.memory.Memory`` initialised from the config) with two synchronous read
-ports, one for ``I`` and one for ``L``, so both lookups of a pixel happen in the same clock: on an
-FPGA that is one true-dual-port ROM in block RAM (default: 16384 x 18 bits = 288 kbit, e.g. eight
-Xilinx RAMB36 or 16 x 18-kbit blocks).
+Hardware: one ROM per bit of the word (``lib.memory.Memory`` initialised from the config), each
+with two synchronous read ports, one for ``I`` and one for ``L``, so both lookups of a pixel happen
+in the same clock: on an FPGA that is true-dual-port ROM in block RAM (default: 18 ROMs of 16384 x
+1 bit = 288 kbit, 18 ECP5 DP16KD in their 16384 x 1 mode), with no multiplexer behind the blocks
+so that the data register is the blocks' own output register.
 """
 
-from amaranth.hdl import Module, Signal, unsigned
+from amaranth.hdl import Cat, Module, Shape
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from emdfx_base.errors import ParameterError
 
+from ._signals import register
 from .delay import delay
-from .requantize import requantize, shape_of
+from .requantize import requantize_rounded, shape_of
 from .stream import stage_members
 
 __all__ = ["PowerTable"]
@@ -29,7 +31,8 @@ __all__ = ["PowerTable"]
 class PowerTable(wiring.Component):
     """Two Lipetz power lookups per enabled clock.
 
-    Latency: 2 enabled cycles (address re-quantisation register, synchronous ROM read). Default
+    Latency: 4 enabled cycles (address rounding, address overflow rule, synchronous ROM read,
+    data register). Default
     ESTMD config: ``I`` 14 bits (u8.6), ``L`` 24 bits (u8.16), addresses 14 bits (u8.6, half_up,
     saturate: ``I`` passes unchanged, ``L`` is rounded by 10 bits), ROM 16384 x 18 bits.
 
@@ -65,7 +68,7 @@ class PowerTable(wiring.Component):
         ``pow_addr`` stage per pixel; qualified by ``valid_out``).
     """
 
-    latency = 2
+    latency = 4
 
     def __init__(self, config):
         f = config.formats
@@ -84,28 +87,36 @@ class PowerTable(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         en = self.en
-        m.submodules.table = table = Memory(shape=shape_of(self._data), depth=self.depth, init=self._table)
-        port_i = table.read_port()
-        port_l = table.read_port()
+        # One 1-bit-wide ROM per table bit: each maps to whole block RAMs with no output
+        # multiplexer (16384 x 1 on an ECP5 DP16KD), so the data register right behind the read
+        # goes into the blocks' own output registers.
+        width = Shape.cast(shape_of(self._data)).width
+        ports_i, ports_l = [], []
+        for b in range(width):
+            bit = Memory(shape=1, depth=self.depth, init=[(v >> b) & 1 for v in self._table])
+            m.submodules[f"table_bit{b}"] = bit
+            ports_i.append(bit.read_port())
+            ports_l.append(bit.read_port())
 
-        word_i, over_i = requantize(self.i, self._retina.scale, self._addr)
-        word_l, over_l = requantize(self.l, self._adapt.scale, self._addr)
-        addr_i = Signal(unsigned(self._addr.width))
-        addr_l = Signal(unsigned(self._addr.width))
-        with m.If(en):
-            m.d.sync += [addr_i.eq(word_i), addr_l.eq(word_l)]
-        valid = delay(m, en, self.valid, 1, name="valid_addr")
-        over_i = delay(m, en, over_i & self.valid, 1, name="over_i")
-        over_l = delay(m, en, over_l & self.valid, 1, name="over_l")
+        # (1) the addresses rounded, (2) their overflow rule, (3) the read, (4) the words
+        word_i, over_i = requantize_rounded(m, en, self.i, self._retina.scale, self._addr, "addr_i")
+        word_l, over_l = requantize_rounded(m, en, self.l, self._adapt.scale, self._addr, "addr_l")
+        valid = delay(m, en, self.valid, 1, name="valid_round")
+        addr_i = register(m, en, word_i, "addr_i")
+        addr_l = register(m, en, word_l, "addr_l")
+        over_i = delay(m, en, over_i & valid, 2, name="over_i")
+        over_l = delay(m, en, over_l & valid, 2, name="over_l")
+        valid = delay(m, en, valid, 2, name="valid_read")
 
-        m.d.comb += [
-            port_i.addr.eq(addr_i), port_i.en.eq(en),
-            port_l.addr.eq(addr_l), port_l.en.eq(en),
-            self.iu.eq(port_i.data),
-            self.lu.eq(port_l.data),
-        ]
+        for port, addr in [(p, addr_i) for p in ports_i] + [(p, addr_l) for p in ports_l]:
+            m.d.comb += [port.addr.eq(addr), port.en.eq(en)]
+        data_i, data_l = Cat(p.data for p in ports_i), Cat(p.data for p in ports_l)
+        if self._data.signed:
+            data_i, data_l = data_i.as_signed(), data_l.as_signed()
         with m.If(en):
             m.d.sync += [
+                self.iu.eq(data_i),
+                self.lu.eq(data_l),
                 self.valid_out.eq(valid),
                 self.overflow.pow_addr_i.eq(over_i),
                 self.overflow.pow_addr_l.eq(over_l),

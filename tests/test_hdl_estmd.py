@@ -120,6 +120,19 @@ def test_bit_exact_with_and_without_stalls(name, kind, stall, debug):
     assert want["output"].any()
 
 
+@pytest.mark.parametrize("name, kind, stall", [("default", "target", 0.35), ("both_k2", "random", 0.35)])
+def test_bit_exact_with_constant_multipliers_in_logic(name, kind, stall):
+    # The shift-add (CSD) products give the same words and the same latencies as the blocks.
+    config = CONFIGS[name]
+    frames = clip(kind, SIZES[name], seed=len(name) + 1)
+    hw = run_estmd(config, frames, stall=stall, seed=4, debug=True, multiplier_mode="logic")
+    want, overflow = model(frames, config, ESTMD_DEBUG_NAMES)
+    assert hw.incomplete == 0
+    assert_same(hw, want)
+    assert hw.overflow == {k: int(v > 0) for k, v in overflow.items()}
+    assert hw.design.lags == ESTMD(config, *SIZES[name][::-1]).lags
+
+
 @pytest.mark.parametrize("name", ["default", "both_k2"])
 def test_throughput_and_flush_bound(name):
     config = CONFIGS[name]
@@ -136,13 +149,13 @@ def test_throughput_and_flush_bound(name):
     from hdl.lobula import Lobula
     c = config.params.blur_size // 2
     S = config.formats["photoreceptor"].scale
-    photo = 3 + 2 + (S + 3)     # LP update, table, divider (docs of hdl.photoreceptor)
+    photo = 7 + 4 + (S + 3)     # LP update, table, divider (docs of hdl.photoreceptor)
     retina = 4                  # 3x3 default blur (docs of hdl.retina_blur)
     window = 2                  # the line buffer's registered read (hdl.line_buffer.LAG)
     expect_flush = ((window + c * rw + c) + retina + photo + Lamina.latency + 1 + FDSR.latency
                     + (window + 2 * rw + 2) + LateralInhibition.latency + Lobula.latency + 1)
     assert d.flush == expect_flush
-    assert d.flush == 3 * rw + 58   # the docstring's figure for the default formats (S = 19)
+    assert d.flush == 3 * rw + 85   # the docstring's figure for the default formats (S = 19)
     # Without stalls every frame takes exactly W * H + flush cycles (the input slice takes frame
     # 1's sof as soon as frame 0's last pixel leaves it, before the flush); two register slices
     # add a cycle each.

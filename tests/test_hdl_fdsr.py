@@ -8,6 +8,7 @@ import pytest
 
 from fixedpoint import ESTMDConfig, Format, estmd
 from fixedpoint.formats import round_shift
+from hdl.const_product import MULTIPLIER_MODES
 from hdl.fdsr import FDSR
 from testvectors.stimuli import small_target
 
@@ -44,8 +45,9 @@ NARROW = {
 }
 
 
+@pytest.mark.parametrize("mode", MULTIPLIER_MODES)
 @pytest.mark.parametrize("formats", [None, NARROW], ids=["default", "narrow"])
-def test_random_samples_with_stalls(formats):
+def test_random_samples_with_stalls(formats, mode):
     c = ESTMDConfig(None, formats)
     fm = c.formats
     L, S = fm["lmc"], fm["fdsr_state"]
@@ -58,7 +60,7 @@ def test_random_samples_with_stalls(formats):
                 {"v": 8, "s_in": (8 << (S.scale - L.scale)) - 1, "first": 0},
                 {"v": L.hi, "s_in": 0, "first": 0}, {"v": 0, "s_in": S.hi, "first": 0},
                 {"v": L.hi, "s_in": 0, "first": 1}]
-    dut = FDSR(c)
+    dut = FDSR(c, multiplier_mode=mode)
     got, lat = run_pipeline(dut, samples, OUTPUTS, state_outputs=["s_out"], seed=61)
     want = [reference(c, s["v"], s["s_in"], s["first"]) for s in samples]
     assert got == want

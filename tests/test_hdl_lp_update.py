@@ -9,6 +9,7 @@ import pytest
 from fixedpoint import ESTMDConfig, Format
 from fixedpoint.estmd import format_code, lp_update
 from fixedpoint.formats import round_shift
+from hdl.const_product import MULTIPLIER_MODES
 from hdl.lp_update import LPUpdate
 
 from .hdl_pipeline_harness import run_pipeline
@@ -27,9 +28,9 @@ def reference(x, z, first, x_scale, Z, a, A):
     return int(word[0]), n
 
 
-def check(x_fmt, Z, a, alpha, n, seed, **kw):
+def check(x_fmt, Z, a, alpha, n, seed, mode="dsp", **kw):
     A = alpha.scale
-    dut = LPUpdate(x_fmt.width, x_fmt.scale, Z, alpha, coefficient=a)
+    dut = LPUpdate(x_fmt.width, x_fmt.scale, Z, alpha, coefficient=a, multiplier_mode=mode)
     # x_fmt unsigned in these tests; states over the whole word range
     rng = random.Random(seed)
     samples = [{"x": rng.randrange(x_fmt.hi + 1), "z_in": rng.randrange(Z.lo, Z.hi + 1),
@@ -43,15 +44,16 @@ def check(x_fmt, Z, a, alpha, n, seed, **kw):
     return got
 
 
-def test_default_adaptation_and_lamina_steps():
+@pytest.mark.parametrize("mode", MULTIPLIER_MODES)
+def test_default_adaptation_and_lamina_steps(mode):
     c = ESTMDConfig.default()
     f, al, A = c.formats, c.alphas, c.formats["alpha"]
     # photoreceptor adaptation: I (retina) into L (adapt_state), a left shift of x
-    check(f["retina"], f["adapt_state"], al["a_adapt"], A, 400, seed=20)
+    check(f["retina"], f["adapt_state"], al["a_adapt"], A, 400, seed=20, mode=mode)
     # lamina delay: P (photoreceptor) into X (lamina_state)
-    check(f["photoreceptor"], f["lamina_state"], al["a_delay"], A, 400, seed=21)
+    check(f["photoreceptor"], f["lamina_state"], al["a_delay"], A, 400, seed=21, mode=mode)
     # lobula: g (li) into D (lobula_state)
-    check(f["li"], f["lobula_state"], al["a_lobula"], A, 400, seed=22)
+    check(f["li"], f["lobula_state"], al["a_lobula"], A, 400, seed=22, mode=mode)
 
 
 @pytest.mark.parametrize("rounding, overflow", [("floor", "wrap"), ("half_even", "saturate"), ("half_up", "wrap")])
@@ -61,7 +63,7 @@ def test_narrow_state_rounds_and_overflows_by_its_rules(rounding, overflow):
     x_fmt = Format(False, 2, 6)
     Z = Format(True, 0, 3, rounding=rounding, overflow=overflow)
     a_fmt = Format(False, 0, 5)
-    got = check(x_fmt, Z, 11, a_fmt, 1200, seed=23, p_stall=0.5)
+    got = check(x_fmt, Z, 11, a_fmt, 1200, seed=23, p_stall=0.5, mode="logic")
     assert sum(g["overflow"] for g in got) > 50
 
 

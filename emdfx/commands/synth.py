@@ -17,26 +17,33 @@ __all__ = ["add_parser", "run"]
 
 DESCRIPTION = """\
 Synthesise the streaming hardware of a pipeline (default or --config FILE integer-model config, at
---width x --height) with Yosys for an ECP5 or iCE40 device and print its LUT4, flip-flop, carry,
-DSP, block-RAM and distributed-RAM counts. The frame stores are sized in the device's block RAMs
-first; if they do not fit they become external-memory ports (reported) and the rest is counted.
+--width x --height) with Yosys for an ECP5, iCE40, Nexus, Gowin or Xilinx 7-series device and print
+its LUT, flip-flop, carry, DSP, block-RAM and distributed-RAM counts. The frame stores are sized in
+the device's block RAMs first; if they do not fit they become external-memory ports (reported)
+and the rest is counted.
 On ECP5, flip-flops right behind a block-RAM read or a multiplier are moved into that block's own
 output register first, as the vendor flow does (reported; the counts are after it).
---pnr also places and routes (ECP5) at --freq MHz and reports Fmax. Slow: the tools are
-WebAssembly builds (a 16x12 instance takes a minute or two)."""
+--multipliers says where the products with constant coefficients (the ESTMD's lowpass and FDSR
+coefficients) go: dsp (multiplier blocks), logic (shift-add networks of the constants' canonical
+signed digits), or auto (blocks if they fit the device, else logic); the results are the same.
+--pnr also places and routes (ECP5, Nexus, Gowin; the Xilinx device is a Yosys estimate only) at
+--freq MHz with nextpnr --seed S and reports Fmax and the critical path. Slow: the tools are
+WebAssembly builds (a 16x12 ESTMD takes several minutes)."""
 
 EPILOG = """\
 examples:
   emdfx synth pixel-emd
   emdfx synth estmd --width 64 --height 48 --device ecp5-85k
   emdfx synth pixel-emd --device ecp5-25k --pnr --freq 150 --json pixel_emd_synth.json
+  emdfx synth estmd --device ecp5-25k --multipliers logic --pnr --seed 1
+  emdfx synth estmd --device xc7a35t
 
 exit status: 0 when the design fits the device and (with --pnr) reaches --freq (PASS), 1 when it
 does not (FAIL, the failed targets are listed) or a tool fails, 2 on a bad config or parameters."""
 
 
 def add_parser(sub):
-    from fpga.synth import DEVICES
+    from fpga.synth import DEVICES, MULTIPLIER_CHOICES
     p = sub.add_parser("synth", help="synthesise the hardware and report FPGA resources (and Fmax)",
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=pipelines.NAMES, help="which design")
@@ -44,8 +51,11 @@ def add_parser(sub):
     p.add_argument("--width", type=int, default=16, metavar="W", help="frame width (default 16)")
     p.add_argument("--height", type=int, default=12, metavar="H", help="frame height (default 12)")
     p.add_argument("--device", choices=tuple(DEVICES), default="ecp5-25k", help="target device (default ecp5-25k)")
-    p.add_argument("--pnr", action="store_true", help="also place and route (ECP5) and report Fmax")
+    p.add_argument("--multipliers", choices=MULTIPLIER_CHOICES, default="auto",
+                   help="constant multipliers in DSP blocks, in logic, or auto: blocks if they fit (default auto)")
+    p.add_argument("--pnr", action="store_true", help="also place and route (ECP5, Nexus, Gowin) and report Fmax")
     p.add_argument("--freq", type=float, default=150.0, metavar="MHZ", help="clock constraint for --pnr (default 150)")
+    p.add_argument("--seed", type=int, default=1, metavar="S", help="nextpnr placement seed for --pnr (default 1)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write the full result as JSON")
     return p
 
@@ -69,7 +79,9 @@ def report(r):
                        ("bram", "block RAMs"), ("lutram", "distributed RAM")):
         of = f" / {cap[key]}" if key in cap else ""
         lines.append(f"  {label:<16}{r[key]:>8}{of}")
-    lines.append(f"  multipliers in the Verilog: {r['multipliers']}; line buffers {r['line_buffer_bits']} bits")
+    lines.append(f"  multipliers in the Verilog: {r['multipliers']}; constant multipliers in "
+                 f"{'DSP blocks' if r['multiplier_mode'] == 'dsp' else 'logic (shift-add)'}; "
+                 f"line buffers {r['line_buffer_bits']} bits")
     packed = r.get("packed_registers")
     if packed:
         lines.append(f"  registers packed into hard blocks: {packed['bram_output_registers']} block-RAM outputs, "
@@ -80,7 +92,9 @@ def report(r):
         lines.append(f"over the device's capacity: {', '.join(r['over_capacity'])}")
     if r["freq_mhz"] is not None:
         fmax = "not reported" if r["fmax_mhz"] is None else f"{r['fmax_mhz']:.2f} MHz"
-        lines.append(f"place and route at {r['freq_mhz']:g} MHz ({r['pnr_seconds']} s): Fmax {fmax}")
+        lines.append(f"place and route at {r['freq_mhz']:g} MHz, seed {r['seed']} ({r['pnr_seconds']} s): Fmax {fmax}")
+        if r.get("critical_path"):
+            lines.append(f"  critical path: {r['critical_path']}")
     lines += verdict_lines(r)
     return lines
 
@@ -114,13 +128,15 @@ def run(args):
         raise ParameterError(f"--width and --height must be >= 2, got {args.width}x{args.height}")
     if args.pnr and not (math.isfinite(args.freq) and args.freq > 0):
         raise ParameterError(f"--freq must be a positive number of MHz, got {args.freq:g}")
+    if not 0 <= args.seed < 2**31:
+        raise ParameterError(f"--seed must be in [0, 2**31), got {args.seed}")
     if args.json:
         check_out_file(args.json, "--json")  # before the synthesis, not after
     config = _config(args)
     config.check_frame(args.width, args.height)
     try:
         r = synthesize(args.pipeline, config, args.width, args.height, args.device, pnr=args.pnr,
-                       freq=args.freq)
+                       freq=args.freq, multipliers=args.multipliers, seed=args.seed)
     except RuntimeError as exc:
         print(f"emdfx synth: {exc}")
         return 1
