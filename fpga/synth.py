@@ -126,23 +126,29 @@ MULTIPLIER_CHOICES = ("auto", "dsp", "logic")
 
 
 def _has_multiplier_mode(pipeline):
-    """The pipeline's hardware takes ``multiplier_mode`` (it has constant multipliers)."""
+    """The design's hardware takes ``multiplier_mode`` (it has constant multipliers)."""
     import inspect
-    return "multiplier_mode" in inspect.signature(pipelines.get(pipeline).hardware.__init__).parameters
+    return "multiplier_mode" in inspect.signature(pipelines.get_design(pipeline).hardware.__init__).parameters
 
 
 def _design(pipeline, config, width, height, external_stores, multiplier_mode="dsp"):
-    p = pipelines.get(pipeline)
-    config_class, design_class = p.config_class, p.hardware
-    if config is None:
-        config = config_class.default()
-    if not isinstance(config, config_class):
-        raise ParameterError(f"{pipeline}: config must be a {config_class.__name__}, got {type(config).__name__}")
+    p = pipelines.get_design(pipeline)
     options = {"external_stores": external_stores}
     if _has_multiplier_mode(pipeline):
         options["multiplier_mode"] = multiplier_mode
     elif multiplier_mode != "dsp":
         raise ParameterError(f"multipliers {multiplier_mode!r}: the {pipeline} hardware has no constant multipliers")
+    if isinstance(p, pipelines.CombinedDesign):
+        configs = p.default_configs() if config is None else tuple(config)
+        for part, c in zip(p.parts, configs, strict=True):
+            if not isinstance(c, part.config_class):
+                raise ParameterError(f"{pipeline}: configs must be ({', '.join(q.config_class.__name__ for q in p.parts)})")
+        return p.hardware(*configs, width, height, **options)
+    config_class, design_class = p.config_class, p.hardware
+    if config is None:
+        config = config_class.default()
+    if not isinstance(config, config_class):
+        raise ParameterError(f"{pipeline}: config must be a {config_class.__name__}, got {type(config).__name__}")
     return design_class(config, width, height, **options)
 
 
@@ -284,9 +290,11 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
     Parameters
     ----------
     pipeline : str
-        A name of the :mod:`pipelines` registry.
-    config : PixelEMDConfig or ESTMDConfig or None
-        The integer-model config the hardware is elaborated from (None: the default).
+        A design name of the :mod:`pipelines` registry (:data:`pipelines.DESIGN_NAMES`: a
+        pipeline or a combined design).
+    config : PixelEMDConfig or ESTMDConfig or tuple or None
+        The integer-model config the hardware is elaborated from (a combined design: one per
+        part; None: the defaults).
     width, height : int
         Frame size.
     device : str

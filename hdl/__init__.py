@@ -35,6 +35,7 @@ ESTMD stages (named as in ``golden`` and ``fixedpoint``)
     :mod:`hdl.medulla_split`, :mod:`hdl.fdsr`, :mod:`hdl.lateral_inhibition`, :mod:`hdl.lobula`
 """
 
+from .combined import PixelEMDAndESTMD
 from .emd_products import EMDProducts
 from .estmd import ESTMD
 from .frame_store import FrameStore, FrameStorePort
@@ -51,7 +52,7 @@ from .temporal_derivative import TemporalDerivative
 from .window import Window, cross_taps
 
 __all__ = [
-    "PixelEMD", "ESTMD", "result_layout", "OverflowStatus",
+    "PixelEMD", "ESTMD", "PixelEMDAndESTMD", "result_layout", "OverflowStatus",
     "frame_layout", "frame_signature",
     "FrameController", "FramingStatus", "RasterCounter",
     "LineBuffer", "Delay", "Window", "cross_taps",

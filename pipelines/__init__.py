@@ -20,7 +20,8 @@ import golden
 from emdfx_base.errors import ParameterError
 from golden.pixel_emd import PRESETS as PIXEL_EMD_PRESETS
 
-__all__ = ["Pipeline", "PIXEL_EMD", "ESTMD", "PIPELINES", "NAMES", "CONFIG_CLASSES", "get"]
+__all__ = ["Pipeline", "PIXEL_EMD", "ESTMD", "PIPELINES", "NAMES", "CONFIG_CLASSES", "get",
+           "CombinedDesign", "PIXEL_EMD_AND_ESTMD", "DESIGNS", "DESIGN_NAMES", "get_design"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,3 +132,54 @@ def get(name, what="pipeline"):
         return PIPELINES[name]
     except (KeyError, TypeError):
         raise ParameterError(f"{what} must be one of {', '.join(NAMES)}; got {name!r}") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class CombinedDesign:
+    """A hardware top level that runs several pipelines side by side on one input stream.
+
+    Only hardware (``emdfx synth``, the tests): each part keeps its own golden and integer
+    models, and each output stream of the design is bit-exact with its part's integer model.
+
+    Attributes
+    ----------
+    name : str
+        The design name (``emdfx synth NAME``).
+    parts : tuple of Pipeline
+        The pipelines, in the order the hardware takes their configs.
+    hardware_name : str
+        The top-level class in :mod:`hdl`, ``(*configs, width, height, *, external_stores=False,
+        multiplier_mode="dsp")``.
+    """
+
+    name: str
+    parts: tuple
+    hardware_name: str
+
+    @property
+    def hardware(self):
+        """The :mod:`hdl` top-level class."""
+        import hdl
+        return getattr(hdl, self.hardware_name)
+
+    def default_configs(self):
+        """The parts' default integer-model configs, in :attr:`parts` order."""
+        return tuple(p.config_class.default() for p in self.parts)
+
+
+#: The pixelEMD and the ESTMD on the same pixels (motion and small targets from one camera).
+PIXEL_EMD_AND_ESTMD = CombinedDesign(name=f"{PIXEL_EMD.name}+{ESTMD.name}", parts=(PIXEL_EMD, ESTMD),
+                                     hardware_name="PixelEMDAndESTMD")
+
+#: Every hardware top level by name: the pipelines, then the combined designs.
+DESIGNS = {**PIPELINES, PIXEL_EMD_AND_ESTMD.name: PIXEL_EMD_AND_ESTMD}
+#: The design names (``emdfx synth`` choices).
+DESIGN_NAMES = tuple(DESIGNS)
+
+
+def get_design(name, what="design"):
+    """The :class:`Pipeline` or :class:`CombinedDesign` called ``name`` (``ParameterError`` else)."""
+    try:
+        return DESIGNS[name]
+    except (KeyError, TypeError):
+        raise ParameterError(f"{what} must be one of {', '.join(DESIGN_NAMES)}; got {name!r}") from None

@@ -10,6 +10,7 @@ import json
 import math
 
 import pipelines
+from emdfx_base.errors import ParameterError
 
 from ..models import integer_config
 
@@ -37,6 +38,7 @@ examples:
   emdfx synth pixel-emd --device ecp5-25k --pnr --freq 150 --json pixel_emd_synth.json
   emdfx synth estmd --device ecp5-25k --multipliers logic --pnr --seed 1
   emdfx synth estmd --device xc7a35t
+  emdfx synth pixel-emd+estmd --device ecp5-85k --pnr
 
 exit status: 0 when the design fits the device and (with --pnr) reaches --freq (PASS), 1 when it
 does not (FAIL, the failed targets are listed) or a tool fails, 2 on a bad config or parameters."""
@@ -46,7 +48,8 @@ def add_parser(sub):
     from fpga.synth import DEVICES, MULTIPLIER_CHOICES
     p = sub.add_parser("synth", help="synthesise the hardware and report FPGA resources (and Fmax)",
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("pipeline", choices=pipelines.NAMES, help="which design")
+    p.add_argument("pipeline", choices=pipelines.DESIGN_NAMES,
+                   help=f"which design ({pipelines.PIXEL_EMD_AND_ESTMD.name}: both on one input stream)")
     p.add_argument("--config", metavar="FILE", default=None, help="integer-model TOML config (default: the default config)")
     p.add_argument("--width", type=int, default=16, metavar="W", help="frame width (default 16)")
     p.add_argument("--height", type=int, default=12, metavar="H", help="frame height (default 12)")
@@ -61,6 +64,11 @@ def add_parser(sub):
 
 
 def _config(args):
+    design = pipelines.get_design(args.pipeline)
+    if isinstance(design, pipelines.CombinedDesign):
+        if args.config:
+            raise ParameterError(f"--config: the {design.name} design is synthesised with its parts' default configs")
+        return design.default_configs()
     return integer_config(args.pipeline, args.config)
 
 
@@ -120,8 +128,6 @@ def verdict_lines(r):
 def run(args):
     from fpga.synth import synthesize
 
-    from emdfx_base.errors import ParameterError
-
     from emdfx_base.atomic import atomic_write, check_out_file
 
     if args.width < 2 or args.height < 2:
@@ -133,7 +139,8 @@ def run(args):
     if args.json:
         check_out_file(args.json, "--json")  # before the synthesis, not after
     config = _config(args)
-    config.check_frame(args.width, args.height)
+    for c in config if isinstance(config, tuple) else (config,):
+        c.check_frame(args.width, args.height)
     try:
         r = synthesize(args.pipeline, config, args.width, args.height, args.device, pnr=args.pnr,
                        freq=args.freq, multipliers=args.multipliers, seed=args.seed)
