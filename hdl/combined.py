@@ -11,11 +11,11 @@ model whatever the other does.
 Interfaces
 ----------
 ``i``                        In(stream): the pixels of both designs
-``o_emd``, ``o_estmd``       Out(stream): the pixelEMD and ESTMD results (each its design's
+``o_emd``, ``o_stmd``        Out(stream): the pixelEMD and ESTMD results (each its design's
                              payload)
-``status_emd``, ``status_estmd``, ``overflow_emd``, ``overflow_estmd``
+``status_emd``, ``status_stmd``, ``overflow_emd``, ``overflow_stmd``
                              each design's sticky framing-error and overflow bits
-``emd_<store>``, ``estmd_<store>``
+``emd_<store>``, ``stmd_<store>``
                              only with ``external_stores=True``: every frame-store port of both
                              designs (:class:`hdl.frame_store.FrameStorePort`)
 
@@ -61,7 +61,7 @@ class PixelEMDAndESTMD(wiring.Component):
                            multiplier_mode=multiplier_mode)
         self.width, self.height, self.external_stores = width, height, external_stores
         self.multiplier_mode = multiplier_mode
-        self.halves = {"emd": self.pixel_emd, "estmd": self.estmd}
+        self.halves = {"emd": self.pixel_emd, "stmd": self.estmd}
         members = {"i": In(frame_signature(8))}
         for key, half in self.halves.items():
             sig = half.signature.members
@@ -80,7 +80,7 @@ class PixelEMDAndESTMD(wiring.Component):
 
     @property
     def store_bits(self):
-        """Frame-store bits per pixel of both halves, ``{"emd_<store>" or "estmd_<store>": bits}``."""
+        """Frame-store bits per pixel of both halves, ``{"emd_<store>" or "stmd_<store>": bits}``."""
         return {f"{key}_{name}": bits for key, half in self.halves.items() for name, bits in half.store_bits.items()}
 
     def elaborate(self, platform):

@@ -26,7 +26,7 @@ class _Side(wiring.Component):
 
     def __init__(self, dut, key):
         self.dut, self.key = dut, key
-        self.other = "estmd" if key == "emd" else "emd"
+        self.other = "stmd" if key == "emd" else "emd"
         self.period = max(dut.pixel_emd.period, dut.estmd.period)
         sig = dut.signature.members
         super().__init__({"i": In(frame_signature(8)), "o": Out(sig[f"o_{key}"].signature),
@@ -55,10 +55,10 @@ def _run(key, frames, **options):
     return results_to_arrays(done, H, W, tuple(half.result_layout.members))
 
 
-@pytest.mark.parametrize("key", ["emd", "estmd"])
+@pytest.mark.parametrize("key", ["emd", "stmd"])
 def test_each_output_is_bit_exact_with_its_integer_model(key):
     frames = np.random.default_rng(5).integers(0, 256, (T, H, W), dtype=np.uint8)
-    got = _run(key, frames, multiplier_mode="logic" if key == "estmd" else "dsp")
+    got = _run(key, frames, multiplier_mode="logic" if key == "stmd" else "dsp")
     if key == "emd":
         want = model_outputs(frames, PixelEMDConfig.default())
     else:
@@ -73,8 +73,8 @@ def test_each_output_is_bit_exact_with_its_integer_model(key):
 def test_ports_numbers_and_registry():
     d = PixelEMDAndESTMD(PixelEMDConfig.default(), ESTMDConfig.default(), W, H, external_stores=True)
     members = d.signature.members
-    assert {"i", "o_emd", "o_estmd", "status_emd", "status_estmd", "overflow_emd", "overflow_estmd"} <= set(members)
-    assert {"emd_pixel_store", "emd_filter_store", "estmd_adapt_store", "estmd_lobula_store"} <= set(members)
+    assert {"i", "o_emd", "o_stmd", "status_emd", "status_stmd", "overflow_emd", "overflow_stmd"} <= set(members)
+    assert {"emd_pixel_store", "emd_filter_store", "stmd_adapt_store", "stmd_lobula_store"} <= set(members)
     assert d.line_buffer_bits == d.pixel_emd.line_buffer_bits + d.estmd.line_buffer_bits
     assert sum(d.store_bits.values()) == sum(d.pixel_emd.store_bits.values()) + 149
     combined = pipelines.get_design(pipelines.PIXEL_EMD_AND_ESTMD.name)
