@@ -35,7 +35,7 @@ Counted cells, per family (a weight ``x4``: the cell counts as that many 18 x 18
     bram     DP16KD            SB_RAM40_4K   DP16K, PDPSC16K    DPB, DPX9B,      RAMB18E1,
                                              (LRAM separately)  SDPB, SDPX9B,    RAMB36E1 x2
                                                                 pROM, pROMX9
-    lutram   TRELLIS_DPR16X4   (none)        DPR16X4            RAM16SDP*        RAM*, SRL*
+    lutram   TRELLIS_DPR16X4   (none)        DPR16X4            RAM16SDP*        RAM32-256*, SRL*
 """
 
 import dataclasses
@@ -105,7 +105,8 @@ _CELLS = {
     "gowin": {"lut4": ("LUT1", "LUT2", "LUT3", "LUT4"), "ff": ("DFF*",), "carry": ("ALU",), "dsp": _MULTS,
               "bram": ("DPB", "DPX9B", "SDPB", "SDPX9B", "SP", "SPX9", "pROM", "pROMX9"), "lutram": ("RAM16SDP*",)},
     "xilinx": {"lut4": ("LUT1", "LUT2", "LUT3", "LUT4", "LUT5", "LUT6"), "ff": ("FD*",), "carry": ("CARRY4",),
-               "dsp": ("DSP48E1",), "bram": ("RAMB18E1", ("RAMB36E1", 2)), "lutram": ("RAM*", "SRL*")},
+               "dsp": ("DSP48E1",), "bram": ("RAMB18E1", ("RAMB36E1", 2)),
+               "lutram": ("RAM32*", "RAM64*", "RAM128*", "RAM256*", "SRL*")},
 }
 
 

@@ -91,6 +91,29 @@ def test_parse_stat_sums_cell_families():
     stat = {"modules": {"\\top": {"num_cells_by_type": {"LUT4": 9, "TRELLIS_FF": 8, "MULT18X18D": 1}}}}
     counts, _ = synth.parse_stat(stat, "ecp5")
     assert counts == {"lut4": 9, "ff": 8, "carry": 0, "dsp": 1, "bram": 0, "lutram": 0}
+    # Weighted cells: a Nexus MULT36X36 is four 18x18 blocks, a Xilinx RAMB36E1 two RAMB18.
+    stat = {"design": {"num_cells_by_type": {"LUT4": 5, "FD1P3IX": 2, "FD1P3DX": 1, "MULT36X36": 2, "MULT18X18": 1,
+                                             "PDPSC16K": 3, "CCU2": 4}}}
+    counts, _ = synth.parse_stat(stat, "nexus")
+    assert counts == {"lut4": 5, "ff": 3, "carry": 4, "dsp": 9, "bram": 3, "lutram": 0}
+    stat = {"design": {"num_cells_by_type": {"LUT6": 5, "LUT2": 1, "FDRE": 7, "CARRY4": 2, "DSP48E1": 3,
+                                             "RAMB36E1": 2, "RAMB18E1": 1, "SRL16E": 4, "RAM32M": 1}}}
+    counts, _ = synth.parse_stat(stat, "xilinx")
+    assert counts == {"lut4": 6, "ff": 7, "carry": 2, "dsp": 3, "bram": 5, "lutram": 5}
+
+
+def test_multiplier_choices_and_the_combined_design():
+    import pipelines
+    with pytest.raises(ParameterError, match="multipliers must be one of auto, dsp, logic"):
+        synth.synthesize(pipelines.ESTMD.name, None, 8, 6, "ecp5-25k", multipliers="luts")
+    with pytest.raises(ParameterError, match="no constant multipliers"):
+        synth.plan(pipelines.PIXEL_EMD.name, None, 8, 6, "ecp5-25k", "logic")
+    with pytest.raises(ParameterError, match="a resource estimate only"):
+        synth.synthesize(pipelines.ESTMD.name, None, 8, 6, "xc7a35t", pnr=True)
+    design, info = synth.plan(pipelines.PIXEL_EMD_AND_ESTMD.name, None, 8, 6, "ecp5-85k", "logic")
+    assert design.multiplier_mode == "logic" and design.estmd.multiplier_mode == "logic"
+    # both halves' stores are sized: the pixelEMD's two and the ESTMD's four
+    assert len(info["frame_stores"]) == 6 and not info["external_stores"]
 
 
 def test_parse_fmax_takes_the_last_report_per_clock():
@@ -141,12 +164,12 @@ def test_synthesize_pixel_emd_ecp5():
 
 @pytest.mark.slow
 def test_synthesize_estmd_ecp5():
-    r = synth.synthesize("estmd", None, 8, 6, "ecp5-85k")   # 45 MULT18X18D: more than the 25k has
+    r = synth.synthesize("estmd", None, 8, 6, "ecp5-85k")   # auto: the blocks fit the 85k
     _check_counts(r)
-    assert not r["external_stores"] and r["over_capacity"] == []
-    # fdsr: the two d * a products (on, off); lobula: on x delayed off -> 3 signal products,
-    # plus constant products (lp_update coefficients) that may also take DSPs.
-    assert r["multipliers"] == 3
+    assert not r["external_stores"] and r["over_capacity"] == [] and r["multiplier_mode"] == "dsp"
+    # in limb products: fdsr's d * (a_fast or a_slow), 2 x 2 limbs per channel (on, off); lobula's
+    # on x delayed off, 2 x 2 limbs -> 12 signal products, plus the constant limb products.
+    assert r["multipliers"] == 12
     assert r["dsp"] >= r["multipliers"]
     assert r["bram"] + r["lutram"] > 0
     assert r["line_buffer_bits"] > 0
@@ -220,7 +243,11 @@ def fake_result(device="ecp5-25k", freq=None, fmax=None, **counts):
 def test_device_table_has_the_data_sheet_capacities():
     caps = {name: (d.luts, d.ffs, d.dsps, d.brams) for name, d in synth.DEVICES.items()}
     assert caps == {"ecp5-25k": (24288, 24288, 28, 56), "ecp5-85k": (83640, 83640, 156, 208),
-                    "ice40-hx8k": (7680, 7680, 0, 32)}
+                    "ice40-hx8k": (7680, 7680, 0, 32), "nexus-40": (32256, 32256, 56, 84),
+                    "gowin-gw2a18": (20736, 15552, 48, 46), "xc7a35t": (20800, 41600, 90, 100)}
+    # every family with place and route has its tool; the Xilinx part is an estimate only
+    assert {d.family for d in synth.DEVICES.values() if d.nextpnr} <= set(synth.NEXTPNR)
+    assert not synth.DEVICES["xc7a35t"].nextpnr
 
 
 def test_verdict_passes_a_fitting_design_without_pnr():
