@@ -6,14 +6,15 @@ into the ``pow_addr`` format (its rounding, saturating or wrapping as it says; t
 saturates, so a bright ``L`` reads the last entry), and each address reads ``config.power_table``
 (words of ``(a / 2**width(pow_addr))**u`` in ``pow_data``).
 
-Hardware: one ROM per bit of the word (``lib.memory.Memory`` initialised from the config), each
-with two synchronous read ports, one for ``I`` and one for ``L``, so both lookups of a pixel happen
-in the same clock: on an FPGA that is true-dual-port ROM in block RAM (default: 18 ROMs of 16384 x
-1 bit = 288 kbit, 18 ECP5 DP16KD in their 16384 x 1 mode), with no multiplexer behind the blocks
-so that the data register is the blocks' own output register.
+Hardware: the table in banks of :data:`BANK_WORDS` words (``lib.memory.Memory`` initialised from
+the config), each with two synchronous read ports, one for ``I`` and one for ``L``, so both lookups
+of a pixel happen in the same clock: on an FPGA that is true-dual-port ROM in block RAM (default:
+16 banks of 1024 x 18 bits = 288 kbit, 16 ECP5 DP16KD or Xilinx RAMB18). Each bank's word is
+registered right behind its read (the block's own output register, so the slow block-RAM output
+meets only a flip-flop) and the bank is picked a beat later.
 """
 
-from amaranth.hdl import Cat, Module, Shape
+from amaranth.hdl import Array, Module
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -25,14 +26,17 @@ from .delay import delay
 from .requantize import requantize_rounded, shape_of
 from .stream import stage_members
 
-__all__ = ["PowerTable"]
+__all__ = ["PowerTable", "BANK_WORDS"]
+
+#: Words per ROM bank: 1024 x 18 bits, one 18-kbit block RAM.
+BANK_WORDS = 1024
 
 
 class PowerTable(wiring.Component):
     """Two Lipetz power lookups per enabled clock.
 
-    Latency: 4 enabled cycles (address rounding, address overflow rule, synchronous ROM read,
-    data register). Default
+    Latency: 5 enabled cycles (address rounding, address overflow rule, synchronous ROM read,
+    the bank words' registers, the bank select). Default
     ESTMD config: ``I`` 14 bits (u8.6), ``L`` 24 bits (u8.16), addresses 14 bits (u8.6, half_up,
     saturate: ``I`` passes unchanged, ``L`` is rounded by 10 bits), ROM 16384 x 18 bits.
 
@@ -68,7 +72,7 @@ class PowerTable(wiring.Component):
         ``pow_addr`` stage per pixel; qualified by ``valid_out``).
     """
 
-    latency = 4
+    latency = 5
 
     def __init__(self, config):
         f = config.formats
@@ -87,36 +91,39 @@ class PowerTable(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         en = self.en
-        # One 1-bit-wide ROM per table bit: each maps to whole block RAMs with no output
-        # multiplexer (16384 x 1 on an ECP5 DP16KD), so the data register right behind the read
-        # goes into the blocks' own output registers.
-        width = Shape.cast(shape_of(self._data)).width
-        ports_i, ports_l = [], []
-        for b in range(width):
-            bit = Memory(shape=1, depth=self.depth, init=[(v >> b) & 1 for v in self._table])
-            m.submodules[f"table_bit{b}"] = bit
-            ports_i.append(bit.read_port())
-            ports_l.append(bit.read_port())
+        # Banks of BANK_WORDS words (1024 x 18: one ECP5 DP16KD or Xilinx RAMB18 each), each
+        # read into its own register (the block's output register), the bank picked a beat later.
+        words = min(self.depth, BANK_WORDS)
+        lo = words.bit_length() - 1
+        banks = []
+        for k in range(self.depth // words):
+            bank = Memory(shape=shape_of(self._data), depth=words, init=self._table[k * words:(k + 1) * words])
+            m.submodules[f"bank{k}"] = bank
+            banks.append((bank.read_port(), bank.read_port()))
 
-        # (1) the addresses rounded, (2) their overflow rule, (3) the read, (4) the words
+        # (1) the addresses rounded, (2) their overflow rule, (3) the read, (4) the bank words,
+        # (5) the bank's word
         word_i, over_i = requantize_rounded(m, en, self.i, self._retina.scale, self._addr, "addr_i")
         word_l, over_l = requantize_rounded(m, en, self.l, self._adapt.scale, self._addr, "addr_l")
         valid = delay(m, en, self.valid, 1, name="valid_round")
         addr_i = register(m, en, word_i, "addr_i")
         addr_l = register(m, en, word_l, "addr_l")
-        over_i = delay(m, en, over_i & valid, 2, name="over_i")
-        over_l = delay(m, en, over_l & valid, 2, name="over_l")
-        valid = delay(m, en, valid, 2, name="valid_read")
+        over_i = delay(m, en, over_i & valid, 3, name="over_i")
+        over_l = delay(m, en, over_l & valid, 3, name="over_l")
+        valid = delay(m, en, valid, 3, name="valid_read")
+        sel_i = delay(m, en, addr_i[lo:], 2, name="bank_i")
+        sel_l = delay(m, en, addr_l[lo:], 2, name="bank_l")
 
-        for port, addr in [(p, addr_i) for p in ports_i] + [(p, addr_l) for p in ports_l]:
-            m.d.comb += [port.addr.eq(addr), port.en.eq(en)]
-        data_i, data_l = Cat(p.data for p in ports_i), Cat(p.data for p in ports_l)
-        if self._data.signed:
-            data_i, data_l = data_i.as_signed(), data_l.as_signed()
+        reg_i, reg_l = [], []
+        for k, (port_i, port_l) in enumerate(banks):
+            m.d.comb += [port_i.addr.eq(addr_i[:lo]), port_i.en.eq(en),
+                         port_l.addr.eq(addr_l[:lo]), port_l.en.eq(en)]
+            reg_i.append(register(m, en, port_i.data, f"bank{k}_i", reset=False))
+            reg_l.append(register(m, en, port_l.data, f"bank{k}_l", reset=False))
         with m.If(en):
             m.d.sync += [
-                self.iu.eq(data_i),
-                self.lu.eq(data_l),
+                self.iu.eq(Array(reg_i)[sel_i] if len(reg_i) > 1 else reg_i[0]),
+                self.lu.eq(Array(reg_l)[sel_l] if len(reg_l) > 1 else reg_l[0]),
                 self.valid_out.eq(valid),
                 self.overflow.pow_addr_i.eq(over_i),
                 self.overflow.pow_addr_l.eq(over_l),
