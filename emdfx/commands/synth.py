@@ -27,8 +27,8 @@ output register first, as the vendor flow does (reported; the counts are after i
 --multipliers says where the products with constant coefficients (the ESTMD's lowpass and FDSR
 coefficients) go: dsp (multiplier blocks), logic (shift-add networks of the constants' canonical
 signed digits), or auto (blocks if they fit the device, else logic); the results are the same.
---pnr also places and routes (ECP5, Nexus, Gowin; the Xilinx device is a Yosys estimate only) at
---freq MHz with nextpnr --seed S and reports Fmax and the critical path. Slow: the tools are
+--pnr also places and routes (ECP5; the Nexus, Gowin and Xilinx devices are Yosys estimates only)
+at --freq MHz with nextpnr --seed S and reports Fmax and the critical path. Slow: the tools are
 WebAssembly builds (a 16x12 ESTMD takes several minutes)."""
 
 EPILOG = """\
@@ -56,7 +56,7 @@ def add_parser(sub):
     p.add_argument("--device", choices=tuple(DEVICES), default="ecp5-25k", help="target device (default ecp5-25k)")
     p.add_argument("--multipliers", choices=MULTIPLIER_CHOICES, default="auto",
                    help="constant multipliers in DSP blocks, in logic, or auto: blocks if they fit (default auto)")
-    p.add_argument("--pnr", action="store_true", help="also place and route (ECP5, Nexus, Gowin) and report Fmax")
+    p.add_argument("--pnr", action="store_true", help="also place and route (ECP5) and report Fmax")
     p.add_argument("--freq", type=float, default=150.0, metavar="MHZ", help="clock constraint for --pnr (default 150)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="nextpnr placement seed for --pnr (default 1)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write the full result as JSON")
@@ -88,7 +88,7 @@ def report(r):
         of = f" / {cap[key]}" if key in cap else ""
         lines.append(f"  {label:<16}{r[key]:>8}{of}")
     lines.append(f"  multipliers in the Verilog: {r['multipliers']}; constant multipliers in "
-                 f"{'DSP blocks' if r['multiplier_mode'] == 'dsp' else 'logic (shift-add)'}; "
+                 f"{'logic (shift-add)' if r.get('multiplier_mode') == 'logic' else 'DSP blocks'}; "
                  f"line buffers {r['line_buffer_bits']} bits")
     packed = r.get("packed_registers")
     if packed:
@@ -100,7 +100,7 @@ def report(r):
         lines.append(f"over the device's capacity: {', '.join(r['over_capacity'])}")
     if r["freq_mhz"] is not None:
         fmax = "not reported" if r["fmax_mhz"] is None else f"{r['fmax_mhz']:.2f} MHz"
-        lines.append(f"place and route at {r['freq_mhz']:g} MHz, seed {r['seed']} ({r['pnr_seconds']} s): Fmax {fmax}")
+        lines.append(f"place and route at {r['freq_mhz']:g} MHz, seed {r.get('seed')} ({r['pnr_seconds']} s): Fmax {fmax}")
         if r.get("critical_path"):
             lines.append(f"  critical path: {r['critical_path']}")
     lines += verdict_lines(r)
