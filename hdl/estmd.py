@@ -43,7 +43,7 @@ this table against the design)::
     0                            R        receptor word R (k = 1: one beat after the
                                           input pixel)
     + c w + c + 2                blur_in  blur_size x blur_size window (hdl.window)     [w + 3]
-    + RetinaBlur.latency         I        I; the L frame store is read two beats before     [4]
+    + RetinaBlur.latency         I        I; the L frame store is read two beats before     [5]
     + Photoreceptor.latency      P        P (L written back state_latency beats after)     [34]
     + Lamina.latency             Y        Y (X, Lc store)                                  [17]
     + MedullaSplit.latency       M        on, off                                           [1]
@@ -64,8 +64,8 @@ Numbers (exact, from the properties of an instance)
 ---------------------------------------------------
 - flush beats per frame (:attr:`flush`) = ``receptor_flush + 1`` with ``receptor_flush`` the lag
   of the last stage = ``(c + 2) w + c + 6 + retina + photoreceptor + lamina + 1 + fdsr + li +
-  lobula`` latencies, i.e. ``3 w + 86`` for the default config (``S = 19`` divider). A frame takes
-  ``width * height + flush`` cycles without stalls (480 x 270, k = 1: 1526 flush beats, 1.2 %).
+  lobula`` latencies, i.e. ``3 w + 87`` for the default config (``S = 19`` divider). A frame takes
+  ``width * height + flush`` cycles without stalls (480 x 270, k = 1: 1527 flush beats, 1.2 %).
 - latency (:attr:`latency`): ``flush + 1`` beats from a pixel's input beat to its result on
   ``o`` (``k = 1``); with ``k > 1`` the receptor pipeline's ``receptor_flush`` receptor beats.
 - frame stores, bits per receptor (:attr:`store_bits`): ``L`` adapt_state (24), ``X, Lc``

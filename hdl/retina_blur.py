@@ -22,7 +22,7 @@ from fixedpoint.formats import bits_for
 
 from .adder_tree import adder_tree, adder_tree_depth
 from .delay import delay
-from .requantize import requantize, shape_of
+from .requantize import requantize_rounded, shape_of
 from .stream import stage_members
 
 __all__ = ["RetinaBlur"]
@@ -31,8 +31,9 @@ __all__ = ["RetinaBlur"]
 class RetinaBlur(wiring.Component):
     """Gaussian blur of one window per enabled clock.
 
-    Latency: ``depth(largest weight group) + 1 + depth(groups) + 1`` enabled cycles (group sums,
-    constant products, their sum, ``q_retina``): 4 for the default 3x3 kernel. Widths (default
+    Latency: ``depth(largest weight group) + 1 + depth(groups) + 2`` enabled cycles (group sums,
+    constant products, their sum, ``q_retina``'s rounding, its overflow rule): 5 for the default
+    3x3 kernel. Widths (default
     ESTMD config, ``subsample = 1``): cells 8 bits, weights u0.16 (words 4923, 8116, 13380: 13-14
     significant bits), products 23-24 bits, ``I`` 14 bits (u8.6). Three constant multipliers:
     13-bit weight x 10-bit group sum (corners, edges) and 14 x 8 (centre).
@@ -83,7 +84,7 @@ class RetinaBlur(wiring.Component):
                 if w:
                     self.groups.setdefault(w, []).append((i, j))
         self._group_depth = max(adder_tree_depth(len(cells)) for cells in self.groups.values())
-        self.latency = self._group_depth + 1 + adder_tree_depth(len(self.groups)) + 1
+        self.latency = self._group_depth + 1 + adder_tree_depth(len(self.groups)) + 2
         self.multipliers = {f"w={w} x sum of {len(cells)}": (w.bit_length(), self.receptor_bits + (len(cells) - 1).bit_length())
                             for w, cells in self.groups.items()}
         super().__init__(stage_members(
@@ -102,9 +103,10 @@ class RetinaBlur(wiring.Component):
                 m.d.sync += prod.eq(total * w)
             products.append(prod)
         acc, depth = adder_tree(m, en, products, name="acc")
-        valid = delay(m, en, self.valid, self._group_depth + 1 + depth, name="valid")
+        valid = delay(m, en, self.valid, self._group_depth + 1 + depth + 1, name="valid")
 
-        word, over = requantize(acc, self._gauss.scale, self._retina)
+        # the rounding adder and the range compare of q_retina in two beats
+        word, over = requantize_rounded(m, en, acc, self._gauss.scale, self._retina, "i")
         with m.If(en):
             m.d.sync += [
                 self.i.eq(word),

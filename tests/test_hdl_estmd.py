@@ -150,12 +150,12 @@ def test_throughput_and_flush_bound(name):
     c = config.params.blur_size // 2
     S = config.formats["photoreceptor"].scale
     photo = 7 + 5 + (S + 3)     # LP update, table, divider (docs of hdl.photoreceptor)
-    retina = 4                  # 3x3 default blur (docs of hdl.retina_blur)
+    retina = 5                  # 3x3 default blur (docs of hdl.retina_blur)
     window = 2                  # the line buffer's registered read (hdl.line_buffer.LAG)
     expect_flush = ((window + c * rw + c) + retina + photo + Lamina.latency + 1 + FDSR.latency
                     + (window + 2 * rw + 2) + LateralInhibition.latency + Lobula.latency + 1)
     assert d.flush == expect_flush
-    assert d.flush == 3 * rw + 86   # the docstring's figure for the default formats (S = 19)
+    assert d.flush == 3 * rw + 87   # the docstring's figure for the default formats (S = 19)
     # Without stalls every frame takes exactly W * H + flush cycles (the input slice takes frame
     # 1's sof as soon as frame 0's last pixel leaves it, before the flush); two register slices
     # add a cycle each.
