@@ -231,8 +231,11 @@ def _run_tool(name, code, args, cwd, log, timeout):
 
     ``log`` is the tool's own log file (relative to ``cwd``), whose tail a failure reports.
     """
-    proc = subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, stdout=subprocess.PIPE,
-                          stderr=subprocess.STDOUT, text=True, timeout=timeout)
+    try:
+        proc = subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise RuntimeError(f"{name} did not finish in {timeout:g} s") from None
     if proc.returncode != 0:
         path = os.path.join(cwd, log)
         text = open(path).read() if os.path.exists(path) else ""
