@@ -130,11 +130,11 @@ MULTIPLIER_CHOICES = ("auto", "dsp", "logic")
 def _has_multiplier_mode(pipeline):
     """The design's hardware takes ``multiplier_mode`` (it has constant multipliers)."""
     import inspect
-    return "multiplier_mode" in inspect.signature(pipelines.get_design(pipeline).hardware.__init__).parameters
+    return "multiplier_mode" in inspect.signature(pipelines.get_design(pipeline, "pipeline").hardware.__init__).parameters
 
 
 def _design(pipeline, config, width, height, external_stores, multiplier_mode="dsp"):
-    p = pipelines.get_design(pipeline)
+    p = pipelines.get_design(pipeline, "pipeline")
     options = {"external_stores": external_stores}
     if _has_multiplier_mode(pipeline):
         options["multiplier_mode"] = multiplier_mode
@@ -331,7 +331,7 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
     """
     dev = _device(device)
     if pnr and (dev.family not in NEXTPNR or not dev.nextpnr):
-        raise ParameterError(f"--pnr: no place and route is set up for {device} (a resource estimate only)")
+        raise ParameterError(f"--pnr: place and route is only set up for ECP5 devices, not {device} (a resource estimate)")
     if not (isinstance(freq, (int, float)) and freq > 0):
         raise ParameterError(f"freq must be a positive number of MHz, got {freq!r}")
     if multipliers not in MULTIPLIER_CHOICES:
