@@ -6,30 +6,37 @@ into the ``pow_addr`` format (its rounding, saturating or wrapping as it says; t
 saturates, so a bright ``L`` reads the last entry), and each address reads ``config.power_table``
 (words of ``(a / 2**width(pow_addr))**u`` in ``pow_data``).
 
-Hardware: one ROM (``lib.memory.Memory`` initialised from the config) with two synchronous read
-ports, one for ``I`` and one for ``L``, so both lookups of a pixel happen in the same clock: on an
-FPGA that is one true-dual-port ROM in block RAM (default: 16384 x 18 bits = 288 kbit, e.g. eight
-Xilinx RAMB36 or 16 x 18-kbit blocks).
+Hardware: the table in banks of :data:`BANK_WORDS` words (``lib.memory.Memory`` initialised from
+the config), each with two synchronous read ports, one for ``I`` and one for ``L``, so both lookups
+of a pixel happen in the same clock: on an FPGA that is true-dual-port ROM in block RAM (default:
+16 banks of 1024 x 18 bits = 288 kbit, 16 ECP5 DP16KD or Xilinx RAMB18). Each bank's word is
+registered right behind its read (the block's own output register, so the slow block-RAM output
+meets only a flip-flop) and the bank is picked a beat later.
 """
 
-from amaranth.hdl import Module, Signal, unsigned
+from amaranth.hdl import Array, Module
 from amaranth.lib import wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from emdfx_base.errors import ParameterError
 
+from ._signals import register
 from .delay import delay
-from .requantize import requantize, shape_of
+from .requantize import requantize_rounded, shape_of
 from .stream import stage_members
 
-__all__ = ["PowerTable"]
+__all__ = ["PowerTable", "BANK_WORDS"]
+
+#: Words per ROM bank: 1024 x 18 bits, one 18-kbit block RAM.
+BANK_WORDS = 1024
 
 
 class PowerTable(wiring.Component):
     """Two Lipetz power lookups per enabled clock.
 
-    Latency: 2 enabled cycles (address re-quantisation register, synchronous ROM read). Default
+    Latency: 5 enabled cycles (address rounding, address overflow rule, synchronous ROM read,
+    the bank words' registers, the bank select). Default
     ESTMD config: ``I`` 14 bits (u8.6), ``L`` 24 bits (u8.16), addresses 14 bits (u8.6, half_up,
     saturate: ``I`` passes unchanged, ``L`` is rounded by 10 bits), ROM 16384 x 18 bits.
 
@@ -65,7 +72,7 @@ class PowerTable(wiring.Component):
         ``pow_addr`` stage per pixel; qualified by ``valid_out``).
     """
 
-    latency = 2
+    latency = 5
 
     def __init__(self, config):
         f = config.formats
@@ -84,28 +91,39 @@ class PowerTable(wiring.Component):
     def elaborate(self, platform):
         m = Module()
         en = self.en
-        m.submodules.table = table = Memory(shape=shape_of(self._data), depth=self.depth, init=self._table)
-        port_i = table.read_port()
-        port_l = table.read_port()
+        # Banks of BANK_WORDS words (1024 x 18: one ECP5 DP16KD or Xilinx RAMB18 each), each
+        # read into its own register (the block's output register), the bank picked a beat later.
+        words = min(self.depth, BANK_WORDS)
+        lo = words.bit_length() - 1
+        banks = []
+        for k in range(self.depth // words):
+            bank = Memory(shape=shape_of(self._data), depth=words, init=self._table[k * words:(k + 1) * words])
+            m.submodules[f"bank{k}"] = bank
+            banks.append((bank.read_port(), bank.read_port()))
 
-        word_i, over_i = requantize(self.i, self._retina.scale, self._addr)
-        word_l, over_l = requantize(self.l, self._adapt.scale, self._addr)
-        addr_i = Signal(unsigned(self._addr.width))
-        addr_l = Signal(unsigned(self._addr.width))
-        with m.If(en):
-            m.d.sync += [addr_i.eq(word_i), addr_l.eq(word_l)]
-        valid = delay(m, en, self.valid, 1, name="valid_addr")
-        over_i = delay(m, en, over_i & self.valid, 1, name="over_i")
-        over_l = delay(m, en, over_l & self.valid, 1, name="over_l")
+        # (1) the addresses rounded, (2) their overflow rule, (3) the read, (4) the bank words,
+        # (5) the bank's word
+        word_i, over_i = requantize_rounded(m, en, self.i, self._retina.scale, self._addr, "addr_i")
+        word_l, over_l = requantize_rounded(m, en, self.l, self._adapt.scale, self._addr, "addr_l")
+        valid = delay(m, en, self.valid, 1, name="valid_round")
+        addr_i = register(m, en, word_i, "addr_i")
+        addr_l = register(m, en, word_l, "addr_l")
+        over_i = delay(m, en, over_i & valid, 3, name="over_i")
+        over_l = delay(m, en, over_l & valid, 3, name="over_l")
+        valid = delay(m, en, valid, 3, name="valid_read")
+        sel_i = delay(m, en, addr_i[lo:], 2, name="bank_i")
+        sel_l = delay(m, en, addr_l[lo:], 2, name="bank_l")
 
-        m.d.comb += [
-            port_i.addr.eq(addr_i), port_i.en.eq(en),
-            port_l.addr.eq(addr_l), port_l.en.eq(en),
-            self.iu.eq(port_i.data),
-            self.lu.eq(port_l.data),
-        ]
+        reg_i, reg_l = [], []
+        for k, (port_i, port_l) in enumerate(banks):
+            m.d.comb += [port_i.addr.eq(addr_i[:lo]), port_i.en.eq(en),
+                         port_l.addr.eq(addr_l[:lo]), port_l.en.eq(en)]
+            reg_i.append(register(m, en, port_i.data, f"bank{k}_i", reset=False))
+            reg_l.append(register(m, en, port_l.data, f"bank{k}_l", reset=False))
         with m.If(en):
             m.d.sync += [
+                self.iu.eq(Array(reg_i)[sel_i] if len(reg_i) > 1 else reg_i[0]),
+                self.lu.eq(Array(reg_l)[sel_l] if len(reg_l) > 1 else reg_l[0]),
                 self.valid_out.eq(valid),
                 self.overflow.pow_addr_i.eq(over_i),
                 self.overflow.pow_addr_l.eq(over_l),
