@@ -143,7 +143,7 @@ class LateralInhibition(wiring.Component):
         valid = delay(m, en, valid_row, self._depth_ring, name="valid")
 
         # 4. the weighted difference, max(., 0), q_li
-        acc = centre * CENTRE_WEIGHT + ring * RING_WEIGHT
+        acc = _weighted(centre, CENTRE_WEIGHT) + _weighted(ring, RING_WEIGHT)
         g, over = requantize(Mux(acc < 0, 0, acc), self._fdsr.scale, self._li)
         with m.If(en):
             m.d.sync += [
@@ -152,3 +152,14 @@ class LateralInhibition(wiring.Component):
                 self.valid_out.eq(valid),
             ]
         return m
+
+
+def _weighted(value, weight):
+    """``value * weight`` for a weight of ``±2**n`` as a shift and a negation: a product by a
+    constant would be mapped to an unregistered DSP block (measured: 3.9 ns of the ESTMD's
+    critical path on the ECP5, 6 of its 13 MULT18X18D)."""
+    n = abs(weight).bit_length() - 1
+    if weight == 0 or abs(weight) != 1 << n:
+        raise ValueError(f"lateral inhibition weights must be +-2**n, got {weight}")
+    shifted = value << n if n else value
+    return -shifted if weight < 0 else shifted
