@@ -12,6 +12,7 @@ wrongly typed ``--set`` gives the message the file would, naming the ``--set`` i
 """
 
 import dataclasses
+import math
 import tomllib
 
 import pipelines
@@ -19,7 +20,8 @@ from emdfx_base.errors import ParameterError
 from emdfx_base.toml_types import check_toml_types, param_types
 from golden.estmd import POLARITIES
 
-__all__ = ["Overrides", "add_param_options", "from_args", "parse_sets", "parse_value", "SHORTCUTS"]
+__all__ = ["Overrides", "add_param_options", "from_args", "parse_sets", "parse_value", "parse_target_size",
+           "SHORTCUTS", "TARGET_FIELDS"]
 
 #: Options that are shorthand for one ``--set NAME=VALUE``: option -> (parameter, type, choices).
 SHORTCUTS = {
@@ -71,6 +73,10 @@ def add_param_options(parser):
         only = ", ".join(_pipelines_with(name))
         parser.add_argument(f"--{name}", type=kind, choices=choices, default=None,
                             metavar=None if choices else "N", help=f"{only} only: {what} (same as --set {name}=...)")
+    parser.add_argument("--target-size", metavar="SIZE", default=None, dest="target_size",
+                        help=f"{pipelines.ESTMD.name} only: the target's size in input pixels, N or HxW (e.g. 6x10); "
+                             "sets subsample, blur_size, blur_sigma and li_scale by the rule of docs/models.md "
+                             "('Target scale'); --subsample and --set win over it")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="set",
                         help="set one model parameter (repeatable), e.g. --set blur_size=1 --set tau_fast=5; "
                              "the names, meanings and units are those of `emdfx config` and docs/models.md; "
@@ -87,7 +93,23 @@ def parse_value(text):
         return text
 
 
-def parse_sets(texts, pipeline, *, model="golden", shortcuts=None):
+#: The parameters ``--target-size`` derives (``golden.ESTMDParams.for_target``).
+TARGET_FIELDS = ("subsample", "blur_size", "blur_sigma", "li_scale")
+
+
+def parse_target_size(text):
+    """``N`` or ``HxW`` (input pixels, > 0) as a number or an ``(H, W)`` pair."""
+    parts = str(text).lower().split("x")
+    try:
+        values = [float(v) for v in parts]
+    except ValueError:
+        values = []
+    if len(values) not in (1, 2) or not all(math.isfinite(v) and v > 0 for v in values):
+        raise ParameterError(f"--target-size {text}: give the target's size in input pixels, N or HxW (e.g. 6x10)")
+    return values[0] if len(values) == 1 else tuple(values)
+
+
+def parse_sets(texts, pipeline, *, model="golden", shortcuts=None, target_size=None):
     """The ``--set`` words (and the shortcut options' values) of ``pipeline`` as :class:`Overrides`.
 
     Parameters
@@ -99,6 +121,9 @@ def parse_sets(texts, pipeline, *, model="golden", shortcuts=None):
         Format changes are refused for the golden model (it has no formats).
     shortcuts : dict, optional
         ``{option name: value}`` of the :data:`SHORTCUTS` options (None values are ignored).
+    target_size : str, optional
+        ``--target-size``: fills in :data:`TARGET_FIELDS` from ``ESTMDParams.for_target`` where
+        neither a shortcut nor a ``--set`` gave them.
 
     Raises
     ------
@@ -159,10 +184,18 @@ def parse_sets(texts, pipeline, *, model="golden", shortcuts=None):
         if types.get(name) is float:
             value = float(value)
         put(name, value, source, params, name)
+    if target_size is not None:
+        if not hasattr(cls, "for_target"):
+            raise ParameterError(f"--target-size applies to {pipelines.ESTMD.name} only")
+        derived = cls.for_target(parse_target_size(target_size), subsample=params.get("subsample"))
+        for name in TARGET_FIELDS:
+            if name not in params:
+                put(name, getattr(derived, name), f"--target-size {target_size}", params, name)
     return Overrides(params, formats, sources)
 
 
 def from_args(args, pipeline, model="golden"):
     """:func:`parse_sets` of a parsed ``args`` (from a parser given :func:`add_param_options`)."""
     shortcuts = {name: getattr(args, name, None) for name in SHORTCUTS}
-    return parse_sets(getattr(args, "set", None) or (), pipeline, model=model, shortcuts=shortcuts)
+    return parse_sets(getattr(args, "set", None) or (), pipeline, model=model, shortcuts=shortcuts,
+                      target_size=getattr(args, "target_size", None))

@@ -5,6 +5,7 @@ import pytest
 
 import pipelines
 from emdfx.models import golden_params, open_model
+import golden
 from emdfx.overrides import parse_sets, parse_value
 from emdfx_base.errors import ParameterError
 
@@ -85,3 +86,34 @@ def test_format_change_too_narrow_names_the_set():
     o = parse_sets(["formats.li.frac_bits=2"], ESTMD, model="fixed")
     with pytest.raises(ParameterError, match=r"^--set formats.li.frac_bits=2: stage 'li': format"):
         open_model(ESTMD, "fixed", overrides=o)
+
+
+# --- --target-size --------------------------------------------------------------------------
+
+def test_target_size_sets_the_spatial_parameters_of_the_rule():
+    # 6x10 px: kernel cell n = ceil(10 / 3) = 4 px, k = ceil(4 / 4) = 1, li_scale = 4 (docs/models.md)
+    o = parse_sets([], pipelines.ESTMD.name, target_size="6x10")
+    assert o.params == {"subsample": 1, "blur_size": 3, "blur_sigma": 1.0, "li_scale": 4}
+    assert o.sources["li_scale"] == "--target-size 6x10"
+    # an explicit subsample wins and the rest follows it: n = 4, k = 3 -> li_scale round(4/3) = 1,
+    # the block average alone blurs (blur_size 1)
+    o = parse_sets([], pipelines.ESTMD.name, shortcuts={"subsample": 3}, target_size="6x10")
+    assert (o.params["subsample"], o.params["li_scale"], o.params["blur_size"]) == (3, 1, 1)
+    # a --set wins over the rule for that one parameter
+    o = parse_sets(["li_scale=2"], pipelines.ESTMD.name, target_size="13")
+    assert o.params["li_scale"] == 2 and o.params["subsample"] == 2   # 13 px: n = 5, k = 2
+    # a target of at most 3 px is the defaults
+    d = golden.ESTMDParams()
+    o = parse_sets([], pipelines.ESTMD.name, target_size="3")
+    assert {k: getattr(d, k) for k in o.params} == o.params
+
+
+@pytest.mark.parametrize("text", ["0", "-3", "6x", "ax3", "1x2x3", "nan", "inf"])
+def test_target_size_bad_values(text):
+    with pytest.raises(ParameterError, match="--target-size"):
+        parse_sets([], pipelines.ESTMD.name, target_size=text)
+
+
+def test_target_size_is_estmd_only():
+    with pytest.raises(ParameterError, match="applies to estmd only"):
+        parse_sets([], pipelines.PIXEL_EMD.name, target_size="3")

@@ -47,7 +47,7 @@ def add_parser(sub):
 def _command(args):
     parts = ["emdfx config", args.pipeline]
     for flag, value in (("--preset", args.preset), ("--fps", args.fps),
-                        *((f"--{n}", getattr(args, n)) for n in SHORTCUTS)):
+                        *((f"--{n}", getattr(args, n)) for n in SHORTCUTS), ("--target-size", args.target_size)):
         if value is not None:
             parts += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
     parts += [f"--set {t}" for t in args.set]
@@ -58,7 +58,7 @@ def run(args):
     if not args.out.endswith(".toml"):
         raise ParameterError(f"--out {args.out}: give a .toml file name")
     overrides = parse_sets(args.set, args.pipeline, model="fixed",
-                           shortcuts={name: getattr(args, name) for name in SHORTCUTS})
+                           shortcuts={name: getattr(args, name) for name in SHORTCUTS}, target_size=args.target_size)
     if overrides.formats:
         raise ParameterError(f"{next(iter(overrides.sources.values()))}: emdfx config writes the default formats "
                              "for the parameters; edit [formats] in the file instead")

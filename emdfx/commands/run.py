@@ -743,7 +743,7 @@ def _argv(args):
     parts = [args.pipeline, args.input, "--out", args.out, "--model", args.model]
     for flag, value in (("--preset", args.preset), ("--config", args.config), ("--fps", args.fps),
                         *((f"--{n}", getattr(args, n, None)) for n in SHORTCUTS),
-                        ("--frames", args.frames), ("--panel-frames", args.panel_frames),
+                        ("--target-size", getattr(args, "target_size", None)), ("--frames", args.frames), ("--panel-frames", args.panel_frames),
                         ("--save", args.save), ("--chunk", args.chunk), ("--truth", args.truth)):
         if value is not None:
             parts += [flag, str(value)]
