@@ -492,9 +492,8 @@ def _plots(result, stage, meta):
     files.append("parameters.png")
 
     first = int(meta.get("first_frame", 0))
-    series = [(label, row["distance_track"], c)
-              for row, label, c in ((result.default, "default", "grey"), (result.rows[result.best], "best", "tab:red"))
-              if row.get("distance_track") is not None]
+    tracks = meta.get("distance_tracks", {})
+    series = [(label, tracks[label], c) for label, c in (("default", "grey"), ("best", "tab:red")) if label in tracks]
     if series:
         holdout = meta.get("holdout_mask")
         h = np.flatnonzero(holdout) + first if holdout is not None and np.any(holdout) else None
@@ -514,11 +513,13 @@ def write_report(result, out, meta=None):
     """
     meta = dict(meta or {})
     truth = meta.pop("truth_track", None)
-    for row in (result.default, result.rows[result.best]):
+    tracks = {}   # per-frame distances for the plot; the result's rows are left as they are
+    for label, row in (("default", result.default), ("best", result.rows[result.best])):
         if truth is not None and "peaks" in row:
             d = scoring.score(row["peaks"], truth, radius=result.settings["radius"], norm=result.settings["norm"],
                               warmup=0)["distance"]
-            row["distance_track"] = np.where(scoring.scored_frames(truth, result.settings["warmup"]), d, np.nan)
+            tracks[label] = np.where(scoring.scored_frames(truth, result.settings["warmup"]), d, np.nan)
+    meta["distance_tracks"] = tracks
     lines = summary_lines(result, meta)
     comment = [f"emdfx tune: best of {len(result.rows)} trials (seed {result.settings['seed']}); "
                f"hit rate {result.rows[result.best]['hit_rate']:.3f} on the search frames"]

@@ -182,6 +182,8 @@ def test_report_names_the_line_buffer_parts():
                                                           "li_windows": 10400})
     assert "  multipliers in the Verilog: 2; line buffers 12000 bits (retina_window 1600, li_windows 10400)" in report(r)
     assert "  multipliers in the Verilog: 2; line buffers 0 bits" in report(fake_result())
+    assert ("  multipliers in the Verilog: 2; constant multipliers in logic (shift-add); line buffers 0 bits"
+            in report(fake_result(multiplier_mode="logic")))
 
 
 @pytest.mark.slow

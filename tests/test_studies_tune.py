@@ -110,7 +110,9 @@ def test_same_seed_same_search_and_best_toml(tmp_path, target, holdout, result):
 
 
 def test_best_toml_round_trip(tmp_path, target, result):
+    before = _strip(result.rows)
     tune.write_report(result, tmp_path / "out", meta={"truth_track": target.track})
+    assert _strip(result.rows) == before       # writing the report leaves the result as it was
     cfg = fixedpoint.ESTMDConfig.from_toml(tmp_path / "out" / "best.toml")
     assert cfg.params == result.params
     assert cfg == fixedpoint.ESTMDConfig.default(result.params)

@@ -119,42 +119,9 @@ class _Namespace:
         self.__dict__.update(kw)
 
 
-def _run_processes(tasks, jobs, report):
-    import concurrent.futures
-    import multiprocessing
-
-    out = {}
-    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(_task, t): i for i, t in enumerate(tasks)}
-        for fut in concurrent.futures.as_completed(futures):
-            out[futures[fut]] = fut.result()
-            report(futures[fut], out[futures[fut]])
-    return out
-
-
-def _run_dask(tasks, scheduler, report):
-    try:
-        from dask.distributed import Client, as_completed
-    except ImportError as exc:
-        raise ParameterError(f"--scheduler needs dask.distributed (pip install 'emdfx[sweep]'): {exc}") from None
-    own = isinstance(scheduler, str)
-    if own:
-        try:
-            client = Client(scheduler, timeout="20s", set_as_default=False)
-        except (OSError, TimeoutError) as exc:
-            raise ParameterError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
-    else:
-        client = scheduler
-    try:
-        futures = {client.submit(_task, t, pure=False): i for i, t in enumerate(tasks)}
-        out = {}
-        for fut in as_completed(list(futures), loop=client.loop):
-            out[futures[fut]] = fut.result()
-            report(futures[fut], out[futures[fut]])
-        return out
-    finally:
-        if own:
-            client.close()
+def _clip_task(payload, args_dict):
+    """:func:`_task` in the shape of :func:`studies.scheduling.run_tasks` (no shared payload)."""
+    return _task(args_dict)
 
 
 def run_many(args, clips, scheduler=None):
@@ -182,15 +149,10 @@ def run_many(args, clips, scheduler=None):
             d = dict(vars(args))
             d.update(input=clip, out=os.path.join(staging, name), inputs=None, jobs=1, scheduler=None)
             tasks.append(d)
-        if scheduler is not None:
-            results = _run_dask(tasks, scheduler, report)
-        elif args.jobs > 1 and len(clips) > 1:
-            results = _run_processes(tasks, min(args.jobs, len(clips)), report)
-        else:
-            results = {}
-            for i, t in enumerate(tasks):
-                results[i] = _task(t)
-                report(i, results[i])
+        from studies.scheduling import run_tasks
+        # One clip per task: in this process, in --jobs worker processes, or on the Dask cluster.
+        results = run_tasks(_clip_task, tasks, {}, jobs=args.jobs if len(clips) > 1 else 1, scheduler=scheduler,
+                            on_result=report)
         lines = [f"{name}\t{clip}\t{results[i][0]}\t{results[i][1].replace(staging, out)}"
                  for i, (clip, name) in enumerate(zip(clips, names))]
         with open(os.path.join(staging, "clips.txt"), "w", encoding="utf-8") as fh:

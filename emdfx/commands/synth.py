@@ -88,9 +88,11 @@ def report(r):
         of = f" / {cap[key]}" if key in cap else ""
         lines.append(f"  {label:<16}{r[key]:>8}{of}")
     parts = ", ".join(f"{k} {v}" for k, v in r.get("line_buffers", {}).items() if v)
-    lines.append(f"  multipliers in the Verilog: {r['multipliers']}; constant multipliers in "
-                 f"{'logic (shift-add)' if r.get('multiplier_mode') == 'logic' else 'DSP blocks'}; "
-                 f"line buffers {r['line_buffer_bits']} bits" + (f" ({parts})" if parts else ""))
+    mode = r.get("multiplier_mode")   # only designs with constant products have one
+    where = "" if mode is None else ("; constant multipliers in "
+                                     + ("logic (shift-add)" if mode == "logic" else "DSP blocks"))
+    lines.append(f"  multipliers in the Verilog: {r['multipliers']}{where}; line buffers {r['line_buffer_bits']} bits"
+                 + (f" ({parts})" if parts else ""))
     packed = r.get("packed_registers")
     if packed:
         lines.append(f"  registers packed into hard blocks: {packed['bram_output_registers']} block-RAM outputs, "
