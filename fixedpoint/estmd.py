@@ -253,8 +253,7 @@ def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar
     h, w = R.shape
     cnt[_RETINA] += _retina_blur_row(R, y, wts, gauss_scale, FR, i_row)
     n_adapt = n_addr = n_photo = n_lamina = n_lmc = n_state = n_f = 0
-    Ly, Xy, Lcy, Sony, Soffy = L[y], X[y], Lc[y], S_on[y], S_off[y]
-    fony, foffy = f_on[y], f_off[y]
+    Ly = L[y]
     sh_a = FR[5] - FA[5]
     sh_p = FP[5] - FLAM[5]
     # Separate loops, each free of stores that depend on a flag, so that the compiler vectorises them.
