@@ -14,7 +14,9 @@ animation of the outputs.
 - :func:`pixel_emd_movie` / :func:`estmd_movie`: the same images side by side, one video frame per
   clip frame, rendered with numpy (no figure per frame, so a long clip stays fast); the ESTMD's
   output is on the same per-frame log scale as the panels, so every frame shows where the
-  response is.
+  response is. Under the tiles a caption strip (:data:`CAPTION_ROWS` high, drawn once per movie)
+  names each tile and shows its colour key: the colour map with its ends, the flow wheel, and
+  the peak and target marks.
 - :func:`animation`: writes RGB frames as MP4 (H.264, via the ffmpeg of ``imageio-ffmpeg``), or
   as a GIF when ffmpeg fails; odd sizes are padded to even ones, as yuv420p needs, and frames of
   extreme shapes decimated to at most 4096 pixels a side.
@@ -40,7 +42,7 @@ __all__ = [
     "select_frames", "parse_panel_frames", "jet", "log_scale", "robust_max", "ROBUST_PERCENTILE", "flow_box", "local_mean", "flow_wheel", "flow_colours", "flow_scale",
     "estmd_figure", "estmd_panel", "pixel_emd_figure", "pixel_emd_panel", "save_figure",
     "pixel_emd_movie", "estmd_movie", "animation", "PANEL_DPI", "PANEL_WIDTH", "DECADES",
-    "PEAK_COLOUR", "TRUTH_COLOUR", "OUTPUT_CMAP", "OUTPUT_UNITS", "MAX_SIDE",
+    "PEAK_COLOUR", "TRUTH_COLOUR", "OUTPUT_CMAP", "OUTPUT_UNITS", "MAX_SIDE", "CAPTION_ROWS",
 ]
 
 PANEL_DPI = 100
@@ -567,6 +569,65 @@ def _draw_ring(img, y, x, colour, r):
             img[yy, xx] = colour
 
 
+#: Pixel rows of the caption strip under every movie frame (what each tile shows, its colour key).
+CAPTION_ROWS = 44
+
+
+def _caption(width, text, *, cmap=None, ends=("", ""), marks=(), wheel=False):
+    """An RGB caption strip ``(CAPTION_ROWS, width, 3)`` for one movie tile, rendered once per movie.
+
+    ``text`` names the tile; below it, ``cmap`` draws the tile's colour map as a bar labelled with
+    ``ends`` (low, high), ``marks`` draw ``(kind, colour, label)`` keys (kind ``"ring"`` or
+    ``"square"``, as :func:`_draw_ring` / :func:`_draw_square` mark the frames), and ``wheel``
+    the optic-flow colour wheel (hue = direction).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle, Rectangle
+
+    dpi = 100
+    bg = (40 / 255,) * 3   # the tiles' gap colour
+    fig = Figure(figsize=(width / dpi, CAPTION_ROWS / dpi), dpi=dpi, facecolor=bg)
+    canvas = FigureCanvasAgg(fig)
+    fig.text(4 / width, 1 - 3 / CAPTION_ROWS, text, color="white", fontsize=8, va="top", ha="left")
+    y0, h = 4 / CAPTION_ROWS, 15 / CAPTION_ROWS   # the key row, under the text
+    x = 4 / width
+    if wheel:
+        ax = fig.add_axes((x, y0, h * CAPTION_ROWS / width, h))
+        ax.imshow(_wheel_image(31), interpolation="nearest")
+        ax.set_axis_off()
+        x += h * CAPTION_ROWS / width + 4 / width
+    if cmap is not None:
+        bar_w = min(0.45, 160 / width)
+        fig.text(x, y0 + h / 2, ends[0], color="white", fontsize=7, va="center", ha="left")
+        x += (6 * len(ends[0]) + 4) / width
+        ax = fig.add_axes((x, y0, bar_w, h))
+        ax.imshow(np.linspace(0.0, 1.0, 256)[None, :], cmap=cmap, aspect="auto", interpolation="nearest")
+        ax.set_axis_off()
+        x += bar_w + 3 / width
+        fig.text(x, y0 + h / 2, ends[1], color="white", fontsize=7, va="center", ha="left")
+        x += (6 * len(ends[1]) + 10) / width
+    for kind, colour, label in marks:
+        ax = fig.add_axes((x, y0, h * CAPTION_ROWS / width, h))
+        ax.set_xlim(-1, 1)
+        ax.set_ylim(-1, 1)
+        ax.set_axis_off()
+        rgb = tuple(v / 255 for v in colour)
+        shape = Circle((0, 0), 0.8, fill=False, ec=rgb, lw=1.2) if kind == "ring" else \
+            Rectangle((-0.75, -0.75), 1.5, 1.5, fill=False, ec=rgb, lw=1.2)
+        ax.add_patch(shape)
+        x += (h * CAPTION_ROWS + 3) / width
+        fig.text(x, y0 + h / 2, label, color="white", fontsize=7, va="center", ha="left")
+        x += (6 * len(label) + 10) / width
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
+def _with_captions(tiles, captions):
+    """Frame ``tiles`` side by side with ``captions`` (one :func:`_caption` per tile) under them."""
+    return np.concatenate([_hstack(tiles), _hstack(captions)], axis=0)
+
+
 def pixel_emd_movie(frames, c, d, dh=None, dv=None, *, c_max=None, d_max=None, preset="streaming", flow_max=None):
     """Yield one RGB frame ``intensity | flow colours of (dh, dv) | jet(c) | jet(d)`` per clip frame
     (without ``dh, dv``: ``intensity | c | d``). The flow tile is the :func:`local_mean` over
@@ -577,13 +638,19 @@ def pixel_emd_movie(frames, c, d, dh=None, dv=None, *, c_max=None, d_max=None, p
     d_max = (float(d.max()) or 1.0) if d_max is None else d_max
     k = _upscale(frames.shape[1])
     box = flow_box(frames.shape[1:])
+    w = frames.shape[2] * k
+    captions = [_caption(w, "input")]
+    if dh is not None and dv is not None:
+        captions.append(_caption(w, "direction (dh, dv): hue = direction, white = none", wheel=True))
+    captions += [_caption(w, "c (correlation, pooled)", cmap="jet", ends=("0", f"{c_max:.3g}")),
+                 _caption(w, "d (direction magnitude)", cmap="jet", ends=("0", f"{d_max:.3g}"))]
     for t in range(frames.shape[0]):
         tiles = [_zoom(_grey_rgb(frames[t]), k)]
         if dh is not None and dv is not None:
             u, v = (local_mean(a, box) for a in image_motion(dh[t], dv[t], preset))
             tiles.append(_zoom(flow_colours(u, v, flow_max), k))
         tiles += [_zoom(jet(c[t], 0, c_max), k), _zoom(jet(d[t], 0, d_max), k)]
-        yield _hstack(tiles)
+        yield _with_captions(tiles, captions)
 
 
 def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None, decades=DECADES):
@@ -598,6 +665,12 @@ def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None
     lut = _lut(OUTPUT_CMAP)
     k = _upscale(frames.shape[1])
     r = _marker_radius(frames.shape[1:]) * k
+    w = frames.shape[2] * k
+    marks = ((("ring", PEAK_COLOUR, "output peak"),) if peaks is not None else ()) + \
+        ((("square", TRUTH_COLOUR, "target"),) if truth is not None else ())
+    captions = [_caption(w, "input", marks=marks),
+                _caption(w, f"ESTMD output, each frame's own log scale (black: > {decades} decades below its max)",
+                         cmap=OUTPUT_CMAP, ends=(f"max/1e{decades}", "max"))]
     for t in range(frames.shape[0]):
         left = _zoom(_grey_rgb(frames[t]), k)
         s, below = log_scale(output[t], decades=decades)
@@ -612,7 +685,7 @@ def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None
                 _draw_square(img, (truth[t][0] + 0.5) * k - 0.5, (truth[t][1] + 0.5) * k - 0.5, TRUTH_COLOUR, r)
             if peaks is not None and _finite(peaks[t]):
                 _draw_ring(img, (peaks[t][0] + 0.5) * k - 0.5, (peaks[t][1] + 0.5) * k - 0.5, PEAK_COLOUR, 1.6 * r)
-        yield _hstack([left, right])
+        yield _with_captions([left, right], captions)
 
 
 #: Largest side of an animation frame in pixels (H.264 levels and players stop at 4096, GIF at

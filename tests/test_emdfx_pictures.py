@@ -198,16 +198,28 @@ def test_pixel_emd_movie_frames():
     gap = 4
     movie = list(pictures.pixel_emd_movie(frames, c, d, dh, dv))
     assert len(movie) == 3
-    assert movie[0].shape == (20 * k, 4 * 30 * k + 3 * gap, 3)
+    rows = pictures.CAPTION_ROWS
+    assert movie[0].shape == (20 * k + rows, 4 * 30 * k + 3 * gap, 3)
     for t, img in enumerate(movie):
-        left = img[::k, : 30 * k : k]
+        left = img[:20 * k:k, : 30 * k : k]
         np.testing.assert_array_equal(left, np.repeat(frames[t][..., None], 3, axis=2))
-        flow = img[::k, 30 * k + gap: 60 * k + gap: k]
+        flow = img[:20 * k:k, 30 * k + gap: 60 * k + gap: k]
         assert (flow[8:12, 10:20] == [255, 0, 0]).all()      # rightward red away from the zero-padded border
-        mid = img[::k, 60 * k + 2 * gap: 90 * k + 2 * gap: k].astype(int)
+        mid = img[:20 * k:k, 60 * k + 2 * gap: 90 * k + 2 * gap: k].astype(int)
         ref = (matplotlib.colormaps["jet"](c[t] / c.max())[..., :3] * 255).round().astype(int)
         assert np.abs(mid - ref).max() <= 5
-    assert list(pictures.pixel_emd_movie(frames, c, d))[0].shape == (20 * k, 3 * 30 * k + 2 * gap, 3)
+    assert list(pictures.pixel_emd_movie(frames, c, d))[0].shape == (20 * k + rows, 3 * 30 * k + 2 * gap, 3)
+    # The caption strip under the tiles: the same on every frame, with jet's ends under c and d
+    # and the flow wheel's pure red (rightward) under the direction tile.
+    strip = movie[0][20 * k:]
+    assert all((img[20 * k:] == strip).all() for img in movie)
+    jet = pictures.jet(np.array([0.0, 1.0]))
+    for tile in (2, 3):
+        part = strip[:, tile * (30 * k + gap): tile * (30 * k + gap) + 30 * k].reshape(-1, 3).astype(int)
+        for colour in jet:
+            assert (np.abs(part - colour).max(axis=1) <= 12).any()
+    flow = strip[:, 30 * k + gap: 60 * k + gap].reshape(-1, 3).astype(int)
+    assert (np.abs(flow - [255, 0, 0]).max(axis=1) <= 30).any()
 
 
 def test_estmd_movie_each_frame_on_its_own_log_scale():
@@ -227,7 +239,20 @@ def test_estmd_movie_each_frame_on_its_own_log_scale():
         assert (right == pictures.PEAK_COLOUR).all(axis=-1).sum() > 10          # its ring is drawn around it
     assert movie[1][:, 40 * k + 4:][5 * k + 1, 5 * k + 1].tolist() == [0, 0, 0]
     assert (movie[1] == pictures.TRUTH_COLOUR).all(axis=-1).sum() > 10
-    assert not (movie[0] == pictures.TRUTH_COLOUR).all(axis=-1).any()   # unknown truth is not drawn
+    assert not (movie[0][:40 * k] == pictures.TRUTH_COLOUR).all(axis=-1).any()   # unknown truth is not drawn
+    # The caption strip: the output's colour map from its low end to its top under the output
+    # tile, and keys for the two marks (with the marks' colours) under the input tile.
+    assert movie[0].shape == (40 * k + pictures.CAPTION_ROWS, 2 * 40 * k + 4, 3)
+    strip = movie[0][40 * k:]
+    lut = pictures._lut(pictures.OUTPUT_CMAP).astype(int)
+    out_key = strip[:, 40 * k + 4:].reshape(-1, 3).astype(int)
+    for colour in (lut[0], lut[128], lut[255]):
+        assert (np.abs(out_key - colour).max(axis=1) <= 12).any()
+    in_key = strip[:, :40 * k].reshape(-1, 3).astype(int)
+    for colour in (pictures.PEAK_COLOUR, pictures.TRUTH_COLOUR):
+        assert (np.abs(in_key - colour).max(axis=1) <= 40).any()
+    bare = next(pictures.estmd_movie(frames, out))[40 * k:, :40 * k].reshape(-1, 3).astype(int)
+    assert not (np.abs(bare - pictures.TRUTH_COLOUR).max(axis=1) <= 40).any()   # no marks, no keys
 
 
 def test_log_scale():
