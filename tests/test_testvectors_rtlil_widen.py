@@ -103,6 +103,16 @@ def test_widen_cells(cell, want):
     assert got == _module(other, want or cell, other)
 
 
+def test_a_narrow_result_gets_the_full_width_through_an_unread_wire():
+    # `y[1:0] = u >> t` (a bit select): the shift at its operand's 4 bits, the top 2 unread.
+    shift = _cell("$shr", {"A_SIGNED": 0, "B_SIGNED": 0, "A_WIDTH": 4, "B_WIDTH": 2, "Y_WIDTH": 2},
+                  {"A": "\\u", "B": "\\t", "Y": "\\y [1:0]"})
+    want = "  wire width 2 $widen$1\n" + _cell(
+        "$shr", {"A_SIGNED": 0, "B_SIGNED": 0, "A_WIDTH": 4, "B_WIDTH": 2, "Y_WIDTH": 4},
+        {"A": "\\u", "B": "\\t", "Y": "{ $widen$1 \\y [1:0] }"})
+    assert widen(_module(shift, shift)) == _module(want, want.replace("$widen$1", "$widen$2"))
+
+
 def test_widen_checks_the_declared_widths():
     with pytest.raises(ValueError, match="port B is 1 bits, B_WIDTH says 2"):
         widen(_module(_bin("$ge", "\\u", "1'1", 4, 2, 1)))
@@ -210,6 +220,7 @@ def test_the_equivalence_check_finds_a_changed_operand(tmp_path):
     assert not proven
 
 
+@pytest.mark.slow
 def test_the_pixel_emd_top_is_equivalent_to_amaranths_verilog(tmp_path):
     # The whole AXI top at 3x2 (line buffers, frame stores, framing): the export's Verilog and
     # Amaranth's own are the same circuit (the ESTMD: docs/hardware-interface.md, by hand).

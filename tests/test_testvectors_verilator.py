@@ -201,25 +201,34 @@ def test_build_phase_reads_the_build_log(tmp_path):
     assert build_phase(tmp_path) == "linking"
 
 
-@pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
-def test_exported_design_is_lint_clean(built, pipeline, tmp_path):
-    # Verilator's default lint level, no -Wno-* on the command line: zero warnings.
+def lint_warnings(path, module):
+    """Verilator ``--lint-only`` at its default level (no -Wall, no -Wno-*): the warning lines."""
     import subprocess
+    p = subprocess.run([find_verilator(), "--lint-only", "--top-module", module, str(path)],
+                       capture_output=True, text=True, timeout=600)
+    lines = [line for line in (p.stderr + p.stdout).splitlines() if line.startswith("%Warning")]
+    assert p.returncode == 0 or lines, (p.stderr + p.stdout)[-3000:]
+    return lines
+
+
+@pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
+def test_exported_design_is_lint_clean(built, pipeline):
+    # Zero warnings from the Verilog itself: no lint comment anywhere in it (the operand widths
+    # of Amaranth's backend are fixed by testvectors.rtlil_widen, not switched off).
     folder, _ = built[pipeline]
-    module = "emdfx_" + pipeline.replace("-", "_")
-    lint = lambda path: subprocess.run([find_verilator(), "--lint-only", "--top-module", module, str(path)],  # noqa: E731
-                                       capture_output=True, text=True, timeout=600)
-    p = lint(folder / "dut.v")
-    assert p.returncode == 0 and "%Warning" not in p.stderr + p.stdout, (p.stderr + p.stdout)[-3000:]
-    # The file's only lint comments switch off the two width classes of Amaranth's backend
-    # (testvectors.export.design_verilog); without them nothing else shows (no never-true compares).
     text = (folder / "dut.v").read_text()
-    assert sorted(set(re.findall(r"verilator lint_off (\w+)", text))) == ["WIDTHEXPAND", "WIDTHTRUNC"]
-    bare = tmp_path / "bare.v"
-    bare.write_text(re.sub(r"/\* verilator lint_o(n|ff) \w+ \*/", "", text))
-    p = lint(bare)
-    kinds = set(re.findall(r"%Warning-(\w+)", p.stderr + p.stdout))
-    assert kinds <= {"WIDTHEXPAND", "WIDTHTRUNC"}, kinds
+    assert "lint_off" not in text and "lint_on" not in text and "verilator" not in text
+    assert lint_warnings(folder / "dut.v", "emdfx_" + pipeline.replace("-", "_")) == []
+
+
+def test_scaled_inhibition_export_is_lint_clean(tmp_path):
+    from golden import ESTMDParams
+    from fixedpoint import ESTMDConfig
+
+    frames = stimuli.make("small_target", T=2, H=10, W=12).frames
+    vectors.write_vectors(tmp_path / "s2", "estmd", frames, ESTMDConfig.default(ESTMDParams(li_scale=2)))
+    assert "lint_off" not in (tmp_path / "s2" / "dut.v").read_text()
+    assert lint_warnings(tmp_path / "s2" / "dut.v", "emdfx_estmd") == []
 
 
 @pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
@@ -238,6 +247,7 @@ def test_external_store_export_passes_with_the_testbench_memory_model(tmp_path, 
         assert re.search(rf"^\s*input \[{store['width'] - 1}:0\] {name}_read_data;", text, re.M)
         assert f"{name}_mem" in (folder / "tb.v").read_text()
     assert " words [47:0];" not in text   # no on-chip store (hdl.frame_store.FrameStore) left
+    assert "lint_off" not in text and lint_warnings(folder / "dut.v", "emdfx_" + pipeline.replace("-", "_")) == []
     assert vectors.verify(folder) == []
     run = run_verilator(folder)
     assert run.passed and run.mismatches == 0, run.output[-3000:]

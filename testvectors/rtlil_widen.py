@@ -19,12 +19,18 @@ signedness, to the same width. Per cell type:
   condition);
 * ``$not $neg $pos``, and the shifted operand of ``$shl $sshl $shr $sshr $shift``: ``A`` to
   ``Y_WIDTH`` (the shift amount ``B`` is self-determined in Verilog and stays as it is);
+* a result narrower than that width (a variable bit select, ``$shift`` of a wide word into a
+  few bits) gets the full width, its extra top bits going into a new wire ``$widen$N`` that
+  nothing reads (Verilog ``assign { $widen$1, y } = a >> n``: the low bits are the same);
+* ``$logic_not`` of a vector, which Yosys ``opt_expr`` (run by ``proc``) makes of ``a == 0``
+  and ``write_verilog`` prints as ``!a``, becomes that ``$eq`` with a zero of ``a``'s width;
 * every other cell (``$mux``, memories, flip-flops, reductions, ``$shiftx``, whose
   out-of-range bits are undefined) and every process is left as it is.
 
-Only the cell bodies change: no name, wire, process or connection outside them, so Yosys prints
-the same module with wider operands. ``tests/test_testvectors_rtlil_widen.py`` proves the
-result equivalent with Yosys (``equiv_make``/``equiv_simple``/``equiv_induct``).
+Only the cell bodies change (and the ``$widen$N`` wires are added): no name, process or
+connection outside them, so Yosys prints the same module with wider operands.
+``tests/test_testvectors_rtlil_widen.py`` proves the result equivalent with Yosys
+(``equiv_make``/``equiv_simple``/``equiv_induct``).
 """
 
 import re
