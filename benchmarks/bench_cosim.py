@@ -1,98 +1,134 @@
-"""Benchmark (not a test): Verilator co-simulation speed at 480x270 for each pipeline, split by phase.
+"""Benchmark (not a test): Verilator co-simulation speed at 480x270 for each pipeline, configuration by configuration.
 
-Exports a panning-texture clip (default 8 frames), builds the testbench with Verilator and runs it
-(``--repeat`` times, best kept); prints export and build wall times, the run's wall and CPU time and
-the simulated input pixel rate (the whole run: process start-up, vector load, simulation; build
-excluded). Target: >= 2 Mpx/s (CPU; exit status 1 below it, `--target` sets it). To split the run by phase it also builds a load-only testbench
-(the same memories and load code, then ``$finish``; the same runtime-library flags as
-``run_verilator.sh``) and times it with no load (process start-up), with the ``.bin`` ``$fread``
-load the testbench uses under Verilator, and with the ``$readmemh`` ``.hex`` load (the fallback,
-and what Icarus uses); simulation = run - start-up - bin load.
-CPU times matter on a shared machine: wall time includes waiting for the processor, and even CPU
-time varies by 10-20% from run to run while another job runs, hence best of ``--repeat``.
+Exports a panning-texture clip (default 8 frames) once per pipeline, then builds that folder's
+``tb.v + dut.v`` with its ``run_verilator.sh`` once per configuration (the opt-in settings the
+script reads from the environment, :mod:`testvectors.verilator`), each in its own copy of the
+folder, and runs every binary ``--repeat`` times, the configurations interleaved so that they see
+the same load of the shared machine; the best CPU time (user + system) counts. Printed per
+configuration: build wall and CPU time (apart from the run), the run's CPU time, the input pixel
+rate of the whole run (process start-up, vector load, simulation; CPU time), the start-up and load
+alone (the same binary with ``+timeout=1``: it loads, resets, stops at the first counted cycle),
+and the ratio to ``before`` measured in the same run.
 
-Measured on the 2-core build machine (CPU seconds of one run at 480x270x8, best of 11 interleaved
-runs of the same exported folder; see :mod:`testvectors.verilator` for what each flag does):
+Configurations (``--configs``, comma-separated; default ``before,default``, ``all`` for every one):
 
-    ==========================================  =====================  =====================
-    run_verilator.sh                            ESTMD                  pixelEMD
-    ==========================================  =====================  =====================
-    ``--binary`` (``--timing``, ``#5`` clock)   0.54 s, 1.92 Mpx/s     0.42 s, 2.47 Mpx/s
-    clock from the C++ main, no ``--timing``    0.45 s, 2.30 Mpx/s     0.31 s, 3.34 Mpx/s
-    ==========================================  =====================  =====================
+    before        PRELOAD=0: the testbench's own ``$fread`` of the ``.bin`` images, otherwise the
+                  current flags (the configuration of the figures before issue #18)
+    default       run_verilator.sh as exported (its C++ main copies the ``.bin`` images into
+                  the testbench's memories in one read each)
+    o3-native     OPT_FAST="-O3 -march=native" (machine-specific, opt-in)
+    verilator-O3  VERILATOR_FLAGS=-O3
+    threads-2     THREADS=2 (Verilator --threads 2; run once, stopped after ``--thread-limit`` s)
 
-    python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--stall P]
+Target (issue #18): ``default`` >= ``--target`` (2.0) times ``before`` for every pipeline; exit
+status 1 below it (``--target 0`` only reports).
+
+    python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--configs LIST]
+
+Measured (2-core shared build machine, load 10-12, 480x270x8, best of 5 interleaved runs; see
+docs/hardware.md): every configuration within 0.93-1.06x of ``before``; ``threads-2`` 30-180x
+slower (spinning workers on busy cores).
 """
 
 import argparse
 import os
-import re
 import resource
+import shutil
 import subprocess
+import sys
 import tempfile
 import time
 
 import pipelines
 from testvectors import stimuli, vectors
-from testvectors.verilator import find_verilator, run_verilator
+from testvectors.verilator import find_verilator
 
-TARGET_MPX = 2.0   # issue #6: co-simulation Mpx/s at 480x270, each pipeline
+TARGET_RATIO = 2.0   # issue #18: twice the co-simulation Mpx/s of before, each pipeline
 
-LOAD_ONLY = r"""module tb;
-  parameter N_IN = {n_in};
-  parameter N_OUT = {n_out};
-  parameter IN_BITS = {in_bits};
-  parameter OUT_BITS = {out_bits};
-  reg [IN_BITS-1:0] stim [0:N_IN-1];
-  reg [OUT_BITS-1:0] expect_mem [0:N_OUT-1];
-  integer fd, got;
-  initial begin
-    if ($test$plusargs("hex")) begin
-      $readmemh("../stimulus.hex", stim);
-      $readmemh("../expected.hex", expect_mem);
-    end else if (!$test$plusargs("none")) begin
-      fd = $fopen("../stimulus.bin", "rb"); got = $fread(stim, fd); $fclose(fd);
-      fd = $fopen("../expected.bin", "rb"); got = $fread(expect_mem, fd); $fclose(fd);
-    end
-    $display("%h %h", stim[N_IN-1], expect_mem[N_OUT-1]);
-    $finish;
-  end
-endmodule
-"""
+CONFIGS = {
+    "before": {"PRELOAD": "0"},
+    "default": {},
+    "o3-native": {"OPT_FAST": "-O3 -march=native"},
+    "verilator-O3": {"VERILATOR_FLAGS": "-O3"},
+    "threads-2": {"THREADS": "2"},
+}
 
 
-def timed(cmd, cwd, repeat):
-    """Best (wall, cpu) seconds of ``repeat`` runs of ``cmd`` (cpu = the child's user + system)."""
-    best = None
-    for _ in range(repeat):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+def timed(cmd, cwd, env=None, timeout=None, check=True):
+    """(wall, cpu) seconds of one run of ``cmd`` (cpu = the child's user + system); None on timeout."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    try:
+        p = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                           timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if check and (p.returncode != 0 or "PASS" not in p.stdout):
+        raise SystemExit(f"{' '.join(cmd)} in {cwd} failed:\n{p.stdout[-2000:]}")
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def build(folder, settings):
+    """Build ``folder`` with its run_verilator.sh under ``settings``; (wall, cpu) seconds."""
+    env = dict(os.environ, VERILATOR=find_verilator(), BUILD_ONLY="1", **settings)
+    env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
+    out = timed(["nice", "-n", "10", "sh", "run_verilator.sh"], folder, env, check=False)
+    if not os.path.exists(os.path.join(folder, "obj_dir", "Vtb")):
+        log = open(os.path.join(folder, "obj_dir.build.log")).read()[-2000:]
+        raise SystemExit(f"build of {folder} with {settings} failed:\n{log}")
+    return out
+
+
+def progress(line):
+    print(line, file=sys.stderr, flush=True)
+
+
+def bench_pipeline(name, frames, configs, args):
+    """Rows ``(config, build_wall, build_cpu, run_cpu, load_cpu)`` of one pipeline (run_cpu None: stopped)."""
+    px = frames.size
+    with tempfile.TemporaryDirectory() as tmp:
+        src = os.path.join(tmp, "export")
         t0 = time.perf_counter()
-        p = subprocess.run(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        wall = time.perf_counter() - t0
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        if p.returncode != 0:
-            raise SystemExit(f"{' '.join(cmd)} failed:\n{p.stdout[-2000:]}")
-        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-        best = (wall, cpu) if best is None or cpu < best[1] else best
-    return best
-
-
-def load_only(folder, repeat):
-    """``{phase: (wall, cpu)}`` of the load-only testbench: start-up, bin load, hex load."""
-    text = open(os.path.join(folder, "tb.v")).read()
-    params = {k: int(re.search(rf"parameter {k} = (\d+);", text).group(1))
-              for k in ("N_IN", "N_OUT", "IN_BITS", "OUT_BITS")}
-    sub = os.path.join(folder, "load_only")
-    os.makedirs(sub)
-    with open(os.path.join(sub, "tb.v"), "w") as fh:
-        fh.write(LOAD_ONLY.format(n_in=params["N_IN"], n_out=params["N_OUT"], in_bits=params["IN_BITS"],
-                                  out_bits=params["OUT_BITS"]))
-    subprocess.run([find_verilator(), "--binary", "-O2", "--top-module", "tb", "--Mdir", "obj", "-o", "Vload",
-                    "-MAKEFLAGS", "OPT_GLOBAL=-O2", "-MAKEFLAGS", "CFG_CXXFLAGS_PCH_I=-include", "tb.v"],
-                   cwd=sub, check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return {phase: timed(["./obj/Vload", *plus], sub, repeat)
-            for phase, plus in (("start-up", ["+none"]), ("bin load", []), ("hex load", ["+hex"]))}
+        progress(f"{name}: exporting {frames.shape[2]}x{frames.shape[1]}x{frames.shape[0]}")
+        vectors.write_vectors(src, name, frames, stall=args.stall)
+        progress(f"{name}: export {time.perf_counter() - t0:.1f} s")
+        folders, builds = {}, {}
+        for c in configs:
+            folders[c] = os.path.join(tmp, c)
+            shutil.copytree(src, folders[c], copy_function=shutil.copy2)   # mtimes kept: .bin not older than .hex
+            progress(f"{name}: building {c} ({' '.join(f'{k}={v!r}' for k, v in CONFIGS[c].items()) or 'as exported'})")
+            builds[c] = build(folders[c], CONFIGS[c])
+            progress(f"{name}: build {c} {builds[c][0]:.1f} s wall, {builds[c][1]:.1f} s CPU")
+        run, load = {c: None for c in configs}, {c: None for c in configs}
+        steady = [c for c in configs if not CONFIGS[c].get("THREADS")]
+        for k in range(args.repeat):
+            progress(f"{name}: runs {k + 1}/{args.repeat}")
+            for c in steady:
+                r = timed(["./obj_dir/Vtb"], folders[c])
+                run[c] = r[1] if run[c] is None else min(run[c], r[1])
+                lo = timed(["./obj_dir/Vtb", "+timeout=1"], folders[c], check=False)
+                load[c] = lo[1] if load[c] is None else min(load[c], lo[1])
+        for c in configs:
+            if c not in steady:
+                progress(f"{name}: one {c} run (stopped after {args.thread_limit:g} s)")
+                r = timed(["./obj_dir/Vtb"], folders[c], timeout=args.thread_limit)
+                run[c] = None if r is None else r[1]
+        rows = [(c, *builds[c], run[c], load[c]) for c in configs]
+    ref = run.get("before")
+    print(f"\n{name} {frames.shape[2]}x{frames.shape[1]}x{frames.shape[0]} ({px} input pixels), "
+          f"CPU seconds, best of {args.repeat}:")
+    print(f"  {'configuration':14s} {'build wall':>10s} {'build cpu':>9s} {'run cpu':>8s} {'Mpx/s':>6s} "
+          f"{'load+start':>10s} {'vs before':>9s}")
+    for c, bw, bc, rc, lc in rows:
+        if rc is None:
+            print(f"  {c:14s} {bw:9.1f}s {bc:8.1f}s {'>' + format(args.thread_limit, 'g') + ' s wall (stopped)':>35s}")
+            continue
+        ratio = f"{ref / rc:8.2f}x" if ref else ""
+        lcs = f"{lc:9.3f}s" if lc is not None else ""
+        print(f"  {c:14s} {bw:9.1f}s {bc:8.1f}s {rc:7.3f}s {px / rc / 1e6:6.2f} {lcs:>10s} {ratio:>9s}")
+    return rows
 
 
 def main():
@@ -102,37 +138,30 @@ def main():
     ap.add_argument("--height", type=int, default=270)
     ap.add_argument("--pipeline", default="all", choices=("all", *pipelines.NAMES))
     ap.add_argument("--stall", type=float, default=0.0)
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--target", type=float, default=TARGET_MPX, metavar="MPX",
-                    help=f"least CPU Mpx/s of every pipeline (default {TARGET_MPX:g}); exit status 1 below it")
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--configs", default="before,default",
+                    help=f"comma-separated from {', '.join(CONFIGS)}, or all (default before,default)")
+    ap.add_argument("--thread-limit", type=float, default=60.0, metavar="S",
+                    help="wall seconds after which a threaded run is stopped (default 60)")
+    ap.add_argument("--target", type=float, default=TARGET_RATIO, metavar="RATIO",
+                    help=f"least ratio default/before of every pipeline (default {TARGET_RATIO:g}); exit status 1 "
+                         "below it; 0 only reports")
     args = ap.parse_args()
-    slow = []
+    configs = list(CONFIGS) if args.configs == "all" else [c.strip() for c in args.configs.split(",") if c.strip()]
+    bad = [c for c in configs if c not in CONFIGS]
+    if bad:
+        ap.error(f"unknown configuration {', '.join(bad)} (known: {', '.join(CONFIGS)})")
+    if args.target and not {"before", "default"} <= set(configs):
+        ap.error("--target needs the configurations before and default (or --target 0)")
     frames = stimuli.make("panning_texture", T=args.frames, H=args.height, W=args.width).frames
     names = pipelines.NAMES if args.pipeline == "all" else (args.pipeline,)
-    px = frames.size
+    slow = []
     for name in names:
-        with tempfile.TemporaryDirectory() as tmp:
-            folder = f"{tmp}/v"
-            t0 = time.perf_counter()
-            vectors.write_vectors(folder, name, frames, stall=args.stall)
-            export_s = time.perf_counter() - t0
-            run = run_verilator(folder)
-            if not run.passed:
-                raise SystemExit(f"{name}: co-simulation FAILED\n{run.output[-2000:]}")
-            wall, cpu = timed(["./obj_dir/Vtb"], folder, args.repeat)
-            phases = load_only(folder, args.repeat)
-            print(f"{name:10s} {args.width}x{args.height}x{args.frames}: export {export_s:6.1f} s, "
-                  f"build {run.build_seconds:6.1f} s, run wall {wall:5.2f} s / cpu {cpu:5.2f} s -> "
-                  f"{px / wall / 1e6:5.2f} Mpx/s wall, {px / cpu / 1e6:5.2f} Mpx/s cpu (target >= {args.target:g})")
-            if px / cpu / 1e6 < args.target:
-                slow.append(name)
-            start, binload = phases["start-up"][1], phases["bin load"][1] - phases["start-up"][1]
-            hexload = phases["hex load"][1] - phases["start-up"][1]
-            print(f"{'':10s} cpu by phase: start-up {start:5.3f} s, bin load {binload:5.3f} s "
-                  f"(hex load would be {hexload:5.3f} s), simulation {cpu - start - binload:5.3f} s "
-                  f"-> {px / max(cpu - start - binload, 1e-9) / 1e6:5.2f} Mpx/s simulation only")
+        rows = {r[0]: r for r in bench_pipeline(name, frames, configs, args)}
+        if args.target and rows["before"][3] / rows["default"][3] < args.target:
+            slow.append(f"{name} {rows['before'][3] / rows['default'][3]:.2f}x")
     if slow:
-        raise SystemExit(f"below the {args.target:g} Mpx/s target: {', '.join(slow)}")
+        raise SystemExit(f"below the {args.target:g}x target (default vs before): {', '.join(slow)}")
 
 
 if __name__ == "__main__":

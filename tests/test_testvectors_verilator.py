@@ -56,6 +56,40 @@ def test_built_without_timing_and_run_on_one_thread(built):
         assert re.search(r"^- Verilator: cpu [0-9.]+ s on 1 threads", run.output, re.M), run.output[-500:]
 
 
+@pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
+def test_main_copies_the_binary_images_into_the_testbench(built, pipeline):
+    # run_verilator.sh's C++ main loads both .bin images whole (no byte-by-byte $fread).
+    folder, run = built[pipeline]
+    sizes = [(folder / f"{kind}.bin").stat().st_size for kind in ("stimulus", "expected")]
+    assert min(sizes) > 0
+    assert f"tb: preloaded {sizes[0]} + {sizes[1]} bytes" in run.output
+
+
+def test_binary_image_of_the_wrong_size_falls_back_to_the_hex_file(built, tmp_path):
+    folder = shutil.copytree(built["estmd"][0], tmp_path / "short", copy_function=shutil.copy2)
+    path = folder / "stimulus.bin"
+    raw = path.read_bytes()
+    path.write_bytes(raw[:-1])   # not a whole number of words: the main and then $fread reject it
+    run = run_verilator(folder)
+    assert run.passed and run.mismatches == 0, run.output[-2000:]
+    assert f"tb: preloaded 0 + {(folder / 'expected.bin').stat().st_size} bytes" in run.output
+
+
+def test_preload_off_loads_with_fread(built, tmp_path, monkeypatch):
+    # PRELOAD=0 (the configuration before #18, benchmarks/bench_cosim.py "before"): the testbench's
+    # own $fread; a blanked stimulus image shows that it is read (the .hex holds the right pixels).
+    folder = shutil.copytree(built["pixel-emd"][0], tmp_path / "fread", copy_function=shutil.copy2,
+                             ignore=shutil.ignore_patterns("obj_dir*"))
+    monkeypatch.setenv("PRELOAD", "0")
+    run = run_verilator(folder)
+    assert run.passed and run.mismatches == 0, run.output[-2000:]
+    assert "tb: preloaded 0 + 0 bytes" in run.output
+    raw = bytearray((folder / "stimulus.bin").read_bytes())
+    raw[1::2] = bytes(len(raw) // 2)             # every tdata 0 (the low byte of the MSB-first words)
+    (folder / "stimulus.bin").write_bytes(bytes(raw))
+    assert not run_verilator(folder).passed
+
+
 def test_wrong_expected_value_fails_at_its_location(built, tmp_path):
     folder = shutil.copytree(built["pixel-emd"][0], tmp_path / "bad")
     path = folder / "expected.hex"

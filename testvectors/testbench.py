@@ -15,10 +15,15 @@ testbench's input port ``aclk`` (``module tb(input wire aclk)``), toggled by the
 ``--timing``: a ``#5`` delay there costs a coroutine resume and heap traffic every half period
 (the ESTMD at 480x270x8: 0.54 s of CPU built with ``--timing``, 0.45 s without).
 
-Under Verilator it first tries ``$fread`` of ``stimulus.bin`` / ``expected.bin`` (the same words
-raw, :func:`testvectors.export.bin_bytes`; about 10x faster to load than ``$readmemh``) and reads
-the ``.hex`` file when the ``.bin`` is absent or does not hold exactly ``N`` words; other
-simulators always read the ``.hex`` files.
+Under Verilator it first uses ``stimulus.bin`` / ``expected.bin`` (the same words raw,
+:func:`testvectors.export.bin_bytes`): ``run_verilator.sh``'s C++ main reads each file whole and
+copies it straight into the (``verilator public_flat``) memories ``stim`` / ``expect_mem`` before
+the first evaluation, and tells the testbench how many bytes it copied (``preload_in`` /
+``preload_out``, printed as ``tb: preloaded N + M bytes``; 0 when the file is absent or does not
+hold a whole number of words that fit a memory element). With another main (``preload_*`` stay
+0) the testbench ``$fread`` s them itself, byte by byte (8 MB: 430 M instructions, 0.03-0.06 s of
+CPU; ``$readmemh`` is 10x slower still). Either way it reads the ``.hex`` file when the ``.bin``
+is absent or does not hold exactly ``N`` words; other simulators always read the ``.hex`` files.
 
 Parameters (defaults from the export) can be overridden at run time with plusargs
 ``+seed=N +stall_in=N +stall_out=N +timeout=N`` (integers; stalls in 1/65536).
@@ -65,8 +70,8 @@ module tb;
   parameter DRAIN = {drain};              // cycles watched for extra beats after the last one
   parameter MAX_REPORT = 10;
 
-  reg [IN_BITS-1:0] stim [0:N_IN-1];
-  reg [OUT_BITS-1:0] expect_mem [0:N_OUT-1];
+  reg [IN_BITS-1:0] stim [0:N_IN-1] /*verilator public_flat*/;
+  reg [OUT_BITS-1:0] expect_mem [0:N_OUT-1] /*verilator public_flat*/;
 
   reg aresetn;
   reg s_valid;
@@ -103,15 +108,27 @@ module tb;
   endfunction
 
   integer fd, got_in, got_out;
+`ifdef VERILATOR
+  // Bytes of stimulus.bin / expected.bin that run_verilator.sh's C++ main copied straight into
+  // stim / expect_mem before the first evaluation (0: not loaded; another main leaves them 0).
+  integer preload_in /*verilator public_flat*/;
+  integer preload_out /*verilator public_flat*/;
+`endif
   initial begin
     got_in = 0; got_out = 0;
 `ifdef VERILATOR
-    // Fast path: the raw .bin images (same words) load about 10x faster than $readmemh;
+    // Fast path: the raw .bin images (same words), loaded by the C++ main (one read of each file)
+    // or else by $fread (byte by byte, still about 10x faster than $readmemh);
     // run_verilator.sh deletes a .bin older than its .hex, so an edited .hex always wins.
-    fd = $fopen("stimulus.bin", "rb");
-    if (fd != 0) begin got_in = $fread(stim, fd); $fclose(fd); end
-    fd = $fopen("expected.bin", "rb");
-    if (fd != 0) begin got_out = $fread(expect_mem, fd); $fclose(fd); end
+    got_in = preload_in; got_out = preload_out;
+    if (got_in == 0) begin
+      fd = $fopen("stimulus.bin", "rb");
+      if (fd != 0) begin got_in = $fread(stim, fd); $fclose(fd); end
+    end
+    if (got_out == 0) begin
+      fd = $fopen("expected.bin", "rb");
+      if (fd != 0) begin got_out = $fread(expect_mem, fd); $fclose(fd); end
+    end
 `endif
     if (got_in != N_IN * ((IN_BITS + 7) / 8)) $readmemh("stimulus.hex", stim);
     if (got_out != N_OUT * ((OUT_BITS + 7) / 8)) $readmemh("expected.hex", expect_mem);
@@ -128,6 +145,9 @@ module tb;
     in_idx = 0; out_idx = 0; errors = 0; cycle = 0; idle = 0;
     $display("tb: %0d input beats, %0d output beats, seed %0d, stall_in %0d/65536, stall_out %0d/65536",
              N_IN, N_OUT, seed, stall_in, stall_out);
+`ifdef VERILATOR
+    $display("tb: preloaded %0d + %0d bytes", preload_in, preload_out);
+`endif
   end
 
   // Reset low for 4 clock edges, released from the clocked block: no event control in the
