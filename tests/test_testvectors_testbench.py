@@ -82,6 +82,19 @@ def test_binary_fast_load_only_under_verilator_with_hex_fallback():
         assert 'if (got_out != N_OUT * ((OUT_BITS + 7) / 8)) $readmemh("expected.hex", expect_mem);' in text
 
 
+def test_verilator_main_preloads_the_memories_and_fread_is_the_fallback():
+    tb = make(n_in=10, n_out=8)
+    plain, veril = preprocess(tb, set()), preprocess(tb, {"VERILATOR"})
+    # The memories are visible to run_verilator.sh's C++ main (public_flat keeps tb inlined).
+    assert "reg [IN_BITS-1:0] stim [0:N_IN-1] /*verilator public_flat*/;" in tb
+    assert "reg [OUT_BITS-1:0] expect_mem [0:N_OUT-1] /*verilator public_flat*/;" in tb
+    # The main's byte counts are checked like $fread's; $fread only when the main loaded nothing.
+    initial = veril.split("initial begin")[1].split("\n  end\n")[0]
+    assert initial.index("got_in = preload_in; got_out = preload_out;") < initial.index("if (got_in == 0) begin")
+    assert initial.index("if (got_in == 0) begin") < initial.index("$fread(stim, fd)")
+    assert "preload" not in plain
+
+
 def test_reset_released_from_the_clocked_block():
     # No event control in the initial block (it made Verilator evaluate the DUT twice more per cycle).
     tb = make()

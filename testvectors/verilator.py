@@ -12,10 +12,16 @@ script sets it to ``-include`` on the make command line (harmless for a correct 
 rebuilt only when a source is newer than the binary) and runs it; extra arguments are passed on as
 plusargs (``+seed=N +stall_in=N +stall_out=N +timeout=N``). Before running it deletes a ``.bin``
 image older than its ``.hex`` (the testbench then loads the edited ``.hex``). Its exit status is
-the testbench's: 0 on PASS, non-zero on FAIL (``$fatal(1)``, exit status 1).
+the testbench's: 0 on PASS, non-zero on FAIL (``$fatal(1)``, exit status 1). Opt-in build settings
+from the environment (defaults portable; delete ``obj_dir`` after changing one): ``OPT_FAST``
+(C++ optimisation of the per-cycle code, default ``-O2``; e.g. ``-O3 -march=native``, whose binary
+may not run on another machine), ``THREADS`` (Verilator ``--threads``, default 1), ``PRELOAD=0``
+(leave the ``.bin`` load to the testbench's ``$fread``, the configuration before issue #18) and
+``VERILATOR_FLAGS`` (more Verilator options).
 
-The build, flag by flag (CPU seconds of one ESTMD run at 480x270x8, 1.04 M beats, best of 7 to
-11 runs on the 2-core build machine; ``benchmarks/bench_cosim.py``):
+The build, flag by flag (CPU seconds of one run at 480x270x8, about 1.05 M cycles;
+``benchmarks/bench_cosim.py``, which builds each configuration from the same export and runs them
+interleaved):
 
 * ``--cc --exe --build`` with a short C++ main that the script writes to ``obj_dir/tb_main.cpp``,
   instead of ``--binary``: under Verilator ``tb.v`` takes its clock as an input port
@@ -27,19 +33,32 @@ The build, flag by flag (CPU seconds of one ESTMD run at 480x270x8, 1.04 M beats
   starts a thread pool even for a single-threaded model; once a second thread exists glibc locks
   every ``getc``, and ``$fread`` of the ``.bin`` images (8 MB byte by byte) took about 0.15 s
   instead of 0.03 s (``--binary``'s own main sets one thread too).
-* ``-O2 --x-assign fast --x-initial fast``: Verilator's own optimisations (``-O3``: no faster).
-* ``OPT_FAST=-O2``: the per-cycle model code, where over 80% of the run goes. ``-O1`` is 40%
-  slower; ``-O3``, ``-march=native`` and other vectoriser cost models are no faster (within the
-  noise); ``-fno-tree-slp-vectorize`` is 25% slower.
+* the main copies ``stimulus.bin`` / ``expected.bin`` into the testbench's memories (one read of
+  each file, 2 ms) instead of the testbench's ``$fread`` (430 M instructions: 7% of a pixelEMD
+  run, 5% of an ESTMD run in ``perf``); the whole run 1.02-1.04x (pixelEMD), 0.97-1.0x (ESTMD):
+  within the noise of the shared machine.
+* ``-O2 --x-assign fast --x-initial fast``: Verilator's own optimisations (``-O3``: 1.00x;
+  ``-fno-dfg`` 0.93x; ``-fno-table`` 1.00x).
+* ``OPT_FAST=-O2``: the per-cycle model code, where 88-90% of the run goes (one function,
+  ``_nba_sequent__TOP__0``: 24 KB of machine code for the pixelEMD, 42 KB for the ESTMD, about
+  7200 instructions per cycle for the ESTMD in ``callgrind``, a flat profile whose largest line
+  takes under 1%, executed at about 4 instructions per clock). ``-O1`` is 40% slower;
+  ``-O3 -march=native`` 1.02-1.06x; gcc profile-guided optimisation (``-fprofile-generate``, a
+  training run, ``-fprofile-use``) 0.96x; clang 14 0.96x; ``-fno-pie -no-pie`` 0.97x;
+  ``-fno-tree-slp-vectorize`` 25% slower.
 * ``OPT_SLOW=-O0``: code run once (constructors and ``initial`` blocks; measured when the frame
   stores still had 130k-statement initialisers): a few seconds less to build.
 * ``OPT_GLOBAL=-O2``: the Verilator runtime (``verilated.cpp``: ``$fread``, per-``eval``
   bookkeeping) instead of its default ``-Os``: about 2% of the run, at the edge of the noise.
-* not ``--threads 2``: on two shared cores the ESTMD used 15x the CPU time (spinning workers).
+* not ``--threads 2``: on the two shared cores (load 10-12) a threaded run took 30-180x the CPU
+  time of a single-threaded one (its workers spin while the other core is busy).
+* a C++ testbench driving the DUT's ports directly (``dut.v`` as the top, no ``tb.v``) was 2x
+  slower: with ``m_axis_tready`` a top-level input, the pipeline enable and everything it gates
+  become input-dependent logic that Verilator evaluates in the ``ico`` region of every ``eval()``
+  (both clock edges), where ``tb.v``'s registered ``tready`` keeps it at one evaluation per cycle.
 
-Build (wall, ``JOBS=2``): about 38 s for the ESTMD at 480x270 (45 s with ``--binary``), 21 s for
-the pixelEMD, of which Verilator itself takes 26 s / 13 s and the C++ compiler the rest (9 s for
-the ESTMD, 15 s with ``--binary`` and ``OPT_SLOW=-O1``).
+Build (CPU, ``JOBS=2``): about 31 s for the ESTMD at 480x270, 17 s for the pixelEMD (wall
+20-40 s on a quiet machine, 3-5 min at load 10-12), of which Verilator itself takes about half.
 """
 
 import dataclasses
