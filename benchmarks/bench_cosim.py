@@ -25,9 +25,10 @@ status 1 below it (``--target 0`` only reports).
 
     python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--configs LIST]
 
-Measured (2-core shared build machine, load 10-12, 480x270x8, best of 5 interleaved runs; see
-docs/hardware.md): every configuration within 0.93-1.06x of ``before``; ``threads-2`` 30-180x
-slower (spinning workers on busy cores).
+Measured (2-core build machine shared with four other jobs, load 10-12, 480x270x8, best of 5
+interleaved runs; docs/hardware.md): pixelEMD before 0.497 s (2.09 Mpx/s), default 0.469 s
+(1.06x), o3-native 0.454 s (1.10x), verilator-O3 0.475 s (1.05x), threads-2 stopped after 60 s;
+builds 19.5-22.6 s CPU each. The 2x target is not reached (exit status 1).
 """
 
 import argparse

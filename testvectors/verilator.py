@@ -35,15 +35,16 @@ interleaved):
   instead of 0.03 s (``--binary``'s own main sets one thread too).
 * the main copies ``stimulus.bin`` / ``expected.bin`` into the testbench's memories (one read of
   each file, 2 ms) instead of the testbench's ``$fread`` (430 M instructions: 7% of a pixelEMD
-  run, 5% of an ESTMD run in ``perf``); the whole run 1.02-1.04x (pixelEMD), 0.97-1.0x (ESTMD):
-  within the noise of the shared machine.
-* ``-O2 --x-assign fast --x-initial fast``: Verilator's own optimisations (``-O3``: 1.00x;
+  run, 5% of an ESTMD run in ``perf``); the whole run 1.02-1.06x (pixelEMD), 0.96-0.97x (ESTMD: the
+  ``public_flat`` memories put ``s_word`` into Verilator's input-combinational region, run at both
+  clock edges), at the edge of the noise of the shared machine.
+* ``-O2 --x-assign fast --x-initial fast``: Verilator's own optimisations (``-O3``: 1.00-1.05x;
   ``-fno-dfg`` 0.93x; ``-fno-table`` 1.00x).
 * ``OPT_FAST=-O2``: the per-cycle model code, where 88-90% of the run goes (one function,
   ``_nba_sequent__TOP__0``: 24 KB of machine code for the pixelEMD, 42 KB for the ESTMD, about
   7200 instructions per cycle for the ESTMD in ``callgrind``, a flat profile whose largest line
   takes under 1%, executed at about 4 instructions per clock). ``-O1`` is 40% slower;
-  ``-O3 -march=native`` 1.02-1.06x; gcc profile-guided optimisation (``-fprofile-generate``, a
+  ``-O3 -march=native`` 1.02-1.10x; gcc profile-guided optimisation (``-fprofile-generate``, a
   training run, ``-fprofile-use``) 0.96x; clang 14 0.96x; ``-fno-pie -no-pie`` 0.97x;
   ``-fno-tree-slp-vectorize`` 25% slower.
 * ``OPT_SLOW=-O0``: code run once (constructors and ``initial`` blocks; measured when the frame
