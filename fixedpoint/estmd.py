@@ -24,12 +24,13 @@ from emdfx_base.clip import check_clip
 from emdfx_base.errors import InputError, ParameterError
 from golden.estmd import LI_CENTRE, LI_RING
 
+from .bands import row_bands
 from .config import ESTMDConfig
 from .formats import fit_code, lp_step, q_code, round_shift
 from .result import IntResult
 
 __all__ = [
-    "estmd", "ESTMDStepper", "COUNTERS", "OUTPUTS", "STATE_WORDS", "BAND_ROWS", "OUTPUT_FORMATS", "format_code", "lp_update", "lipetz_divide",
+    "estmd", "ESTMDStepper", "COUNTERS", "OUTPUTS", "STATE_WORDS", "li_reach", "OUTPUT_FORMATS", "format_code", "lp_update", "lipetz_divide",
     "receptor_sampling", "retina_blur", "fdsr_step", "lateral_inhibition", "lobula",
 ]
 
@@ -41,8 +42,6 @@ COUNTERS = ("retina", "adapt_state", "pow_addr", "photoreceptor", "lamina_state"
 
 #: The arrays of a result, in kernel order (:func:`estmd`'s ``outputs`` picks from them).
 OUTPUTS = ("retina", "adapt", "photoreceptor", "lmc", "f_on", "f_off", "li_on", "li_off", "output")
-# Outputs that the kernel needs only a row at a time (not kept: no frame of storage).
-_ROW_LOCAL = ("retina", "adapt", "photoreceptor", "lmc")
 
 #: Output name -> the config stage whose format its words are in.
 OUTPUT_FORMATS = {
@@ -121,15 +120,20 @@ def _lipetz_divide_row(iu, lu, scale, q, rem, den):
 # compiler keeps them in registers.
 
 @numba.njit(cache=True)
-def receptor_sampling(frame, k, R):
-    """``R = sum of each k x k block`` of one uint8 frame (partial blocks dropped); k = 1 copies."""
+def receptor_sampling(frame, k, R, y0=0, y1=-1):
+    """``R = sum of each k x k block`` of one uint8 frame (partial blocks dropped); k = 1 copies.
+
+    Rows ``y0 .. y1 - 1`` of ``R`` only (``y1 = -1``: to the last row).
+    """
     h, w = R.shape
+    if y1 < 0:
+        y1 = h
     if k == 1:
-        for y in range(h):
+        for y in range(y0, y1):
             for x in range(w):
                 R[y, x] = frame[y, x]
         return
-    for y in range(h):
+    for y in range(y0, y1):
         for x in range(w):
             acc = np.int64(0)
             for i in range(k):
@@ -399,15 +403,23 @@ def _ring_5x5(f, centre, ring, FF, FLI, g, y0, y1):
     return count
 
 
+def li_reach(s):
+    """Rows ``(up, down)`` of ``f`` that the lateral inhibition of row ``y`` reads (``li_scale = s``)."""
+    c = (5 * s - 1) // 2 - 2 * s
+    return c + 2 * s, 3 * s - 1 - c
+
+
 @numba.njit(cache=True)
-def _block_sums(f, s, pad):
-    """``B[i, j]``: sum of the ``s x s`` block of ``f`` zero-padded by ``pad`` whose top-left
-    cell is ``(i, j)`` (running sums along rows, then columns; exact in integers)."""
+def _block_sums(f, s, pad, c, y0, y1, hs, B):
+    """The block sums that rows ``y0 .. y1 - 1`` of the scaled inhibition read, into ``B``.
+
+    ``B[i, j]``: sum of the ``s x s`` block of ``f`` zero-padded by ``pad`` whose top-left cell
+    is ``(i, j)``. ``hs`` (zeros outside ``f``'s rows, kept between frames): the row sums of
+    ``s`` cells (running sums along each row; exact in integers).
+    """
     h, w = f.shape
-    n_c = w + 2 * pad - s + 1
-    n_r = h + 2 * pad - s + 1
-    hs = np.zeros((h + 2 * pad, n_c), np.int64)   # row sums of s cells; zero rows outside f
-    for y in range(h):
+    n_c = B.shape[1]
+    for y in range(max(y0 - c - 2 * s, 0), min(y1 - c + 3 * s - 1, h)):
         acc = np.int64(0)
         for j in range(w + 2 * pad):
             xx = j - pad
@@ -418,50 +430,60 @@ def _block_sums(f, s, pad):
                 acc -= f[y, xo]
             if j >= s - 1:
                 hs[y + pad, j - s + 1] = acc
-    B = np.zeros((n_r, n_c), np.int64)
-    for x in range(n_c):
-        acc = np.int64(0)
-        for i in range(h + 2 * pad):
-            acc += hs[i, x]
-            if i >= s:
-                acc -= hs[i - s, x]
-            if i >= s - 1:
-                B[i - s + 1, x] = acc
-    return B
+    for i in range(y0 + pad - c - 2 * s, y1 + pad - c + 2 * s):
+        for x in range(n_c):
+            acc = np.int64(0)
+            for r in range(s):
+                acc += hs[i + r, x]
+            B[i, x] = acc
+
+
+def _li_scratch(h, w, s):
+    """The ``hs``, ``B`` arrays of :func:`_block_sums` for ``h x w`` frames (empty at ``s = 1``)."""
+    if s == 1:
+        return np.zeros((0, 0), np.int64), np.zeros((0, 0), np.int64)
+    pad = 3 * s
+    n_c = w + 2 * pad - s + 1
+    return np.zeros((h + 2 * pad, n_c), np.int64), np.zeros((h + 2 * pad - s + 1, n_c), np.int64)
 
 
 @numba.njit(cache=True)
+def _li_rows(f, s, centre, ring, FF, FLI, g, y0, y1, hs, B):
+    """Rows ``y0 .. y1 - 1`` of :func:`lateral_inhibition`; ``hs``, ``B``: :func:`_li_scratch`."""
+    if s == 1:
+        return _ring_5x5(f, centre, ring, FF, FLI, g, y0, y1)
+    w = f.shape[1]
+    c = (5 * s - 1) // 2 - 2 * s
+    pad = 3 * s
+    _block_sums(f, s, pad, c, y0, y1, hs, B)
+    count = 0
+    for y in range(y0, y1):
+        yb = y + pad - c
+        for x in range(w):
+            xb = x + pad - c
+            ring_sum = np.int64(0)
+            for bj in range(-2, 3):
+                ring_sum += B[yb - 2 * s, xb + bj * s] + B[yb + 2 * s, xb + bj * s]
+            for bi in range(-1, 2):
+                ring_sum += B[yb + bi * s, xb - 2 * s] + B[yb + bi * s, xb + 2 * s]
+            v, o = _li_word(B[yb, xb], ring_sum, centre, ring, FF, FLI)
+            g[y, x] = v
+            count += o
+    return count
+
+
 def lateral_inhibition(f, s, centre, ring, FF, FLI, g, y0=0, y1=-1):
     """``g = q_li(max(centre B_c + ring * (sum of the 16 outer blocks B), 0), fdsr.scale)``.
 
     ``B`` are the ``s x s`` block sums of ``f`` (zero padding) of ``kron(LI_KERNEL, ones((s,
     s)))`` anchored at ``(5 s - 1) // 2`` (``golden.estmd.li_anchor``): the centre block of pixel
     ``(y, x)`` starts ``c = (s - 1) // 2`` cells up and left of it. ``s = 1`` is the 5x5
-    kernel. Rows ``y0 .. y1 - 1`` of ``g`` only (``y1 = -1``: to the last row), so that row bands
-    run on several cores; ``f`` is the whole frame. Returns overflows.
+    kernel. Rows ``y0 .. y1 - 1`` of ``g`` only (``y1 = -1``: to the last row); they read the rows
+    :func:`li_reach` around them. Returns overflows.
     """
-    if s == 1:
-        return _ring_5x5(f, centre, ring, FF, FLI, g, y0, y1)
     h, w = f.shape
-    if y1 < 0:
-        y1 = h
-    c = (5 * s - 1) // 2 - 2 * s
-    pad = 3 * s
-    B = _block_sums(f, s, pad)
-    count = 0
-    for y in range(y0, y1):
-        y0 = y + pad - c
-        for x in range(w):
-            x0 = x + pad - c
-            ring_sum = np.int64(0)
-            for bj in range(-2, 3):
-                ring_sum += B[y0 - 2 * s, x0 + bj * s] + B[y0 + 2 * s, x0 + bj * s]
-            for bi in range(-1, 2):
-                ring_sum += B[y0 + bi * s, x0 - 2 * s] + B[y0 + bi * s, x0 + 2 * s]
-            v, o = _li_word(B[y0, x0], ring_sum, centre, ring, FF, FLI)
-            g[y, x] = v
-            count += o
-    return count
+    hs, B = _li_scratch(h, w, s)
+    return _li_rows(f, s, centre, ring, FF, FLI, g, y0, h if y1 < 0 else y1, hs, B)
 
 
 @numba.njit(cache=True, inline="always")
@@ -523,64 +545,90 @@ def lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D
 STATE_WORDS = ("L", "X", "Lc", "S_on", "S_off", "D_on", "D_off")
 
 
-#: Rows per band of the parallel loops (a band's counters are summed at the end, so any number
-#: of threads gives the same words and counts).
-BAND_ROWS = 8
+@numba.njit(cache=True)
+def _estmd_band(band, frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
+                polarity, li_scale, li_centre, li_ring,
+                FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
+                state_in, state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
+                cnt, hs, B):
+    """One row band (:func:`fixedpoint.bands.row_bands`: ``y0, y1, f0, f1, r0, r1``) over every frame.
 
-
-@numba.njit(cache=True, parallel=True)
-def _estmd_kernel(frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
-                  polarity, li_scale, li_centre, li_ring,
-                  FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
-                  state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
-                  counts):
-    """Frames ``t0 .. t0 + T - 1`` of a clip; ``state`` (:data:`STATE_WORDS`) is carried in place.
-
-    Per frame two parallel passes over bands of :data:`BAND_ROWS` rows (``numba.prange``; the
-    frames stay in order): retina blur to FDSR per row (:func:`_front_row`), then the lateral
-    inhibition and the lobula. An output array with ``T`` frames is filled; one with 0 frames
-    (``out_I .. out_Y``) is not kept; one with 1 frame while ``T > 1`` (``out_fon .. out_out``)
-    is the per-frame scratch of a stage not kept.
+    The band computes the receptor rows ``r0 .. r1 - 1``, the front stages (retina blur to FDSR)
+    on rows ``f0 .. f1 - 1`` (its own and the inhibition's halo, their state words in private
+    planes loaded from ``state_in``), the inhibition and the lobula on its own rows ``y0 ..
+    y1 - 1``, and writes its own rows' outputs, state words (into ``state``) and counts (``cnt``).
+    Private planes are full-frame sized and indexed by frame row, only the band's rows used.
     """
+    y0, y1, f0, f1, r0, r1 = band[0], band[1], band[2], band[3], band[4], band[5]
     T = frames.shape[0]
     h, w = state.shape[1], state.shape[2]
     R = np.empty((h, w), np.int64)
-    L, X, Lc, S_on, S_off, D_on, D_off = state[0], state[1], state[2], state[3], state[4], state[5], state[6]
-    nb = (h + BAND_ROWS - 1) // BAND_ROWS
-    cb = np.zeros((nb, counts.shape[0]), np.int64)
-    rows = np.empty((nb, 6, w), np.int64)
+    front = np.empty((5, h, w), np.int64)  # L, X, Lc, S_on, S_off of rows f0 .. f1 - 1
+    front[:, f0:f1] = state_in[0:5, f0:f1]
+    L, X, Lc, S_on, S_off = front[0], front[1], front[2], front[3], front[4]
+    D_on, D_off = state[5], state[6]  # the lobula's states: own rows only, in place
+    D_on[y0:y1] = state_in[5, y0:y1]
+    D_off[y0:y1] = state_in[6, y0:y1]
+    f_on = np.empty((h, w), np.int64)
+    f_off = np.empty((h, w), np.int64)
+    g_scr = np.empty((3, h, w), np.int64)  # g_on, g_off, output when not kept
+    rows = np.empty((6, w), np.int64)
+    halo_cnt = np.zeros(cnt.shape[0], np.int64)  # the halo rows' overflows: counted by their owners
     empty = np.empty((0, w), np.int64)
     for t in range(T):
         first = t0 + t == 0
-        receptor_sampling(frames[t], k, R)
+        receptor_sampling(frames[t], k, R, r0, r1)
         oI = out_I[t] if out_I.shape[0] > 0 else empty
         oL = out_L[t] if out_L.shape[0] > 0 else empty
         oP = out_P[t] if out_P.shape[0] > 0 else empty
         oY = out_Y[t] if out_Y.shape[0] > 0 else empty
-        f_on = out_fon[t if out_fon.shape[0] == T else 0]
-        f_off = out_foff[t if out_foff.shape[0] == T else 0]
-        g_on = out_gon[t if out_gon.shape[0] == T else 0]
-        g_off = out_goff[t if out_goff.shape[0] == T else 0]
-        o = out_out[t if out_out.shape[0] == T else 0]
-        for b in numba.prange(nb):
-            for y in range(b * BAND_ROWS, min((b + 1) * BAND_ROWS, h)):
+        for y in range(f0, f1):
+            if y0 <= y < y1:
                 _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar_scale, by_float,
                            FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, L, X, Lc, S_on, S_off,
-                           oI, oL, oP, oY, f_on, f_off, cb[b], rows[b])
-        if li_scale == 1:
-            for b in numba.prange(nb):
-                y0, y1 = b * BAND_ROWS, min((b + 1) * BAND_ROWS, h)
-                cb[b, _LI] += lateral_inhibition(f_on, 1, li_centre, li_ring, FF, FLI, g_on, y0, y1)
-                cb[b, _LI] += lateral_inhibition(f_off, 1, li_centre, li_ring, FF, FLI, g_off, y0, y1)
-        else:   # the block sums of a scaled kernel are made once per frame
-            cb[0, _LI] += lateral_inhibition(f_on, li_scale, li_centre, li_ring, FF, FLI, g_on, 0, h)
-            cb[0, _LI] += lateral_inhibition(f_off, li_scale, li_centre, li_ring, FF, FLI, g_off, 0, h)
-        for b in numba.prange(nb):
-            y0, y1 = b * BAND_ROWS, min((b + 1) * BAND_ROWS, h)
-            n_state, n_out = lobula(g_on, g_off, first, polarity, alphas[5], a_scale, FLI, FD, FO,
-                                    D_on, D_off, o, y0, y1)
-            cb[b, _LOBULA] += n_state
-            cb[b, _OUTPUT] += n_out
+                           oI, oL, oP, oY, f_on, f_off, cnt, rows)
+            else:
+                _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar_scale, by_float,
+                           FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, L, X, Lc, S_on, S_off,
+                           empty, empty, empty, empty, f_on, f_off, halo_cnt, rows)
+        if out_fon.shape[0] > 0:
+            out_fon[t, y0:y1] = f_on[y0:y1]
+        if out_foff.shape[0] > 0:
+            out_foff[t, y0:y1] = f_off[y0:y1]
+        g_on = out_gon[t] if out_gon.shape[0] > 0 else g_scr[0]
+        g_off = out_goff[t] if out_goff.shape[0] > 0 else g_scr[1]
+        o = out_out[t] if out_out.shape[0] > 0 else g_scr[2]
+        cnt[_LI] += _li_rows(f_on, li_scale, li_centre, li_ring, FF, FLI, g_on, y0, y1, hs, B)
+        cnt[_LI] += _li_rows(f_off, li_scale, li_centre, li_ring, FF, FLI, g_off, y0, y1, hs, B)
+        n_state, n_out = lobula(g_on, g_off, first, polarity, alphas[5], a_scale, FLI, FD, FO,
+                                D_on, D_off, o, y0, y1)
+        cnt[_LOBULA] += n_state
+        cnt[_OUTPUT] += n_out
+    state[0:5, y0:y1] = front[:, y0:y1]
+
+
+@numba.njit(cache=True, parallel=True)
+def _estmd_kernel(bands, frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
+                  polarity, li_scale, li_centre, li_ring,
+                  FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
+                  state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
+                  counts, hs, B):
+    """Frames ``t0 .. t0 + T - 1`` of a clip; ``state`` (:data:`STATE_WORDS`) is carried in place.
+
+    The row ``bands`` (:func:`fixedpoint.bands.row_bands`) run in parallel (``numba.prange``),
+    each over every frame (:func:`_estmd_band`), so the threads meet once per call. An output
+    array with ``T`` frames is filled; one with 0 frames is not kept. ``hs``, ``B``: one
+    :func:`_li_scratch` per band.
+    """
+    state_in = state.copy()  # every band starts from the same state words (and writes its own rows)
+    nb = bands.shape[0]
+    cb = np.zeros((nb, counts.shape[0]), np.int64)
+    for b in numba.prange(nb):
+        _estmd_band(bands[b], frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
+                    polarity, li_scale, li_centre, li_ring,
+                    FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
+                    state_in, state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
+                    cb[b], hs[b], B[b])
     for b in range(nb):
         for j in range(counts.shape[0]):
             counts[j] += cb[b, j]
@@ -588,7 +636,7 @@ def _estmd_kernel(frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar,
 
 # --- public entry point ------------------------------------------------------------------------
 
-def estmd(frames_u8, config=None, outputs=None):
+def estmd(frames_u8, config=None, outputs=None, *, bands=None):
     """Run the bit-exact integer ESTMD on a uint8 clip.
 
     Parameters
@@ -602,6 +650,9 @@ def estmd(frames_u8, config=None, outputs=None):
         The arrays to return (:data:`OUTPUTS`; default all). The others are not kept, which
         saves their memory and time (``emdfx run`` keeps only what it saves); the words and the
         overflow counts are the same.
+    bands : int, optional
+        Row bands run in parallel (:mod:`fixedpoint.bands`); default ``numba.get_num_threads()``.
+        Any number gives the same words and counts.
 
     Returns
     -------
@@ -619,7 +670,7 @@ def estmd(frames_u8, config=None, outputs=None):
         ``config`` is not an ESTMDConfig (a velocity lateral inhibition is refused by the config),
         or an unknown name in ``outputs``.
     """
-    return ESTMDStepper(config, outputs).process(check_clip(frames_u8, allow_float=False))
+    return ESTMDStepper(config, outputs, bands=bands).process(check_clip(frames_u8, allow_float=False))
 
 
 class ESTMDStepper:
@@ -636,6 +687,8 @@ class ESTMDStepper:
     config : ESTMDConfig, optional
     outputs : iterable of str, optional
         The arrays each result holds (:data:`OUTPUTS`; default all), as :func:`estmd`.
+    bands : int, optional
+        Row bands run in parallel, as :func:`estmd` (default: the numba thread count at each call).
 
     Attributes
     ----------
@@ -648,9 +701,10 @@ class ESTMDStepper:
 
     lag = 0
 
-    def __init__(self, config=None, outputs=None):
+    def __init__(self, config=None, outputs=None, *, bands=None):
         if config is None:
             config = ESTMDConfig.default()
+        self.bands = bands
         if not isinstance(config, ESTMDConfig):
             raise ParameterError(f"config must be an ESTMDConfig, got {type(config).__name__}")
         self.config = config
@@ -701,16 +755,19 @@ class ESTMDStepper:
             raise InputError(f"frames: chunk of {W}x{H} pixels after chunks of {self._shape[1]}x{self._shape[0]}")
         h, w = H // k, W // k
         fm = config.formats
-        # Kept outputs: (T, h, w); the first four not kept: no storage; the others: one frame of scratch.
-        arrays = {n: np.empty((T if n in self.outputs else (0 if n in _ROW_LOCAL else 1), h, w), np.int64)
-                  for n in OUTPUTS}
+        # Kept outputs: (T, h, w); the others not kept: no storage.
+        arrays = {n: np.empty((T if n in self.outputs else 0, h, w), np.int64) for n in OUTPUTS}
         counts = np.zeros(len(COUNTERS), np.int64)
         if T:
-            _estmd_kernel(np.ascontiguousarray(frames), self.frames_in, k, config.gauss_weights, fm["gauss"].scale,
+            bands = row_bands(h, self.bands or numba.get_num_threads(),
+                              [li_reach(p.li_scale), (config.gauss_weights.shape[0] // 2,) * 2])
+            hs, B = _li_scratch(h, w, p.li_scale)
+            hs, B = np.stack([hs] * len(bands)), np.stack([B] * len(bands))
+            _estmd_kernel(bands, np.ascontiguousarray(frames), self.frames_in, k, config.gauss_weights, fm["gauss"].scale,
                           config.power_table, self._alphas, fm["alpha"].scale,
                           np.int64(config.constants["abar"].word), fm["abar"].scale, self._by_float,
                           _POLARITY[p.polarity], p.li_scale, _LI_CENTRE, _LI_RING, *self._codes, self._state,
-                          *(arrays[n] for n in OUTPUTS), counts)
+                          *(arrays[n] for n in OUTPUTS), counts, hs, B)
         names = self.outputs
         arrays = {n: arrays[n] for n in names}
         self.frames_in += T
