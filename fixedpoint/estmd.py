@@ -261,21 +261,24 @@ def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar
     sh_a = FR[5] - FA[5]
     sh_p = FP[5] - FLAM[5]
     # Separate loops, each free of stores that depend on a flag, so that the compiler vectorises them.
+    # photoreceptor: adapt (the frame-0 load or the update, each a loop of its own), then the
+    # power by table (an unsigned index: no negative-index fix-up, so the loop vectorises)
+    if first:
+        for x in range(w):
+            l, o = _fit(round_shift(i_row[x], sh_a, FA[6]), FA)
+            Ly[x] = l
+            n_adapt += o
+    else:
+        for x in range(w):
+            l, o = lp_update(Ly[x], round_shift(i_row[x], sh_a, FA[6]), a_adapt, a_scale, FA)
+            Ly[x] = l
+            n_adapt += o
     for x in range(w):
-        # photoreceptor: adapt, then the power by table
-        Iv = i_row[x]
-        xl = round_shift(Iv, sh_a, FA[6])
-        if first:  # loop-invariant: the compiler moves it out of the loop
-            l, o = _fit(xl, FA)
-        else:
-            l, o = lp_update(Ly[x], xl, a_adapt, a_scale, FA)
-        Ly[x] = l
-        n_adapt += o
-        ai, o1 = _q(Iv, FR[5], FP_ADDR)
-        al, o2 = _q(l, FA[5], FP_ADDR)
+        ai, o1 = _q(i_row[x], FR[5], FP_ADDR)
+        al, o2 = _q(Ly[x], FA[5], FP_ADDR)
         n_addr += o1 + o2
-        iu[x] = table[ai]
-        lu[x] = table[al]
+        iu[x] = table[np.uint64(ai)]
+        lu[x] = table[np.uint64(al)]
     # photoreceptor: divide (branch-free, so vectorised)
     scale = FP[5]
     half = np.int64(1) << (scale - 1)
@@ -319,32 +322,30 @@ def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar
             yv, o = _q(xv - lc, FLAM[5], FL)
             y_row[x] = yv
             n_lmc += o
-    # medulla_split, then the FDSR of each channel
+    # medulla_split, then the FDSR of each channel (frame 0 or not: loops of their own)
+    on_row = iu  # free after the division
     for x in range(w):
         yv = y_row[x]
-        off, o = _fit(-yv if yv < 0 else np.int64(0), FL)
+        off, o = _fit(max(-yv, np.int64(0)), FL)
         n_lmc += o
         off_row[x] = off
-    for x in range(w):
-        yv = y_row[x]
-        on = yv if yv > 0 else np.int64(0)
+        on_row[x] = max(yv, np.int64(0))
+    for ch in range(2):
+        v_row, S, f_out = (on_row, S_on, f_on) if ch == 0 else (off_row, S_off, f_off)
         if first:
-            f, s, o1, o2 = fdsr_step(on, True, S_on[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+            for x in range(w):
+                f, s, o1, o2 = fdsr_step(v_row[x], True, S[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+                f_out[y, x] = f
+                S[y, x] = s
+                n_state += o1
+                n_f += o2
         else:
-            f, s, o1, o2 = fdsr_step(on, False, S_on[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
-        f_on[y, x] = f
-        S_on[y, x] = s
-        n_state += o1
-        n_f += o2
-    for x in range(w):
-        if first:
-            f, s, o1, o2 = fdsr_step(off_row[x], True, S_off[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
-        else:
-            f, s, o1, o2 = fdsr_step(off_row[x], False, S_off[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
-        f_off[y, x] = f
-        S_off[y, x] = s
-        n_state += o1
-        n_f += o2
+            for x in range(w):
+                f, s, o1, o2 = fdsr_step(v_row[x], False, S[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+                f_out[y, x] = f
+                S[y, x] = s
+                n_state += o1
+                n_f += o2
     if o_I.shape[0] > 0:
         o_I[y, :] = i_row
     if o_L.shape[0] > 0:
@@ -365,38 +366,31 @@ def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar
 @numba.njit(cache=True, inline="always")
 def _li_word(centre_sum, ring_sum, centre, ring, FF, FLI):
     """``q_li(max(centre centre_sum + ring ring_sum, 0), fdsr.scale)`` and its overflow."""
-    acc = centre * centre_sum + ring * ring_sum
-    if acc < 0:
-        acc = 0
-    return _q(acc, FF[5], FLI)
+    return _q(max(centre * centre_sum + ring * ring_sum, np.int64(0)), FF[5], FLI)
 
 
 @numba.njit(cache=True)
 def _ring_5x5(f, centre, ring, FF, FLI, g, y0, y1):
-    """:func:`lateral_inhibition` at ``s = 1``: the 5x5 kernel directly, rows ``y0 .. y1 - 1``
-    (``y1 = -1``: to the last row). Returns overflows."""
+    """:func:`lateral_inhibition` at ``s = 1``: the 5x5 kernel, rows ``y0 .. y1 - 1`` (``y1 =
+    -1``: to the last row). The ring's sum is the 5x5 box sum less the 3x3 one, each from the
+    column sums of a row's 5 and 3 rows (zero outside ``f``). Returns overflows."""
     h, w = f.shape
-    count = 0
     if y1 < 0:
         y1 = h
+    v3 = np.zeros(w + 4, np.int64)  # column sums, two zero columns each side
+    v5 = np.zeros(w + 4, np.int64)
+    count = 0
     for y in range(y0, y1):
-        inner_y = 2 <= y < h - 2
+        up1, dn1 = f[max(y - 1, 0)], f[min(y + 1, h - 1)]
+        up2, dn2 = f[max(y - 2, 0)], f[min(y + 2, h - 1)]
+        k1, k2, k3, k4 = np.int64(y >= 1), np.int64(y + 1 < h), np.int64(y >= 2), np.int64(y + 2 < h)
+        fy = f[y]
         for x in range(w):
-            ring_sum = np.int64(0)
-            if inner_y and 2 <= x < w - 2:
-                for j in range(-2, 3):
-                    ring_sum += f[y - 2, x + j] + f[y + 2, x + j]
-                for i in range(-1, 2):
-                    ring_sum += f[y + i, x - 2] + f[y + i, x + 2]
-            else:
-                for i in range(-2, 3):
-                    yy = y + i
-                    if yy < 0 or yy >= h:
-                        continue
-                    for j in range(-2, 3):
-                        xx = x + j
-                        if 0 <= xx < w and (i == -2 or i == 2 or j == -2 or j == 2):
-                            ring_sum += f[yy, xx]
+            c3 = fy[x] + k1 * up1[x] + k2 * dn1[x]
+            v3[x + 2] = c3
+            v5[x + 2] = c3 + k3 * up2[x] + k4 * dn2[x]
+        for x in range(w):
+            ring_sum = (v5[x] + v5[x + 1] + v5[x + 2] + v5[x + 3] + v5[x + 4]) - (v3[x + 1] + v3[x + 2] + v3[x + 3])
             v, o = _li_word(f[y, x], ring_sum, centre, ring, FF, FLI)
             g[y, x] = v
             count += o

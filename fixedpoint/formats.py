@@ -252,31 +252,29 @@ def bits_for(n):
 @numba.njit(cache=True, inline="always")
 def round_shift(v, shift, rounding):
     """``v * 2**-shift`` rounded to an integer (``shift <= 0`` is an exact left shift)."""
-    if shift <= 0:
-        return v << (-shift)
-    q = v >> shift
-    if rounding == FLOOR:
-        return q
-    r = v - (q << shift)
-    half = np.int64(1) << (shift - 1)
-    # Bitwise logic, not `and`/`or`: compiles to a branch-free select (the remainder is data, and
-    # a branch on it is mispredicted half the time: ~1.6x on the ESTMD kernel).
-    up = (r > half) | ((r == half) & ((rounding == HALF_UP) | ((q & 1) == 1)))
+    # Branch-free (the remainder is data: a branch on it is mispredicted half the time), and
+    # free of branches on the format too, so that a kernel's loop of these vectorises.
+    left = max(-shift, 0)
+    right = max(shift, 0)
+    v = v << left
+    q = v >> right
+    r = v - (q << right)
+    half = (np.int64(1) << right) >> 1  # 0 when right = 0: then r = 0 and nothing rounds
+    up = ((right > 0) & (rounding != FLOOR)
+          & ((r > half) | ((r == half) & ((rounding == HALF_UP) | ((q & 1) == 1)))))
     return q + np.int64(up)
 
 
 @numba.njit(cache=True, inline="always")
 def fit(v, lo, hi, width, signed, wrap):
-    """Apply a format's overflow rule. Returns ``(word, overflowed)``."""
-    if lo <= v <= hi:
-        return v, False
-    if wrap:
-        m = (np.int64(1) << width) - 1
-        v = v & m
-        if signed and v > hi:
-            v -= np.int64(1) << width
-        return v, True
-    return (lo if v < lo else hi), True
+    """Apply a format's overflow rule. Returns ``(word, overflowed)``.
+
+    Branch-free: the saturated and the wrapped word are both formed and one selected (``lo`` is
+    ``-2**(width-1)`` when signed, else 0, so the wrap is ``((v - lo) mod 2**width) + lo``).
+    """
+    sat = min(max(v, lo), hi)
+    wrapped = ((v - lo) & ((np.int64(1) << width) - 1)) + lo
+    return (wrapped if wrap else sat), sat != v
 
 
 @numba.njit(cache=True, inline="always")

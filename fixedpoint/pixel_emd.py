@@ -32,6 +32,7 @@ import numpy as np
 from emdfx_base.clip import check_clip
 from emdfx_base.errors import InputError, ParameterError
 
+from .bands import row_bands
 from .config import PixelEMDConfig
 from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift
 from .result import IntResult
@@ -94,12 +95,13 @@ def _root(n, shift, f):
     return _fit(isqrt(round_shift(n, shift, f[_ROUND])), f)
 
 
-@numba.njit(cache=True, parallel=True)
-def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
-    """Stages 1-2 of an input frame ``cur`` after ``prev``: strong/weak bits into ``sw``,
-    3x3-dilated strong into ``dil``."""
+@numba.njit(cache=True)
+def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp, d0, d1, g0, g1):
+    """Stages 1-2 of an input frame ``cur`` after ``prev``: strong/weak bits into rows ``d0 ..
+    d1 - 1`` of ``sw``, the 3x3-dilated strong bits into rows ``g0 .. g1 - 1`` of ``dil`` (they
+    read the rows beside them: ``d0 <= g0 - 1`` unless ``g0 = 0``, and the same below)."""
     H, W = cur.shape
-    for y in numba.prange(H):
+    for y in range(d0, d1):
         for x in range(W):
             if first:
                 a = 0  # dp = 0 on frame 0
@@ -109,7 +111,7 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
             w = 1 if a > t_low else 0
             sw[y, x] = s | (w << 1)
     # Separable 3x3 OR with zero padding: along the row, then across rows.
-    for y in numba.prange(H):
+    for y in range(d0, d1):
         for x in range(W):
             v = sw[y, x] & 1
             if x > 0:
@@ -117,7 +119,7 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
             if x < W - 1:
                 v |= sw[y, x + 1] & 1
             tmp[y, x] = v
-    for y in numba.prange(H):
+    for y in range(g0, g1):
         for x in range(W):
             v = tmp[y, x]
             if y > 0:
@@ -127,16 +129,17 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
             dil[y, x] = v
 
 
-@numba.njit(cache=True, parallel=True)
-def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
-    """Input frames ``t0 .. t0 + T - 1`` of a clip (``last``: and its end); the state is carried
-    in place in ``bits`` (:data:`STATE_BITS`) and ``words`` (:data:`STATE_WORDS`). ``k``: the
-    constants (:class:`_Constants`), ``fmt``: the stage formats (:class:`_Formats`), ``out``: the
-    output arrays (:data:`_Outputs`), ``ovf``: the counters (:data:`OVERFLOW_STAGES`). Output row
-    0 is output frame ``max(t0 - lag, 0)``. The frames run in order; within a frame the rows run
-    on ``numba.get_num_threads()`` threads (every pixel's words depend only on its own state and
-    on the frame's earlier stages, and the counters are integer sums, so any thread count gives
-    the same result)."""
+@numba.njit(cache=True)
+def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, ovf):
+    """One row band (:func:`fixedpoint.bands.row_bands`: ``y0, y1, g0, g1, d0, d1``) over every frame.
+
+    The band computes the strong/weak bits on rows ``d0 .. d1 - 1``, the mask and the filters on
+    rows ``g0 .. g1 - 1`` (its own and the neighbour shift's halo, their state in private planes
+    loaded from ``bits_in``, ``words_in``), the products and the pooling on its own rows ``y0 ..
+    y1 - 1``; it writes its own rows' outputs, state (into ``bits``, ``words``) and counts
+    (``ovf``). Private planes are full-frame sized, indexed by frame row.
+    """
+    y0, y1, g0, g1, d0, d1 = band[0], band[1], band[2], band[3], band[4], band[5]
     T, H, W = frames.shape
     # Local names for the loops below (one read of each record field).
     t_low, t_high, nb_code, recursive = k.t_low, k.t_high, k.nb_code, k.recursive
@@ -148,14 +151,20 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
     yr_o, yl_o, yd_o, yu_o, dh_o, dv_o = out.yr, out.yl, out.yd, out.yu, out.dh, out.dv
     ch_o, cv_o, c_o, d_o = out.ch, out.cv, out.c, out.d
     lag = 1 if nb_code == 0 else 0  # 26: output frame t is decided when input frame t+1 arrives
-    sw = bits[0:2]      # bit 0 strong, bit 1 weak; slot = frame & 1
-    dil = bits[2:5]     # 3x3-dilated strong; slot = frame % 3
-    prev = bits[5]      # the last input frame (for dp)
-    tmp = np.zeros((H, W), np.uint8)
-    hist = words[0]     # FIR: bit k = mask[t-k]
-    l1 = words[1]       # recursive states
-    l2 = words[2]
-    l3 = words[3]
+    own_bits = np.empty((5, H, W), np.uint8)
+    own_bits[:, d0:d1] = bits_in[0:5, d0:d1]
+    own_words = np.empty((4, H, W), np.int64)
+    own_words[:, g0:g1] = words_in[:, g0:g1]
+    sw = own_bits[0:2]  # bit 0 strong, bit 1 weak; slot = frame & 1
+    dil = own_bits[2:5]  # 3x3-dilated strong; slot = frame % 3
+    prev = bits_in[5]   # the last input frame (for dp)
+    tmp = np.empty((H, W), np.uint8)
+    hist = own_words[0]  # FIR: bit k = mask[t-k]
+    l1 = own_words[1]    # recursive states
+    l2 = own_words[2]
+    l3 = own_words[3]
+    hx_b = np.empty((H, W), np.int64)  # this frame's hx, gx on rows g0 .. g1 - 1
+    gx_b = np.empty((H, W), np.int64)
     out0 = max(t0 - lag, 0)
     n_h, n_g = h_lut.shape[0], g_lut.shape[0]
     lp_s, hx_s, gx_s = f_lp[_SCALE], f_hx[_SCALE], f_gx[_SCALE]
@@ -164,15 +173,15 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
     d_shift = 2 * f_dir[_SCALE] - 2 * f_d[_SCALE]
     corr_s = f_corr[_SCALE]
     c_shift = 2 * corr_s - 2 * f_c[_SCALE]
-    rows_ovf = np.zeros((H, ovf.shape[0]), np.int64)  # counters per row, summed at the end
+    n_lp = n_hx = n_gx = n_y = n_dir = n_corr = n_d = n_c = 0
 
     for i in range(T + (lag if last else 0)):
         t = t0 + i
         if i < T:
             _strong_weak(frames[i], frames[i - 1] if i > 0 else prev, t == 0, t_low, t_high,
-                         sw[t & 1], dil[t % 3], tmp)
+                         sw[t & 1], dil[t % 3], tmp, d0, d1, g0, g1)
         else:
-            dil[t % 3, :, :] = 0  # the frame after the clip: no strong voxel
+            dil[t % 3, g0:g1, :] = 0  # the frame after the clip: no strong voxel
         tau = t - lag  # the output frame decided now
         if tau < 0:
             continue
@@ -184,9 +193,10 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
         use_prev = nb_code <= 1 and tau >= 1
         use_next = nb_code == 0
 
-        # -- hysteresis and the temporal filters (rows in parallel; the counters are sums) ----
-        for y in numba.prange(H):
-            r_lp = r_hx = r_gx = 0  # this row's counters (each row its own: no shared sum)
+        # -- hysteresis and the temporal filters ----------------------------------------------
+        for y in range(g0, g1):
+            own = y0 <= y < y1
+            r_lp = r_hx = r_gx = 0  # this row's counters
             for x in range(W):
                 code = swf[y, x]
                 win = d_now[y, x]
@@ -195,7 +205,8 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
                 if use_next:
                     win |= d_next[y, x]
                 m = 1 if ((code & 1) != 0 or ((code & 2) != 0 and win != 0)) else 0
-                mask_o[r, y, x] = m
+                if own:
+                    mask_o[r, y, x] = m
                 if not recursive:
                     h = ((hist[y, x] << 1) | m) & hist_mask
                     hist[y, x] = h
@@ -232,49 +243,50 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
                     r_hx += o
                     gv, o = _q(z3, lp_s, f_gx)
                     r_gx += o
-                hx_o[r, y, x] = hv
-                gx_o[r, y, x] = gv
-            rows_ovf[y, _LP] += r_lp
-            rows_ovf[y, _HX] += r_hx
-            rows_ovf[y, _GX] += r_gx
+                hx_b[y, x] = hv
+                gx_b[y, x] = gv
+            if own:
+                hx_o[r, y] = hx_b[y]
+                gx_o[r, y] = gx_b[y]
+                n_lp += r_lp
+                n_hx += r_hx
+                n_gx += r_gx
 
-        # -- neighbour shift, products, pooling ----------------------------------------------
-        gxf = gx_o[r]
-        for y in numba.prange(H):
-            r_y = r_dir = r_corr = r_d = r_c = 0
+        # -- neighbour shift, products, pooling (own rows) ------------------------------------
+        for y in range(y0, y1):
             for x in range(W):
-                hv = hx_o[r, y, x]
+                hv = hx_b[y, x]
                 if hv == 0:
                     continue  # every product is 0 and 0 fits every format; outputs are pre-zeroed
-                g_r = gxf[y, x - shift] if x - shift >= 0 else 0      # for yr: gx[y, x-s]
-                g_l = gxf[y, x + shift] if x + shift < W else 0       # for yl: gx[y, x+s]
-                g_d = gxf[y - shift, x] if y - shift >= 0 else 0      # for yd: gx[y-s, x]
-                g_u = gxf[y + shift, x] if y + shift < H else 0       # for yu: gx[y+s, x]
+                g_r = gx_b[y, x - shift] if x - shift >= 0 else 0      # for yr: gx[y, x-s]
+                g_l = gx_b[y, x + shift] if x + shift < W else 0       # for yl: gx[y, x+s]
+                g_d = gx_b[y - shift, x] if y - shift >= 0 else 0      # for yd: gx[y-s, x]
+                g_u = gx_b[y + shift, x] if y + shift < H else 0       # for yu: gx[y+s, x]
                 yr, o = _q(hv * g_r, prod_s, f_y)
-                r_y += o
+                n_y += o
                 yl, o = _q(hv * g_l, prod_s, f_y)
-                r_y += o
+                n_y += o
                 yd, o = _q(hv * g_d, prod_s, f_y)
-                r_y += o
+                n_y += o
                 yu, o = _q(hv * g_u, prod_s, f_y)
-                r_y += o
+                n_y += o
                 dh, o = _q(yr - yl, y_s, f_dir)
-                r_dir += o
+                n_dir += o
                 dv, o = _q(yd - yu, y_s, f_dir)
-                r_dir += o
+                n_dir += o
                 ch, o = _q(yl * yr, 2 * y_s, f_corr)
-                r_corr += o
+                n_corr += o
                 cv, o = _q(yu * yd, 2 * y_s, f_corr)
-                r_corr += o
+                n_corr += o
                 dd, o = _root(dh * dh + dv * dv, d_shift, f_d)
-                r_d += o
+                n_d += o
                 if c_pool == 0:
                     cc, o = _root(ch * ch + cv * cv, c_shift, f_c)
                 elif c_pool == 1:
                     cc, o = _q(ch + cv, corr_s, f_c)
                 else:
                     cc, o = _q(ch * cv, 2 * corr_s, f_c)
-                r_c += o
+                n_c += o
                 yr_o[r, y, x] = yr
                 yl_o[r, y, x] = yl
                 yd_o[r, y, x] = yd
@@ -285,17 +297,43 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
                 cv_o[r, y, x] = cv
                 c_o[r, y, x] = cc
                 d_o[r, y, x] = dd
-            rows_ovf[y, _Y] += r_y
-            rows_ovf[y, _DIR] += r_dir
-            rows_ovf[y, _CORR] += r_corr
-            rows_ovf[y, _D] += r_d
-            rows_ovf[y, _C] += r_c
 
+    bits[0:5, y0:y1] = own_bits[:, y0:y1]
+    words[:, y0:y1] = own_words[:, y0:y1]
+    for j, n in enumerate((n_lp, n_hx, n_gx, n_y, n_dir, n_corr, n_d, n_c)):
+        ovf[j] += n
+
+
+@numba.njit(cache=True, parallel=True)
+def _kernel(bands, frames, t0, last, bits, words, k, fmt, out, ovf):
+    """Input frames ``t0 .. t0 + T - 1`` of a clip (``last``: and its end); the state is carried
+    in place in ``bits`` (:data:`STATE_BITS`) and ``words`` (:data:`STATE_WORDS`). ``k``: the
+    constants (:class:`_Constants`), ``fmt``: the stage formats (:class:`_Formats`), ``out``: the
+    output arrays (:data:`_Outputs`), ``ovf``: the counters (:data:`OVERFLOW_STAGES`). Output row
+    0 is output frame ``max(t0 - lag, 0)``. The row ``bands`` (:func:`fixedpoint.bands.row_bands`)
+    run in parallel (``numba.prange``), each over every frame (:func:`_band`), so the threads meet
+    once per call; any number of bands gives the same words and counts."""
+    T = frames.shape[0]
+    bits_in = bits.copy()  # every band starts from the same state (and writes its own rows)
+    words_in = words.copy()
+    nb = bands.shape[0]
+    cb = np.zeros((nb, ovf.shape[0]), np.int64)
+    # numba's parallel loop takes no record of tuples: the records go in field by field.
+    t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, taps_scale = k[0:8]
+    a_l, a_h, a_lp, alpha_scale, shift, c_pool = k[8:14]
+    f_lp, f_hx, f_gx, f_y, f_dir, f_corr, f_d, f_c = fmt
+    mask, hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d = out
+    for b in numba.prange(nb):
+        _band(bands[b], frames, t0, last, bits_in, words_in, bits, words,
+              _Constants(t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, taps_scale,
+                         a_l, a_h, a_lp, alpha_scale, shift, c_pool),
+              _Formats(f_lp, f_hx, f_gx, f_y, f_dir, f_corr, f_d, f_c),
+              _Outputs(mask, hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d), cb[b])
     if T:
-        prev[:, :] = frames[T - 1]
-    for y in range(H):
+        bits[5] = frames[T - 1]
+    for b in range(nb):
         for j in range(ovf.shape[0]):
-            ovf[j] += rows_ovf[y, j]
+            ovf[j] += cb[b, j]
 
 
 def _byte_tables(taps, n_bytes):
@@ -309,7 +347,7 @@ def _byte_tables(taps, n_bytes):
     return np.ascontiguousarray(np.stack([bits @ padded[8 * j:8 * j + 8] for j in range(n_bytes)]))
 
 
-def pixel_emd(frames_u8, config=None):
+def pixel_emd(frames_u8, config=None, *, bands=None):
     """Run the bit-exact integer pixelEMD on a uint8 clip.
 
     Parameters
@@ -319,6 +357,9 @@ def pixel_emd(frames_u8, config=None):
         :class:`emdfx_base.errors.InputError`.
     config : PixelEMDConfig, optional
         Float parameters and stage formats; ``PixelEMDConfig.default()`` when omitted.
+    bands : int, optional
+        Row bands run in parallel (:mod:`fixedpoint.bands`); default ``numba.get_num_threads()``.
+        Any number gives the same words and counts.
 
     Returns
     -------
@@ -326,7 +367,7 @@ def pixel_emd(frames_u8, config=None):
         int64 ``(T, H, W)`` arrays ``mask`` (0/1), ``hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d``
         in their formats (``formats[name]``), and overflow counts per stage.
     """
-    return PixelEMDStepper(config).process(check_clip(frames_u8, allow_float=False), last=True)
+    return PixelEMDStepper(config, bands=bands).process(check_clip(frames_u8, allow_float=False), last=True)
 
 
 class PixelEMDStepper:
@@ -342,6 +383,8 @@ class PixelEMDStepper:
     Parameters
     ----------
     config : PixelEMDConfig, optional
+    bands : int, optional
+        Row bands run in parallel, as :func:`pixel_emd` (default: the numba thread count at each call).
 
     Attributes
     ----------
@@ -353,9 +396,10 @@ class PixelEMDStepper:
     overflow : dict
     """
 
-    def __init__(self, config=None):
+    def __init__(self, config=None, *, bands=None):
         if config is None:
             config = PixelEMDConfig.default()
+        self.bands = bands
         if not isinstance(config, PixelEMDConfig):
             raise ParameterError(f"config must be a PixelEMDConfig, got {type(config).__name__}")
         self.config = config
@@ -412,7 +456,9 @@ class PixelEMDStepper:
         n_out = max(stop - max(t0 - self.lag, 0), 0)
         out = {name: np.zeros((n_out, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
         ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)
-        _kernel(frames, t0, last, self._bits, self._words, self._constants, self._kernel_formats,
+        shift = self.config.params.shift
+        bands = row_bands(Hh, self.bands or numba.get_num_threads(), [(shift, shift), (1, 1)])
+        _kernel(bands, frames, t0, last, self._bits, self._words, self._constants, self._kernel_formats,
                 _Outputs(**out), ovf)
         self.frames_out += n_out
         self._finished = last

@@ -620,3 +620,37 @@ def test_outputs_keeps_only_the_named_arrays_with_the_same_words():
         assert dict(got.overflow) == dict(whole.overflow)
     with pytest.raises(ParameterError, match="unknown ESTMD output"):
         estmd(clip, cfg, outputs=("nope",))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2 ** 32 - 1), data=st.data())
+def test_any_row_bands_give_the_one_band_words_and_counts(seed, data):
+    # Each band recomputes its halo rows (blur, inhibition reach at any li_scale, subsample):
+    # the words and the counts of any band count, whole clip or chunked, are the one-band ones.
+    rng = np.random.default_rng(seed)
+    cfg = random_config(rng)
+    k = cfg.params.subsample
+    h = int(rng.integers(1, 14))
+    clip = rng.integers(0, 256, (7, h * k + int(rng.integers(0, k)), int(rng.integers(3, 14)) * k), dtype=np.uint8)
+    one = estmd(clip, cfg, bands=1)
+    for n in (2, 3, h, h + 5):
+        got = estmd(clip, cfg, bands=n)
+        for name in one.names:
+            assert np.array_equal(getattr(got, name), getattr(one, name)), (n, name)
+        assert dict(got.overflow) == dict(one.overflow), n
+    stepper = ESTMDStepper(cfg, bands=int(rng.integers(2, h + 3)))
+    chunks = run_chunks(stepper, clip, data.draw(cuts(7)), one.names)
+    for name in one.names:
+        assert np.array_equal(chunks[name], getattr(one, name)), name
+    assert stepper.overflow == dict(one.overflow)
+
+
+@pytest.mark.parametrize("li_scale,subsample", [(1, 1), (2, 1), (2, 2), (3, 1)])
+def test_one_row_bands_equal_one_band(li_scale, subsample):
+    cfg = ESTMDConfig.default(golden.ESTMDParams(polarity="both", li_scale=li_scale, subsample=subsample))
+    clip = np.random.default_rng(li_scale).integers(0, 256, (6, 19 * subsample, 13 * subsample), dtype=np.uint8)
+    one = estmd(clip, cfg, bands=1)
+    got = estmd(clip, cfg, bands=19)  # 19 bands of one row
+    for name in one.names:
+        assert np.array_equal(getattr(got, name), getattr(one, name)), name
+    assert dict(got.overflow) == dict(one.overflow)

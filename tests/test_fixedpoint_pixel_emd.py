@@ -509,3 +509,29 @@ def test_threads_give_the_same_words_and_counts(filters, nb):
     for name in OUTPUTS:
         assert np.array_equal(getattr(one, name), getattr(many, name)), name
     assert dict(one.overflow) == dict(many.overflow)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2 ** 32 - 1), data=st.data())
+def test_any_row_bands_give_the_one_band_words_and_counts(seed, data):
+    # Each band recomputes its halo rows (the neighbour shift's reach, the 3x3 dilation): any
+    # band count, whole clip or chunked, gives the one-band words and counts.
+    from .stream_helpers import cuts, run_chunks
+    rng = np.random.default_rng(seed)
+    params = golden.PixelEMDParams.streaming(
+        filters=str(rng.choice(["fir", "recursive"])), neighborhood=int(rng.choice([8, 18, 26])),
+        shift=int(rng.integers(1, 4)), c_pool=str(rng.choice(["vector", "sum", "product"])))
+    cfg = PixelEMDConfig(params)
+    h = int(rng.integers(1, 14))
+    frames = rng.integers(0, 256, (7, h, int(rng.integers(2, 14))), dtype=np.uint8)
+    one = pixel_emd(frames, cfg, bands=1)
+    for n in (2, 3, h, h + 5):
+        got = pixel_emd(frames, cfg, bands=n)
+        for name in OUTPUTS:
+            assert np.array_equal(getattr(got, name), getattr(one, name)), (n, name)
+        assert dict(got.overflow) == dict(one.overflow), n
+    stepper = PixelEMDStepper(cfg, bands=int(rng.integers(2, h + 3)))
+    chunks = run_chunks(stepper, frames, data.draw(cuts(7)), OUTPUTS)
+    for name in OUTPUTS:
+        assert np.array_equal(chunks[name], getattr(one, name)), name
+    assert stepper.overflow == dict(one.overflow)
