@@ -4,12 +4,16 @@ Usage::
 
     python benchmarks/bench_scaling.py [--frames 20] [--repeats 5] [--max-threads N]
 
-The rows of each frame run in parallel (``numba.prange``), the frames in order; every thread count
-gives the same words (``tests/test_fixedpoint_*::test_threads_give_the_same_words_and_counts``).
-Cases: the integer ESTMD keeping ``output`` only (as ``emdfx run`` does) on a panning texture,
-and the integer pixelEMD on full-frame noise (its worst case). The thread counts are interleaved
-(1, 2, ..., N, 1, 2, ...) and the best wall time of each kept, so that load from other processes
-hits them alike; on a shared machine the speed-up is bounded by the cores actually free.
+Each thread runs a band of rows with its halo over every frame of a call
+(:mod:`fixedpoint.bands`), so the threads meet once per call, not once per frame; every band count
+gives the same words (``tests/test_fixedpoint_*::test_any_row_bands_give_the_one_band_words_and_counts``).
+Cases: the integer ESTMD keeping ``output`` only on a panning texture, the integer pixelEMD on
+full-frame noise (its worst case), and ``emdfx run estmd --model fixed --jobs N`` end to end on
+the texture (reading the ``.npy``, writing ``result.npz``; no pictures). The thread counts are
+interleaved (1, 2, ..., N, 1, 2, ...) and the best wall time of each kept, so that load from other
+processes hits them alike; on a shared machine the speed-up is bounded by the cores actually
+free: the load average is printed, and the process CPU time per frame beside the wall time
+(equal CPU time on N threads means the work is split with nothing added).
 """
 
 import os
@@ -17,7 +21,9 @@ import os
 os.environ.setdefault("NUMBA_NUM_THREADS", str(os.cpu_count() or 1))
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
@@ -43,23 +49,40 @@ def main(argv=None):
     noise = np.random.default_rng(0).integers(0, 256, (T, H, W), dtype=np.uint8)
     ecfg = fixedpoint.ESTMDConfig(golden.ESTMDParams())
     pcfg = fixedpoint.PixelEMDConfig(golden.PixelEMDParams.streaming(neighborhood=8))
-    cases = [("integer ESTMD, output only, texture", lambda: fixedpoint.estmd(texture, ecfg, outputs=("output",))),
-             ("integer pixelEMD, noise (worst case)", lambda: fixedpoint.pixel_emd(noise, pcfg))]
+    tmp = tempfile.mkdtemp(prefix="bench_scaling_")
+    clip = os.path.join(tmp, "texture.npy")
+    np.save(clip, texture)
+
+    def emdfx_run(n):
+        from emdfx.cli import main as emdfx_main
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
+            rc = emdfx_main(["run", "estmd", clip, "--out", os.path.join(tmp, "out"), "--model", "fixed",
+                             "--jobs", str(n), "--no-animation", "--panels", "0"])
+        if rc not in (0, None):
+            raise SystemExit(f"emdfx run failed with exit code {rc}")
+
+    cases = [("integer ESTMD, output only, texture", lambda n: fixedpoint.estmd(texture, ecfg, outputs=("output",))),
+             ("integer pixelEMD, noise (worst case)", lambda n: fixedpoint.pixel_emd(noise, pcfg)),
+             ("emdfx run estmd --model fixed", emdfx_run)]
     counts = list(range(1, min(args.max_threads, numba.config.NUMBA_NUM_THREADS) + 1))
     print(f"{T} frames of {W}x{H}, best of {args.repeats}, threads {counts[0]}..{counts[-1]}, "
-          f"load average {os.getloadavg()[0]:.1f}")
-    print(f"{'model':40s} {'threads':>7s} {'Mpx/s':>7s} {'speed-up':>8s}")
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    print(f"{'model':40s} {'threads':>7s} {'Mpx/s':>7s} {'speed-up':>8s} {'CPU ms/frame':>12s}")
     for name, fn in cases:
-        fn()  # JIT compile or cache load
+        fn(1)  # JIT compile or cache load
         best = dict.fromkeys(counts, float("inf"))
+        cpu = dict.fromkeys(counts, float("inf"))
         for _ in range(args.repeats):
             for n in counts:
                 numba.set_num_threads(n)
-                t0 = time.perf_counter()
-                fn()
+                t0, c0 = time.perf_counter(), time.process_time()
+                fn(n)
                 best[n] = min(best[n], time.perf_counter() - t0)
+                cpu[n] = min(cpu[n], time.process_time() - c0)
         for n in counts:
-            print(f"{name:40s} {n:7d} {T * H * W / best[n] / 1e6:7.1f} {best[1] / best[n]:7.2f}x")
+            print(f"{name:40s} {n:7d} {T * H * W / best[n] / 1e6:7.1f} {best[1] / best[n]:7.2f}x "
+                  f"{cpu[n] / T * 1e3:12.2f}", flush=True)
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
 if __name__ == "__main__":
