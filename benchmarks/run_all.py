@@ -45,6 +45,14 @@ from testvectors import stimuli  # noqa: E402
 
 BEGIN, END = "<!-- speed-table:begin -->", "<!-- speed-table:end -->"
 
+#: Mpx/s of issue #18 (its own run: 120 frames of the 480x270 real clip, one thread), beside ours.
+#: Its numpy ESTMD ran at 3.86 Mpx/s, about a third of :func:`numpy_estmd`'s speed (which does
+#: its convolutions by shifted adds), so our ratios are against a faster yardstick.
+ISSUE_FIGURES = {"golden ESTMD (every stage)": 7.68, "integer ESTMD, every stage, 1 core": 9.61,
+                 "integer pixelEMD, panning texture, 1 core": 42.9}
+ISSUE_NOTE = ("Issue #18 measured the public Small-Target-Motion-Detectors toolbox's ESTMD at 9.45 Mpx/s "
+              "and a numpy ESTMD at 3.86 Mpx/s in its run (the 480x270 real clip, one thread).")
+
 
 def threads(n):
     """A callable that runs ``fn`` on ``n`` numba threads."""
@@ -105,11 +113,14 @@ def cases(T, H, W, n_threads):
 
 def table(rows, T, H, W):
     """The markdown table, with the machine's load average when it was measured."""
-    lines = [f"| model ({T} frames of {W}x{H}) | Mpx/s | reference | reference Mpx/s | ratio |",
-             "|---|---|---|---|---|"]
+    lines = [f"| model ({T} frames of {W}x{H}) | Mpx/s | reference | reference Mpx/s | ratio | issue #18 Mpx/s |",
+             "|---|---|---|---|---|---|"]
     for name, ref_name, mpx_ref, mpx in rows:
-        lines.append(f"| {name} | {mpx:.1f} | {ref_name} | {mpx_ref:.1f} | {mpx / mpx_ref:.2f}x |")
+        issue = ISSUE_FIGURES.get(name)
+        lines.append(f"| {name} | {mpx:.1f} | {ref_name} | {mpx_ref:.1f} | {mpx / mpx_ref:.2f}x | "
+                     f"{'' if issue is None else f'{issue:.2f}'} |")
     lines.append("")
+    lines.append(ISSUE_NOTE)
     lines.append(f"Load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs at the end of the run "
                  f"(`python benchmarks/run_all.py`, {time.strftime('%Y-%m-%d', time.gmtime())}).")
     return "\n".join(lines)

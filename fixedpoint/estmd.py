@@ -262,7 +262,7 @@ def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar
     sh_p = FP[5] - FLAM[5]
     # Separate loops, each free of stores that depend on a flag, so that the compiler vectorises them.
     # photoreceptor: adapt (the frame-0 load or the update, each a loop of its own), then the
-    # power by table (an unsigned index: no negative-index fix-up, so the loop vectorises)
+    # power by table: the addresses in a vectorised loop, the lookups in a scalar one
     if first:
         for x in range(w):
             l, o = _fit(round_shift(i_row[x], sh_a, FA[6]), FA)
@@ -277,8 +277,15 @@ def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar
         ai, o1 = _q(i_row[x], FR[5], FP_ADDR)
         al, o2 = _q(Ly[x], FA[5], FP_ADDR)
         n_addr += o1 + o2
-        iu[x] = table[np.uint64(ai)]
-        lu[x] = table[np.uint64(al)]
+        iu[x] = ai
+        lu[x] = al
+    for x in range(w):
+        ai, al = iu[x], lu[x]
+        if ai < 0:
+            break  # never (an unsigned word); a loop with an exit is not vectorised, and two
+            # scalar loads a pixel are ~4x faster than AVX-512 gathers here
+        iu[x] = table[ai]
+        lu[x] = table[al]
     # photoreceptor: divide (branch-free, so vectorised)
     scale = FP[5]
     half = np.int64(1) << (scale - 1)
