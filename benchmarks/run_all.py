@@ -9,8 +9,9 @@ Usage::
 Cases (480x270 by default): the ESTMD on a panning 1/f texture beside
 :func:`benchmarks.references.numpy_estmd` (the golden model, the integer model keeping every
 stage, keeping only ``output`` as ``emdfx run`` does, on one core and on ``--threads`` cores);
-the pixelEMD (8-neighbourhood, FIR) on full-frame noise (every pixel moving: the worst case)
-and on the panning texture, beside :func:`benchmarks.references.numpy_pixel_emd`.
+the pixelEMD (8-neighbourhood, FIR) on full-frame noise (every pixel moving: the worst case;
+every output, and only ``c`` and ``d`` as the reference returns) and on the panning texture, beside
+:func:`benchmarks.references.numpy_pixel_emd`.
 
 The machine may be shared and loaded: each case runs ``--repeats`` times interleaved with its
 reference (reference, model, reference, model, ...) and the best wall time of each is kept, so a
@@ -65,16 +66,16 @@ def threads(n):
 
 
 def interleaved(ref, fn, repeats):
-    """Best wall seconds of ``ref`` and of ``fn``, run alternately ``repeats`` times each."""
-    best_ref = best = float("inf")
+    """Best wall seconds and best process CPU seconds of ``ref`` and of ``fn``, run alternately
+    ``repeats`` times each: ``(wall_ref, wall, cpu_ref, cpu)``."""
+    best = [float("inf")] * 4
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        ref()
-        best_ref = min(best_ref, time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best_ref, best
+        for i, f in enumerate((ref, fn)):
+            t0, c0 = time.perf_counter(), time.process_time()
+            f()
+            best[i] = min(best[i], time.perf_counter() - t0)
+            best[2 + i] = min(best[2 + i], time.process_time() - c0)
+    return tuple(best)
 
 
 def cases(T, H, W, n_threads):
@@ -99,6 +100,8 @@ def cases(T, H, W, n_threads):
     t_ref = ("numpy pixelEMD", lambda: numpy_pixel_emd(texture, pp))
     out += [
         ("integer pixelEMD, noise (worst case), 1 core", p_ref, one(lambda: fixedpoint.pixel_emd(noise, pcfg))),
+        ("integer pixelEMD, noise, c and d only, 1 core", p_ref,
+         one(lambda: fixedpoint.pixel_emd(noise, pcfg, outputs=("c", "d")))),
         ("integer pixelEMD, panning texture, 1 core", t_ref, one(lambda: fixedpoint.pixel_emd(texture, pcfg))),
     ]
     if n_threads > 1:
@@ -108,19 +111,24 @@ def cases(T, H, W, n_threads):
     fixedpoint.estmd(noise[:3, :16, :16], ecfg)
     fixedpoint.estmd(noise[:3, :16, :16], ecfg, outputs=("output",))
     fixedpoint.pixel_emd(noise[:3, :16, :16], pcfg)
+    fixedpoint.pixel_emd(noise[:3, :16, :16], pcfg, outputs=("c", "d"))
     return out
 
 
 def table(rows, T, H, W):
     """The markdown table, with the machine's load average when it was measured."""
-    lines = [f"| model ({T} frames of {W}x{H}) | Mpx/s | reference | reference Mpx/s | ratio | issue #18 Mpx/s |",
-             "|---|---|---|---|---|---|"]
-    for name, ref_name, mpx_ref, mpx in rows:
+    lines = [f"| model ({T} frames of {W}x{H}) | Mpx/s | reference | reference Mpx/s | ratio | CPU-time ratio "
+             "| issue #18 Mpx/s |",
+             "|---|---|---|---|---|---|---|"]
+    for name, ref_name, mpx_ref, mpx, cpu_ratio in rows:
         issue = ISSUE_FIGURES.get(name)
-        lines.append(f"| {name} | {mpx:.1f} | {ref_name} | {mpx_ref:.1f} | {mpx / mpx_ref:.2f}x | "
+        cpu = "" if "cores" in name else f"{cpu_ratio:.2f}x"  # CPU time says nothing of a spread over cores
+        lines.append(f"| {name} | {mpx:.1f} | {ref_name} | {mpx_ref:.1f} | {mpx / mpx_ref:.2f}x | {cpu} | "
                      f"{'' if issue is None else f'{issue:.2f}'} |")
     lines.append("")
-    lines.append(ISSUE_NOTE)
+    lines.append(ISSUE_NOTE + " The CPU-time ratio (process CPU seconds of the reference over the model's, "
+                 "one thread each) is the steadier figure on a loaded machine.")
+    lines.append("")
     lines.append(f"Load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs at the end of the run "
                  f"(`python benchmarks/run_all.py`, {time.strftime('%Y-%m-%d', time.gmtime())}).")
     return "\n".join(lines)
@@ -155,9 +163,10 @@ def main(argv=None):
           f"numba {numba.__version__}, Python {platform.python_version()}, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.1f}", file=sys.stderr)
     for name, (ref_name, ref), fn in cases(T, H, W, min(args.threads, numba.config.NUMBA_NUM_THREADS)):
-        t_ref, t = interleaved(ref, fn, args.repeats)
-        rows.append((name, ref_name, px / t_ref / 1e6, px / t / 1e6))
-        print(f"  {name}: {px / t / 1e6:.1f} Mpx/s, {t_ref / t:.2f}x {ref_name}", file=sys.stderr, flush=True)
+        t_ref, t, c_ref, c = interleaved(ref, fn, args.repeats)
+        rows.append((name, ref_name, px / t_ref / 1e6, px / t / 1e6, c_ref / c))
+        print(f"  {name}: {px / t / 1e6:.1f} Mpx/s, {t_ref / t:.2f}x {ref_name} (CPU time {c_ref / c:.2f}x)",
+              file=sys.stderr, flush=True)
     text = table(rows, T, H, W)
     print(text)
     if args.readme:

@@ -36,6 +36,7 @@ import numpy as np
 
 import pipelines
 from fixedpoint.estmd import OUTPUTS as ESTMD_OUTPUTS
+from fixedpoint.pixel_emd import OUTPUTS as PIXEL_EMD_OUTPUTS
 from emdfx_base.clip import check_clip
 from emdfx_base.errors import InputError, ParameterError
 from emdfx_base.toml_types import check_toml_types, param_types, read_toml
@@ -244,8 +245,9 @@ class ModelRun:
             self._stepper = None if self.whole_clip else pipelines.get(pipeline).golden_stepper(params)
         else:
             stepper = pipelines.get(pipeline).int_stepper
-            keep = {n[:-4] if n.endswith("_int") else n for n in names or ()} & set(ESTMD_OUTPUTS)
-            if pipelines.get(pipeline) is pipelines.ESTMD and keep:
+            known = ESTMD_OUTPUTS if pipelines.get(pipeline) is pipelines.ESTMD else PIXEL_EMD_OUTPUTS
+            keep = {n[:-4] if n.endswith("_int") else n for n in names or ()} & set(known)
+            if keep:
                 # Only the arrays asked for are kept (the others cost memory and time, not words).
                 self._stepper = stepper(config, outputs=keep)
             else:

@@ -163,6 +163,9 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
     l1 = own_words[1]    # recursive states
     l2 = own_words[2]
     l3 = own_words[3]
+    # Outputs not kept: one frame of scratch each (the skipped pixels' words there are stale:
+    # never returned); the kept arrays are zeroed by the caller.
+    scratch = np.empty((len(out), H, W), np.int64)
     hx_b = np.empty((H, W), np.int64)  # this frame's hx, gx on rows g0 .. g1 - 1
     gx_b = np.empty((H, W), np.int64)
     out0 = max(t0 - lag, 0)
@@ -186,6 +189,20 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
         if tau < 0:
             continue
         r = tau - out0  # its output row
+        # This frame's output planes: the kept arrays' frame r, or the band's scratch
+        mask_p = mask_o[r] if mask_o.shape[0] > 0 else scratch[0]
+        hx_p = hx_o[r] if hx_o.shape[0] > 0 else scratch[1]
+        gx_p = gx_o[r] if gx_o.shape[0] > 0 else scratch[2]
+        yr_p = yr_o[r] if yr_o.shape[0] > 0 else scratch[3]
+        yl_p = yl_o[r] if yl_o.shape[0] > 0 else scratch[4]
+        yd_p = yd_o[r] if yd_o.shape[0] > 0 else scratch[5]
+        yu_p = yu_o[r] if yu_o.shape[0] > 0 else scratch[6]
+        dh_p = dh_o[r] if dh_o.shape[0] > 0 else scratch[7]
+        dv_p = dv_o[r] if dv_o.shape[0] > 0 else scratch[8]
+        ch_p = ch_o[r] if ch_o.shape[0] > 0 else scratch[9]
+        cv_p = cv_o[r] if cv_o.shape[0] > 0 else scratch[10]
+        c_p = c_o[r] if c_o.shape[0] > 0 else scratch[11]
+        d_p = d_o[r] if d_o.shape[0] > 0 else scratch[12]
         swf = sw[tau & 1]
         d_now = dil[tau % 3]
         d_prev = dil[(tau - 1) % 3]
@@ -206,20 +223,9 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
                     win |= d_next[y, x]
                 m = 1 if ((code & 1) != 0 or ((code & 2) != 0 and win != 0)) else 0
                 if own:
-                    mask_o[r, y, x] = m
+                    mask_p[y, x] = m
                 if not recursive:
-                    h = ((hist[y, x] << 1) | m) & hist_mask
-                    hist[y, x] = h
-                    acc_h = np.int64(0)
-                    for j in range(n_h):
-                        acc_h += h_lut[j, (h >> (8 * j)) & 255]
-                    acc_g = np.int64(0)
-                    for j in range(n_g):
-                        acc_g += g_lut[j, (h >> (8 * j)) & 255]
-                    hv, o = _q(acc_h, taps_scale, f_hx)
-                    r_hx += o
-                    gv, o = _q(acc_g, taps_scale, f_gx)
-                    r_gx += o
+                    hist[y, x] = ((hist[y, x] << 1) | m) & hist_mask  # the tap sums: below
                 else:
                     xin = np.int64(m) << lp_s  # the mask at the state's scale
                     if tau == 0:  # load: y[0] = x[0]
@@ -243,11 +249,33 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
                     r_hx += o
                     gv, o = _q(z3, lp_s, f_gx)
                     r_gx += o
-                hx_b[y, x] = hv
-                gx_b[y, x] = gv
+                    hx_b[y, x] = hv
+                    gx_b[y, x] = gv
+            if not recursive:
+                # FIR: the tap sums by byte tables in a scalar loop (a loop with an exit is not
+                # vectorised; scalar loads beat AVX-512 gathers ~4x), then re-quantised
+                for x in range(W):
+                    h = hist[y, x]
+                    if h < 0:
+                        break  # never (the history is masked to at most 62 bits)
+                    acc_h = np.int64(0)
+                    for j in range(n_h):
+                        acc_h += h_lut[j, (h >> (8 * j)) & 255]
+                    acc_g = np.int64(0)
+                    for j in range(n_g):
+                        acc_g += g_lut[j, (h >> (8 * j)) & 255]
+                    hx_b[y, x] = acc_h
+                    gx_b[y, x] = acc_g
+                for x in range(W):
+                    hv, o = _q(hx_b[y, x], taps_scale, f_hx)
+                    r_hx += o
+                    gv, o = _q(gx_b[y, x], taps_scale, f_gx)
+                    r_gx += o
+                    hx_b[y, x] = hv
+                    gx_b[y, x] = gv
             if own:
-                hx_o[r, y] = hx_b[y]
-                gx_o[r, y] = gx_b[y]
+                hx_p[y] = hx_b[y]
+                gx_p[y] = gx_b[y]
                 n_lp += r_lp
                 n_hx += r_hx
                 n_gx += r_gx
@@ -287,16 +315,16 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
                 else:
                     cc, o = _q(ch * cv, 2 * corr_s, f_c)
                 n_c += o
-                yr_o[r, y, x] = yr
-                yl_o[r, y, x] = yl
-                yd_o[r, y, x] = yd
-                yu_o[r, y, x] = yu
-                dh_o[r, y, x] = dh
-                dv_o[r, y, x] = dv
-                ch_o[r, y, x] = ch
-                cv_o[r, y, x] = cv
-                c_o[r, y, x] = cc
-                d_o[r, y, x] = dd
+                yr_p[y, x] = yr
+                yl_p[y, x] = yl
+                yd_p[y, x] = yd
+                yu_p[y, x] = yu
+                dh_p[y, x] = dh
+                dv_p[y, x] = dv
+                ch_p[y, x] = ch
+                cv_p[y, x] = cv
+                c_p[y, x] = cc
+                d_p[y, x] = dd
 
     bits[0:5, y0:y1] = own_bits[:, y0:y1]
     words[:, y0:y1] = own_words[:, y0:y1]
@@ -309,7 +337,7 @@ def _kernel(bands, frames, t0, last, bits, words, k, fmt, out, ovf):
     """Input frames ``t0 .. t0 + T - 1`` of a clip (``last``: and its end); the state is carried
     in place in ``bits`` (:data:`STATE_BITS`) and ``words`` (:data:`STATE_WORDS`). ``k``: the
     constants (:class:`_Constants`), ``fmt``: the stage formats (:class:`_Formats`), ``out``: the
-    output arrays (:data:`_Outputs`), ``ovf``: the counters (:data:`OVERFLOW_STAGES`). Output row
+    output arrays (:data:`_Outputs`; one with 0 frames is not kept), ``ovf``: the counters (:data:`OVERFLOW_STAGES`). Output row
     0 is output frame ``max(t0 - lag, 0)``. The row ``bands`` (:func:`fixedpoint.bands.row_bands`)
     run in parallel (``numba.prange``), each over every frame (:func:`_band`), so the threads meet
     once per call; any number of bands gives the same words and counts."""
@@ -347,7 +375,7 @@ def _byte_tables(taps, n_bytes):
     return np.ascontiguousarray(np.stack([bits @ padded[8 * j:8 * j + 8] for j in range(n_bytes)]))
 
 
-def pixel_emd(frames_u8, config=None, *, bands=None):
+def pixel_emd(frames_u8, config=None, outputs=None, *, bands=None):
     """Run the bit-exact integer pixelEMD on a uint8 clip.
 
     Parameters
@@ -357,6 +385,9 @@ def pixel_emd(frames_u8, config=None, *, bands=None):
         :class:`emdfx_base.errors.InputError`.
     config : PixelEMDConfig, optional
         Float parameters and stage formats; ``PixelEMDConfig.default()`` when omitted.
+    outputs : iterable of str, optional
+        The arrays to return (:data:`OUTPUTS`; default all). The others are not kept, which
+        saves their memory and time; the words and the overflow counts are the same.
     bands : int, optional
         Row bands run in parallel (:mod:`fixedpoint.bands`); default ``numba.get_num_threads()``.
         Any number gives the same words and counts.
@@ -367,7 +398,7 @@ def pixel_emd(frames_u8, config=None, *, bands=None):
         int64 ``(T, H, W)`` arrays ``mask`` (0/1), ``hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d``
         in their formats (``formats[name]``), and overflow counts per stage.
     """
-    return PixelEMDStepper(config, bands=bands).process(check_clip(frames_u8, allow_float=False), last=True)
+    return PixelEMDStepper(config, outputs, bands=bands).process(check_clip(frames_u8, allow_float=False), last=True)
 
 
 class PixelEMDStepper:
@@ -383,6 +414,8 @@ class PixelEMDStepper:
     Parameters
     ----------
     config : PixelEMDConfig, optional
+    outputs : iterable of str, optional
+        The arrays each result holds (:data:`OUTPUTS`; default all), as :func:`pixel_emd`.
     bands : int, optional
         Row bands run in parallel, as :func:`pixel_emd` (default: the numba thread count at each call).
 
@@ -396,10 +429,18 @@ class PixelEMDStepper:
     overflow : dict
     """
 
-    def __init__(self, config=None, *, bands=None):
+    def __init__(self, config=None, outputs=None, *, bands=None):
         if config is None:
             config = PixelEMDConfig.default()
         self.bands = bands
+        if outputs is None:
+            outputs = OUTPUTS
+        outputs = tuple(outputs) if not isinstance(outputs, str) else (outputs,)
+        unknown = [n for n in outputs if n not in OUTPUTS]
+        if unknown or not outputs:
+            raise ParameterError(f"outputs: unknown pixelEMD output(s) {', '.join(map(repr, unknown))}; "
+                                 f"choose from {', '.join(OUTPUTS)}" if unknown else "outputs: name at least one")
+        self.outputs = tuple(n for n in OUTPUTS if n in outputs)
         if not isinstance(config, PixelEMDConfig):
             raise ParameterError(f"config must be a PixelEMDConfig, got {type(config).__name__}")
         self.config = config
@@ -454,7 +495,7 @@ class PixelEMDStepper:
         self.frames_in += T
         stop = self.frames_in - (0 if last else self.lag)
         n_out = max(stop - max(t0 - self.lag, 0), 0)
-        out = {name: np.zeros((n_out, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
+        out = {name: np.zeros((n_out if name in self.outputs else 0, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
         ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)
         shift = self.config.params.shift
         bands = row_bands(Hh, self.bands or numba.get_num_threads(), [(shift, shift), (1, 1)])
@@ -465,7 +506,8 @@ class PixelEMDStepper:
         overflow = {stage: int(n) for stage, n in zip(OVERFLOW_STAGES, ovf)}
         for stage, n in overflow.items():
             self.overflow[stage] += n
-        return IntResult(out, self._formats, overflow, self.config)
+        return IntResult({n: out[n] for n in self.outputs}, {n: self._formats[n] for n in self.outputs},
+                         overflow, self.config)
 
     def flush(self):
         """End of the clip: the output frame held back (none unless ``neighborhood=26``)."""

@@ -535,3 +535,18 @@ def test_any_row_bands_give_the_one_band_words_and_counts(seed, data):
     for name in OUTPUTS:
         assert np.array_equal(chunks[name], getattr(one, name)), name
     assert stepper.overflow == dict(one.overflow)
+
+
+def test_outputs_keeps_only_the_named_arrays_with_the_same_words():
+    cfg = PixelEMDConfig(golden.PixelEMDParams.streaming(neighborhood=26))
+    frames = np.random.default_rng(5).integers(0, 256, (6, 11, 13), dtype=np.uint8)
+    whole = pixel_emd(frames, cfg)
+    for keep in (("c", "d"), ("mask",), ("hx", "yu", "d")):
+        for bands in (1, 3):
+            got = pixel_emd(frames, cfg, outputs=keep, bands=bands)
+            assert got.names == keep
+            for name in keep:
+                assert np.array_equal(getattr(got, name), getattr(whole, name)), name
+            assert dict(got.overflow) == dict(whole.overflow)
+    with pytest.raises(ParameterError, match="unknown pixelEMD output"):
+        pixel_emd(frames, cfg, outputs=("nope",))
