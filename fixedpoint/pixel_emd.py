@@ -18,9 +18,10 @@ is counted for its stage.
 
 Speed: a pixel whose ``hx`` is 0 has every product, difference and root 0 (0 fits every format),
 so the kernel skips that work; the results are the same as computing it. On one core at 480x270
-this runs at about 40 Mpx/s on natural motion; on full-frame noise (every pixel moving) the two
-square roots dominate (exact, by a corrected double root), see ``benchmarks/run_all.py``. The
-rows of a frame run on ``numba.get_num_threads()`` threads.
+this runs at about 40 Mpx/s of CPU time on natural motion and on full-frame noise (every pixel
+moving; the square roots exact, by a corrected double root), see ``benchmarks/run_all.py``. The
+frame's rows run in bands with halos (:mod:`fixedpoint.bands`), one per numba thread, each over
+every frame of a call.
 """
 
 from collections import namedtuple
