@@ -27,7 +27,7 @@ from golden.estmd import LI_CENTRE, LI_RING
 from .bands import row_bands
 from .config import ESTMDConfig
 from .formats import fit_code, lp_step, q_code, round_shift
-from .result import IntResult
+from .result import IntResult, select_outputs
 
 __all__ = [
     "estmd", "ESTMDStepper", "COUNTERS", "OUTPUTS", "STATE_WORDS", "li_reach", "OUTPUT_FORMATS", "format_code", "lp_update", "lipetz_divide",
@@ -709,14 +709,7 @@ class ESTMDStepper:
         if not isinstance(config, ESTMDConfig):
             raise ParameterError(f"config must be an ESTMDConfig, got {type(config).__name__}")
         self.config = config
-        if outputs is None:
-            outputs = OUTPUTS
-        outputs = tuple(outputs) if not isinstance(outputs, str) else (outputs,)
-        unknown = [n for n in outputs if n not in OUTPUTS]
-        if unknown or not outputs:
-            raise ParameterError(f"outputs: unknown ESTMD output(s) {', '.join(map(repr, unknown))}; "
-                                 f"choose from {', '.join(OUTPUTS)}" if unknown else "outputs: name at least one")
-        self.outputs = tuple(n for n in OUTPUTS if n in outputs)
+        self.outputs = select_outputs(outputs, OUTPUTS, "ESTMD")
         # The photoreceptor division in a double is exact while its numerator is below 2**53.
         self._by_float = (int(config.power_table.max()) << config.formats["photoreceptor"].scale) < (1 << 53)
         self.frames_in = 0

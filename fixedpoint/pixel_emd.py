@@ -36,7 +36,7 @@ from emdfx_base.errors import InputError, ParameterError
 from .bands import row_bands
 from .config import PixelEMDConfig
 from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift
-from .result import IntResult
+from .result import IntResult, select_outputs
 
 __all__ = ["pixel_emd", "PixelEMDStepper", "OUTPUTS", "OVERFLOW_STAGES", "STATE_BITS", "STATE_WORDS"]
 
@@ -434,14 +434,7 @@ class PixelEMDStepper:
         if config is None:
             config = PixelEMDConfig.default()
         self.bands = bands
-        if outputs is None:
-            outputs = OUTPUTS
-        outputs = tuple(outputs) if not isinstance(outputs, str) else (outputs,)
-        unknown = [n for n in outputs if n not in OUTPUTS]
-        if unknown or not outputs:
-            raise ParameterError(f"outputs: unknown pixelEMD output(s) {', '.join(map(repr, unknown))}; "
-                                 f"choose from {', '.join(OUTPUTS)}" if unknown else "outputs: name at least one")
-        self.outputs = tuple(n for n in OUTPUTS if n in outputs)
+        self.outputs = select_outputs(outputs, OUTPUTS, "pixelEMD")
         if not isinstance(config, PixelEMDConfig):
             raise ParameterError(f"config must be a PixelEMDConfig, got {type(config).__name__}")
         self.config = config

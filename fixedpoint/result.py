@@ -4,7 +4,26 @@ from types import MappingProxyType, SimpleNamespace
 
 import numpy as np
 
-__all__ = ["IntResult"]
+from emdfx_base.errors import ParameterError
+
+__all__ = ["IntResult", "select_outputs"]
+
+
+def select_outputs(outputs, known, model):
+    """The names of ``outputs`` (None: all of ``known``; a str: one name) in ``known``'s order.
+
+    Raises :class:`ParameterError` naming ``model`` for an unknown name or an empty selection.
+    """
+    if outputs is None:
+        return tuple(known)
+    outputs = (outputs,) if isinstance(outputs, str) else tuple(outputs)
+    unknown = [n for n in outputs if n not in known]
+    if unknown:
+        raise ParameterError(f"outputs: unknown {model} output(s) {', '.join(map(repr, unknown))}; "
+                             f"choose from {', '.join(known)}")
+    if not outputs:
+        raise ParameterError("outputs: name at least one")
+    return tuple(n for n in known if n in outputs)
 
 
 class IntResult:
