@@ -18,9 +18,10 @@ is counted for its stage.
 
 Speed: a pixel whose ``hx`` is 0 has every product, difference and root 0 (0 fits every format),
 so the kernel skips that work; the results are the same as computing it. On one core at 480x270
-this runs at about 40 Mpx/s on natural motion; on full-frame noise (every pixel moving) the two
-square roots dominate (exact, by a corrected double root), see ``benchmarks/run_all.py``. The
-rows of a frame run on ``numba.get_num_threads()`` threads.
+this runs at about 40 Mpx/s of CPU time on natural motion and on full-frame noise (every pixel
+moving; the square roots exact, by a corrected double root), see ``benchmarks/run_all.py``. The
+frame's rows run in bands with halos (:mod:`fixedpoint.bands`), one per numba thread, each over
+every frame of a call.
 """
 
 from collections import namedtuple
@@ -32,9 +33,10 @@ import numpy as np
 from emdfx_base.clip import check_clip
 from emdfx_base.errors import InputError, ParameterError
 
+from .bands import row_bands
 from .config import PixelEMDConfig
 from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift
-from .result import IntResult
+from .result import IntResult, select_outputs
 
 __all__ = ["pixel_emd", "PixelEMDStepper", "OUTPUTS", "OVERFLOW_STAGES", "STATE_BITS", "STATE_WORDS"]
 
@@ -94,12 +96,13 @@ def _root(n, shift, f):
     return _fit(isqrt(round_shift(n, shift, f[_ROUND])), f)
 
 
-@numba.njit(cache=True, parallel=True)
-def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
-    """Stages 1-2 of an input frame ``cur`` after ``prev``: strong/weak bits into ``sw``,
-    3x3-dilated strong into ``dil``."""
+@numba.njit(cache=True)
+def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp, d0, d1, g0, g1):
+    """Stages 1-2 of an input frame ``cur`` after ``prev``: strong/weak bits into rows ``d0 ..
+    d1 - 1`` of ``sw``, the 3x3-dilated strong bits into rows ``g0 .. g1 - 1`` of ``dil`` (they
+    read the rows beside them: ``d0 <= g0 - 1`` unless ``g0 = 0``, and the same below)."""
     H, W = cur.shape
-    for y in numba.prange(H):
+    for y in range(d0, d1):
         for x in range(W):
             if first:
                 a = 0  # dp = 0 on frame 0
@@ -109,7 +112,7 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
             w = 1 if a > t_low else 0
             sw[y, x] = s | (w << 1)
     # Separable 3x3 OR with zero padding: along the row, then across rows.
-    for y in numba.prange(H):
+    for y in range(d0, d1):
         for x in range(W):
             v = sw[y, x] & 1
             if x > 0:
@@ -117,7 +120,7 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
             if x < W - 1:
                 v |= sw[y, x + 1] & 1
             tmp[y, x] = v
-    for y in numba.prange(H):
+    for y in range(g0, g1):
         for x in range(W):
             v = tmp[y, x]
             if y > 0:
@@ -127,16 +130,17 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp):
             dil[y, x] = v
 
 
-@numba.njit(cache=True, parallel=True)
-def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
-    """Input frames ``t0 .. t0 + T - 1`` of a clip (``last``: and its end); the state is carried
-    in place in ``bits`` (:data:`STATE_BITS`) and ``words`` (:data:`STATE_WORDS`). ``k``: the
-    constants (:class:`_Constants`), ``fmt``: the stage formats (:class:`_Formats`), ``out``: the
-    output arrays (:data:`_Outputs`), ``ovf``: the counters (:data:`OVERFLOW_STAGES`). Output row
-    0 is output frame ``max(t0 - lag, 0)``. The frames run in order; within a frame the rows run
-    on ``numba.get_num_threads()`` threads (every pixel's words depend only on its own state and
-    on the frame's earlier stages, and the counters are integer sums, so any thread count gives
-    the same result)."""
+@numba.njit(cache=True)
+def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, ovf):
+    """One row band (:func:`fixedpoint.bands.row_bands`: ``y0, y1, g0, g1, d0, d1``) over every frame.
+
+    The band computes the strong/weak bits on rows ``d0 .. d1 - 1``, the mask and the filters on
+    rows ``g0 .. g1 - 1`` (its own and the neighbour shift's halo, their state in private planes
+    loaded from ``bits_in``, ``words_in``), the products and the pooling on its own rows ``y0 ..
+    y1 - 1``; it writes its own rows' outputs, state (into ``bits``, ``words``) and counts
+    (``ovf``). Private planes are full-frame sized, indexed by frame row.
+    """
+    y0, y1, g0, g1, d0, d1 = band[0], band[1], band[2], band[3], band[4], band[5]
     T, H, W = frames.shape
     # Local names for the loops below (one read of each record field).
     t_low, t_high, nb_code, recursive = k.t_low, k.t_high, k.nb_code, k.recursive
@@ -148,14 +152,23 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
     yr_o, yl_o, yd_o, yu_o, dh_o, dv_o = out.yr, out.yl, out.yd, out.yu, out.dh, out.dv
     ch_o, cv_o, c_o, d_o = out.ch, out.cv, out.c, out.d
     lag = 1 if nb_code == 0 else 0  # 26: output frame t is decided when input frame t+1 arrives
-    sw = bits[0:2]      # bit 0 strong, bit 1 weak; slot = frame & 1
-    dil = bits[2:5]     # 3x3-dilated strong; slot = frame % 3
-    prev = bits[5]      # the last input frame (for dp)
-    tmp = np.zeros((H, W), np.uint8)
-    hist = words[0]     # FIR: bit k = mask[t-k]
-    l1 = words[1]       # recursive states
-    l2 = words[2]
-    l3 = words[3]
+    own_bits = np.empty((5, H, W), np.uint8)
+    own_bits[:, d0:d1] = bits_in[0:5, d0:d1]
+    own_words = np.empty((4, H, W), np.int64)
+    own_words[:, g0:g1] = words_in[:, g0:g1]
+    sw = own_bits[0:2]  # bit 0 strong, bit 1 weak; slot = frame & 1
+    dil = own_bits[2:5]  # 3x3-dilated strong; slot = frame % 3
+    prev = bits_in[5]   # the last input frame (for dp)
+    tmp = np.empty((H, W), np.uint8)
+    hist = own_words[0]  # FIR: bit k = mask[t-k]
+    l1 = own_words[1]    # recursive states
+    l2 = own_words[2]
+    l3 = own_words[3]
+    # Outputs not kept: one frame of scratch each (the skipped pixels' words there are stale:
+    # never returned); the kept arrays are zeroed by the caller.
+    scratch = np.empty((len(out), H, W), np.int64)
+    hx_b = np.empty((H, W), np.int64)  # this frame's hx, gx on rows g0 .. g1 - 1
+    gx_b = np.empty((H, W), np.int64)
     out0 = max(t0 - lag, 0)
     n_h, n_g = h_lut.shape[0], g_lut.shape[0]
     lp_s, hx_s, gx_s = f_lp[_SCALE], f_hx[_SCALE], f_gx[_SCALE]
@@ -164,19 +177,33 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
     d_shift = 2 * f_dir[_SCALE] - 2 * f_d[_SCALE]
     corr_s = f_corr[_SCALE]
     c_shift = 2 * corr_s - 2 * f_c[_SCALE]
-    rows_ovf = np.zeros((H, ovf.shape[0]), np.int64)  # counters per row, summed at the end
+    n_lp = n_hx = n_gx = n_y = n_dir = n_corr = n_d = n_c = 0
 
     for i in range(T + (lag if last else 0)):
         t = t0 + i
         if i < T:
             _strong_weak(frames[i], frames[i - 1] if i > 0 else prev, t == 0, t_low, t_high,
-                         sw[t & 1], dil[t % 3], tmp)
+                         sw[t & 1], dil[t % 3], tmp, d0, d1, g0, g1)
         else:
-            dil[t % 3, :, :] = 0  # the frame after the clip: no strong voxel
+            dil[t % 3, g0:g1, :] = 0  # the frame after the clip: no strong voxel
         tau = t - lag  # the output frame decided now
         if tau < 0:
             continue
         r = tau - out0  # its output row
+        # This frame's output planes: the kept arrays' frame r, or the band's scratch
+        mask_p = mask_o[r] if mask_o.shape[0] > 0 else scratch[0]
+        hx_p = hx_o[r] if hx_o.shape[0] > 0 else scratch[1]
+        gx_p = gx_o[r] if gx_o.shape[0] > 0 else scratch[2]
+        yr_p = yr_o[r] if yr_o.shape[0] > 0 else scratch[3]
+        yl_p = yl_o[r] if yl_o.shape[0] > 0 else scratch[4]
+        yd_p = yd_o[r] if yd_o.shape[0] > 0 else scratch[5]
+        yu_p = yu_o[r] if yu_o.shape[0] > 0 else scratch[6]
+        dh_p = dh_o[r] if dh_o.shape[0] > 0 else scratch[7]
+        dv_p = dv_o[r] if dv_o.shape[0] > 0 else scratch[8]
+        ch_p = ch_o[r] if ch_o.shape[0] > 0 else scratch[9]
+        cv_p = cv_o[r] if cv_o.shape[0] > 0 else scratch[10]
+        c_p = c_o[r] if c_o.shape[0] > 0 else scratch[11]
+        d_p = d_o[r] if d_o.shape[0] > 0 else scratch[12]
         swf = sw[tau & 1]
         d_now = dil[tau % 3]
         d_prev = dil[(tau - 1) % 3]
@@ -184,9 +211,10 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
         use_prev = nb_code <= 1 and tau >= 1
         use_next = nb_code == 0
 
-        # -- hysteresis and the temporal filters (rows in parallel; the counters are sums) ----
-        for y in numba.prange(H):
-            r_lp = r_hx = r_gx = 0  # this row's counters (each row its own: no shared sum)
+        # -- hysteresis and the temporal filters ----------------------------------------------
+        for y in range(g0, g1):
+            own = y0 <= y < y1
+            r_lp = r_hx = r_gx = 0  # this row's counters
             for x in range(W):
                 code = swf[y, x]
                 win = d_now[y, x]
@@ -195,20 +223,10 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
                 if use_next:
                     win |= d_next[y, x]
                 m = 1 if ((code & 1) != 0 or ((code & 2) != 0 and win != 0)) else 0
-                mask_o[r, y, x] = m
+                if own:
+                    mask_p[y, x] = m
                 if not recursive:
-                    h = ((hist[y, x] << 1) | m) & hist_mask
-                    hist[y, x] = h
-                    acc_h = np.int64(0)
-                    for j in range(n_h):
-                        acc_h += h_lut[j, (h >> (8 * j)) & 255]
-                    acc_g = np.int64(0)
-                    for j in range(n_g):
-                        acc_g += g_lut[j, (h >> (8 * j)) & 255]
-                    hv, o = _q(acc_h, taps_scale, f_hx)
-                    r_hx += o
-                    gv, o = _q(acc_g, taps_scale, f_gx)
-                    r_gx += o
+                    hist[y, x] = ((hist[y, x] << 1) | m) & hist_mask  # the tap sums: below
                 else:
                     xin = np.int64(m) << lp_s  # the mask at the state's scale
                     if tau == 0:  # load: y[0] = x[0]
@@ -232,70 +250,119 @@ def _kernel(frames, t0, last, bits, words, k, fmt, out, ovf):
                     r_hx += o
                     gv, o = _q(z3, lp_s, f_gx)
                     r_gx += o
-                hx_o[r, y, x] = hv
-                gx_o[r, y, x] = gv
-            rows_ovf[y, _LP] += r_lp
-            rows_ovf[y, _HX] += r_hx
-            rows_ovf[y, _GX] += r_gx
+                    hx_b[y, x] = hv
+                    gx_b[y, x] = gv
+            if not recursive:
+                # FIR: the tap sums by byte tables in a scalar loop (a loop with an exit is not
+                # vectorised; scalar loads beat AVX-512 gathers ~4x), then re-quantised
+                for x in range(W):
+                    h = hist[y, x]
+                    if h < 0:
+                        break  # never (the history is masked to at most 62 bits)
+                    acc_h = np.int64(0)
+                    for j in range(n_h):
+                        acc_h += h_lut[j, (h >> (8 * j)) & 255]
+                    acc_g = np.int64(0)
+                    for j in range(n_g):
+                        acc_g += g_lut[j, (h >> (8 * j)) & 255]
+                    hx_b[y, x] = acc_h
+                    gx_b[y, x] = acc_g
+                for x in range(W):
+                    hv, o = _q(hx_b[y, x], taps_scale, f_hx)
+                    r_hx += o
+                    gv, o = _q(gx_b[y, x], taps_scale, f_gx)
+                    r_gx += o
+                    hx_b[y, x] = hv
+                    gx_b[y, x] = gv
+            if own:
+                hx_p[y] = hx_b[y]
+                gx_p[y] = gx_b[y]
+                n_lp += r_lp
+                n_hx += r_hx
+                n_gx += r_gx
 
-        # -- neighbour shift, products, pooling ----------------------------------------------
-        gxf = gx_o[r]
-        for y in numba.prange(H):
-            r_y = r_dir = r_corr = r_d = r_c = 0
+        # -- neighbour shift, products, pooling (own rows) ------------------------------------
+        for y in range(y0, y1):
             for x in range(W):
-                hv = hx_o[r, y, x]
+                hv = hx_b[y, x]
                 if hv == 0:
                     continue  # every product is 0 and 0 fits every format; outputs are pre-zeroed
-                g_r = gxf[y, x - shift] if x - shift >= 0 else 0      # for yr: gx[y, x-s]
-                g_l = gxf[y, x + shift] if x + shift < W else 0       # for yl: gx[y, x+s]
-                g_d = gxf[y - shift, x] if y - shift >= 0 else 0      # for yd: gx[y-s, x]
-                g_u = gxf[y + shift, x] if y + shift < H else 0       # for yu: gx[y+s, x]
+                g_r = gx_b[y, x - shift] if x - shift >= 0 else 0      # for yr: gx[y, x-s]
+                g_l = gx_b[y, x + shift] if x + shift < W else 0       # for yl: gx[y, x+s]
+                g_d = gx_b[y - shift, x] if y - shift >= 0 else 0      # for yd: gx[y-s, x]
+                g_u = gx_b[y + shift, x] if y + shift < H else 0       # for yu: gx[y+s, x]
                 yr, o = _q(hv * g_r, prod_s, f_y)
-                r_y += o
+                n_y += o
                 yl, o = _q(hv * g_l, prod_s, f_y)
-                r_y += o
+                n_y += o
                 yd, o = _q(hv * g_d, prod_s, f_y)
-                r_y += o
+                n_y += o
                 yu, o = _q(hv * g_u, prod_s, f_y)
-                r_y += o
+                n_y += o
                 dh, o = _q(yr - yl, y_s, f_dir)
-                r_dir += o
+                n_dir += o
                 dv, o = _q(yd - yu, y_s, f_dir)
-                r_dir += o
+                n_dir += o
                 ch, o = _q(yl * yr, 2 * y_s, f_corr)
-                r_corr += o
+                n_corr += o
                 cv, o = _q(yu * yd, 2 * y_s, f_corr)
-                r_corr += o
+                n_corr += o
                 dd, o = _root(dh * dh + dv * dv, d_shift, f_d)
-                r_d += o
+                n_d += o
                 if c_pool == 0:
                     cc, o = _root(ch * ch + cv * cv, c_shift, f_c)
                 elif c_pool == 1:
                     cc, o = _q(ch + cv, corr_s, f_c)
                 else:
                     cc, o = _q(ch * cv, 2 * corr_s, f_c)
-                r_c += o
-                yr_o[r, y, x] = yr
-                yl_o[r, y, x] = yl
-                yd_o[r, y, x] = yd
-                yu_o[r, y, x] = yu
-                dh_o[r, y, x] = dh
-                dv_o[r, y, x] = dv
-                ch_o[r, y, x] = ch
-                cv_o[r, y, x] = cv
-                c_o[r, y, x] = cc
-                d_o[r, y, x] = dd
-            rows_ovf[y, _Y] += r_y
-            rows_ovf[y, _DIR] += r_dir
-            rows_ovf[y, _CORR] += r_corr
-            rows_ovf[y, _D] += r_d
-            rows_ovf[y, _C] += r_c
+                n_c += o
+                yr_p[y, x] = yr
+                yl_p[y, x] = yl
+                yd_p[y, x] = yd
+                yu_p[y, x] = yu
+                dh_p[y, x] = dh
+                dv_p[y, x] = dv
+                ch_p[y, x] = ch
+                cv_p[y, x] = cv
+                c_p[y, x] = cc
+                d_p[y, x] = dd
 
+    bits[0:5, y0:y1] = own_bits[:, y0:y1]
+    words[:, y0:y1] = own_words[:, y0:y1]
+    for j, n in enumerate((n_lp, n_hx, n_gx, n_y, n_dir, n_corr, n_d, n_c)):
+        ovf[j] += n
+
+
+@numba.njit(cache=True, parallel=True)
+def _kernel(bands, frames, t0, last, bits, words, k, fmt, out, ovf):
+    """Input frames ``t0 .. t0 + T - 1`` of a clip (``last``: and its end); the state is carried
+    in place in ``bits`` (:data:`STATE_BITS`) and ``words`` (:data:`STATE_WORDS`). ``k``: the
+    constants (:class:`_Constants`), ``fmt``: the stage formats (:class:`_Formats`), ``out``: the
+    output arrays (:data:`_Outputs`; one with 0 frames is not kept), ``ovf``: the counters (:data:`OVERFLOW_STAGES`). Output row
+    0 is output frame ``max(t0 - lag, 0)``. The row ``bands`` (:func:`fixedpoint.bands.row_bands`)
+    run in parallel (``numba.prange``), each over every frame (:func:`_band`), so the threads meet
+    once per call; any number of bands gives the same words and counts."""
+    T = frames.shape[0]
+    bits_in = bits.copy()  # every band starts from the same state (and writes its own rows)
+    words_in = words.copy()
+    nb = bands.shape[0]
+    cb = np.zeros((nb, ovf.shape[0]), np.int64)
+    # numba's parallel loop takes no record of tuples: the records go in field by field.
+    t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, taps_scale = k[0:8]
+    a_l, a_h, a_lp, alpha_scale, shift, c_pool = k[8:14]
+    f_lp, f_hx, f_gx, f_y, f_dir, f_corr, f_d, f_c = fmt
+    mask, hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d = out
+    for b in numba.prange(nb):
+        _band(bands[b], frames, t0, last, bits_in, words_in, bits, words,
+              _Constants(t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, taps_scale,
+                         a_l, a_h, a_lp, alpha_scale, shift, c_pool),
+              _Formats(f_lp, f_hx, f_gx, f_y, f_dir, f_corr, f_d, f_c),
+              _Outputs(mask, hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d), cb[b])
     if T:
-        prev[:, :] = frames[T - 1]
-    for y in range(H):
+        bits[5] = frames[T - 1]
+    for b in range(nb):
         for j in range(ovf.shape[0]):
-            ovf[j] += rows_ovf[y, j]
+            ovf[j] += cb[b, j]
 
 
 def _byte_tables(taps, n_bytes):
@@ -309,7 +376,7 @@ def _byte_tables(taps, n_bytes):
     return np.ascontiguousarray(np.stack([bits @ padded[8 * j:8 * j + 8] for j in range(n_bytes)]))
 
 
-def pixel_emd(frames_u8, config=None):
+def pixel_emd(frames_u8, config=None, outputs=None, *, bands=None):
     """Run the bit-exact integer pixelEMD on a uint8 clip.
 
     Parameters
@@ -319,6 +386,12 @@ def pixel_emd(frames_u8, config=None):
         :class:`emdfx_base.errors.InputError`.
     config : PixelEMDConfig, optional
         Float parameters and stage formats; ``PixelEMDConfig.default()`` when omitted.
+    outputs : iterable of str, optional
+        The arrays to return (:data:`OUTPUTS`; default all). The others are not kept, which
+        saves their memory and time; the words and the overflow counts are the same.
+    bands : int, optional
+        Row bands run in parallel (:mod:`fixedpoint.bands`); default ``numba.get_num_threads()``.
+        Any number gives the same words and counts.
 
     Returns
     -------
@@ -326,7 +399,7 @@ def pixel_emd(frames_u8, config=None):
         int64 ``(T, H, W)`` arrays ``mask`` (0/1), ``hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d``
         in their formats (``formats[name]``), and overflow counts per stage.
     """
-    return PixelEMDStepper(config).process(check_clip(frames_u8, allow_float=False), last=True)
+    return PixelEMDStepper(config, outputs, bands=bands).process(check_clip(frames_u8, allow_float=False), last=True)
 
 
 class PixelEMDStepper:
@@ -342,6 +415,10 @@ class PixelEMDStepper:
     Parameters
     ----------
     config : PixelEMDConfig, optional
+    outputs : iterable of str, optional
+        The arrays each result holds (:data:`OUTPUTS`; default all), as :func:`pixel_emd`.
+    bands : int, optional
+        Row bands run in parallel, as :func:`pixel_emd` (default: the numba thread count at each call).
 
     Attributes
     ----------
@@ -353,9 +430,11 @@ class PixelEMDStepper:
     overflow : dict
     """
 
-    def __init__(self, config=None):
+    def __init__(self, config=None, outputs=None, *, bands=None):
         if config is None:
             config = PixelEMDConfig.default()
+        self.bands = bands
+        self.outputs = select_outputs(outputs, OUTPUTS, "pixelEMD")
         if not isinstance(config, PixelEMDConfig):
             raise ParameterError(f"config must be a PixelEMDConfig, got {type(config).__name__}")
         self.config = config
@@ -410,16 +489,19 @@ class PixelEMDStepper:
         self.frames_in += T
         stop = self.frames_in - (0 if last else self.lag)
         n_out = max(stop - max(t0 - self.lag, 0), 0)
-        out = {name: np.zeros((n_out, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
+        out = {name: np.zeros((n_out if name in self.outputs else 0, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
         ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)
-        _kernel(frames, t0, last, self._bits, self._words, self._constants, self._kernel_formats,
+        shift = self.config.params.shift
+        bands = row_bands(Hh, self.bands or numba.get_num_threads(), [(shift, shift), (1, 1)])
+        _kernel(bands, frames, t0, last, self._bits, self._words, self._constants, self._kernel_formats,
                 _Outputs(**out), ovf)
         self.frames_out += n_out
         self._finished = last
         overflow = {stage: int(n) for stage, n in zip(OVERFLOW_STAGES, ovf)}
         for stage, n in overflow.items():
             self.overflow[stage] += n
-        return IntResult(out, self._formats, overflow, self.config)
+        return IntResult({n: out[n] for n in self.outputs}, {n: self._formats[n] for n in self.outputs},
+                         overflow, self.config)
 
     def flush(self):
         """End of the clip: the output frame held back (none unless ``neighborhood=26``)."""
