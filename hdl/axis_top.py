@@ -15,6 +15,11 @@ renames them; it adds no logic and no latency::
     m_axis_tvalid/tready    o.valid / o.ready
     status                  the design's sticky framing-error bits
     overflow                the design's sticky overflow bits (when it has them)
+
+A design with several output streams (:class:`hdl.PixelEMDAndESTMD`: members ``o_<key>``,
+``status_<key>``, ``overflow_<key>``) gets one master port per stream, ``m_axis_<key>_tdata`` ...
+``m_axis_<key>_tready``, and ``status_<key>`` / ``overflow_<key>`` (:attr:`AXISTop.outputs`); the
+one input stream is ``s_axis_*`` as above.
     <store>_read_addr, <store>_read_en, <store>_read_data, <store>_write_addr,
     <store>_write_data, <store>_write_en
                             only for a design built with ``external_stores=True``: each frame-store
@@ -27,18 +32,54 @@ Amaranth's implicit ``clk``/``rst``): the ``sync`` domain of the design is defin
 driven from ``aclk`` and ``~aresetn``.
 """
 
+import dataclasses
+
 from amaranth.hdl import ClockDomain, ClockSignal, Module, ResetSignal, Shape, Value
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .frame_store import FrameStorePort
 
-__all__ = ["AXISTop", "axis_width"]
+__all__ = ["AXISTop", "OutputStream", "axis_width", "output_streams"]
 
 
 def axis_width(bits):
     """``bits`` rounded up to a whole number of bytes (AXI4-Stream ``tdata`` widths)."""
     return max(8, -(-bits // 8) * 8)
+
+
+@dataclasses.dataclass(frozen=True)
+class OutputStream:
+    """One output stream of a design and its AXI names.
+
+    ``key`` is ``""`` for a design's only stream ``o`` (ports ``m_axis_*``, ``status``,
+    ``overflow``) and ``<key>`` for ``o_<key>`` (``m_axis_<key>_*``, ``status_<key>``,
+    ``overflow_<key>``); ``overflow`` is None when the design has no such member.
+    """
+
+    key: str
+    stream: str
+    prefix: str
+    status: str
+    overflow: object
+
+    @property
+    def suffix(self):
+        """``""`` or ``"_<key>"``: what the stream's file and signal names end with."""
+        return f"_{self.key}" if self.key else ""
+
+
+def output_streams(core):
+    """The :class:`OutputStream` of every output stream member of ``core`` (``o`` or ``o_<key>``), in order."""
+    members = core.signature.members
+    out = []
+    for name in members:
+        if name == "o" or name.startswith("o_"):
+            key = name[2:]
+            sfx = f"_{key}" if key else ""
+            out.append(OutputStream(key, name, f"m_axis{sfx}", f"status{sfx}",
+                                    f"overflow{sfx}" if f"overflow{sfx}" in members else None))
+    return out
 
 
 class AXISTop(wiring.Component):
@@ -48,25 +89,40 @@ class AXISTop(wiring.Component):
     ----------
     core : wiring.Component
         The design; members ``i`` (In stream), ``o`` (Out stream), ``status`` and optionally
-        ``overflow``, clocked by the ``sync`` domain.
+        ``overflow`` (or several ``o_<key>``, ``status_<key>``, ``overflow_<key>``), clocked by
+        the ``sync`` domain.
+
+    Attributes
+    ----------
+    outputs : list of OutputStream
+        The output streams (:func:`output_streams`).
+    tdata_outs : dict
+        ``m_axis`` prefix -> its ``tdata`` width.
     """
 
     def __init__(self, core):
         self.core = core
         self.in_bits = Shape.cast(core.i.payload.data.shape()).width
-        self.out_bits = Shape.cast(core.o.payload.data.shape()).width
-        self.tdata_in, self.tdata_out = axis_width(self.in_bits), axis_width(self.out_bits)
-        self.has_overflow = hasattr(core, "overflow")
+        self.tdata_in = axis_width(self.in_bits)
+        self.outputs = output_streams(core)
+        self.tdata_outs = {}
         members = {
             "aclk": In(1), "aresetn": In(1),
             "s_axis_tdata": In(self.tdata_in), "s_axis_tuser": In(1), "s_axis_tlast": In(1),
             "s_axis_tvalid": In(1), "s_axis_tready": Out(1),
-            "m_axis_tdata": Out(self.tdata_out), "m_axis_tuser": Out(1), "m_axis_tlast": Out(1),
-            "m_axis_tvalid": Out(1), "m_axis_tready": In(1),
-            "status": Out(Shape.cast(core.status.shape()).width),
         }
-        if self.has_overflow:
-            members["overflow"] = Out(Shape.cast(core.overflow.shape()).width)
+        for o in self.outputs:
+            bits = Shape.cast(getattr(core, o.stream).payload.data.shape()).width
+            self.tdata_outs[o.prefix] = tdata = axis_width(bits)
+            members.update({f"{o.prefix}_tdata": Out(tdata), f"{o.prefix}_tuser": Out(1),
+                            f"{o.prefix}_tlast": Out(1), f"{o.prefix}_tvalid": Out(1), f"{o.prefix}_tready": In(1),
+                            o.status: Out(Shape.cast(getattr(core, o.status).shape()).width)})
+            if o.overflow:
+                members[o.overflow] = Out(Shape.cast(getattr(core, o.overflow).shape()).width)
+        single = self.outputs[0] if len(self.outputs) == 1 else None
+        #: The only stream's tdata width and whether it has overflow bits (single-stream designs).
+        self.tdata_out = self.tdata_outs[single.prefix] if single else None
+        self.has_overflow = bool(single and single.overflow)
         # External frame stores: the port members flattened to plain signals, same directions.
         self.stores = {name: member.signature for name, member in core.signature.members.items()
                        if not member.is_port and isinstance(member.signature, FrameStorePort)}
@@ -86,15 +142,19 @@ class AXISTop(wiring.Component):
             core.i.payload.eol.eq(self.s_axis_tlast),
             core.i.valid.eq(self.s_axis_tvalid),
             self.s_axis_tready.eq(core.i.ready),
-            self.m_axis_tdata.eq(core.o.payload.data.as_value()),  # zero-extended to tdata_out
-            self.m_axis_tuser.eq(core.o.payload.sof),
-            self.m_axis_tlast.eq(core.o.payload.eol),
-            self.m_axis_tvalid.eq(core.o.valid),
-            core.o.ready.eq(self.m_axis_tready),
-            self.status.eq(core.status.as_value()),
         ]
-        if self.has_overflow:
-            m.d.comb += self.overflow.eq(core.overflow.as_value())
+        for o in self.outputs:
+            stream, port = getattr(core, o.stream), lambda s: getattr(self, f"{o.prefix}_{s}")
+            m.d.comb += [
+                port("tdata").eq(stream.payload.data.as_value()),  # zero-extended to the tdata width
+                port("tuser").eq(stream.payload.sof),
+                port("tlast").eq(stream.payload.eol),
+                port("tvalid").eq(stream.valid),
+                stream.ready.eq(port("tready")),
+                getattr(self, o.status).eq(getattr(core, o.status).as_value()),
+            ]
+            if o.overflow:
+                m.d.comb += getattr(self, o.overflow).eq(getattr(core, o.overflow).as_value())
         for name, sig in self.stores.items():
             port = getattr(core, name)
             for field, member in sig.members.items():

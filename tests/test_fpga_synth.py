@@ -302,3 +302,27 @@ def test_cli_synth_exit_status_follows_the_verdict(monkeypatch, capsys, result, 
     if result["lut4"] == 10965:
         assert "  FAIL  LUT4 10965 of 7680 on ice40-hx8k" in out
         assert "  PASS  flip-flops 100 of 7680 on ice40-hx8k" in out
+
+
+# -- Nexus and Gowin place and route: harness, pins, carry inputs ------------------------------
+
+def test_unchain_constant_carries_disconnects_only_vlo_driven_cins():
+    netlist = {"modules": {"top": {"cells": {
+        "vlo": {"type": "VLO", "connections": {"Z": [7]}},
+        "first": {"type": "CCU2", "connections": {"CIN": [7], "COUT": [8]}},
+        "next": {"type": "CCU2", "connections": {"CIN": [8], "COUT": [9]}},
+        "lut": {"type": "LUT4", "connections": {"A": [7], "Z": [10]}},
+    }}}}
+    assert synth.unchain_constant_carries(netlist) == 1
+    cells = netlist["modules"]["top"]["cells"]
+    assert cells["first"]["connections"]["CIN"] == ["x"]
+    assert cells["next"]["connections"]["CIN"] == [8] and cells["lut"]["connections"]["A"] == [7]
+    assert synth.unchain_constant_carries(netlist) == 0
+
+
+def test_nexus_and_gowin_place_and_route_inside_the_harness():
+    for device in ("nexus-40", "gowin-gw2a18"):
+        dev = synth.DEVICES[device]
+        assert dev.family in synth.HARNESSED and dev.family in synth.NEXTPNR and dev.nextpnr
+    with pytest.raises(ParameterError, match="Nexus and Gowin"):
+        synth.synthesize("pixel-emd", None, 8, 6, "xc7a35t", pnr=True)

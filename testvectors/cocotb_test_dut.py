@@ -26,6 +26,11 @@ A folder exported with ``--external-stores`` has its frame stores as ports: the 
 each to a memory model with the documented timing (one clock read latency, the read data held
 until the next read, read before write on the same edge).
 
+A design with several output streams (``manifest.json`` ``streams``: the pixelEMD and the ESTMD
+side by side) gets one sink per stream (``m_axis_<key>_*``), each with its own random
+back-pressure, so each output pauses independently of the others; every test checks every
+stream against its own ``expected_<key>.hex``, ``status_<key>`` and ``overflow_<key>``.
+
 A protocol monitor runs in every test: ``m_axis_tvalid`` and the payload (``tdata``, ``tuser``,
 ``tlast``) held while ``tvalid & !tready`` (on both streams), and no X/Z on any output after
 reset. Environment: ``EMDFX_SEED`` (pause generators), ``EMDFX_PAUSE`` (pause probability).
@@ -45,7 +50,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 with open(os.path.join(HERE, "manifest.json")) as _fh:
     MANIFEST = json.load(_fh)
 W, H, T = (MANIFEST["input"][k] for k in ("width", "height", "frames"))
-W_OUT, H_OUT, T_OUT = (MANIFEST["output"][k] for k in ("width", "height", "frames"))
+#: The output streams: AXI prefix, expected file, geometry, status and overflow port names.
+STREAMS = MANIFEST["streams"]
 SEED = int(os.environ.get("EMDFX_SEED", MANIFEST["testbench"]["seed"]))
 PAUSE = float(os.environ.get("EMDFX_PAUSE", "0.25"))
 # status bits (docs/hardware-interface.md, hdl.framing.FramingStatus), low bit first
@@ -65,9 +71,9 @@ def read_hex(path):
     return words
 
 
-def beats(name):
-    """``[(tdata, tuser, tlast)]`` of ``<name>.hex`` (packing from the manifest)."""
-    pack = MANIFEST["packing"][name]
+def beats(name, pack=None):
+    """``[(tdata, tuser, tlast)]`` of ``<name>.hex`` (packing from the manifest, or ``pack``)."""
+    pack = pack or MANIFEST["packing"][name]
     mask = (1 << pack["tdata_bits"]) - 1
     return [(w & mask, (w >> pack["tuser_bit"]) & 1, (w >> pack["tlast_bit"]) & 1)
             for w in read_hex(os.path.join(HERE, f"{name}.hex"))]
@@ -115,10 +121,11 @@ class Bench:
         # byte_lanes=1: one beat is one sample, whatever the tdata width (no tkeep).
         self.source = AxiStreamSource(AxiStreamBus.from_prefix(dut, "s_axis"), dut.aclk, dut.aresetn,
                                       reset_active_level=False, byte_lanes=1)
-        self.sink = AxiStreamSink(AxiStreamBus.from_prefix(dut, "m_axis"), dut.aclk, dut.aresetn,
-                                  reset_active_level=False, byte_lanes=1)
+        self.sinks = [AxiStreamSink(AxiStreamBus.from_prefix(dut, st["port"]), dut.aclk, dut.aresetn,
+                                    reset_active_level=False, byte_lanes=1) for st in STREAMS]
         self.source.set_pause_generator(pauses(random.Random(rng.random()), PAUSE))
-        self.sink.set_pause_generator(pauses(random.Random(rng.random()), PAUSE))
+        for sink in self.sinks:     # each output stream pauses on its own pattern
+            sink.set_pause_generator(pauses(random.Random(rng.random()), PAUSE))
         self.rng = rng
         self.out_of_reset = False
         cocotb.start_soon(self.monitor())
@@ -152,7 +159,8 @@ class Bench:
         self.out_of_reset = False
         await ClockCycles(self.dut.aclk, RESET_CYCLES)
         self.source.clear()
-        self.sink.clear()
+        for sink in self.sinks:
+            sink.clear()
         self.dut.aresetn.value = 1
         await RisingEdge(self.dut.aclk)
         self.out_of_reset = True
@@ -164,9 +172,10 @@ class Bench:
     async def monitor(self):
         """AXI4-Stream handshake rules on both streams and no X/Z on the outputs after reset."""
         d = self.dut
-        outputs = [d.m_axis_tvalid, d.m_axis_tdata, d.m_axis_tuser, d.m_axis_tlast, d.s_axis_tready, d.status]
-        if hasattr(d, "overflow"):
-            outputs.append(d.overflow)
+        outputs = [d.s_axis_tready]
+        for st in STREAMS:
+            outputs += [getattr(d, f"{st['port']}_{s}") for s in ("tvalid", "tdata", "tuser", "tlast")]
+            outputs += [getattr(d, n) for n in (st["status"], st["overflow"]) if n]
         prev = {}
         while True:
             await RisingEdge(d.aclk)
@@ -177,7 +186,7 @@ class Bench:
             for sig in outputs:
                 if any(c not in "01" for c in str(sig.value)):
                     self.error(f"{sig._name} = {sig.value} (X/Z) after reset")
-            for prefix in ("m_axis", "s_axis"):
+            for prefix in [st["port"] for st in STREAMS] + ["s_axis"]:
                 cur = [str(v) for v in self._sample(prefix)]
                 old = prev.get(prefix)
                 if old is not None and old[0] == "1" and old[1] == "0":
@@ -197,10 +206,14 @@ class Bench:
             await self.source.send(axis_frame(line))
 
     async def receive(self, n_lines, cycles):
-        """``n_lines`` lines from the sink (fails after ``cycles`` clock periods)."""
-        async def take():
-            return [await self.sink.recv() for _ in range(n_lines)]
-        return await with_timeout(take(), cycles * 10, "ns")
+        """``n_lines[k]`` lines from sink ``k``, all sinks at once (fails after ``cycles`` clock periods)."""
+        async def take(sink, n):
+            return [await sink.recv() for _ in range(n)]
+
+        async def take_all():
+            tasks = [cocotb.start_soon(take(sink, n)) for sink, n in zip(self.sinks, n_lines)]
+            return [await task for task in tasks]
+        return await with_timeout(take_all(), cycles * 10, "ns")
 
     async def drain(self):
         """Wait until the source is idle and the DUT has flushed (a frame's worth of margin)."""
@@ -216,37 +229,50 @@ def budget(n_beats):
     return int(4 * (n_beats + (T + 2) * (MANIFEST["flush"] + 64)) / max(0.05, 1 - PAUSE) ** 2) + 10_000
 
 
-def compare(got, want, log):
-    """Mismatch count of two beat lists, the first ones logged with frame/row/column."""
+def expected_beats(st):
+    """The beats of stream ``st``'s expected file."""
+    return beats(st["expected"], st["packing"])
+
+
+def label(st):
+    """``""`` or ``"<key> "``: how messages name a stream of a several-stream design."""
+    return f"{st['key']} " if st["key"] else ""
+
+
+def compare(got, want, log, st):
+    """Mismatch count of two beat lists of stream ``st``, the first ones logged with frame/row/column."""
     bad = 0
-    frame_beats = W_OUT * H_OUT
+    w_out = st["width"]
+    frame_beats = w_out * st["height"]
     for k, (g, e) in enumerate(zip(got, want)):
         if g != e:
             if bad < 10:
-                f, r, c = k // frame_beats, (k % frame_beats) // W_OUT, k % W_OUT
-                log.error("MISMATCH frame %d row %d col %d: got tdata=%#x tuser=%d tlast=%d, "
-                          "expected tdata=%#x tuser=%d tlast=%d", f, r, c, *g, *e)
+                f, r, c = k // frame_beats, (k % frame_beats) // w_out, k % w_out
+                log.error("MISMATCH %sframe %d row %d col %d: got tdata=%#x tuser=%d tlast=%d, "
+                          "expected tdata=%#x tuser=%d tlast=%d", label(st), f, r, c, *g, *e)
             bad += 1
     return bad + abs(len(got) - len(want))
 
 
 async def run_whole_stream(bench):
-    stim, want = beats("stimulus"), beats("expected")
-    out_lines = len(lines_of(want))
+    stim = beats("stimulus")
+    wants = [expected_beats(st) for st in STREAMS]
+    out_lines = [len(lines_of(want)) for want in wants]
     cocotb.start_soon(bench.send_lines(lines_of(stim)))
-    frames = await bench.receive(out_lines, budget(len(stim)))
+    received = await bench.receive(out_lines, budget(len(stim)))
     await bench.drain()
-    got = [b for f in frames for b in received_beats(f)]
-    extra = bench.sink.count()
-    bad = compare(got, want, bench.dut._log)
-    assert bad == 0, f"{bad} mismatching output words of {len(want)}"
-    assert extra == 0, f"{extra} output lines beyond the {out_lines} expected"
-    assert int(bench.dut.status.value) == MANIFEST["testbench"]["expected_status"], \
-        f"status = {int(bench.dut.status.value):#x}"
-    if hasattr(bench.dut, "overflow"):
-        assert int(bench.dut.overflow.value) == MANIFEST["testbench"]["expected_overflow"], \
-            f"overflow = {int(bench.dut.overflow.value):#x}"
-    bench.dut._log.info("%d output words bit-exact", len(want))
+    d = bench.dut
+    for st, sink, want, frames, n_lines in zip(STREAMS, bench.sinks, wants, received, out_lines):
+        got = [b for f in frames for b in received_beats(f)]
+        bad = compare(got, want, d._log, st)
+        assert bad == 0, f"{label(st)}{bad} mismatching output words of {len(want)}"
+        assert sink.count() == 0, f"{label(st)}{sink.count()} output lines beyond the {n_lines} expected"
+        status = int(getattr(d, st["status"]).value)
+        assert status == MANIFEST["testbench"]["expected_status"], f"{st['status']} = {status:#x}"
+        if st["overflow"]:
+            overflow = int(getattr(d, st["overflow"]).value)
+            assert overflow == st["expected_overflow"], f"{st['overflow']} = {overflow:#x}"
+        d._log.info("%s%d output words bit-exact", label(st), len(want))
 
 
 @cocotb.test()
@@ -307,23 +333,26 @@ async def run_fault(dut, kind, seed):
     lines, bits = faulty_lines(kind)
     await bench.send_lines(lines)
     await bench.drain()
-    got = [received_beats(bench.sink.recv_nowait()) for _ in range(bench.sink.count())]
     log = dut._log
-    for k, line in enumerate(got):
-        assert len(line) == W_OUT, f"output line {k}: {len(line)} beats, expected {W_OUT}"
-        first = k % H_OUT == 0
-        assert [b[1] for b in line] == [int(first)] + [0] * (W_OUT - 1), f"output line {k}: tuser {[b[1] for b in line]}"
-    assert len(got) % H_OUT == 0, f"{len(got)} output lines: not whole frames of {H_OUT}"
-    # Output frames finished before the broken input frame began are the exact results.
-    want = beats("expected")
-    exact = max(0, T - 2 - MANIFEST["frame_delay"]) * W_OUT * H_OUT
-    flat = [b for line in got for b in line]
-    mismatches = compare(flat[:exact], want[:exact], log)
-    assert mismatches == 0, f"{mismatches} mismatches in the output frames before the fault"
-    status = int(dut.status.value)
-    assert status == bits, f"status = {status:#x}, expected {bits:#x} ({kind})"
-    log.info("%d output frames well formed after a %s fault in frame %d; status %#x",
-             len(got) // H_OUT, kind, T - 1, status)
+    for st, sink in zip(STREAMS, bench.sinks):
+        w_out, h_out, name = st["width"], st["height"], label(st)
+        got = [received_beats(sink.recv_nowait()) for _ in range(sink.count())]
+        for k, line in enumerate(got):
+            assert len(line) == w_out, f"{name}output line {k}: {len(line)} beats, expected {w_out}"
+            first = k % h_out == 0
+            assert [b[1] for b in line] == [int(first)] + [0] * (w_out - 1), \
+                f"{name}output line {k}: tuser {[b[1] for b in line]}"
+        assert len(got) % h_out == 0, f"{name}{len(got)} output lines: not whole frames of {h_out}"
+        # Output frames finished before the broken input frame began are the exact results.
+        want = expected_beats(st)
+        exact = max(0, T - 2 - st["frame_delay"]) * w_out * h_out
+        flat = [b for line in got for b in line]
+        mismatches = compare(flat[:exact], want[:exact], log, st)
+        assert mismatches == 0, f"{name}{mismatches} mismatches in the output frames before the fault"
+        status = int(getattr(dut, st["status"]).value)
+        assert status == bits, f"{st['status']} = {status:#x}, expected {bits:#x} ({kind})"
+        log.info("%s%d output frames well formed after a %s fault in frame %d; status %#x",
+                 name, len(got) // h_out, kind, T - 1, status)
     bench.check_protocol()
     return bench
 
@@ -357,6 +386,8 @@ async def sof_mid_line_fault(dut):
 async def reset_after_fault(dut):
     bench = await run_fault(dut, "long_line", SEED + 7)
     await bench.reset()
-    assert int(dut.status.value) == 0, f"status = {int(dut.status.value):#x} after reset"
+    for st in STREAMS:
+        status = int(getattr(dut, st["status"]).value)
+        assert status == 0, f"{st['status']} = {status:#x} after reset"
     await run_whole_stream(bench)
     bench.check_protocol()

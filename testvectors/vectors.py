@@ -83,17 +83,24 @@ COCOTB_FILES = {"test_dut.py": "cocotb_test_dut.py", "run_cocotb.py": "cocotb_ru
 
 
 def _module_name(pipeline):
-    return "emdfx_" + pipeline.replace("-", "_")
+    """``emdfx_<name>`` with every character that is not a Verilog identifier's an underscore."""
+    return "emdfx_" + "".join(c if c.isalnum() else "_" for c in pipeline)
 
 
 def build_design(pipeline, config, width, height, external_stores=False):
-    """The pipeline's design for ``config`` at ``width x height`` (errors as ParameterError);
-    ``external_stores``: its frame stores as ports (:class:`hdl.frame_store.FrameStorePort`)."""
-    p = pipelines.get(pipeline)
-    if not isinstance(config, p.config_class):
-        raise ParameterError(f"{pipeline}: config must be a {p.config_class.__name__}, got {type(config).__name__}")
-    config.check_frame(width, height)
-    return p.hardware(config, width, height, external_stores=external_stores)
+    """The design's hardware for ``config`` at ``width x height`` (errors as ParameterError);
+    ``external_stores``: its frame stores as ports (:class:`hdl.frame_store.FrameStorePort`).
+
+    ``pipeline`` is a pipeline or a combined design of the registry (:data:`pipelines.DESIGNS`);
+    a combined design takes a tuple of configs, one per part (None: the defaults).
+    """
+    p = pipelines.get_design(pipeline, "pipeline")
+    configs = _configs(p, config)
+    for part, c in zip(_parts(p), configs):
+        c.check_frame(width, height)
+    if isinstance(p, pipelines.CombinedDesign):
+        return p.hardware(*configs, width, height, external_stores=external_stores)
+    return p.hardware(configs[0], width, height, external_stores=external_stores)
 
 
 def expected_arrays(pipeline, dut, result, frames):
@@ -147,15 +154,96 @@ class VectorFolder(NamedTuple):
     manifest: dict
 
 
+def _parts(p):
+    """The pipelines of a registry design: itself, or a combined design's parts."""
+    return p.parts if isinstance(p, pipelines.CombinedDesign) else (p,)
+
+
+def _configs(p, config):
+    """One config per part of ``p`` (``config``: a config, a tuple of them, or None for the defaults)."""
+    parts = _parts(p)
+    if config is None:
+        return tuple(q.config_class.default() for q in parts)
+    configs = tuple(config) if isinstance(config, (tuple, list)) else (config,)
+    if len(configs) != len(parts) or not all(isinstance(c, q.config_class) for c, q in zip(configs, parts)):
+        want = ", ".join(q.config_class.__name__ for q in parts)
+        got = ", ".join(type(c).__name__ for c in configs)
+        raise ParameterError(f"{p.name}: config must be {'(' + want + ')' if len(parts) > 1 else 'a ' + want}, got {got}")
+    return configs
+
+
+class _Stream(NamedTuple):
+    """One output stream of an export: its AXI names, its pipeline, config and (sub)design."""
+
+    out: object          # hdl.axis_top.OutputStream
+    pipeline: object     # pipelines.Pipeline
+    config: object
+    design: object       # the design whose result the stream carries (the top, or one half)
+
+    @property
+    def expected(self):
+        """File stem of its expected words: ``expected`` or ``expected_<key>``."""
+        return f"expected{self.out.suffix}"
+
+    @property
+    def config_file(self):
+        return f"config{self.out.suffix}.toml"
+
+
+def _streams(p, dut, top, configs):
+    """The :class:`_Stream` of every output of ``top`` (an :class:`AXISTop` of ``dut``)."""
+    parts = _parts(p)
+    if len(top.outputs) == 1:
+        return [_Stream(top.outputs[0], parts[0], configs[0], dut)]
+    halves = list(dut.halves.values())
+    return [_Stream(o, q, c, h) for o, q, c, h in zip(top.outputs, parts, configs, halves, strict=True)]
+
+
+def _describe(pipeline, configs, width, height, frames, external_stores):
+    """The design, its AXI top, its streams, and the manifest entries they determine (no model run)."""
+    from hdl.axis_top import AXISTop
+
+    p = pipelines.get_design(pipeline, "pipeline")
+    dut = build_design(pipeline, tuple(configs), width, height, external_stores=external_stores)
+    top = AXISTop(dut)
+    streams = _streams(p, dut, top, configs)
+    stores = {name: {"width": Shape.cast(sig.shape).width, "depth": sig.depth} for name, sig in top.stores.items()}
+    records = []
+    for st in streams:
+        d = st.design
+        out_w, out_h = _out_geometry(d)
+        t_out = _out_frames(d, frames)
+        pack = export.packing_of(d.result_layout, top.tdata_outs[st.out.prefix])
+        records.append({
+            "key": st.out.key, "pipeline": st.pipeline.name, "port": st.out.prefix, "status": st.out.status,
+            "overflow": st.out.overflow, "expected": st.expected, "config": st.config_file,
+            "width": out_w, "height": out_h, "frames": t_out, "beats": t_out * out_w * out_h,
+            "fields": [f.name for f in pack.fields], "latency": d.latency, "flush": d.flush,
+            "frame_delay": frames - t_out,
+            "overflow_fields": [n for n, _ in d.overflow.shape()] if st.out.overflow else [],
+            "packing": pack.to_dict(),
+        })
+    desc = {
+        "module": _module_name(pipeline),
+        "latency": max(r["latency"] for r in records),
+        "flush": max(r["flush"] for r in records),
+        "external_stores": stores,
+        "frame_delay": max(r["frame_delay"] for r in records),
+        "streams": records,
+    }
+    if len(records) == 1:
+        r = records[0]
+        desc["output"] = {k: r[k] for k in ("width", "height", "frames", "beats", "fields")}
+    return dut, top, streams, desc
+
+
 def build_vectors(pipeline, frames, config=None, *, stall=0.0, seed=1, source=None, external_stores=False):
     """The vector folder of ``frames`` in memory (:class:`VectorFolder`); nothing is written.
 
     Parameters as :func:`write_vectors`, which writes this description to disk.
     """
-    from hdl.axis_top import AXISTop
-
-    p = pipelines.get(pipeline)
-    config = p.config_class.default() if config is None else config
+    p = pipelines.get_design(pipeline, "pipeline")
+    configs = _configs(p, config)
     frames = check_clip(frames, allow_float=False, name="frames")
     if frames.dtype != np.uint8:
         raise InputError(f"frames: expected uint8 grey levels, got {frames.dtype}")
@@ -164,77 +252,80 @@ def build_vectors(pipeline, frames, config=None, *, stall=0.0, seed=1, source=No
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**31:
         raise ParameterError(f"seed must be an integer in [0, 2**31), got {seed!r}")
     T, H, W = frames.shape
-    dut = build_design(pipeline, config, W, H, external_stores=bool(external_stores))
-    top = AXISTop(dut)
-    stores = {name: {"width": Shape.cast(sig.shape).width, "depth": sig.depth} for name, sig in top.stores.items()}
-    out_w, out_h = _out_geometry(dut)
-    t_out = _out_frames(dut, T)
-    result = p.int_model(frames, config)
-    want = expected_arrays(pipeline, dut, result, T)
+    dut, top, streams, desc = _describe(pipeline, configs, W, H, T, bool(external_stores))
+    module = desc["module"]
 
     in_pack = export.packing_of(8, top.tdata_in, name="pixel")
-    out_pack = export.packing_of(dut.result_layout, top.tdata_out)
     sof_i, eol_i = _raster_bits(T, H, W)
     stim_words = export.pack(in_pack, {"pixel": frames.reshape(-1)}, sof_i, eol_i)
-    sof_o, eol_o = _raster_bits(t_out, out_h, out_w)
-    exp_words = export.pack(out_pack, {k: v.reshape(-1) for k, v in want.items()}, sof_o, eol_o)
-    n_in, n_out = stim_words.shape[0], exp_words.shape[0]
-    overflow_bits = Shape.cast(dut.overflow.shape()).width if hasattr(dut, "overflow") else 0
-    overflow_word = _overflow_word(dut, result) if overflow_bits else 0
-    module = _module_name(pipeline)
-    toml_text = config.to_toml()
-    timeout = _timeout(n_in, T, dut.flush, stall)
-
-    texts = {
-        "dut.v": export.design_verilog(top, module, store_depth=W * H),
-        "tb.v": render_testbench(dut=module, pipeline=pipeline, n_in=n_in, n_out=n_out, frames_out=t_out,
-                                 in_packing=in_pack, out_packing=out_pack, out_w=out_w, out_h=out_h,
-                                 status_bits=top.status.shape().width, overflow_bits=overflow_bits,
-                                 expect_overflow=overflow_word, seed=seed, stall=stall, timeout=timeout,
-                                 drain=2 * dut.flush + 64, stores=stores),
-    }
-    files = {name: text.encode() for name, text in texts.items()}
-    for kind, pack, words, what in (("stimulus", in_pack, stim_words, f"{pipeline} input, {T} frames of {W}x{H}"),
-                                    ("expected", out_pack, exp_words,
-                                     f"{pipeline} expected output (integer model), {t_out} frames of {out_w}x{out_h}")):
-        files[f"{kind}.hex"] = export.hex_text(pack, words, f"emdfx {kind}: {what}").encode()
-        files[f"{kind}.coe"] = export.coe_text(pack, words, f"emdfx {kind}: {what}").encode()
-        files[f"{kind}.mif"] = export.mif_text(pack, words, f"emdfx {kind}: {what}").encode()
-        files[f"{kind}.bin"] = export.bin_bytes(pack, words)  # written after the .hex: not older
+    n_in = stim_words.shape[0]
+    timeout = _timeout(n_in, T, desc["flush"], stall)
+    files, npz_arrays, tb_outputs = {}, {}, []
+    words = [("stimulus", in_pack, stim_words, f"{pipeline} input, {T} frames of {W}x{H}")]
+    for st, rec in zip(streams, desc["streams"]):
+        result = st.pipeline.int_model(frames, st.config)
+        want = expected_arrays(st.pipeline.name, st.design, result, T)
+        pack = export.packing_of(st.design.result_layout, top.tdata_outs[st.out.prefix])
+        sof_o, eol_o = _raster_bits(rec["frames"], rec["height"], rec["width"])
+        exp_words = export.pack(pack, {k: v.reshape(-1) for k, v in want.items()}, sof_o, eol_o)
+        rec["expected_overflow"] = _overflow_word(st.design, result) if st.out.overflow else 0
+        what = "" if not st.out.key else f" ({st.out.key}: {st.pipeline.name})"
+        words.append((st.expected, pack, exp_words, f"{pipeline}{what} expected output (integer model), "
+                                                     f"{rec['frames']} frames of {rec['width']}x{rec['height']}"))
+        npz_arrays.update({f"{st.expected}_words": exp_words, **{f"{st.expected}_{k}": v for k, v in want.items()}})
+        tb_outputs.append(dict(key=st.out.key, prefix=st.out.prefix, status=st.out.status, overflow=st.out.overflow,
+                               n_out=exp_words.shape[0], frames_out=rec["frames"], packing=pack, out_w=rec["width"],
+                               out_h=rec["height"],
+                               status_bits=Shape.cast(getattr(top, st.out.status).shape()).width,
+                               overflow_bits=Shape.cast(getattr(top, st.out.overflow).shape()).width
+                               if st.out.overflow else 0,
+                               expect_overflow=rec["expected_overflow"]))
+    files["dut.v"] = export.design_verilog(top, module, store_depth=W * H).encode()
+    files["tb.v"] = render_testbench(dut=module, pipeline=pipeline, n_in=n_in, in_packing=in_pack, seed=seed,
+                                     stall=stall, timeout=timeout, drain=2 * desc["flush"] + 64,
+                                     stores=desc["external_stores"], outputs=tb_outputs).encode()
+    for kind, pack, kind_words, what in words:
+        files[f"{kind}.hex"] = export.hex_text(pack, kind_words, f"emdfx {kind}: {what}").encode()
+        files[f"{kind}.coe"] = export.coe_text(pack, kind_words, f"emdfx {kind}: {what}").encode()
+        files[f"{kind}.mif"] = export.mif_text(pack, kind_words, f"emdfx {kind}: {what}").encode()
+        files[f"{kind}.bin"] = export.bin_bytes(pack, kind_words)  # written after the .hex: not older
     npz = io.BytesIO()
-    np.savez(npz, frames=frames, stimulus_words=stim_words,
-             expected_words=exp_words, **{f"expected_{k}": v for k, v in want.items()})
+    np.savez(npz, frames=frames, stimulus_words=stim_words, **npz_arrays)
     files["vectors.npz"] = npz.getvalue()
-    files["config.toml"] = toml_text.encode()
+    toml_texts = {st.config_file: st.config.to_toml() for st in streams}
+    for name, text in toml_texts.items():
+        files[name] = text.encode()
     files["run_verilator.sh"] = VERILATOR_SCRIPT.encode()
     files["run_iverilog.sh"] = IVERILOG_SCRIPT.encode()
     for name, source_file in COCOTB_FILES.items():
         files[name] = importlib.resources.files(__package__).joinpath(source_file).read_bytes()
 
+    single = len(streams) == 1
+    configs_doc = {st.out.key: tomllib.loads(toml_texts[st.config_file]) for st in streams}
     manifest = {
         "emdfx_vectors": MANIFEST_VERSION,
         "pipeline": pipeline,
         "module": module,
         "source": source,
         "input": {"width": W, "height": H, "frames": T, "beats": n_in},
-        "output": {"width": out_w, "height": out_h, "frames": t_out, "beats": n_out,
-                   "fields": [f.name for f in out_pack.fields]},
-        "latency": dut.latency,
-        "flush": dut.flush,
-        "external_stores": stores,
-        "frame_delay": T - t_out,
-        "testbench": {"seed": int(seed), "stall": stall, "timeout_cycles": timeout,
-                      "expected_status": 0, "expected_overflow": overflow_word,
-                      "overflow_fields": [n for n, _ in dut.overflow.shape()] if overflow_bits else []},
-        "config": tomllib.loads(toml_text),
+        **({"output": desc["output"]} if single else {}),
+        "latency": desc["latency"],
+        "flush": desc["flush"],
+        "external_stores": desc["external_stores"],
+        "frame_delay": desc["frame_delay"],
+        "streams": desc["streams"],
+        "testbench": {"seed": int(seed), "stall": stall, "timeout_cycles": timeout, "expected_status": 0,
+                      **({"expected_overflow": desc["streams"][0]["expected_overflow"],
+                          "overflow_fields": desc["streams"][0]["overflow_fields"]} if single else {})},
+        "config": configs_doc[""] if single else configs_doc,
         "packing": {
             "stimulus": in_pack.to_dict(),
-            "expected": out_pack.to_dict(),
+            **({"expected": desc["streams"][0]["packing"]} if single else {}),
             "files": {"hex": "$readmemh, one word per line, // header comments",
                       "coe": "Xilinx memory_initialization_vector, radix 16",
                       "mif": "Intel MIF, WIDTH = word_bits, hex address and data",
                       "bin": "raw words for $fread, ceil(word_bits/8) bytes each, most significant first",
-                      "npz": "frames uint8 (T,H,W); expected_<field> int64 (T',h,w); "
+                      "npz": "frames uint8 (T,H,W); <expected>_<field> int64 (T',h,w); "
                              "<kind>_words uint32 (n, ceil(word_bits/32)), limb 0 = bits 31:0"},
         },
         "files": {name: {"sha256": hashlib.sha256(files[name]).hexdigest(), "bytes": len(files[name])}
@@ -319,9 +410,12 @@ def verify(folder):
     problems = _extra_files(folder, m["files"])
     try:
         files = m["files"]
-        for name in ("dut.v", "tb.v", "stimulus.hex", "expected.hex", "stimulus.coe", "expected.coe",
-                     "stimulus.mif", "expected.mif", "vectors.npz", "config.toml", "run_verilator.sh",
-                     "run_iverilog.sh"):
+        streams = m.get("streams") or [{"expected": "expected", "config": "config.toml"}]
+        needed = ["dut.v", "tb.v", "stimulus.hex", "stimulus.coe", "stimulus.mif", "vectors.npz", "run_verilator.sh",
+                  "run_iverilog.sh"]
+        for st in streams:
+            needed += [f"{st['expected']}.{ext}" for ext in ("hex", "coe", "mif")] + [st["config"]]
+        for name in needed:
             if name not in files:
                 problems.append(f"{mpath}: file {name} is not listed")
         for name, info in files.items():
@@ -352,11 +446,13 @@ _NUM = (int, float)
 _LAYOUT = {
     "emdfx_vectors": _INT, "pipeline": (str,), "module": (str,),
     "input": {"width": _INT, "height": _INT, "frames": _INT, "beats": _INT},
-    "output": {"width": _INT, "height": _INT, "frames": _INT, "beats": _INT, "fields": (list,)},
-    "latency": _INT, "flush": _INT, "frame_delay": _INT,
+    "latency": _INT, "flush": _INT, "frame_delay": _INT, "streams": (list,),
     "testbench": {"seed": _INT, "stall": _NUM},
-    "config": (dict,), "packing": {"stimulus": (dict,), "expected": (dict,)}, "files": (dict,),
+    "config": (dict,), "packing": {"stimulus": (dict,)}, "files": (dict,),
 }
+# The stream entries: one per output stream of the design.
+_STREAM_LAYOUT = {"key": (str,), "pipeline": (str,), "expected": (str,), "config": (str,), "width": _INT,
+                  "height": _INT, "frames": _INT, "beats": _INT, "packing": (dict,)}
 
 
 def _structure(m, mpath, layout=_LAYOUT, where=""):
@@ -379,6 +475,8 @@ def _structure(m, mpath, layout=_LAYOUT, where=""):
                 kinds.get(type(have).__name__, type(have).__name__)
             problems.append(f"{mpath}: malformed manifest ({name!r} must be {want_text}, got {got[:40]})")
     if not where and not problems:
+        for k, st in enumerate(m["streams"]):
+            problems += _structure(st, mpath, _STREAM_LAYOUT, f"streams[{k}].")
         for name, info in m["files"].items():
             if not (isinstance(info, dict) and isinstance(info.get("sha256"), str)
                     and isinstance(info.get("bytes"), int) and not isinstance(info.get("bytes"), bool)):
@@ -408,8 +506,9 @@ def rebuild(folder):
     folder = os.fspath(folder)
     with open(os.path.join(folder, "manifest.json")) as fh:
         m = json.load(fh)
-    p = pipelines.get(m["pipeline"])
-    config = p.config_class.from_toml(os.path.join(folder, "config.toml"))
+    p = pipelines.get_design(m["pipeline"], "pipeline")
+    config = tuple(q.config_class.from_toml(os.path.join(folder, st["config"]))
+                   for q, st in zip(_parts(p), m["streams"], strict=True))
     with np.load(os.path.join(folder, "vectors.npz")) as z:
         frames = z["frames"]
     tb = m["testbench"]
@@ -446,56 +545,65 @@ def rebuild(folder):
 def _consistency(folder, m, mpath):
     problems = []
     pipeline = m["pipeline"]
-    if pipeline not in pipelines.PIPELINES:
+    if pipeline not in pipelines.DESIGNS:
         return [f"{mpath}: unknown pipeline {pipeline!r}"]
-    p = pipelines.PIPELINES[pipeline]
-    cpath = os.path.join(folder, "config.toml")
-    with open(cpath) as fh:
-        toml_text = fh.read()
-    if tomllib.loads(toml_text) != m["config"]:
-        problems.append(f"{cpath}: differs from the manifest's config")
-    try:
-        config = p.config_class.from_toml_string(toml_text)
-    except (InputError, ParameterError) as exc:
-        return problems + [f"{cpath}: {exc}"]
-    inp, outp = m["input"], m["output"]
+    p = pipelines.DESIGNS[pipeline]
+    parts = _parts(p)
+    if len(m["streams"]) != len(parts):
+        return [f"{mpath}: {len(m['streams'])} streams, the {pipeline} design has {len(parts)}"]
+    configs = []
+    for q, st in zip(parts, m["streams"]):
+        cpath = os.path.join(folder, st["config"])
+        with open(cpath) as fh:
+            toml_text = fh.read()
+        recorded = m["config"] if len(parts) == 1 else m["config"].get(st["key"])
+        if tomllib.loads(toml_text) != recorded:
+            problems.append(f"{cpath}: differs from the manifest's config")
+        try:
+            configs.append(q.config_class.from_toml_string(toml_text))
+        except (InputError, ParameterError) as exc:
+            return problems + [f"{cpath}: {exc}"]
+    inp = m["input"]
     external = m.get("external_stores") or {}    # absent from folders exported before it
-    dut = build_design(pipeline, config, inp["width"], inp["height"], external_stores=bool(external))
-    from hdl.axis_top import AXISTop
-    top = AXISTop(dut)
-    stores = {name: {"width": Shape.cast(sig.shape).width, "depth": sig.depth} for name, sig in top.stores.items()}
-    out_w, out_h = _out_geometry(dut)
-    t_out = _out_frames(dut, inp["frames"])
-    checks = [("output.width", outp["width"], out_w), ("output.height", outp["height"], out_h),
-              ("output.frames", outp["frames"], t_out),
-              ("input.beats", inp["beats"], inp["frames"] * inp["width"] * inp["height"]),
-              ("output.beats", outp["beats"], t_out * out_w * out_h),
-              ("latency", m["latency"], dut.latency), ("flush", m["flush"], dut.flush),
-              ("external_stores", external, stores),
-              ("module", m["module"], _module_name(pipeline))]
-    packs = {"stimulus": export.packing_of(8, top.tdata_in, name="pixel"),
-             "expected": export.packing_of(dut.result_layout, top.tdata_out)}
+    _, top, _, desc = _describe(pipeline, configs, inp["width"], inp["height"], inp["frames"], bool(external))
+    checks = [("input.beats", inp["beats"], inp["frames"] * inp["width"] * inp["height"])]
+    for key, want in desc.items():
+        have = m.get(key) if key != "external_stores" else external
+        if key == "streams":
+            have = [{k: v for k, v in st.items() if k != "expected_overflow"} for st in m["streams"]]
+        checks.append((key, have, want))
+    packs = {"stimulus": export.packing_of(8, top.tdata_in, name="pixel")}
+    if len(parts) == 1:
+        packs["expected"] = export.Packing(*_packing_args(desc["streams"][0]["packing"]))
     for kind, pack in packs.items():
-        checks.append((f"packing.{kind}", m["packing"][kind], pack.to_dict()))
+        checks.append((f"packing.{kind}", m["packing"].get(kind), pack.to_dict()))
     for key, have, want in checks:
         if have != want:
             problems.append(f"{mpath}: {key} is {have!r}, the design and config give {want!r}")
     with np.load(os.path.join(folder, "vectors.npz")) as z:
         npz = {k: z[k] for k in z.files}
-    for kind, beats in (("stimulus", inp["beats"]), ("expected", outp["beats"])):
+    kinds = [("stimulus", inp["beats"], packs["stimulus"])]
+    kinds += [(st["expected"], st["beats"], export.Packing(*_packing_args(rec["packing"])))
+              for st, rec in zip(m["streams"], desc["streams"])]
+    for kind, beats, pack in kinds:
         hpath = os.path.join(folder, f"{kind}.hex")
         words = export.read_hex(hpath)
         if len(words) != beats:
             problems.append(f"{hpath}: {len(words)} words, manifest says {beats}")
             continue
-        bits = packs[kind].word_bits
+        bits = pack.word_bits
         if any(w >> bits for w in words):
             problems.append(f"{hpath}: words wider than {bits} bits")
-        if export.words_to_ints(npz[f"{kind}_words"]) != words:
+        if f"{kind}_words" not in npz or export.words_to_ints(npz[f"{kind}_words"]) != words:
             problems.append(f"{os.path.join(folder, 'vectors.npz')}: {kind}_words differ from {kind}.hex")
         elif f"{kind}.bin" in m["files"]:   # absent from folders exported before the .bin images
             bpath = os.path.join(folder, f"{kind}.bin")
             with open(bpath, "rb") as fh:
-                if fh.read() != export.bin_bytes(packs[kind], npz[f"{kind}_words"]):
+                if fh.read() != export.bin_bytes(pack, npz[f"{kind}_words"]):
                     problems.append(f"{bpath}: differs from {kind}.hex")
     return problems
+
+
+def _packing_args(d):
+    """``(fields, tdata_bits)`` of a :class:`export.Packing` from its manifest form."""
+    return tuple(export.Field(**f) for f in d["fields"]), d["tdata_bits"]

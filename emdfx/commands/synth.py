@@ -27,8 +27,11 @@ output register first, as the vendor flow does (reported; the counts are after i
 --multipliers says where the products with constant coefficients (the ESTMD's lowpass and FDSR
 coefficients) go: dsp (multiplier blocks), logic (shift-add networks of the constants' canonical
 signed digits), or auto (blocks if they fit the device, else logic); the results are the same.
---pnr also places and routes (ECP5; the Nexus, Gowin and Xilinx devices are Yosys estimates only)
-at --freq MHz with nextpnr --seed S and reports Fmax and the critical path. Slow: the tools are
+--pnr also places and routes (ECP5, Nexus, Gowin; the Xilinx device is a Yosys estimate only)
+at --freq MHz with nextpnr --seed S and reports Fmax and the critical path. On Nexus and Gowin
+the design is placed inside a four-pin Fmax harness (its ports shifted in and out through
+registers, fpga/fmax_harness.py; the counts then include the harness, as reported), because
+their nextpnr needs every port on a package pin. Slow: the tools are
 WebAssembly builds (a 16x12 ESTMD takes several minutes)."""
 
 EPILOG = """\
@@ -38,6 +41,7 @@ examples:
   emdfx synth pixel-emd --device ecp5-25k --pnr --freq 150 --json pixel_emd_synth.json
   emdfx synth estmd --device ecp5-25k --multipliers logic --pnr --seed 1
   emdfx synth estmd --device xc7a35t
+  emdfx synth pixel-emd --device nexus-40 --pnr --seed 1      # inside the four-pin Fmax harness
   emdfx synth pixel-emd+estmd --device ecp5-85k --pnr
 
 exit status: 0 when the design fits the device and (with --pnr) reaches --freq (PASS), 1 when it
@@ -56,7 +60,7 @@ def add_parser(sub):
     p.add_argument("--device", choices=tuple(DEVICES), default="ecp5-25k", help="target device (default ecp5-25k)")
     p.add_argument("--multipliers", choices=MULTIPLIER_CHOICES, default="auto",
                    help="constant multipliers in DSP blocks, in logic, or auto: blocks if they fit (default auto)")
-    p.add_argument("--pnr", action="store_true", help="also place and route (ECP5) and report Fmax")
+    p.add_argument("--pnr", action="store_true", help="also place and route (ECP5, Nexus, Gowin) and report Fmax")
     p.add_argument("--freq", type=float, default=150.0, metavar="MHZ", help="clock constraint for --pnr (default 150)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="nextpnr placement seed for --pnr (default 1)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write the full result as JSON")
@@ -101,6 +105,11 @@ def report(r):
                      f"({packed['flops_absorbed']} flip-flops)")
     if r["over_capacity"]:
         lines.append(f"over the device's capacity: {', '.join(r['over_capacity'])}")
+    h = r.get("harness")
+    if h:
+        lines.append(f"  inside the Fmax harness (counts include it): {h['inputs']} input and {h['outputs']} output "
+                     f"bits through pins {', '.join(f'{k} {v}' for k, v in h['pins'].items())}; it adds "
+                     f"{h['added_ffs']} flip-flops and up to {h['added_luts_max']} LUT4")
     if r["freq_mhz"] is not None:
         fmax = "not reported" if r["fmax_mhz"] is None else f"{r['fmax_mhz']:.2f} MHz"
         lines.append(f"place and route at {r['freq_mhz']:g} MHz, seed {r.get('seed')} ({r['pnr_seconds']} s): Fmax {fmax}")

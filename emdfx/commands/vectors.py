@@ -35,6 +35,7 @@ examples:
   emdfx vectors pixel-emd clip.mp4 --width 64 --height 48 --out crop/   # top-left 64 x 48
   emdfx vectors pixel-emd --stimulus moving_bar --width 480 --height 270 --external-stores --out ext/
   emdfx vectors estmd --stimulus small_target --stall 0.2 --seed 7 --out vec_estmd/
+  emdfx vectors pixel-emd+estmd --stimulus small_target --out vec_both/   # both outputs, one input
   sh vec/run_verilator.sh          # or run_iverilog.sh; plusargs +seed=N +stall_in=N +stall_out=N
 
 exit status: 0 written, 2 on bad input or parameters."""
@@ -43,7 +44,8 @@ exit status: 0 written, 2 on bad input or parameters."""
 def add_parser(sub):
     p = sub.add_parser("vectors", help="export Verilog, a self-checking testbench and test vectors",
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("pipeline", choices=pipelines.NAMES, help="which design")
+    p.add_argument("pipeline", choices=pipelines.DESIGN_NAMES,
+                   help="which design (pixel-emd+estmd: both on one input stream, two output streams)")
     add_clip_source(p, "clip (video, image folder or glob, .npy), exported whole unless cropped; or use --stimulus")
     p.add_argument("--out", metavar="DIR", required=True,
                    help="output folder (created; an existing emdfx output folder is replaced as a whole; "
@@ -64,7 +66,17 @@ def add_parser(sub):
 
 
 def _config(args):
+    design = pipelines.get_design(args.pipeline, "pipeline")
+    if isinstance(design, pipelines.CombinedDesign):
+        if args.config:
+            raise ParameterError(f"--config: the {design.name} design is exported with its parts' default configs")
+        return tuple(p.config_class.default() for p in design.parts)
     return integer_config(args.pipeline, args.config)
+
+
+def _check_frame(config, width, height):
+    for c in config if isinstance(config, tuple) else (config,):
+        c.check_frame(width, height)
 
 
 def run(args):
@@ -83,19 +95,23 @@ def run(args):
     clip, source = clip_from_args(args)
     if args.input is not None:
         _check_crop(args, clip)
-    config.check_frame(clip.shape[2], clip.shape[1])
+    _check_frame(config, clip.shape[2], clip.shape[1])
     m = write_vectors(args.out, args.pipeline, clip, config, stall=args.stall, seed=args.seed, source=source,
                       external_stores=args.external_stores)
-    o = m["output"]
     T, H, W = clip.shape
     crop = "" if args.input is None else (" (cropped)" if any(getattr(args, n) is not None for n in STIMULUS_SIZE)
                                           else " (the whole clip)")
     stores = ", frame stores external" if args.external_stores else ""
     print(f"emdfx vectors {args.pipeline}: {source}, {W}x{H}, {T} frames{crop}{stores} "
-          f"-> {o['frames']} output frames of {o['width']}x{o['height']} ({o['beats']} beats), latency {m['latency']}")
+          f"-> {', '.join(_stream_text(st) for st in m['streams'])}, latency {m['latency']}")
     print(simulation_estimate(m["input"]["beats"], T * m["flush"]))
     print(f"wrote {os.path.abspath(args.out)} ({len(m['files']) + 1} files); run: sh {os.path.join(args.out, 'run_verilator.sh')}")
     return 0
+
+
+def _stream_text(st):
+    name = f"{st['key']}: " if st["key"] else ""
+    return f"{name}{st['frames']} output frames of {st['width']}x{st['height']} ({st['beats']} beats)"
 
 
 STIMULUS_SIZE = {"width": 16, "height": 12, "frames": 6}
