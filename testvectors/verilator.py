@@ -75,8 +75,9 @@ fi
 JOBS="${JOBS:-2}"
 # The testbench loads the raw .bin images when present (faster than $readmemh of the .hex):
 # one older than its .hex is stale (the .hex was edited), so it goes and the .hex is read.
-for k in stimulus expected; do
-  if [ -f "$k.bin" ] && [ "$k.hex" -nt "$k.bin" ]; then rm -f "$k.bin"; fi
+for h in *.hex; do
+  k="${h%.hex}"
+  if [ -f "$k.bin" ] && [ "$h" -nt "$k.bin" ]; then rm -f "$k.bin"; fi
 done
 if [ ! -x obj_dir/Vtb ] || [ tb.v -nt obj_dir/Vtb ] || [ dut.v -nt obj_dir/Vtb ]; then
   mkdir -p obj_dir
