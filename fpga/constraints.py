@@ -5,9 +5,11 @@ unconstrained port. The harness has four ports (:data:`fpga.fmax_harness.PINS`);
 here has four general-purpose I/O balls of its package for them (:data:`PACKAGE_PINS`), checked
 with the tools themselves: nextpnr-nexus names a ball that is not a general-purpose I/O
 ("constrained to pin B2 (DPHY0_DP0) which is not a general purpose IO pin") or does not exist
-("invalid pin"), and these four place and route.
+("invalid pin"), and these four place and route. The clock is on a primary clock input: from
+L13 (``PCLKT1_2``) nextpnr-nexus found no route to a global clock buffer ("Failed to route arc
+0.0 of net ... to ... JCLKI_DCC_DCC1"); from E12 (``MCLK/PCLKT0_0``) it routes.
 
-* Nexus ``LIFCL-40-9BG400C`` (CABGA400): L13, E12, F16, G19.
+* Nexus ``LIFCL-40-9BG400C`` (CABGA400): E12 (clock), L13, F16, G19.
 * Gowin ``GW2A-LV18PG256C8/I7`` (the Tang Primer 20K's part): H11 (the board's 27 MHz clock
   input), C13, A13, N16.
 """
@@ -20,7 +22,7 @@ __all__ = ["PACKAGE_PINS", "constraints_text", "CONSTRAINT_FILES"]
 
 #: Family -> {harness port: package ball}.
 PACKAGE_PINS = {
-    "nexus": dict(zip(PINS, ("L13", "E12", "F16", "G19"))),
+    "nexus": dict(zip(PINS, ("E12", "L13", "F16", "G19"))),
     "gowin": dict(zip(PINS, ("H11", "C13", "A13", "N16"))),
 }
 

@@ -15,7 +15,7 @@ def test_every_harness_port_on_its_own_ball():
 def test_nexus_pdc_text():
     text = constraints_text("nexus")
     lines = [line for line in text.splitlines() if not line.startswith("#")]
-    assert lines == ["ldc_set_location -site {L13} [get_ports clk]", "ldc_set_location -site {E12} [get_ports sin]",
+    assert lines == ["ldc_set_location -site {E12} [get_ports clk]", "ldc_set_location -site {L13} [get_ports sin]",
                      "ldc_set_location -site {F16} [get_ports load]", "ldc_set_location -site {G19} [get_ports sout]"]
 
 
