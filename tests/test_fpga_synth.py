@@ -108,7 +108,7 @@ def test_multiplier_choices_and_the_combined_design():
         synth.synthesize(pipelines.ESTMD.name, None, 8, 6, "ecp5-25k", multipliers="luts")
     with pytest.raises(ParameterError, match="no constant multipliers"):
         synth.plan(pipelines.PIXEL_EMD.name, None, 8, 6, "ecp5-25k", "logic")
-    with pytest.raises(ParameterError, match="only set up for ECP5 devices, not xc7a35t"):
+    with pytest.raises(ParameterError, match="ECP5, Nexus and Gowin devices, not xc7a35t"):
         synth.synthesize(pipelines.ESTMD.name, None, 8, 6, "xc7a35t", pnr=True)
     design, info = synth.plan(pipelines.PIXEL_EMD_AND_ESTMD.name, None, 8, 6, "ecp5-85k", "logic")
     assert design.multiplier_mode == "logic" and design.estmd.multiplier_mode == "logic"
