@@ -258,7 +258,7 @@ def test_device_table_has_the_data_sheet_capacities():
                     "gowin-gw2a18": (20736, 15552, 48, 46), "xc7a35t": (20800, 41600, 90, 100)}
     # every family with place and route has its tool; the Xilinx part is an estimate only
     assert {d.family for d in synth.DEVICES.values() if d.nextpnr} <= set(synth.NEXTPNR)
-    assert not any(synth.DEVICES[n].nextpnr for n in ("nexus-40", "gowin-gw2a18", "xc7a35t"))
+    assert not synth.DEVICES["xc7a35t"].nextpnr and all(synth.DEVICES[n].nextpnr for n in ("nexus-40", "gowin-gw2a18"))
 
 
 def test_verdict_passes_a_fitting_design_without_pnr():
