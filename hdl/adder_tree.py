@@ -58,7 +58,7 @@ def adder_tree(m, en, terms, *, name, fan_in=4):
             total = group[0]
             for t in group[1:]:
                 total = total + t
-            reg = Signal(total.shape(), name=f"{name}_l{depth}_{k // fan_in}")
+            reg = Signal(total.shape(), name=f"{name}_l{depth}_{k // fan_in}", reset_less=True)
             with m.If(en):
                 m.d.sync += reg.eq(total)
             level.append(reg)

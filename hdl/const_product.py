@@ -9,8 +9,8 @@ exactly :data:`PRODUCT_LATENCY` beat registers, in one of two :data:`MULTIPLIER_
     ``x`` and the constant are cut into limbs of at most :data:`LIMB` bits (the top limb of a
     signed ``x`` signed, all others unsigned), so each partial product fits one 18 x 18 signed
     multiplier block (ECP5 ``MULT18X18D``, iCE40-UP ``SB_MAC16``, Xilinx ``DSP48``); the
-    partial products are registered (the block's output register) and summed in a registered
-    tree. Default ESTMD words (24-bit coefficient, 25-26-bit difference): 4 blocks per product.
+    operands are registered for the blocks alone, the partial products are registered (the
+    block's output register) and summed in a registered tree. Default ESTMD words (24-bit coefficient, 25-26-bit difference): 4 blocks per product.
 ``"logic"``
     The canonical signed-digit (CSD) recoding of the constant (:func:`csd`, at most
     ``ceil((bits + 1) / 2)`` nonzero digits, none adjacent) gives ``x * c`` as a sum of shifted
@@ -22,13 +22,15 @@ exactly :data:`PRODUCT_LATENCY` beat registers, in one of two :data:`MULTIPLIER_
 
 Both are exact integer arithmetic: the word is ``x * c`` whatever the mode, so the mode changes
 the cost (blocks against LUTs and carry chains) and never a result. The tree's fan-in is the
-smallest that fits its terms into the fixed number of levels (2 for the default 24-bit
-coefficients, whose CSD forms have at most 8 terms ... 13 in general, see :func:`tree_fan_in`).
+smallest that fits its terms into the fixed number of levels (2, one two-input adder per
+beat, for any coefficient of up to 31 bits, whose CSD form has at most 16 terms; see
+:func:`tree_fan_in`).
 """
 
 from amaranth.hdl import Const, Mux, Signal, Value
 
 from .delay import delay
+from ._signals import register
 
 __all__ = ["MULTIPLIER_MODES", "PRODUCT_LATENCY", "LIMB", "check_mode", "csd", "csd_terms", "dsp_blocks",
            "tree_fan_in", "product_shape", "constant_product", "signal_product"]
@@ -37,7 +39,7 @@ __all__ = ["MULTIPLIER_MODES", "PRODUCT_LATENCY", "LIMB", "check_mode", "csd", "
 MULTIPLIER_MODES = ("dsp", "logic")
 
 #: Beat registers from ``x`` to the product word, in either mode.
-PRODUCT_LATENCY = 3
+PRODUCT_LATENCY = 4
 
 #: Width of an unsigned limb (17 + a sign bit = one 18 x 18 signed multiplier operand).
 LIMB = 17
@@ -127,7 +129,7 @@ def _tree(m, en, terms, levels, fan_in, name):
             return _signed_sum(sums)
         nxt = []
         for k, (v, s) in enumerate(sums):
-            reg = Signal(v.shape(), name=f"{name}_l{level}_{k}")
+            reg = Signal(v.shape(), name=f"{name}_l{level}_{k}", reset_less=True)
             with m.If(en):
                 m.d.sync += reg.eq(v)
             nxt.append((reg, s))
@@ -143,7 +145,17 @@ def _csd_sum(m, en, x, c, levels, name):
 
 
 def _dsp_sum(m, en, x, coefficient, c_bits, levels, name):
-    """Registered limb products (``levels`` >= 2: one level for the blocks, the rest the tree)."""
+    """Operand registers, registered limb products and their tree (``levels`` >= 3: one level
+    for the operands, one for the blocks, the rest the tree).
+
+    The operand registers feed only the blocks, so the placer can put them next to the block
+    column: the route into a ``MULT18X18D`` joins its 3.9 ns from operand to output register
+    (nextpnr's ECP5 model, with the output register packed), and a register that also feeds
+    other logic, or sits at the end of a sum, is often placed too far away for 150 MHz."""
+    x = register(m, en, x, f"{name}_a", reset=False)
+    if not isinstance(coefficient, Const):
+        coefficient = register(m, en, coefficient, f"{name}_b", reset=False)
+    levels -= 1
     x_limbs = _limbs(len(x), x.shape().signed)
     c_limbs = _limbs(c_bits, coefficient.shape().signed)
     terms = []
@@ -152,7 +164,7 @@ def _dsp_sum(m, en, x, coefficient, c_bits, levels, name):
         for j, (cl, ch, cs) in enumerate(c_limbs):
             cv = coefficient[cl:ch].as_signed() if cs else coefficient[cl:ch]
             p = xv * cv
-            reg = Signal(p.shape(), name=f"{name}_p{i}{j}")
+            reg = Signal(p.shape(), name=f"{name}_p{i}{j}", reset_less=True)   # packable: no reset
             with m.If(en):
                 m.d.sync += reg.eq(p)
             terms.append((reg.shift_left(xl + cl), 1))
@@ -193,7 +205,7 @@ def constant_product(m, en, x, constants, select=None, *, mode, name):
     if any(c < 0 for c in constants):
         raise ValueError(f"constant_product: constants must be >= 0, got {constants}")
     x = Value.cast(x)
-    out = Signal(product_shape(x, constants), name=name)
+    out = Signal(product_shape(x, constants), name=name, reset_less=True)
     L = PRODUCT_LATENCY
     if mode == "dsp":
         c_bits = max(max(c.bit_length() for c in constants), 1)
@@ -212,7 +224,7 @@ def signal_product(m, en, a, b, *, name):
     """The registered word ``a * b`` of two signals in limb products (multiplier blocks),
     :data:`PRODUCT_LATENCY` beats after ``a`` and ``b``; shape that of ``a * b``."""
     a, b = Value.cast(a), Value.cast(b)
-    out = Signal((a * b).shape(), name=name)
+    out = Signal((a * b).shape(), name=name, reset_less=True)
     value, _ = _dsp_sum(m, en, a, b, len(b), PRODUCT_LATENCY, f"{name}_dsp")
     with m.If(en):
         m.d.sync += out.eq(value)

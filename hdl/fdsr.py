@@ -33,9 +33,9 @@ __all__ = ["FDSR"]
 class FDSR(wiring.Component):
     """FDSR of one channel, one pixel per enabled clock.
 
-    Latency: ``1 + PRODUCT_LATENCY + TAIL_LATENCY`` = 7 enabled cycles for ``f`` and for
-    ``s_out`` (``state_latency = latency``): (1) ``v'`` and ``d = v' - S``, (2-4) both products,
-    (5) both roundings, (6) the state sum and the fit of ``f``, (7) the fit of ``S`` and the
+    Latency: ``1 + PRODUCT_LATENCY + TAIL_LATENCY`` = 8 enabled cycles for ``f`` and for
+    ``s_out`` (``state_latency = latency``): (1) ``v'`` and ``d = v' - S``, (2-5) both products,
+    (6) both roundings, (7) the state sum and the fit of ``f``, (8) the fit of ``S`` and the
     selects. Widths
     (default ESTMD config): ``v`` 22 (s1.20 lmc word, 21 bits used), ``S`` 25 (u1.24), ``d`` 26
     signed, ``f`` 20 (u0.20 with gain 16). Two multipliers: ``a_fast``/``a_slow`` (24 bits, one of
@@ -53,7 +53,7 @@ class FDSR(wiring.Component):
     Attributes
     ----------
     latency, state_latency : int
-        7 and 7.
+        8 and 8.
     multipliers : dict
         ``name -> (bits, bits)`` of every multiplier's operands.
     state_bits : int

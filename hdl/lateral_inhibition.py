@@ -19,7 +19,8 @@ Separable, so that the cost grows as ``s`` and not ``s**2``:
 3. a ``1 x 5 s`` row window of each (shift registers, zero columns outside the frame) and the
    horizontal sums: ``ring`` = all ``5 s`` columns of ``U`` plus the ``2 s`` outer columns of
    ``M`` (one adder tree of ``7 s`` terms), ``centre`` = the ``s`` centre columns of ``C``;
-4. ``acc = 2 centre - ring``, ``max(acc, 0)`` and ``q_li``, registered.
+4. ``acc = 2 centre - ring`` registered, then ``max(acc, 0)`` and ``q_li`` registered
+   (:data:`ACC_LATENCY` beats).
 
 At ``s = 1`` that is the thesis kernel: ``U`` are the outer rows' cells, ``M`` the middle rows'.
 The ON and OFF channels are two instances. No multiplier (the weights 2 and -1 are a shift and a
@@ -35,10 +36,15 @@ from golden.estmd import LI_CENTRE, LI_RING, LI_RING_CELLS, li_anchor
 
 from .adder_tree import adder_tree, adder_tree_depth
 from .delay import delay
+from ._signals import register
 from .requantize import requantize, shape_of
 from .window import Window, tap_lag
 
-__all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS"]
+__all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS", "ACC_LATENCY"]
+
+#: Beats from the ring and centre sums to ``g``: the weighted difference, then ``max(., 0)`` and
+#: ``q_li`` (one carry chain each).
+ACC_LATENCY = 2
 
 # The hardware takes the kernel apart as golden defines it (as the integer model does).
 CENTRE_WEIGHT, RING_WEIGHT, RING_CELLS = LI_CENTRE, LI_RING, LI_RING_CELLS
@@ -80,7 +86,7 @@ class LateralInhibition(wiring.Component):
     lag : int
         Beats from an ``f`` word's input to its ``g``: the column window's anchor lag
         ``LAG + (5 s - 1 - a) width``, the vertical trees, the row window's
-        ``LAG + 5 s - 1 - a``, the ring tree and the output register (``2 width + 9`` at
+        ``LAG + 5 s - 1 - a``, the ring tree, the difference and the output register (``2 width + 10`` at
         ``s = 1``).
     line_buffer_bits : int
         ``(5 s - 1) width`` words of ``fdsr`` (the column window; the row windows are registers).
@@ -95,7 +101,7 @@ class LateralInhibition(wiring.Component):
         self._depth_v = adder_tree_depth(s)
         self._depth_ring = adder_tree_depth(5 * s + len(_OUTER_COLS) * s)
         self.lag = (tap_lag(width, 5 * s, 1, self._a, 0) + self._depth_v
-                    + tap_lag(width, 1, 5 * s, 0, self._a) + self._depth_ring + 1)
+                    + tap_lag(width, 1, 5 * s, 0, self._a) + self._depth_ring + ACC_LATENCY)
         self.line_buffer_bits = Window.bits(shape_of(self._fdsr), width, 5 * s)
         super().__init__({
             "en": In(1),
@@ -142,8 +148,9 @@ class LateralInhibition(wiring.Component):
         centre = delay(m, en, centre, self._depth_ring - depth_c, name="centre_align")
         valid = delay(m, en, valid_row, self._depth_ring, name="valid")
 
-        # 4. the weighted difference, max(., 0), q_li
-        acc = _weighted(centre, CENTRE_WEIGHT) + _weighted(ring, RING_WEIGHT)
+        # 4. the weighted difference (one carry chain, registered), then max(., 0) and q_li
+        acc = register(m, en, _weighted(centre, CENTRE_WEIGHT) + _weighted(ring, RING_WEIGHT), "acc")
+        valid = delay(m, en, valid, 1, name="valid_acc")
         g, over = requantize(Mux(acc < 0, 0, acc), self._fdsr.scale, self._li)
         with m.If(en):
             m.d.sync += [

@@ -86,9 +86,9 @@ def state_tail(m, en, prod, carried, a_scale, state, name):
 class LPUpdate(wiring.Component):
     """Pipelined lowpass state update, one pixel per enabled clock.
 
-    Latency: ``1 + PRODUCT_LATENCY + TAIL_LATENCY`` = 7 enabled cycles: (1) ``x'`` and
-    ``x' - z``, and the frame-0 load ``fit_Z(x')``; (2-4) the product ``a * (x' - z)``
-    (:func:`~hdl.const_product.constant_product`); (5) rounding, (6) the sum, (7) ``fit_Z``.
+    Latency: ``1 + PRODUCT_LATENCY + TAIL_LATENCY`` = 8 enabled cycles: (1) ``x'`` and
+    ``x' - z``, and the frame-0 load ``fit_Z(x')``; (2-5) the product ``a * (x' - z)``
+    (:func:`~hdl.const_product.constant_product`); (6) rounding, (7) the sum, (8) ``fit_Z``.
 
     Parameters
     ----------

@@ -14,13 +14,14 @@ weight are added first and each sum is multiplied once: 3 constant multipliers i
 Integer sums are exact in any order, so the word equals the integer model's loop.
 """
 
-from amaranth.hdl import Module, Signal
+from amaranth.hdl import Module
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from fixedpoint.formats import bits_for
 
 from .adder_tree import adder_tree, adder_tree_depth
+from .const_product import PRODUCT_LATENCY, check_mode, constant_product
 from .delay import delay
 from .requantize import requantize_rounded, shape_of
 from .stream import stage_members
@@ -31,9 +32,9 @@ __all__ = ["RetinaBlur"]
 class RetinaBlur(wiring.Component):
     """Gaussian blur of one window per enabled clock.
 
-    Latency: ``depth(largest weight group) + 1 + depth(groups) + 2`` enabled cycles (group sums,
-    constant products, their sum, ``q_retina``'s rounding, its overflow rule): 5 for the default
-    3x3 kernel. Widths (default
+    Latency: ``depth(largest weight group) + PRODUCT_LATENCY + depth(groups) + 2`` enabled
+    cycles (group sums, constant products (:func:`hdl.const_product.constant_product`), their
+    sum, ``q_retina``'s rounding, its overflow rule): 8 for the default 3x3 kernel. Widths (default
     ESTMD config, ``subsample = 1``): cells 8 bits, weights u0.16 (words 4923, 8116, 13380: 13-14
     significant bits), products 23-24 bits, ``I`` 14 bits (u8.6). Three constant multipliers:
     13-bit weight x 10-bit group sum (corners, edges) and 14 x 8 (centre).
@@ -43,6 +44,8 @@ class RetinaBlur(wiring.Component):
     config : fixedpoint.ESTMDConfig
         ``params.blur_size`` and ``params.subsample``, ``gauss_weights`` and the formats
         ``gauss`` and ``retina``.
+    multiplier_mode : {"dsp", "logic"}
+        How the constant products are built (:mod:`hdl.const_product`); same result.
 
     Attributes
     ----------
@@ -70,7 +73,8 @@ class RetinaBlur(wiring.Component):
         The re-quantisation of ``I`` saturated or wrapped.
     """
 
-    def __init__(self, config):
+    def __init__(self, config, *, multiplier_mode="dsp"):
+        self._mode = check_mode(multiplier_mode)
         p = config.params
         self._n = p.blur_size
         self._gauss = config.formats["gauss"]
@@ -84,7 +88,7 @@ class RetinaBlur(wiring.Component):
                 if w:
                     self.groups.setdefault(w, []).append((i, j))
         self._group_depth = max(adder_tree_depth(len(cells)) for cells in self.groups.values())
-        self.latency = self._group_depth + 1 + adder_tree_depth(len(self.groups)) + 2
+        self.latency = self._group_depth + PRODUCT_LATENCY + adder_tree_depth(len(self.groups)) + 2
         self.multipliers = {f"w={w} x sum of {len(cells)}": (w.bit_length(), self.receptor_bits + (len(cells) - 1).bit_length())
                             for w, cells in self.groups.items()}
         super().__init__(stage_members(
@@ -98,12 +102,9 @@ class RetinaBlur(wiring.Component):
         for k, (w, cells) in enumerate(self.groups.items()):
             total, depth = adder_tree(m, en, [self.window[i][j] for i, j in cells], name=f"group{k}")
             total = delay(m, en, total, self._group_depth - depth, name=f"group{k}_align")
-            prod = Signal((total * w).shape(), name=f"prod{k}")
-            with m.If(en):
-                m.d.sync += prod.eq(total * w)
-            products.append(prod)
+            products.append(constant_product(m, en, total, w, mode=self._mode, name=f"prod{k}"))
         acc, depth = adder_tree(m, en, products, name="acc")
-        valid = delay(m, en, self.valid, self._group_depth + 1 + depth + 1, name="valid")
+        valid = delay(m, en, self.valid, self._group_depth + PRODUCT_LATENCY + depth + 1, name="valid")
 
         # the rounding adder and the range compare of q_retina in two beats
         word, over = requantize_rounded(m, en, acc, self._gauss.scale, self._retina, "i")

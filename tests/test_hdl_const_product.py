@@ -80,7 +80,7 @@ class _Product(wiring.Component):
     (signed(26), (ESTMDConfig.default().alphas["a_slow"], ESTMDConfig.default().alphas["a_fast"])),
     (signed(40), ((1 << 35) - 1,)),     # 3 x 3 limbs; CSD 2 terms
     (unsigned(6), (0,)),
-    (signed(9), (0b101010101010101010101, 1)),   # 11 CSD terms: fan-in 3
+    (signed(9), (0b101010101010101010101, 1)),   # 11 CSD terms (fan-in 2 in 4 levels)
 ])
 def test_products_are_exact_with_stalls(mode, x_shape, constants):
     rng = random.Random(len(constants) * 31 + x_shape.width)

@@ -146,6 +146,6 @@ def test_lag_and_line_buffers():
         # column window 2 + (5s-1-a) w, vertical trees, row window 2 + (5s-1-a), ring tree, register
         depth = {1: 0, 2: 1, 3: 1}[s]
         ring = {1: 2, 2: 2, 3: 3}[s]              # adder trees of 7, 14, 21 terms (4-input adders)
-        assert u.lag == 2 + (5 * s - 1 - a) * w + depth + 2 + (5 * s - 1 - a) + ring + 1
+        assert u.lag == 2 + (5 * s - 1 - a) * w + depth + 2 + (5 * s - 1 - a) + ring + 2
         assert u.line_buffer_bits == (5 * s - 1) * w * config(s).formats["fdsr"].width
-    assert LateralInhibition(config(1), 7, 5).lag == 2 * 7 + 9
+    assert LateralInhibition(config(1), 7, 5).lag == 2 * 7 + 10

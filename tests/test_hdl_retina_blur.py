@@ -40,7 +40,7 @@ def test_default_config():
     dut, got = check(c, random_windows(rng, 600, 3, 255) + [flat], seed=91)
     # unit DC gain: a flat 255 window gives exactly 255 grey levels
     assert got[-1]["i"] == 255 << c.formats["retina"].scale
-    assert dut.latency == 5 and len(dut.groups) == 3
+    assert dut.latency == 8 and len(dut.groups) == 3
 
 
 @pytest.mark.parametrize("params, formats", [
