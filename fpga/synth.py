@@ -10,8 +10,10 @@ at a clock constraint and reads the Fmax nextpnr reports after routing. The Nexu
 Xilinx 7-series devices are Yosys resource estimates (``synth_nexus``, ``synth_gowin``,
 ``synth_xilinx``) without place and route. On ECP5 the netlist first goes through
 :func:`~fpga.register_packing.pack_registers`, which moves the flip-flops behind block-RAM
-reads and multipliers into those blocks' own registers, as the vendor flow does (the counts are
-after it; ``packed_registers`` in the result says what moved).
+reads and multipliers into those blocks' own registers, as the vendor flow does, and then
+:func:`~fpga.register_replication.replicate_registers` gives a flip-flop of thousands of loads
+(the beat enable) copies that each drive a share of them (the counts are after both;
+``packed_registers`` in the result says what moved and what was copied).
 
 Frame stores (one word per pixel, :mod:`hdl.frame_store`) are the big memories. They are sized
 first, in block RAMs of the device (each store on its own blocks, in the best aspect ratio of the
@@ -52,9 +54,10 @@ import pipelines
 from emdfx_base.errors import ParameterError
 
 from .register_packing import pack_registers
+from .register_replication import replicate_registers
 
 __all__ = ["Device", "DEVICES", "PIPELINE_NAMES", "SYNTH_COMMANDS", "store_blocks", "frame_stores", "plan", "count_multipliers",
-           "parse_stat", "parse_fmax", "verdict", "synthesize", "MULTIPLIER_CHOICES", "NEXTPNR", "synthesize_cached", "clear_synth_cache"]
+           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "NEXTPNR", "synthesize_cached", "clear_synth_cache"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -226,6 +229,45 @@ def parse_fmax(log_text):
     return fmax
 
 
+_CLOCK_PATH = re.compile(r"Critical path report for clock '[^']*'")
+_PATH_ROW = re.compile(r"Info:\s+(clk-to-q|logic|routing|setup|source)\s+([0-9.]+)\s+([0-9.]+)\s+(Source|Net)\s+(\S+)")
+_PIN = re.compile(r"\.[A-Z][A-Z0-9_]*$")
+_MAPPED = re.compile(r"_TRELLIS_|_CCU2C_|_LUT4_|_MULT18X18D|_DP16KD|\$")
+_DEFINED = re.compile(r"Info:\s+(\S+\.py):(\d+)")
+
+
+def parse_critical_path(log_text):
+    """One line about the last clock critical path of a nextpnr log (after routing), or None.
+
+    ``"6.35 ns (2.27 logic, 4.08 routing): SOURCE -> SINK; via FILE:LINE, ..."``: the source
+    flip-flop (or block), the endpoint, and the Python source lines (``hdl/...``) the path's cells
+    were defined in, in path order without repeats. Cross-domain reports (the top-level ports of
+    an out-of-context run) are not clock paths and are left out.
+    """
+    starts = [m.end() for m in _CLOCK_PATH.finditer(log_text)]
+    if not starts:
+        return None
+    text = log_text[starts[-1]:]
+    end = text.find("Critical path report", 1)
+    if end > 0:
+        text = text[:end]
+    rows = _PATH_ROW.findall(text)
+    summary = re.search(r"([0-9.]+) ns logic, ([0-9.]+) ns routing", text)
+    if not rows or not summary:
+        return None
+    logic, routing = float(summary.group(1)), float(summary.group(2))
+    # Cell names up to the mapping suffixes Yosys adds (``reg_TRELLIS_FF_Q_3.Q`` -> ``reg``).
+    cells = [_MAPPED.split(_PIN.sub("", name))[0] for _, _, _, kind, name in rows if kind == "Source"]
+    sites = []
+    for path, line in _DEFINED.findall(text):
+        short = path.split("/")
+        site = "/".join(short[-2:]) + f":{line}"
+        if site not in sites:
+            sites.append(site)
+    out = f"{logic + routing:.2f} ns ({logic:.2f} logic, {routing:.2f} routing): {cells[0]} -> {cells[-1]}"
+    return out + (f"; via {', '.join(sites)}" if sites else "")
+
+
 def _run_tool(name, code, args, cwd, log, timeout):
     """Run a YoWASP tool in a child Python (keeps the wasm runtime out of this process).
 
@@ -327,7 +369,7 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         ``line_buffer_breakdown``, empty for the pixelEMD), ``capacity`` and ``over_capacity`` (resources whose count
         exceeds the device), ``packed_registers`` (ECP5: what
         :func:`~fpga.register_packing.pack_registers` moved, else None), ``fmax_mhz``
-        (None without ``pnr``), ``critical_path`` (nextpnr's summary line of it, or None),
+        (None without ``pnr``), ``critical_path`` (:func:`parse_critical_path`, or None),
         ``seed``, ``synth_seconds``, ``pnr_seconds``, and the arguments.
     """
     dev = _device(device)
@@ -391,9 +433,13 @@ def _yosys(design, dev, wd, timeout):
         with open(netlist_path) as f:
             netlist = json.load(f)
         packed = pack_registers(netlist)
+        # The beat enable (and any other flip-flop of thousands of loads) in copies that each
+        # drive a share of them (fpga.register_replication).
+        replicated = replicate_registers(netlist)
+        packed.update(replicated_registers=replicated["registers"], register_copies=replicated["copies"])
         with open(netlist_path, "w") as f:
             json.dump(netlist, f)
-        counts["ff"] -= packed["flops_absorbed"]
+        counts["ff"] += replicated["copies"] - packed["flops_absorbed"]
         cells["TRELLIS_FF"] = counts["ff"]
     return counts, cells, packed, text, seconds
 
@@ -413,8 +459,7 @@ def _place_and_route(design, dev, wd, freq, seed, timeout):
     with open(os.path.join(wd, "nextpnr.log")) as f:
         log = f.read()
     clocks = parse_fmax(log)
-    path = [line.split("Info: ")[-1].strip() for line in log.splitlines() if " ns logic, " in line]
-    return (min(clocks.values()) if clocks else None), (path[-1] if path else None), seconds
+    return (min(clocks.values()) if clocks else None), parse_critical_path(log), seconds
 
 
 CAPACITY_KEYS = (("lut4", "LUT4"), ("ff", "flip-flops"), ("dsp", "DSP blocks"), ("bram", "block RAMs"))

@@ -124,6 +124,33 @@ def test_parse_fmax_takes_the_last_report_per_clock():
     assert synth.parse_fmax("no timing here") == {}
 
 
+def test_parse_critical_path_names_the_last_clock_path():
+    placed = ("Info: Critical path report for clock '$glbnet$clk' (posedge -> posedge):\n"
+              "Info:   clk-to-q  0.52  0.52 Source old.q_TRELLIS_FF_Q.Q\n"
+              "Info:      setup  0.00  9.00 Source old.d_TRELLIS_FF_Q.DI\n"
+              "Info: 1.00 ns logic, 8.00 ns routing\n")
+    routed = ("Info: Critical path report for clock '$glbnet$clk' (posedge -> posedge):\n"
+              "Info:       type curr  total name\n"
+              "Info:   clk-to-q  0.52  0.52 Source output_slice.skid_valid_TRELLIS_FF_Q.Q\n"
+              "Info:    routing  1.39  1.91 Net output_slice.skid_valid (7,18) -> (7,29)\n"
+              "Info:                          Sink o__ready_LUT4_D_Z_LUT4_Z.C\n"
+              "Info:                          Defined in:\n"
+              "Info:                               /work/x/hdl/skid_buffer.py:54\n"
+              "Info:      logic  0.24  2.15 Source o__ready_LUT4_D_Z_LUT4_Z.F\n"
+              "Info:                               /share/lattice/cells_map.v:8\n"
+              "Info:                               /work/x/hdl/skid_buffer.py:54\n"
+              "Info:      logic  3.93  6.63 Source blur.$4_MULT18X18D_P9.P23\n"
+              "Info:      setup  0.00  7.90 Source framing.step_TRELLIS_FF_Q.M\n"
+              "Info: 4.69 ns logic, 3.21 ns routing\n\n"
+              "Info: Critical path report for cross-domain path '<async>' -> 'posedge $glbnet$clk':\n"
+              "Info:     source  0.00  0.00 Source y[12]$tr_io.O\n"
+              "Info: 0.00 ns logic, 4.63 ns routing\n")
+    assert synth.parse_critical_path(placed + routed) == (
+        "7.90 ns (4.69 logic, 3.21 routing): output_slice.skid_valid -> framing.step; "
+        "via hdl/skid_buffer.py:54")   # the Python sources only, once each
+    assert synth.parse_critical_path("no timing here") is None
+
+
 # -- real synthesis -------------------------------------------------------------------------------
 
 def _check_counts(r):

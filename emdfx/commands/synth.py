@@ -99,6 +99,9 @@ def report(r):
                      f"{packed['multiplier_output_registers']} multiplier outputs, "
                      f"{packed['multiplier_input_registers']} multiplier operands "
                      f"({packed['flops_absorbed']} flip-flops)")
+        if packed.get("register_copies"):
+            lines.append(f"  high-fanout registers replicated: {packed['replicated_registers']} "
+                         f"({packed['register_copies']} copies)")
     if r["over_capacity"]:
         lines.append(f"over the device's capacity: {', '.join(r['over_capacity'])}")
     if r["freq_mhz"] is not None:

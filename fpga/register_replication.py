@@ -1,0 +1,84 @@
+"""Copies of high-fanout flip-flops, each driving a share of the loads (a Yosys JSON netlist pass).
+
+The streaming designs move every register on one beat enable (:mod:`hdl.framing`): ``step`` is
+a flip-flop whose output reaches the clock enable of every other register, over 9000 loads in
+the ESTMD. nextpnr places such a flip-flop at the middle of its loads, far from the logic that
+computes its next value, and routes both the long way (measured on the ESTMD 16x12 on an
+ECP5-25k: 7.9 ns, 6.3 of it routing, into ``framing.step``). The vendor tools duplicate such
+registers; nextpnr does not, and Yosys would merge copies written in the design
+(``opt_merge``: same inputs, same cell).
+
+:func:`replicate_registers` does it on the netlist between Yosys and nextpnr: a ``TRELLIS_FF``
+with more than ``max_fanout`` loads gets copies (same D, clock, enable, reset and parameters),
+and its loads are dealt out among the original and the copies in groups of at most
+``max_fanout``, by the load's cell name (Yosys names cells after the design's hierarchy, so a
+group is the registers of one stage, which the placer keeps together). Every copy holds the same
+value in every cycle: the circuit is the same clock for clock. Top-level output ports stay on
+the original. The exported Verilog is untouched.
+"""
+
+import collections
+
+__all__ = ["replicate_registers", "MAX_FANOUT"]
+
+#: Loads per copy.
+MAX_FANOUT = 256
+
+
+def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
+    """Replicate the flip-flops of ``netlist`` (a Yosys JSON dict) with more than ``max_fanout``
+    loads, in place.
+
+    Returns
+    -------
+    dict
+        ``registers`` (flip-flops replicated), ``copies`` (flip-flops added).
+    """
+    if max_fanout < 1:
+        raise ValueError(f"max_fanout must be >= 1, got {max_fanout}")
+    module = netlist["modules"][top]
+    cells = module["cells"]
+    loads = collections.defaultdict(list)
+    driver = {}
+    top_bit = 1
+    for name, cell in cells.items():
+        dirs = cell.get("port_directions", {})
+        for pin, bits in cell["connections"].items():
+            for i, b in enumerate(bits):
+                if not isinstance(b, int):
+                    continue
+                top_bit = max(top_bit, b)
+                if dirs.get(pin) == "output":
+                    driver[b] = (name, pin)
+                else:
+                    loads[b].append((name, pin, i))
+    for port in module["ports"].values():
+        top_bit = max([top_bit] + [b for b in port["bits"] if isinstance(b, int)])
+    for net in module.get("netnames", {}).values():
+        top_bit = max([top_bit] + [b for b in net["bits"] if isinstance(b, int)])
+
+    counts = {"registers": 0, "copies": 0}
+    for name in sorted(cells):
+        cell = cells[name]
+        if cell["type"] != "TRELLIS_FF":
+            continue
+        q = cell["connections"]["Q"][0]
+        users = loads.get(q, [])
+        if not isinstance(q, int) or len(users) <= max_fanout:
+            continue
+        users = sorted(users)
+        groups = [users[k:k + max_fanout] for k in range(0, len(users), max_fanout)]
+        counts["registers"] += 1
+        for k, group in enumerate(groups[1:], start=1):
+            top_bit += 1
+            copy = {**cell, "parameters": dict(cell["parameters"]), "attributes": dict(cell.get("attributes", {})),
+                    "port_directions": dict(cell["port_directions"]),
+                    "connections": {pin: list(bits) for pin, bits in cell["connections"].items()}}
+            copy["connections"]["Q"] = [top_bit]
+            copy_name = f"{name}$copy{k}"
+            cells[copy_name] = copy
+            module.setdefault("netnames", {})[f"{name}$copy{k}$q"] = {"hide_name": 1, "bits": [top_bit], "attributes": {}}
+            for load, pin, i in group:
+                cells[load]["connections"][pin][i] = top_bit
+            counts["copies"] += 1
+    return counts

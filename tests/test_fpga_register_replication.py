@@ -1,0 +1,102 @@
+"""Tests of fpga.register_replication: copies of a high-fanout flip-flop share its loads.
+
+A small design with a registered enable (as the streaming designs' beat enable) driving the
+clock enables of 24 data registers is synthesised with ``synth_ecp5`` (as :mod:`fpga.synth`
+runs it), replicated at a small ``max_fanout``, and checked structurally (how many copies, at
+most ``max_fanout`` loads each, every copy a twin of the original) and functionally: the
+netlist simulator of ``tests/ecp5_cells.py`` runs the netlist before and after under the same
+random stimulus, and the outputs agree on every cycle.
+"""
+
+import copy
+
+import numpy as np
+import pytest
+from amaranth.back import verilog
+from amaranth.hdl import Cat, Module, Signal
+from amaranth.lib import wiring
+from amaranth.lib.wiring import In, Out
+
+from fpga.register_replication import replicate_registers
+
+from .ecp5_cells import NetlistSim
+from .test_fpga_register_packing import cells, loads, synthesize
+
+N, BITS = 24, 2
+
+
+class Enabled(wiring.Component):
+    """``en = a & b`` registered; ``N`` registers of ``BITS`` bits load their slice of ``d`` on it."""
+
+    def __init__(self):
+        super().__init__({"a": In(1), "b": In(1), "d": In(N * BITS), "q": Out(N * BITS)})
+
+    def elaborate(self, platform):
+        m = Module()
+        en = Signal()
+        m.d.sync += en.eq(self.a & self.b)
+        regs = []
+        for k in range(N):
+            r = Signal(BITS, name=f"r{k}")
+            with m.If(en):
+                m.d.sync += r.eq(self.d[k * BITS:(k + 1) * BITS])
+            regs.append(r)
+        m.d.comb += self.q.eq(Cat(*regs))
+        return m
+
+
+@pytest.fixture(scope="module")
+def netlist():
+    return synthesize(verilog.convert(Enabled(), name="top"))
+
+
+def _enable_flop(netlist):
+    """The flip-flop that drives the most clock-enable pins."""
+    ff = cells(netlist, "TRELLIS_FF")
+    use = loads(netlist)
+    return max(ff, key=lambda n: sum(pin == "CE" for _, pin in use.get(ff[n]["connections"]["Q"][0], [])))
+
+
+def test_copies_share_the_loads(netlist):
+    name = _enable_flop(netlist)
+    q = cells(netlist, "TRELLIS_FF")[name]["connections"]["Q"][0]
+    fanout = len(loads(netlist)[q])
+    assert fanout == N * BITS                  # one clock-enable pin per flip-flop
+    after = copy.deepcopy(netlist)
+    counts = replicate_registers(after, max_fanout=4)
+    groups = -(-fanout // 4)
+    assert counts["copies"] >= groups - 1 and counts["registers"] >= 1
+    ff = cells(after, "TRELLIS_FF")
+    twins = [n for n in ff if n == name or n.startswith(f"{name}$copy")]
+    assert len(twins) == groups
+    use = loads(after)
+    original = cells(netlist, "TRELLIS_FF")[name]
+    for n in twins:
+        c = ff[n]
+        assert c["parameters"] == original["parameters"]
+        assert {p: b for p, b in c["connections"].items() if p != "Q"} == \
+            {p: b for p, b in original["connections"].items() if p != "Q"}
+        assert 1 <= len(use[c["connections"]["Q"][0]]) <= 4
+    assert sum(len(use[ff[n]["connections"]["Q"][0]]) for n in twins) == fanout
+    # Nothing else changed: the netlist has exactly the copies more.
+    assert len(after["modules"]["top"]["cells"]) == len(netlist["modules"]["top"]["cells"]) + counts["copies"]
+
+
+def test_same_outputs_every_cycle(netlist):
+    after = copy.deepcopy(netlist)
+    assert replicate_registers(after, max_fanout=3)["copies"] > 0
+    rng = np.random.default_rng(5)
+    frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
+               "d": int(rng.integers(1 << (N * BITS)))} for t in range(200)]
+    before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
+    outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
+    assert all(b == a for b, a in outs)
+    assert len({b["q"] for b, _ in outs}) > 10              # the registers did load
+
+
+def test_small_fanout_is_left_alone(netlist):
+    after = copy.deepcopy(netlist)
+    assert replicate_registers(after) == {"registers": 0, "copies": 0}
+    assert after == netlist
+    with pytest.raises(ValueError, match="max_fanout"):
+        replicate_registers(after, max_fanout=0)
