@@ -43,12 +43,12 @@ this table against the design)::
     0                            R        receptor word R (k = 1: one beat after the
                                           input pixel)
     + c w + c + 2                blur_in  blur_size x blur_size window (hdl.window)     [w + 3]
-    + RetinaBlur.latency         I        I; the L frame store is read two beats before     [8]
-    + Photoreceptor.latency      P        P (L written back state_latency beats after)     [35]
+    + RetinaBlur.latency         I        I; the L frame store is read 3 beats before       [8]
+    + Photoreceptor.latency      P        P (L written back state_latency beats after)     [36]
     + Lamina.latency             Y        Y (X, Lc store)                                  [19]
     + MedullaSplit.latency       M        on, off                                           [1]
     + FDSR.latency               F        f_on, f_off (S_on, S_off store)                   [8]
-    + LateralInhibition.lag      G        g_on, g_off: per channel the 5s x 5s kernel  [2 w + 10]
+    + LateralInhibition.lag      G        g_on, g_off: per channel the 5s x 5s kernel  [2 w + 11]
                                           (s = li_scale) as a column window, block sums
                                           and a row window (hdl.lateral_inhibition)
     + Lobula.latency             O        output (D store); output register                [14]
@@ -65,10 +65,10 @@ Numbers (exact, from the properties of an instance)
 ---------------------------------------------------
 - flush beats per frame (:attr:`flush`) = ``receptor_flush + 1`` with ``receptor_flush`` the lag
   of the last stage = ``c w + c + 3 + retina + photoreceptor + lamina + 1 + fdsr + li + lobula``
-  latencies and lags, i.e. ``3 w + 99`` for the default config (``S = 19`` divider; with
+  latencies and lags, i.e. ``3 w + 101`` for the default config (``S = 19`` divider; with
   ``li_scale = s`` the inhibition's lag grows by ``(5 s - 1 - a) (w + 1)`` beats,
   ``a = (5 s - 1) // 2``). A frame takes ``width * height + flush`` cycles without stalls
-  (480 x 270, k = 1: 1539 flush beats, 1.2 %).
+  (480 x 270, k = 1: 1541 flush beats, 1.2 %).
 - latency (:attr:`latency`): ``flush + 1`` beats from a pixel's input beat to its result on
   ``o`` (``k = 1``); with ``k > 1`` the receptor pipeline's ``receptor_flush`` receptor beats.
 - frame stores, bits per receptor (:attr:`store_bits`): ``L`` adapt_state (24), ``X, Lc``
@@ -109,6 +109,10 @@ from .stream import frame_signature
 from .window import Window, tap_lag
 
 __all__ = ["ESTMD", "OverflowStatus", "OVERFLOW_COUNTER", "result_layout", "RESULT_FIELDS", "DEBUG_FIELDS"]
+
+#: Beats from a frame-store read to the unit taking the word: the read, two registers behind it.
+STORE_READ_AHEAD = 3
+
 
 def _probe(cls, *args):
     """An instance of a unit only asked for its elaboration-time numbers (latency, widths); built
@@ -342,20 +346,25 @@ class ESTMD(wiring.Component):
         return at
 
     def _frame_stores(self, m, rstep, at):
-        """Frame stores, on chip or the external ports: read two beats before the unit takes the
-        sample (the word is registered behind the read: the block RAM's output register),
-        written back when the unit gives the new state (``state_latency`` beats later). Each
-        store is ``(read_data, write_data)`` as the units see them."""
+        """Frame stores, on chip or the external ports: read :data:`STORE_READ_AHEAD` beats
+        before the unit takes the sample (the word is registered twice behind the read: the
+        block RAM's output register where synthesis can pack it, and a register next to the
+        block, because a block RAM in its 36-bit mode keeps its output register off and its
+        5.6 ns clock-to-output leaves no time for a route across the chip), written back when
+        the unit gives the new state (``state_latency`` beats later). Each store is
+        ``(read_data, write_data)`` as the units see them."""
         n = self.out_width * self.out_height
         stores = {}
         for name in self.store_names:
             port = frame_store(m, name, self.store_shapes[name], n, getattr(self, name) if self.external_stores else None)
             lag_in, lat = self._state_lags[name]
-            rd, wr = at(lag_in - 2), at(lag_in + lat)
+            rd, wr = at(lag_in - STORE_READ_AHEAD), at(lag_in + lat)
             read_at(m, port, rstep, rd)
             write_at(m, port, rstep, wr)
-            stores[name] = SimpleNamespace(read_data=register(m, rstep, port.read_data, f"{name}_word", reset=False),
-                                           write_data=port.write_data)
+            word = port.read_data
+            for k in range(STORE_READ_AHEAD - 1):
+                word = register(m, rstep, word, f"{name}_word{k}", reset=False)
+            stores[name] = SimpleNamespace(read_data=word, write_data=port.write_data)
         return stores
 
     def _retina_blur(self, m, rstep, at, r):

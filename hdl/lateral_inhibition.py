@@ -40,11 +40,15 @@ from ._signals import register
 from .requantize import requantize, shape_of
 from .window import Window, tap_lag
 
-__all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS", "ACC_LATENCY"]
+__all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS", "ACC_LATENCY", "RING_FAN_IN"]
 
 #: Beats from the ring and centre sums to ``g``: the weighted difference, then ``max(., 0)`` and
 #: ``q_li`` (one carry chain each).
 ACC_LATENCY = 2
+#: Operands per adder of the ring and centre trees: the row windows' taps come with the zero
+#: select of the frame border, so one two-input adder per beat (a four-input level measured
+#: 6.35 ns on its own).
+RING_FAN_IN = 2
 
 # The hardware takes the kernel apart as golden defines it (as the integer model does).
 CENTRE_WEIGHT, RING_WEIGHT, RING_CELLS = LI_CENTRE, LI_RING, LI_RING_CELLS
@@ -86,7 +90,7 @@ class LateralInhibition(wiring.Component):
     lag : int
         Beats from an ``f`` word's input to its ``g``: the column window's anchor lag
         ``LAG + (5 s - 1 - a) width``, the vertical trees, the row window's
-        ``LAG + 5 s - 1 - a``, the ring tree, the difference and the output register (``2 width + 10`` at
+        ``LAG + 5 s - 1 - a``, the ring tree, the difference and the output register (``2 width + 11`` at
         ``s = 1``).
     line_buffer_bits : int
         ``(5 s - 1) width`` words of ``fdsr`` (the column window; the row windows are registers).
@@ -99,7 +103,7 @@ class LateralInhibition(wiring.Component):
         self.s, self.width, self.height, self._y_shape = s, width, height, y_shape
         self._a = li_anchor(s)
         self._depth_v = adder_tree_depth(s)
-        self._depth_ring = adder_tree_depth(5 * s + len(_OUTER_COLS) * s)
+        self._depth_ring = adder_tree_depth(5 * s + len(_OUTER_COLS) * s, RING_FAN_IN)
         self.lag = (tap_lag(width, 5 * s, 1, self._a, 0) + self._depth_v
                     + tap_lag(width, 1, 5 * s, 0, self._a) + self._depth_ring + ACC_LATENCY)
         self.line_buffer_bits = Window.bits(shape_of(self._fdsr), width, 5 * s)
@@ -142,9 +146,9 @@ class LateralInhibition(wiring.Component):
             taps[name] = [win.taps[0][c] for c in cols]
             if name == "u":
                 valid_row = win.anchor_valid
-        ring, depth = adder_tree(m, en, taps["u"] + taps["m"], name="ring")
+        ring, depth = adder_tree(m, en, taps["u"] + taps["m"], name="ring", fan_in=RING_FAN_IN)
         assert depth == self._depth_ring
-        centre, depth_c = adder_tree(m, en, taps["c"], name="centre")
+        centre, depth_c = adder_tree(m, en, taps["c"], name="centre", fan_in=RING_FAN_IN)
         centre = delay(m, en, centre, self._depth_ring - depth_c, name="centre_align")
         valid = delay(m, en, valid_row, self._depth_ring, name="valid")
 

@@ -11,7 +11,7 @@ the config), each with two synchronous read ports, one for ``I`` and one for ``L
 of a pixel happen in the same clock: on an FPGA that is true-dual-port ROM in block RAM (default:
 16 banks of 1024 x 18 bits = 288 kbit, 16 ECP5 DP16KD or Xilinx RAMB18). Each bank's word is
 registered right behind its read (the block's own output register, so the slow block-RAM output
-meets only a flip-flop) and the bank is picked a beat later.
+meets only a flip-flop) and the bank is picked in the two beats after (groups of four, then the group).
 """
 
 from amaranth.hdl import Array, Module
@@ -35,8 +35,8 @@ BANK_WORDS = 1024
 class PowerTable(wiring.Component):
     """Two Lipetz power lookups per enabled clock.
 
-    Latency: 5 enabled cycles (address rounding, address overflow rule, synchronous ROM read,
-    the bank words' registers, the bank select). Default
+    Latency: 6 enabled cycles (address rounding, address overflow rule, synchronous ROM read,
+    the bank words' registers, the bank select in two beats of at most 4 to 1). Default
     ESTMD config: ``I`` 14 bits (u8.6), ``L`` 24 bits (u8.16), addresses 14 bits (u8.6, half_up,
     saturate: ``I`` passes unchanged, ``L`` is rounded by 10 bits), ROM 16384 x 18 bits.
 
@@ -72,7 +72,7 @@ class PowerTable(wiring.Component):
         ``pow_addr`` stage per pixel; qualified by ``valid_out``).
     """
 
-    latency = 5
+    latency = 6
 
     def __init__(self, config):
         f = config.formats
@@ -92,7 +92,7 @@ class PowerTable(wiring.Component):
         m = Module()
         en = self.en
         # Banks of BANK_WORDS words (1024 x 18: one ECP5 DP16KD or Xilinx RAMB18 each), each
-        # read into its own register (the block's output register), the bank picked a beat later.
+        # read into its own register (the block's output register), the bank picked in two beats.
         words = min(self.depth, BANK_WORDS)
         lo = words.bit_length() - 1
         banks = []
@@ -113,6 +113,9 @@ class PowerTable(wiring.Component):
         valid = delay(m, en, valid, 3, name="valid_read")
         sel_i = delay(m, en, addr_i[lo:], 2, name="bank_i")
         sel_l = delay(m, en, addr_l[lo:], 2, name="bank_l")
+        valid = delay(m, en, valid, 1, name="valid_select")
+        over_i = delay(m, en, over_i, 1, name="over_i_select")
+        over_l = delay(m, en, over_l, 1, name="over_l_select")
 
         reg_i, reg_l = [], []
         for k, (port_i, port_l) in enumerate(banks):
@@ -120,12 +123,27 @@ class PowerTable(wiring.Component):
                          port_l.addr.eq(addr_l[:lo]), port_l.en.eq(en)]
             reg_i.append(register(m, en, port_i.data, f"bank{k}_i", reset=False))
             reg_l.append(register(m, en, port_l.data, f"bank{k}_l", reset=False))
+        word_i, word_l = _select(m, en, reg_i, sel_i, "i"), _select(m, en, reg_l, sel_l, "l")
         with m.If(en):
             m.d.sync += [
-                self.iu.eq(Array(reg_i)[sel_i] if len(reg_i) > 1 else reg_i[0]),
-                self.lu.eq(Array(reg_l)[sel_l] if len(reg_l) > 1 else reg_l[0]),
+                self.iu.eq(word_i),
+                self.lu.eq(word_l),
                 self.valid_out.eq(valid),
                 self.overflow.pow_addr_i.eq(over_i),
                 self.overflow.pow_addr_l.eq(over_l),
             ]
         return m
+
+
+def _select(m, en, words, sel, name):
+    """``words[sel]`` one beat later: the low two bits of ``sel`` pick in groups of four, registered,
+    the rest of ``sel`` picks among the groups in the caller's register (16 banks: two 4-to-1
+    multiplexers, one LUT level each, instead of one 16-to-1)."""
+    if len(words) <= 4:
+        # One beat of delay all the same, so the latency does not depend on the bank count.
+        word = Array(words)[sel] if len(words) > 1 else words[0]
+        return register(m, en, word, f"bank_{name}_word", reset=False)
+    groups = [Array(words[k:k + 4])[sel[:2]] for k in range(0, len(words), 4)]
+    picked = [register(m, en, g, f"bank_{name}_group{k}", reset=False) for k, g in enumerate(groups)]
+    high = delay(m, en, sel[2:], 1, name=f"bank_{name}_high")
+    return Array(picked)[high] if len(picked) > 1 else picked[0]

@@ -166,17 +166,17 @@ def test_throughput_and_flush_bound(name):
     from hdl.lobula import Lobula
     c = config.params.blur_size // 2
     S = config.formats["photoreceptor"].scale
-    photo = 8 + 5 + (S + 3)     # LP update, table, divider (docs of hdl.photoreceptor)
+    photo = 8 + 6 + (S + 3)     # LP update, table, divider (docs of hdl.photoreceptor)
     retina = 8                  # 3x3 default blur (docs of hdl.retina_blur)
     window = 2                  # the line buffer's registered read (hdl.line_buffer.LAG)
     s = config.params.li_scale
     up = 5 * s - 1 - (5 * s - 1) // 2   # rows (and columns) of the kernel after its anchor
-    li = (window + up * rw) + (s > 1) + (window + up) + (2 if s < 3 else 3) + 2   # hdl.lateral_inhibition
+    li = (window + up * rw) + (s > 1) + (window + up) + (7 * s - 1).bit_length() + 2   # hdl.lateral_inhibition (2-input ring tree)
     expect_flush = ((window + c * rw + c) + retina + photo + Lamina.latency + 1 + FDSR.latency
                     + li + Lobula.latency + 1)
     assert d.flush == expect_flush
     if s == 1:
-        assert d.flush == 3 * rw + 99   # the docstring's figure for the default formats (S = 19)
+        assert d.flush == 3 * rw + 101   # the docstring's figure for the default formats (S = 19)
     # Without stalls every frame takes exactly W * H + flush cycles (the input slice takes frame
     # 1's sof as soon as frame 0's last pixel leaves it, before the flush); two register slices
     # add a cycle each.
