@@ -32,7 +32,7 @@ is a ``step`` on which receptor sampling delivers a block sum, or a flush beat, 
 pipeline runs ``k**2`` times slower than the input during a frame. Nothing moves without its
 enable, so input gaps and output back-pressure never change a result. As in the pixelEMD, the
 input and the output register pass through register slices (:class:`hdl.skid_buffer.SkidBuffer`)
-and ``step`` is a register: three clocks of latency that are not beats.
+and ``step`` is a register: four clocks of latency that are not beats (:mod:`hdl.framing`).
 
 Stages of the receptor pipeline with their lag in receptor beats after the receptor word, as the
 lag of the row before plus a term (``w = width // k``, ``c = blur_size // 2``; default-config

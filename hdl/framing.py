@@ -15,12 +15,14 @@ inside that frame's cycle, so the frame index and the first-frame flag are globa
 
 :class:`FrameController` owns the input handshake. It checks the framing bits of each pixel
 against its expected position and reports errors as sticky bits (:data:`FramingStatus`, cleared
-only by reset). For timing it is split in two halves with a :class:`~hdl.skid_buffer.SkidBuffer`
-between them: the *checker* takes the pixels (through a register slice of its own), checks them
+only by reset). For timing it is split in two halves with two :class:`~hdl.skid_buffer.SkidBuffer`
+in series between them (the token slice and the beat slice): the *checker* takes the pixels (through a register slice of its own), checks them
 and emits one token per beat (pixel or flush beat) or per restart; the *beat side* turns the
 token at the head into ``step`` when the pipeline is free. ``step``, which fans out to every
 register of the pipeline, is itself a register: it is computed one clock ahead from the next-state
-logic of the token slice and of the pipeline's output register (:func:`drive_output_valid`). The two slices delay the input by two clocks; beats are unchanged.
+logic of the beat slice and of the pipeline's output register (:func:`drive_output_valid`), so
+it depends on registers only, never on the checks. The slices (input, token, beat) delay the
+input by three clocks; beats are unchanged.
 
 ``short_line``    ``eol`` on a pixel before the last column
 ``long_line``     no ``eol`` on the last column
@@ -284,9 +286,14 @@ class FrameController(wiring.Component):
         # Beat side: a token is a beat when the pipeline is free; a restart token rewinds it.
         # `step` = head.valid & ~head.restart & free, registered from the values these take at
         # the next edge: the enable of every register is then a flip-flop with no logic behind it.
+        # A second slice between the checker's token slice and the beat side: `step`'s next value
+        # then depends on registers only (the checker's logic ends at the first slice), a few
+        # LUT levels, not the checks as well (the ESTMD's critical path on ECP5 before).
+        m.submodules.beat_slice = beats = SkidBuffer(token)
+        wiring.connect(m, tokens.o, beats.i)
         m.submodules.beat_counter = bc = RasterCounter(width, self.height, lag=0, period=self.period)
-        head = tokens.o
-        m.d.sync += self.step.eq(tokens.valid_next & ~tokens.payload_next.restart & self.free_next)
+        head = beats.o
+        m.d.sync += self.step.eq(beats.valid_next & ~beats.payload_next.restart & self.free_next)
         m.d.comb += [
             self.restart.eq(head.valid & head.payload.restart),
             head.ready.eq(self.step | self.restart),

@@ -178,10 +178,10 @@ def test_throughput_and_flush_bound(name):
     if s == 1:
         assert d.flush == 3 * rw + 101   # the docstring's figure for the default formats (S = 19)
     # Without stalls every frame takes exactly W * H + flush cycles (the input slice takes frame
-    # 1's sof as soon as frame 0's last pixel leaves it, before the flush); two register slices
-    # add a cycle each.
+    # 1's sof as soon as frame 0's last pixel leaves it, before the flush); the register slices
+    # (input, token, beat, output) add a cycle each.
     assert np.diff(hw.sof_cycles).tolist() == [w * h] + [w * h + d.flush] * (T - 2)
-    assert hw.cycles <= T * (w * h + d.flush) + 4
+    assert hw.cycles <= T * (w * h + d.flush) + 5
     assert_same(hw, model(frames, config, ("output",))[0])
 
 
