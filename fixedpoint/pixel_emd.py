@@ -164,9 +164,10 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
     l1 = own_words[1]    # recursive states
     l2 = own_words[2]
     l3 = own_words[3]
-    # Outputs not kept: one frame of scratch each (the skipped pixels' words there are stale:
-    # never returned); the kept arrays are zeroed by the caller.
-    scratch = np.empty((len(out), H, W), np.int64)
+    # Outputs not kept all write one plane of scratch: written, never read back, never returned
+    # (one plane, not one per output: fresh pages cost a fault each, the main cost of a short
+    # call); the kept arrays are zeroed by the caller.
+    scratch = np.empty((H, W), np.int64)
     hx_b = np.empty((H, W), np.int64)  # this frame's hx, gx on rows g0 .. g1 - 1
     gx_b = np.empty((H, W), np.int64)
     out0 = max(t0 - lag, 0)
@@ -191,19 +192,19 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
             continue
         r = tau - out0  # its output row
         # This frame's output planes: the kept arrays' frame r, or the band's scratch
-        mask_p = mask_o[r] if mask_o.shape[0] > 0 else scratch[0]
-        hx_p = hx_o[r] if hx_o.shape[0] > 0 else scratch[1]
-        gx_p = gx_o[r] if gx_o.shape[0] > 0 else scratch[2]
-        yr_p = yr_o[r] if yr_o.shape[0] > 0 else scratch[3]
-        yl_p = yl_o[r] if yl_o.shape[0] > 0 else scratch[4]
-        yd_p = yd_o[r] if yd_o.shape[0] > 0 else scratch[5]
-        yu_p = yu_o[r] if yu_o.shape[0] > 0 else scratch[6]
-        dh_p = dh_o[r] if dh_o.shape[0] > 0 else scratch[7]
-        dv_p = dv_o[r] if dv_o.shape[0] > 0 else scratch[8]
-        ch_p = ch_o[r] if ch_o.shape[0] > 0 else scratch[9]
-        cv_p = cv_o[r] if cv_o.shape[0] > 0 else scratch[10]
-        c_p = c_o[r] if c_o.shape[0] > 0 else scratch[11]
-        d_p = d_o[r] if d_o.shape[0] > 0 else scratch[12]
+        mask_p = mask_o[r] if mask_o.shape[0] > 0 else scratch
+        hx_p = hx_o[r] if hx_o.shape[0] > 0 else scratch
+        gx_p = gx_o[r] if gx_o.shape[0] > 0 else scratch
+        yr_p = yr_o[r] if yr_o.shape[0] > 0 else scratch
+        yl_p = yl_o[r] if yl_o.shape[0] > 0 else scratch
+        yd_p = yd_o[r] if yd_o.shape[0] > 0 else scratch
+        yu_p = yu_o[r] if yu_o.shape[0] > 0 else scratch
+        dh_p = dh_o[r] if dh_o.shape[0] > 0 else scratch
+        dv_p = dv_o[r] if dv_o.shape[0] > 0 else scratch
+        ch_p = ch_o[r] if ch_o.shape[0] > 0 else scratch
+        cv_p = cv_o[r] if cv_o.shape[0] > 0 else scratch
+        c_p = c_o[r] if c_o.shape[0] > 0 else scratch
+        d_p = d_o[r] if d_o.shape[0] > 0 else scratch
         swf = sw[tau & 1]
         d_now = dil[tau % 3]
         d_prev = dil[(tau - 1) % 3]
