@@ -155,3 +155,13 @@ def test_cocotb_testbench_passes_on_both_streams(tmp_path):
     for test in TESTS:
         assert re.search(rf"test_dut\.{test}\s+PASS", text), text[-4000:]
     assert vectors.verify(out) == []
+
+
+def test_combined_export_is_lint_clean(folder):
+    # The same width rules as the single pipelines (testvectors.rtlil_widen): zero warnings at
+    # Verilator's default level and no lint comment.
+    from tests.test_testvectors_verilator import lint_warnings
+
+    out, _ = folder
+    assert "lint_off" not in (out / "dut.v").read_text()
+    assert lint_warnings(out / "dut.v", "emdfx_pixel_emd_estmd") == []
