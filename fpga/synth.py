@@ -20,8 +20,8 @@ reads and multipliers into those blocks' own registers, as the vendor flow does,
 ``packed_registers`` in the result says what moved and what was copied).
 
 Frame stores (one word per pixel, :mod:`hdl.frame_store`) are the big memories. They are sized
-first, in block RAMs of the device (each store on its own blocks, in the best aspect ratio of the
-block, see :func:`store_blocks`). If they do not fit, the design is synthesised with
+first, in block RAMs of the device (each store's memories of at most 18-bit words on their own
+blocks, in the best aspect ratio of the block, see :func:`store_blocks`). If they do not fit, the design is synthesised with
 ``external_stores=True``: the stores become external-memory ports of the top level and the
 counts are those of everything else (``external_stores`` in the result says so).
 
@@ -128,9 +128,12 @@ def _device(device):
 
 
 def store_blocks(depth, width, device):
-    """Block RAMs of ``device`` for one store of ``depth`` words of ``width`` bits (best aspect ratio)."""
+    """Block RAMs of ``device`` for one store of ``depth`` words of ``width`` bits: each of the
+    store's memories (:func:`hdl.frame_store.memory_widths`, at most 18 bits a word) on its own
+    blocks in their best aspect ratio."""
+    from hdl.frame_store import memory_widths
     shapes = _device(device).bram_shapes
-    return min(math.ceil(depth / d) * math.ceil(width / w) for d, w in shapes)
+    return sum(min(math.ceil(depth / d) * math.ceil(bits / w) for d, w in shapes) for bits in memory_widths(width))
 
 
 #: ``--multipliers`` choices: the :data:`hdl.const_product.MULTIPLIER_MODES` and ``"auto"``.

@@ -348,9 +348,11 @@ class ESTMD(wiring.Component):
     def _frame_stores(self, m, rstep, at):
         """Frame stores, on chip or the external ports: read :data:`STORE_READ_AHEAD` beats
         before the unit takes the sample (the word is registered twice behind the read: the
-        block RAM's output register where synthesis can pack it, and a register next to the
-        block, because a block RAM in its 36-bit mode keeps its output register off and its
-        5.6 ns clock-to-output leaves no time for a route across the chip), written back when
+        block RAM's output register, where the register packing moves it (the on-chip store's
+        memories are at most 18 bits a word, :func:`hdl.frame_store.memory_widths`, so no
+        block is in its 36-bit mode, whose output register stays off), and a register next to
+        the block for the route across the chip; an external store's read gets the same two),
+        written back when
         the unit gives the new state (``state_latency`` beats later). Each store is
         ``(read_data, write_data)`` as the units see them."""
         n = self.out_width * self.out_height

@@ -22,8 +22,12 @@ beats, never for addresses outside the frame. A DRAM-backed store can therefore 
 prefetch FIFO plus a write FIFO, as long as ``read_data`` is there one cycle after ``read_en``
 (stall the pipeline's beat otherwise).
 
-:class:`FrameStore` is the on-chip implementation: a :class:`~amaranth.lib.memory.Memory` with
-one synchronous read port and one write port. Its contents are not reset: the pipelines never
+:class:`FrameStore` is the on-chip implementation: the word in memories of at most
+:data:`~hdl.line_buffer.MEMORY_WORD_BITS` bits (:func:`memory_widths`; the low bits in the first),
+each with one synchronous read port and one write port on the same addresses, so that the store
+is the same port with the same timing whatever its width. A wider block-RAM word would be the
+ECP5 DP16KD's 36-bit mode, whose output register the register packing
+(:mod:`fpga.register_packing`) cannot use: 5.6 ns clock to output before any route. Its contents are not reset: the pipelines never
 use a stored word before they have written it in the current run (the first frame after a
 (re)start ignores ``read_data``).
 
@@ -32,11 +36,22 @@ store (the top's external port, or a port connected to an on-chip :class:`FrameS
 :func:`read_at` / :func:`write_at` drive its addresses and enables from a raster position.
 """
 
-from amaranth.hdl import Module, Mux
+from amaranth.hdl import Cat, Module, Mux, Shape, Value
 from amaranth.lib import memory, wiring
 from amaranth.lib.wiring import In, Out
 
-__all__ = ["FrameStorePort", "FrameStore", "frame_store", "read_at", "write_at"]
+from .line_buffer import MEMORY_WORD_BITS
+
+__all__ = ["FrameStorePort", "FrameStore", "memory_widths", "frame_store", "read_at", "write_at"]
+
+
+def memory_widths(width):
+    """Word widths of the memories of an on-chip store of ``width``-bit words, low bits first:
+    :data:`~hdl.line_buffer.MEMORY_WORD_BITS` each, the rest in the last (none for 0 bits:
+    a pipeline whose configuration keeps nothing in a store)."""
+    if width < 0:
+        raise ValueError(f"a frame store needs words of >= 0 bits, got {width}")
+    return [min(MEMORY_WORD_BITS, width - lo) for lo in range(0, width, MEMORY_WORD_BITS)]
 
 
 class FrameStorePort(wiring.Signature):
@@ -61,7 +76,8 @@ class FrameStorePort(wiring.Signature):
 
 
 class FrameStore(wiring.Component):
-    """On-chip frame store: ``depth`` words of ``shape`` in one :class:`~amaranth.lib.memory.Memory`.
+    """On-chip frame store: ``depth`` words of ``shape`` in memories of at most
+    :data:`~hdl.line_buffer.MEMORY_WORD_BITS` bits a word (:func:`memory_widths`).
 
     Members
     -------
@@ -77,17 +93,23 @@ class FrameStore(wiring.Component):
 
     def elaborate(self, platform):
         m = Module()
-        # The access pattern never reads an address on the edge that writes it: `no_rw_check`
-        # tells synthesis so, which spares the collision-bypass logic behind the read port.
-        m.submodules.words = words = memory.Memory(shape=self.shape, depth=self.depth, init=[],
-                                                   attrs={"no_rw_check": 1})
-        rd = words.read_port()
-        wr = words.write_port()
         p = self.port
-        m.d.comb += [
-            rd.addr.eq(p.read_addr), rd.en.eq(p.read_en), p.read_data.eq(rd.data),
-            wr.addr.eq(p.write_addr), wr.data.eq(p.write_data), wr.en.eq(p.write_en),
-        ]
+        write_data = Value.cast(p.write_data)
+        reads, lo = [], 0
+        for i, bits in enumerate(memory_widths(Shape.cast(self.shape).width)):
+            # The access pattern never reads an address on the edge that writes it: `no_rw_check`
+            # tells synthesis so, which spares the collision-bypass logic behind the read port.
+            words = memory.Memory(shape=bits, depth=self.depth, init=[], attrs={"no_rw_check": 1})
+            m.submodules[f"words{i}" if i else "words"] = words
+            rd = words.read_port()
+            wr = words.write_port()
+            m.d.comb += [
+                rd.addr.eq(p.read_addr), rd.en.eq(p.read_en),
+                wr.addr.eq(p.write_addr), wr.data.eq(write_data[lo:lo + bits]), wr.en.eq(p.write_en),
+            ]
+            reads.append(rd.data)
+            lo += bits
+        m.d.comb += p.read_data.eq(Cat(*reads))
         return m
 
 

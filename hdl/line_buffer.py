@@ -31,7 +31,8 @@ LAG = 2
 """Beats from a word's input to its column at :attr:`LineBuffer.o`: the read and its register."""
 
 MEMORY_WORD_BITS = 18
-"""Widest memory word of a line buffer (the widest true-dual-port ECP5 block-RAM word)."""
+"""Widest memory word of a line buffer or an on-chip frame store (the widest true-dual-port ECP5
+block-RAM word, whose output register the register packing can use)."""
 
 
 class LineBuffer(wiring.Component):

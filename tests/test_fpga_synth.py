@@ -25,6 +25,12 @@ def test_store_blocks_hand_computed():
     # 6144 words of 50 bits on SB_RAM40_4K: 2048x2 -> 3 * 25 = 75, 1024x4 -> 6 * 13 = 78,
     # 512x8 -> 12 * 7 = 84, 256x16 -> 24 * 4 = 96: best 75.
     assert synth.store_blocks(6144, 50, "ice40-hx8k") == 75
+    # The on-chip store is memories of at most 18-bit words (hdl.frame_store.memory_widths): 192
+    # words of 24 bits are 18 + 6 bits, two DP16KD (one 512 x 36 block before); 50 bits are
+    # 18 + 18 + 14, three.
+    assert synth.store_blocks(192, 24, "ecp5-25k") == 2
+    assert synth.store_blocks(192, 50, "ecp5-25k") == 3
+    assert synth.store_blocks(192, 18, "ecp5-25k") == 1
 
 
 def test_bram_capacities_match_the_data_sheets():

@@ -2,31 +2,53 @@
 """hdl.frame_store: the documented port timing (read-before-write, data held between reads)."""
 
 import random
+import re
 
 import pytest
+from amaranth.back import rtlil
+from amaranth.hdl import Shape, Value, signed
 from amaranth.lib import data, wiring
 from amaranth.sim import Simulator
 
-from hdl.frame_store import FrameStore, FrameStorePort
+from hdl.frame_store import FrameStore, FrameStorePort, memory_widths
+from hdl.line_buffer import MEMORY_WORD_BITS
 
 
-def test_port_timing_matches_the_documented_model():
+def test_memory_widths_hand_computed():
+    assert MEMORY_WORD_BITS == 18
+    assert memory_widths(0) == [] and memory_widths(1) == [1] and memory_widths(18) == [18]
+    assert memory_widths(24) == [18, 6] and memory_widths(50) == [18, 18, 14] and memory_widths(36) == [18, 18]
+    with pytest.raises(ValueError, match=">= 0 bits"):
+        memory_widths(-1)
+
+
+def test_on_chip_store_memories_are_at_most_18_bits():
+    # In the RTLIL: one memory per slice of the word (the ESTMD's 50-bit store), low bits first.
+    text = rtlil.convert(FrameStore(50, 192), emit_src=False)
+    assert re.findall(r"memory width (\d+) size (\d+) \\(\S+)", text) == [
+        ("18", "192", "words"), ("18", "192", "words1"), ("14", "192", "words2")]
+
+
+@pytest.mark.parametrize("shape", [6, 40, data.StructLayout({"a": 25, "b": signed(13)})])
+def test_port_timing_matches_the_documented_model(shape):
+    # 40 bits: three memories (18 + 18 + 4 bits), the same port and timing as one.
     depth = 10
-    store = FrameStore(6, depth)
+    bits = Shape.cast(shape).width
+    store = FrameStore(shape, depth)
     rng = random.Random(5)
     log = []
 
     async def testbench(ctx):
         p = store.port
         for _ in range(400):
-            op = (rng.random() < 0.6, rng.randrange(depth), rng.random() < 0.5, rng.randrange(depth), rng.randrange(64))
+            op = (rng.random() < 0.6, rng.randrange(depth), rng.random() < 0.5, rng.randrange(depth), rng.randrange(1 << bits))
             read_en, read_addr, write_en, write_addr, write_data = op
             ctx.set(p.read_en, read_en)
             ctx.set(p.read_addr, read_addr)
             ctx.set(p.write_en, write_en)
             ctx.set(p.write_addr, write_addr)
-            ctx.set(p.write_data, write_data)
-            log.append((op, ctx.get(p.read_data)))
+            ctx.set(Value.cast(p.write_data), write_data)
+            log.append((op, ctx.get(Value.cast(p.read_data))))
             await ctx.tick()
 
     sim = Simulator(store)
