@@ -276,7 +276,12 @@ class FrameController(wiring.Component):
             tok.payload.restart.eq(restart),
             tok.payload.pad.eq(broken),
             at.en.eq(emit),
-            at.rewind.eq(restart | (emit & at.last)),
+            # Not `restart | ...`: a restart comes only with the counter at its start (an error
+            # on a cycle's first position, or `pending`, set by the rewind at the cycle's last
+            # beat, with no beat since), so rewinding on it changed nothing, but put the whole
+            # check chain in front of the counter's reset (the ESTMD's ECP5 critical path, 8 LUT
+            # levels).
+            at.rewind.eq(emit & at.last),
         ]
         with m.If(restart):
             m.d.sync += synced.eq(0)
