@@ -19,8 +19,9 @@ Separable, so that the cost grows as ``s`` and not ``s**2``:
 3. a ``1 x 5 s`` row window of each (shift registers, zero columns outside the frame) and the
    horizontal sums: ``ring`` = all ``5 s`` columns of ``U`` plus the ``2 s`` outer columns of
    ``M`` (one adder tree of ``7 s`` terms), ``centre`` = the ``s`` centre columns of ``C``;
-4. ``acc = 2 centre - ring`` registered, then ``max(acc, 0)`` and ``q_li`` registered
-   (:data:`ACC_LATENCY` beats).
+4. ``acc = 2 centre - ring`` registered, then ``max(acc, 0)`` and ``q_li``'s rounding
+   registered, then its overflow rule registered (:data:`ACC_LATENCY` beats; the rounding and
+   the range compare are two carry chains, the ESTMD's ECP5 critical path in one clock).
 
 At ``s = 1`` that is the thesis kernel: ``U`` are the outer rows' cells, ``M`` the middle rows'.
 The ON and OFF channels are two instances. No multiplier (the weights 2 and -1 are a shift and a
@@ -37,14 +38,14 @@ from golden.estmd import LI_CENTRE, LI_RING, LI_RING_CELLS, li_anchor
 from .adder_tree import adder_tree, adder_tree_depth
 from .delay import delay
 from ._signals import register
-from .requantize import requantize, shape_of
+from .requantize import requantize_rounded, shape_of
 from .window import Window, tap_lag
 
 __all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS", "ACC_LATENCY", "RING_FAN_IN"]
 
 #: Beats from the ring and centre sums to ``g``: the weighted difference, then ``max(., 0)`` and
-#: ``q_li`` (one carry chain each).
-ACC_LATENCY = 2
+#: ``q_li``'s rounding, then its overflow rule (one carry chain each).
+ACC_LATENCY = 3
 #: Operands per adder of the ring and centre trees: the row windows' taps come with the zero
 #: select of the frame border, so one two-input adder per beat (a four-input level measured
 #: 6.35 ns on its own).
@@ -155,7 +156,8 @@ class LateralInhibition(wiring.Component):
         # 4. the weighted difference (one carry chain, registered), then max(., 0) and q_li
         acc = register(m, en, _weighted(centre, CENTRE_WEIGHT) + _weighted(ring, RING_WEIGHT), "acc")
         valid = delay(m, en, valid, 1, name="valid_acc")
-        g, over = requantize(Mux(acc < 0, 0, acc), self._fdsr.scale, self._li)
+        g, over = requantize_rounded(m, en, Mux(acc < 0, 0, acc), self._fdsr.scale, self._li, "acc")
+        valid = delay(m, en, valid, 1, name="valid_rounded")
         with m.If(en):
             m.d.sync += [
                 self.g.eq(g),
