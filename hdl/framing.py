@@ -171,7 +171,8 @@ class FrameController(wiring.Component):
         Raster position of this beat (lag 0); ``valid`` on input beats.
     rewind : Out(1)
         The next beat is the first of a frame cycle (end of a cycle, or a restart). Drive every
-        :class:`RasterCounter`'s ``rewind`` with it.
+        :class:`RasterCounter`'s ``rewind`` with it. A register (``restart | (step & last)``
+        computed one clock ahead), like ``step``.
     restart : Out(1)
         A framing error restarts the pipeline's temporal state in this cycle (never with ``step``).
     frame : Out(range(max_frame + 1))
@@ -298,11 +299,16 @@ class FrameController(wiring.Component):
         wiring.connect(m, tokens.o, beats.i)
         m.submodules.beat_counter = bc = RasterCounter(width, self.height, lag=0, period=self.period)
         head = beats.o
-        m.d.sync += self.step.eq(beats.valid_next & ~beats.payload_next.restart & self.free_next)
+        step_next = beats.valid_next & ~beats.payload_next.restart & self.free_next
+        m.d.sync += self.step.eq(step_next)
+        # `rewind` = restart | (step & bc.last) fans out to every raster counter of the pipeline
+        # (their resets): a register too, from the next values of its three terms.
+        hi = bc.period - 1 - bc.lag
+        last_next = Mux(self.rewind, int(bc.start[0] == hi), Mux(self.step, bc.pos == hi - 1, bc.last))
+        m.d.sync += self.rewind.eq((beats.valid_next & beats.payload_next.restart) | (step_next & last_next))
         m.d.comb += [
             self.restart.eq(head.valid & head.payload.restart),
             head.ready.eq(self.step | self.restart),
-            self.rewind.eq(self.restart | (self.step & bc.last)),
             bc.en.eq(self.step),
             bc.rewind.eq(self.rewind),
             self.data.eq(head.payload.data),

@@ -193,6 +193,38 @@ def test_step_never_depends_on_this_cycles_input_handshake():
     assert seen["step"] > 2 * H * W and seen["restart"] == 1
 
 
+@pytest.mark.parametrize("kind", list(FAULTS))
+def test_rewind_register_is_restart_or_last_beat(kind):
+    # `rewind` is a register computed one clock ahead; its value must be what it stands for:
+    # a restart, or a beat at the last position of the frame cycle (straight reference here).
+    dut = FrameController(8, W, H, flush=FLUSH)
+    rng = random.Random(21 + list(FAULTS).index(kind))
+    frames = np.arange(4 * H * W).reshape(4, H, W) % 256
+    beats, _, _ = faulty_beats(frames, kind, 1)
+    seen = {"rewind": 0, "restart": 0}
+
+    async def testbench(ctx):
+        k = 0
+        while k < len(beats):
+            value, sof, eol = beats[k]
+            valid = rng.random() < 0.8
+            ctx.set(dut.free_next, rng.random() < 0.8)
+            ctx.set(dut.i.payload, {"data": value, "sof": sof, "eol": eol})
+            ctx.set(dut.i.valid, valid)
+            step, restart, pos = ctx.get(dut.step), ctx.get(dut.restart), ctx.get(dut.pos)
+            assert ctx.get(dut.rewind) == (restart | (step & (pos == dut.period - 1)))
+            seen["rewind"] += ctx.get(dut.rewind)
+            seen["restart"] += restart
+            k += valid and ctx.get(dut.i.ready)
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert seen["rewind"] >= 2 and seen["restart"] >= 1
+
+
 # -- the output stream of a pipeline stays well formed under every framing fault -------------------
 
 LAG = 6
