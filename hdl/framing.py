@@ -182,7 +182,7 @@ class FrameController(wiring.Component):
     padded : Out(1)
         This beat (on ``step``) is, or comes after, a padding beat of a broken frame cycle (see
         the module docstring): its outputs are computed from padding, and the pipelines send
-        zeros instead.
+        zeros instead. A register.
     """
 
     def __init__(self, data_shape, width, height, *, flush=0, max_frame=2):
@@ -316,12 +316,11 @@ class FrameController(wiring.Component):
             self.valid.eq(bc.valid),
         ]
         # Sticky from the first padding beat of a cycle to the restart that ends it.
+        # `padded` (= padding | head.payload.pad) is a register from the next values of both:
+        # it selects the zeros of every output bit (the ESTMD's ECP5 critical path as logic).
         padding = Signal()
-        with m.If(self.restart):
-            m.d.sync += padding.eq(0)
-        with m.Elif(self.step & head.payload.pad):
-            m.d.sync += padding.eq(1)
-        m.d.comb += self.padded.eq(padding | head.payload.pad)
+        padding_next = Mux(self.restart, 0, padding | (self.step & head.payload.pad))
+        m.d.sync += [padding.eq(padding_next), self.padded.eq(padding_next | beats.payload_next.pad)]
         with m.If(self.restart):
             m.d.sync += self.frame.eq(0)
         with m.Elif(self.step & bc.last & (self.frame != self.max_frame)):
