@@ -48,7 +48,7 @@ this table against the design)::
     + Lamina.latency             Y        Y (X, Lc store)                                  [19]
     + MedullaSplit.latency       M        on, off                                           [1]
     + FDSR.latency               F        f_on, f_off (S_on, S_off store)                   [8]
-    + LateralInhibition.lag      G        g_on, g_off: per channel the 5s x 5s kernel  [2 w + 11]
+    + LateralInhibition.lag      G        g_on, g_off: per channel the 5s x 5s kernel  [2 w + 12]
                                           (s = li_scale) as a column window, block sums
                                           and a row window (hdl.lateral_inhibition)
     + Lobula.latency             O        output (D store); output register                [14]
@@ -65,10 +65,10 @@ Numbers (exact, from the properties of an instance)
 ---------------------------------------------------
 - flush beats per frame (:attr:`flush`) = ``receptor_flush + 1`` with ``receptor_flush`` the lag
   of the last stage = ``c w + c + 3 + retina + photoreceptor + lamina + 1 + fdsr + li + lobula``
-  latencies and lags, i.e. ``3 w + 101`` for the default config (``S = 19`` divider; with
+  latencies and lags, i.e. ``3 w + 102`` for the default config (``S = 19`` divider; with
   ``li_scale = s`` the inhibition's lag grows by ``(5 s - 1 - a) (w + 1)`` beats,
   ``a = (5 s - 1) // 2``). A frame takes ``width * height + flush`` cycles without stalls
-  (480 x 270, k = 1: 1541 flush beats, 1.2 %).
+  (480 x 270, k = 1: 1542 flush beats, 1.2 %).
 - latency (:attr:`latency`): ``flush + 1`` beats from a pixel's input beat to its result on
   ``o`` (``k = 1``); with ``k > 1`` the receptor pipeline's ``receptor_flush`` receptor beats.
 - frame stores, bits per receptor (:attr:`store_bits`): ``L`` adapt_state (24), ``X, Lc``
@@ -348,9 +348,11 @@ class ESTMD(wiring.Component):
     def _frame_stores(self, m, rstep, at):
         """Frame stores, on chip or the external ports: read :data:`STORE_READ_AHEAD` beats
         before the unit takes the sample (the word is registered twice behind the read: the
-        block RAM's output register where synthesis can pack it, and a register next to the
-        block, because a block RAM in its 36-bit mode keeps its output register off and its
-        5.6 ns clock-to-output leaves no time for a route across the chip), written back when
+        block RAM's output register, where the register packing moves it (the on-chip store's
+        memories are at most 18 bits a word, :func:`hdl.frame_store.memory_widths`, so no
+        block is in its 36-bit mode, whose output register stays off), and a register next to
+        the block for the route across the chip; an external store's read gets the same two),
+        written back when
         the unit gives the new state (``state_latency`` beats later). Each store is
         ``(read_data, write_data)`` as the units see them."""
         n = self.out_width * self.out_height

@@ -171,7 +171,8 @@ class FrameController(wiring.Component):
         Raster position of this beat (lag 0); ``valid`` on input beats.
     rewind : Out(1)
         The next beat is the first of a frame cycle (end of a cycle, or a restart). Drive every
-        :class:`RasterCounter`'s ``rewind`` with it.
+        :class:`RasterCounter`'s ``rewind`` with it. A register (``restart | (step & last)``
+        computed one clock ahead), like ``step``.
     restart : Out(1)
         A framing error restarts the pipeline's temporal state in this cycle (never with ``step``).
     frame : Out(range(max_frame + 1))
@@ -181,7 +182,7 @@ class FrameController(wiring.Component):
     padded : Out(1)
         This beat (on ``step``) is, or comes after, a padding beat of a broken frame cycle (see
         the module docstring): its outputs are computed from padding, and the pipelines send
-        zeros instead.
+        zeros instead. A register.
     """
 
     def __init__(self, data_shape, width, height, *, flush=0, max_frame=2):
@@ -276,7 +277,12 @@ class FrameController(wiring.Component):
             tok.payload.restart.eq(restart),
             tok.payload.pad.eq(broken),
             at.en.eq(emit),
-            at.rewind.eq(restart | (emit & at.last)),
+            # Not `restart | ...`: a restart comes only with the counter at its start (an error
+            # on a cycle's first position, or `pending`, set by the rewind at the cycle's last
+            # beat, with no beat since), so rewinding on it changed nothing, but put the whole
+            # check chain in front of the counter's reset (the ESTMD's ECP5 critical path, 8 LUT
+            # levels).
+            at.rewind.eq(emit & at.last),
         ]
         with m.If(restart):
             m.d.sync += synced.eq(0)
@@ -293,11 +299,16 @@ class FrameController(wiring.Component):
         wiring.connect(m, tokens.o, beats.i)
         m.submodules.beat_counter = bc = RasterCounter(width, self.height, lag=0, period=self.period)
         head = beats.o
-        m.d.sync += self.step.eq(beats.valid_next & ~beats.payload_next.restart & self.free_next)
+        step_next = beats.valid_next & ~beats.payload_next.restart & self.free_next
+        m.d.sync += self.step.eq(step_next)
+        # `rewind` = restart | (step & bc.last) fans out to every raster counter of the pipeline
+        # (their resets): a register too, from the next values of its three terms.
+        hi = bc.period - 1 - bc.lag
+        last_next = Mux(self.rewind, int(bc.start[0] == hi), Mux(self.step, bc.pos == hi - 1, bc.last))
+        m.d.sync += self.rewind.eq((beats.valid_next & beats.payload_next.restart) | (step_next & last_next))
         m.d.comb += [
             self.restart.eq(head.valid & head.payload.restart),
             head.ready.eq(self.step | self.restart),
-            self.rewind.eq(self.restart | (self.step & bc.last)),
             bc.en.eq(self.step),
             bc.rewind.eq(self.rewind),
             self.data.eq(head.payload.data),
@@ -305,12 +316,11 @@ class FrameController(wiring.Component):
             self.valid.eq(bc.valid),
         ]
         # Sticky from the first padding beat of a cycle to the restart that ends it.
+        # `padded` (= padding | head.payload.pad) is a register from the next values of both:
+        # it selects the zeros of every output bit (the ESTMD's ECP5 critical path as logic).
         padding = Signal()
-        with m.If(self.restart):
-            m.d.sync += padding.eq(0)
-        with m.Elif(self.step & head.payload.pad):
-            m.d.sync += padding.eq(1)
-        m.d.comb += self.padded.eq(padding | head.payload.pad)
+        padding_next = Mux(self.restart, 0, padding | (self.step & head.payload.pad))
+        m.d.sync += [padding.eq(padding_next), self.padded.eq(padding_next | beats.payload_next.pad)]
         with m.If(self.restart):
             m.d.sync += self.frame.eq(0)
         with m.Elif(self.step & bc.last & (self.frame != self.max_frame)):
