@@ -18,6 +18,7 @@ gains there.
 import dataclasses
 import math
 
+import numba
 import numpy as np
 
 from emdfx_base.clip import check_clip, check_params, to_unit
@@ -284,31 +285,49 @@ def gaussian_kernel(blur_size=3, blur_sigma=1.0):
     return g / g.sum()
 
 
-def _conv2(x, kernel, block=1):
+def _conv2(x, kernel):
     """2-D 'same' convolution of every frame of ``x`` with ``kernel``, zero padding.
 
-    By shifted multiply-adds over the zero-padded frames (zero weights skipped), ``block``
-    frames at a time so that the work stays in the processor's cache: the sum of
-    ``scipy.ndimage.convolve`` up to floating-point rounding (equal on the pinned clip), about
-    twice as fast at 480x270 (ndimage's 3x3 took 2.5 ms a frame).
+    As numpy over the zero-padded frames ``p`` (the formula; zero weights skipped)::
+
+        out = zeros((T, h, w))
+        for i, j in taps of the flipped kernel, in raster order:
+            out += k[i, j] * p[:, i:i + h, j:j + w]
+
+    run by :func:`_conv2_taps`, which adds the same products in the same order (equal to the
+    last bit) row by row, so the sums stay in the processor's cache (issue #18). The sum of
+    ``scipy.ndimage.convolve`` up to floating-point rounding.
     """
     kernel = np.asarray(kernel, dtype=np.float64)[::-1, ::-1]  # convolution: the kernel flipped
     x = np.asarray(x, dtype=np.float64)
     T, h, w = x.shape
     kh, kw = kernel.shape
     cy, cx = kh // 2, kw // 2
-    out = np.zeros((T, h, w))
-    pad = np.zeros((min(block, T), h + kh - 1, w + kw - 1))
-    tmp = np.empty((min(block, T), h, w))
     taps = [(i, j, kernel[i, j]) for i in range(kh) for j in range(kw) if kernel[i, j] != 0]
-    for t0 in range(0, T, block):
-        n = min(block, T - t0)
-        p, o, s = pad[:n], out[t0:t0 + n], tmp[:n]
-        p[:, cy:cy + h, cx:cx + w] = x[t0:t0 + n]
-        for i, j, k in taps:
-            np.multiply(p[:, i:i + h, j:j + w], k, out=s)
-            o += s
+    ti = np.array([t[0] for t in taps], dtype=np.int64)
+    tj = np.array([t[1] for t in taps], dtype=np.int64)
+    tk = np.array([t[2] for t in taps], dtype=np.float64)
+    out = np.empty((T, h, w))
+    pad = np.zeros((h + kh - 1, w + kw - 1))
+    for t in range(T):
+        pad[cy:cy + h, cx:cx + w] = x[t]
+        _conv2_taps(pad, ti, tj, tk, out[t])
     return out
+
+
+@numba.njit(cache=True)
+def _conv2_taps(pad, ti, tj, tk, out):
+    """``out[y, x] = 0 + sum_n tk[n] pad[y + ti[n], x + tj[n]]``, the taps added in order."""
+    h, w = out.shape
+    acc = np.empty(w)
+    for y in range(h):
+        acc[:] = 0.0
+        for n in range(len(tk)):
+            src = pad[y + ti[n], tj[n]:tj[n] + w]
+            k = tk[n]
+            for x in range(w):
+                acc[x] += k * src[x]
+        out[y] = acc
 
 
 def retina_blur(x, kernel):
@@ -327,14 +346,21 @@ def photoreceptor(I, params, zi=None, return_state=False):
     I = np.asarray(I, dtype=np.float64)
     L = lowpass(I, alpha(params.tau_adapt, params.fps), zi=zi)
     state = L[-1].copy() if return_state else None
-    # In place: these are whole-clip arrays, and allocation dominates at video sizes.
-    P = I ** params.u
+    # P = I**u / (I**u + L**u), 0.5 where the denominator is 0; the powers by numpy (its
+    # vectorised pow), the sum and quotient in place: these are whole-chunk arrays.
+    P = np.power(I, params.u)
     den = np.power(L, params.u, out=L)
-    den += P
-    dark = den == 0
-    np.divide(P, den, out=P, where=~dark)
-    P[dark] = 0.5
+    _lipetz(P, den.reshape(-1), P.reshape(-1))
     return (P, state) if return_state else P
+
+
+@numba.njit(cache=True)
+def _lipetz(iu, lu, out):
+    """``out = iu / (iu + lu)``, 0.5 where ``iu + lu == 0``, over flat arrays (``out`` may be ``iu``)."""
+    iu = iu.reshape(-1)
+    for n in range(len(lu)):
+        den = iu[n] + lu[n]
+        out[n] = iu[n] / den if den != 0 else 0.5
 
 
 def lamina(P, a_delay, a_lmc, zi=None, return_state=False):
@@ -366,18 +392,39 @@ def fdsr(v, a_fast, a_slow, zi=None, return_state=False):
     ``return_state`` also returns the last ``S``.
     """
     v = np.asarray(v, dtype=np.float64)
-    f = np.zeros_like(v)
+    f = np.empty(v.shape)
     if zi is None:
         S = v[0].copy()
+        f[0] = 0.0
         start = 1
     else:
         S = np.array(zi, dtype=np.float64)
+        if S.shape != v.shape[1:]:
+            S = np.array(np.broadcast_to(S, v.shape[1:]))
         start = 0
-    for n in range(start, v.shape[0]):
-        d = v[n] - S
-        S += np.where(d > 0, a_fast, a_slow) * d
-        np.maximum(v[n] - S, 0.0, out=f[n])
+    # As numpy over whole frames (the formula):
+    #     for n in range(start, len(v)):
+    #         d = v[n] - S
+    #         S += np.where(d > 0, a_fast, a_slow) * d
+    #         f[n] = np.maximum(v[n] - S, 0.0)
+    # run by _fdsr_steps with the same IEEE operations per sample (equal to the last bit), in
+    # one pass and without the np.where temporaries (issue #18).
+    T = v.shape[0]
+    _fdsr_steps(np.ascontiguousarray(v).reshape(T, -1), float(a_fast), float(a_slow), S.reshape(-1), start,
+                f.reshape(T, -1))
     return (f, S) if return_state else f
+
+
+@numba.njit(cache=True)
+def _fdsr_steps(v, a_fast, a_slow, S, start, f):
+    """The FDSR recursion over rows ``n >= start`` of ``(T, N)`` arrays, ``S`` updated in place."""
+    T, N = v.shape
+    for n in range(start, T):
+        row, out = v[n], f[n]
+        for i in range(N):
+            d = row[i] - S[i]
+            S[i] += (a_fast if d > 0 else a_slow) * d
+            out[i] = max(row[i] - S[i], 0.0)
 
 
 # Medulla lateral inhibition: centre 2, the eight inner neighbours 0, the outer ring -1. The
@@ -398,31 +445,42 @@ def _lateral_inhibition_5x5(f):
     """:func:`lateral_inhibition` at ``s = 1``: ``g = max(conv2(f, LI_KERNEL), 0)`` per frame.
 
     Computed frame by frame as ``LI_CENTRE f + LI_RING (outer-ring sum)``, the ring from shifted
-    slices (rows ``y - 2`` and ``y + 2`` five wide, columns ``x - 2`` and ``x + 2`` three high):
-    the convolution's sum up to floating-point rounding, in a few passes over a frame.
+    slices of the zero-padded frame ``p`` (the formula, as numpy)::
+
+        rows5 = p[:, 0:w] + p[:, 1:w + 1] + p[:, 2:w + 2] + p[:, 3:w + 3] + p[:, 4:w + 4]
+        cols3 = p[1:h + 1] + p[2:h + 2] + p[3:h + 3]
+        ring = rows5[0:h] + rows5[4:h + 4] + cols3[:, 0:w] + cols3[:, 4:w + 4]
+        g = max(LI_CENTRE * f + LI_RING * ring, 0)
+
+    (rows ``y - 2`` and ``y + 2`` five wide, columns ``x - 2`` and ``x + 2`` three high), run by
+    :func:`_li_ring` with the same additions in the same order, so equal to the last bit, in one
+    pass (issue #18): the convolution's sum up to floating-point rounding.
     """
     f = np.asarray(f, dtype=np.float64)
     T, h, w = f.shape
     g = np.empty((T, h, w))
     p = np.zeros((h + 4, w + 4))
-    rows5 = np.empty((h + 4, w))
-    cols3 = np.empty((h, w + 4))
-    ring = np.empty((h, w))
     for t in range(T):
         p[2:h + 2, 2:w + 2] = f[t]
-        np.add(p[:, 0:w], p[:, 1:w + 1], out=rows5)  # five wide, along each padded row
-        rows5 += p[:, 2:w + 2]
-        rows5 += p[:, 3:w + 3]
-        rows5 += p[:, 4:w + 4]
-        np.add(p[1:h + 1], p[2:h + 2], out=cols3)    # three high, along each padded column
-        cols3 += p[3:h + 3]
-        np.add(rows5[0:h], rows5[4:h + 4], out=ring)
-        ring += cols3[:, 0:w]
-        ring += cols3[:, 4:w + 4]
-        ring *= LI_RING
-        np.multiply(f[t], LI_CENTRE, out=g[t])
-        g[t] += ring
-    return np.maximum(g, 0.0, out=g)
+        _li_ring(p, float(LI_CENTRE), float(LI_RING), g[t])
+    return g
+
+
+@numba.njit(cache=True)
+def _li_ring(p, centre, ring_weight, g):
+    """``g = max(centre f + ring_weight ring, 0)`` of the frame ``f`` zero-padded by 2 in ``p``."""
+    h, w = g.shape
+    for y in range(h):
+        top, bot = p[y], p[y + 4]
+        up, mid, down = p[y + 1], p[y + 2], p[y + 3]
+        out = g[y]
+        for x in range(w):
+            row_top = top[x] + top[x + 1] + top[x + 2] + top[x + 3] + top[x + 4]
+            row_bot = bot[x] + bot[x + 1] + bot[x + 2] + bot[x + 3] + bot[x + 4]
+            col_l = up[x] + mid[x] + down[x]
+            col_r = up[x + 4] + mid[x + 4] + down[x + 4]
+            ring = row_top + row_bot + col_l + col_r
+            out[x] = max(mid[x + 2] * centre + ring * ring_weight, 0.0)
 
 
 MAX_LI_SCALE = 16
@@ -594,6 +652,8 @@ class ESTMDStepper:
 
     def __init__(self, params=None):
         self.params = check_params(params, ESTMDParams)
+        self._alphas = self.params.alphas()
+        self._kernel = gaussian_kernel(self.params.blur_size, self.params.blur_sigma)
         self.frames_in = 0
         self.frames_out = 0
         self._state = None
@@ -617,10 +677,28 @@ class ESTMDStepper:
         elif frames.shape[1:] != self._shape:
             raise InputError(f"frames: chunk of {frames.shape[2]}x{frames.shape[1]} pixels after chunks of "
                              f"{self._shape[1]}x{self._shape[0]}")
-        a = p.alphas()
+        n = frames.shape[0]
+        h, w = frames.shape[1] // p.subsample, frames.shape[2] // p.subsample
+        out = {name: np.empty((n, h, w)) for name in ESTMDResult.FIELDS}
+        # Block by block, the state carried from block to block as from chunk to chunk (so the
+        # outputs are exactly the whole chunk's): the stage intermediates of a few frames stay
+        # in the processor's cache instead of being whole-chunk arrays (issue #18).
+        for t0 in range(0, n, self.BLOCK):
+            for name, value in self._step(frames[t0:t0 + self.BLOCK]).items():
+                out[name][t0:t0 + self.BLOCK] = value
+        self.frames_in += n
+        self.frames_out = self.frames_in
+        return ESTMDResult(**out, params=p)
+
+    #: Frames per block of :meth:`process`; any value gives the same outputs.
+    BLOCK = 2
+
+    def _step(self, frames):
+        """Every stage over one block of frames, the state carried; the stage outputs by name."""
+        p, a = self.params, self._alphas
         z = self._state or {}
         x = receptor_sampling(to_unit(frames), p.subsample)
-        I = retina_blur(x, gaussian_kernel(p.blur_size, p.blur_sigma))
+        I = retina_blur(x, self._kernel)
         P, z_adapt = photoreceptor(I, p, zi=z.get("adapt"), return_state=True)
         Y, z_lamina = lamina(P, a["tau_delay"], a["tau_lmc"], zi=z.get("lamina"), return_state=True)
         on, off = medulla_split(Y)
@@ -634,13 +712,11 @@ class ESTMDStepper:
             w = velocity.velocity_difference(U, V, p.surround)
             g_on = velocity.velocity_inhibition(f_on, w, p.k1, p.k2)
             g_off = velocity.velocity_inhibition(f_off, w, p.k1, p.k2)
-        out, z_lobula = lobula(g_on, g_off, a["tau_lobula"], p.polarity, zi=z.get("lobula"), return_state=True)
+        output, z_lobula = lobula(g_on, g_off, a["tau_lobula"], p.polarity, zi=z.get("lobula"), return_state=True)
         self._state = {"adapt": z_adapt, "lamina": z_lamina, "fdsr_on": z_on, "fdsr_off": z_off,
                        "lobula": z_lobula, "retina": I[-1].copy()}
-        self.frames_in += frames.shape[0]
-        self.frames_out = self.frames_in
-        return ESTMDResult(photoreceptor=P, lmc=Y, f_on=f_on, f_off=f_off, li_on=g_on, li_off=g_off,
-                           output=out, params=p)
+        return {"photoreceptor": P, "lmc": Y, "f_on": f_on, "f_off": f_off, "li_on": g_on, "li_off": g_off,
+                "output": output}
 
     def flush(self):
         """End of the clip; the ESTMD holds no frame back, so the result is empty."""

@@ -2,6 +2,7 @@
 
 import math
 
+import numba
 import numpy as np
 
 from emdfx_base.errors import ParameterError
@@ -35,14 +36,44 @@ def lowpass(x, a, axis=0, zi=None):
         stream): then ``y[0] = zi + a (x[0] - zi)``, so chunks of a clip filtered one after the
         other give the whole clip's output exactly. ``None`` loads ``y[0] = x[0]`` (clip start).
     """
-    x = np.moveaxis(np.asarray(x, dtype=np.float64), axis, 0)
-    y = np.empty_like(x)
-    if x.shape[0] == 0:
-        return np.moveaxis(y, 0, axis)
-    if zi is None:
-        y[0] = x[0]
-    else:
-        y[0] = zi + a * (x[0] - zi)
-    for n in range(1, x.shape[0]):
-        y[n] = y[n - 1] + a * (x[n] - y[n - 1])
-    return np.moveaxis(y, 0, axis)
+    x = np.asarray(x, dtype=np.float64)
+    moved = axis not in (0, -x.ndim)
+    if moved:
+        x = np.moveaxis(x, axis, 0)
+    y = np.empty(x.shape)
+    if x.shape[0] > 0:
+        # The recursion, as numpy over whole frames (the formula this function computes):
+        #     y[0] = x[0] if zi is None else zi + a * (x[0] - zi)
+        #     for n in range(1, len(x)): y[n] = y[n - 1] + a * (x[n] - y[n - 1])
+        # run by _recursion, which does the same three IEEE operations per sample in the same
+        # order (equal to the last bit), in one pass instead of three temporaries per frame.
+        flat = np.ascontiguousarray(x).reshape(x.shape[0], -1)
+        if zi is None:
+            y0, start = flat[0], 1
+        else:
+            y0, start = _state(zi, x.shape[1:]), 0
+        _recursion(flat, float(a), y0, start, y.reshape(flat.shape))
+    return np.moveaxis(y, 0, axis) if moved else y
+
+
+def _state(zi, shape):
+    """``zi`` as a contiguous float64 vector of the samples of one frame of ``shape``."""
+    zi = np.asarray(zi, dtype=np.float64)
+    if zi.shape != shape:
+        zi = np.broadcast_to(zi, shape)
+    return np.ascontiguousarray(zi).reshape(-1)
+
+
+@numba.njit(cache=True)
+def _recursion(x, a, y0, start, y):
+    """``y[n] = y[n-1] + a (x[n] - y[n-1])`` over rows ``n >= start`` of ``(T, N)`` arrays;
+    ``y[-1]`` is ``y0``, and with ``start = 1`` row 0 is ``y0`` itself."""
+    T, N = x.shape
+    if start == 1:
+        y[0, :] = y0
+    prev = y0
+    for n in range(start, T):
+        row, out = x[n], y[n]
+        for i in range(N):
+            out[i] = prev[i] + a * (row[i] - prev[i])
+        prev = out
