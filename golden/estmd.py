@@ -48,6 +48,19 @@ def _is_real(x):
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
 
 
+def _out(out, shape):
+    """A stage's result array: ``out`` (a C-contiguous float64 array of ``shape``, written as a
+    ufunc's ``out`` is) or, when None, a new one."""
+    shape = tuple(shape)
+    if out is None:
+        return np.empty(shape)
+    if not (isinstance(out, np.ndarray) and out.shape == shape and out.dtype == np.float64
+            and out.flags.c_contiguous):
+        raise ParameterError(f"out must be a C-contiguous float64 array of shape {shape}, got "
+                             f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
+    return out
+
+
 @dataclasses.dataclass(frozen=True)
 class ESTMDParams:
     """Parameters of the ESTMD (SPEC section 3). Time constants in ms, sizes in pixels.
@@ -335,64 +348,100 @@ def retina_blur(x, kernel):
     return _conv2(x, kernel)
 
 
-def photoreceptor(I, params, zi=None, return_state=False):
+def photoreceptor(I, params, zi=None, return_state=False, out=None):
     """Lipetz transform with adaptation: ``P = I^u / (I^u + L^u)``, ``L = LP(I, tau_adapt)``.
 
     ``P = 0.5`` where ``I = L = 0`` (the limit along ``I = L``), so a black start stays defined.
     ``zi`` is the adaptation state ``L`` of the frame before ``I[0]`` (a stream's previous
     chunk; ``None`` at the clip start); with ``return_state`` the last frame's ``L`` is returned
-    too, as ``(P, L_last)``.
+    too, as ``(P, L_last)``. ``out``: an array to write ``P`` into (see ``_out``).
     """
     I = np.asarray(I, dtype=np.float64)
     L = lowpass(I, alpha(params.tau_adapt, params.fps), zi=zi)
     state = L[-1].copy() if return_state else None
     # P = I**u / (I**u + L**u), 0.5 where the denominator is 0; the powers by numpy (its
     # vectorised pow), the sum and quotient in place: these are whole-chunk arrays.
-    P = np.power(I, params.u)
+    P = np.power(I, params.u, out=_out(out, I.shape))
     den = np.power(L, params.u, out=L)
-    _lipetz(P, den.reshape(-1), P.reshape(-1))
+    _lipetz(P.reshape(-1), den.reshape(-1), P.reshape(-1))
     return (P, state) if return_state else P
 
 
 @numba.njit(cache=True)
 def _lipetz(iu, lu, out):
     """``out = iu / (iu + lu)``, 0.5 where ``iu + lu == 0``, over flat arrays (``out`` may be ``iu``)."""
-    iu = iu.reshape(-1)
     for n in range(len(lu)):
         den = iu[n] + lu[n]
         out[n] = iu[n] / den if den != 0 else 0.5
 
 
-def lamina(P, a_delay, a_lmc, zi=None, return_state=False):
+def lamina(P, a_delay, a_lmc, zi=None, return_state=False, out=None):
     """LMC output ``Y = X - LP(X, a_lmc)`` with the delayed photoreceptor ``X = LP(P, a_delay)``.
 
     ``zi = (X, Lc)`` of the frame before ``P[0]`` (``None`` at the clip start); with
-    ``return_state`` also returns the last frame's ``(X, Lc)``.
+    ``return_state`` also returns the last frame's ``(X, Lc)``. ``out``: an array to write ``Y``
+    into.
     """
-    zx, zc = (None, None) if zi is None else zi
-    X = lowpass(P, a_delay, zi=zx)
-    Lc = lowpass(X, a_lmc, zi=zc)
-    state = (X[-1].copy(), Lc[-1].copy()) if return_state else None
-    Y = np.subtract(X, Lc, out=Lc)
-    return (Y, state) if return_state else Y
+    P = np.asarray(P, dtype=np.float64)
+    Y = _out(out, P.shape)
+    # As numpy (the formula): X = lowpass(P, a_delay, zi=zx); Lc = lowpass(X, a_lmc, zi=zc);
+    # Y = X - Lc. _lamina_steps runs both recursions sample by sample with the same operations
+    # (equal to the last bit), keeping only the last frame's X and Lc, not whole arrays of them.
+    T = P.shape[0]
+    if zi is None:
+        X, Lc, start = P[0].copy(), P[0].copy(), 1
+        Y[0] = 0.0  # X[0] - Lc[0] with X[0] = Lc[0] = P[0]
+    else:
+        (X, Lc), start = (np.array(np.broadcast_to(np.asarray(z, dtype=np.float64), P.shape[1:])) for z in zi), 0
+    _lamina_steps(np.ascontiguousarray(P).reshape(T, -1), float(a_delay), float(a_lmc), X.reshape(-1),
+                  Lc.reshape(-1), start, Y.reshape(T, -1))
+    return (Y, (X, Lc)) if return_state else Y
+
+
+@numba.njit(cache=True)
+def _lamina_steps(P, a_delay, a_lmc, X, Lc, start, Y):
+    """Rows ``n >= start`` of ``(T, N)`` arrays: ``X += a_delay (P[n] - X)``,
+    ``Lc += a_lmc (X - Lc)``, ``Y[n] = X - Lc``; ``X`` and ``Lc`` updated in place."""
+    T, N = P.shape
+    for n in range(start, T):
+        row, out = P[n], Y[n]
+        for i in range(N):
+            x = X[i] + a_delay * (row[i] - X[i])
+            c = Lc[i] + a_lmc * (x - Lc[i])
+            X[i], Lc[i] = x, c
+            out[i] = x - c
 
 
 def medulla_split(Y):
-    """Half-wave ON and OFF channels of the LMC output: ``(max(Y, 0), max(-Y, 0))``."""
-    Y = np.asarray(Y, dtype=np.float64)
-    return np.maximum(Y, 0.0), np.maximum(-Y, 0.0)
+    """Half-wave ON and OFF channels of the LMC output: ``(max(Y, 0), max(-Y, 0))``.
+
+    Both in one pass by :func:`_half_waves` (numpy's ``np.maximum`` twice and a negation would
+    make three passes and three arrays).
+    """
+    Y = np.ascontiguousarray(Y, dtype=np.float64)
+    on, off = np.empty(Y.shape), np.empty(Y.shape)
+    _half_waves(Y.reshape(-1), on.reshape(-1), off.reshape(-1))
+    return on, off
 
 
-def fdsr(v, a_fast, a_slow, zi=None, return_state=False):
+@numba.njit(cache=True)
+def _half_waves(y, on, off):
+    """``on = max(y, 0)``, ``off = max(-y, 0)`` over flat arrays."""
+    for n in range(len(y)):
+        on[n] = max(y[n], 0.0)
+        off[n] = max(-y[n], 0.0)
+
+
+def fdsr(v, a_fast, a_slow, zi=None, return_state=False, out=None):
     """Fast-depolarisation slow-repolarisation adaptation, returning ``f = max(v - S, 0)``.
 
     ``S[n] = S[n-1] + a_n (v[n] - S[n-1])`` with ``a_n = a_fast`` where ``v[n] > S[n-1]``,
     else ``a_slow``; ``S[0] = v[0]`` (so ``f[0] = 0``). Time on axis 0. ``zi`` is ``S`` of the
     frame before ``v[0]`` (a stream's previous chunk; ``None`` at the clip start); with
-    ``return_state`` also returns the last ``S``.
+    ``return_state`` also returns the last ``S``. ``out``: an array to write ``f`` into.
     """
     v = np.asarray(v, dtype=np.float64)
-    f = np.empty(v.shape)
+    f = _out(out, v.shape)
     if zi is None:
         S = v[0].copy()
         f[0] = 0.0
@@ -441,7 +490,7 @@ LI_KERNEL[tuple(zip(*LI_RING_CELLS))] = LI_RING
 LI_KERNEL.flags.writeable = False  # a shared constant: the integer model reads it too
 
 
-def _lateral_inhibition_5x5(f):
+def _lateral_inhibition_5x5(f, g):
     """:func:`lateral_inhibition` at ``s = 1``: ``g = max(conv2(f, LI_KERNEL), 0)`` per frame.
 
     Computed frame by frame as ``LI_CENTRE f + LI_RING (outer-ring sum)``, the ring from shifted
@@ -456,9 +505,7 @@ def _lateral_inhibition_5x5(f):
     :func:`_li_ring` with the same additions in the same order, so equal to the last bit, in one
     pass (issue #18): the convolution's sum up to floating-point rounding.
     """
-    f = np.asarray(f, dtype=np.float64)
     T, h, w = f.shape
-    g = np.empty((T, h, w))
     p = np.zeros((h + 4, w + 4))
     for t in range(T):
         p[2:h + 2, 2:w + 2] = f[t]
@@ -528,22 +575,22 @@ def _block_sums(f, s, pad):
     return B
 
 
-def lateral_inhibition(f, li_scale=1):
+def lateral_inhibition(f, li_scale=1, out=None):
     """``g = max(conv2(f, li_kernel(s)), 0)`` per frame, zero padding, anchored at :func:`li_anchor`.
 
     ``g[y, x] = sum K[i, j] f[y + i - a, x + j - a]`` (``K = li_kernel(s)``, ``a = li_anchor(s)``;
     the kernel is symmetric for odd ``s``, so this is also the convolution). Computed as
     ``s x s`` block sums of ``f``, of which the centre block counts twice and the 16 outer
-    blocks once, negatively.
+    blocks once, negatively. ``out``: an array to write ``g`` into.
     """
     f = np.asarray(f, dtype=np.float64)
     if f.ndim == 2:
-        return lateral_inhibition(f[None], li_scale)[0]
+        return lateral_inhibition(f[None], li_scale, out=None if out is None else _out(out, f.shape)[None])[0]
     s = li_scale
     if not _is_int(s) or s < 1:
         raise ParameterError(f"li_scale must be an integer >= 1, got {s!r}")
     if s == 1:
-        return _lateral_inhibition_5x5(f)
+        return _lateral_inhibition_5x5(f, _out(out, f.shape))
     T, H, W = f.shape
     c = li_anchor(s) - 2 * s          # the centre block starts c cells up and left of the pixel
     pad = 3 * s
@@ -557,36 +604,61 @@ def lateral_inhibition(f, li_scale=1):
     for bi, bj in LI_RING_CELLS:
         ring += block(bi, bj)
     g = LI_CENTRE * block(2, 2) + LI_RING * ring
-    return np.maximum(g, 0.0, out=g)
+    return np.maximum(g, 0.0, out=_out(out, f.shape))
 
 
-def lobula(g_on, g_off, a_lobula, polarity="dark", zi=None, return_state=False):
+def lobula(g_on, g_off, a_lobula, polarity="dark", zi=None, return_state=False, out=None):
     """Correlate one channel with the delayed other.
 
     ``"dark"``: ``g_on * LP(g_off, a_lobula)`` (a dark target's OFF leading edge, delayed, meets
     its ON trailing edge); ``"light"``: ``g_off * LP(g_on, a_lobula)``; ``"both"``: their sum.
     ``zi = (LP(g_on), LP(g_off))`` of the frame before (either may be None when its polarity
     does not use it; ``None`` at the clip start); with ``return_state`` also returns the last
-    frame's pair.
+    frame's pair. ``out``: an array to write the output into.
     """
     if polarity not in POLARITIES:
         raise ParameterError(f"polarity must be one of {POLARITIES}, got {polarity!r}")
     g_on = np.asarray(g_on, dtype=np.float64)
     g_off = np.asarray(g_off, dtype=np.float64)
     z_on, z_off = (None, None) if zi is None else zi
+    out = _out(out, g_on.shape)
+    # As numpy (the formula): d_off = lowpass(g_off, a_lobula, zi=z_off) and out = d_off * g_on
+    # ("dark"), d_on = lowpass(g_on, ...) and out = d_on * g_off ("light"), out = d_off * g_on +
+    # d_on * g_off ("both"). _correlate runs one lowpass and its product sample by sample with
+    # the same operations (equal to the last bit), keeping only the last frame of the lowpass.
     d_on = d_off = None
     if polarity != "light":
-        d_off = lowpass(g_off, a_lobula, zi=z_off)
+        d_off = _correlate(g_on, g_off, a_lobula, z_off, out, False)
     if polarity != "dark":
-        d_on = lowpass(g_on, a_lobula, zi=z_on)
-    state = tuple(None if d is None else d[-1].copy() for d in (d_on, d_off)) if return_state else None
-    if polarity == "dark":
-        out = d_off * g_on
-    elif polarity == "light":
-        out = d_on * g_off
+        d_on = _correlate(g_off, g_on, a_lobula, z_on, out, polarity == "both")
+    return (out, (d_on, d_off)) if return_state else out
+
+
+def _correlate(g, h, a, zi, out, add):
+    """``out (+)= g * LP(h, a)`` (``add``: accumulate); returns the last frame of ``LP(h, a)``."""
+    T = g.shape[0]
+    gf, hf = (np.ascontiguousarray(v).reshape(T, -1) for v in (g, h))
+    if zi is None:
+        d, start = hf[0].copy(), 1
     else:
-        out = d_off * g_on + d_on * g_off
-    return (out, state) if return_state else out
+        d, start = np.array(np.broadcast_to(np.asarray(zi, dtype=np.float64), g.shape[1:])).reshape(-1), 0
+    _correlate_steps(gf, hf, float(a), d, start, out.reshape(T, -1), add)
+    return d.reshape(g.shape[1:])
+
+
+@numba.njit(cache=True)
+def _correlate_steps(g, h, a, d, start, out, add):
+    """Rows of ``(T, N)`` arrays: ``d += a (h[n] - d)`` from row ``start`` (row 0 is ``d``
+    itself for ``start = 1``), ``out[n] = g[n] d`` or, with ``add``, ``out[n] += g[n] d``."""
+    T, N = g.shape
+    for n in range(T):
+        grow, hrow, o = g[n], h[n], out[n]
+        for i in range(N):
+            if n >= start:
+                d[i] = d[i] + a * (hrow[i] - d[i])
+            p = d[i] * grow[i]
+            o[i] = o[i] + p if add else p
+
 
 
 def peak_position(output_frame):
@@ -684,8 +756,7 @@ class ESTMDStepper:
         # outputs are exactly the whole chunk's): the stage intermediates of a few frames stay
         # in the processor's cache instead of being whole-chunk arrays (issue #18).
         for t0 in range(0, n, self.BLOCK):
-            for name, value in self._step(frames[t0:t0 + self.BLOCK]).items():
-                out[name][t0:t0 + self.BLOCK] = value
+            self._step(frames[t0:t0 + self.BLOCK], {name: a[t0:t0 + self.BLOCK] for name, a in out.items()})
         self.frames_in += n
         self.frames_out = self.frames_in
         return ESTMDResult(**out, params=p)
@@ -693,30 +764,31 @@ class ESTMDStepper:
     #: Frames per block of :meth:`process`; any value gives the same outputs.
     BLOCK = 2
 
-    def _step(self, frames):
-        """Every stage over one block of frames, the state carried; the stage outputs by name."""
+    def _step(self, frames, out):
+        """Every stage over one block of frames, the state carried; the stage outputs are written
+        into the arrays ``out`` holds under their :attr:`ESTMDResult.FIELDS` names."""
         p, a = self.params, self._alphas
         z = self._state or {}
         x = receptor_sampling(to_unit(frames), p.subsample)
         I = retina_blur(x, self._kernel)
-        P, z_adapt = photoreceptor(I, p, zi=z.get("adapt"), return_state=True)
-        Y, z_lamina = lamina(P, a["tau_delay"], a["tau_lmc"], zi=z.get("lamina"), return_state=True)
+        P, z_adapt = photoreceptor(I, p, zi=z.get("adapt"), return_state=True, out=out["photoreceptor"])
+        Y, z_lamina = lamina(P, a["tau_delay"], a["tau_lmc"], zi=z.get("lamina"), return_state=True, out=out["lmc"])
         on, off = medulla_split(Y)
-        f_on, z_on = fdsr(on, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_on"), return_state=True)
-        f_off, z_off = fdsr(off, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_off"), return_state=True)
+        f_on, z_on = fdsr(on, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_on"), return_state=True, out=out["f_on"])
+        f_off, z_off = fdsr(off, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_off"), return_state=True,
+                            out=out["f_off"])
         if p.lateral_inhibition == "kernel":
-            g_on = lateral_inhibition(f_on, p.li_scale)
-            g_off = lateral_inhibition(f_off, p.li_scale)
+            g_on = lateral_inhibition(f_on, p.li_scale, out=out["li_on"])
+            g_off = lateral_inhibition(f_off, p.li_scale, out=out["li_off"])
         else:
             U, V = velocity.motion_field(I, p.block, p.search, prev=z.get("retina"))
             w = velocity.velocity_difference(U, V, p.surround)
-            g_on = velocity.velocity_inhibition(f_on, w, p.k1, p.k2)
-            g_off = velocity.velocity_inhibition(f_off, w, p.k1, p.k2)
-        output, z_lobula = lobula(g_on, g_off, a["tau_lobula"], p.polarity, zi=z.get("lobula"), return_state=True)
+            g_on = out["li_on"][...] = velocity.velocity_inhibition(f_on, w, p.k1, p.k2)
+            g_off = out["li_off"][...] = velocity.velocity_inhibition(f_off, w, p.k1, p.k2)
+        _, z_lobula = lobula(g_on, g_off, a["tau_lobula"], p.polarity, zi=z.get("lobula"), return_state=True,
+                             out=out["output"])
         self._state = {"adapt": z_adapt, "lamina": z_lamina, "fdsr_on": z_on, "fdsr_off": z_off,
                        "lobula": z_lobula, "retina": I[-1].copy()}
-        return {"photoreceptor": P, "lmc": Y, "f_on": f_on, "f_off": f_off, "li_on": g_on, "li_off": g_off,
-                "output": output}
 
     def flush(self):
         """End of the clip; the ESTMD holds no frame back, so the result is empty."""
