@@ -308,8 +308,10 @@ def _conv2(x, kernel):
             out += k[i, j] * p[:, i:i + h, j:j + w]
 
     run by :func:`_conv2_taps`, which adds the same products in the same order (equal to the
-    last bit) row by row, so the sums stay in the processor's cache (issue #18). The sum of
-    ``scipy.ndimage.convolve`` up to floating-point rounding.
+    last bit) row by row, so the sums stay in the processor's cache, or for a 3x3 kernel (the
+    defaults' and :meth:`ESTMDParams.for_target`'s) by :func:`_conv3x3`, which keeps each sum
+    in a register (a zero weight's product, ``+0.0``, changes no sum of these non-negative
+    samples); issue #18. The sum of ``scipy.ndimage.convolve`` up to floating-point rounding.
     """
     kernel = np.asarray(kernel, dtype=np.float64)[::-1, ::-1]  # convolution: the kernel flipped
     x = np.asarray(x, dtype=np.float64)
@@ -324,7 +326,10 @@ def _conv2(x, kernel):
     pad = np.zeros((h + kh - 1, w + kw - 1))
     for t in range(T):
         pad[cy:cy + h, cx:cx + w] = x[t]
-        _conv2_taps(pad, ti, tj, tk, out[t])
+        if kernel.shape == (3, 3):
+            _conv3x3(pad, kernel, out[t])
+        else:
+            _conv2_taps(pad, ti, tj, tk, out[t])
     return out
 
 
@@ -341,6 +346,28 @@ def _conv2_taps(pad, ti, tj, tk, out):
             for x in range(w):
                 acc[x] += k * src[x]
         out[y] = acc
+
+
+@numba.njit(cache=True)
+def _conv3x3(pad, k, out):
+    """``out[y, x] = 0 + sum k[i, j] pad[y + i, x + j]``, the nine products added in raster order."""
+    h, w = out.shape
+    k00, k01, k02, k10, k11, k12, k20, k21, k22 = (k[0, 0], k[0, 1], k[0, 2], k[1, 0], k[1, 1], k[1, 2],
+                                                   k[2, 0], k[2, 1], k[2, 2])
+    for y in range(h):
+        a, b, c, o = pad[y], pad[y + 1], pad[y + 2], out[y]
+        for x in range(w):
+            s = 0.0
+            s += k00 * a[x]
+            s += k01 * a[x + 1]
+            s += k02 * a[x + 2]
+            s += k10 * b[x]
+            s += k11 * b[x + 1]
+            s += k12 * b[x + 2]
+            s += k20 * c[x]
+            s += k21 * c[x + 1]
+            s += k22 * c[x + 2]
+            o[x] = s
 
 
 def retina_blur(x, kernel):
@@ -502,8 +529,8 @@ def _lateral_inhibition_5x5(f, g):
         g = max(LI_CENTRE * f + LI_RING * ring, 0)
 
     (rows ``y - 2`` and ``y + 2`` five wide, columns ``x - 2`` and ``x + 2`` three high), run by
-    :func:`_li_ring` with the same additions in the same order, so equal to the last bit, in one
-    pass (issue #18): the convolution's sum up to floating-point rounding.
+    :func:`_li_ring` with the same additions in the same order, so equal to the last bit, row by
+    row in the cache (issue #18): the convolution's sum up to floating-point rounding.
     """
     T, h, w = f.shape
     p = np.zeros((h + 4, w + 4))
@@ -517,16 +544,19 @@ def _lateral_inhibition_5x5(f, g):
 def _li_ring(p, centre, ring_weight, g):
     """``g = max(centre f + ring_weight ring, 0)`` of the frame ``f`` zero-padded by 2 in ``p``."""
     h, w = g.shape
-    for y in range(h):
-        top, bot = p[y], p[y + 4]
-        up, mid, down = p[y + 1], p[y + 2], p[y + 3]
-        out = g[y]
+    rows5 = np.empty((h + 4, w))
+    for r in range(h + 4):
+        src, o = p[r], rows5[r]
         for x in range(w):
-            row_top = top[x] + top[x + 1] + top[x + 2] + top[x + 3] + top[x + 4]
-            row_bot = bot[x] + bot[x + 1] + bot[x + 2] + bot[x + 3] + bot[x + 4]
-            col_l = up[x] + mid[x] + down[x]
-            col_r = up[x + 4] + mid[x + 4] + down[x + 4]
-            ring = row_top + row_bot + col_l + col_r
+            o[x] = src[x] + src[x + 1] + src[x + 2] + src[x + 3] + src[x + 4]
+    cols3 = np.empty(w + 4)
+    for y in range(h):
+        up, mid, down = p[y + 1], p[y + 2], p[y + 3]
+        for c in range(w + 4):
+            cols3[c] = up[c] + mid[c] + down[c]
+        top, bot, out = rows5[y], rows5[y + 4], g[y]
+        for x in range(w):
+            ring = top[x] + bot[x] + cols3[x] + cols3[x + 4]
             out[x] = max(mid[x + 2] * centre + ring * ring_weight, 0.0)
 
 
