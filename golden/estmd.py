@@ -785,14 +785,16 @@ class ESTMDStepper:
         # Block by block, the state carried from block to block as from chunk to chunk (so the
         # outputs are exactly the whole chunk's): the stage intermediates of a few frames stay
         # in the processor's cache instead of being whole-chunk arrays (issue #18).
-        for t0 in range(0, n, self.BLOCK):
-            self._step(frames[t0:t0 + self.BLOCK], {name: a[t0:t0 + self.BLOCK] for name, a in out.items()})
+        block = max(1, self.BLOCK_SAMPLES // (h * w))
+        for t0 in range(0, n, block):
+            self._step(frames[t0:t0 + block], {name: a[t0:t0 + block] for name, a in out.items()})
         self.frames_in += n
         self.frames_out = self.frames_in
         return ESTMDResult(**out, params=p)
 
-    #: Frames per block of :meth:`process`; any value gives the same outputs.
-    BLOCK = 2
+    #: Receptor samples per block of :meth:`process` (whole frames, at least one): 2 MB per
+    #: float64 array, two frames of 480x270. Any value gives the same outputs.
+    BLOCK_SAMPLES = 2 ** 18
 
     def _step(self, frames, out):
         """Every stage over one block of frames, the state carried; the stage outputs are written

@@ -627,3 +627,62 @@ def test_estmd_output_is_pinned_to_1e12_of_its_recorded_values():
             scale = np.abs(ref).max()
             assert scale > 0, name
             assert np.abs(getattr(got, name) - ref).max() <= 1e-12 * scale, (polarity, name)
+
+
+@settings(max_examples=20, deadline=None)
+@given(options=st.sampled_from(_STREAM_OPTIONS), seed=st.integers(0, 2 ** 16),
+       frames_per_block=st.integers(1, 6))
+def test_stepper_blocks_of_any_size_give_the_same_outputs(options, seed, frames_per_block):
+    # process() runs its chunk block by block (ESTMDStepper.BLOCK_SAMPLES); the blocks carry the
+    # state as chunks do, so any block size gives the one-block result to the last bit.
+    rng = np.random.default_rng(seed)
+    clip = rng.integers(0, 256, (11, 12, 14), dtype=np.uint8)
+    clip[:, 4:7, 3 + np.arange(11) % 8] = 10
+    params = ESTMDParams(**options)
+    whole = estmd(clip, params)            # 12 x 14 frames: the whole clip in one block
+    stepper = ESTMDStepper(params)
+    stepper.BLOCK_SAMPLES = frames_per_block * (12 // params.subsample) * (14 // params.subsample)
+    got = stepper.process(clip)
+    for name in ESTMDResult.FIELDS:
+        np.testing.assert_array_equal(getattr(got, name), getattr(whole, name), err_msg=f"{options} {name}")
+
+
+def test_stages_write_into_out():
+    from golden.estmd import lamina, lateral_inhibition, lobula, photoreceptor
+
+    rng = np.random.default_rng(4)
+    I = rng.random((5, 6, 7))
+    p = ESTMDParams()
+    a = p.alphas()
+    f = rng.random((5, 6, 7))
+    cases = [
+        (lambda out: photoreceptor(I, p, out=out), lambda: photoreceptor(I, p)),
+        (lambda out: lamina(I, a["tau_delay"], a["tau_lmc"], out=out), lambda: lamina(I, a["tau_delay"], a["tau_lmc"])),
+        (lambda out: fdsr(f, a["tau_fast"], a["tau_slow"], out=out), lambda: fdsr(f, a["tau_fast"], a["tau_slow"])),
+        (lambda out: lateral_inhibition(f, 1, out=out), lambda: lateral_inhibition(f, 1)),
+        (lambda out: lateral_inhibition(f, 2, out=out), lambda: lateral_inhibition(f, 2)),
+        (lambda out: lobula(f, I, 0.5, "both", out=out), lambda: lobula(f, I, 0.5, "both")),
+    ]
+    for with_out, plain in cases:
+        out = np.full(I.shape, np.nan)
+        assert with_out(out) is out
+        np.testing.assert_array_equal(out, plain())
+    g = np.empty((6, 7))
+    assert np.shares_memory(lateral_inhibition(f[0], out=g), g)  # a 2-D frame
+    np.testing.assert_array_equal(g, lateral_inhibition(f[0]))
+    for bad in (np.empty((5, 6, 8)), np.empty((5, 6, 7), np.float32), np.empty((5, 7, 6)).transpose(0, 2, 1)):
+        with pytest.raises(ParameterError, match="out must be"):
+            fdsr(f, 0.5, 0.1, out=bad)
+
+
+def test_blur_kernel_paths_agree():
+    # 3x3 kernels have their own kernel (_conv3x3), others the general tap loop: both add the
+    # same products in raster order, a zero weight adding +0.0
+    rng = np.random.default_rng(5)
+    x = rng.random((2, 7, 9))
+    k = rng.random((3, 3))
+    k[0, 2] = 0.0
+    k5 = np.zeros((5, 5))
+    k5[1:4, 1:4] = k
+    np.testing.assert_array_equal(retina_blur(x, k), retina_blur(x, k5))
+    np.testing.assert_allclose(retina_blur(x, k), ref_conv2(x, k), rtol=1e-13, atol=1e-15)
