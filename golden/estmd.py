@@ -785,7 +785,7 @@ class ESTMDStepper:
         # Block by block, the state carried from block to block as from chunk to chunk (so the
         # outputs are exactly the whole chunk's): the stage intermediates of a few frames stay
         # in the processor's cache instead of being whole-chunk arrays (issue #18).
-        block = max(1, self.BLOCK_SAMPLES // (h * w))
+        block = max(1, self.BLOCK_SAMPLES // max(1, h * w))  # (receptor_sampling names a 0-receptor frame)
         for t0 in range(0, n, block):
             self._step(frames[t0:t0 + block], {name: a[t0:t0 + block] for name, a in out.items()})
         self.frames_in += n
