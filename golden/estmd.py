@@ -61,6 +61,12 @@ def _out(out, shape):
     return out
 
 
+def _frame_state(zi, shape):
+    """A new C-contiguous float64 array of one frame's ``shape`` holding the state ``zi``
+    (broadcast), for a kernel to update in place."""
+    return np.array(np.broadcast_to(np.asarray(zi, dtype=np.float64), shape))
+
+
 @dataclasses.dataclass(frozen=True)
 class ESTMDParams:
     """Parameters of the ESTMD (SPEC section 3). Time constants in ms, sizes in pixels.
@@ -310,8 +316,8 @@ def _conv2(x, kernel):
     run by :func:`_conv2_taps`, which adds the same products in the same order (equal to the
     last bit) row by row, so the sums stay in the processor's cache, or for a 3x3 kernel (the
     defaults' and :meth:`ESTMDParams.for_target`'s) by :func:`_conv3x3`, which keeps each sum
-    in a register (a zero weight's product, ``+0.0``, changes no sum of these non-negative
-    samples); issue #18. The sum of ``scipy.ndimage.convolve`` up to floating-point rounding.
+    in a register (adding a zero weight's product, a zero, changes no finite sum but for the
+    sign of a zero); issue #18. The sum of ``scipy.ndimage.convolve`` up to floating-point rounding.
     """
     kernel = np.asarray(kernel, dtype=np.float64)[::-1, ::-1]  # convolution: the kernel flipped
     x = np.asarray(x, dtype=np.float64)
@@ -419,7 +425,7 @@ def lamina(P, a_delay, a_lmc, zi=None, return_state=False, out=None):
         X, Lc, start = P[0].copy(), P[0].copy(), 1
         Y[0] = 0.0  # X[0] - Lc[0] with X[0] = Lc[0] = P[0]
     else:
-        (X, Lc), start = (np.array(np.broadcast_to(np.asarray(z, dtype=np.float64), P.shape[1:])) for z in zi), 0
+        X, Lc, start = _frame_state(zi[0], P.shape[1:]), _frame_state(zi[1], P.shape[1:]), 0
     _lamina_steps(np.ascontiguousarray(P).reshape(T, -1), float(a_delay), float(a_lmc), X.reshape(-1),
                   Lc.reshape(-1), start, Y.reshape(T, -1))
     return (Y, (X, Lc)) if return_state else Y
@@ -474,9 +480,7 @@ def fdsr(v, a_fast, a_slow, zi=None, return_state=False, out=None):
         f[0] = 0.0
         start = 1
     else:
-        S = np.array(zi, dtype=np.float64)
-        if S.shape != v.shape[1:]:
-            S = np.array(np.broadcast_to(S, v.shape[1:]))
+        S = _frame_state(zi, v.shape[1:])
         start = 0
     # As numpy over whole frames (the formula):
     #     for n in range(start, len(v)):
@@ -671,7 +675,7 @@ def _correlate(g, h, a, zi, out, add):
     if zi is None:
         d, start = hf[0].copy(), 1
     else:
-        d, start = np.array(np.broadcast_to(np.asarray(zi, dtype=np.float64), g.shape[1:])).reshape(-1), 0
+        d, start = _frame_state(zi, g.shape[1:]).reshape(-1), 0
     _correlate_steps(gf, hf, float(a), d, start, out.reshape(T, -1), add)
     return d.reshape(g.shape[1:])
 
@@ -688,8 +692,6 @@ def _correlate_steps(g, h, a, d, start, out, add):
                 d[i] = d[i] + a * (hrow[i] - d[i])
             p = d[i] * grow[i]
             o[i] = o[i] + p if add else p
-
-
 
 def peak_position(output_frame):
     """``(y, x)`` of the maximum of one output frame; ties go to the first in raster order."""
