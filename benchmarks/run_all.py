@@ -108,7 +108,6 @@ def cases(T, H, W, n_threads):
         out.append((f"integer pixelEMD, noise (worst case), {n_threads} cores", p_ref,
                     many(lambda: fixedpoint.pixel_emd(noise, pcfg))))
     # JIT compile (or load from the cache) before timing
-    golden.estmd(noise[:3, :16, :16], ep)
     fixedpoint.estmd(noise[:3, :16, :16], ecfg)
     fixedpoint.estmd(noise[:3, :16, :16], ecfg, outputs=("output",))
     fixedpoint.pixel_emd(noise[:3, :16, :16], pcfg)

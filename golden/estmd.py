@@ -794,9 +794,10 @@ class ESTMDStepper:
         self.frames_out = self.frames_in
         return ESTMDResult(**out, params=p)
 
-    #: Receptor samples per block of :meth:`process` (whole frames, at least one): 2 MB per
-    #: float64 array, two frames of 480x270. Any value gives the same outputs.
-    BLOCK_SAMPLES = 2 ** 18
+    #: Receptor samples per block of :meth:`process` (whole frames, at least one): 4 MB per
+    #: float64 array, four frames of 480x270 (measured best of 1-12 there). Any value gives
+    #: the same outputs.
+    BLOCK_SAMPLES = 2 ** 19
 
     def _step(self, frames, out):
         """Every stage over one block of frames, the state carried; the stage outputs are written
