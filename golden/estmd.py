@@ -18,6 +18,7 @@ gains there.
 import dataclasses
 import math
 
+import numba
 import numpy as np
 
 from emdfx_base.clip import check_clip, check_params, to_unit
@@ -45,6 +46,25 @@ def _is_int(n):
 
 def _is_real(x):
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+
+
+def _out(out, shape):
+    """A stage's result array: ``out`` (a C-contiguous float64 array of ``shape``, written as a
+    ufunc's ``out`` is) or, when None, a new one."""
+    shape = tuple(shape)
+    if out is None:
+        return np.empty(shape)
+    if not (isinstance(out, np.ndarray) and out.shape == shape and out.dtype == np.float64
+            and out.flags.c_contiguous):
+        raise ParameterError(f"out must be a C-contiguous float64 array of shape {shape}, got "
+                             f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
+    return out
+
+
+def _frame_state(zi, shape):
+    """A new C-contiguous float64 array of one frame's ``shape`` holding the state ``zi``
+    (broadcast), for a kernel to update in place."""
+    return np.array(np.broadcast_to(np.asarray(zi, dtype=np.float64), shape))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -284,31 +304,76 @@ def gaussian_kernel(blur_size=3, blur_sigma=1.0):
     return g / g.sum()
 
 
-def _conv2(x, kernel, block=1):
+def _conv2(x, kernel):
     """2-D 'same' convolution of every frame of ``x`` with ``kernel``, zero padding.
 
-    By shifted multiply-adds over the zero-padded frames (zero weights skipped), ``block``
-    frames at a time so that the work stays in the processor's cache: the sum of
-    ``scipy.ndimage.convolve`` up to floating-point rounding (equal on the pinned clip), about
-    twice as fast at 480x270 (ndimage's 3x3 took 2.5 ms a frame).
+    As numpy over the zero-padded frames ``p`` (the formula; zero weights skipped)::
+
+        out = zeros((T, h, w))
+        for i, j in taps of the flipped kernel, in raster order:
+            out += k[i, j] * p[:, i:i + h, j:j + w]
+
+    run by :func:`_conv2_taps`, which adds the same products in the same order (equal to the
+    last bit) row by row, so the sums stay in the processor's cache, or for a 3x3 kernel (the
+    defaults' and :meth:`ESTMDParams.for_target`'s) by :func:`_conv3x3`, which keeps each sum
+    in a register (adding a zero weight's product, a zero, changes no finite sum but for the
+    sign of a zero); issue #18. The sum of ``scipy.ndimage.convolve`` up to floating-point rounding.
     """
     kernel = np.asarray(kernel, dtype=np.float64)[::-1, ::-1]  # convolution: the kernel flipped
     x = np.asarray(x, dtype=np.float64)
     T, h, w = x.shape
     kh, kw = kernel.shape
     cy, cx = kh // 2, kw // 2
-    out = np.zeros((T, h, w))
-    pad = np.zeros((min(block, T), h + kh - 1, w + kw - 1))
-    tmp = np.empty((min(block, T), h, w))
     taps = [(i, j, kernel[i, j]) for i in range(kh) for j in range(kw) if kernel[i, j] != 0]
-    for t0 in range(0, T, block):
-        n = min(block, T - t0)
-        p, o, s = pad[:n], out[t0:t0 + n], tmp[:n]
-        p[:, cy:cy + h, cx:cx + w] = x[t0:t0 + n]
-        for i, j, k in taps:
-            np.multiply(p[:, i:i + h, j:j + w], k, out=s)
-            o += s
+    ti = np.array([t[0] for t in taps], dtype=np.int64)
+    tj = np.array([t[1] for t in taps], dtype=np.int64)
+    tk = np.array([t[2] for t in taps], dtype=np.float64)
+    out = np.empty((T, h, w))
+    pad = np.zeros((h + kh - 1, w + kw - 1))
+    for t in range(T):
+        pad[cy:cy + h, cx:cx + w] = x[t]
+        if kernel.shape == (3, 3):
+            _conv3x3(pad, kernel, out[t])
+        else:
+            _conv2_taps(pad, ti, tj, tk, out[t])
     return out
+
+
+@numba.njit(cache=True)
+def _conv2_taps(pad, ti, tj, tk, out):
+    """``out[y, x] = 0 + sum_n tk[n] pad[y + ti[n], x + tj[n]]``, the taps added in order."""
+    h, w = out.shape
+    acc = np.empty(w)
+    for y in range(h):
+        acc[:] = 0.0
+        for n in range(len(tk)):
+            src = pad[y + ti[n], tj[n]:tj[n] + w]
+            k = tk[n]
+            for x in range(w):
+                acc[x] += k * src[x]
+        out[y] = acc
+
+
+@numba.njit(cache=True)
+def _conv3x3(pad, k, out):
+    """``out[y, x] = 0 + sum k[i, j] pad[y + i, x + j]``, the nine products added in raster order."""
+    h, w = out.shape
+    k00, k01, k02, k10, k11, k12, k20, k21, k22 = (k[0, 0], k[0, 1], k[0, 2], k[1, 0], k[1, 1], k[1, 2],
+                                                   k[2, 0], k[2, 1], k[2, 2])
+    for y in range(h):
+        a, b, c, o = pad[y], pad[y + 1], pad[y + 2], out[y]
+        for x in range(w):
+            s = 0.0
+            s += k00 * a[x]
+            s += k01 * a[x + 1]
+            s += k02 * a[x + 2]
+            s += k10 * b[x]
+            s += k11 * b[x + 1]
+            s += k12 * b[x + 2]
+            s += k20 * c[x]
+            s += k21 * c[x + 1]
+            s += k22 * c[x + 2]
+            o[x] = s
 
 
 def retina_blur(x, kernel):
@@ -316,68 +381,130 @@ def retina_blur(x, kernel):
     return _conv2(x, kernel)
 
 
-def photoreceptor(I, params, zi=None, return_state=False):
+def photoreceptor(I, params, zi=None, return_state=False, out=None):
     """Lipetz transform with adaptation: ``P = I^u / (I^u + L^u)``, ``L = LP(I, tau_adapt)``.
 
     ``P = 0.5`` where ``I = L = 0`` (the limit along ``I = L``), so a black start stays defined.
     ``zi`` is the adaptation state ``L`` of the frame before ``I[0]`` (a stream's previous
     chunk; ``None`` at the clip start); with ``return_state`` the last frame's ``L`` is returned
-    too, as ``(P, L_last)``.
+    too, as ``(P, L_last)``. ``out``: an array to write ``P`` into (see ``_out``).
     """
     I = np.asarray(I, dtype=np.float64)
     L = lowpass(I, alpha(params.tau_adapt, params.fps), zi=zi)
     state = L[-1].copy() if return_state else None
-    # In place: these are whole-clip arrays, and allocation dominates at video sizes.
-    P = I ** params.u
+    # P = I**u / (I**u + L**u), 0.5 where the denominator is 0; the powers by numpy (its
+    # vectorised pow), the sum and quotient in place: these are whole-chunk arrays.
+    P = np.power(I, params.u, out=_out(out, I.shape))
     den = np.power(L, params.u, out=L)
-    den += P
-    dark = den == 0
-    np.divide(P, den, out=P, where=~dark)
-    P[dark] = 0.5
+    _lipetz(P.reshape(-1), den.reshape(-1), P.reshape(-1))
     return (P, state) if return_state else P
 
 
-def lamina(P, a_delay, a_lmc, zi=None, return_state=False):
+@numba.njit(cache=True)
+def _lipetz(iu, lu, out):
+    """``out = iu / (iu + lu)``, 0.5 where ``iu + lu == 0``, over flat arrays (``out`` may be ``iu``)."""
+    for n in range(len(lu)):
+        den = iu[n] + lu[n]
+        out[n] = iu[n] / den if den != 0 else 0.5
+
+
+def lamina(P, a_delay, a_lmc, zi=None, return_state=False, out=None):
     """LMC output ``Y = X - LP(X, a_lmc)`` with the delayed photoreceptor ``X = LP(P, a_delay)``.
 
     ``zi = (X, Lc)`` of the frame before ``P[0]`` (``None`` at the clip start); with
-    ``return_state`` also returns the last frame's ``(X, Lc)``.
+    ``return_state`` also returns the last frame's ``(X, Lc)``. ``out``: an array to write ``Y``
+    into.
     """
-    zx, zc = (None, None) if zi is None else zi
-    X = lowpass(P, a_delay, zi=zx)
-    Lc = lowpass(X, a_lmc, zi=zc)
-    state = (X[-1].copy(), Lc[-1].copy()) if return_state else None
-    Y = np.subtract(X, Lc, out=Lc)
-    return (Y, state) if return_state else Y
+    P = np.asarray(P, dtype=np.float64)
+    Y = _out(out, P.shape)
+    # As numpy (the formula): X = lowpass(P, a_delay, zi=zx); Lc = lowpass(X, a_lmc, zi=zc);
+    # Y = X - Lc. _lamina_steps runs both recursions sample by sample with the same operations
+    # (equal to the last bit), keeping only the last frame's X and Lc, not whole arrays of them.
+    T = P.shape[0]
+    if zi is None:
+        X, Lc, start = P[0].copy(), P[0].copy(), 1
+        Y[0] = 0.0  # X[0] - Lc[0] with X[0] = Lc[0] = P[0]
+    else:
+        X, Lc, start = _frame_state(zi[0], P.shape[1:]), _frame_state(zi[1], P.shape[1:]), 0
+    _lamina_steps(np.ascontiguousarray(P).reshape(T, -1), float(a_delay), float(a_lmc), X.reshape(-1),
+                  Lc.reshape(-1), start, Y.reshape(T, -1))
+    return (Y, (X, Lc)) if return_state else Y
+
+
+@numba.njit(cache=True)
+def _lamina_steps(P, a_delay, a_lmc, X, Lc, start, Y):
+    """Rows ``n >= start`` of ``(T, N)`` arrays: ``X += a_delay (P[n] - X)``,
+    ``Lc += a_lmc (X - Lc)``, ``Y[n] = X - Lc``; ``X`` and ``Lc`` updated in place."""
+    T, N = P.shape
+    for n in range(start, T):
+        row, out = P[n], Y[n]
+        for i in range(N):
+            x = X[i] + a_delay * (row[i] - X[i])
+            c = Lc[i] + a_lmc * (x - Lc[i])
+            X[i], Lc[i] = x, c
+            out[i] = x - c
 
 
 def medulla_split(Y):
-    """Half-wave ON and OFF channels of the LMC output: ``(max(Y, 0), max(-Y, 0))``."""
-    Y = np.asarray(Y, dtype=np.float64)
-    return np.maximum(Y, 0.0), np.maximum(-Y, 0.0)
+    """Half-wave ON and OFF channels of the LMC output: ``(max(Y, 0), max(-Y, 0))``.
+
+    Both in one pass by :func:`_half_waves` (numpy's ``np.maximum`` twice and a negation would
+    make three passes and three arrays).
+    """
+    Y = np.ascontiguousarray(Y, dtype=np.float64)
+    on, off = np.empty(Y.shape), np.empty(Y.shape)
+    _half_waves(Y.reshape(-1), on.reshape(-1), off.reshape(-1))
+    return on, off
 
 
-def fdsr(v, a_fast, a_slow, zi=None, return_state=False):
+@numba.njit(cache=True)
+def _half_waves(y, on, off):
+    """``on = max(y, 0)``, ``off = max(-y, 0)`` over flat arrays."""
+    for n in range(len(y)):
+        on[n] = max(y[n], 0.0)
+        off[n] = max(-y[n], 0.0)
+
+
+def fdsr(v, a_fast, a_slow, zi=None, return_state=False, out=None):
     """Fast-depolarisation slow-repolarisation adaptation, returning ``f = max(v - S, 0)``.
 
     ``S[n] = S[n-1] + a_n (v[n] - S[n-1])`` with ``a_n = a_fast`` where ``v[n] > S[n-1]``,
     else ``a_slow``; ``S[0] = v[0]`` (so ``f[0] = 0``). Time on axis 0. ``zi`` is ``S`` of the
     frame before ``v[0]`` (a stream's previous chunk; ``None`` at the clip start); with
-    ``return_state`` also returns the last ``S``.
+    ``return_state`` also returns the last ``S``. ``out``: an array to write ``f`` into.
     """
     v = np.asarray(v, dtype=np.float64)
-    f = np.zeros_like(v)
+    f = _out(out, v.shape)
     if zi is None:
         S = v[0].copy()
+        f[0] = 0.0
         start = 1
     else:
-        S = np.array(zi, dtype=np.float64)
+        S = _frame_state(zi, v.shape[1:])
         start = 0
-    for n in range(start, v.shape[0]):
-        d = v[n] - S
-        S += np.where(d > 0, a_fast, a_slow) * d
-        np.maximum(v[n] - S, 0.0, out=f[n])
+    # As numpy over whole frames (the formula):
+    #     for n in range(start, len(v)):
+    #         d = v[n] - S
+    #         S += np.where(d > 0, a_fast, a_slow) * d
+    #         f[n] = np.maximum(v[n] - S, 0.0)
+    # run by _fdsr_steps with the same IEEE operations per sample (equal to the last bit), in
+    # one pass and without the np.where temporaries (issue #18).
+    T = v.shape[0]
+    _fdsr_steps(np.ascontiguousarray(v).reshape(T, -1), float(a_fast), float(a_slow), S.reshape(-1), start,
+                f.reshape(T, -1))
     return (f, S) if return_state else f
+
+
+@numba.njit(cache=True)
+def _fdsr_steps(v, a_fast, a_slow, S, start, f):
+    """The FDSR recursion over rows ``n >= start`` of ``(T, N)`` arrays, ``S`` updated in place."""
+    T, N = v.shape
+    for n in range(start, T):
+        row, out = v[n], f[n]
+        for i in range(N):
+            d = row[i] - S[i]
+            S[i] += (a_fast if d > 0 else a_slow) * d
+            out[i] = max(row[i] - S[i], 0.0)
 
 
 # Medulla lateral inhibition: centre 2, the eight inner neighbours 0, the outer ring -1. The
@@ -394,35 +521,47 @@ LI_KERNEL[tuple(zip(*LI_RING_CELLS))] = LI_RING
 LI_KERNEL.flags.writeable = False  # a shared constant: the integer model reads it too
 
 
-def _lateral_inhibition_5x5(f):
+def _lateral_inhibition_5x5(f, g):
     """:func:`lateral_inhibition` at ``s = 1``: ``g = max(conv2(f, LI_KERNEL), 0)`` per frame.
 
     Computed frame by frame as ``LI_CENTRE f + LI_RING (outer-ring sum)``, the ring from shifted
-    slices (rows ``y - 2`` and ``y + 2`` five wide, columns ``x - 2`` and ``x + 2`` three high):
-    the convolution's sum up to floating-point rounding, in a few passes over a frame.
+    slices of the zero-padded frame ``p`` (the formula, as numpy)::
+
+        rows5 = p[:, 0:w] + p[:, 1:w + 1] + p[:, 2:w + 2] + p[:, 3:w + 3] + p[:, 4:w + 4]
+        cols3 = p[1:h + 1] + p[2:h + 2] + p[3:h + 3]
+        ring = rows5[0:h] + rows5[4:h + 4] + cols3[:, 0:w] + cols3[:, 4:w + 4]
+        g = max(LI_CENTRE * f + LI_RING * ring, 0)
+
+    (rows ``y - 2`` and ``y + 2`` five wide, columns ``x - 2`` and ``x + 2`` three high), run by
+    :func:`_li_ring` with the same additions in the same order, so equal to the last bit, row by
+    row in the cache (issue #18): the convolution's sum up to floating-point rounding.
     """
-    f = np.asarray(f, dtype=np.float64)
     T, h, w = f.shape
-    g = np.empty((T, h, w))
     p = np.zeros((h + 4, w + 4))
-    rows5 = np.empty((h + 4, w))
-    cols3 = np.empty((h, w + 4))
-    ring = np.empty((h, w))
     for t in range(T):
         p[2:h + 2, 2:w + 2] = f[t]
-        np.add(p[:, 0:w], p[:, 1:w + 1], out=rows5)  # five wide, along each padded row
-        rows5 += p[:, 2:w + 2]
-        rows5 += p[:, 3:w + 3]
-        rows5 += p[:, 4:w + 4]
-        np.add(p[1:h + 1], p[2:h + 2], out=cols3)    # three high, along each padded column
-        cols3 += p[3:h + 3]
-        np.add(rows5[0:h], rows5[4:h + 4], out=ring)
-        ring += cols3[:, 0:w]
-        ring += cols3[:, 4:w + 4]
-        ring *= LI_RING
-        np.multiply(f[t], LI_CENTRE, out=g[t])
-        g[t] += ring
-    return np.maximum(g, 0.0, out=g)
+        _li_ring(p, float(LI_CENTRE), float(LI_RING), g[t])
+    return g
+
+
+@numba.njit(cache=True)
+def _li_ring(p, centre, ring_weight, g):
+    """``g = max(centre f + ring_weight ring, 0)`` of the frame ``f`` zero-padded by 2 in ``p``."""
+    h, w = g.shape
+    rows5 = np.empty((h + 4, w))
+    for r in range(h + 4):
+        src, o = p[r], rows5[r]
+        for x in range(w):
+            o[x] = src[x] + src[x + 1] + src[x + 2] + src[x + 3] + src[x + 4]
+    cols3 = np.empty(w + 4)
+    for y in range(h):
+        up, mid, down = p[y + 1], p[y + 2], p[y + 3]
+        for c in range(w + 4):
+            cols3[c] = up[c] + mid[c] + down[c]
+        top, bot, out = rows5[y], rows5[y + 4], g[y]
+        for x in range(w):
+            ring = top[x] + bot[x] + cols3[x] + cols3[x + 4]
+            out[x] = max(mid[x + 2] * centre + ring * ring_weight, 0.0)
 
 
 MAX_LI_SCALE = 16
@@ -470,22 +609,22 @@ def _block_sums(f, s, pad):
     return B
 
 
-def lateral_inhibition(f, li_scale=1):
+def lateral_inhibition(f, li_scale=1, out=None):
     """``g = max(conv2(f, li_kernel(s)), 0)`` per frame, zero padding, anchored at :func:`li_anchor`.
 
     ``g[y, x] = sum K[i, j] f[y + i - a, x + j - a]`` (``K = li_kernel(s)``, ``a = li_anchor(s)``;
     the kernel is symmetric for odd ``s``, so this is also the convolution). Computed as
     ``s x s`` block sums of ``f``, of which the centre block counts twice and the 16 outer
-    blocks once, negatively.
+    blocks once, negatively. ``out``: an array to write ``g`` into.
     """
     f = np.asarray(f, dtype=np.float64)
     if f.ndim == 2:
-        return lateral_inhibition(f[None], li_scale)[0]
+        return lateral_inhibition(f[None], li_scale, out=None if out is None else _out(out, f.shape)[None])[0]
     s = li_scale
     if not _is_int(s) or s < 1:
         raise ParameterError(f"li_scale must be an integer >= 1, got {s!r}")
     if s == 1:
-        return _lateral_inhibition_5x5(f)
+        return _lateral_inhibition_5x5(f, _out(out, f.shape))
     T, H, W = f.shape
     c = li_anchor(s) - 2 * s          # the centre block starts c cells up and left of the pixel
     pad = 3 * s
@@ -499,37 +638,60 @@ def lateral_inhibition(f, li_scale=1):
     for bi, bj in LI_RING_CELLS:
         ring += block(bi, bj)
     g = LI_CENTRE * block(2, 2) + LI_RING * ring
-    return np.maximum(g, 0.0, out=g)
+    return np.maximum(g, 0.0, out=_out(out, f.shape))
 
 
-def lobula(g_on, g_off, a_lobula, polarity="dark", zi=None, return_state=False):
+def lobula(g_on, g_off, a_lobula, polarity="dark", zi=None, return_state=False, out=None):
     """Correlate one channel with the delayed other.
 
     ``"dark"``: ``g_on * LP(g_off, a_lobula)`` (a dark target's OFF leading edge, delayed, meets
     its ON trailing edge); ``"light"``: ``g_off * LP(g_on, a_lobula)``; ``"both"``: their sum.
     ``zi = (LP(g_on), LP(g_off))`` of the frame before (either may be None when its polarity
     does not use it; ``None`` at the clip start); with ``return_state`` also returns the last
-    frame's pair.
+    frame's pair. ``out``: an array to write the output into.
     """
     if polarity not in POLARITIES:
         raise ParameterError(f"polarity must be one of {POLARITIES}, got {polarity!r}")
     g_on = np.asarray(g_on, dtype=np.float64)
     g_off = np.asarray(g_off, dtype=np.float64)
     z_on, z_off = (None, None) if zi is None else zi
+    out = _out(out, g_on.shape)
+    # As numpy (the formula): d_off = lowpass(g_off, a_lobula, zi=z_off) and out = d_off * g_on
+    # ("dark"), d_on = lowpass(g_on, ...) and out = d_on * g_off ("light"), out = d_off * g_on +
+    # d_on * g_off ("both"). _correlate runs one lowpass and its product sample by sample with
+    # the same operations (equal to the last bit), keeping only the last frame of the lowpass.
     d_on = d_off = None
     if polarity != "light":
-        d_off = lowpass(g_off, a_lobula, zi=z_off)
+        d_off = _correlate(g_on, g_off, a_lobula, z_off, out, False)
     if polarity != "dark":
-        d_on = lowpass(g_on, a_lobula, zi=z_on)
-    state = tuple(None if d is None else d[-1].copy() for d in (d_on, d_off)) if return_state else None
-    if polarity == "dark":
-        out = d_off * g_on
-    elif polarity == "light":
-        out = d_on * g_off
-    else:
-        out = d_off * g_on + d_on * g_off
-    return (out, state) if return_state else out
+        d_on = _correlate(g_off, g_on, a_lobula, z_on, out, polarity == "both")
+    return (out, (d_on, d_off)) if return_state else out
 
+
+def _correlate(g, h, a, zi, out, add):
+    """``out (+)= g * LP(h, a)`` (``add``: accumulate); returns the last frame of ``LP(h, a)``."""
+    T = g.shape[0]
+    gf, hf = (np.ascontiguousarray(v).reshape(T, -1) for v in (g, h))
+    if zi is None:
+        d, start = hf[0].copy(), 1
+    else:
+        d, start = _frame_state(zi, g.shape[1:]).reshape(-1), 0
+    _correlate_steps(gf, hf, float(a), d, start, out.reshape(T, -1), add)
+    return d.reshape(g.shape[1:])
+
+
+@numba.njit(cache=True)
+def _correlate_steps(g, h, a, d, start, out, add):
+    """Rows of ``(T, N)`` arrays: ``d += a (h[n] - d)`` from row ``start`` (row 0 is ``d``
+    itself for ``start = 1``), ``out[n] = g[n] d`` or, with ``add``, ``out[n] += g[n] d``."""
+    T, N = g.shape
+    for n in range(T):
+        grow, hrow, o = g[n], h[n], out[n]
+        for i in range(N):
+            if n >= start:
+                d[i] = d[i] + a * (hrow[i] - d[i])
+            p = d[i] * grow[i]
+            o[i] = o[i] + p if add else p
 
 def peak_position(output_frame):
     """``(y, x)`` of the maximum of one output frame; ties go to the first in raster order."""
@@ -594,6 +756,8 @@ class ESTMDStepper:
 
     def __init__(self, params=None):
         self.params = check_params(params, ESTMDParams)
+        self._alphas = self.params.alphas()
+        self._kernel = gaussian_kernel(self.params.blur_size, self.params.blur_sigma)
         self.frames_in = 0
         self.frames_out = 0
         self._state = None
@@ -617,30 +781,49 @@ class ESTMDStepper:
         elif frames.shape[1:] != self._shape:
             raise InputError(f"frames: chunk of {frames.shape[2]}x{frames.shape[1]} pixels after chunks of "
                              f"{self._shape[1]}x{self._shape[0]}")
-        a = p.alphas()
+        n = frames.shape[0]
+        h, w = frames.shape[1] // p.subsample, frames.shape[2] // p.subsample
+        out = {name: np.empty((n, h, w)) for name in ESTMDResult.FIELDS}
+        # Block by block, the state carried from block to block as from chunk to chunk (so the
+        # outputs are exactly the whole chunk's): the stage intermediates of a few frames stay
+        # in the processor's cache instead of being whole-chunk arrays (issue #18).
+        block = max(1, self.BLOCK_SAMPLES // max(1, h * w))  # (receptor_sampling names a 0-receptor frame)
+        for t0 in range(0, n, block):
+            self._step(frames[t0:t0 + block], {name: a[t0:t0 + block] for name, a in out.items()})
+        self.frames_in += n
+        self.frames_out = self.frames_in
+        return ESTMDResult(**out, params=p)
+
+    #: Receptor samples per block of :meth:`process` (whole frames, at least one): 4 MB per
+    #: float64 array, four frames of 480x270 (measured best of 1-12 there). Any value gives
+    #: the same outputs.
+    BLOCK_SAMPLES = 2 ** 19
+
+    def _step(self, frames, out):
+        """Every stage over one block of frames, the state carried; the stage outputs are written
+        into the arrays ``out`` holds under their :attr:`ESTMDResult.FIELDS` names."""
+        p, a = self.params, self._alphas
         z = self._state or {}
         x = receptor_sampling(to_unit(frames), p.subsample)
-        I = retina_blur(x, gaussian_kernel(p.blur_size, p.blur_sigma))
-        P, z_adapt = photoreceptor(I, p, zi=z.get("adapt"), return_state=True)
-        Y, z_lamina = lamina(P, a["tau_delay"], a["tau_lmc"], zi=z.get("lamina"), return_state=True)
+        I = retina_blur(x, self._kernel)
+        P, z_adapt = photoreceptor(I, p, zi=z.get("adapt"), return_state=True, out=out["photoreceptor"])
+        Y, z_lamina = lamina(P, a["tau_delay"], a["tau_lmc"], zi=z.get("lamina"), return_state=True, out=out["lmc"])
         on, off = medulla_split(Y)
-        f_on, z_on = fdsr(on, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_on"), return_state=True)
-        f_off, z_off = fdsr(off, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_off"), return_state=True)
+        f_on, z_on = fdsr(on, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_on"), return_state=True, out=out["f_on"])
+        f_off, z_off = fdsr(off, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_off"), return_state=True,
+                            out=out["f_off"])
         if p.lateral_inhibition == "kernel":
-            g_on = lateral_inhibition(f_on, p.li_scale)
-            g_off = lateral_inhibition(f_off, p.li_scale)
+            g_on = lateral_inhibition(f_on, p.li_scale, out=out["li_on"])
+            g_off = lateral_inhibition(f_off, p.li_scale, out=out["li_off"])
         else:
             U, V = velocity.motion_field(I, p.block, p.search, prev=z.get("retina"))
             w = velocity.velocity_difference(U, V, p.surround)
-            g_on = velocity.velocity_inhibition(f_on, w, p.k1, p.k2)
-            g_off = velocity.velocity_inhibition(f_off, w, p.k1, p.k2)
-        out, z_lobula = lobula(g_on, g_off, a["tau_lobula"], p.polarity, zi=z.get("lobula"), return_state=True)
+            g_on = out["li_on"][...] = velocity.velocity_inhibition(f_on, w, p.k1, p.k2)
+            g_off = out["li_off"][...] = velocity.velocity_inhibition(f_off, w, p.k1, p.k2)
+        _, z_lobula = lobula(g_on, g_off, a["tau_lobula"], p.polarity, zi=z.get("lobula"), return_state=True,
+                             out=out["output"])
         self._state = {"adapt": z_adapt, "lamina": z_lamina, "fdsr_on": z_on, "fdsr_off": z_off,
                        "lobula": z_lobula, "retina": I[-1].copy()}
-        self.frames_in += frames.shape[0]
-        self.frames_out = self.frames_in
-        return ESTMDResult(photoreceptor=P, lmc=Y, f_on=f_on, f_off=f_off, li_on=g_on, li_off=g_off,
-                           output=out, params=p)
 
     def flush(self):
         """End of the clip; the ESTMD holds no frame back, so the result is empty."""
