@@ -26,7 +26,7 @@ from golden.estmd import LI_CENTRE, LI_RING
 
 from .bands import row_bands
 from .config import ESTMDConfig
-from .formats import fit_code, lp_step, q_code, round_shift
+from .formats import fit_code, lp_step, q_code, round_shift, words_dtype
 from .result import IntResult, select_outputs
 
 __all__ = [
@@ -547,7 +547,7 @@ STATE_WORDS = ("L", "X", "Lc", "S_on", "S_off", "D_on", "D_off")
 
 
 @numba.njit(cache=True)
-def _estmd_band(band, frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
+def _estmd_band(band, in_place, frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
                 polarity, li_scale, li_centre, li_ring,
                 FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
                 state_in, state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
@@ -558,24 +558,30 @@ def _estmd_band(band, frames, t0, k, wts, gauss_scale, table, alphas, a_scale, a
     on rows ``f0 .. f1 - 1`` (its own and the inhibition's halo, their state words in private
     planes loaded from ``state_in``), the inhibition and the lobula on its own rows ``y0 ..
     y1 - 1``, and writes its own rows' outputs, state words (into ``state``) and counts (``cnt``).
-    Private planes are full-frame sized and indexed by frame row, only the band's rows used.
+    Private planes are full-frame sized and indexed by frame row, only the band's rows used;
+    ``in_place`` (the one band of the frame): the state words themselves, no copy.
     """
     y0, y1, f0, f1, r0, r1 = band[0], band[1], band[2], band[3], band[4], band[5]
     T = frames.shape[0]
     h, w = state.shape[1], state.shape[2]
     R = np.empty((h, w), np.int64)
-    front = np.empty((5, h, w), np.int64)  # L, X, Lc, S_on, S_off of rows f0 .. f1 - 1
-    front[:, f0:f1] = state_in[0:5, f0:f1]
+    if in_place:
+        front = state  # L, X, Lc, S_on, S_off: planes 0 .. 4
+    else:
+        front = np.empty((5, h, w), np.int64)  # L, X, Lc, S_on, S_off of rows f0 .. f1 - 1
+        front[:, f0:f1] = state_in[0:5, f0:f1]
     L, X, Lc, S_on, S_off = front[0], front[1], front[2], front[3], front[4]
     D_on, D_off = state[5], state[6]  # the lobula's states: own rows only, in place
-    D_on[y0:y1] = state_in[5, y0:y1]
-    D_off[y0:y1] = state_in[6, y0:y1]
+    if not in_place:
+        D_on[y0:y1] = state_in[5, y0:y1]
+        D_off[y0:y1] = state_in[6, y0:y1]
     f_on = np.empty((h, w), np.int64)
     f_off = np.empty((h, w), np.int64)
-    g_scr = np.empty((3, h, w), np.int64)  # g_on, g_off, output when not kept
+    g_scr = np.empty((2, h, w), out_gon.dtype)  # g_on, g_off when not kept
+    o_scr = np.empty((h, w), out_out.dtype)  # the output when not kept
     rows = np.empty((6, w), np.int64)
     halo_cnt = np.zeros(cnt.shape[0], np.int64)  # the halo rows' overflows: counted by their owners
-    empty = np.empty((0, w), np.int64)
+    empty = np.empty((0, w), out_I.dtype)
     for t in range(T):
         first = t0 + t == 0
         receptor_sampling(frames[t], k, R, r0, r1)
@@ -598,14 +604,15 @@ def _estmd_band(band, frames, t0, k, wts, gauss_scale, table, alphas, a_scale, a
             out_foff[t, y0:y1] = f_off[y0:y1]
         g_on = out_gon[t] if out_gon.shape[0] > 0 else g_scr[0]
         g_off = out_goff[t] if out_goff.shape[0] > 0 else g_scr[1]
-        o = out_out[t] if out_out.shape[0] > 0 else g_scr[2]
+        o = out_out[t] if out_out.shape[0] > 0 else o_scr
         cnt[_LI] += _li_rows(f_on, li_scale, li_centre, li_ring, FF, FLI, g_on, y0, y1, hs, B)
         cnt[_LI] += _li_rows(f_off, li_scale, li_centre, li_ring, FF, FLI, g_off, y0, y1, hs, B)
         n_state, n_out = lobula(g_on, g_off, first, polarity, alphas[5], a_scale, FLI, FD, FO,
                                 D_on, D_off, o, y0, y1)
         cnt[_LOBULA] += n_state
         cnt[_OUTPUT] += n_out
-    state[0:5, y0:y1] = front[:, y0:y1]
+    if not in_place:
+        state[0:5, y0:y1] = front[:, y0:y1]
 
 
 @numba.njit(cache=True, parallel=True)
@@ -621,11 +628,12 @@ def _estmd_kernel(bands, frames, t0, k, wts, gauss_scale, table, alphas, a_scale
     array with ``T`` frames is filled; one with 0 frames is not kept. ``hs``, ``B``: one
     :func:`_li_scratch` per band.
     """
-    state_in = state.copy()  # every band starts from the same state words (and writes its own rows)
     nb = bands.shape[0]
+    # every band starts from the same state words (and writes its own rows); one band: in place
+    state_in = state if nb == 1 else state.copy()
     cb = np.zeros((nb, counts.shape[0]), np.int64)
     for b in numba.prange(nb):
-        _estmd_band(bands[b], frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
+        _estmd_band(bands[b], nb == 1, frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
                     polarity, li_scale, li_centre, li_ring,
                     FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
                     state_in, state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
@@ -658,10 +666,13 @@ def estmd(frames_u8, config=None, outputs=None, *, bands=None):
     Returns
     -------
     IntResult
-        int64 ``(T, H // k, W // k)`` arrays ``photoreceptor, lmc, f_on, f_off, li_on, li_off,
+        ``(T, H // k, W // k)`` arrays ``photoreceptor, lmc, f_on, f_off, li_on, li_off,
         output`` (the golden names) plus ``retina`` (``I``) and ``adapt`` (``L``); ``formats``
         maps each to its stage format (``f_* -> fdsr``, ``li_* -> li``, ``adapt -> adapt_state``),
         so ``to_float()`` is in golden units; ``overflow`` counts per stage (:data:`COUNTERS`).
+        ``output`` in its format's type (:attr:`fixedpoint.formats.Format.dtype`: int64 for
+        the default 34-bit words), the other arrays in one type exact for all their formats
+        (:func:`fixedpoint.formats.words_dtype`: int32 unless a format is wider).
 
     Raises
     ------
@@ -720,6 +731,8 @@ class ESTMDStepper:
         fm = config.formats
         al = config.alphas
         self._alphas = tuple(np.int64(al[n]) for n in ("a_adapt", "a_delay", "a_lmc", "a_fast", "a_slow", "a_lobula"))
+        self._dtype = words_dtype(fm[OUTPUT_FORMATS[n]] for n in OUTPUTS if n != "output")
+        self._output_dtype = fm["output"].dtype
         self._codes = [format_code(fm[s]) for s in ("retina", "adapt_state", "pow_addr", "photoreceptor",
                                                      "lamina_state", "lmc", "fdsr_state", "fdsr", "li",
                                                      "lobula_state", "output")]
@@ -749,8 +762,10 @@ class ESTMDStepper:
             raise InputError(f"frames: chunk of {W}x{H} pixels after chunks of {self._shape[1]}x{self._shape[0]}")
         h, w = H // k, W // k
         fm = config.formats
-        # Kept outputs: (T, h, w); the others not kept: no storage.
-        arrays = {n: np.empty((T if n in self.outputs else 0, h, w), np.int64) for n in OUTPUTS}
+        # Kept outputs: (T, h, w); the others not kept: no storage. The output's words in its
+        # format's type, the other stages' in one type exact for all their formats.
+        arrays = {n: np.empty((T if n in self.outputs else 0, h, w),
+                              self._output_dtype if n == "output" else self._dtype) for n in OUTPUTS}
         counts = np.zeros(len(COUNTERS), np.int64)
         if T:
             bands = row_bands(h, self.bands or numba.get_num_threads(),

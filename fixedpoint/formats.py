@@ -33,6 +33,7 @@ from emdfx_base.errors import ParameterError
 __all__ = [
     "Format", "ROUNDINGS", "OVERFLOWS", "FLOOR", "HALF_UP", "HALF_EVEN",
     "round_shift", "round_up", "fit", "requantize", "isqrt", "bits_for", "fit_code", "q_code", "lp_step",
+    "words_dtype",
 ]
 
 ROUNDINGS = ("floor", "half_up", "half_even")
@@ -120,6 +121,14 @@ class Format:
     @property
     def wrap(self):
         return self.overflow == "wrap"
+
+    @property
+    def dtype(self):
+        """The numpy integer type the models store this format's words in: ``int32`` when every
+        word ``lo .. hi`` fits it, else ``int64`` (at most 62 bits). Exact either way; half the
+        memory traffic of int64 for the usual widths (narrower types would each need one more
+        compiled kernel and gain little at the default formats, 14 to 25 bits)."""
+        return np.dtype(np.int32) if (self.lo >= -(1 << 31) and self.hi < (1 << 31)) else np.dtype(np.int64)
 
     def code(self):
         """``(lo, hi, width, signed, wrap)``: what a numba kernel needs for :func:`fit`."""
@@ -242,6 +251,12 @@ def _round_fraction(x, rounding):
     """Round an exact rational with one of the three rounding rules."""
     fl = math.floor(x)
     return int(fl) + int(round_up(x - fl, Fraction(1, 2), fl, rounding))
+
+
+def words_dtype(formats):
+    """One numpy integer type holding the words of every format in ``formats``
+    (:attr:`Format.dtype`: ``int32`` when they all fit it, else ``int64``)."""
+    return np.result_type(np.int32, *(f.dtype for f in formats))
 
 
 def bits_for(n):

@@ -35,7 +35,7 @@ from emdfx_base.errors import InputError, ParameterError
 
 from .bands import row_bands
 from .config import PixelEMDConfig
-from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift
+from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift, words_dtype
 from .result import IntResult, select_outputs
 
 __all__ = ["pixel_emd", "PixelEMDStepper", "OUTPUTS", "OVERFLOW_STAGES", "STATE_BITS", "STATE_WORDS"]
@@ -82,7 +82,8 @@ class _Constants(NamedTuple):
 #: Each stage's ``Format.kernel_code()``, one field per :data:`OVERFLOW_STAGES` entry.
 _Formats = namedtuple("_Formats", OVERFLOW_STAGES)
 
-#: The output arrays, one field per :data:`OUTPUTS` entry (int64, (frames, H, W)).
+#: The output arrays, one field per :data:`OUTPUTS` entry ((frames, H, W); the mask uint8, the
+#: others one integer type, :func:`fixedpoint.formats.words_dtype` of their formats).
 _Outputs = namedtuple("_Outputs", OUTPUTS)
 
 
@@ -131,14 +132,15 @@ def _strong_weak(cur, prev, first, t_low, t_high, sw, dil, tmp, d0, d1, g0, g1):
 
 
 @numba.njit(cache=True)
-def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, ovf):
+def _band(band, frames, t0, last, in_place, bits_in, words_in, bits, words, k, fmt, out, ovf):
     """One row band (:func:`fixedpoint.bands.row_bands`: ``y0, y1, g0, g1, d0, d1``) over every frame.
 
     The band computes the strong/weak bits on rows ``d0 .. d1 - 1``, the mask and the filters on
     rows ``g0 .. g1 - 1`` (its own and the neighbour shift's halo, their state in private planes
     loaded from ``bits_in``, ``words_in``), the products and the pooling on its own rows ``y0 ..
     y1 - 1``; it writes its own rows' outputs, state (into ``bits``, ``words``) and counts
-    (``ovf``). Private planes are full-frame sized, indexed by frame row.
+    (``ovf``). Private planes are full-frame sized, indexed by frame row; ``in_place`` (the one
+    band of the frame): the state planes themselves, no copy.
     """
     y0, y1, g0, g1, d0, d1 = band[0], band[1], band[2], band[3], band[4], band[5]
     T, H, W = frames.shape
@@ -152,10 +154,14 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
     yr_o, yl_o, yd_o, yu_o, dh_o, dv_o = out.yr, out.yl, out.yd, out.yu, out.dh, out.dv
     ch_o, cv_o, c_o, d_o = out.ch, out.cv, out.c, out.d
     lag = 1 if nb_code == 0 else 0  # 26: output frame t is decided when input frame t+1 arrives
-    own_bits = np.empty((5, H, W), np.uint8)
-    own_bits[:, d0:d1] = bits_in[0:5, d0:d1]
-    own_words = np.empty((4, H, W), np.int64)
-    own_words[:, g0:g1] = words_in[:, g0:g1]
+    if in_place:
+        own_bits = bits  # planes 0 .. 4 (5, the last frame, is written after every band)
+        own_words = words
+    else:
+        own_bits = np.empty((5, H, W), np.uint8)
+        own_bits[:, d0:d1] = bits_in[0:5, d0:d1]
+        own_words = np.empty((4, H, W), np.int64)
+        own_words[:, g0:g1] = words_in[:, g0:g1]
     sw = own_bits[0:2]  # bit 0 strong, bit 1 weak; slot = frame & 1
     dil = own_bits[2:5]  # 3x3-dilated strong; slot = frame % 3
     prev = bits_in[5]   # the last input frame (for dp)
@@ -164,10 +170,10 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
     l1 = own_words[1]    # recursive states
     l2 = own_words[2]
     l3 = own_words[3]
-    # Outputs not kept all write one plane of scratch: written, never read back, never returned
-    # (one plane, not one per output: fresh pages cost a fault each, the main cost of a short
-    # call); the kept arrays are zeroed by the caller.
-    scratch = np.empty((H, W), np.int64)
+    # Outputs not kept write one row of scratch (of the kept arrays' types): written, never read
+    # back, never returned (fresh pages cost a fault each, the main cost of a short call).
+    m_scr = np.empty(W, mask_o.dtype)
+    w_scr = np.empty(W, hx_o.dtype)
     hx_b = np.empty((H, W), np.int64)  # this frame's hx, gx on rows g0 .. g1 - 1
     gx_b = np.empty((H, W), np.int64)
     out0 = max(t0 - lag, 0)
@@ -191,20 +197,7 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
         if tau < 0:
             continue
         r = tau - out0  # its output row
-        # This frame's output planes: the kept arrays' frame r, or the band's scratch
-        mask_p = mask_o[r] if mask_o.shape[0] > 0 else scratch
-        hx_p = hx_o[r] if hx_o.shape[0] > 0 else scratch
-        gx_p = gx_o[r] if gx_o.shape[0] > 0 else scratch
-        yr_p = yr_o[r] if yr_o.shape[0] > 0 else scratch
-        yl_p = yl_o[r] if yl_o.shape[0] > 0 else scratch
-        yd_p = yd_o[r] if yd_o.shape[0] > 0 else scratch
-        yu_p = yu_o[r] if yu_o.shape[0] > 0 else scratch
-        dh_p = dh_o[r] if dh_o.shape[0] > 0 else scratch
-        dv_p = dv_o[r] if dv_o.shape[0] > 0 else scratch
-        ch_p = ch_o[r] if ch_o.shape[0] > 0 else scratch
-        cv_p = cv_o[r] if cv_o.shape[0] > 0 else scratch
-        c_p = c_o[r] if c_o.shape[0] > 0 else scratch
-        d_p = d_o[r] if d_o.shape[0] > 0 else scratch
+        keep_m, keep_hx, keep_gx = mask_o.shape[0] > 0, hx_o.shape[0] > 0, gx_o.shape[0] > 0
         swf = sw[tau & 1]
         d_now = dil[tau % 3]
         d_prev = dil[(tau - 1) % 3]
@@ -215,6 +208,7 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
         # -- hysteresis and the temporal filters ----------------------------------------------
         for y in range(g0, g1):
             own = y0 <= y < y1
+            mask_r = mask_o[r, y] if (own and keep_m) else m_scr
             r_lp = r_hx = r_gx = 0  # this row's counters
             for x in range(W):
                 code = swf[y, x]
@@ -224,8 +218,7 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
                 if use_next:
                     win |= d_next[y, x]
                 m = 1 if ((code & 1) != 0 or ((code & 2) != 0 and win != 0)) else 0
-                if own:
-                    mask_p[y, x] = m
+                mask_r[x] = m
                 if not recursive:
                     hist[y, x] = ((hist[y, x] << 1) | m) & hist_mask  # the tap sums: below
                 else:
@@ -276,18 +269,41 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
                     hx_b[y, x] = hv
                     gx_b[y, x] = gv
             if own:
-                hx_p[y] = hx_b[y]
-                gx_p[y] = gx_b[y]
+                if keep_hx:
+                    hx_o[r, y] = hx_b[y]
+                if keep_gx:
+                    gx_o[r, y] = gx_b[y]
                 n_lp += r_lp
                 n_hx += r_hx
                 n_gx += r_gx
 
         # -- neighbour shift, products, pooling (own rows) ------------------------------------
         for y in range(y0, y1):
+            # this row of each output: the kept array's, or the scratch row
+            yr_r = yr_o[r, y] if yr_o.shape[0] > 0 else w_scr
+            yl_r = yl_o[r, y] if yl_o.shape[0] > 0 else w_scr
+            yd_r = yd_o[r, y] if yd_o.shape[0] > 0 else w_scr
+            yu_r = yu_o[r, y] if yu_o.shape[0] > 0 else w_scr
+            dh_r = dh_o[r, y] if dh_o.shape[0] > 0 else w_scr
+            dv_r = dv_o[r, y] if dv_o.shape[0] > 0 else w_scr
+            ch_r = ch_o[r, y] if ch_o.shape[0] > 0 else w_scr
+            cv_r = cv_o[r, y] if cv_o.shape[0] > 0 else w_scr
+            c_r = c_o[r, y] if c_o.shape[0] > 0 else w_scr
+            d_r = d_o[r, y] if d_o.shape[0] > 0 else w_scr
             for x in range(W):
                 hv = hx_b[y, x]
-                if hv == 0:
-                    continue  # every product is 0 and 0 fits every format; outputs are pre-zeroed
+                if hv == 0:  # every product is 0 and 0 fits every format
+                    yr_r[x] = 0
+                    yl_r[x] = 0
+                    yd_r[x] = 0
+                    yu_r[x] = 0
+                    dh_r[x] = 0
+                    dv_r[x] = 0
+                    ch_r[x] = 0
+                    cv_r[x] = 0
+                    c_r[x] = 0
+                    d_r[x] = 0
+                    continue
                 g_r = gx_b[y, x - shift] if x - shift >= 0 else 0      # for yr: gx[y, x-s]
                 g_l = gx_b[y, x + shift] if x + shift < W else 0       # for yl: gx[y, x+s]
                 g_d = gx_b[y - shift, x] if y - shift >= 0 else 0      # for yd: gx[y-s, x]
@@ -317,19 +333,20 @@ def _band(band, frames, t0, last, bits_in, words_in, bits, words, k, fmt, out, o
                 else:
                     cc, o = _q(ch * cv, 2 * corr_s, f_c)
                 n_c += o
-                yr_p[y, x] = yr
-                yl_p[y, x] = yl
-                yd_p[y, x] = yd
-                yu_p[y, x] = yu
-                dh_p[y, x] = dh
-                dv_p[y, x] = dv
-                ch_p[y, x] = ch
-                cv_p[y, x] = cv
-                c_p[y, x] = cc
-                d_p[y, x] = dd
+                yr_r[x] = yr
+                yl_r[x] = yl
+                yd_r[x] = yd
+                yu_r[x] = yu
+                dh_r[x] = dh
+                dv_r[x] = dv
+                ch_r[x] = ch
+                cv_r[x] = cv
+                c_r[x] = cc
+                d_r[x] = dd
 
-    bits[0:5, y0:y1] = own_bits[:, y0:y1]
-    words[:, y0:y1] = own_words[:, y0:y1]
+    if not in_place:
+        bits[0:5, y0:y1] = own_bits[0:5, y0:y1]
+        words[:, y0:y1] = own_words[:, y0:y1]
     for j, n in enumerate((n_lp, n_hx, n_gx, n_y, n_dir, n_corr, n_d, n_c)):
         ovf[j] += n
 
@@ -344,9 +361,11 @@ def _kernel(bands, frames, t0, last, bits, words, k, fmt, out, ovf):
     run in parallel (``numba.prange``), each over every frame (:func:`_band`), so the threads meet
     once per call; any number of bands gives the same words and counts."""
     T = frames.shape[0]
-    bits_in = bits.copy()  # every band starts from the same state (and writes its own rows)
-    words_in = words.copy()
     nb = bands.shape[0]
+    in_place = nb == 1  # one band: it reads and writes the state planes themselves
+    # every band starts from the same state (and writes its own rows)
+    bits_in = bits if in_place else bits.copy()
+    words_in = words if in_place else words.copy()
     cb = np.zeros((nb, ovf.shape[0]), np.int64)
     # numba's parallel loop takes no record of tuples: the records go in field by field.
     t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, taps_scale = k[0:8]
@@ -354,7 +373,7 @@ def _kernel(bands, frames, t0, last, bits, words, k, fmt, out, ovf):
     f_lp, f_hx, f_gx, f_y, f_dir, f_corr, f_d, f_c = fmt
     mask, hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d = out
     for b in numba.prange(nb):
-        _band(bands[b], frames, t0, last, bits_in, words_in, bits, words,
+        _band(bands[b], frames, t0, last, in_place, bits_in, words_in, bits, words,
               _Constants(t_low, t_high, nb_code, recursive, h_lut, g_lut, hist_mask, taps_scale,
                          a_l, a_h, a_lp, alpha_scale, shift, c_pool),
               _Formats(f_lp, f_hx, f_gx, f_y, f_dir, f_corr, f_d, f_c),
@@ -397,8 +416,10 @@ def pixel_emd(frames_u8, config=None, outputs=None, *, bands=None):
     Returns
     -------
     IntResult
-        int64 ``(T, H, W)`` arrays ``mask`` (0/1), ``hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d``
-        in their formats (``formats[name]``), and overflow counts per stage.
+        ``(T, H, W)`` arrays: ``mask`` (0/1, uint8) and ``hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d``
+        in their formats (``formats[name]``), all of one integer type exact for every format
+        (:func:`fixedpoint.formats.words_dtype`: int32 unless a format is wider), and overflow
+        counts per stage.
     """
     return PixelEMDStepper(config, outputs, bands=bands).process(check_clip(frames_u8, allow_float=False), last=True)
 
@@ -464,6 +485,7 @@ class PixelEMDStepper:
                    "ch": f["correlation"], "cv": f["correlation"], "c": f["c"], "d": f["d"]}
         formats.update({name: f["y"] for name in ("yr", "yl", "yd", "yu")})
         self._formats = {name: formats[name] for name in OUTPUTS}
+        self._dtype = words_dtype(fmt for fmt in self._formats.values() if fmt is not None)
 
     def process(self, frames_u8, last=False):
         """Take the next chunk of ``n >= 1`` uint8 frames ``(n, H, W)``; return the completed outputs.
@@ -490,7 +512,10 @@ class PixelEMDStepper:
         self.frames_in += T
         stop = self.frames_in - (0 if last else self.lag)
         n_out = max(stop - max(t0 - self.lag, 0), 0)
-        out = {name: np.zeros((n_out if name in self.outputs else 0, Hh, Ww), dtype=np.int64) for name in OUTPUTS}
+        # Every kept array is filled by the kernel (no zeroing); the mask in bytes, the words in
+        # the narrowest type exact for all their formats (:func:`fixedpoint.formats.words_dtype`).
+        out = {name: np.empty((n_out if name in self.outputs else 0, Hh, Ww),
+                              dtype=np.uint8 if name == "mask" else self._dtype) for name in OUTPUTS}
         ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)
         shift = self.config.params.shift
         bands = row_bands(Hh, self.bands or numba.get_num_threads(), [(shift, shift), (1, 1)])

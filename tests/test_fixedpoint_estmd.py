@@ -324,7 +324,7 @@ def test_result_names_formats_and_float_view():
               "f_on": "fdsr", "f_off": "fdsr", "li_on": "li", "li_off": "li", "output": "output"}
     for name, stage in expect.items():
         a = getattr(r, name)
-        assert a.dtype == np.int64 and a.shape == clip.shape
+        assert a.dtype == (np.int64 if name == "output" else np.int32) and a.shape == clip.shape
         assert r.formats[name] == cfg.formats[stage]
     # the float view divides scale, gain (FDSR gain 16 at 30 fps) and unit out
     f = r.to_float()

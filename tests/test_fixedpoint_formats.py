@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from fixedpoint.formats import (
     FLOOR, HALF_EVEN, HALF_UP, OVERFLOWS, ROUNDINGS, Format, bits_for, fit, isqrt, requantize,
-    round_shift, round_up,
+    round_shift, round_up, words_dtype,
 )
 from emdfx_base.errors import ParameterError
 
@@ -258,6 +258,24 @@ def test_format_geometry():
     assert Format(False, -3, 19).value_range() == (0.0, 0.125 - 2.0 ** -19)  # 16 bits below 1/8
     assert np.array_equal(f.to_float([2 ** 16, -2 ** 15]), [1.0, -0.5])
     assert bits_for(0) == 1 and bits_for(255) == 8 and bits_for(256) == 9
+
+
+def test_dtype_holds_every_word_of_the_format():
+    # Every width and sign: the type the models store the words in holds lo .. hi, and it is
+    # int32 exactly when both ends fit 32 signed bits.
+    for signed in (False, True):
+        for width in range(1, 63):
+            f = Format(signed, width - int(signed) - 8, 8)
+            info = np.iinfo(f.dtype)
+            assert info.min <= f.lo and f.hi <= info.max, f.label()
+            fits = -2 ** 31 <= f.lo and f.hi <= 2 ** 31 - 1
+            assert f.dtype == (np.int32 if fits else np.int64), f.label()
+            words = np.array([f.lo, f.hi, f.lo + 1, f.hi - 1]).astype(f.dtype)
+            assert words.tolist() == [f.lo, f.hi, f.lo + 1, f.hi - 1]  # stored exactly
+    assert Format(False, 7, 24).dtype == np.int32 and Format(False, 8, 24).dtype == np.int64  # u31 / u32
+    assert Format(True, 7, 24).dtype == np.int32 and Format(True, 8, 24).dtype == np.int64  # s32 / s33
+    assert words_dtype([Format(False, 1, 16), Format(True, 1, 20)]) == np.int32
+    assert words_dtype([Format(False, 1, 16), Format(False, 2, 32)]) == np.int64
 
 
 def test_format_dict_round_trip():
