@@ -171,6 +171,17 @@ def _retina_blur_row(R, y, wts, gauss_scale, FR, out):
             w10, w11, w12 = wts[1, 0], wts[1, 1], wts[1, 2]
             w20, w21, w22 = wts[2, 0], wts[2, 1], wts[2, 2]
             r0, r1, r2 = R[y - 1], R[y], R[y + 1]
+            if (w00 == w02 and w00 == w20 and w00 == w22 and w01 == w10 and w01 == w12
+                    and w01 == w21):
+                # a symmetric kernel (a Gaussian's): three products, the same integer sum
+                for x in range(1, w - 1):
+                    edges = np.int64(r0[x]) + np.int64(r1[x - 1]) + np.int64(r1[x + 1]) + np.int64(r2[x])
+                    corners = (np.int64(r0[x - 1]) + np.int64(r0[x + 1]) + np.int64(r2[x - 1])
+                               + np.int64(r2[x + 1]))
+                    v, o = _q(w11 * np.int64(r1[x]) + w01 * edges + w00 * corners, gauss_scale, FR)
+                    out[x] = v
+                    n_ret += o
+                return n_ret
             for x in range(1, w - 1):
                 acc = (w00 * np.int64(r0[x - 1]) + w01 * np.int64(r0[x]) + w02 * np.int64(r0[x + 1])
                        + w10 * np.int64(r1[x - 1]) + w11 * np.int64(r1[x]) + w12 * np.int64(r1[x + 1])

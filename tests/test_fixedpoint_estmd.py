@@ -21,7 +21,7 @@ from golden.estmd import peak_position
 from fixedpoint import ESTMDConfig, Format, IntResult, estmd
 from fixedpoint.config import _gaussian_kernel, _weights_summing_to
 from fixedpoint.estmd import (
-    COUNTERS, fdsr_step, format_code, lateral_inhibition, lipetz_divide, lobula, lp_update,
+    COUNTERS, fdsr_step, format_code, lateral_inhibition, lipetz_divide, lobula, lp_update, retina_blur,
 )
 from fixedpoint.estmd import _lipetz_divide_row
 from fixedpoint.formats import OVERFLOWS, ROUNDINGS
@@ -654,3 +654,20 @@ def test_one_row_bands_equal_one_band(li_scale, subsample):
     for name in one.names:
         assert np.array_equal(getattr(got, name), getattr(one, name)), name
     assert dict(got.overflow) == dict(one.overflow)
+
+
+def test_retina_blur_of_symmetric_and_of_any_3x3_weights():
+    # The kernel sums a symmetric kernel (every Gaussian's) by three products, any other by
+    # nine: both equal the zero-padded weighted sum, re-quantised, written out here.
+    rng = np.random.default_rng(8)
+    R = rng.integers(0, 256, (6, 9)).astype(np.int64)
+    cfg = ESTMDConfig.default()
+    fr, gauss_scale = cfg.formats["retina"], cfg.formats["gauss"].scale
+    asymmetric = rng.integers(0, 2 ** 14, (3, 3)).astype(np.int64)
+    for wts in (cfg.gauss_weights, asymmetric):
+        padded = np.pad(R, 1)
+        acc = sum(wts[i, j] * padded[i:i + 6, j:j + 9] for i in range(3) for j in range(3))
+        expect, n = fr.convert(acc, gauss_scale)
+        I = np.empty_like(R)
+        assert retina_blur(R, wts, gauss_scale, fr.kernel_code(), I) == n
+        assert np.array_equal(I, expect)

@@ -418,7 +418,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     save_frames : bool
         Also save the input frames.
     dtype : {"float32", "float64"}
-        Float type of the saved float arrays (integer words stay int64).
+        Float type of the saved float arrays (integer words keep the model's exact type, int32 or int64).
     panels, panel_frames : see :func:`emdfx.pictures.select_frames`
     truth : ndarray (T, 2), callable, or None
         True target centre per frame, marked on the ESTMD pictures (the demo knows it); a
