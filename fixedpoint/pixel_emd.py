@@ -35,7 +35,7 @@ from emdfx_base.errors import InputError, ParameterError
 
 from .bands import row_bands
 from .config import PixelEMDConfig
-from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift, words_dtype
+from .formats import fit_code as _fit, isqrt, lp_step as _lp, q_code as _q, round_shift
 from .result import IntResult, select_outputs
 
 __all__ = ["pixel_emd", "PixelEMDStepper", "OUTPUTS", "OVERFLOW_STAGES", "STATE_BITS", "STATE_WORDS"]
@@ -83,7 +83,7 @@ class _Constants(NamedTuple):
 _Formats = namedtuple("_Formats", OVERFLOW_STAGES)
 
 #: The output arrays, one field per :data:`OUTPUTS` entry ((frames, H, W); the mask uint8, the
-#: others one integer type, :func:`fixedpoint.formats.words_dtype` of their formats).
+#: words int64).
 _Outputs = namedtuple("_Outputs", OUTPUTS)
 
 
@@ -417,9 +417,7 @@ def pixel_emd(frames_u8, config=None, outputs=None, *, bands=None):
     -------
     IntResult
         ``(T, H, W)`` arrays: ``mask`` (0/1, uint8) and ``hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d``
-        in their formats (``formats[name]``), all of one integer type exact for every format
-        (:func:`fixedpoint.formats.words_dtype`: int32 unless a format is wider), and overflow
-        counts per stage.
+        in their formats (``formats[name]``, int64), and overflow counts per stage.
     """
     return PixelEMDStepper(config, outputs, bands=bands).process(check_clip(frames_u8, allow_float=False), last=True)
 
@@ -485,7 +483,9 @@ class PixelEMDStepper:
                    "ch": f["correlation"], "cv": f["correlation"], "c": f["c"], "d": f["d"]}
         formats.update({name: f["y"] for name in ("yr", "yl", "yd", "yu")})
         self._formats = {name: formats[name] for name in OUTPUTS}
-        self._dtype = words_dtype(fmt for fmt in self._formats.values() if fmt is not None)
+        # The words stay int64: measured, the kernel storing int32 words runs slower (7.5 against
+        # 4.1 CPU ms a frame on noise at 480x270) than the fewer fresh pages save.
+        self._dtype = np.dtype(np.int64)
 
     def process(self, frames_u8, last=False):
         """Take the next chunk of ``n >= 1`` uint8 frames ``(n, H, W)``; return the completed outputs.
@@ -512,8 +512,7 @@ class PixelEMDStepper:
         self.frames_in += T
         stop = self.frames_in - (0 if last else self.lag)
         n_out = max(stop - max(t0 - self.lag, 0), 0)
-        # Every kept array is filled by the kernel (no zeroing); the mask in bytes, the words in
-        # the narrowest type exact for all their formats (:func:`fixedpoint.formats.words_dtype`).
+        # Every kept array is filled by the kernel (no zeroing); the mask in bytes.
         out = {name: np.empty((n_out if name in self.outputs else 0, Hh, Ww),
                               dtype=np.uint8 if name == "mask" else self._dtype) for name in OUTPUTS}
         ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)

@@ -56,7 +56,7 @@ def test_result_names_formats_and_overflow_keys():
     assert r.names == OUTPUTS
     for name in OUTPUTS:
         a = getattr(r, name)
-        assert a.dtype == (np.uint8 if name == "mask" else np.int32) and a.shape == frames.shape
+        assert a.dtype == (np.uint8 if name == "mask" else np.int64) and a.shape == frames.shape
     f = cfg.formats
     assert r.formats["mask"] is None
     assert r.formats["hx"] == f["hx"] and r.formats["gx"] == f["gx"]
@@ -411,16 +411,15 @@ def test_more_fraction_bits_never_lower_sqnr(stimulus_frames, filters, c_pool):
             assert narrow[out] < base[out] - 20.0, f"{name} {out}: {narrow[out]:.1f} vs {base[out]:.1f} dB"
 
 
-def test_words_wider_than_32_bits_are_kept_exact_in_int64():
-    # hx in u1.31 (32 bits, words up to 2**32 - 1): every word array is int64, and since hx is
-    # re-quantised from the taps' 16 fractional bits, its words are the u1.16 run's times 2**15
-    # and every other output is the same.
+def test_words_wider_than_32_bits_are_kept_exact():
+    # hx in u1.31 (32 bits, words up to 2**32 - 1): since hx is re-quantised from the taps' 16
+    # fractional bits, its words are the u1.16 run's times 2**15, and every other output is the same.
     frames = np.random.default_rng(6).integers(0, 256, (5, 9, 11), dtype=np.uint8)
     cfg = PixelEMDConfig.default()
     wide = PixelEMDConfig(cfg.params, {**cfg.formats, "hx": Format(False, 1, 31)})
     r, rw = pixel_emd(frames, cfg), pixel_emd(frames, wide)
-    assert r.hx.dtype == np.int32 and rw.hx.dtype == rw.c.dtype == np.int64 and rw.mask.dtype == np.uint8
-    assert rw.hx.max() == np.int64(r.hx.max()) << 15 > 2 ** 16 * 2 ** 15 // 4
+    assert rw.hx.dtype == np.int64 and rw.mask.dtype == np.uint8
+    assert rw.hx.max() > 2 ** 16 * 2 ** 15 // 4
     assert np.array_equal(rw.hx, r.hx.astype(np.int64) << 15)
     for name in OUTPUTS:
         if name != "hx":
