@@ -396,6 +396,8 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
                              f"not {device} (a resource estimate)")
     if not (isinstance(freq, (int, float)) and freq > 0):
         raise ParameterError(f"freq must be a positive number of MHz, got {freq!r}")
+    if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
+        raise ParameterError(f"timeout must be a positive number of seconds, got {timeout!r}")
     if multipliers not in MULTIPLIER_CHOICES:
         raise ParameterError(f"multipliers must be one of {', '.join(MULTIPLIER_CHOICES)}, got {multipliers!r}")
     if multipliers == "auto":

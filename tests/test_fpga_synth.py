@@ -359,3 +359,28 @@ def test_nexus_and_gowin_place_and_route_inside_the_harness():
         assert dev.family in synth.HARNESSED and dev.family in synth.NEXTPNR and dev.nextpnr
     with pytest.raises(ParameterError, match="Nexus and Gowin"):
         synth.synthesize("pixel-emd", None, 8, 6, "xc7a35t", pnr=True)
+
+
+# -- the tool time limit ----------------------------------------------------------------------
+
+def test_time_limit_reaches_the_tool_runner(monkeypatch, capsys):
+    seen = []
+
+    def runner(name, code, args, cwd, log, timeout):
+        seen.append((name, timeout))
+        raise RuntimeError(f"{name} did not finish in {timeout:g} s")
+
+    monkeypatch.setattr(synth, "_run_tool", runner)
+    assert main(["synth", "pixel-emd", "--width", "8", "--height", "6", "--time-limit", "42.5"]) == 1
+    assert seen == [("yosys", 42.5)]
+    assert capsys.readouterr().out.strip() == ("emdfx synth: yosys did not finish in 42.5 s "
+                                               "(--time-limit 42.5; give more)")
+    seen.clear()
+    assert main(["synth", "pixel-emd", "--width", "8", "--height", "6"]) == 1
+    assert seen == [("yosys", 3600.0)]          # the default
+
+
+def test_synthesize_rejects_a_bad_timeout():
+    for bad in (0, -1, float("inf"), float("nan"), "60"):
+        with pytest.raises(ParameterError, match="timeout must be a positive number of seconds"):
+            synth.synthesize("pixel-emd", None, 8, 6, "ecp5-25k", timeout=bad)

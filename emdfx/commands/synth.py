@@ -42,7 +42,7 @@ examples:
   emdfx synth estmd --device ecp5-25k --multipliers logic --pnr --seed 1
   emdfx synth estmd --device xc7a35t
   emdfx synth pixel-emd --device nexus-40 --pnr --seed 1      # inside the four-pin Fmax harness
-  emdfx synth pixel-emd+estmd --device ecp5-85k --pnr
+  emdfx synth pixel-emd+estmd --device ecp5-85k --width 480 --height 270 --pnr --time-limit 7200
 
 exit status: 0 when the design fits the device and (with --pnr) reaches --freq (PASS), 1 when it
 does not (FAIL, the failed targets are listed) or a tool fails, 2 on a bad config or parameters."""
@@ -63,6 +63,9 @@ def add_parser(sub):
     p.add_argument("--pnr", action="store_true", help="also place and route (ECP5, Nexus, Gowin) and report Fmax")
     p.add_argument("--freq", type=float, default=150.0, metavar="MHZ", help="clock constraint for --pnr (default 150)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="nextpnr placement seed for --pnr (default 1)")
+    p.add_argument("--time-limit", type=float, default=3600.0, metavar="SECONDS",
+                   help="seconds allowed to each tool run (Yosys, nextpnr); a run that takes longer fails "
+                        "(default 3600; a 480x270 design on a loaded machine may need more)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write the full result as JSON")
     return p
 
@@ -151,6 +154,8 @@ def run(args):
         raise ParameterError(f"--freq must be a positive number of MHz, got {args.freq:g}")
     if not 0 <= args.seed < 2**31:
         raise ParameterError(f"--seed must be in [0, 2**31), got {args.seed}")
+    if not (math.isfinite(args.time_limit) and args.time_limit > 0):
+        raise ParameterError(f"--time-limit must be a positive number of seconds, got {args.time_limit:g}")
     if args.json:
         check_out_file(args.json, "--json")  # before the synthesis, not after
     config = _config(args)
@@ -158,9 +163,11 @@ def run(args):
         c.check_frame(args.width, args.height)
     try:
         r = synthesize(args.pipeline, config, args.width, args.height, args.device, pnr=args.pnr,
-                       freq=args.freq, multipliers=args.multipliers, seed=args.seed)
+                       freq=args.freq, multipliers=args.multipliers, seed=args.seed,
+                       timeout=args.time_limit)
     except RuntimeError as exc:
-        print(f"emdfx synth: {exc}")
+        hint = f" (--time-limit {args.time_limit:g}; give more)" if "did not finish" in str(exc) else ""
+        print(f"emdfx synth: {exc}{hint}")
         return 1
     from fpga.synth import verdict
 
