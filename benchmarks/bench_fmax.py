@@ -14,7 +14,7 @@ Each run takes minutes (the ESTMD and the combined design 10-30 on a loaded 2-co
 ``--only`` picks runs by design name, ``--sizes`` by size. Placement moves Fmax by 5-10 %
 between seeds.
 
-    python benchmarks/bench_fmax.py [--only estmd] [--sizes 16x12] [--target 150] [--seed 1]
+    python benchmarks/bench_fmax.py [--only estmd] [--sizes 16x12] [--target 150] [--seed 1] [--router router2]
 """
 
 import argparse
@@ -22,7 +22,7 @@ import sys
 import tempfile
 
 import pipelines
-from fpga.synth import synthesize, verdict
+from fpga.synth import ROUTER_CHOICES, synthesize, verdict
 
 TARGET_MHZ = 150.0
 
@@ -44,6 +44,9 @@ def main():
     ap.add_argument("--target", type=float, default=TARGET_MHZ, metavar="MHZ",
                     help=f"least Fmax of every run (default {TARGET_MHZ:g}); exit status 1 below it")
     ap.add_argument("--seed", type=int, default=1, help="nextpnr placement seed (default 1)")
+    ap.add_argument("--router", choices=ROUTER_CHOICES, default=None,
+                    help="nextpnr router (default: nextpnr-ecp5's own, router1; router2 routes the 480x270 "
+                         "combined design several times faster)")
     args = ap.parse_args()
     failed = []
     for design, device, size in RUNS:
@@ -53,7 +56,7 @@ def main():
         print(f"{design} {size} on {device}: synthesis and place and route ...", file=sys.stderr, flush=True)
         with tempfile.TemporaryDirectory(prefix="emdfx_fmax_") as wd:
             r = synthesize(design, None, width, height, device, pnr=True, freq=args.target, workdir=wd,
-                           seed=args.seed)
+                           seed=args.seed, router=args.router)
         fmax = r["fmax_mhz"]
         have = "not reported" if fmax is None else f"{fmax:7.2f} MHz"
         print(f"{design} {size:>8} on {device}: Fmax {have} (target >= {args.target:g}, seed {args.seed}), "

@@ -63,7 +63,7 @@ from .register_packing import pack_registers
 from .register_replication import replicate_registers
 
 __all__ = ["Device", "DEVICES", "PIPELINE_NAMES", "SYNTH_COMMANDS", "store_blocks", "frame_stores", "plan", "count_multipliers",
-           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "NEXTPNR", "HARNESSED", "unchain_constant_carries", "synthesize_cached", "clear_synth_cache"]
+           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "ROUTER_CHOICES", "NEXTPNR", "HARNESSED", "unchain_constant_carries", "synthesize_cached", "clear_synth_cache"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,6 +138,12 @@ def store_blocks(depth, width, device):
 
 #: ``--multipliers`` choices: the :data:`hdl.const_product.MULTIPLIER_MODES` and ``"auto"``.
 MULTIPLIER_CHOICES = ("auto", "dsp", "logic")
+
+#: nextpnr ``--router`` choices (``router=None``: the tool's own default, router1 in
+#: nextpnr-ecp5, router2 in nextpnr-nexus and nextpnr-himbaechel-gowin). router2 routes the
+#: 480x270 combined design on the ECP5-85k in 426 s where router1 had not finished in the
+#: 3600 s limit (docs/hardware.md, "Both pipelines in one design").
+ROUTER_CHOICES = ("router1", "router2")
 
 
 def _has_multiplier_mode(pipeline):
@@ -344,7 +350,7 @@ def plan(pipeline, config, width, height, device, multiplier_mode="dsp"):
 
 
 def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0, workdir=None, timeout=3600,
-               multipliers="auto", seed=1):
+               multipliers="auto", seed=1, router=None):
     """Synthesise one pipeline instance for ``device``; return its resource counts.
 
     Parameters
@@ -371,6 +377,8 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         Constant multipliers in blocks, in logic, or ``auto`` (module docstring).
     seed : int
         nextpnr ``--seed``.
+    router : {None, "router1", "router2"}
+        nextpnr ``--router`` (:data:`ROUTER_CHOICES`); None: the tool's default.
 
     Returns
     -------
@@ -388,7 +396,8 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         (None without ``pnr``), ``critical_path`` (:func:`parse_critical_path`, or None),
         ``harness`` (Nexus and Gowin with ``pnr``: ``inputs``, ``outputs``, ``added_ffs``,
         ``added_luts_max``, ``pins`` of the :class:`~fpga.fmax_harness.FmaxHarness`; else None),
-        ``seed``, ``synth_seconds``, ``pnr_seconds``, and the arguments.
+        ``seed``, ``router`` (None: the tool's default), ``synth_seconds``, ``pnr_seconds``, and
+        the arguments.
     """
     dev = _device(device)
     if pnr and (dev.family not in NEXTPNR or not dev.nextpnr):
@@ -398,6 +407,8 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         raise ParameterError(f"freq must be a positive number of MHz, got {freq!r}")
     if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
         raise ParameterError(f"timeout must be a positive number of seconds, got {timeout!r}")
+    if router is not None and router not in ROUTER_CHOICES:
+        raise ParameterError(f"router must be one of {', '.join(ROUTER_CHOICES)}, got {router!r}")
     if multipliers not in MULTIPLIER_CHOICES:
         raise ParameterError(f"multipliers must be one of {', '.join(MULTIPLIER_CHOICES)}, got {multipliers!r}")
     if multipliers == "auto":
@@ -419,7 +430,7 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
                 break
         fmax, pnr_seconds, path = None, None, None
         if pnr:
-            fmax, path, pnr_seconds = _place_and_route(design, dev, wd, freq, seed, timeout)
+            fmax, path, pnr_seconds = _place_and_route(design, dev, wd, freq, seed, timeout, router)
 
     stores, store_blocks_total, fits = p["frame_stores"], p["frame_store_blocks"], p["stores_fit"]
     capacity = {"lut4": dev.luts, "ff": dev.ffs, "dsp": dev.dsps, "bram": dev.brams}
@@ -434,7 +445,7 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
         "packed_registers": packed, "fmax_mhz": fmax,
         "harness": None if top is design else {"inputs": top.n_in, "outputs": top.n_out, "added_ffs": top.added_ffs,
                                                "added_luts_max": top.n_out, "pins": dict(PACKAGE_PINS[dev.family])}, "freq_mhz": float(freq) if pnr else None,
-        "critical_path": path, "seed": seed if pnr else None,
+        "critical_path": path, "seed": seed if pnr else None, "router": router if pnr else None,
         "synth_seconds": round(synth_seconds, 1), "pnr_seconds": None if pnr_seconds is None else round(pnr_seconds, 1),
     }
 
@@ -498,11 +509,13 @@ def unchain_constant_carries(netlist):
     return changed
 
 
-def _place_and_route(design, dev, wd, freq, seed, timeout):
+def _place_and_route(design, dev, wd, freq, seed, timeout, router=None):
     """nextpnr on ``wd/top.json``: ``(fmax MHz or None, critical-path summary or None, seconds)``."""
     tool, code = NEXTPNR[dev.family]
     args = [*dev.nextpnr, "--json", "top.json", "--freq", f"{freq:g}", "--log", "nextpnr.log",
             "--timing-allow-fail", "--seed", str(int(seed))]
+    if router is not None:
+        args += ["--router", router]
     if dev.family == "nexus":
         args += ["--pdc", CONSTRAINT_FILES["nexus"]]
     elif dev.family == "gowin":

@@ -7,6 +7,7 @@ import os
 import pytest
 from amaranth.back import verilog
 from amaranth.hdl import Module, Signal
+from amaranth.lib import wiring
 
 from emdfx.cli import main
 from emdfx_base.errors import ParameterError
@@ -384,3 +385,43 @@ def test_synthesize_rejects_a_bad_timeout():
     for bad in (0, -1, float("inf"), float("nan"), "60"):
         with pytest.raises(ParameterError, match="timeout must be a positive number of seconds"):
             synth.synthesize("pixel-emd", None, 8, 6, "ecp5-25k", timeout=bad)
+
+
+# -- the nextpnr router ------------------------------------------------------------------------
+
+class _OnePort(wiring.Component):
+    """A register from ``a`` to ``y``: enough design for the argument list of place and route."""
+
+    def __init__(self):
+        super().__init__({"a": wiring.In(4), "y": wiring.Out(4)})
+
+    def elaborate(self, platform):
+        m = Module()
+        m.d.sync += self.y.eq(self.a)
+        return m
+
+
+@pytest.mark.parametrize("router", [None, "router1", "router2"])
+def test_router_reaches_nextpnr(tmp_path, monkeypatch, router):
+    seen = []
+
+    def runner(name, code, args, cwd, log, timeout):
+        seen.append((name, list(args), timeout))
+        (tmp_path / "nextpnr.log").write_text("Info: Max frequency for clock 'clk': 201.50 MHz (PASS at 150.00 MHz)\n")
+
+    monkeypatch.setattr(synth, "_run_tool", runner)
+    fmax, _path, _seconds = synth._place_and_route(_OnePort(), synth.DEVICES["ecp5-25k"], str(tmp_path), 150.0, 3,
+                                                   77.0, router)
+    assert fmax == 201.5
+    (name, args, timeout), = seen
+    assert name == "nextpnr-ecp5" and timeout == 77.0
+    assert args[args.index("--seed") + 1] == "3"
+    if router is None:
+        assert "--router" not in args               # the tool's own default
+    else:
+        assert args[args.index("--router") + 1] == router
+
+
+def test_synthesize_rejects_an_unknown_router():
+    with pytest.raises(ParameterError, match="router must be one of router1, router2"):
+        synth.synthesize("pixel-emd", None, 8, 6, "ecp5-25k", pnr=True, router="router3")

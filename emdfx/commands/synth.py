@@ -42,14 +42,14 @@ examples:
   emdfx synth estmd --device ecp5-25k --multipliers logic --pnr --seed 1
   emdfx synth estmd --device xc7a35t
   emdfx synth pixel-emd --device nexus-40 --pnr --seed 1      # inside the four-pin Fmax harness
-  emdfx synth pixel-emd+estmd --device ecp5-85k --width 480 --height 270 --pnr --time-limit 7200
+  emdfx synth pixel-emd+estmd --device ecp5-85k --width 480 --height 270 --pnr --router router2
 
 exit status: 0 when the design fits the device and (with --pnr) reaches --freq (PASS), 1 when it
 does not (FAIL, the failed targets are listed) or a tool fails, 2 on a bad config or parameters."""
 
 
 def add_parser(sub):
-    from fpga.synth import DEVICES, MULTIPLIER_CHOICES
+    from fpga.synth import DEVICES, MULTIPLIER_CHOICES, ROUTER_CHOICES
     p = sub.add_parser("synth", help="synthesise the hardware and report FPGA resources (and Fmax)",
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=pipelines.DESIGN_NAMES,
@@ -63,6 +63,9 @@ def add_parser(sub):
     p.add_argument("--pnr", action="store_true", help="also place and route (ECP5, Nexus, Gowin) and report Fmax")
     p.add_argument("--freq", type=float, default=150.0, metavar="MHZ", help="clock constraint for --pnr (default 150)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="nextpnr placement seed for --pnr (default 1)")
+    p.add_argument("--router", choices=ROUTER_CHOICES, default=None,
+                   help="nextpnr router for --pnr (default: the tool's own, router1 on ECP5, router2 on Nexus "
+                        "and Gowin); router2 routes large ECP5 designs (480x270) several times faster")
     p.add_argument("--time-limit", type=float, default=3600.0, metavar="SECONDS",
                    help="seconds allowed to each tool run (Yosys, nextpnr); a run that takes longer fails "
                         "(default 3600; a 480x270 design on a loaded machine may need more)")
@@ -118,7 +121,9 @@ def report(r):
                      f"{h['added_ffs']} flip-flops and up to {h['added_luts_max']} LUT4")
     if r["freq_mhz"] is not None:
         fmax = "not reported" if r["fmax_mhz"] is None else f"{r['fmax_mhz']:.2f} MHz"
-        lines.append(f"place and route at {r['freq_mhz']:g} MHz, seed {r.get('seed')} ({r['pnr_seconds']} s): Fmax {fmax}")
+        router = f", {r['router']}" if r.get("router") else ""
+        lines.append(f"place and route at {r['freq_mhz']:g} MHz, seed {r.get('seed')}{router} ({r['pnr_seconds']} s): "
+                     f"Fmax {fmax}")
         if r.get("critical_path"):
             lines.append(f"  critical path: {r['critical_path']}")
     lines += verdict_lines(r)
@@ -164,7 +169,7 @@ def run(args):
     try:
         r = synthesize(args.pipeline, config, args.width, args.height, args.device, pnr=args.pnr,
                        freq=args.freq, multipliers=args.multipliers, seed=args.seed,
-                       timeout=args.time_limit)
+                       router=args.router, timeout=args.time_limit)
     except RuntimeError as exc:
         hint = f" (--time-limit {args.time_limit:g}; give more)" if "did not finish" in str(exc) else ""
         print(f"emdfx synth: {exc}{hint}")
