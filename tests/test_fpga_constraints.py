@@ -3,7 +3,7 @@
 import pytest
 
 from emdfx_base.errors import ParameterError
-from fpga.constraints import PACKAGE_PINS, constraints_text
+from fpga.constraints import NEXUS_PCLK_BALLS, PACKAGE_PINS, constraints_text
 from fpga.fmax_harness import PINS
 
 
@@ -15,8 +15,17 @@ def test_every_harness_port_on_its_own_ball():
 def test_nexus_pdc_text():
     text = constraints_text("nexus")
     lines = [line for line in text.splitlines() if not line.startswith("#")]
-    assert lines == ["ldc_set_location -site {E12} [get_ports clk]", "ldc_set_location -site {L13} [get_ports sin]",
+    assert lines == ["ldc_set_location -site {K3} [get_ports clk]", "ldc_set_location -site {L13} [get_ports sin]",
                      "ldc_set_location -site {F16} [get_ports load]", "ldc_set_location -site {G19} [get_ports sout]"]
+
+
+def test_nexus_clock_on_a_left_bank_primary_clock_ball():
+    # E12 (top bank, PCLKT0_0) did not route the ESTMD's clock to its global buffer; K3 does.
+    clock = PACKAGE_PINS["nexus"]["clk"]
+    assert clock == "K3" and NEXUS_PCLK_BALLS[clock] == ("PCLKT7_0", "DCC_L2")
+    assert NEXUS_PCLK_BALLS["E12"][1].startswith("DCC_T")      # the old pin: the top bank's buffers
+    data = [ball for port, ball in PACKAGE_PINS["nexus"].items() if port != "clk"]
+    assert clock not in data and "E12" not in data
 
 
 def test_gowin_cst_text():
