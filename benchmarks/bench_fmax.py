@@ -45,8 +45,8 @@ def main():
                     help=f"least Fmax of every run (default {TARGET_MHZ:g}); exit status 1 below it")
     ap.add_argument("--seed", type=int, default=1, help="nextpnr placement seed (default 1)")
     ap.add_argument("--router", choices=ROUTER_CHOICES, default=None,
-                    help="nextpnr router (default: nextpnr-ecp5's own, router1; router2 routes the 480x270 "
-                         "combined design several times faster)")
+                    help="nextpnr router (default: nextpnr-ecp5's own, router1; router2 routed the 480x270 "
+                         "combined design in 426 s, where router1 had run out of time)")
     args = ap.parse_args()
     failed = []
     for design, device, size in RUNS:

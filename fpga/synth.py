@@ -140,9 +140,9 @@ def store_blocks(depth, width, device):
 MULTIPLIER_CHOICES = ("auto", "dsp", "logic")
 
 #: nextpnr ``--router`` choices (``router=None``: the tool's own default, router1 in
-#: nextpnr-ecp5, router2 in nextpnr-nexus and nextpnr-himbaechel-gowin). router2 routes the
-#: 480x270 combined design on the ECP5-85k in 426 s where router1 had not finished in the
-#: 3600 s limit (docs/hardware.md, "Both pipelines in one design").
+#: nextpnr-ecp5, router2 in nextpnr-nexus). router2 routed the 480x270 combined design on the
+#: ECP5-85k in 426 s; router1 had not finished it in the 1166 s the 3600 s limit left after
+#: placement (an older netlist, a busier machine; docs/hardware.md, the combined rows).
 ROUTER_CHOICES = ("router1", "router2")
 
 

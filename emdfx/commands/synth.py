@@ -32,7 +32,9 @@ at --freq MHz with nextpnr --seed S and reports Fmax and the critical path. On N
 the design is placed inside a four-pin Fmax harness (its ports shifted in and out through
 registers, fpga/fmax_harness.py; the counts then include the harness, as reported), because
 their nextpnr needs every port on a package pin. Slow: the tools are
-WebAssembly builds (a 16x12 ESTMD takes several minutes)."""
+WebAssembly builds (a 16x12 ESTMD takes several minutes; a 480x270 design tens of minutes).
+--time-limit SECONDS bounds each tool run (default 3600; over it the run fails, exit 1);
+--router picks nextpnr's router (router2 routes the 480x270 combined design in minutes)."""
 
 EPILOG = """\
 examples:
@@ -64,8 +66,8 @@ def add_parser(sub):
     p.add_argument("--freq", type=float, default=150.0, metavar="MHZ", help="clock constraint for --pnr (default 150)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="nextpnr placement seed for --pnr (default 1)")
     p.add_argument("--router", choices=ROUTER_CHOICES, default=None,
-                   help="nextpnr router for --pnr (default: the tool's own, router1 on ECP5, router2 on Nexus "
-                        "and Gowin); router2 routes large ECP5 designs (480x270) several times faster")
+                   help="nextpnr router for --pnr (default: the tool's own, router1 on ECP5); router2 routed "
+                        "the 480x270 combined design on the ECP5-85k in 426 s, where router1 had run out of time")
     p.add_argument("--time-limit", type=float, default=3600.0, metavar="SECONDS",
                    help="seconds allowed to each tool run (Yosys, nextpnr); a run that takes longer fails "
                         "(default 3600; a 480x270 design on a loaded machine may need more)")
