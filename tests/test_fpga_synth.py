@@ -389,16 +389,9 @@ def test_synthesize_rejects_a_bad_timeout():
 
 # -- the nextpnr router ------------------------------------------------------------------------
 
-class _OnePort(wiring.Component):
-    """A register from ``a`` to ``y``: enough design for the argument list of place and route."""
-
-    def __init__(self):
-        super().__init__({"a": wiring.In(4), "y": wiring.Out(4)})
-
-    def elaborate(self, platform):
-        m = Module()
-        m.d.sync += self.y.eq(self.a)
-        return m
+def _one_port():
+    """An interface of two 4-bit ports: enough design for the argument list of place and route."""
+    return wiring.Signature({"a": wiring.In(4), "y": wiring.Out(4)}).create()
 
 
 @pytest.mark.parametrize("router", [None, "router1", "router2"])
@@ -410,7 +403,7 @@ def test_router_reaches_nextpnr(tmp_path, monkeypatch, router):
         (tmp_path / "nextpnr.log").write_text("Info: Max frequency for clock 'clk': 201.50 MHz (PASS at 150.00 MHz)\n")
 
     monkeypatch.setattr(synth, "_run_tool", runner)
-    fmax, _path, _seconds = synth._place_and_route(_OnePort(), synth.DEVICES["ecp5-25k"], str(tmp_path), 150.0, 3,
+    fmax, _path, _seconds = synth._place_and_route(_one_port(), synth.DEVICES["ecp5-25k"], str(tmp_path), 150.0, 3,
                                                    77.0, router)
     assert fmax == 201.5
     (name, args, timeout), = seen
