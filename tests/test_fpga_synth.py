@@ -7,6 +7,7 @@ import os
 import pytest
 from amaranth.back import verilog
 from amaranth.hdl import Module, Signal
+from amaranth.lib import wiring
 
 from emdfx.cli import main
 from emdfx_base.errors import ParameterError
@@ -359,3 +360,61 @@ def test_nexus_and_gowin_place_and_route_inside_the_harness():
         assert dev.family in synth.HARNESSED and dev.family in synth.NEXTPNR and dev.nextpnr
     with pytest.raises(ParameterError, match="Nexus and Gowin"):
         synth.synthesize("pixel-emd", None, 8, 6, "xc7a35t", pnr=True)
+
+
+# -- the tool time limit ----------------------------------------------------------------------
+
+def test_time_limit_reaches_the_tool_runner(monkeypatch, capsys):
+    seen = []
+
+    def runner(name, code, args, cwd, log, timeout):
+        seen.append((name, timeout))
+        raise RuntimeError(f"{name} did not finish in {timeout:g} s")
+
+    monkeypatch.setattr(synth, "_run_tool", runner)
+    assert main(["synth", "pixel-emd", "--width", "8", "--height", "6", "--time-limit", "42.5"]) == 1
+    assert seen == [("yosys", 42.5)]
+    assert capsys.readouterr().out.strip() == ("emdfx synth: yosys did not finish in 42.5 s "
+                                               "(--time-limit 42.5; give more)")
+    seen.clear()
+    assert main(["synth", "pixel-emd", "--width", "8", "--height", "6"]) == 1
+    assert seen == [("yosys", 3600.0)]          # the default
+
+
+def test_synthesize_rejects_a_bad_timeout():
+    for bad in (0, -1, float("inf"), float("nan"), "60"):
+        with pytest.raises(ParameterError, match="timeout must be a positive number of seconds"):
+            synth.synthesize("pixel-emd", None, 8, 6, "ecp5-25k", timeout=bad)
+
+
+# -- the nextpnr router ------------------------------------------------------------------------
+
+def _one_port():
+    """An interface of two 4-bit ports: enough design for the argument list of place and route."""
+    return wiring.Signature({"a": wiring.In(4), "y": wiring.Out(4)}).create()
+
+
+@pytest.mark.parametrize("router", [None, "router1", "router2"])
+def test_router_reaches_nextpnr(tmp_path, monkeypatch, router):
+    seen = []
+
+    def runner(name, code, args, cwd, log, timeout):
+        seen.append((name, list(args), timeout))
+        (tmp_path / "nextpnr.log").write_text("Info: Max frequency for clock 'clk': 201.50 MHz (PASS at 150.00 MHz)\n")
+
+    monkeypatch.setattr(synth, "_run_tool", runner)
+    fmax, _path, _seconds = synth._place_and_route(_one_port(), synth.DEVICES["ecp5-25k"], str(tmp_path), 150.0, 3,
+                                                   77.0, router)
+    assert fmax == 201.5
+    (name, args, timeout), = seen
+    assert name == "nextpnr-ecp5" and timeout == 77.0
+    assert args[args.index("--seed") + 1] == "3"
+    if router is None:
+        assert "--router" not in args               # the tool's own default
+    else:
+        assert args[args.index("--router") + 1] == router
+
+
+def test_synthesize_rejects_an_unknown_router():
+    with pytest.raises(ParameterError, match="router must be one of router1, router2"):
+        synth.synthesize("pixel-emd", None, 8, 6, "ecp5-25k", pnr=True, router="router3")

@@ -32,7 +32,9 @@ at --freq MHz with nextpnr --seed S and reports Fmax and the critical path. On N
 the design is placed inside a four-pin Fmax harness (its ports shifted in and out through
 registers, fpga/fmax_harness.py; the counts then include the harness, as reported), because
 their nextpnr needs every port on a package pin. Slow: the tools are
-WebAssembly builds (a 16x12 ESTMD takes several minutes)."""
+WebAssembly builds (a 16x12 ESTMD takes several minutes; a 480x270 design tens of minutes).
+--time-limit SECONDS bounds each tool run (default 3600; over it the run fails, exit 1);
+--router picks nextpnr's router (router2 routes the 480x270 combined design in minutes)."""
 
 EPILOG = """\
 examples:
@@ -42,14 +44,14 @@ examples:
   emdfx synth estmd --device ecp5-25k --multipliers logic --pnr --seed 1
   emdfx synth estmd --device xc7a35t
   emdfx synth pixel-emd --device nexus-40 --pnr --seed 1      # inside the four-pin Fmax harness
-  emdfx synth pixel-emd+estmd --device ecp5-85k --pnr
+  emdfx synth pixel-emd+estmd --device ecp5-85k --width 480 --height 270 --pnr --router router2
 
 exit status: 0 when the design fits the device and (with --pnr) reaches --freq (PASS), 1 when it
 does not (FAIL, the failed targets are listed) or a tool fails, 2 on a bad config or parameters."""
 
 
 def add_parser(sub):
-    from fpga.synth import DEVICES, MULTIPLIER_CHOICES
+    from fpga.synth import DEVICES, MULTIPLIER_CHOICES, ROUTER_CHOICES
     p = sub.add_parser("synth", help="synthesise the hardware and report FPGA resources (and Fmax)",
                        description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("pipeline", choices=pipelines.DESIGN_NAMES,
@@ -63,6 +65,12 @@ def add_parser(sub):
     p.add_argument("--pnr", action="store_true", help="also place and route (ECP5, Nexus, Gowin) and report Fmax")
     p.add_argument("--freq", type=float, default=150.0, metavar="MHZ", help="clock constraint for --pnr (default 150)")
     p.add_argument("--seed", type=int, default=1, metavar="S", help="nextpnr placement seed for --pnr (default 1)")
+    p.add_argument("--router", choices=ROUTER_CHOICES, default=None,
+                   help="nextpnr router for --pnr (default: the tool's own, router1 on ECP5); router2 routed "
+                        "the 480x270 combined design on the ECP5-85k in 426 s, where router1 had run out of time")
+    p.add_argument("--time-limit", type=float, default=3600.0, metavar="SECONDS",
+                   help="seconds allowed to each tool run (Yosys, nextpnr); a run that takes longer fails "
+                        "(default 3600; a 480x270 design on a loaded machine may need more)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write the full result as JSON")
     return p
 
@@ -115,7 +123,9 @@ def report(r):
                      f"{h['added_ffs']} flip-flops and up to {h['added_luts_max']} LUT4")
     if r["freq_mhz"] is not None:
         fmax = "not reported" if r["fmax_mhz"] is None else f"{r['fmax_mhz']:.2f} MHz"
-        lines.append(f"place and route at {r['freq_mhz']:g} MHz, seed {r.get('seed')} ({r['pnr_seconds']} s): Fmax {fmax}")
+        router = f", {r['router']}" if r.get("router") else ""
+        lines.append(f"place and route at {r['freq_mhz']:g} MHz, seed {r.get('seed')}{router} ({r['pnr_seconds']} s): "
+                     f"Fmax {fmax}")
         if r.get("critical_path"):
             lines.append(f"  critical path: {r['critical_path']}")
     lines += verdict_lines(r)
@@ -151,6 +161,8 @@ def run(args):
         raise ParameterError(f"--freq must be a positive number of MHz, got {args.freq:g}")
     if not 0 <= args.seed < 2**31:
         raise ParameterError(f"--seed must be in [0, 2**31), got {args.seed}")
+    if not (math.isfinite(args.time_limit) and args.time_limit > 0):
+        raise ParameterError(f"--time-limit must be a positive number of seconds, got {args.time_limit:g}")
     if args.json:
         check_out_file(args.json, "--json")  # before the synthesis, not after
     config = _config(args)
@@ -158,9 +170,11 @@ def run(args):
         c.check_frame(args.width, args.height)
     try:
         r = synthesize(args.pipeline, config, args.width, args.height, args.device, pnr=args.pnr,
-                       freq=args.freq, multipliers=args.multipliers, seed=args.seed)
+                       freq=args.freq, multipliers=args.multipliers, seed=args.seed,
+                       router=args.router, timeout=args.time_limit)
     except RuntimeError as exc:
-        print(f"emdfx synth: {exc}")
+        hint = f" (--time-limit {args.time_limit:g}; give more)" if "did not finish" in str(exc) else ""
+        print(f"emdfx synth: {exc}{hint}")
         return 1
     from fpga.synth import verdict
 
