@@ -43,12 +43,13 @@ import time
 
 import pipelines
 from testvectors import stimuli, vectors
+from testvectors.sim_netlist import SIM_FILE, write_sim_netlist
 from testvectors.verilator import find_verilator
 
 TARGET_RATIO = 2.0   # issue #18: twice the co-simulation Mpx/s of before, each pipeline
 
 CONFIGS = {
-    "before": {},
+    "before": {"NETLIST": "dut"},
     "default": {},
     "o3-native": {"OPT_FAST": "-O3 -march=native"},
     "verilator-O3": {"VERILATOR_FLAGS": "-O3"},
@@ -96,10 +97,18 @@ def bench_pipeline(name, frames, configs, args):
         progress(f"{name}: exporting {frames.shape[2]}x{frames.shape[1]}x{frames.shape[0]}")
         vectors.write_vectors(src, name, frames, stall=args.stall)
         progress(f"{name}: export {time.perf_counter() - t0:.1f} s")
-        folders, builds = {}, {}
+        folders, builds, netlist_cpu = {}, {}, {}
         for c in configs:
             folders[c] = os.path.join(tmp, c)
             shutil.copytree(src, folders[c], copy_function=shutil.copy2)   # mtimes kept: .bin not older than .hex
+            netlist_cpu[c] = 0.0
+            if CONFIGS[c].get("NETLIST") != "dut":
+                # as run_verilator() does: the simulation netlist first (Yosys, timed apart)
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                write_sim_netlist(folders[c])
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                netlist_cpu[c] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+                progress(f"{name}: {SIM_FILE} for {c}: {netlist_cpu[c]:.1f} s CPU")
             progress(f"{name}: building {c} ({' '.join(f'{k}={v!r}' for k, v in CONFIGS[c].items()) or 'as exported'})")
             builds[c] = build(folders[c], CONFIGS[c])
             progress(f"{name}: build {c} {builds[c][0]:.1f} s wall, {builds[c][1]:.1f} s CPU")
@@ -117,19 +126,21 @@ def bench_pipeline(name, frames, configs, args):
                 progress(f"{name}: one {c} run (stopped after {args.thread_limit:g} s)")
                 r = timed(["./obj_dir/Vtb"], folders[c], timeout=args.thread_limit)
                 run[c] = None if r is None else r[1]
-        rows = [(c, *builds[c], run[c], load[c]) for c in configs]
+        rows = [(c, *builds[c], run[c], load[c], netlist_cpu[c]) for c in configs]
     ref = run.get("before")
     print(f"\n{name} {frames.shape[2]}x{frames.shape[1]}x{frames.shape[0]} ({px} input pixels), "
           f"CPU seconds, best of {args.repeat}:")
-    print(f"  {'configuration':14s} {'build wall':>10s} {'build cpu':>9s} {'run cpu':>8s} {'Mpx/s':>6s} "
-          f"{'load+start':>10s} {'vs before':>9s}")
-    for c, bw, bc, rc, lc in rows:
+    print(f"  (load average {os.getloadavg()[0]:.1f}; netlist: Yosys CPU seconds of {SIM_FILE}, 0 for dut.v)")
+    print(f"  {'configuration':14s} {'netlist':>8s} {'build wall':>10s} {'build cpu':>9s} {'run cpu':>8s} "
+          f"{'Mpx/s':>6s} {'load+start':>10s} {'vs before':>9s}")
+    for c, bw, bc, rc, lc, nc in rows:
         if rc is None:
-            print(f"  {c:14s} {bw:9.1f}s {bc:8.1f}s {'>' + format(args.thread_limit, 'g') + ' s wall (stopped)':>35s}")
+            print(f"  {c:14s} {nc:7.1f}s {bw:9.1f}s {bc:8.1f}s "
+                  f"{'>' + format(args.thread_limit, 'g') + ' s wall (stopped)':>35s}")
             continue
         ratio = f"{ref / rc:8.2f}x" if ref else ""
         lcs = f"{lc:9.3f}s" if lc is not None else ""
-        print(f"  {c:14s} {bw:9.1f}s {bc:8.1f}s {rc:7.3f}s {px / rc / 1e6:6.2f} {lcs:>10s} {ratio:>9s}")
+        print(f"  {c:14s} {nc:7.1f}s {bw:9.1f}s {bc:8.1f}s {rc:7.3f}s {px / rc / 1e6:6.2f} {lcs:>10s} {ratio:>9s}")
     return rows
 
 

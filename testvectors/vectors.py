@@ -437,7 +437,7 @@ def verify(folder):
 
 
 #: What run_verilator.sh and run_iverilog.sh build inside the folder: not reported as extra files.
-BUILD_PRODUCTS = ("obj_dir", "obj_dir.build.log", "tb.vvp", "iverilog.log", "verilator.log",
+BUILD_PRODUCTS = ("obj_dir", "obj_dir.build.log", "dut_sim.v", "tb.vvp", "iverilog.log", "verilator.log",
                   "sim_build", "results.xml", "__pycache__")
 
 _INT = (int,)

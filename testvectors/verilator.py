@@ -70,7 +70,7 @@ import time
 
 from emdfx_base.errors import ParameterError
 
-__all__ = ["SCRIPT", "find_verilator", "CosimRun", "run_verilator", "build_phase"]
+__all__ = ["SCRIPT", "NETLISTS", "find_verilator", "CosimRun", "run_verilator", "build_phase"]
 
 SCRIPT = r"""#!/bin/sh
 # Build tb.v + dut.v with Verilator 5 and run the self-checking testbench (exit 0 = PASS).
@@ -82,7 +82,9 @@ SCRIPT = r"""#!/bin/sh
 # BUILD_ONLY=1 builds without running. Opt-in build settings (delete obj_dir after changing them):
 # OPT_FAST (default -O2) the C++ optimisation of the per-cycle model code, e.g. "-O3 -march=native"
 # (machine-specific: such a binary may not run elsewhere); THREADS (default 1) Verilator --threads;
-# VERILATOR_FLAGS extra Verilator options.
+# VERILATOR_FLAGS extra Verilator options. NETLIST: what is simulated; by default dut_sim.v (the
+# Yosys-optimised simulation netlist of dut.v, testvectors/sim_netlist.py) when present and made
+# from this dut.v (its first line holds dut.v's sha256), else dut.v; NETLIST=dut always dut.v.
 set -e
 cd "$(dirname "$0")"
 if [ -z "$VERILATOR" ]; then
@@ -101,8 +103,15 @@ for h in *.hex; do
   k="${h%.hex}"
   if [ -f "$k.bin" ] && [ "$h" -nt "$k.bin" ]; then rm -f "$k.bin"; fi
 done
-if [ ! -x obj_dir/Vtb ] || [ tb.v -nt obj_dir/Vtb ] || [ dut.v -nt obj_dir/Vtb ]; then
+DUT=dut.v
+if [ "$NETLIST" != dut ] && [ -f dut_sim.v ] && command -v sha256sum >/dev/null 2>&1 &&
+   [ "$(head -n 1 dut_sim.v)" = "// emdfx simulation netlist of dut.v sha256 $(sha256sum dut.v | cut -c1-64)" ]; then
+  DUT=dut_sim.v
+fi
+if [ ! -x obj_dir/Vtb ] || [ tb.v -nt obj_dir/Vtb ] || [ "$DUT" -nt obj_dir/Vtb ] ||
+   [ "$(cat obj_dir/netlist 2>/dev/null)" != "$DUT" ]; then
   mkdir -p obj_dir
+  rm -f obj_dir/Vtb obj_dir/netlist
   # Under Verilator tb.v takes its clock as an input (no --timing, no coroutine per half period):
   # this main toggles it every 5 ns until $finish.
   cat > obj_dir/tb_main.cpp <<'CPP'
@@ -140,8 +149,10 @@ CPP
     -j "$JOBS" --top-module tb --Mdir obj_dir -o Vtb $EXTRA $VERILATOR_FLAGS \
     -MAKEFLAGS "OPT_FAST='${OPT_FAST:--O2}'" -MAKEFLAGS OPT_SLOW=-O0 -MAKEFLAGS OPT_GLOBAL=-O2 \
     -MAKEFLAGS CFG_CXXFLAGS_PCH_I=-include \
-    tb.v dut.v obj_dir/tb_main.cpp > obj_dir.build.log 2>&1 || { cat obj_dir.build.log >&2; exit 2; }
+    tb.v "$DUT" obj_dir/tb_main.cpp > obj_dir.build.log 2>&1 || { cat obj_dir.build.log >&2; exit 2; }
+  echo "$DUT" > obj_dir/netlist
 fi
+echo "run_verilator.sh: simulating $DUT"
 [ -n "$BUILD_ONLY" ] && exit 0
 exec ./obj_dir/Vtb "$@"
 """
@@ -173,6 +184,12 @@ class CosimRun:
     build_seconds: float
     run_seconds: float
     mismatch_lines: list     # the testbench's "MISMATCH ..." lines
+
+    @property
+    def netlist(self):
+        """The Verilog file the run simulated (``dut_sim.v`` or ``dut.v``; None when the script did not say)."""
+        m = re.findall(r"^run_verilator\.sh: simulating (\S+)$", self.output, re.M)
+        return m[-1] if m else None
 
     @property
     def locations(self):
@@ -229,8 +246,20 @@ def _run(cmd, cwd, env, timeout, progress=None, interval=5.0, what=None):
     return subprocess.CompletedProcess(cmd, p.returncode, out), time.perf_counter() - t0
 
 
+NETLISTS = ("sim", "dut")
+
+
+def _built_from(folder, source):
+    """True when ``folder/obj_dir/Vtb`` exists and was built from ``source`` (the script's record)."""
+    try:
+        with open(os.path.join(folder, "obj_dir", "netlist")) as f:
+            return os.path.exists(os.path.join(folder, "obj_dir", "Vtb")) and f.read().strip() == source
+    except OSError:
+        return False
+
+
 def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout=3600, progress=None,
-                  interval=5.0):
+                  interval=5.0, netlist="sim"):
     """Build (if needed) and run the testbench of an exported vector folder with ``run_verilator.sh``.
 
     Parameters
@@ -252,9 +281,19 @@ def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout
         terminal.
     interval : float
         Seconds between progress lines.
+    netlist : {"sim", "dut"}
+        What is simulated: ``"sim"`` (default) the simulation netlist ``dut_sim.v``
+        (:mod:`testvectors.sim_netlist`: ``dut.v`` through function-preserving Yosys passes,
+        proven equivalent to it in the tests; written first unless the folder holds one made from
+        its present ``dut.v``; its Yosys time counts in ``build_seconds``), ``"dut"`` the exported
+        ``dut.v`` itself.
     """
+    from .sim_netlist import write_sim_netlist
+
+    if netlist not in NETLISTS:
+        raise ParameterError(f"netlist must be one of {', '.join(NETLISTS)}, got {netlist!r}")
     folder = os.fspath(folder)
-    env = dict(os.environ, VERILATOR=find_verilator(), JOBS=str(jobs))
+    env = dict(os.environ, VERILATOR=find_verilator(), JOBS=str(jobs), NETLIST=netlist)
     env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
     plus = []
     if seed is not None:
@@ -264,14 +303,20 @@ def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout
     if cycles is not None:
         plus.append(f"+timeout={int(cycles)}")
     build_t = 0.0
-    binary = os.path.join(folder, "obj_dir", "Vtb")
+    if netlist == "sim":
+        t0 = time.perf_counter()
+        if progress is not None:
+            progress("writing the simulation netlist dut_sim.v (Yosys)")
+        write_sim_netlist(folder)
+        build_t = time.perf_counter() - t0
     script = os.path.join(folder, "run_verilator.sh")
-    if not os.path.exists(binary):
+    if not _built_from(folder, "dut_sim.v" if netlist == "sim" else "dut.v"):
         # Build alone first (no plusargs run yet) so build and run times are measured apart.
         if progress is not None:
             progress("building tb.v + dut.v with Verilator")
-        p, build_t = _run(["sh", script], folder, dict(env, BUILD_ONLY="1"), timeout, progress, interval,
-                          lambda: "Verilator build, " + build_phase(folder))
+        p, t = _run(["sh", script], folder, dict(env, BUILD_ONLY="1"), timeout, progress, interval,
+                    lambda: "Verilator build, " + build_phase(folder))
+        build_t += t
         if p.returncode != 0:
             return CosimRun(False, -1, p.returncode, p.stdout, build_t, 0.0, [])
     p, run_t = _run(["sh", script, *plus], folder, env, timeout, progress, interval, lambda: "Verilator simulation")

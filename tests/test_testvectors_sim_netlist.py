@@ -1,0 +1,99 @@
+"""The simulation netlist ``dut_sim.v``: equivalent to ``dut.v`` (Yosys proof), chosen by run_verilator.sh only when current."""
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+
+import pytest
+from amaranth.back import verilog
+
+from testvectors import sim_netlist, stimuli, vectors
+from testvectors.export import design_verilog
+from testvectors.verilator import find_verilator, run_verilator
+
+from .test_testvectors_rtlil_widen import Random, equivalent
+
+
+def test_header_names_the_sha256_of_dut_v():
+    want = hashlib.sha256(b"module a; endmodule\n").hexdigest()
+    assert sim_netlist.header("module a; endmodule\n") == f"// emdfx simulation netlist of dut.v sha256 {want}\n"
+    assert sim_netlist.header(b"module a; endmodule\n") == sim_netlist.header("module a; endmodule\n")
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_random_designs_keep_their_function(tmp_path, seed):
+    gold = design_verilog(Random(seed), "rnd")
+    gate = sim_netlist.sim_verilog(gold)
+    assert gate.startswith(sim_netlist.header(gold))
+    assert gate.count("\nmodule ") == 1 and "module rnd(" in gate
+    proven, log = equivalent(tmp_path / "eq", gold, gate, "rnd")
+    assert proven, log
+
+
+def test_the_proof_finds_a_changed_simulation_netlist(tmp_path):
+    gold = design_verilog(Random(1), "rnd")
+    gate = sim_netlist.sim_verilog(gold)
+    mutant, n = re.subn(r"(assign \S+ += \$signed\(i0\)) \+ ", r"\1 - ", gate, count=1)
+    assert n == 1
+    proven, _ = equivalent(tmp_path / "eq", gold, mutant, "rnd")
+    assert not proven
+
+
+@pytest.mark.slow
+def test_the_pixel_emd_top_is_equivalent_to_dut_v(tmp_path):
+    # The whole AXI top at 3x2 (line buffers, frame stores, framing), as exported.
+    import pipelines
+    from hdl.axis_top import AXISTop
+
+    p = pipelines.PIXEL_EMD
+    name = "emdfx_pixel_emd"
+    gold = design_verilog(AXISTop(vectors.build_design(p.name, p.config_class.default(), 3, 2)), name, store_depth=6)
+    gate = sim_netlist.sim_verilog(gold)
+    assert len(gate) < len(gold)
+    proven, log = equivalent(tmp_path / "eq", gold, gate, name)
+    assert proven, log
+
+
+def test_amaranths_own_verilog_is_accepted_too():
+    # Any Verilog with one top works (not only design_verilog's text).
+    text = verilog.convert(Random(3), name="rnd", emit_src=False, strip_internal_attrs=True)
+    assert "module rnd(" in sim_netlist.sim_verilog(text)
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    out = tmp_path_factory.mktemp("simnet") / "pixel-emd"
+    frames = stimuli.make("small_target", T=3, H=8, W=10).frames
+    vectors.write_vectors(out, "pixel-emd", frames)
+    return out
+
+
+def test_run_verilator_simulates_the_netlist_and_dut_v_on_request(folder, tmp_path):
+    run = run_verilator(folder)
+    assert run.passed and run.netlist == "dut_sim.v", run.output[-2000:]
+    assert sim_netlist.is_current(folder)
+    assert not sim_netlist.write_sim_netlist(folder)   # current: not written again
+    assert vectors.verify(folder) == []               # a build product, not an extra file
+    plain = run_verilator(folder, netlist="dut")
+    assert plain.passed and plain.netlist == "dut.v", plain.output[-2000:]
+    assert plain.output.split("PASS")[1].splitlines()[0] == run.output.split("PASS")[1].splitlines()[0]
+    with pytest.raises(Exception, match="netlist must be one of sim, dut"):
+        run_verilator(folder, netlist="gates")
+
+
+def test_a_stale_netlist_is_not_simulated(folder, tmp_path):
+    # dut.v edited after the netlist was made: the script falls back to dut.v, and run_verilator
+    # makes the netlist again from the edited dut.v.
+    copy = shutil.copytree(folder, tmp_path / "stale", copy_function=shutil.copy2)
+    shutil.rmtree(copy / "obj_dir", ignore_errors=True)
+    sim_netlist.write_sim_netlist(copy)
+    with open(copy / "dut.v", "a") as f:
+        f.write("// edited\n")
+    assert not sim_netlist.is_current(copy)
+    p = subprocess.run(["sh", "run_verilator.sh"], cwd=copy, capture_output=True, text=True,
+                       env=dict(os.environ, VERILATOR=find_verilator(), BUILD_ONLY="1"))
+    assert "run_verilator.sh: simulating dut.v" in p.stdout, p.stdout[-2000:] + p.stderr[-2000:]
+    run = run_verilator(copy)
+    assert run.passed and run.netlist == "dut_sim.v" and sim_netlist.is_current(copy)
