@@ -176,7 +176,7 @@ def check_verilator(args, clip, source):
     for line in lines:
         print(line)
     o = m["output"]
-    print(f"verilator: build {run.build_seconds:.1f} s, run {run.run_seconds:.1f} s, "
+    print(f"verilator: simulated {run.netlist or 'dut.v'}, build {run.build_seconds:.1f} s, run {run.run_seconds:.1f} s, "
           f"{o['frames']} output frames of {o['width']}x{o['height']}, latency {m['latency']} beats")
     total = run.mismatches if run.mismatches >= 0 else o["beats"]
     print(f"mismatches: {total}")
