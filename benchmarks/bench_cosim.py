@@ -12,13 +12,14 @@ and the ratio to ``before`` measured in the same run.
 
 Configurations (``--configs``, comma-separated; default ``before,default``, ``all`` for every one):
 
-    before        the flags of the figures before issue #18 (the testbench's own ``$fread`` of
-                  the ``.bin`` images)
-    default       run_verilator.sh as exported; today the same build as ``before`` (copying the
-                  ``.bin`` images from the C++ main was tried, 1.06x / 0.96x, and dropped), so
-                  their ratio shows the noise of the machine
-    o3-native     OPT_FAST="-O3 -march=native" (machine-specific, opt-in)
-    verilator-O3  VERILATOR_FLAGS=-O3
+    before        the build of the figures before issue #18: ``dut.v`` itself (``NETLIST=dut``),
+                  the script's flags, the testbench's own ``$fread`` of the ``.bin`` images
+    default       as :func:`testvectors.verilator.run_verilator` does it: the simulation
+                  netlist ``dut_sim.v`` (:mod:`testvectors.sim_netlist`, written first; its Yosys
+                  CPU time is the ``netlist`` column, apart from the build) with the script's flags
+    o3            the same with OPT_FAST=-O3 (portable)
+    o3-native     the same with OPT_FAST="-O3 -march=native" (machine-specific, opt-in)
+    verilator-O3  the same with VERILATOR_FLAGS=-O3
     threads-2     THREADS=2 (Verilator --threads 2; run once, stopped after ``--thread-limit`` s)
 
 Target (issue #18): ``default`` >= ``--target`` (2.0) times ``before`` for every pipeline; exit
@@ -26,10 +27,9 @@ status 1 below it (``--target 0`` only reports).
 
     python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--configs LIST]
 
-Measured (2-core build machine shared with four other jobs, load 10-12, 480x270x8, best of 5
-interleaved runs; docs/hardware.md; default then copied the ``.bin`` images from the C++ main):
-pixelEMD before 0.497 s (2.09 Mpx/s), default 0.469 s (1.06x), o3-native 0.454 s (1.10x), verilator-O3 0.475 s (1.05x), threads-2 stopped after 60 s;
-builds 19.5-22.6 s CPU each. The 2x target is not reached (exit status 1).
+Measured (2-core machine shared with four other jobs, load 12-14, 480x270x8, best of 5
+interleaved runs; docs/hardware.md): see docs/hardware.md "Co-simulation speed" for the table.
+The 2x target is not reached (exit status 1).
 """
 
 import argparse
@@ -51,6 +51,7 @@ TARGET_RATIO = 2.0   # issue #18: twice the co-simulation Mpx/s of before, each 
 CONFIGS = {
     "before": {"NETLIST": "dut"},
     "default": {},
+    "o3": {"OPT_FAST": "-O3"},
     "o3-native": {"OPT_FAST": "-O3 -march=native"},
     "verilator-O3": {"VERILATOR_FLAGS": "-O3"},
     "threads-2": {"THREADS": "2"},

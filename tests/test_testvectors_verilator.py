@@ -201,12 +201,27 @@ def test_build_prints_progress_while_it_runs(tmp_path, monkeypatch):
         if "compiling C++" in line:
             (folder / "go").touch()  # only a heartbeat during the build lets the build end
 
-    run = run_verilator(folder, progress=progress, interval=0.05)
+    run = run_verilator(folder, progress=progress, interval=0.05, netlist="dut")
     assert run.passed and run.mismatches == 0, run.output
     assert lines[0] == "building tb.v + dut.v with Verilator"
     beats = [line for line in lines[1:] if "Verilator build" in line]
     assert beats and re.fullmatch(r"\d+ s: Verilator build, compiling C\+\+ \(1 compiler call\)", beats[-1])
     assert (folder / "go").exists()
+
+
+def test_a_dut_v_yosys_cannot_read_is_built_itself(tmp_path, monkeypatch):
+    # No simulation netlist from a dut.v without a module: the build goes on with dut.v (whose
+    # errors a real Verilator reports), and the output says why.
+    fake, folder = _fake_verilator(tmp_path)
+    monkeypatch.setenv("VERILATOR", str(fake))
+    (folder / "go").touch()
+    lines = []
+    run = run_verilator(folder, progress=lines.append, interval=0.05)
+    assert run.passed and run.netlist == "dut.v", run.output
+    assert run.output.startswith("simulation netlist not made (dut.v: no module): simulating dut.v\n")
+    assert lines[:3] == ["writing the simulation netlist dut_sim.v (Yosys)",
+                         "simulation netlist not made (dut.v: no module): simulating dut.v",
+                         "building tb.v + dut.v with Verilator"]
 
 
 def test_build_phase_reads_the_build_log(tmp_path):

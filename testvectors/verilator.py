@@ -311,24 +311,33 @@ def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout
     if cycles is not None:
         plus.append(f"+timeout={int(cycles)}")
     build_t = 0.0
+    note = ""
     if netlist == "sim":
         t0 = time.perf_counter()
         if progress is not None:
             progress("writing the simulation netlist dut_sim.v (Yosys)")
-        write_sim_netlist(folder)
+        try:
+            write_sim_netlist(folder)
+        except (RuntimeError, ValueError, OSError) as exc:
+            # dut.v that Yosys cannot read: build dut.v itself, whose errors Verilator then reports.
+            netlist, env["NETLIST"] = "dut", "dut"
+            note = f"simulation netlist not made ({str(exc).splitlines()[0]}): simulating dut.v\n"
+            if progress is not None:
+                progress(note.rstrip())
         build_t = time.perf_counter() - t0
+    source = "dut_sim.v" if netlist == "sim" else "dut.v"
     script = os.path.join(folder, "run_verilator.sh")
-    if not _built_from(folder, "dut_sim.v" if netlist == "sim" else "dut.v"):
+    if not _built_from(folder, source):
         # Build alone first (no plusargs run yet) so build and run times are measured apart.
         if progress is not None:
-            progress("building tb.v + dut.v with Verilator")
+            progress(f"building tb.v + {source} with Verilator")
         p, t = _run(["sh", script], folder, dict(env, BUILD_ONLY="1"), timeout, progress, interval,
                     lambda: "Verilator build, " + build_phase(folder))
         build_t += t
         if p.returncode != 0:
-            return CosimRun(False, -1, p.returncode, p.stdout, build_t, 0.0, [])
+            return CosimRun(False, -1, p.returncode, note + p.stdout, build_t, 0.0, [])
     p, run_t = _run(["sh", script, *plus], folder, env, timeout, progress, interval, lambda: "Verilator simulation")
-    out = p.stdout
+    out = note + p.stdout
     found = re.findall(r"^mismatches: (\d+)\s*$", out, re.M)
     mismatch_lines = [line for line in out.splitlines() if line.startswith("MISMATCH")]
     passed = p.returncode == 0 and bool(re.search(r"^PASS", out, re.M))
