@@ -28,7 +28,7 @@ interleaved):
   netlist="dut")``) simulates ``dut.v`` itself. :func:`run_verilator` writes ``dut_sim.v``
   first (a build product, not in the manifest). Verilator's per-cycle code follows the cells it
   is given: the ESTMD's 3,500 (1,736 of them ``$mux``) become about 2,050 (372 ``$mux``, the
-  enables and resets folded into ``$dffe``/``$sdffe``); measured 1.22-1.26x (ESTMD) and 1.10-1.41x
+  enables and resets folded into ``$dffe``/``$sdffe``); measured 1.22-1.36x (ESTMD) and 1.10-1.41x
   (pixelEMD) against ``dut.v`` with the same flags (docs/hardware.md has the bench figures).
 * ``--cc --exe --build`` with a short C++ main that the script writes to ``obj_dir/tb_main.cpp``,
   instead of ``--binary``: under Verilator ``tb.v`` takes its clock as an input port
