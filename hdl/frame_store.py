@@ -40,18 +40,9 @@ from amaranth.hdl import Cat, Module, Mux, Shape, Value
 from amaranth.lib import memory, wiring
 from amaranth.lib.wiring import In, Out
 
-from .line_buffer import MEMORY_WORD_BITS
+from .line_buffer import memory_widths
 
 __all__ = ["FrameStorePort", "FrameStore", "memory_widths", "frame_store", "read_at", "write_at"]
-
-
-def memory_widths(width):
-    """Word widths of the memories of an on-chip store of ``width``-bit words, low bits first:
-    :data:`~hdl.line_buffer.MEMORY_WORD_BITS` each, the rest in the last (none for 0 bits:
-    a pipeline whose configuration keeps nothing in a store)."""
-    if width < 0:
-        raise ValueError(f"a frame store needs words of >= 0 bits, got {width}")
-    return [min(MEMORY_WORD_BITS, width - lo) for lo in range(0, width, MEMORY_WORD_BITS)]
 
 
 class FrameStorePort(wiring.Signature):

@@ -7,8 +7,9 @@ delay of ``n`` is ``n`` beats, not ``n`` clock cycles.
 after a word enters, the *column* above it: the word itself and the words 1, 2, ..., ``rows``
 lines earlier at the same column. One memory of ``width`` rows holds all lines side by side
 (``rows * width`` words; lines are split over several memories where a column would be wider
-than :data:`MEMORY_WORD_BITS` and one word is not), with one synchronous read port and one write
-port each. The column read at
+than :data:`MEMORY_WORD_BITS`: whole lines per memory where a word is not, else the column's bits
+in slices of :data:`MEMORY_WORD_BITS`, :func:`memory_widths`), with one synchronous read port and
+one write port each. The column read at
 beat ``m`` goes into a register with no logic in front of it (on ECP5 the block RAM's own output
 register, see :mod:`fpga.register_packing`: a block-RAM read leaves no time for logic
 behind it), and is written back, shifted down by one line, at beat ``m + 2``. The write-back then
@@ -18,6 +19,8 @@ never meets the read of the same address when ``width >= 3``; narrower lines are
 circular memory of ``beats - 2`` words whose read is registered the same way.
 """
 
+import itertools
+
 from amaranth.hdl import Cat, Module, Shape, Signal
 from amaranth.lib import data, memory, wiring
 from amaranth.lib.wiring import In, Out
@@ -25,7 +28,7 @@ from amaranth.lib.wiring import In, Out
 from ._signals import register
 from .delay import delay
 
-__all__ = ["LineBuffer", "Delay", "LAG"]
+__all__ = ["LineBuffer", "Delay", "LAG", "MEMORY_WORD_BITS", "memory_widths"]
 
 LAG = 2
 """Beats from a word's input to its column at :attr:`LineBuffer.o`: the read and its register."""
@@ -33,6 +36,19 @@ LAG = 2
 MEMORY_WORD_BITS = 18
 """Widest memory word of a line buffer or an on-chip frame store (the widest true-dual-port ECP5
 block-RAM word, whose output register the register packing can use)."""
+
+
+def memory_widths(width):
+    """Word widths of the memories that hold ``width`` bits side by side, low bits first:
+    :data:`MEMORY_WORD_BITS` each, the rest in the last (none for 0 bits: a pipeline whose
+    configuration keeps nothing in a store).
+
+    The on-chip frame stores (:class:`~hdl.frame_store.FrameStore`, one word) and the line
+    buffers of words wider than :data:`MEMORY_WORD_BITS` (one column) are split so.
+    """
+    if width < 0:
+        raise ValueError(f"memory words need >= 0 bits, got {width}")
+    return [min(MEMORY_WORD_BITS, width - lo) for lo in range(0, width, MEMORY_WORD_BITS)]
 
 
 class LineBuffer(wiring.Component):
@@ -106,30 +122,35 @@ class LineBuffer(wiring.Component):
             return m
 
         # The lines in memories of at most 18 bits per word: a wider block-RAM word is the ECP5
-        # pseudo-dual-port x36 mode, whose output register the register packing leaves alone.
-        # (Words wider than that are x36 anyway: one memory.)
+        # pseudo-dual-port x36 mode, whose output register the register packing leaves alone
+        # (5.6 ns clock to output: the ESTMD's 480x270 critical path on the ECP5-85k, its
+        # lateral inhibition's 20-bit lines). Narrow words: whole lines per memory; words wider
+        # than that: the column's bits in slices of 18 (memory_widths), a word across two.
         bits = Shape.cast(self.shape).width
-        per = MEMORY_WORD_BITS // bits if bits <= MEMORY_WORD_BITS else self.rows
+        if bits <= MEMORY_WORD_BITS:
+            per = MEMORY_WORD_BITS // bits
+            slices = [(first * bits, min(self.rows, first + per) * bits) for first in range(0, self.rows, per)]
+        else:
+            ends = list(itertools.accumulate(memory_widths(self.rows * bits)))
+            slices = list(zip([0, *ends[:-1]], ends))
         addr1 = register(m, en, self.addr, "back_addr1")
         addr2 = register(m, en, addr1, "back_addr2")
         read, writes = [], []
-        for g, first in enumerate(range(0, self.rows, per)):
-            group = range(first, min(self.rows, first + per))
-            lines = memory.Memory(shape=data.ArrayLayout(self.shape, len(group)), depth=W, init=[],
-                                  attrs={"no_rw_check": 1})      # see the module docstring
+        for g, (lo, hi) in enumerate(slices):
+            lines = memory.Memory(shape=hi - lo, depth=W, init=[], attrs={"no_rw_check": 1})   # see the module docstring
             m.submodules[f"lines{g}" if g else "lines"] = lines
             rd = lines.read_port()
             wr = lines.write_port()
             m.d.comb += [rd.addr.eq(self.addr), rd.en.eq(en), wr.addr.eq(addr2), wr.en.eq(en)]
             read.append(rd.data)
-            writes.append((wr, group))
+            writes.append((wr, lo, hi))
         # One assignment (a wide word in co-simulation), no reset (the block RAM's output register).
         column = register(m, en, data.View(data.ArrayLayout(self.shape, self.rows), Cat(*read)), "column",
                           reset=False)
         # Written back one line down: the new word on top, the column read two beats ago below.
         back = Cat(newest2, *(column[k] for k in range(self.rows - 1)))
-        for wr, group in writes:
-            m.d.comb += wr.data.eq(back[group.start * bits:group.stop * bits])
+        for wr, lo, hi in writes:
+            m.d.comb += wr.data.eq(back[lo:hi])
         for k in range(self.rows):
             m.d.comb += self.o[k + 1].eq(column[k])
         return m
