@@ -12,9 +12,14 @@ registers; nextpnr does not, and Yosys would merge copies written in the design
 with more than ``max_fanout`` loads gets copies (same D, clock, enable, reset and parameters),
 and its loads are dealt out among the original and the copies in groups of at most
 ``max_fanout``, by the load's cell name (Yosys names cells after the design's hierarchy, so a
-group is the registers of one stage, which the placer keeps together). Every copy holds the same
-value in every cycle: the circuit is the same clock for clock. Top-level output ports stay on
-the original. The exported Verilog is untouched.
+group is the registers of one stage, which the placer keeps together). The loads inside the
+flip-flop's own next-state logic (the combinational cells between flip-flops that compute its
+``DI`` or ``CE``: ``step`` depends on ``step``) come first, on the original alone: that copy
+then sits next to the logic, which otherwise reached it from a copy placed among a stage's
+registers and back (measured on the ESTMD 16x12 on an ECP5-25k, seed 2: 6.90 ns, 5.67 of it
+routing, ``step`` -> three LUTs -> a copy of ``step``). Every copy holds the same value in every
+cycle: the circuit is the same clock for clock. Top-level output ports stay on the original.
+The exported Verilog is untouched.
 """
 
 import collections
@@ -23,6 +28,37 @@ __all__ = ["replicate_registers", "MAX_FANOUT"]
 
 #: Loads per copy.
 MAX_FANOUT = 256
+
+#: Cell types a next-state cone is followed through (the rest, flip-flops, block RAMs,
+#: multipliers and I/O, end it).
+COMBINATIONAL = frozenset({"LUT4", "PFUMX", "L6MUX21", "CCU2C"})
+
+#: Most cells of a next-state cone collected (a register whose next value is a wide function
+#: keeps the plain grouping).
+MAX_CONE = 64
+
+
+def _next_state_cone(cell, cells, driver):
+    """Names of the combinational cells that compute ``cell``'s ``DI`` and ``CE``, or None if
+    more than :data:`MAX_CONE`."""
+    todo = [b for pin in ("DI", "CE") for b in cell["connections"].get(pin, []) if isinstance(b, int)]
+    cone, seen = set(), set()
+    while todo:
+        b = todo.pop()
+        if b in seen or b not in driver:
+            continue
+        seen.add(b)
+        name, _ = driver[b]
+        src = cells[name]
+        if src["type"] not in COMBINATIONAL or name in cone:
+            continue
+        cone.add(name)
+        if len(cone) > MAX_CONE:
+            return None
+        dirs = src.get("port_directions", {})
+        todo += [b for pin, bits in src["connections"].items() if dirs.get(pin) == "input"
+                 for b in bits if isinstance(b, int)]
+    return cone
 
 
 def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
@@ -66,8 +102,11 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
         users = loads.get(q, [])
         if not isinstance(q, int) or len(users) <= max_fanout:
             continue
-        users = sorted(users)
-        groups = [users[k:k + max_fanout] for k in range(0, len(users), max_fanout)]
+        cone = _next_state_cone(cell, cells, driver) or set()
+        own = [u for u in users if u[0] in cone]
+        own = own if len(own) <= max_fanout else []
+        rest = sorted(u for u in users if u[0] not in cone)
+        groups = ([own] if own else []) + [rest[k:k + max_fanout] for k in range(0, len(rest), max_fanout)]
         counts["registers"] += 1
         for k, group in enumerate(groups[1:], start=1):
             top_bit += 1

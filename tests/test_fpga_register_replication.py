@@ -26,15 +26,19 @@ N, BITS = 24, 2
 
 
 class Enabled(wiring.Component):
-    """``en = a & b`` registered; ``N`` registers of ``BITS`` bits load their slice of ``d`` on it."""
+    """``en = a & b`` registered; ``N`` registers of ``BITS`` bits load their slice of ``d`` on it.
 
-    def __init__(self):
+    With ``feedback``, the enable's next value depends on itself (as ``step`` does):
+    ``en = a & ~en | b & en``."""
+
+    def __init__(self, feedback=False):
+        self.feedback = feedback
         super().__init__({"a": In(1), "b": In(1), "d": In(N * BITS), "q": Out(N * BITS)})
 
     def elaborate(self, platform):
         m = Module()
         en = Signal()
-        m.d.sync += en.eq(self.a & self.b)
+        m.d.sync += en.eq(self.a & ~en | self.b & en if self.feedback else self.a & self.b)
         regs = []
         for k in range(N):
             r = Signal(BITS, name=f"r{k}")
@@ -100,3 +104,27 @@ def test_small_fanout_is_left_alone(netlist):
     assert after == netlist
     with pytest.raises(ValueError, match="max_fanout"):
         replicate_registers(after, max_fanout=0)
+
+
+def test_next_state_logic_gets_the_original():
+    # The loads inside the enable's own next-state logic stay on the original flip-flop, alone;
+    # the clock enables are dealt out among the copies as before, and the outputs are the same.
+    netlist = synthesize(verilog.convert(Enabled(feedback=True), name="top"))
+    name = _enable_flop(netlist)
+    ff = cells(netlist, "TRELLIS_FF")[name]
+    q = ff["connections"]["Q"][0]
+    use = loads(netlist)
+    feedback = {c for c, pin in use[q] if pin != "CE"}
+    assert feedback and all(netlist["modules"]["top"]["cells"][c]["type"] != "TRELLIS_FF" for c in feedback)
+    after = copy.deepcopy(netlist)
+    counts = replicate_registers(after, max_fanout=4)
+    assert counts["copies"] == -(-N * BITS // 4)          # the CE groups, all on copies
+    use_after = loads(after)
+    assert {c for c, _ in use_after[q]} == feedback
+    rng = np.random.default_rng(7)
+    frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
+               "d": int(rng.integers(1 << (N * BITS)))} for t in range(200)]
+    before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
+    outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
+    assert all(b == a for b, a in outs)
+    assert len({b["q"] for b, _ in outs}) > 10
