@@ -43,7 +43,7 @@ this table against the design)::
     0                            R        receptor word R (k = 1: one beat after the
                                           input pixel)
     + c w + c + 2                blur_in  blur_size x blur_size window (hdl.window)     [w + 3]
-    + RetinaBlur.latency         I        I; the L frame store is read 3 beats before       [8]
+    + RetinaBlur.latency         I        I; the L frame store is read 3 beats before       [9]
     + Photoreceptor.latency      P        P (L written back state_latency beats after)     [36]
     + Lamina.latency             Y        Y (X, Lc store)                                  [19]
     + MedullaSplit.latency       M        on, off                                           [1]
@@ -65,7 +65,7 @@ Numbers (exact, from the properties of an instance)
 ---------------------------------------------------
 - flush beats per frame (:attr:`flush`) = ``receptor_flush + 1`` with ``receptor_flush`` the lag
   of the last stage = ``c w + c + 3 + retina + photoreceptor + lamina + 1 + fdsr + li + lobula``
-  latencies and lags, i.e. ``3 w + 102`` for the default config (``S = 19`` divider; with
+  latencies and lags, i.e. ``3 w + 103`` for the default config (``S = 19`` divider; with
   ``li_scale = s`` the inhibition's lag grows by ``(5 s - 1 - a) (w + 1)`` beats,
   ``a = (5 s - 1) // 2``). A frame takes ``width * height + flush`` cycles without stalls
   (480 x 270, k = 1: 1542 flush beats, 1.2 %).

@@ -26,7 +26,13 @@ from .delay import delay
 from .requantize import requantize_rounded, shape_of
 from .stream import stage_members
 
-__all__ = ["RetinaBlur"]
+__all__ = ["RetinaBlur", "GROUP_FAN_IN"]
+
+GROUP_FAN_IN = 2
+"""Operands per adder of the group sums: one carry chain between registers. Their first terms
+come straight from the window's line-buffer read (on ECP5 the block RAM's output register), and
+a 4-input adder there (LUT levels and a carry chain, 6.9 ns) was the ESTMD's critical path at
+480x270 on the ECP5-85k."""
 
 
 class RetinaBlur(wiring.Component):
@@ -34,7 +40,8 @@ class RetinaBlur(wiring.Component):
 
     Latency: ``depth(largest weight group) + PRODUCT_LATENCY + depth(groups) + 2`` enabled
     cycles (group sums, constant products (:func:`hdl.const_product.constant_product`), their
-    sum, ``q_retina``'s rounding, its overflow rule): 8 for the default 3x3 kernel. Widths (default
+    sum, ``q_retina``'s rounding, its overflow rule): 9 for the default 3x3 kernel (group sums
+    of :data:`GROUP_FAN_IN` operands per adder). Widths (default
     ESTMD config, ``subsample = 1``): cells 8 bits, weights u0.16 (words 4923, 8116, 13380: 13-14
     significant bits), products 23-24 bits, ``I`` 14 bits (u8.6). Three constant multipliers:
     13-bit weight x 10-bit group sum (corners, edges) and 14 x 8 (centre).
@@ -87,7 +94,7 @@ class RetinaBlur(wiring.Component):
                 w = int(weights[i, j])
                 if w:
                     self.groups.setdefault(w, []).append((i, j))
-        self._group_depth = max(adder_tree_depth(len(cells)) for cells in self.groups.values())
+        self._group_depth = max(adder_tree_depth(len(cells), GROUP_FAN_IN) for cells in self.groups.values())
         self.latency = self._group_depth + PRODUCT_LATENCY + adder_tree_depth(len(self.groups)) + 2
         self.multipliers = {f"w={w} x sum of {len(cells)}": (w.bit_length(), self.receptor_bits + (len(cells) - 1).bit_length())
                             for w, cells in self.groups.items()}
@@ -100,7 +107,8 @@ class RetinaBlur(wiring.Component):
         en = self.en
         products = []
         for k, (w, cells) in enumerate(self.groups.items()):
-            total, depth = adder_tree(m, en, [self.window[i][j] for i, j in cells], name=f"group{k}")
+            total, depth = adder_tree(m, en, [self.window[i][j] for i, j in cells], name=f"group{k}",
+                                      fan_in=GROUP_FAN_IN)
             total = delay(m, en, total, self._group_depth - depth, name=f"group{k}_align")
             products.append(constant_product(m, en, total, w, mode=self._mode, name=f"prod{k}"))
         acc, depth = adder_tree(m, en, products, name="acc")

@@ -40,7 +40,9 @@ def test_default_config():
     dut, got = check(c, random_windows(rng, 600, 3, 255) + [flat], seed=91)
     # unit DC gain: a flat 255 window gives exactly 255 grey levels
     assert got[-1]["i"] == 255 << c.formats["retina"].scale
-    assert dut.latency == 8 and len(dut.groups) == 3
+    # 2 (group sums of 4 cells, 2-input adders) + 4 (constant products) + 1 (their sum)
+    # + 2 (rounding, overflow rule)
+    assert dut.latency == 9 and len(dut.groups) == 3
 
 
 @pytest.mark.parametrize("params, formats", [
