@@ -167,7 +167,7 @@ def test_throughput_and_flush_bound(name):
     c = config.params.blur_size // 2
     S = config.formats["photoreceptor"].scale
     photo = 8 + 6 + (S + 3)     # LP update, table, divider (docs of hdl.photoreceptor)
-    retina = 8                  # 3x3 default blur (docs of hdl.retina_blur)
+    retina = 9                  # 3x3 default blur (docs of hdl.retina_blur: two-input group sums)
     window = 2                  # the line buffer's registered read (hdl.line_buffer.LAG)
     s = config.params.li_scale
     up = 5 * s - 1 - (5 * s - 1) // 2   # rows (and columns) of the kernel after its anchor
@@ -176,7 +176,7 @@ def test_throughput_and_flush_bound(name):
                     + li + Lobula.latency + 1)
     assert d.flush == expect_flush
     if s == 1:
-        assert d.flush == 3 * rw + 102   # the docstring's figure for the default formats (S = 19)
+        assert d.flush == 3 * rw + 103   # the docstring's figure for the default formats (S = 19)
     # Without stalls every frame takes exactly W * H + flush cycles (the input slice takes frame
     # 1's sof as soon as frame 0's last pixel leaves it, before the flush); the register slices
     # (input, token, beat, output) add a cycle each.
