@@ -48,7 +48,7 @@ this table against the design)::
     + Lamina.latency             Y        Y (X, Lc store)                                  [19]
     + MedullaSplit.latency       M        on, off                                           [1]
     + FDSR.latency               F        f_on, f_off (S_on, S_off store)                   [8]
-    + LateralInhibition.lag      G        g_on, g_off: per channel the 5s x 5s kernel  [2 w + 12]
+    + LateralInhibition.lag      G        g_on, g_off: per channel the 5s x 5s kernel  [2 w + 13]
                                           (s = li_scale) as a column window, block sums
                                           and a row window (hdl.lateral_inhibition)
     + Lobula.latency             O        output (D store); output register                [14]
@@ -65,7 +65,7 @@ Numbers (exact, from the properties of an instance)
 ---------------------------------------------------
 - flush beats per frame (:attr:`flush`) = ``receptor_flush + 1`` with ``receptor_flush`` the lag
   of the last stage = ``c w + c + 3 + retina + photoreceptor + lamina + 1 + fdsr + li + lobula``
-  latencies and lags, i.e. ``3 w + 103`` for the default config (``S = 19`` divider; with
+  latencies and lags, i.e. ``3 w + 104`` for the default config (``S = 19`` divider; with
   ``li_scale = s`` the inhibition's lag grows by ``(5 s - 1 - a) (w + 1)`` beats,
   ``a = (5 s - 1) // 2``). A frame takes ``width * height + flush`` cycles without stalls
   (480 x 270, k = 1: 1542 flush beats, 1.2 %).

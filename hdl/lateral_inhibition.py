@@ -15,7 +15,7 @@ Separable, so that the cost grows as ``s`` and not ``s**2``:
    cells (adder trees of ``s`` terms);
 2. the vertical sums the kernel needs, per column: ``U = V_0 + V_4`` (the outer block rows, all
    five block columns), ``M = V_1 + V_2 + V_3`` (the middle block rows, outer block columns
-   only) and ``C = V_2`` (the centre block row);
+   only) and ``C = V_2`` (the centre block row), registered (:data:`SUM_LATENCY`);
 3. a ``1 x 5 s`` row window of each (shift registers, zero columns outside the frame) and the
    horizontal sums: ``ring`` = all ``5 s`` columns of ``U`` plus the ``2 s`` outer columns of
    ``M`` (one adder tree of ``7 s`` terms), ``centre`` = the ``s`` centre columns of ``C``;
@@ -41,7 +41,8 @@ from ._signals import register
 from .requantize import requantize_rounded, shape_of
 from .window import Window, tap_lag
 
-__all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS", "ACC_LATENCY", "RING_FAN_IN"]
+__all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS", "ACC_LATENCY", "RING_FAN_IN",
+           "SUM_LATENCY"]
 
 #: Beats from the ring and centre sums to ``g``: the weighted difference, then ``max(., 0)`` and
 #: ``q_li``'s rounding, then its overflow rule (one carry chain each).
@@ -50,6 +51,11 @@ ACC_LATENCY = 3
 #: select of the frame border, so one two-input adder per beat (a four-input level measured
 #: 6.35 ns on its own).
 RING_FAN_IN = 2
+#: Beats of the vertical sums ``U``, ``M``, ``C`` before the row windows: at ``s = 1`` their terms
+#: are the column window's taps (the line-buffer read and the border's zero select), and
+#: that select, a three-input sum and the row window's input register in one clock were the
+#: ESTMD's critical path at 480x270 on the ECP5-85k (6.86 ns).
+SUM_LATENCY = 1
 
 # The hardware takes the kernel apart as golden defines it (as the integer model does).
 CENTRE_WEIGHT, RING_WEIGHT, RING_CELLS = LI_CENTRE, LI_RING, LI_RING_CELLS
@@ -90,9 +96,9 @@ class LateralInhibition(wiring.Component):
     ----------
     lag : int
         Beats from an ``f`` word's input to its ``g``: the column window's anchor lag
-        ``LAG + (5 s - 1 - a) width``, the vertical trees, the row window's
-        ``LAG + 5 s - 1 - a``, the ring tree, the difference and the output register (``2 width + 11`` at
-        ``s = 1``).
+        ``LAG + (5 s - 1 - a) width``, the vertical trees, the vertical sums' register, the row
+        window's ``LAG + 5 s - 1 - a``, the ring tree, the difference, the rounding and the output
+        register (``2 width + 13`` at ``s = 1``).
     line_buffer_bits : int
         ``(5 s - 1) width`` words of ``fdsr`` (the column window; the row windows are registers).
     """
@@ -105,7 +111,7 @@ class LateralInhibition(wiring.Component):
         self._a = li_anchor(s)
         self._depth_v = adder_tree_depth(s)
         self._depth_ring = adder_tree_depth(5 * s + len(_OUTER_COLS) * s, RING_FAN_IN)
-        self.lag = (tap_lag(width, 5 * s, 1, self._a, 0) + self._depth_v
+        self.lag = (tap_lag(width, 5 * s, 1, self._a, 0) + self._depth_v + SUM_LATENCY
                     + tap_lag(width, 1, 5 * s, 0, self._a) + self._depth_ring + ACC_LATENCY)
         self.line_buffer_bits = Window.bits(shape_of(self._fdsr), width, 5 * s)
         super().__init__({
@@ -131,11 +137,12 @@ class LateralInhibition(wiring.Component):
             total, depth = adder_tree(m, en, [col.taps[r * s + u][0] for u in range(s)], name=f"v{r}")
             assert depth == self._depth_v
             v.append(total)
-        y = delay(m, en, col.anchor_y, self._depth_v, name="row_y")
-        x = delay(m, en, col.anchor_x, self._depth_v, name="row_x")
+        y = delay(m, en, col.anchor_y, self._depth_v + SUM_LATENCY, name="row_y")
+        x = delay(m, en, col.anchor_x, self._depth_v + SUM_LATENCY, name="row_x")
 
-        # 2. the vertical sums, 3. their row windows and the horizontal sums
-        sums = {"u": v[0] + v[4], "m": v[1] + v[2] + v[3], "c": v[2]}
+        # 2. the vertical sums (registered), 3. their row windows and the horizontal sums
+        sums = {name: delay(m, en, value, SUM_LATENCY, name=f"sum_{name}")
+                for name, value in {"u": v[0] + v[4], "m": v[1] + v[2] + v[3], "c": v[2]}.items()}
         blocks = {"u": range(5), "m": _OUTER_COLS, "c": [2]}
         taps = {}
         for name, value in sums.items():
