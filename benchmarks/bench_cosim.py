@@ -10,11 +10,11 @@ rate of the whole run (process start-up, vector load, simulation; CPU time), the
 alone (the same binary with ``+timeout=1``: it loads, resets, stops at the first counted cycle),
 and the ratio to ``before`` measured in the same run.
 
-Configurations (``--configs``, comma-separated; default ``before,default``, ``all`` for every one):
+Configurations (``--configs``, comma-separated; default ``before,sim``, ``all`` for every one):
 
     before        the build of the figures before issue #18: ``dut.v`` itself (``NETLIST=dut``),
                   the script's flags, the testbench's own ``$fread`` of the ``.bin`` images
-    default       as :func:`testvectors.verilator.run_verilator` does it: the simulation
+    sim           as ``run_verilator(folder, netlist="sim")`` does it: the simulation
                   netlist ``dut_sim.v`` (:mod:`testvectors.sim_netlist`, written first; its Yosys
                   CPU time is the ``netlist`` column, apart from the build) with the script's flags
     o3            the same with OPT_FAST=-O3 (portable)
@@ -22,7 +22,7 @@ Configurations (``--configs``, comma-separated; default ``before,default``, ``al
     verilator-O3  the same with VERILATOR_FLAGS=-O3
     threads-2     THREADS=2 (Verilator --threads 2; run once, stopped after ``--thread-limit`` s)
 
-Target (issue #18): ``default`` >= ``--target`` (2.0) times ``before`` for every pipeline; exit
+Target (issue #18): ``sim`` >= ``--target`` (2.0) times ``before`` for every pipeline; exit
 status 1 below it (``--target 0`` only reports).
 
     python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--configs LIST]
@@ -50,7 +50,7 @@ TARGET_RATIO = 2.0   # issue #18: twice the co-simulation Mpx/s of before, each 
 
 CONFIGS = {
     "before": {"NETLIST": "dut"},
-    "default": {},
+    "sim": {},
     "o3": {"OPT_FAST": "-O3"},
     "o3-native": {"OPT_FAST": "-O3 -march=native"},
     "verilator-O3": {"VERILATOR_FLAGS": "-O3"},
@@ -153,8 +153,8 @@ def main():
     ap.add_argument("--pipeline", default="all", choices=("all", *pipelines.NAMES))
     ap.add_argument("--stall", type=float, default=0.0)
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--configs", default="before,default",
-                    help=f"comma-separated from {', '.join(CONFIGS)}, or all (default before,default)")
+    ap.add_argument("--configs", default="before,sim",
+                    help=f"comma-separated from {', '.join(CONFIGS)}, or all (default before,sim)")
     ap.add_argument("--thread-limit", type=float, default=60.0, metavar="S",
                     help="wall seconds after which a threaded run is stopped (default 60)")
     ap.add_argument("--target", type=float, default=TARGET_RATIO, metavar="RATIO",
@@ -165,14 +165,14 @@ def main():
     bad = [c for c in configs if c not in CONFIGS]
     if bad:
         ap.error(f"unknown configuration {', '.join(bad)} (known: {', '.join(CONFIGS)})")
-    if args.target and not {"before", "default"} <= set(configs):
+    if args.target and not {"before", "sim"} <= set(configs):
         ap.error("--target needs the configurations before and default (or --target 0)")
     frames = stimuli.make("panning_texture", T=args.frames, H=args.height, W=args.width).frames
     names = pipelines.NAMES if args.pipeline == "all" else (args.pipeline,)
     slow = []
     for name in names:
         rows = {r[0]: r for r in bench_pipeline(name, frames, configs, args)}
-        if args.target and rows["before"][3] / rows["default"][3] < args.target:
+        if args.target and rows["before"][3] / rows["sim"][3] < args.target:
             slow.append(f"{name} {rows['before'][3] / rows['default'][3]:.2f}x")
     if slow:
         raise SystemExit(f"below the {args.target:g}x target (default vs before): {', '.join(slow)}")

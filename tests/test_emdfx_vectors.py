@@ -66,4 +66,4 @@ def test_check_with_the_verilator_backend(pipeline, capsys):
     out = capsys.readouterr().out
     assert code == 0, out
     assert "PASS" in out and out.rstrip().splitlines()[-1] == "mismatches: 0"
-    assert "verilator: simulated dut_sim.v, build " in out   # the simulation netlist (testvectors.sim_netlist)
+    assert "verilator: simulated dut.v, build " in out   # the deliverable itself (the default)

@@ -41,20 +41,6 @@ def test_the_proof_finds_a_changed_simulation_netlist(tmp_path):
     assert not proven
 
 
-@pytest.mark.slow
-def test_the_pixel_emd_top_is_equivalent_to_dut_v(tmp_path):
-    # The whole AXI top at 3x2 (line buffers, frame stores, framing), as exported.
-    import pipelines
-    from hdl.axis_top import AXISTop
-
-    p = pipelines.PIXEL_EMD
-    name = "emdfx_pixel_emd"
-    gold = design_verilog(AXISTop(vectors.build_design(p.name, p.config_class.default(), 3, 2)), name, store_depth=6)
-    gate = sim_netlist.sim_verilog(gold)
-    assert len(gate) < len(gold)
-    proven, log = equivalent(tmp_path / "eq", gold, gate, name)
-    assert proven, log
-
 
 def test_amaranths_own_verilog_is_accepted_too():
     # Any Verilog with one top works (not only design_verilog's text).
@@ -71,12 +57,12 @@ def folder(tmp_path_factory):
 
 
 def test_run_verilator_simulates_the_netlist_and_dut_v_on_request(folder, tmp_path):
-    run = run_verilator(folder)
+    run = run_verilator(folder, netlist="sim")
     assert run.passed and run.netlist == "dut_sim.v", run.output[-2000:]
     assert sim_netlist.is_current(folder)
     assert not sim_netlist.write_sim_netlist(folder)   # current: not written again
     assert vectors.verify(folder) == []               # a build product, not an extra file
-    plain = run_verilator(folder, netlist="dut")
+    plain = run_verilator(folder)
     assert plain.passed and plain.netlist == "dut.v", plain.output[-2000:]
     assert plain.output.split("PASS")[1].splitlines()[0] == run.output.split("PASS")[1].splitlines()[0]
     with pytest.raises(Exception, match="netlist must be one of sim, dut"):
@@ -95,5 +81,5 @@ def test_a_stale_netlist_is_not_simulated(folder, tmp_path):
     p = subprocess.run(["sh", "run_verilator.sh"], cwd=copy, capture_output=True, text=True,
                        env=dict(os.environ, VERILATOR=find_verilator(), BUILD_ONLY="1"))
     assert "run_verilator.sh: simulating dut.v" in p.stdout, p.stdout[-2000:] + p.stderr[-2000:]
-    run = run_verilator(copy)
+    run = run_verilator(copy, netlist="sim")
     assert run.passed and run.netlist == "dut_sim.v" and sim_netlist.is_current(copy)

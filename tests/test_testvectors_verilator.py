@@ -216,7 +216,7 @@ def test_a_dut_v_yosys_cannot_read_is_built_itself(tmp_path, monkeypatch):
     monkeypatch.setenv("VERILATOR", str(fake))
     (folder / "go").touch()
     lines = []
-    run = run_verilator(folder, progress=lines.append, interval=0.05)
+    run = run_verilator(folder, progress=lines.append, interval=0.05, netlist="sim")
     assert run.passed and run.netlist == "dut.v", run.output
     assert run.output.startswith("simulation netlist not made (dut.v: no module): simulating dut.v\n")
     assert lines[:3] == ["writing the simulation netlist dut_sim.v (Yosys)",

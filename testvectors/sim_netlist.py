@@ -14,13 +14,15 @@ reset folded in.
 
 The co-simulation checks the same thing on either netlist: ``tests/test_testvectors_sim_netlist.py``
 proves ``dut_sim.v`` equivalent to ``dut.v`` with Yosys (``equiv_make``/``equiv_simple``/
-``equiv_induct``) on random designs and on the pixelEMD's AXI top at 3x2, and the bit-exact
-Verilator tests run on both. ``run_verilator.sh`` simulates ``dut_sim.v`` when the folder holds
-one made from the folder's own ``dut.v`` (its first line names ``dut.v``'s sha256, which the
-script compares), else ``dut.v``; ``NETLIST=dut`` makes it simulate ``dut.v`` whatever is there.
+``equiv_induct``) on random designs, and the bit-exact Verilator tests pass on both. The same proof
+of a whole AXI top leaves internal nets narrowed by ``wreduce`` unproven (docs/hardware.md), so
+``dut.v`` stays the default and this netlist is opt-in:
+:func:`testvectors.verilator.run_verilator` calls :func:`write_sim_netlist` for
+``netlist="sim"``. ``run_verilator.sh`` simulates ``dut_sim.v`` when the folder holds one made
+from the folder's own ``dut.v`` (its first line names ``dut.v``'s sha256, which the script
+compares), else ``dut.v``; ``NETLIST=dut`` makes it simulate ``dut.v`` whatever is there.
 :func:`write_sim_netlist` makes the file (a build product, like ``obj_dir``: not part of the
-export, not in the manifest); :func:`testvectors.verilator.run_verilator` calls it unless asked
-for ``netlist="dut"``.
+export, not in the manifest).
 """
 
 import hashlib

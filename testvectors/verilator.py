@@ -22,11 +22,10 @@ The build, flag by flag (CPU seconds of one run at 480x270x8, about 1.05 M cycle
 ``benchmarks/bench_cosim.py``, which builds each configuration from the same export and runs them
 interleaved):
 
-* the netlist: ``dut_sim.v`` (:mod:`testvectors.sim_netlist`, ``dut.v`` through
-  function-preserving Yosys passes, proven equivalent to it in the tests) when the folder holds
-  one made from its ``dut.v``, else ``dut.v``; ``NETLIST=dut`` (``run_verilator(...,
-  netlist="dut")``) simulates ``dut.v`` itself. :func:`run_verilator` writes ``dut_sim.v``
-  first (a build product, not in the manifest). Verilator's per-cycle code follows the cells it
+* the netlist: ``dut.v`` by default; ``run_verilator(..., netlist="sim")`` writes ``dut_sim.v``
+  first (:mod:`testvectors.sim_netlist`, ``dut.v`` through function-preserving Yosys passes; a
+  build product, not in the manifest) and the script then simulates it (it does so whenever the
+  folder holds one made from its ``dut.v``; ``NETLIST=dut`` forces ``dut.v``). Verilator's per-cycle code follows the cells it
   is given: the ESTMD's 3,500 (1,736 of them ``$mux``) become about 2,050 (372 ``$mux``, the
   enables and resets folded into ``$dffe``/``$sdffe``); measured 1.22-1.36x (ESTMD) and 1.10-1.41x
   (pixelEMD) against ``dut.v`` with the same flags (docs/hardware.md has the bench figures).
@@ -267,7 +266,7 @@ def _built_from(folder, source):
 
 
 def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout=3600, progress=None,
-                  interval=5.0, netlist="sim"):
+                  interval=5.0, netlist="dut"):
     """Build (if needed) and run the testbench of an exported vector folder with ``run_verilator.sh``.
 
     Parameters
@@ -290,11 +289,12 @@ def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout
     interval : float
         Seconds between progress lines.
     netlist : {"sim", "dut"}
-        What is simulated: ``"sim"`` (default) the simulation netlist ``dut_sim.v``
-        (:mod:`testvectors.sim_netlist`: ``dut.v`` through function-preserving Yosys passes,
-        proven equivalent to it in the tests; written first unless the folder holds one made from
-        its present ``dut.v``; its Yosys time counts in ``build_seconds``), ``"dut"`` the exported
-        ``dut.v`` itself.
+        What is simulated: ``"dut"`` (default) the exported ``dut.v`` itself, the deliverable;
+        ``"sim"`` the simulation netlist ``dut_sim.v`` (:mod:`testvectors.sim_netlist`: ``dut.v``
+        through function-preserving Yosys passes, 1.1-1.4x faster; written first unless the folder
+        holds one made from its present ``dut.v``; its Yosys time counts in ``build_seconds``).
+        Opt-in because its equivalence to ``dut.v`` is proven on random designs but the proof of
+        a whole AXI top does not close (docs/hardware.md, "The simulation netlist").
     """
     from .sim_netlist import write_sim_netlist
 
