@@ -158,7 +158,7 @@ def main():
     ap.add_argument("--thread-limit", type=float, default=60.0, metavar="S",
                     help="wall seconds after which a threaded run is stopped (default 60)")
     ap.add_argument("--target", type=float, default=TARGET_RATIO, metavar="RATIO",
-                    help=f"least ratio default/before of every pipeline (default {TARGET_RATIO:g}); exit status 1 "
+                    help=f"least ratio sim/before of every pipeline (default {TARGET_RATIO:g}); exit status 1 "
                          "below it; 0 only reports")
     args = ap.parse_args()
     configs = list(CONFIGS) if args.configs == "all" else [c.strip() for c in args.configs.split(",") if c.strip()]
