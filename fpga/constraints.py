@@ -8,14 +8,15 @@ with the tools themselves: nextpnr-nexus names a ball that is not a general-purp
 ("invalid pin"), and these four place and route.
 
 The clock is on a primary clock input (:data:`NEXUS_PCLK_BALLS`) of the left bank, K3
-(``PCLKT7_0``, global buffer ``DCC_L2``). The top bank's E12 (``MCLK/PCLKT0_0``) routed the pixelEMD
-but not the ESTMD: nextpnr-nexus routes the global clock network first (locking its wires; probably
-some of them are the ones the ball's way in needs), then found no route from the ball to the buffer's input it had picked ("Failed to route arc 0.0 of
-net ... from X76/Y0/JPADDI_SEIO33_CORE_IOA to X49/Y0/JCLKI_DCC_DCC6"; the same with the buffer
-moved to ``DCC_T0``, with the bounded and the unbounded search). On the same placement with only
-the clock ball and its buffer moved to K3 and ``DCC_L2`` that arc routes, and the whole
-design places and routes from K3 (docs/hardware.md, "Other devices"). L13 (``PCLKT1_2``, the
-right bank) had failed the same way for the pixelEMD ("... to ... JCLKI_DCC_DCC1").
+(``PCLKT7_0``, global buffer ``DCC_L2``). The top bank's E12 (``MCLK/PCLKT0_0``) routed the
+pixelEMD but not the ESTMD: nextpnr-nexus routes the global clock network first (locking its wires;
+probably some of them are the ones the ball's way in needs), then found no route from the ball to
+the buffer's input it had picked ("Failed to route arc 0.0 of net ... from
+X76/Y0/JPADDI_SEIO33_CORE_IOA to X49/Y0/JCLKI_DCC_DCC6"; the same with the buffer moved to
+``DCC_T0``, with the bounded and the unbounded search). On the same placement with only the clock
+ball and its buffer moved to K3 and ``DCC_L2`` that arc routes, and the whole design places and
+routes from K3 (docs/hardware.md, "Other devices"). L13 (``PCLKT1_2``, the right bank) had failed
+the same way for the pixelEMD ("... to ... JCLKI_DCC_DCC1").
 
 * Nexus ``LIFCL-40-9BG400C`` (CABGA400): K3 (clock), L13, F16, G19.
 * Gowin ``GW2A-LV18PG256C8/I7`` (the Tang Primer 20K's part): H11 (the board's 27 MHz clock

@@ -21,9 +21,9 @@ reads and multipliers into those blocks' own registers, as the vendor flow does,
 
 Frame stores (one word per pixel, :mod:`hdl.frame_store`) are the big memories. They are sized
 first, in block RAMs of the device (each store's memories of at most 18-bit words on their own
-blocks, in the best aspect ratio of the block, see :func:`store_blocks`). If they do not fit, the design is synthesised with
-``external_stores=True``: the stores become external-memory ports of the top level and the
-counts are those of everything else (``external_stores`` in the result says so).
+blocks, in the best aspect ratio of the block, see :func:`store_blocks`). If they do not fit, the
+design is synthesised with ``external_stores=True``: the stores become external-memory ports of the
+top level and the counts are those of everything else (``external_stores`` in the result says so).
 
 Constant multipliers (:mod:`hdl.const_product`, designs with a ``multiplier_mode``: the
 ESTMD) are built in multiplier blocks (``multipliers="dsp"``), as shift-add networks in logic
@@ -63,7 +63,7 @@ from .register_packing import pack_registers
 from .register_replication import replicate_registers
 
 __all__ = ["Device", "DEVICES", "PIPELINE_NAMES", "SYNTH_COMMANDS", "store_blocks", "frame_stores", "plan", "count_multipliers",
-           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "ROUTER_CHOICES", "NEXTPNR", "HARNESSED", "unchain_constant_carries", "synthesize_cached", "clear_synth_cache"]
+           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "ROUTER_CHOICES", "ToolTimeout", "NEXTPNR", "HARNESSED", "unchain_constant_carries", "synthesize_cached", "clear_synth_cache"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -284,6 +284,10 @@ def parse_critical_path(log_text):
     return out + (f"; via {', '.join(sites)}" if sites else "")
 
 
+class ToolTimeout(RuntimeError):
+    """A tool run took longer than its time limit (``synthesize(timeout=...)``)."""
+
+
 def _run_tool(name, code, args, cwd, log, timeout):
     """Run a YoWASP tool in a child Python (keeps the wasm runtime out of this process).
 
@@ -293,7 +297,7 @@ def _run_tool(name, code, args, cwd, log, timeout):
         proc = subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
-        raise RuntimeError(f"{name} did not finish in {timeout:g} s") from None
+        raise ToolTimeout(f"{name} did not finish in {timeout:g} s") from None
     if proc.returncode != 0:
         path = os.path.join(cwd, log)
         text = open(path).read() if os.path.exists(path) else ""

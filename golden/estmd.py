@@ -25,7 +25,7 @@ from emdfx_base.clip import check_clip, check_params, to_unit
 from emdfx_base.errors import InputError, ParameterError
 
 from . import velocity
-from .lowpass import alpha, lowpass
+from .lowpass import _frame_state, alpha, lowpass
 
 __all__ = [
     "ESTMDParams", "ESTMDResult", "estmd", "ESTMDStepper",
@@ -59,12 +59,6 @@ def _out(out, shape):
         raise ParameterError(f"out must be a C-contiguous float64 array of shape {shape}, got "
                              f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
     return out
-
-
-def _frame_state(zi, shape):
-    """A new C-contiguous float64 array of one frame's ``shape`` holding the state ``zi``
-    (broadcast), for a kernel to update in place."""
-    return np.array(np.broadcast_to(np.asarray(zi, dtype=np.float64), shape))
 
 
 @dataclasses.dataclass(frozen=True)

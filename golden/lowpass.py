@@ -51,17 +51,15 @@ def lowpass(x, a, axis=0, zi=None):
         if zi is None:
             y0, start = flat[0], 1
         else:
-            y0, start = _state(zi, x.shape[1:]), 0
+            y0, start = _frame_state(zi, x.shape[1:]).reshape(-1), 0
         _recursion(flat, float(a), y0, start, y.reshape(flat.shape))
     return np.moveaxis(y, 0, axis) if moved else y
 
 
-def _state(zi, shape):
-    """``zi`` as a contiguous float64 vector of the samples of one frame of ``shape``."""
-    zi = np.asarray(zi, dtype=np.float64)
-    if zi.shape != shape:
-        zi = np.broadcast_to(zi, shape)
-    return np.ascontiguousarray(zi).reshape(-1)
+def _frame_state(zi, shape):
+    """A new C-contiguous float64 array of one frame's ``shape`` holding the state ``zi``
+    (broadcast), for a kernel to update in place."""
+    return np.array(np.broadcast_to(np.asarray(zi, dtype=np.float64), shape))
 
 
 @numba.njit(cache=True)

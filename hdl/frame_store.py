@@ -24,11 +24,11 @@ prefetch FIFO plus a write FIFO, as long as ``read_data`` is there one cycle aft
 
 :class:`FrameStore` is the on-chip implementation: the word in memories of at most
 :data:`~hdl.line_buffer.MEMORY_WORD_BITS` bits (:func:`memory_widths`; the low bits in the first),
-each with one synchronous read port and one write port on the same addresses, so that the store
-is the same port with the same timing whatever its width. A wider block-RAM word would be the
-ECP5 DP16KD's 36-bit mode, whose output register the register packing
-(:mod:`fpga.register_packing`) cannot use: 5.6 ns clock to output before any route. Its contents are not reset: the pipelines never
-use a stored word before they have written it in the current run (the first frame after a
+each with one synchronous read port and one write port on the same addresses, so that the store is
+the same port with the same timing whatever its width. A wider block-RAM word would be the ECP5
+DP16KD's 36-bit mode, whose output register the register packing (:mod:`fpga.register_packing`)
+cannot use: 5.6 ns clock to output before any route. Its contents are not reset: the pipelines
+never use a stored word before they have written it in the current run (the first frame after a
 (re)start ignores ``read_data``).
 
 Both tops wire their stores the same way: :func:`frame_store` gives the pipeline's side of a

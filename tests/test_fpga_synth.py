@@ -369,7 +369,7 @@ def test_time_limit_reaches_the_tool_runner(monkeypatch, capsys):
 
     def runner(name, code, args, cwd, log, timeout):
         seen.append((name, timeout))
-        raise RuntimeError(f"{name} did not finish in {timeout:g} s")
+        raise synth.ToolTimeout(f"{name} did not finish in {timeout:g} s")
 
     monkeypatch.setattr(synth, "_run_tool", runner)
     assert main(["synth", "pixel-emd", "--width", "8", "--height", "6", "--time-limit", "42.5"]) == 1

@@ -25,10 +25,11 @@ interleaved):
 * the netlist: ``dut.v`` by default; ``run_verilator(..., netlist="sim")`` writes ``dut_sim.v``
   first (:mod:`testvectors.sim_netlist`, ``dut.v`` through function-preserving Yosys passes; a
   build product, not in the manifest) and the script then simulates it (it does so whenever the
-  folder holds one made from its ``dut.v``; ``NETLIST=dut`` forces ``dut.v``). Verilator's per-cycle code follows the cells it
-  is given: the ESTMD's 3,500 (1,736 of them ``$mux``) become about 2,050 (372 ``$mux``, the
-  enables and resets folded into ``$dffe``/``$sdffe``); measured 1.22-1.36x (ESTMD) and 1.10-1.41x
-  (pixelEMD) against ``dut.v`` with the same flags (docs/hardware.md has the bench figures).
+  folder holds one made from its ``dut.v``; ``NETLIST=dut`` forces ``dut.v``). Verilator's
+  per-cycle code follows the cells it is given: the ESTMD's 3,500 (1,736 of them ``$mux``) become
+  about 2,050 (372 ``$mux``, the enables and resets folded into ``$dffe``/``$sdffe``); measured
+  1.22-1.36x (ESTMD) and 1.10-1.41x (pixelEMD) against ``dut.v`` with the same flags
+  (docs/hardware.md has the bench figures).
 * ``--cc --exe --build`` with a short C++ main that the script writes to ``obj_dir/tb_main.cpp``,
   instead of ``--binary``: under Verilator ``tb.v`` takes its clock as an input port
   (:mod:`testvectors.testbench`) and the main toggles it every 5 ns and calls ``eval()`` until

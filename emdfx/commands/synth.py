@@ -151,7 +151,7 @@ def verdict_lines(r):
 
 
 def run(args):
-    from fpga.synth import synthesize
+    from fpga.synth import ToolTimeout, synthesize
 
     from emdfx_base.atomic import atomic_write, check_out_file
 
@@ -173,7 +173,7 @@ def run(args):
                        freq=args.freq, multipliers=args.multipliers, seed=args.seed,
                        router=args.router, timeout=args.time_limit)
     except RuntimeError as exc:
-        hint = f" (--time-limit {args.time_limit:g}; give more)" if "did not finish" in str(exc) else ""
+        hint = f" (--time-limit {args.time_limit:g}; give more)" if isinstance(exc, ToolTimeout) else ""
         print(f"emdfx synth: {exc}{hint}")
         return 1
     from fpga.synth import verdict
