@@ -396,7 +396,7 @@ def _byte_tables(taps, n_bytes):
     return np.ascontiguousarray(np.stack([bits @ padded[8 * j:8 * j + 8] for j in range(n_bytes)]))
 
 
-def pixel_emd(frames_u8, config=None, outputs=None, *, bands=None):
+def pixel_emd(frames_u8, config=None, outputs=None, *, bands=None, out=None):
     """Run the bit-exact integer pixelEMD on a uint8 clip.
 
     Parameters
@@ -412,6 +412,10 @@ def pixel_emd(frames_u8, config=None, outputs=None, *, bands=None):
     bands : int, optional
         Row bands run in parallel (:mod:`fixedpoint.bands`); default ``numba.get_num_threads()``.
         Any number gives the same words and counts.
+    out : dict of str to ndarray, optional
+        Arrays to write the outputs into, one per kept output (see
+        :meth:`PixelEMDStepper.process`); the result holds them. Without it the outputs are fresh
+        arrays.
 
     Returns
     -------
@@ -419,7 +423,8 @@ def pixel_emd(frames_u8, config=None, outputs=None, *, bands=None):
         ``(T, H, W)`` arrays: ``mask`` (0/1, uint8) and ``hx, gx, yr, yl, yd, yu, dh, dv, ch, cv, c, d``
         in their formats (``formats[name]``, int64), and overflow counts per stage.
     """
-    return PixelEMDStepper(config, outputs, bands=bands).process(check_clip(frames_u8, allow_float=False), last=True)
+    return PixelEMDStepper(config, outputs, bands=bands).process(check_clip(frames_u8, allow_float=False), last=True,
+                                                                 out=out)
 
 
 class PixelEMDStepper:
@@ -487,11 +492,20 @@ class PixelEMDStepper:
         # 4.1 CPU ms a frame on noise at 480x270) than the fewer fresh pages save.
         self._dtype = np.dtype(np.int64)
 
-    def process(self, frames_u8, last=False):
+    def process(self, frames_u8, last=False, out=None):
         """Take the next chunk of ``n >= 1`` uint8 frames ``(n, H, W)``; return the completed outputs.
 
         ``last=True``: the clip ends with this chunk (``frames_u8`` may then be ``None``); the
         frame held back is emitted and the stepper takes no more frames.
+
+        ``out``: arrays to write the outputs into, ``{name: array}`` for every kept output (other
+        names are ignored), each C-contiguous and writeable, of dtype ``uint8`` (``mask``) or
+        ``int64``, with the frame's shape and at least as many frames as are completed (``n``
+        at most; ``n - 1`` for a chunk that is not the last with ``neighborhood=26``); the result
+        holds views of their first frames. Every word of those frames is written. Reusing the same
+        arrays from call to call saves the first touch of fresh memory (a page fault a page),
+        the larger part of a short call's time on full-frame motion; a caller that reads each
+        result before the next call can pass the previous call's arrays.
         """
         if self._finished:
             raise ParameterError("this PixelEMDStepper was flushed (last=True); make a new one for another clip")
@@ -512,21 +526,50 @@ class PixelEMDStepper:
         self.frames_in += T
         stop = self.frames_in - (0 if last else self.lag)
         n_out = max(stop - max(t0 - self.lag, 0), 0)
-        # Every kept array is filled by the kernel (no zeroing); the mask in bytes.
-        out = {name: np.empty((n_out if name in self.outputs else 0, Hh, Ww),
-                              dtype=np.uint8 if name == "mask" else self._dtype) for name in OUTPUTS}
+        arrays = self._out_arrays(out, n_out, Hh, Ww, frames)
         ovf = np.zeros(len(OVERFLOW_STAGES), dtype=np.int64)
         shift = self.config.params.shift
         bands = row_bands(Hh, self.bands or numba.get_num_threads(), [(shift, shift), (1, 1)])
         _kernel(bands, frames, t0, last, self._bits, self._words, self._constants, self._kernel_formats,
-                _Outputs(**out), ovf)
+                _Outputs(**arrays), ovf)
         self.frames_out += n_out
         self._finished = last
         overflow = {stage: int(n) for stage, n in zip(OVERFLOW_STAGES, ovf)}
         for stage, n in overflow.items():
             self.overflow[stage] += n
-        return IntResult({n: out[n] for n in self.outputs}, {n: self._formats[n] for n in self.outputs},
+        return IntResult({n: arrays[n] for n in self.outputs}, {n: self._formats[n] for n in self.outputs},
                          overflow, self.config)
+
+    def _out_arrays(self, out, n_out, H, W, frames):
+        """The kernel's output arrays, :data:`OUTPUTS` order, 0 frames for those not kept (the
+        kernel writes every word: no zeroing; measured, fresh ``np.zeros`` arrays of which only
+        the words that are not 0 are written ran slower, 8.5-16.6 against 4.4-5.3 CPU ms a frame
+        on noise, the texture and the real clip)."""
+        dtypes = {name: np.dtype(np.uint8) if name == "mask" else self._dtype for name in OUTPUTS}
+        if out is None:
+            return {name: np.empty((n_out if name in self.outputs else 0, H, W), dtypes[name]) for name in OUTPUTS}
+        if not hasattr(out, "keys"):
+            raise ParameterError(f"out must be a dict of output name -> array, got {type(out).__name__}")
+        arrays = {}
+        for name in OUTPUTS:
+            if name not in self.outputs:
+                arrays[name] = np.empty((0, H, W), dtypes[name])
+                continue
+            if name not in out:
+                raise ParameterError(f"out: no array for the output {name!r} (kept: {', '.join(self.outputs)})")
+            a = out[name]
+            if not isinstance(a, np.ndarray) or a.dtype != dtypes[name] or a.ndim != 3 or a.shape[1:] != (H, W) \
+                    or a.shape[0] < n_out or not a.flags.c_contiguous or not a.flags.writeable:
+                what = (f"{a.dtype} array of shape {a.shape}" if isinstance(a, np.ndarray) else type(a).__name__)
+                raise ParameterError(f"out[{name!r}]: need a writeable C-contiguous {dtypes[name]} array of shape "
+                                     f"(>= {n_out}, {H}, {W}), got a {what}")
+            arrays[name] = a[:n_out]
+        kept = [arrays[name] for name in self.outputs] + [frames]
+        for i, a in enumerate(kept[:-1]):
+            for b in kept[i + 1:]:
+                if np.may_share_memory(a, b):
+                    raise ParameterError("out: the output arrays must not overlap each other or the frames")
+        return arrays
 
     def flush(self):
         """End of the clip: the output frame held back (none unless ``neighborhood=26``)."""

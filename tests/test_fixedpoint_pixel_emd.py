@@ -565,3 +565,62 @@ def test_outputs_keeps_only_the_named_arrays_with_the_same_words():
             assert dict(got.overflow) == dict(whole.overflow)
     with pytest.raises(ParameterError, match="unknown pixelEMD output"):
         pixel_emd(frames, cfg, outputs=("nope",))
+
+
+def _garbage_out(names, frames, shape, seed):
+    """Output arrays holding random words (so every word the kernel leaves unwritten shows)."""
+    rng = np.random.default_rng(seed)
+    return {name: rng.integers(0, 256 if name == "mask" else 2 ** 40, (frames,) + shape,
+                               dtype=np.uint8 if name == "mask" else np.int64) for name in names}
+
+
+@settings(max_examples=40, deadline=None)
+@given(cfg=random_configs(), kind=st.sampled_from(["noise", "small_steps", "square"]),
+       seed=st.integers(0, 2 ** 32 - 1), data=st.data())
+def test_out_arrays_reused_from_chunk_to_chunk_give_the_fresh_words(cfg, kind, seed, data):
+    # Fresh outputs are zeroed and only their words that are not 0 written; arrays passed in
+    # (here holding garbage, and reused by every chunk) get every word written: the same words.
+    frames = random_clip(kind, seed)
+    expected, counts = ref.pixel_emd(frames, cfg)
+    bands = data.draw(st.sampled_from([1, 3]))
+    whole = pixel_emd(frames, cfg, bands=bands, out=_garbage_out(OUTPUTS, frames.shape[0], frames.shape[1:], seed))
+    for name in OUTPUTS:
+        assert np.array_equal(getattr(whole, name), expected[name]), name
+    assert dict(whole.overflow) == counts
+    stepper = PixelEMDStepper(cfg, bands=bands)
+    out = _garbage_out(OUTPUTS, frames.shape[0], frames.shape[1:], seed + 1)
+    edges = [0] + list(data.draw(cuts(frames.shape[0]))) + [frames.shape[0]]
+    parts = {name: [] for name in OUTPUTS}
+    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        r = stepper.process(frames[a:b], last=i == len(edges) - 2, out=out)
+        for name in OUTPUTS:
+            assert np.shares_memory(getattr(r, name), out[name]) or getattr(r, name).size == 0
+            parts[name].append(getattr(r, name).copy())   # the next chunk overwrites them
+    for name in OUTPUTS:
+        assert np.array_equal(np.concatenate(parts[name]), expected[name]), name
+    assert stepper.overflow == counts
+
+
+def test_out_arrays_for_some_outputs_and_bad_ones_refused():
+    cfg = PixelEMDConfig(golden.PixelEMDParams.streaming(neighborhood=8))
+    frames = random_clip("noise", 3)
+    shape = frames.shape
+    whole = pixel_emd(frames, cfg)
+    out = _garbage_out(("c", "d"), shape[0] + 2, shape[1:], 0)   # more frames than needed: the first used
+    got = pixel_emd(frames, cfg, outputs=("c", "d"), out=dict(out, mask=np.zeros(3)))   # others are ignored
+    for name in ("c", "d"):
+        assert np.array_equal(getattr(got, name), getattr(whole, name)) and getattr(got, name).base is out[name]
+    bad = [({"c": out["c"]}, "no array for the output 'd'"),
+           (dict(out, d=out["d"].astype(np.int32)), r"out\['d'\].*int64"),
+           (dict(out, d=out["d"][:shape[0] - 1]), r"out\['d'\].*>= 6"),
+           (dict(out, d=out["d"][:, :, ::-1]), "C-contiguous"),
+           (dict(out, d=out["d"][:, :-1]), "shape"),
+           (dict(out, d=out["c"]), "must not overlap"),
+           ([out["c"], out["d"]], "dict of output name")]
+    for arg, match in bad:
+        with pytest.raises(ParameterError, match=match):
+            pixel_emd(frames, cfg, outputs=("c", "d"), out=arg)
+    ro = out["d"].copy()
+    ro.flags.writeable = False
+    with pytest.raises(ParameterError, match="writeable"):
+        pixel_emd(frames, cfg, outputs=("c", "d"), out=dict(out, d=ro))
