@@ -2,14 +2,16 @@
 
 Usage::
 
-    python benchmarks/bench_scaling.py [--frames 20] [--repeats 5] [--max-threads N]
+    python benchmarks/bench_scaling.py [--frames 20] [--repeats 5] [--max-threads N] [--only TEXT]
 
 Each thread runs a band of rows with its halo over every frame of a call
 (:mod:`fixedpoint.bands`), so the threads meet once per call, not once per frame; every band count
 gives the same words (``tests/test_fixedpoint_*::test_any_row_bands_give_the_one_band_words_and_counts``).
 Cases: the integer ESTMD keeping ``output`` only on a panning texture, the integer pixelEMD on
-full-frame noise (its worst case), and ``emdfx run estmd --model fixed --jobs N`` end to end on
-the texture (reading the ``.npy``, writing ``result.npz``; no pictures). The thread counts are
+full-frame noise (its worst case; also writing into the same ``out=`` arrays every call, without
+the first touch of fresh memory), and ``emdfx run estmd --model fixed --jobs N`` end to end on the
+texture (reading the ``.npy``, writing ``result.npz``, deflated in N threads beside the model; no
+pictures). ``--only TEXT`` runs the cases whose name holds TEXT. The thread counts are
 interleaved (1, 2, ..., N, 1, 2, ...) and the best wall time of each kept, so that load from other
 processes hits them alike; on a shared machine the speed-up is bounded by the cores actually
 free: the load average is printed, and the process CPU time per frame beside the wall time
@@ -33,6 +35,7 @@ import numpy as np  # noqa: E402
 
 import fixedpoint  # noqa: E402
 import golden  # noqa: E402
+from fixedpoint.pixel_emd import OUTPUTS as PIXEL_EMD_OUTPUTS  # noqa: E402
 from testvectors import stimuli  # noqa: E402
 
 
@@ -43,6 +46,7 @@ def main(argv=None):
     ap.add_argument("--height", type=int, default=270)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--max-threads", type=int, default=numba.config.NUMBA_NUM_THREADS)
+    ap.add_argument("--only", default="", help="run only the cases whose name holds this text")
     args = ap.parse_args(argv)
     T, H, W = args.frames, args.height, args.width
     texture = stimuli.panning_texture(T=T, H=H, W=W, velocity=(0.0, 1.0)).frames
@@ -61,13 +65,16 @@ def main(argv=None):
         if rc not in (0, None):
             raise SystemExit(f"emdfx run failed with exit code {rc}")
 
+    reused = {name: np.empty((T, H, W), np.uint8 if name == "mask" else np.int64) for name in PIXEL_EMD_OUTPUTS}
     cases = [("integer ESTMD, output only, texture", lambda n: fixedpoint.estmd(texture, ecfg, outputs=("output",))),
              ("integer pixelEMD, noise (worst case)", lambda n: fixedpoint.pixel_emd(noise, pcfg)),
+             ("integer pixelEMD, noise, out= reused", lambda n: fixedpoint.pixel_emd(noise, pcfg, out=reused)),
              ("emdfx run estmd --model fixed", emdfx_run)]
+    cases = [case for case in cases if args.only in case[0]]
     counts = list(range(1, min(args.max_threads, numba.config.NUMBA_NUM_THREADS) + 1))
     print(f"{T} frames of {W}x{H}, best of {args.repeats}, threads {counts[0]}..{counts[-1]}, "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    print(f"{'model':40s} {'threads':>7s} {'Mpx/s':>7s} {'speed-up':>8s} {'CPU ms/frame':>12s}")
+    print(f"{'model':40s} {'threads':>7s} {'Mpx/s':>7s} {'speed-up':>8s} {'CPU ms/frame':>12s} {'load':>5s}")
     for name, fn in cases:
         fn(1)  # JIT compile or cache load
         best = dict.fromkeys(counts, float("inf"))
@@ -81,7 +88,7 @@ def main(argv=None):
                 cpu[n] = min(cpu[n], time.process_time() - c0)
         for n in counts:
             print(f"{name:40s} {n:7d} {T * H * W / best[n] / 1e6:7.1f} {best[1] / best[n]:7.2f}x "
-                  f"{cpu[n] / T * 1e3:12.2f}", flush=True)
+                  f"{cpu[n] / T * 1e3:12.2f} {os.getloadavg()[0]:5.1f}", flush=True)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 

@@ -33,18 +33,19 @@ Everything is staged in a temporary sibling folder and moved in only when comple
 """
 
 import argparse
+import io
 import json
 import os
 import shutil
 import sys
 import time
-import zipfile
 from types import SimpleNamespace
 
 import numpy as np
 
 import pipelines
 from emdfx_base.atomic import atomic_dir, atomic_write, check_out_dir
+from emdfx_base.deflate_zip import DeflateZip
 from emdfx_base.errors import InputError, ParameterError
 from emdfx_base.truth import peak_track, read_truth, truth_track
 
@@ -265,17 +266,20 @@ def summarize(pipeline, arrays, info, peaks=None):
 class NpzStream:
     """``result.npz`` written a chunk at a time, in bounded memory.
 
-    Each array is appended, chunk by chunk along axis 0, to a raw file of its own in ``folder``;
-    :meth:`write` then zips them into an ``.npz`` (deflate), writing each member's ``.npy`` header
-    from the final shape, so the number of frames need not be known in advance. :meth:`read`
-    reads frames back (the pictures take the outputs from there).
+    Each array is appended, chunk by chunk along axis 0, to a raw file of its own in ``folder``
+    (:meth:`read` reads frames back: the pictures take the outputs from there), and each chunk is
+    deflated at once in ``threads`` threads beside the model's work
+    (:class:`emdfx_base.deflate_zip.DeflateZip`); :meth:`write` then writes the ``.npz``, each
+    member's ``.npy`` header made from the final shape (the number of frames need not be known in
+    advance) and stored before its deflated chunks.
     """
 
-    def __init__(self, folder):
+    def __init__(self, folder, threads=1):
         self.folder = folder
         os.makedirs(folder, exist_ok=True)
         self._parts = {}   # name -> [file, dtype, frame shape, frames]
         self._small = {}
+        self._zip = DeflateZip(folder, threads=threads, level=1)
 
     def append(self, name, chunk, dtype=None):
         """Append ``chunk`` (``(n, ...)``) to the array ``name``, cast to ``dtype`` (its first dtype)."""
@@ -287,7 +291,11 @@ class NpzStream:
         fh, dt, shape, _ = part
         if chunk.shape[1:] != shape:
             raise ValueError(f"{name}: chunk of shape {chunk.shape} after chunks of frames {shape}")
-        fh.write(np.ascontiguousarray(chunk, dtype=dt).data)
+        data = np.ascontiguousarray(chunk, dtype=dt)
+        if data is chunk:  # deflated later: a copy the caller cannot change meanwhile
+            data = data.copy()
+        fh.write(data.data)
+        self._zip.add(f"{name}.npy", data)
         part[3] += chunk.shape[0]
 
     def put(self, name, value):
@@ -317,22 +325,23 @@ class NpzStream:
         return out
 
     def write(self, path, names):
-        """Zip the arrays ``names`` (appended or put) into the ``.npz`` at ``path``, in that order."""
-        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as zf:
-            for name in names:
-                with zf.open(f"{name}.npy", "w", force_zip64=True) as out:
-                    if name in self._small:
-                        np.lib.format.write_array(out, self._small[name], allow_pickle=False)
-                        continue
-                    fh, dt, shape, n = self._parts[name]
-                    fh.flush()
-                    header = {"descr": np.lib.format.dtype_to_descr(dt), "fortran_order": False,
-                              "shape": (n,) + tuple(shape)}
-                    np.lib.format.write_array_header_2_0(out, header)
-                    with open(fh.name, "rb") as raw:
-                        shutil.copyfileobj(raw, out, 2 ** 18)
+        """Write the arrays ``names`` (appended or put) into the ``.npz`` at ``path``, in that order
+        (atomically: :func:`emdfx_base.atomic.atomic_write`)."""
+        heads = {}
+        for name in names:
+            buf = io.BytesIO()
+            if name in self._small:
+                np.lib.format.write_array(buf, self._small[name], allow_pickle=False)
+            else:
+                _, dt, shape, n = self._parts[name]
+                np.lib.format.write_array_header_2_0(buf, {"descr": np.lib.format.dtype_to_descr(dt),
+                                                           "fortran_order": False, "shape": (n,) + tuple(shape)})
+            heads[f"{name}.npy"] = buf.getvalue()
+        with atomic_write(path) as fh:
+            self._zip.write(fh, [f"{name}.npy" for name in names], heads)
 
     def close(self):
+        self._zip.close()
         for fh, *_ in self._parts.values():
             fh.close()
         shutil.rmtree(self.folder, ignore_errors=True)
@@ -401,7 +410,7 @@ def _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, bar, preset):
 
 def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False, dtype="float32",
                panels=4, panel_frames=None, truth=None, animate=True, head_lines=(), figures=True,
-               extra=None, meta=None, chunk=None, progress=True, score_lines=None):
+               extra=None, meta=None, chunk=None, progress=True, score_lines=None, threads=1):
     """Run ``model_run`` over ``reader`` chunk by chunk and write a result folder atomically.
 
     Parameters
@@ -441,6 +450,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
         Progress lines on stderr.
     score_lines : callable, optional
         ``score_lines(peaks, truth) -> lines`` appended to the summary when there is a truth.
+    threads : int
+        Threads deflating ``result.npz``'s chunks beside the model (:class:`NpzStream`).
 
     Returns
     -------
@@ -488,7 +499,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             print(line, file=sys.stderr, flush=True)
 
     with atomic_dir(out) as stage:
-        npz = NpzStream(os.path.join(stage, ".parts"))
+        npz = NpzStream(os.path.join(stage, ".parts"), threads=threads)
         try:
             bar = Progress(f"{pipeline} ({model_run.model})", reader.n_frames, enabled=progress)
             t_in = 0
@@ -644,7 +655,7 @@ def run(args):
     clips = run_many.clip_list(args) if hasattr(args, "inputs") else None
     if clips is not None:
         return run_many.run_many(args, clips)
-    run_many.set_threads(getattr(args, "jobs", 1))
+    threads = run_many.set_threads(getattr(args, "jobs", 1))
     out = check_out_dir(args.out)
     rng = parse_frames(args.frames)
     panel_frames = pictures.parse_panel_frames(args.panel_frames)
@@ -697,7 +708,8 @@ def run(args):
                                  dtype=args.dtype, panels=args.panels, panel_frames=panel_frames,
                                  animate=not args.no_animation, head_lines=head_lines, meta=meta, chunk=chunk,
                                  truth=None if truth is None else (lambda T: truth_track(*truth, T, first_frame=first)),
-                                 score_lines=None if truth is None else _truth_lines(args.pipeline, first))
+                                 score_lines=None if truth is None else _truth_lines(args.pipeline, first),
+                                 threads=threads)
     lines.append(f"wrote {out}: result.npz, {len(paths['panels'])} panel PNG(s)"
                  + (f", {os.path.basename(paths['animation'])}" if paths["animation"] else "")
                  + f", summary.txt ({time.perf_counter() - start:.1f} s in all)")
