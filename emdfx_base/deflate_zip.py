@@ -128,8 +128,9 @@ class DeflateZip:
             fut = self._pool.submit(deflate_piece, view[start:start + self.piece], self.level)
             member.pending.append(fut)
             self._in_flight.append(member)
-            # At most two pieces a thread in flight: memory stays bounded.
-            while len(self._in_flight) > 2 * self.threads:
+            # At most 4 pieces a thread (and 2) in flight: memory stays bounded, and the caller
+            # waits only when the threads fall behind.
+            while len(self._in_flight) > 4 * self.threads + 2:
                 self._drain(self._in_flight.popleft(), wait=True)
             self._drain(member, wait=False)
 

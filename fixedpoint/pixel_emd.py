@@ -21,7 +21,10 @@ so the kernel skips that work; the results are the same as computing it. On one 
 this runs at about 40 Mpx/s of CPU time on natural motion and on full-frame noise (every pixel
 moving; the square roots exact, by a corrected double root), see ``benchmarks/run_all.py``. The
 frame's rows run in bands with halos (:mod:`fixedpoint.bands`), one per numba thread, each over
-every frame of a call.
+every frame of a call. On a short call the first touch of the fresh output arrays (104 bytes a
+pixel) costs about as much as the kernel (4.1 against 2.3-2.9 CPU ms a frame on noise at
+480x270); ``out=`` writes into the caller's arrays instead (reused from call to call: no page
+faults), see docs/benchmarks.md.
 """
 
 from collections import namedtuple
