@@ -21,8 +21,9 @@ Writes into ``--out DIR``:
 
 Memory does not grow with the clip's length: the clip is read in chunks of frames
 (:func:`emdfx.io.open_clip`), the model carries its state from chunk to chunk
-(:func:`emdfx.models.open_model`), each saved array is appended to a file of its own and the files
-are zipped into ``result.npz`` at the end (:class:`NpzStream`). The pictures need the clip-wide
+(:func:`emdfx.models.open_model`), each saved array is appended to a file of its own, each chunk
+deflated at once in ``--jobs`` threads beside the model, and ``result.npz`` written from the
+deflated pieces at the end (:class:`NpzStream`, :mod:`emdfx_base.deflate_zip`). The pictures need the clip-wide
 maximum of the outputs, known only after the last chunk, so they are drawn in a second pass that
 reads the clip again beside the saved outputs, a chunk at a time. The thesis preset is whole-clip by
 nature (relative thresholds, 26-connected regions over the whole clip): it holds the clip in
