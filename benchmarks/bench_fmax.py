@@ -37,7 +37,8 @@ RUNS = (
 )
 
 
-def main():
+def main(argv=None):
+    """Run the table's selected rows; return the exit status (0 all pass, 1 any below target or over)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", nargs="+", default=None, choices=pipelines.DESIGN_NAMES, help="designs to run")
     ap.add_argument("--sizes", nargs="+", default=None, help="frame sizes WxH to run (of the table above)")
@@ -47,7 +48,7 @@ def main():
     ap.add_argument("--router", choices=ROUTER_CHOICES, default=None,
                     help="nextpnr router (default: nextpnr-ecp5's own, router1; router2 routed the 480x270 "
                          "combined design in 426 s, where router1 had run out of time)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     failed = []
     for design, device, size in RUNS:
         if (args.only and design not in args.only) or (args.sizes and size not in args.sizes):
