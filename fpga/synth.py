@@ -429,7 +429,7 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
                 top = FmaxHarness(design)
                 with open(os.path.join(wd, CONSTRAINT_FILES[dev.family]), "w") as f:
                     f.write(constraints_text(dev.family))
-            counts, cells, packed, text, synth_seconds = _yosys(top, dev, wd, timeout)
+            counts, cells, packed, text, synth_seconds = _yosys(top, dev, wd, timeout, width * height)
             if counts["dsp"] <= dev.dsps:
                 break
         fmax, pnr_seconds, path = None, None, None
@@ -454,12 +454,22 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
     }
 
 
-def _yosys(design, dev, wd, timeout):
-    """Export ``design`` to ``wd/top.v`` and synthesise it: ``(counts, cells, packed, verilog, seconds)``."""
+def _yosys(design, dev, wd, timeout, store_depth=None):
+    """Export ``design`` to ``wd/top.v`` and synthesise it: ``(counts, cells, packed, verilog, seconds)``.
+
+    Memories of ``store_depth`` words (the frame stores) lose their zero initialiser
+    (:func:`testvectors.export.drop_store_initialisers`): one Verilog line per word, which at
+    480x270 keeps Yosys ``read_verilog`` busy for more than half an hour; no result reads a
+    stored word before writing it.
+    """
     from amaranth.back import verilog
+
+    from testvectors.export import drop_store_initialisers
 
     # Plain convert (with its attributes): the register packing reads the netlist's names.
     text = verilog.convert(design, name="top")
+    if store_depth is not None:
+        text = drop_store_initialisers(text, store_depth)
     with open(os.path.join(wd, "top.v"), "w") as f:
         f.write(text)
     script = f"read_verilog top.v; {SYNTH_COMMANDS[dev.family]}; tee -q -o stat.json stat -json"

@@ -217,6 +217,11 @@ _ZERO_INIT = re.compile(r"^(  reg \[[0-9]+:0\] (\S+) \[(\d+):0\];\n)  initial be
                         re.M)
 
 
+def drop_store_initialisers(text, store_depth):
+    """``text`` (Verilog from Yosys ``write_verilog``) without the zero initialiser of every
+    memory of ``store_depth`` words (the frame stores; see :func:`design_verilog`)."""
+    return _ZERO_INIT.sub(lambda m: m.group(1) if int(m.group(3)) + 1 == store_depth else m.group(0), text)
+
 def design_verilog(top, name, *, store_depth=None):
     """Verilog of ``top`` that is the same on every machine, that synthesis tools read quickly
     and that Verilator's default lint level passes without a warning (and without lint comments).
@@ -257,7 +262,7 @@ def design_verilog(top, name, *, store_depth=None):
         with open(os.path.join(wd, "design.v")) as f:
             text = f.read()
     if store_depth is not None:
-        text = _ZERO_INIT.sub(lambda m: m.group(1) if int(m.group(3)) + 1 == store_depth else m.group(0), text)
+        text = drop_store_initialisers(text, store_depth)
     return text
 
 
