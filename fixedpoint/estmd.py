@@ -253,41 +253,38 @@ def _lipetz_divide_fast(iu, lu, scale, by_float):
 
 
 @numba.njit(cache=True)
-def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar_scale, by_float,
-               FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, L, X, Lc, S_on, S_off,
-               o_I, o_L, o_P, o_Y, f_on, f_off, cnt, rows):
-    """Row ``y`` of one frame, retina blur to FDSR, fused: the state words updated in place.
+def _adapt_row(i_row, Ly, first, a_adapt, a_scale, sh_a, FA):
+    """photoreceptor, adaptation: ``L = fit(rs(I))`` on frame 0, else ``LP(L, rs(I))``, in place.
 
-    ``o_I``, ``o_L``, ``o_P``, ``o_Y``: this frame's output planes, or empty (not kept: the row
-    lives only in registers and ``i_row``). ``f_on``, ``f_off``: the frame's FDSR planes (the
-    lateral inhibition reads them next). ``cnt``: this row band's counters; ``rows``: (6, w)
-    scratch.
+    ``sh_a``: retina scale less the state's. Returns overflows (adapt_state).
     """
-    i_row, iu, lu, p_row, y_row, off_row = rows[0], rows[1], rows[2], rows[3], rows[4], rows[5]
-    a_adapt, a_delay, a_lmc, a_fast, a_slow, a_lobula = alphas
-    h, w = R.shape
-    cnt[_RETINA] += _retina_blur_row(R, y, wts, gauss_scale, FR, i_row)
-    n_adapt = n_addr = n_photo = n_lamina = n_lmc = n_state = n_f = 0
-    Ly = L[y]
-    sh_a = FR[5] - FA[5]
-    sh_p = FP[5] - FLAM[5]
-    # Separate loops, each free of stores that depend on a flag, so that the compiler vectorises them.
-    # photoreceptor: adapt (the frame-0 load or the update, each a loop of its own), then the
-    # power by table: the addresses in a vectorised loop, the lookups in a scalar one
+    n = 0
+    # the frame-0 load and the update each a loop of its own: a loop without branches vectorises
     if first:
-        for x in range(w):
+        for x in range(i_row.shape[0]):
             l, o = _fit(round_shift(i_row[x], sh_a, FA[6]), FA)
             Ly[x] = l
-            n_adapt += o
+            n += o
     else:
-        for x in range(w):
+        for x in range(i_row.shape[0]):
             l, o = lp_update(Ly[x], round_shift(i_row[x], sh_a, FA[6]), a_adapt, a_scale, FA)
             Ly[x] = l
-            n_adapt += o
+            n += o
+    return n
+
+
+@numba.njit(cache=True)
+def _power_row(i_row, Ly, table, FR, FA, FP_ADDR, iu, lu):
+    """photoreceptor, power by table: ``Iu = table[q_addr(I)]``, ``Lu = table[q_addr(L)]``.
+
+    The addresses in a vectorised loop, the lookups in a scalar one. Returns overflows (pow_addr).
+    """
+    w = i_row.shape[0]
+    n = 0
     for x in range(w):
         ai, o1 = _q(i_row[x], FR[5], FP_ADDR)
         al, o2 = _q(Ly[x], FA[5], FP_ADDR)
-        n_addr += o1 + o2
+        n += o1 + o2
         iu[x] = ai
         lu[x] = al
     for x in range(w):
@@ -297,8 +294,17 @@ def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar
             # scalar loads a pixel are ~4x faster than AVX-512 gathers here
         iu[x] = table[ai]
         lu[x] = table[al]
-    # photoreceptor: divide (branch-free, so vectorised)
-    scale = FP[5]
+    return n
+
+
+@numba.njit(cache=True)
+def _divide_row(iu, lu, scale, by_float, FP, p_row):
+    """photoreceptor, divide: ``P = fit_P(floor(Iu 2**scale / (Iu + Lu)))``, ``0/0`` one half.
+
+    :func:`lipetz_divide`, branch-free (so vectorised) when ``by_float``
+    (:func:`_lipetz_divide_fast`). Returns overflows (photoreceptor).
+    """
+    w = iu.shape[0]
     half = np.int64(1) << (scale - 1)
     if by_float:
         for x in range(w):
@@ -312,58 +318,115 @@ def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar
     else:
         for x in range(w):
             p_row[x] = _lipetz_divide_fast(iu[x], lu[x], scale, False)
+    n = 0
     for x in range(w):
         p, o = _fit(p_row[x], FP)
         p_row[x] = p
-        n_photo += o
-    # lamina: delay lowpass, then the LMC highpass against a slower lowpass of it (the frame-0
-    # load and the update in loops of their own: the compiler vectorises a loop without branches)
+        n += o
+    return n
+
+
+@numba.njit(cache=True)
+def _lamina_row(p_row, Xy, Lcy, first, a_delay, a_lmc, a_scale, sh_p, FLAM, FL, y_row):
+    """lamina: the delay lowpass ``X`` of ``rs(P)``, the LMC ``Y = q_lmc(X - Lc)`` against a
+    slower lowpass ``Lc`` of ``X`` (frame 0: the loads). ``Xy``, ``Lcy`` updated in place.
+
+    Returns overflows ``(lamina_state, lmc)``.
+    """
+    n_lamina = n_lmc = 0
     if first:
-        for x in range(w):
+        for x in range(p_row.shape[0]):
             xp = round_shift(p_row[x], sh_p, FLAM[6])
             xv, o1 = _fit(xp, FLAM)
             lc, o2 = _fit(xv, FLAM)
-            X[y, x] = xv
-            Lc[y, x] = lc
+            Xy[x] = xv
+            Lcy[x] = lc
             n_lamina += o1 + o2
             yv, o = _q(xv - lc, FLAM[5], FL)
             y_row[x] = yv
             n_lmc += o
     else:
-        for x in range(w):
+        for x in range(p_row.shape[0]):
             xp = round_shift(p_row[x], sh_p, FLAM[6])
-            xv, o1 = lp_update(X[y, x], xp, a_delay, a_scale, FLAM)
-            lc, o2 = lp_update(Lc[y, x], xv, a_lmc, a_scale, FLAM)
-            X[y, x] = xv
-            Lc[y, x] = lc
+            xv, o1 = lp_update(Xy[x], xp, a_delay, a_scale, FLAM)
+            lc, o2 = lp_update(Lcy[x], xv, a_lmc, a_scale, FLAM)
+            Xy[x] = xv
+            Lcy[x] = lc
             n_lamina += o1 + o2
             yv, o = _q(xv - lc, FLAM[5], FL)
             y_row[x] = yv
             n_lmc += o
-    # medulla_split, then the FDSR of each channel (frame 0 or not: loops of their own)
-    on_row = iu  # free after the division
-    for x in range(w):
+    return n_lamina, n_lmc
+
+
+@numba.njit(cache=True)
+def _split_row(y_row, FL, on_row, off_row):
+    """medulla_split: ``on = max(Y, 0)``, ``off = fit_lmc(max(-Y, 0))``. Returns overflows (lmc)."""
+    n = 0
+    for x in range(y_row.shape[0]):
         yv = y_row[x]
         off, o = _fit(max(-yv, np.int64(0)), FL)
-        n_lmc += o
+        n += o
         off_row[x] = off
         on_row[x] = max(yv, np.int64(0))
+    return n
+
+
+@numba.njit(cache=True)
+def _fdsr_row(v_row, Sy, fy, first, a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF):
+    """:func:`fdsr_step` of one channel's row: ``f`` into ``fy``, the state ``Sy`` in place.
+
+    Returns overflows ``(fdsr_state, fdsr)``.
+    """
+    n_state = n_f = 0
+    # frame 0 or not: loops of their own
+    if first:
+        for x in range(v_row.shape[0]):
+            f, s, o1, o2 = fdsr_step(v_row[x], True, Sy[x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+            fy[x] = f
+            Sy[x] = s
+            n_state += o1
+            n_f += o2
+    else:
+        for x in range(v_row.shape[0]):
+            f, s, o1, o2 = fdsr_step(v_row[x], False, Sy[x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
+            fy[x] = f
+            Sy[x] = s
+            n_state += o1
+            n_f += o2
+    return n_state, n_f
+
+
+@numba.njit(cache=True)
+def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar_scale, by_float,
+               FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, L, X, Lc, S_on, S_off,
+               o_I, o_L, o_P, o_Y, f_on, f_off, cnt, rows):
+    """Row ``y`` of one frame, retina blur to FDSR, fused: the state words updated in place.
+
+    ``o_I``, ``o_L``, ``o_P``, ``o_Y``: this frame's output planes, or empty (not kept: the row
+    lives only in registers and ``i_row``). ``f_on``, ``f_off``: the row's FDSR words (rows of
+    the lateral inhibition's input, which reads them next). ``cnt``: this row band's counters; ``rows``: (6, w)
+    scratch. The stages one after another on the row (each a function of its own, so that
+    ``benchmarks/profile_fixedpoint.py`` can time it alone), the row kept in the cache.
+    """
+    i_row, iu, lu, p_row, y_row, off_row = rows[0], rows[1], rows[2], rows[3], rows[4], rows[5]
+    a_adapt, a_delay, a_lmc, a_fast, a_slow, a_lobula = alphas
+    cnt[_RETINA] += _retina_blur_row(R, y, wts, gauss_scale, FR, i_row)
+    Ly = L[y]
+    cnt[_ADAPT] += _adapt_row(i_row, Ly, first, a_adapt, a_scale, FR[5] - FA[5], FA)
+    cnt[_ADDR] += _power_row(i_row, Ly, table, FR, FA, FP_ADDR, iu, lu)
+    cnt[_PHOTO] += _divide_row(iu, lu, FP[5], by_float, FP, p_row)
+    n_lamina, n_lmc = _lamina_row(p_row, X[y], Lc[y], first, a_delay, a_lmc, a_scale, FP[5] - FLAM[5],
+                                  FLAM, FL, y_row)
+    cnt[_LAMINA] += n_lamina
+    on_row = iu  # free after the division
+    cnt[_LMC] += n_lmc + _split_row(y_row, FL, on_row, off_row)
     for ch in range(2):
         v_row, S, f_out = (on_row, S_on, f_on) if ch == 0 else (off_row, S_off, f_off)
-        if first:
-            for x in range(w):
-                f, s, o1, o2 = fdsr_step(v_row[x], True, S[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
-                f_out[y, x] = f
-                S[y, x] = s
-                n_state += o1
-                n_f += o2
-        else:
-            for x in range(w):
-                f, s, o1, o2 = fdsr_step(v_row[x], False, S[y, x], a_fast, a_slow, a_scale, abar, abar_scale, FL, FS, FF)
-                f_out[y, x] = f
-                S[y, x] = s
-                n_state += o1
-                n_f += o2
+        n_state, n_f = _fdsr_row(v_row, S[y], f_out, first, a_fast, a_slow, a_scale, abar, abar_scale,
+                                 FL, FS, FF)
+        cnt[_FDSR_STATE] += n_state
+        cnt[_FDSR] += n_f
     if o_I.shape[0] > 0:
         o_I[y, :] = i_row
     if o_L.shape[0] > 0:
@@ -372,13 +435,6 @@ def _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar
         o_P[y, :] = p_row
     if o_Y.shape[0] > 0:
         o_Y[y, :] = y_row
-    cnt[_ADAPT] += n_adapt
-    cnt[_ADDR] += n_addr
-    cnt[_PHOTO] += n_photo
-    cnt[_LAMINA] += n_lamina
-    cnt[_LMC] += n_lmc
-    cnt[_FDSR_STATE] += n_state
-    cnt[_FDSR] += n_f
 
 
 @numba.njit(cache=True, inline="always")
@@ -395,23 +451,38 @@ def _ring_5x5(f, centre, ring, FF, FLI, g, y0, y1):
     h, w = f.shape
     if y1 < 0:
         y1 = h
-    v3 = np.zeros(w + 4, np.int64)  # column sums, two zero columns each side
-    v5 = np.zeros(w + 4, np.int64)
+    v35 = np.zeros((2, w + 4), np.int64)
     count = 0
     for y in range(y0, y1):
-        up1, dn1 = f[max(y - 1, 0)], f[min(y + 1, h - 1)]
-        up2, dn2 = f[max(y - 2, 0)], f[min(y + 2, h - 1)]
-        k1, k2, k3, k4 = np.int64(y >= 1), np.int64(y + 1 < h), np.int64(y >= 2), np.int64(y + 2 < h)
-        fy = f[y]
-        for x in range(w):
-            c3 = fy[x] + k1 * up1[x] + k2 * dn1[x]
-            v3[x + 2] = c3
-            v5[x + 2] = c3 + k3 * up2[x] + k4 * dn2[x]
-        for x in range(w):
-            ring_sum = (v5[x] + v5[x + 1] + v5[x + 2] + v5[x + 3] + v5[x + 4]) - (v3[x + 1] + v3[x + 2] + v3[x + 3])
-            v, o = _li_word(f[y, x], ring_sum, centre, ring, FF, FLI)
-            g[y, x] = v
-            count += o
+        count += _ring_5x5_row(f, y, h, centre, ring, FF, FLI, v35, g[y])
+    return count
+
+
+@numba.njit(cache=True)
+def _ring_5x5_row(f, y, h, centre, ring, FF, FLI, v35, g_row):
+    """Row ``y`` of :func:`_ring_5x5` (frames of ``h`` rows) into ``g_row``; returns overflows.
+
+    Frame row ``r`` of ``f`` is ``f[r % f.shape[0]]``: the frame itself, or a ring of its last
+    rows (the fused kernel keeps 8). ``v35``: (2, w + 4) scratch, zero in its two columns each
+    side (the column sums of 3 and 5 rows).
+    """
+    n = f.shape[0]
+    w = f.shape[1]
+    v3, v5 = v35[0], v35[1]
+    up1, dn1 = f[max(y - 1, 0) % n], f[min(y + 1, h - 1) % n]
+    up2, dn2 = f[max(y - 2, 0) % n], f[min(y + 2, h - 1) % n]
+    k1, k2, k3, k4 = np.int64(y >= 1), np.int64(y + 1 < h), np.int64(y >= 2), np.int64(y + 2 < h)
+    fy = f[y % n]
+    for x in range(w):
+        c3 = fy[x] + k1 * up1[x] + k2 * dn1[x]
+        v3[x + 2] = c3
+        v5[x + 2] = c3 + k3 * up2[x] + k4 * dn2[x]
+    count = 0
+    for x in range(w):
+        ring_sum = (v5[x] + v5[x + 1] + v5[x + 2] + v5[x + 3] + v5[x + 4]) - (v3[x + 1] + v3[x + 2] + v3[x + 3])
+        v, o = _li_word(fy[x], ring_sum, centre, ring, FF, FLI)
+        g_row[x] = v
+        count += o
     return count
 
 
@@ -515,40 +586,52 @@ def lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D
     Updates the states ``D_on``, ``D_off`` in place; returns the overflow counts
     ``(lobula_state, output)``. Rows ``y0 .. y1 - 1`` only (``y1 = -1``: to the last row).
     """
-    h, w = g_on.shape
-    prod_scale = FLI[5] + FD[5]
+    h = g_on.shape[0]
     n_state = n_out = 0
     if y1 < 0:
         y1 = h
     for y in range(y0, y1):
-        # One loop per polarity (and frame-0 load or update, inside _delayed), so each is a
-        # straight loop the compiler vectorises.
-        if polarity == 0:  # dark: g_on * LP(g_off)
-            for x in range(w):
-                dv, o = _delayed(D_off[y, x], g_off[y, x], first, a_lobula, a_scale, FLI, FD)
-                D_off[y, x] = dv
-                n_state += o
-                v, o = _q(g_on[y, x] * dv, prod_scale, FO)
-                out[y, x] = v
-                n_out += o
-        elif polarity == 1:  # light: g_off * LP(g_on)
-            for x in range(w):
-                dv, o = _delayed(D_on[y, x], g_on[y, x], first, a_lobula, a_scale, FLI, FD)
-                D_on[y, x] = dv
-                n_state += o
-                v, o = _q(g_off[y, x] * dv, prod_scale, FO)
-                out[y, x] = v
-                n_out += o
-        else:  # both: the sum
-            for x in range(w):
-                d_off, o1 = _delayed(D_off[y, x], g_off[y, x], first, a_lobula, a_scale, FLI, FD)
-                d_on, o2 = _delayed(D_on[y, x], g_on[y, x], first, a_lobula, a_scale, FLI, FD)
-                D_off[y, x] = d_off
-                D_on[y, x] = d_on
-                n_state += o1 + o2
-                v, o = _q(g_on[y, x] * d_off + g_off[y, x] * d_on, prod_scale, FO)
-                out[y, x] = v
-                n_out += o
+        a, b = _lobula_row(g_on[y], g_off[y], first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on[y], D_off[y],
+                           out[y])
+        n_state += a
+        n_out += b
+    return n_state, n_out
+
+
+@numba.njit(cache=True)
+def _lobula_row(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D_off, out):
+    """One row of :func:`lobula` (every argument a row). Returns ``(lobula_state, output)`` overflows."""
+    w = g_on.shape[0]
+    prod_scale = FLI[5] + FD[5]
+    n_state = n_out = 0
+    # One loop per polarity (and frame-0 load or update, inside _delayed), so each is a
+    # straight loop the compiler vectorises.
+    if polarity == 0:  # dark: g_on * LP(g_off)
+        for x in range(w):
+            dv, o = _delayed(D_off[x], g_off[x], first, a_lobula, a_scale, FLI, FD)
+            D_off[x] = dv
+            n_state += o
+            v, o = _q(g_on[x] * dv, prod_scale, FO)
+            out[x] = v
+            n_out += o
+    elif polarity == 1:  # light: g_off * LP(g_on)
+        for x in range(w):
+            dv, o = _delayed(D_on[x], g_on[x], first, a_lobula, a_scale, FLI, FD)
+            D_on[x] = dv
+            n_state += o
+            v, o = _q(g_off[x] * dv, prod_scale, FO)
+            out[x] = v
+            n_out += o
+    else:  # both: the sum
+        for x in range(w):
+            d_off, o1 = _delayed(D_off[x], g_off[x], first, a_lobula, a_scale, FLI, FD)
+            d_on, o2 = _delayed(D_on[x], g_on[x], first, a_lobula, a_scale, FLI, FD)
+            D_off[x] = d_off
+            D_on[x] = d_on
+            n_state += o1 + o2
+            v, o = _q(g_on[x] * d_off + g_off[x] * d_on, prod_scale, FO)
+            out[x] = v
+            n_out += o
     return n_state, n_out
 
 
@@ -557,12 +640,17 @@ def lobula(g_on, g_off, first, polarity, a_lobula, a_scale, FLI, FD, FO, D_on, D
 STATE_WORDS = ("L", "X", "Lc", "S_on", "S_off", "D_on", "D_off")
 
 
+#: Rows of the FDSR words the fused kernel keeps (``li_scale = 1``): a ring, frame row ``r`` in
+#: slot ``r % F_RING``; the 5x5 inhibition of row ``y`` reads rows ``y - 2 .. y + 2``, written last.
+F_RING = 8
+
+
 @numba.njit(cache=True)
 def _estmd_band(band, in_place, frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
                 polarity, li_scale, li_centre, li_ring,
                 FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
                 state_in, state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
-                cnt, hs, B):
+                cnt, hs, B, R, front, f_pl, g_scr, o_scr, rows, v35):
     """One row band (:func:`fixedpoint.bands.row_bands`: ``y0, y1, f0, f1, r0, r1``) over every frame.
 
     The band computes the receptor rows ``r0 .. r1 - 1``, the front stages (retina blur to FDSR)
@@ -571,26 +659,31 @@ def _estmd_band(band, in_place, frames, t0, k, wts, gauss_scale, table, alphas, 
     y1 - 1``, and writes its own rows' outputs, state words (into ``state``) and counts (``cnt``).
     Private planes are full-frame sized and indexed by frame row, only the band's rows used;
     ``in_place`` (the one band of the frame): the state words themselves, no copy.
+
+    At ``li_scale = 1`` every stage runs row by row: the inhibition and the lobula of row ``y``
+    follow the front row ``y + 2``, reading the FDSR rows from a ring of :data:`F_RING` rows
+    (``f_pl``), so that a row's words stay in the cache from the blur to the output. Otherwise
+    the front rows of the frame first, then its inhibition (``f_pl`` whole planes).
+
+    Scratch (:meth:`ESTMDStepper._scratch`, kept between calls: no fresh memory a call): ``R``
+    (h, w), ``front`` (5, h, w) (not ``in_place``), ``f_pl`` (2, F_RING or h, w), ``g_scr`` (2, 1
+    or h, w) and ``o_scr`` (1 or h, w) (the inhibition and the output when not kept), ``rows``
+    (6, w), ``v35`` (2, w + 4) zeros; ``hs``, ``B``: :func:`_li_scratch`.
     """
     y0, y1, f0, f1, r0, r1 = band[0], band[1], band[2], band[3], band[4], band[5]
     T = frames.shape[0]
     h, w = state.shape[1], state.shape[2]
-    R = np.empty((h, w), np.int64)
     if in_place:
         front = state  # L, X, Lc, S_on, S_off: planes 0 .. 4
     else:
-        front = np.empty((5, h, w), np.int64)  # L, X, Lc, S_on, S_off of rows f0 .. f1 - 1
-        front[:, f0:f1] = state_in[0:5, f0:f1]
+        front[:, f0:f1] = state_in[0:5, f0:f1]  # L, X, Lc, S_on, S_off of rows f0 .. f1 - 1
     L, X, Lc, S_on, S_off = front[0], front[1], front[2], front[3], front[4]
     D_on, D_off = state[5], state[6]  # the lobula's states: own rows only, in place
     if not in_place:
         D_on[y0:y1] = state_in[5, y0:y1]
         D_off[y0:y1] = state_in[6, y0:y1]
-    f_on = np.empty((h, w), np.int64)
-    f_off = np.empty((h, w), np.int64)
-    g_scr = np.empty((2, h, w), out_gon.dtype)  # g_on, g_off when not kept
-    o_scr = np.empty((h, w), out_out.dtype)  # the output when not kept
-    rows = np.empty((6, w), np.int64)
+    f_on, f_off = f_pl[0], f_pl[1]
+    nf = f_on.shape[0]
     halo_cnt = np.zeros(cnt.shape[0], np.int64)  # the halo rows' overflows: counted by their owners
     empty = np.empty((0, w), out_I.dtype)
     for t in range(T):
@@ -600,19 +693,37 @@ def _estmd_band(band, in_place, frames, t0, k, wts, gauss_scale, table, alphas, 
         oL = out_L[t] if out_L.shape[0] > 0 else empty
         oP = out_P[t] if out_P.shape[0] > 0 else empty
         oY = out_Y[t] if out_Y.shape[0] > 0 else empty
+        nxt = y0  # the next own row of the inhibition and the lobula (li_scale 1)
         for y in range(f0, f1):
-            if y0 <= y < y1:
+            own = y0 <= y < y1
+            fr_on, fr_off = f_on[y % nf], f_off[y % nf]
+            if own:
                 _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar_scale, by_float,
                            FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, L, X, Lc, S_on, S_off,
-                           oI, oL, oP, oY, f_on, f_off, cnt, rows)
+                           oI, oL, oP, oY, fr_on, fr_off, cnt, rows)
+                if out_fon.shape[0] > 0:
+                    out_fon[t, y] = fr_on
+                if out_foff.shape[0] > 0:
+                    out_foff[t, y] = fr_off
             else:
                 _front_row(y, R, wts, gauss_scale, first, table, alphas, a_scale, abar, abar_scale, by_float,
                            FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, L, X, Lc, S_on, S_off,
-                           empty, empty, empty, empty, f_on, f_off, halo_cnt, rows)
-        if out_fon.shape[0] > 0:
-            out_fon[t, y0:y1] = f_on[y0:y1]
-        if out_foff.shape[0] > 0:
-            out_foff[t, y0:y1] = f_off[y0:y1]
+                           empty, empty, empty, empty, fr_on, fr_off, halo_cnt, rows)
+            if li_scale != 1:
+                continue
+            while nxt < y1 and min(nxt + 2, h - 1) <= y:  # row nxt's inhibition reads rows to nxt + 2
+                g_on_r = out_gon[t, nxt] if out_gon.shape[0] > 0 else g_scr[0, 0]
+                g_off_r = out_goff[t, nxt] if out_goff.shape[0] > 0 else g_scr[1, 0]
+                o_r = out_out[t, nxt] if out_out.shape[0] > 0 else o_scr[0]
+                cnt[_LI] += _ring_5x5_row(f_on, nxt, h, li_centre, li_ring, FF, FLI, v35, g_on_r)
+                cnt[_LI] += _ring_5x5_row(f_off, nxt, h, li_centre, li_ring, FF, FLI, v35, g_off_r)
+                n_state_r, n_out_r = _lobula_row(g_on_r, g_off_r, first, polarity, alphas[5], a_scale, FLI, FD, FO,
+                                                 D_on[nxt], D_off[nxt], o_r)
+                cnt[_LOBULA] += n_state_r
+                cnt[_OUTPUT] += n_out_r
+                nxt += 1
+        if li_scale == 1:
+            continue
         g_on = out_gon[t] if out_gon.shape[0] > 0 else g_scr[0]
         g_off = out_goff[t] if out_goff.shape[0] > 0 else g_scr[1]
         o = out_out[t] if out_out.shape[0] > 0 else o_scr
@@ -630,25 +741,25 @@ def _estmd_band(band, in_place, frames, t0, k, wts, gauss_scale, table, alphas, 
 def _estmd_kernel(bands, frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
                   polarity, li_scale, li_centre, li_ring,
                   FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
-                  state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
-                  counts, hs, B):
+                  state_in, state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
+                  counts, hs, B, R, front, f_pl, g_scr, o_scr, rows, v35):
     """Frames ``t0 .. t0 + T - 1`` of a clip; ``state`` (:data:`STATE_WORDS`) is carried in place.
 
     The row ``bands`` (:func:`fixedpoint.bands.row_bands`) run in parallel (``numba.prange``),
     each over every frame (:func:`_estmd_band`), so the threads meet once per call. An output
-    array with ``T`` frames is filled; one with 0 frames is not kept. ``hs``, ``B``: one
-    :func:`_li_scratch` per band.
+    array with ``T`` frames is filled; one with 0 frames is not kept. Every band starts from the
+    words of ``state_in`` (a copy of ``state``; with one band ``state`` itself, worked in place)
+    and writes its own rows into ``state``. ``hs``, ``B`` and the scratch after ``counts``: one
+    per band (:func:`_estmd_band`).
     """
     nb = bands.shape[0]
-    # every band starts from the same state words (and writes its own rows); one band: in place
-    state_in = state if nb == 1 else state.copy()
     cb = np.zeros((nb, counts.shape[0]), np.int64)
     for b in numba.prange(nb):
         _estmd_band(bands[b], nb == 1, frames, t0, k, wts, gauss_scale, table, alphas, a_scale, abar, abar_scale, by_float,
                     polarity, li_scale, li_centre, li_ring,
                     FR, FA, FP_ADDR, FP, FLAM, FL, FS, FF, FLI, FD, FO,
                     state_in, state, out_I, out_L, out_P, out_Y, out_fon, out_foff, out_gon, out_goff, out_out,
-                    cb[b], hs[b], B[b])
+                    cb[b], hs[b], B[b], R[b], front[b], f_pl[b], g_scr[b], o_scr[b], rows[b], v35[b])
     for b in range(nb):
         for j in range(counts.shape[0]):
             counts[j] += cb[b, j]
@@ -739,11 +850,14 @@ class ESTMDStepper:
         self.overflow = dict.fromkeys(COUNTERS, 0)
         self._state = None
         self._shape = None
+        self._scratch_key = self._scratch_arrays = None
         fm = config.formats
         al = config.alphas
         self._alphas = tuple(np.int64(al[n]) for n in ("a_adapt", "a_delay", "a_lmc", "a_fast", "a_slow", "a_lobula"))
         self._dtype = words_dtype(fm[OUTPUT_FORMATS[n]] for n in OUTPUTS if n != "output")
         self._output_dtype = fm["output"].dtype
+        # The state words (and the band's private copies) in one type exact for their formats.
+        self._state_dtype = words_dtype(fm[n] for n in ("adapt_state", "lamina_state", "fdsr_state", "lobula_state"))
         self._codes = [format_code(fm[s]) for s in ("retina", "adapt_state", "pow_addr", "photoreceptor",
                                                      "lamina_state", "lmc", "fdsr_state", "fdsr", "li",
                                                      "lobula_state", "output")]
@@ -768,7 +882,7 @@ class ESTMDStepper:
                 raise InputError(f"frames of {H}x{W} pixels are smaller than one {k}x{k} receptor block "
                                  f"(subsample={k})")
             self._shape = (H, W)
-            self._state = np.zeros((len(STATE_WORDS), H // k, W // k), np.int64)
+            self._state = np.zeros((len(STATE_WORDS), H // k, W // k), self._state_dtype)
         elif (H, W) != self._shape:
             raise InputError(f"frames: chunk of {W}x{H} pixels after chunks of {self._shape[1]}x{self._shape[0]}")
         h, w = H // k, W // k
@@ -781,13 +895,16 @@ class ESTMDStepper:
         if T:
             bands = row_bands(h, self.bands or numba.get_num_threads(),
                               [li_reach(p.li_scale), (config.gauss_weights.shape[0] // 2,) * 2])
-            hs, B = _li_scratch(h, w, p.li_scale)
-            hs, B = np.stack([hs] * len(bands)), np.stack([B] * len(bands))
+            scratch = self._scratch(len(bands), h, w)
+            state_in = self._state
+            if len(bands) > 1:  # every band starts from the same words (and writes its own rows)
+                state_in = scratch[0]
+                np.copyto(state_in, self._state)
             _estmd_kernel(bands, np.ascontiguousarray(frames), self.frames_in, k, config.gauss_weights, fm["gauss"].scale,
                           config.power_table, self._alphas, fm["alpha"].scale,
                           np.int64(config.constants["abar"].word), fm["abar"].scale, self._by_float,
-                          _POLARITY[p.polarity], p.li_scale, _LI_CENTRE, _LI_RING, *self._codes, self._state,
-                          *(arrays[n] for n in OUTPUTS), counts, hs, B)
+                          _POLARITY[p.polarity], p.li_scale, _LI_CENTRE, _LI_RING, *self._codes, state_in, self._state,
+                          *(arrays[n] for n in OUTPUTS), counts, *scratch[1:])
         names = self.outputs
         arrays = {n: arrays[n] for n in names}
         self.frames_in += T
@@ -797,6 +914,32 @@ class ESTMDStepper:
             self.overflow[name] += n
         formats = {n: fm[OUTPUT_FORMATS[n]] for n in names}
         return IntResult(arrays, formats, chunk, config)
+
+    def _scratch(self, nb, h, w):
+        """The kernel's working arrays for ``nb`` bands of ``h x w`` frames, kept between calls
+        (fresh memory would cost a page fault per 4 KiB touched, every call): the state copy
+        ``state_in`` (``nb > 1``), then ``hs, B, R, front, f_pl, g_scr, o_scr, rows, v35`` of
+        :func:`_estmd_band`, one of each per band."""
+        key = (nb, h, w)
+        if self._scratch_key != key:
+            s = self.config.params.li_scale
+            k = self.config.params.subsample
+            fused = s == 1  # row by row: rings and single rows (_estmd_band)
+            hs, B = _li_scratch(h, w, s)
+            r_dtype = np.int32 if 255 * k * k < (1 << 31) else np.int64
+            self._scratch_arrays = (
+                np.empty((len(STATE_WORDS), h, w) if nb > 1 else (0, 0, 0), self._state_dtype),
+                np.stack([hs] * nb), np.stack([B] * nb),
+                np.empty((nb, h, w), r_dtype),
+                np.empty((nb, 5, h, w) if nb > 1 else (1, 5, 0, w), self._state_dtype),
+                np.empty((nb, 2, F_RING if fused else h, w), self._dtype),
+                np.empty((nb, 2, 1 if fused else h, w), self._dtype),
+                np.empty((nb, 1 if fused else h, w), self._output_dtype),
+                np.empty((nb, 6, w), np.int64),
+                np.zeros((nb, 2, w + 4), np.int64),
+            )
+            self._scratch_key = key
+        return self._scratch_arrays
 
     def flush(self):
         """End of the clip; nothing is held back, so the result is empty."""
