@@ -845,6 +845,10 @@ class ESTMDStepper:
         self.outputs = select_outputs(outputs, OUTPUTS, "ESTMD")
         # The photoreceptor division in a double is exact while its numerator is below 2**53.
         self._by_float = (int(config.power_table.max()) << config.formats["photoreceptor"].scale) < (1 << 53)
+        # The power table in int32 when its words fit (every default: u0.18): half the cache lines
+        # of its scalar lookups.
+        table32 = config.power_table.astype(np.int32)
+        self._table = table32 if np.array_equal(table32, config.power_table) else config.power_table
         self.frames_in = 0
         self.frames_out = 0
         self.overflow = dict.fromkeys(COUNTERS, 0)
@@ -901,7 +905,7 @@ class ESTMDStepper:
                 state_in = scratch[0]
                 np.copyto(state_in, self._state)
             _estmd_kernel(bands, np.ascontiguousarray(frames), self.frames_in, k, config.gauss_weights, fm["gauss"].scale,
-                          config.power_table, self._alphas, fm["alpha"].scale,
+                          self._table, self._alphas, fm["alpha"].scale,
                           np.int64(config.constants["abar"].word), fm["abar"].scale, self._by_float,
                           _POLARITY[p.polarity], p.li_scale, _LI_CENTRE, _LI_RING, *self._codes, state_in, self._state,
                           *(arrays[n] for n in OUTPUTS), counts, *scratch[1:])

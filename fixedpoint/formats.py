@@ -268,16 +268,18 @@ def bits_for(n):
 def round_shift(v, shift, rounding):
     """``v * 2**-shift`` rounded to an integer (``shift <= 0`` is an exact left shift)."""
     # Branch-free (the remainder is data: a branch on it is mispredicted half the time), and
-    # free of branches on the format too, so that a kernel's loop of these vectorises.
+    # free of branches on the format too, so that a kernel's loop of these vectorises. With
+    # v = q 2**n + r (0 <= r < 2**n, n = right, half = 2**(n-1)): floor((v + half) / 2**n) is q
+    # + (r >= half), ties up; floor((v + half - 1 + (q & 1)) / 2**n) is q + (r > half or r = half
+    # and q odd), ties to even; floor adds nothing. Five operations a word, the format's part
+    # (add, odd) loop-invariant (the rule of round_up, tested against exact rationals).
     left = max(-shift, 0)
     right = max(shift, 0)
     v = v << left
-    q = v >> right
-    r = v - (q << right)
-    half = (np.int64(1) << right) >> 1  # 0 when right = 0: then r = 0 and nothing rounds
-    up = ((right > 0) & (rounding != FLOOR)
-          & ((r > half) | ((r == half) & ((rounding == HALF_UP) | ((q & 1) == 1)))))
-    return q + np.int64(up)
+    half = (np.int64(1) << right) >> 1  # 0 when right = 0: then nothing rounds
+    odd = np.int64((rounding == HALF_EVEN) & (right > 0))
+    add = (half if rounding != FLOOR else np.int64(0)) - odd
+    return (v + add + ((v >> right) & odd)) >> right
 
 
 @numba.njit(cache=True, inline="always")

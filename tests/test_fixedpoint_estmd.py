@@ -671,3 +671,61 @@ def test_retina_blur_of_symmetric_and_of_any_3x3_weights():
         I = np.empty_like(R)
         assert retina_blur(R, wts, gauss_scale, fr.kernel_code(), I) == n
         assert np.array_equal(I, expect)
+
+
+# --- the fused row-by-row kernel (li_scale 1): the inhibition from a ring of rows --------------
+
+from fixedpoint.estmd import F_RING, _ring_5x5_row  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2 ** 32 - 1))
+def test_inhibition_of_a_row_from_a_ring_of_rows_is_the_straightforward_sum(seed):
+    # The kernel keeps only the last F_RING rows of f (frame row r in slot r % F_RING) and runs
+    # the inhibition of row y after the front row y + 2: each row equals the 5x5 kernel of the
+    # whole frame, written out here (2 f - the 16 outer cells, zero padded, clipped at 0, then
+    # re-quantised two bits coarser with half_up and saturated to 12 bits).
+    rng = np.random.default_rng(seed)
+    h, w = int(rng.integers(1, 20)), int(rng.integers(1, 12))
+    f = rng.integers(0, 1 << int(rng.integers(1, 16)), (h, w)).astype(np.int64)
+    f[rng.random(f.shape) < 0.4] = 0
+    FF = format_code(Format(False, 16, 2))
+    FLI = format_code(Format(False, 12, 0))
+    padded = np.pad(f, 2)
+    box5 = sum(padded[i:i + h, j:j + w] for i in range(5) for j in range(5))
+    box3 = sum(padded[i:i + h, j:j + w] for i in range(1, 4) for j in range(1, 4))
+    acc = np.maximum(2 * f - (box5 - box3), 0)
+    expect, n_expect = Format(False, 12, 0).convert(acc, 2)
+    ring = np.full((F_RING, w), -12345, np.int64)  # stale words in the slots not yet written
+    v35 = np.zeros((2, w + 4), np.int64)
+    g = np.empty((h, w), np.int64)
+    n = 0
+    done = 0
+    for y in range(h):
+        ring[y % F_RING] = f[y]
+        while done < h and min(done + 2, h - 1) <= y:
+            n += _ring_5x5_row(ring, done, h, 2, -1, FF, FLI, v35, g[done])
+            done += 1
+    assert done == h
+    np.testing.assert_array_equal(g, expect)
+    assert n == n_expect
+
+
+def test_state_words_scratch_and_table_are_int32_at_the_default_formats():
+    # The state words, the FDSR rows and the power table fit int32 at the default formats (half
+    # the memory traffic of int64); a wider state format keeps int64, with the same words.
+    stepper = ESTMDStepper(outputs=("output",))
+    clip = stimuli.small_target(T=5, H=12, W=16, seed=1).frames
+    got = stepper.process(clip)
+    assert stepper._state.dtype == np.int32 and stepper._table.dtype == np.int32
+    wide = ESTMDConfig.default()
+    fm = dict(wide.formats)
+    fm["fdsr_state"] = dataclasses.replace(fm["fdsr_state"], int_bits=fm["fdsr_state"].int_bits + 8)
+    wide_stepper = ESTMDStepper(ESTMDConfig(wide.params, fm), outputs=("output",))
+    wide_out = wide_stepper.process(clip)
+    assert wide_stepper._state.dtype == np.int64
+    assert np.array_equal(wide_out.output, got.output)
+    # the scratch is kept between calls and gives the same words as one call
+    again = ESTMDStepper(outputs=("output",))
+    parts = [again.process(clip[:2]).output, again.process(clip[2:]).output]
+    assert np.array_equal(np.concatenate(parts), got.output)
