@@ -143,7 +143,7 @@ def main(argv=None):
     al = [np.int64(cfg.alphas[n]) for n in ("a_adapt", "a_delay", "a_lmc", "a_fast", "a_slow", "a_lobula")]
     a_scale, abar, abar_scale = fm["alpha"].scale, np.int64(cfg.constants["abar"].word), fm["abar"].scale
     by_float = (int(cfg.power_table.max()) << fm["photoreceptor"].scale) < (1 << 53)
-    wts, gs, table = cfg.gauss_weights, fm["gauss"].scale, cfg.power_table
+    wts, gs, table = cfg.gauss_weights, fm["gauss"].scale, fixedpoint.ESTMDStepper(cfg)._table
     # every array allocated (and touched) once, outside the timing: no page faults in the figures
     scratch = {}
 

@@ -142,6 +142,23 @@ def receptor_sampling(frame, k, R, y0=0, y1=-1):
             R[y, x] = acc
 
 
+@numba.njit(cache=True, inline="always")
+def _blur_border_pixel(R, y, x, wts, gauss_scale, FR):
+    """:func:`retina_blur` of one pixel ``(y, x)``, zero padding by the general rule: ``(I, overflow)``."""
+    h, w = R.shape
+    n = wts.shape[0]
+    c = n // 2
+    acc = np.int64(0)
+    for i in range(n):
+        yy = y + i - c
+        if 0 <= yy < h:
+            for j in range(n):
+                xx = x + j - c
+                if 0 <= xx < w:
+                    acc += wts[i, j] * R[yy, xx]
+    return _q(acc, gauss_scale, FR)
+
+
 @numba.njit(cache=True)
 def _retina_blur_row(R, y, wts, gauss_scale, FR, out):
     """Row ``y`` of :func:`retina_blur` into ``out``: the border pixels by the general rule, the
@@ -151,18 +168,14 @@ def _retina_blur_row(R, y, wts, gauss_scale, FR, out):
     c = n // 2
     n_ret = 0
     inner_y = c <= y < h - c
-    for x in range(w):
-        if inner_y and c <= x < w - c:
-            continue
-        acc = np.int64(0)
-        for i in range(n):
-            yy = y + i - c
-            if 0 <= yy < h:
-                for j in range(n):
-                    xx = x + j - c
-                    if 0 <= xx < w:
-                        acc += wts[i, j] * R[yy, xx]
-        v, o = _q(acc, gauss_scale, FR)
+    # the border pixels: every pixel of a border row, the c columns each side of an inner one
+    left_end = min(c, w) if inner_y else w
+    for x in range(left_end):
+        v, o = _blur_border_pixel(R, y, x, wts, gauss_scale, FR)
+        out[x] = v
+        n_ret += o
+    for x in range(max(w - c, left_end), w):
+        v, o = _blur_border_pixel(R, y, x, wts, gauss_scale, FR)
         out[x] = v
         n_ret += o
     if inner_y:
