@@ -17,6 +17,8 @@ Configurations (``--configs``, comma-separated; default ``before,sim``, ``all`` 
     sim           as ``run_verilator(folder, netlist="sim")`` does it: the simulation
                   netlist ``dut_sim.v`` (:mod:`testvectors.sim_netlist`, written first; its Yosys
                   CPU time is the ``netlist`` column, apart from the build) with the script's flags
+    sim-wreduce   the same from the earlier pass list with ``wreduce``
+                  (:data:`testvectors.sim_netlist.WREDUCE_PASSES`, narrower registers; not proven)
     o3            the same with OPT_FAST=-O3 (portable)
     o3-native     the same with OPT_FAST="-O3 -march=native" (machine-specific, opt-in)
     verilator-O3  the same with VERILATOR_FLAGS=-O3
@@ -43,14 +45,16 @@ import time
 
 import pipelines
 from testvectors import stimuli, vectors
-from testvectors.sim_netlist import SIM_FILE, write_sim_netlist
+from testvectors.sim_netlist import PASSES, SIM_FILE, WREDUCE_PASSES, write_sim_netlist
 from testvectors.verilator import find_verilator
 
 TARGET_RATIO = 2.0   # issue #18: twice the co-simulation Mpx/s of before, each pipeline
+JOBS = 1             # compile jobs per build (the machine is shared; the build CPU time is what is compared)
 
 CONFIGS = {
     "before": {"NETLIST": "dut"},
     "sim": {},
+    "sim-wreduce": {"_passes": WREDUCE_PASSES},
     "o3": {"OPT_FAST": "-O3"},
     "o3-native": {"OPT_FAST": "-O3 -march=native"},
     "verilator-O3": {"VERILATOR_FLAGS": "-O3"},
@@ -76,7 +80,8 @@ def timed(cmd, cwd, env=None, timeout=None, check=True):
 
 def build(folder, settings):
     """Build ``folder`` with its run_verilator.sh under ``settings``; (wall, cpu) seconds."""
-    env = dict(os.environ, VERILATOR=find_verilator(), BUILD_ONLY="1", **settings)
+    env = dict(os.environ, VERILATOR=find_verilator(), BUILD_ONLY="1", JOBS=str(JOBS),
+               **{k: v for k, v in settings.items() if not k.startswith("_")})
     env["PATH"] = os.path.dirname(sys.executable) + os.pathsep + env.get("PATH", "")
     out = timed(["nice", "-n", "10", "sh", "run_verilator.sh"], folder, env, check=False)
     if not os.path.exists(os.path.join(folder, "obj_dir", "Vtb")):
@@ -106,11 +111,12 @@ def bench_pipeline(name, frames, configs, args):
             if CONFIGS[c].get("NETLIST") != "dut":
                 # as run_verilator() does: the simulation netlist first (Yosys, timed apart)
                 before = resource.getrusage(resource.RUSAGE_CHILDREN)
-                write_sim_netlist(folders[c])
+                write_sim_netlist(folders[c], passes=CONFIGS[c].get("_passes", PASSES))
                 after = resource.getrusage(resource.RUSAGE_CHILDREN)
                 netlist_cpu[c] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
                 progress(f"{name}: {SIM_FILE} for {c}: {netlist_cpu[c]:.1f} s CPU")
-            progress(f"{name}: building {c} ({' '.join(f'{k}={v!r}' for k, v in CONFIGS[c].items()) or 'as exported'})")
+            shown = ' '.join(f'{k}={v!r}' for k, v in CONFIGS[c].items() if not k.startswith('_'))
+            progress(f"{name}: building {c} ({shown or 'as exported'})")
             builds[c] = build(folders[c], CONFIGS[c])
             progress(f"{name}: build {c} {builds[c][0]:.1f} s wall, {builds[c][1]:.1f} s CPU")
         run, load = {c: None for c in configs}, {c: None for c in configs}
@@ -166,16 +172,16 @@ def main():
     if bad:
         ap.error(f"unknown configuration {', '.join(bad)} (known: {', '.join(CONFIGS)})")
     if args.target and not {"before", "sim"} <= set(configs):
-        ap.error("--target needs the configurations before and default (or --target 0)")
+        ap.error("--target needs the configurations before and sim (or --target 0)")
     frames = stimuli.make("panning_texture", T=args.frames, H=args.height, W=args.width).frames
     names = pipelines.NAMES if args.pipeline == "all" else (args.pipeline,)
     slow = []
     for name in names:
         rows = {r[0]: r for r in bench_pipeline(name, frames, configs, args)}
         if args.target and rows["before"][3] / rows["sim"][3] < args.target:
-            slow.append(f"{name} {rows['before'][3] / rows['default'][3]:.2f}x")
+            slow.append(f"{name} {rows['before'][3] / rows['sim'][3]:.2f}x")
     if slow:
-        raise SystemExit(f"below the {args.target:g}x target (default vs before): {', '.join(slow)}")
+        raise SystemExit(f"below the {args.target:g}x target (sim vs before): {', '.join(slow)}")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from testvectors import sim_netlist, stimuli, vectors
 from testvectors.export import design_verilog
 from testvectors.verilator import find_verilator, run_verilator
 
-from .test_testvectors_rtlil_widen import Random, equivalent
+from .test_testvectors_rtlil_widen import Random
 
 
 def test_header_names_the_sha256_of_dut_v():
@@ -28,18 +28,28 @@ def test_random_designs_keep_their_function(tmp_path, seed):
     gate = sim_netlist.sim_verilog(gold)
     assert gate.startswith(sim_netlist.header(gold))
     assert gate.count("\nmodule ") == 1 and "module rnd(" in gate
-    proven, log = equivalent(tmp_path / "eq", gold, gate, "rnd")
-    assert proven, log
+    proof = sim_netlist.prove(gold, gate, "rnd", workdir=tmp_path / "eq")
+    assert proof.proven, proof.log
+    # every register and output bit paired (40 + 40 outputs of 32 bits at least), and the
+    # bits that opt made constant needed the induction
+    assert proof.cells >= 80 * 32 and proof.unproven == 0 and proof.by_induction > 0
 
 
 def test_the_proof_finds_a_changed_simulation_netlist(tmp_path):
     gold = design_verilog(Random(1), "rnd")
     gate = sim_netlist.sim_verilog(gold)
-    mutant, n = re.subn(r"(assign \S+ += \$signed\(i0\)) \+ ", r"\1 - ", gate, count=1)
+    mutant, n = re.subn(r"(assign [^\n]*\$signed\(\{[^\n]*i0 \}\)) \+ ", r"\1 - ", gate, count=1)
     assert n == 1
-    proven, _ = equivalent(tmp_path / "eq", gold, mutant, "rnd")
-    assert not proven
+    proof = sim_netlist.prove(gold, mutant, "rnd", workdir=tmp_path / "eq")
+    assert not proof.proven and proof.unproven > 0
+    assert "Unproven $equiv" in proof.log
 
+
+def test_unread_nets_are_the_internal_nets_with_undefined_bits():
+    text = ("module t(a, y);\n  input [3:0] a;\n  output [3:0] y;\n  wire [3:0] \\u.taps[0] ;\n  wire [1:0] w;\n"
+            "  assign \\u.taps[0]  = 4'b00xx;\n  assign { w[1], y[3] } = 2'bx0;\n  assign y[2:0] = a[2:0];\n"
+            "  assign w[0] = 1'h0;\n  assign \\$9  = 8'h0x;\n  assign v = 4'hf;\nendmodule\n")
+    assert sim_netlist.unread_nets(text) == ["\\$9", "\\u.taps[0]", "w"]   # never the output y
 
 
 def test_amaranths_own_verilog_is_accepted_too():
