@@ -45,6 +45,25 @@ def test_the_proof_finds_a_changed_simulation_netlist(tmp_path):
     assert "Unproven $equiv" in proof.log
 
 
+def test_merged_registers_are_proven(tmp_path):
+    # opt merges two registers loaded from the same input (b1 into a1, then b2 into a2): both
+    # names of dut.v pair with one register of the netlist, which takes the two-step induction.
+    gold = ("module t(input clk, input rst, input en, input [1:0] addr, output [1:0] y, output [1:0] z);\n"
+            "  reg [1:0] a1 = 0, a2 = 0, b1 = 0, b2 = 0;\n  reg [1:0] na1, na2, nb1, nb2;\n"
+            "  always @* begin na1 = a1; if (en) na1 = addr; end\n"
+            "  always @* begin nb1 = b1; if (en) nb1 = addr; end\n"
+            "  always @* begin na2 = a2; if (en) na2 = a1; if (rst) na2 = 0; end\n"
+            "  always @* begin nb2 = b2; if (en) nb2 = b1; if (rst) nb2 = 0; end\n"
+            "  always @(posedge clk) begin a1 <= na1; b1 <= nb1; a2 <= na2; b2 <= nb2; end\n"
+            "  assign y = a2 + 1;\n  assign z = b2 ^ 3;\nendmodule\n")
+    gate = sim_netlist.sim_verilog(gold)
+    assert "assign b2 = a2;" in gate and "reg [1:0] b2" not in gate   # merged
+    proof = sim_netlist.prove(gold, gate, "t", workdir=tmp_path / "eq")
+    assert proof.proven and proof.by_induction > 0, proof.log
+    changed = gate.replace("if (en) a1 <= addr;", "if (en) a1 <= ~addr;")
+    assert changed != gate and not sim_netlist.prove(gold, changed, "t", workdir=tmp_path / "bad").proven
+
+
 def test_unread_nets_are_the_internal_nets_with_undefined_bits():
     text = ("module t(a, y);\n  input [3:0] a;\n  output [3:0] y;\n  wire [3:0] \\u.taps[0] ;\n  wire [1:0] w;\n"
             "  assign \\u.taps[0]  = 4'b00xx;\n  assign { w[1], y[3] } = 2'bx0;\n  assign y[2:0] = a[2:0];\n"

@@ -54,9 +54,10 @@ WREDUCE_PASSES = "proc; flatten; opt -full; wreduce; opt_clean; share; opt -full
 
 #: The proof (after both designs are read, flattened and their memories mapped to flip-flops):
 #: pair the same-named nets, prove combinationally, drop what is proven, prove the rest by
-#: induction over the paired state.
+#: induction over the paired state (two time steps: with one, a register that ``opt`` merged into
+#: an identical one, so that both names pair with one register of the netlist, stays unproven).
 PROOF = ("equiv_make -blacklist unpaired.txt gold gate equiv; hierarchy -top equiv; equiv_simple; equiv_remove; "
-         "equiv_induct -seq 1")
+         "equiv_induct -seq 2")
 
 _ASSIGN_X = re.compile(r"^  assign (.+?) = ([^;]*\d+'[bhod][0-9a-fA-FxXzZ_]*[xX][^;]*);$", re.M)
 _NAME = re.compile(r"\\\S+|[A-Za-z_][A-Za-z0-9_$]*")
