@@ -28,8 +28,9 @@ interleaved):
   folder holds one made from its ``dut.v``; ``NETLIST=dut`` forces ``dut.v``). Verilator's
   per-cycle code follows the cells it is given: the ESTMD's 3,500 (1,736 of them ``$mux``) become
   about 2,050 (372 ``$mux``, the enables and resets folded into ``$dffe``/``$sdffe``); measured
-  1.22-1.36x (ESTMD) and 1.10-1.41x (pixelEMD) against ``dut.v`` with the same flags
-  (docs/hardware.md has the bench figures).
+  1.22-1.36x (ESTMD) and 1.10-1.41x (pixelEMD) against ``dut.v`` with the same flags with the
+  earlier pass list (``wreduce``); the present list keeps register names and widths for the
+  proof (docs/hardware.md has the bench figures).
 * ``--cc --exe --build`` with a short C++ main that the script writes to ``obj_dir/tb_main.cpp``,
   instead of ``--binary``: under Verilator ``tb.v`` takes its clock as an input port
   (:mod:`testvectors.testbench`) and the main toggles it every 5 ns and calls ``eval()`` until
@@ -294,8 +295,9 @@ def run_verilator(folder, *, seed=None, stall=None, cycles=None, jobs=2, timeout
         ``"sim"`` the simulation netlist ``dut_sim.v`` (:mod:`testvectors.sim_netlist`: ``dut.v``
         through function-preserving Yosys passes, 1.1-1.4x faster; written first unless the folder
         holds one made from its present ``dut.v``; its Yosys time counts in ``build_seconds``).
-        Opt-in because its equivalence to ``dut.v`` is proven on random designs but the proof of
-        a whole AXI top does not close (docs/hardware.md, "The simulation netlist").
+        Opt-in: its equivalence to ``dut.v`` is proven on small designs in the tests and for a
+        whole exported top by ``benchmarks/prove_sim_netlist.py`` (minutes; docs/hardware.md,
+        "Co-simulation speed").
     """
     from .sim_netlist import write_sim_netlist
 
