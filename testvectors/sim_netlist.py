@@ -6,7 +6,7 @@ per-cycle code, which grows with the number of cells it is given; ``dut.v`` hand
 unoptimised netlist of Amaranth's backend (a ``$mux`` in front of every register with an enable
 or a reset, constant and duplicate logic left in). :func:`sim_verilog` runs ``dut.v`` itself
 through Yosys passes that keep its function (:data:`PASSES`: ``proc; flatten; opt -full;
-opt_clean; share; opt -full; opt_clean -purge``) and writes the result with ``write_verilog
+opt_clean; share; opt -full; opt_clean``) and writes the result with ``write_verilog
 -noattr``: one flat module of the same name and ports, the enables and resets folded into
 ``$dffe``/``$sdffe`` flip-flops.
 
@@ -14,11 +14,12 @@ The passes leave every register its name and its width, but for the bits that ``
 constant (no ``wreduce``: the earlier list :data:`WREDUCE_PASSES` also narrowed registers and
 operators, and the proof of a whole top then left such bits unproven), and every name stays (no
 ``opt_clean -purge``: a register that ``opt`` merged into an identical one keeps its name as an
-alias of the other, so the proof still pairs it). So :func:`prove` can pair every register and every named net of
-``dut.v`` with the netlist's (``equiv_make``), prove most pairs combinationally
-(``equiv_simple``) and the rest, the constant bits and what follows from them, by induction over
-the paired state (``equiv_induct``). Internal nets that nothing reads any more keep their names
-with undefined (``x``) bits in the netlist; :func:`prove` leaves them unpaired (:func:`unread_nets`). ``benchmarks/prove_sim_netlist.py`` runs it on a whole exported top (minutes);
+alias of the other, so the proof still pairs it). So :func:`prove` can pair every register and
+every named net of ``dut.v`` with the netlist's (``equiv_make``), prove most pairs
+combinationally (``equiv_simple``) and the rest, the constant bits and what follows from them,
+by induction over the paired state (``equiv_induct -seq 2``). Internal nets that nothing reads any more keep their names
+with undefined (``x``) bits in the netlist; :func:`prove` leaves them unpaired (:func:`unread_nets`).
+``benchmarks/prove_sim_netlist.py`` runs it on a whole exported top (minutes);
 ``tests/test_testvectors_sim_netlist.py`` on random designs, with a mutant that it must reject.
 
 ``run_verilator.sh`` simulates ``dut_sim.v`` when the folder holds one made from the folder's
