@@ -20,11 +20,19 @@ registers and back (measured on the ESTMD 16x12 on an ECP5-25k, seed 2: 6.90 ns,
 routing, ``step`` -> three LUTs -> a copy of ``step``). Every copy holds the same value in every
 cycle: the circuit is the same clock for clock. Top-level output ports stay on the original.
 The exported Verilog is untouched.
+
+:func:`split_shared_registers` undoes one kind of ``opt_merge``: two instances of one unit fed
+the same inputs (the ESTMD's ON and OFF lateral inhibitions, on one raster position) compute the
+same border flags, and Yosys keeps one flip-flop for both. Its net then carries the names of
+both (``lateral_inhibition_on.column.ok3_0`` and ``lateral_inhibition_off.column.ok3_0``), and
+nextpnr places it between the two instances, far from both (measured on the ESTMD 16x12 on an
+ECP5-25k, seed 3: the critical path). Such a flip-flop gets one copy per instance whose cells
+load it (by the first component of the load's cell name), each instance's loads on its own copy.
 """
 
 import collections
 
-__all__ = ["replicate_registers", "MAX_FANOUT"]
+__all__ = ["replicate_registers", "split_shared_registers", "MAX_FANOUT"]
 
 #: Loads per copy.
 MAX_FANOUT = 256
@@ -61,23 +69,13 @@ def _next_state_cone(cell, cells, driver):
     return cone
 
 
-def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
-    """Replicate the flip-flops of ``netlist`` (a Yosys JSON dict) with more than ``max_fanout``
-    loads, in place.
-
-    Returns
-    -------
-    dict
-        ``registers`` (flip-flops replicated), ``copies`` (flip-flops added).
-    """
-    if max_fanout < 1:
-        raise ValueError(f"max_fanout must be >= 1, got {max_fanout}")
-    module = netlist["modules"][top]
-    cells = module["cells"]
+def _index(module):
+    """``(loads, driver, top_bit)`` of a module: the loads ``(cell, pin, index)`` and the driver
+    ``(cell, pin)`` of every net bit, and the highest bit number in use."""
     loads = collections.defaultdict(list)
     driver = {}
     top_bit = 1
-    for name, cell in cells.items():
+    for name, cell in module["cells"].items():
         dirs = cell.get("port_directions", {})
         for pin, bits in cell["connections"].items():
             for i, b in enumerate(bits):
@@ -92,6 +90,93 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
         top_bit = max([top_bit] + [b for b in port["bits"] if isinstance(b, int)])
     for net in module.get("netnames", {}).values():
         top_bit = max([top_bit] + [b for b in net["bits"] if isinstance(b, int)])
+    return loads, driver, top_bit
+
+
+def _copy_register(module, name, group, bit, suffix):
+    """Add a copy of flip-flop ``name`` whose output is net ``bit`` and move the ``group`` of
+    loads ``(cell, pin, index)`` to it."""
+    cells = module["cells"]
+    cell = cells[name]
+    copy = {**cell, "parameters": dict(cell["parameters"]), "attributes": dict(cell.get("attributes", {})),
+            "port_directions": dict(cell["port_directions"]),
+            "connections": {pin: list(bits) for pin, bits in cell["connections"].items()}}
+    copy["connections"]["Q"] = [bit]
+    cells[f"{name}${suffix}"] = copy
+    module.setdefault("netnames", {})[f"{name}${suffix}$q"] = {"hide_name": 1, "bits": [bit], "attributes": {}}
+    for load, pin, i in group:
+        cells[load]["connections"][pin][i] = bit
+
+
+def _twin_instances(names):
+    """Instances (first name components) whose nets of one name share this net: the merged twins."""
+    by_path = collections.defaultdict(set)
+    for full in names:
+        if "." in full:
+            head, rest = full.split(".", 1)
+            by_path[rest].add(head)
+    return set().union(*[heads for heads in by_path.values() if len(heads) > 1])
+
+
+def split_shared_registers(netlist, top="top"):
+    """Give each instance that loads a merged flip-flop of ``netlist`` (a Yosys JSON dict) its
+    own copy, in place (module docstring).
+
+    Returns
+    -------
+    dict
+        ``registers`` (flip-flops split), ``copies`` (flip-flops added).
+    """
+    module = netlist["modules"][top]
+    cells = module["cells"]
+    loads, driver, top_bit = _index(module)
+    names = collections.defaultdict(list)
+    for net_name, net in module.get("netnames", {}).items():
+        for b in net["bits"]:
+            if isinstance(b, int):
+                names[b].append(net_name)
+    counts = {"registers": 0, "copies": 0}
+    for name in sorted(cells):
+        cell = cells[name]
+        if cell["type"] != "TRELLIS_FF":
+            continue
+        q = cell["connections"]["Q"][0]
+        if not isinstance(q, int):
+            continue
+        twins = _twin_instances(names.get(q, []))
+        if len(twins) < 2:
+            continue
+        cone = _next_state_cone(cell, cells, driver) or set()
+        home = name.split(".", 1)[0]
+        groups = collections.defaultdict(list)
+        for load in loads.get(q, []):
+            head = load[0].split(".", 1)[0]
+            if head in twins and head != home and load[0] not in cone:
+                groups[head].append(load)
+        if not groups:
+            continue
+        counts["registers"] += 1
+        for head in sorted(groups):
+            top_bit += 1
+            _copy_register(module, name, groups[head], top_bit, f"split_{head}")
+            counts["copies"] += 1
+    return counts
+
+
+def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
+    """Replicate the flip-flops of ``netlist`` (a Yosys JSON dict) with more than ``max_fanout``
+    loads, in place.
+
+    Returns
+    -------
+    dict
+        ``registers`` (flip-flops replicated), ``copies`` (flip-flops added).
+    """
+    if max_fanout < 1:
+        raise ValueError(f"max_fanout must be >= 1, got {max_fanout}")
+    module = netlist["modules"][top]
+    cells = module["cells"]
+    loads, driver, top_bit = _index(module)
 
     counts = {"registers": 0, "copies": 0}
     for name in sorted(cells):
@@ -110,14 +195,6 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
         counts["registers"] += 1
         for k, group in enumerate(groups[1:], start=1):
             top_bit += 1
-            copy = {**cell, "parameters": dict(cell["parameters"]), "attributes": dict(cell.get("attributes", {})),
-                    "port_directions": dict(cell["port_directions"]),
-                    "connections": {pin: list(bits) for pin, bits in cell["connections"].items()}}
-            copy["connections"]["Q"] = [top_bit]
-            copy_name = f"{name}$copy{k}"
-            cells[copy_name] = copy
-            module.setdefault("netnames", {})[f"{name}$copy{k}$q"] = {"hide_name": 1, "bits": [top_bit], "attributes": {}}
-            for load, pin, i in group:
-                cells[load]["connections"][pin][i] = top_bit
+            _copy_register(module, name, group, top_bit, f"copy{k}")
             counts["copies"] += 1
     return counts

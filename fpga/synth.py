@@ -14,9 +14,11 @@ to a PDC / CST file by :mod:`fpga.constraints`) and the counts include the harne
 in the result says what it adds). The Xilinx 7-series device is a Yosys resource estimate
 (``synth_xilinx``) without place and route. On ECP5 the netlist first goes through
 :func:`~fpga.register_packing.pack_registers`, which moves the flip-flops behind block-RAM
-reads and multipliers into those blocks' own registers, as the vendor flow does, and then
+reads and multipliers into those blocks' own registers, as the vendor flow does, then
+:func:`~fpga.register_replication.split_shared_registers` gives a flip-flop Yosys merged from twin
+instances (the ESTMD's ON and OFF channels) a copy per instance, and
 :func:`~fpga.register_replication.replicate_registers` gives a flip-flop of thousands of loads
-(the beat enable) copies that each drive a share of them (the counts are after both;
+(the beat enable) copies that each drive a share of them (the counts are after all three;
 ``packed_registers`` in the result says what moved and what was copied).
 
 Frame stores (one word per pixel, :mod:`hdl.frame_store`) are the big memories. They are sized
@@ -60,7 +62,7 @@ from emdfx_base.errors import ParameterError
 from .constraints import CONSTRAINT_FILES, PACKAGE_PINS, constraints_text
 from .fmax_harness import FmaxHarness
 from .register_packing import pack_registers
-from .register_replication import replicate_registers
+from .register_replication import replicate_registers, split_shared_registers
 
 __all__ = ["Device", "DEVICES", "PIPELINE_NAMES", "SYNTH_COMMANDS", "store_blocks", "frame_stores", "plan", "count_multipliers",
            "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "ROUTER_CHOICES", "ToolTimeout", "NEXTPNR", "HARNESSED", "unchain_constant_carries", "synthesize_cached", "clear_synth_cache"]
@@ -486,13 +488,16 @@ def _yosys(design, dev, wd, timeout):
         with open(netlist_path) as f:
             netlist = json.load(f)
         packed = pack_registers(netlist)
-        # The beat enable (and any other flip-flop of thousands of loads) in copies that each
-        # drive a share of them (fpga.register_replication).
+        # A flip-flop Yosys merged from twin instances (the ESTMD's ON and OFF channels) gets a
+        # copy per instance; the beat enable (and any other flip-flop of thousands of loads) gets
+        # copies that each drive a share of them (fpga.register_replication).
+        split = split_shared_registers(netlist)
         replicated = replicate_registers(netlist)
-        packed.update(replicated_registers=replicated["registers"], register_copies=replicated["copies"])
+        packed.update(replicated_registers=replicated["registers"], register_copies=replicated["copies"],
+                      split_registers=split["registers"], split_copies=split["copies"])
         with open(netlist_path, "w") as f:
             json.dump(netlist, f)
-        counts["ff"] += replicated["copies"] - packed["flops_absorbed"]
+        counts["ff"] += replicated["copies"] + split["copies"] - packed["flops_absorbed"]
         cells["TRELLIS_FF"] = counts["ff"]
     return counts, cells, packed, text, seconds
 

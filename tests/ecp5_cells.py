@@ -259,10 +259,12 @@ class NetlistSim:
         self.values = [0] * (size + 1)
         self.values[1] = 1
         self.clock = self.index(self.ports["clk"]["bits"][0])
-        unknown = {c["type"] for c in module["cells"].values()} - set(_MODELS)
+        # ``$scopeinfo``: the hierarchy's names of a flattened design, no logic.
+        used = [c for c in module["cells"].values() if c["type"] != "$scopeinfo"]
+        unknown = {c["type"] for c in used} - set(_MODELS)
         if unknown:
             raise NotImplementedError(f"no simulation model for {sorted(unknown)}")
-        cells = [_MODELS[c["type"]](c, self) for c in module["cells"].values()]
+        cells = [_MODELS[c["type"]](c, self) for c in used]
         self.cells = self._ordered(cells)
 
     @staticmethod

@@ -5,7 +5,9 @@ clock enables of 24 data registers is synthesised with ``synth_ecp5`` (as :mod:`
 runs it), replicated at a small ``max_fanout``, and checked structurally (how many copies, at
 most ``max_fanout`` loads each, every copy a twin of the original) and functionally: the
 netlist simulator of ``tests/ecp5_cells.py`` runs the netlist before and after under the same
-random stimulus, and the outputs agree on every cycle.
+random stimulus, and the outputs agree on every cycle. The same for
+:func:`~fpga.register_replication.split_shared_registers` on two twin units fed the same
+inputs, whose flag flip-flop Yosys merges.
 """
 
 import copy
@@ -13,16 +15,17 @@ import copy
 import numpy as np
 import pytest
 from amaranth.back import verilog
-from amaranth.hdl import Cat, Module, Signal
+from amaranth.hdl import Cat, Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from fpga.register_replication import replicate_registers
+from fpga.register_replication import replicate_registers, split_shared_registers
 
 from .ecp5_cells import NetlistSim
 from .test_fpga_register_packing import cells, loads, synthesize
 
 N, BITS = 24, 2
+ACC = 6     # accumulator bits of the twin test
 
 
 class Enabled(wiring.Component):
@@ -128,3 +131,66 @@ def test_next_state_logic_gets_the_original():
     outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
     assert all(b == a for b, a in outs)
     assert len({b["q"] for b, _ in outs}) > 10
+
+
+class Twin(wiring.Component):
+    """A registered flag ``ok = (x == 3)`` (the same in both twins) choosing what a register
+    ``r`` takes, ``d`` or ``~d``, and an accumulator ``q`` of ``r``."""
+
+    def __init__(self):
+        super().__init__({"x": In(2), "d": In(BITS), "q": Out(ACC)})
+
+    def elaborate(self, platform):
+        m = Module()
+        ok, r = Signal(name="ok"), Signal(BITS, name="r")
+        m.d.sync += [ok.eq(self.x == 3), r.eq(Mux(ok, self.d, ~self.d)), self.q.eq(self.q + r)]
+        return m
+
+
+class Twins(wiring.Component):
+    """Two :class:`Twin` on one ``x``, each with its own ``d``."""
+
+    def __init__(self):
+        super().__init__({"x": In(2), "d": In(2 * BITS), "q": Out(2 * ACC)})
+
+    def elaborate(self, platform):
+        m = Module()
+        for k, side in enumerate(("on", "off")):
+            m.submodules[side] = t = Twin()
+            m.d.comb += [t.x.eq(self.x), t.d.eq(self.d[k * BITS:(k + 1) * BITS]),
+                         self.q[k * ACC:(k + 1) * ACC].eq(t.q)]
+        return m
+
+
+def test_merged_twin_flag_is_split_per_instance():
+    netlist = synthesize(verilog.convert(Twins(), name="top"))
+    module = netlist["modules"]["top"]
+    names = {n for n, net in module["netnames"].items() if n.endswith(".ok")}
+    assert names == {"on.ok", "off.ok"}
+    ok_bits = {b for n in names for b in module["netnames"][n]["bits"]}
+    assert len(ok_bits) == 1                              # Yosys merged the two flags
+    ok = ok_bits.pop()
+    owner = next(n for n, c in cells(netlist, "TRELLIS_FF").items() if c["connections"]["Q"] == [ok])
+    after = copy.deepcopy(netlist)
+    assert split_shared_registers(after) == {"registers": 1, "copies": 1}
+    ff = cells(after, "TRELLIS_FF")
+    twins = [n for n in ff if n == owner or n.startswith(f"{owner}$split_")]
+    assert len(twins) == 2
+    use = loads(after)
+    for n in twins:
+        heads = {c.split(".", 1)[0] for c, _ in use[ff[n]["connections"]["Q"][0]]}
+        assert len(heads) == 1                            # each copy loads one instance only
+        assert {p: b for p, b in ff[n]["connections"].items() if p != "Q"} == \
+            {p: b for p, b in ff[owner]["connections"].items() if p != "Q"}
+    assert len(module["cells"]) + 1 == len(after["modules"]["top"]["cells"])
+    rng = np.random.default_rng(11)
+    frames = [{"rst": int(t == 0 or rng.random() < 0.03), "x": int(rng.integers(4)),
+               "d": int(rng.integers(1 << (2 * BITS)))} for t in range(200)]
+    before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
+    outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
+    assert all(b == a for b, a in outs)
+    assert len({b["q"] for b, _ in outs}) > 4
+    # A netlist without merged twins is left alone.
+    plain = synthesize(verilog.convert(Enabled(), name="top"))
+    again = copy.deepcopy(plain)
+    assert split_shared_registers(again) == {"registers": 0, "copies": 0} and again == plain

@@ -285,6 +285,18 @@ def fake_result(device="ecp5-25k", freq=None, fmax=None, **counts):
     return r
 
 
+def test_report_names_the_copied_registers():
+    from emdfx.commands.synth import report
+    packed = {"bram_output_registers": 3, "multiplier_output_registers": 4, "multiplier_input_registers": 5,
+              "flops_absorbed": 60, "replicated_registers": 1, "register_copies": 39,
+              "split_registers": 16, "split_copies": 16}
+    lines = report(fake_result(packed_registers=packed))
+    assert "  high-fanout registers replicated: 1 (39 copies)" in lines
+    assert "  registers shared by twin instances split: 16 (16 copies)" in lines
+    quiet = report(fake_result(packed_registers={**packed, "split_registers": 0, "split_copies": 0}))
+    assert not [t for t in quiet if "twin" in t]
+
+
 def test_device_table_has_the_data_sheet_capacities():
     caps = {name: (d.luts, d.ffs, d.dsps, d.brams) for name, d in synth.DEVICES.items()}
     assert caps == {"ecp5-25k": (24288, 24288, 28, 56), "ecp5-85k": (83640, 83640, 156, 208),

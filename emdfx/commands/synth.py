@@ -114,6 +114,9 @@ def report(r):
         if packed.get("register_copies"):
             lines.append(f"  high-fanout registers replicated: {packed['replicated_registers']} "
                          f"({packed['register_copies']} copies)")
+        if packed.get("split_copies"):
+            lines.append(f"  registers shared by twin instances split: {packed['split_registers']} "
+                         f"({packed['split_copies']} copies)")
     if r["over_capacity"]:
         lines.append(f"over the device's capacity: {', '.join(r['over_capacity'])}")
     h = r.get("harness")
