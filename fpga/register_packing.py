@@ -20,6 +20,9 @@ the same circuit, clock for clock:
   them); flip-flops left without loads go away. Off by default: where an operand is computed
   by logic (a rounding, a saturation), the long route into the DSP block then joins that
   logic's path, and the pixelEMD at 16x12 measured 127 MHz with it against 140 MHz without.
+  The ESTMD's operands are pipeline registers (43 of its 51 loaded straight from another
+  flip-flop), and there it helps: 146.4 against 142.1 MHz at 480x270 on the ECP5-85k, seed 1.
+  :data:`fpga.synth.PACKED_MULTIPLIER_INPUTS` says for which designs the flow turns it on.
 
 The exported Verilog is untouched: the pass only changes what nextpnr places and times.
 """

@@ -14,7 +14,8 @@ to a PDC / CST file by :mod:`fpga.constraints`) and the counts include the harne
 in the result says what it adds). The Xilinx 7-series device is a Yosys resource estimate
 (``synth_xilinx``) without place and route. On ECP5 the netlist first goes through
 :func:`~fpga.register_packing.pack_registers`, which moves the flip-flops behind block-RAM
-reads and multipliers into those blocks' own registers, as the vendor flow does, then
+reads and multipliers into those blocks' own registers, as the vendor flow does (for the designs
+of :data:`PACKED_MULTIPLIER_INPUTS` the multipliers' operand registers too), then
 :func:`~fpga.register_replication.split_shared_registers` gives a flip-flop Yosys merged from twin
 instances (the ESTMD's ON and OFF channels) a copy per instance, and
 :func:`~fpga.register_replication.replicate_registers` gives a flip-flop of thousands of loads
@@ -65,7 +66,7 @@ from .register_packing import pack_registers
 from .register_replication import replicate_registers, split_shared_registers
 
 __all__ = ["Device", "DEVICES", "PIPELINE_NAMES", "SYNTH_COMMANDS", "store_blocks", "frame_stores", "plan", "count_multipliers",
-           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "ROUTER_CHOICES", "ToolTimeout", "NEXTPNR", "HARNESSED", "unchain_constant_carries", "synthesize_cached", "clear_synth_cache"]
+           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "ROUTER_CHOICES", "ToolTimeout", "NEXTPNR", "HARNESSED", "PACKED_MULTIPLIER_INPUTS", "unchain_constant_carries", "synthesize_cached", "clear_synth_cache"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,6 +138,14 @@ def store_blocks(depth, width, device):
     shapes = _device(device).bram_shapes
     return sum(min(math.ceil(depth / d) * math.ceil(bits / w) for d, w in shapes) for bits in memory_widths(width))
 
+
+#: Designs whose multipliers take their operand registers into the MULT18X18D input registers
+#: (:func:`~fpga.register_packing.pack_registers` ``multiplier_inputs=True``), decided here
+#: for the ECP5 flow. The ESTMD: its operands are pipeline registers (43 of its 51 loaded straight
+#: from another flip-flop), and at 480x270 on the ECP5-85k, seed 1, it measured 146.4 MHz with
+#: it against 142.1 without (both with :func:`~fpga.register_replication.split_shared_registers`;
+#: docs/hardware.md, the ESTMD Fmax table). Not the pixelEMD: 127 against 140 MHz at 16x12.
+PACKED_MULTIPLIER_INPUTS = frozenset({pipelines.ESTMD.name})
 
 #: ``--multipliers`` choices: the :data:`hdl.const_product.MULTIPLIER_MODES` and ``"auto"``.
 MULTIPLIER_CHOICES = ("auto", "dsp", "logic")
@@ -431,7 +440,8 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
                 top = FmaxHarness(design)
                 with open(os.path.join(wd, CONSTRAINT_FILES[dev.family]), "w") as f:
                     f.write(constraints_text(dev.family))
-            counts, cells, packed, text, synth_seconds = _yosys(top, dev, wd, timeout)
+            counts, cells, packed, text, synth_seconds = _yosys(top, dev, wd, timeout,
+                                                                multiplier_inputs=pipeline in PACKED_MULTIPLIER_INPUTS)
             if counts["dsp"] <= dev.dsps:
                 break
         fmax, pnr_seconds, path = None, None, None
@@ -456,8 +466,12 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
     }
 
 
-def _yosys(design, dev, wd, timeout):
-    """Export ``design`` to ``wd/top.v`` and synthesise it: ``(counts, cells, packed, verilog, seconds)``."""
+def _yosys(design, dev, wd, timeout, *, multiplier_inputs=False):
+    """Export ``design`` to ``wd/top.v`` and synthesise it: ``(counts, cells, packed, verilog, seconds)``.
+
+    ``multiplier_inputs``: the ECP5 register packing also moves the multipliers' operand
+    registers (:data:`PACKED_MULTIPLIER_INPUTS`).
+    """
     from amaranth.back import verilog
 
     # Plain convert (with its attributes): the register packing reads the netlist's names.
@@ -487,7 +501,7 @@ def _yosys(design, dev, wd, timeout):
         netlist_path = os.path.join(wd, "top.json")
         with open(netlist_path) as f:
             netlist = json.load(f)
-        packed = pack_registers(netlist)
+        packed = pack_registers(netlist, multiplier_inputs=multiplier_inputs)
         # A flip-flop Yosys merged from twin instances (the ESTMD's ON and OFF channels) gets a
         # copy per instance; the beat enable (and any other flip-flop of thousands of loads) gets
         # copies that each drive a share of them (fpga.register_replication).
@@ -592,7 +606,7 @@ def _flow_fingerprint():
     hdl_dir = os.path.dirname(hdl.__file__)
     here = os.path.dirname(__file__)
     files = sorted(os.path.join(hdl_dir, n) for n in os.listdir(hdl_dir) if n.endswith(".py"))
-    files += [os.path.join(here, "synth.py"), os.path.join(here, "register_packing.py")]
+    files += [os.path.join(here, n) for n in ("synth.py", "register_packing.py", "register_replication.py")]
     for path in files:
         with open(path, "rb") as f:
             h.update(os.path.basename(path).encode() + b"\0" + f.read() + b"\0")

@@ -12,6 +12,7 @@ from amaranth.lib import wiring
 from emdfx.cli import main
 from emdfx_base.errors import ParameterError
 from fpga import synth
+import pipelines
 
 
 # -- block-RAM sizing (hand-computed) ---------------------------------------------------------
@@ -283,6 +284,25 @@ def fake_result(device="ecp5-25k", freq=None, fmax=None, **counts):
     r.update(counts)
     r["over_capacity"] = sorted(k for k, v in r["capacity"].items() if r[k] > v)
     return r
+
+
+@pytest.mark.parametrize("design", pipelines.DESIGN_NAMES)
+def test_multiplier_operands_are_packed_for_the_estmd_only(monkeypatch, design):
+    # The choice is made in one place (synth.PACKED_MULTIPLIER_INPUTS) and reaches the packing.
+    assert synth.PACKED_MULTIPLIER_INPUTS == {pipelines.ESTMD.name}
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_yosys(design, dev, wd, timeout, *, multiplier_inputs=False):
+        seen.append(multiplier_inputs)
+        raise Stop
+
+    monkeypatch.setattr(synth, "_yosys", fake_yosys)
+    with pytest.raises(Stop):
+        synth.synthesize(design, None, 8, 6, "ecp5-85k", multipliers="dsp")
+    assert seen == [design == pipelines.ESTMD.name]
 
 
 def test_report_names_the_copied_registers():
