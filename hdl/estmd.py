@@ -31,8 +31,9 @@ moves on *receptor beats* ``rstep``. With ``k = 1``, ``rstep = step``; with ``k 
 is a ``step`` on which receptor sampling delivers a block sum, or a flush beat, so the receptor
 pipeline runs ``k**2`` times slower than the input during a frame. Nothing moves without its
 enable, so input gaps and output back-pressure never change a result. As in the pixelEMD, the
-input and the output register pass through register slices (:class:`hdl.skid_buffer.SkidBuffer`)
-and ``step`` is a register: four clocks of latency that are not beats (:mod:`hdl.framing`).
+input and the output register pass through register slices (:class:`hdl.skid_buffer.SkidBuffer`;
+two at the output, the last at the pins) and ``step`` is a register: five clocks of latency that
+are not beats (:mod:`hdl.framing`).
 
 Stages of the receptor pipeline with their lag in receptor beats after the receptor word, as the
 lag of the row before plus a term (``w = width // k``, ``c = blur_size // 2``; default-config
@@ -48,7 +49,7 @@ this table against the design)::
     + Lamina.latency             Y        Y (X, Lc store)                                  [19]
     + MedullaSplit.latency       M        on, off                                           [1]
     + FDSR.latency               F        f_on, f_off (S_on, S_off store)                   [8]
-    + LateralInhibition.lag      G        g_on, g_off: per channel the 5s x 5s kernel  [2 w + 13]
+    + LateralInhibition.lag      G        g_on, g_off: per channel the 5s x 5s kernel  [2 w + 14]
                                           (s = li_scale) as a column window, block sums
                                           and a row window (hdl.lateral_inhibition)
     + Lobula.latency             O        output (D store); output register                [14]
@@ -65,10 +66,10 @@ Numbers (exact, from the properties of an instance)
 ---------------------------------------------------
 - flush beats per frame (:attr:`flush`) = ``receptor_flush + 1`` with ``receptor_flush`` the lag
   of the last stage = ``c w + c + 3 + retina + photoreceptor + lamina + 1 + fdsr + li + lobula``
-  latencies and lags, i.e. ``3 w + 104`` for the default config (``S = 19`` divider; with
+  latencies and lags, i.e. ``3 w + 105`` for the default config (``S = 19`` divider; with
   ``li_scale = s`` the inhibition's lag grows by ``(5 s - 1 - a) (w + 1)`` beats,
   ``a = (5 s - 1) // 2``). A frame takes ``width * height + flush`` cycles without stalls
-  (480 x 270, k = 1: 1542 flush beats, 1.2 %).
+  (480 x 270, k = 1: 1545 flush beats, 1.2 %).
 - latency (:attr:`latency`): ``flush + 1`` beats from a pixel's input beat to its result on
   ``o`` (``k = 1``); with ``k > 1`` the receptor pipeline's ``receptor_flush`` receptor beats.
 - frame stores, bits per receptor (:attr:`store_bits`): ``L`` adapt_state (24), ``X, Lc``
@@ -444,7 +445,13 @@ class ESTMD(wiring.Component):
         and never from the downstream `ready`. With ``debug``, ``lmc`` and ``li`` are delayed to it."""
         step, lags, f = ctrl.step, self.lags, self.config.formats
         m.submodules.output_slice = out_slice = SkidBuffer(self.o.payload.shape())
-        wiring.connect(m, out_slice.o, wiring.flipped(self.o))
+        # A second slice at the pins: the output register's slice, whose state is in `step`'s
+        # next-state logic, then drives no port and is not pulled to the pins (measured on the
+        # ECP5-25k at 16x12, seed 1: 7.46 ns, 6.23 of it routing, from its `valid` by the output
+        # pins to `step`).
+        m.submodules.pin_slice = pin_slice = SkidBuffer(self.o.payload.shape())
+        wiring.connect(m, out_slice.o, pin_slice.i)
+        wiring.connect(m, pin_slice.o, wiring.flipped(self.o))
         o = out_slice.i
         drive_output_valid(m, ctrl, out_slice, at_o.valid & rstep)
         with m.If(step):

@@ -11,8 +11,8 @@ So ``g = q_li(max(2 (centre block sum) - (sum of the 16 outer blocks), 0))``.
 Separable, so that the cost grows as ``s`` and not ``s**2``:
 
 1. a ``5 s x 1`` column window of ``f`` (:class:`~hdl.window.Window`: ``5 s - 1`` line buffers,
-   zero rows outside the frame) and, per block row ``r = 0..4``, the sum ``V_r`` of its ``s``
-   cells (adder trees of ``s`` terms);
+   zero rows outside the frame), its taps registered (:data:`TAP_LATENCY`) and, per block row
+   ``r = 0..4``, the sum ``V_r`` of its ``s`` cells (adder trees of ``s`` terms);
 2. the vertical sums the kernel needs, per column: ``U = V_0 + V_4`` (the outer block rows, all
    five block columns), ``M = V_1 + V_2 + V_3`` (the middle block rows, outer block columns
    only) and ``C = V_2`` (the centre block row), registered (:data:`SUM_LATENCY`);
@@ -42,7 +42,7 @@ from .requantize import requantize_rounded, shape_of
 from .window import Window, tap_lag
 
 __all__ = ["LateralInhibition", "CENTRE_WEIGHT", "RING_WEIGHT", "RING_CELLS", "ACC_LATENCY", "RING_FAN_IN",
-           "SUM_LATENCY"]
+           "SUM_LATENCY", "TAP_LATENCY"]
 
 #: Beats from the ring and centre sums to ``g``: the weighted difference, then ``max(., 0)`` and
 #: ``q_li``'s rounding, then its overflow rule (one carry chain each).
@@ -56,6 +56,11 @@ RING_FAN_IN = 2
 #: that select, a three-input sum and the row window's input register in one clock were the
 #: ESTMD's critical path at 480x270 on the ECP5-85k (6.86 ns).
 SUM_LATENCY = 1
+#: Beats of the column window's taps before the block-row sums: the tap is a line-buffer read
+#: and the border's zero select, and with the three-input sum ``M`` behind it in one clock that
+#: was the ESTMD's critical path at 480x270 on the ECP5-85k (7.36 ns, 4.51 of it routing, with
+#: the multiplier operands packed).
+TAP_LATENCY = 1
 
 # The hardware takes the kernel apart as golden defines it (as the integer model does).
 CENTRE_WEIGHT, RING_WEIGHT, RING_CELLS = LI_CENTRE, LI_RING, LI_RING_CELLS
@@ -96,9 +101,9 @@ class LateralInhibition(wiring.Component):
     ----------
     lag : int
         Beats from an ``f`` word's input to its ``g``: the column window's anchor lag
-        ``LAG + (5 s - 1 - a) width``, the vertical trees, the vertical sums' register, the row
+        ``LAG + (5 s - 1 - a) width``, the taps' register, the vertical trees, the vertical sums' register, the row
         window's ``LAG + 5 s - 1 - a``, the ring tree, the difference, the rounding and the output
-        register (``2 width + 13`` at ``s = 1``).
+        register (``2 width + 14`` at ``s = 1``).
     line_buffer_bits : int
         ``(5 s - 1) width`` words of ``fdsr`` (the column window; the row windows are registers).
     """
@@ -111,7 +116,7 @@ class LateralInhibition(wiring.Component):
         self._a = li_anchor(s)
         self._depth_v = adder_tree_depth(s)
         self._depth_ring = adder_tree_depth(5 * s + len(_OUTER_COLS) * s, RING_FAN_IN)
-        self.lag = (tap_lag(width, 5 * s, 1, self._a, 0) + self._depth_v + SUM_LATENCY
+        self.lag = (tap_lag(width, 5 * s, 1, self._a, 0) + TAP_LATENCY + self._depth_v + SUM_LATENCY
                     + tap_lag(width, 1, 5 * s, 0, self._a) + self._depth_ring + ACC_LATENCY)
         self.line_buffer_bits = Window.bits(shape_of(self._fdsr), width, 5 * s)
         super().__init__({
@@ -132,13 +137,15 @@ class LateralInhibition(wiring.Component):
         # 1. the column window and the block-row sums V_r
         m.submodules.column = col = Window(shape_of(self._fdsr), W, H, n, 1, anchor=(a, 0), y_shape=self._y_shape)
         m.d.comb += [col.en.eq(en), col.i.eq(self.i), col.y.eq(self.y), col.x.eq(self.x)]
+        taps = [delay(m, en, col.taps[k][0], TAP_LATENCY, name=f"tap{k}") for k in range(n)]
         v = []
         for r in range(5):
-            total, depth = adder_tree(m, en, [col.taps[r * s + u][0] for u in range(s)], name=f"v{r}")
+            total, depth = adder_tree(m, en, taps[r * s:(r + 1) * s], name=f"v{r}")
             assert depth == self._depth_v
             v.append(total)
-        y = delay(m, en, col.anchor_y, self._depth_v + SUM_LATENCY, name="row_y")
-        x = delay(m, en, col.anchor_x, self._depth_v + SUM_LATENCY, name="row_x")
+        lag_v = TAP_LATENCY + self._depth_v + SUM_LATENCY
+        y = delay(m, en, col.anchor_y, lag_v, name="row_y")
+        x = delay(m, en, col.anchor_x, lag_v, name="row_x")
 
         # 2. the vertical sums (registered), 3. their row windows and the horizontal sums
         sums = {name: delay(m, en, value, SUM_LATENCY, name=f"sum_{name}")

@@ -171,17 +171,17 @@ def test_throughput_and_flush_bound(name):
     window = 2                  # the line buffer's registered read (hdl.line_buffer.LAG)
     s = config.params.li_scale
     up = 5 * s - 1 - (5 * s - 1) // 2   # rows (and columns) of the kernel after its anchor
-    li = (window + up * rw) + (s > 1) + 1 + (window + up) + (7 * s - 1).bit_length() + 3   # hdl.lateral_inhibition (vertical sums registered; 2-input ring tree; acc, rounding, fit)
+    li = (window + up * rw) + 1 + (s > 1) + 1 + (window + up) + (7 * s - 1).bit_length() + 3   # hdl.lateral_inhibition (column taps registered; vertical sums registered; 2-input ring tree; acc, rounding, fit)
     expect_flush = ((window + c * rw + c) + retina + photo + Lamina.latency + 1 + FDSR.latency
                     + li + Lobula.latency + 1)
     assert d.flush == expect_flush
     if s == 1:
-        assert d.flush == 3 * rw + 104   # the docstring's figure for the default formats (S = 19)
+        assert d.flush == 3 * rw + 105   # the docstring's figure for the default formats (S = 19)
     # Without stalls every frame takes exactly W * H + flush cycles (the input slice takes frame
     # 1's sof as soon as frame 0's last pixel leaves it, before the flush); the register slices
-    # (input, token, beat, output) add a cycle each.
+    # (input, token, beat, output, pins) add a cycle each.
     assert np.diff(hw.sof_cycles).tolist() == [w * h] + [w * h + d.flush] * (T - 2)
-    assert hw.cycles <= T * (w * h + d.flush) + 5
+    assert hw.cycles <= T * (w * h + d.flush) + 6
     assert_same(hw, model(frames, config, ("output",))[0])
 
 

@@ -143,10 +143,10 @@ def test_lag_and_line_buffers():
     for s, w in ((1, 7), (2, 10), (3, 16)):
         u = LateralInhibition(config(s), w, 20)
         a = (5 * s - 1) // 2
-        # column window 2 + (5s-1-a) w, vertical trees, vertical sums (1), row window
-        # 2 + (5s-1-a), ring tree, acc, rounding, fit
+        # column window 2 + (5s-1-a) w, its taps' register (1), vertical trees, vertical sums (1),
+        # row window 2 + (5s-1-a), ring tree, acc, rounding, fit
         depth = {1: 0, 2: 1, 3: 1}[s]
         ring = {1: 3, 2: 4, 3: 5}[s]              # adder trees of 7, 14, 21 terms (2-input adders)
-        assert u.lag == 2 + (5 * s - 1 - a) * w + depth + 1 + 2 + (5 * s - 1 - a) + ring + 3
+        assert u.lag == 2 + (5 * s - 1 - a) * w + 1 + depth + 1 + 2 + (5 * s - 1 - a) + ring + 3
         assert u.line_buffer_bits == (5 * s - 1) * w * config(s).formats["fdsr"].width
-    assert LateralInhibition(config(1), 7, 5).lag == 2 * 7 + 13
+    assert LateralInhibition(config(1), 7, 5).lag == 2 * 7 + 14
