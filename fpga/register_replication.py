@@ -108,6 +108,16 @@ def _copy_register(module, name, group, bit, suffix):
         cells[load]["connections"][pin][i] = bit
 
 
+def _flip_flops(cells):
+    """``(name, cell, q)`` of every flip-flop with a connected output, in name order, as the
+    netlist was when the pass started (the copies it adds are not visited)."""
+    for name in sorted(cells):
+        cell = cells[name]
+        q = cell["connections"].get("Q", [None])[0] if cell["type"] == "TRELLIS_FF" else None
+        if isinstance(q, int):
+            yield name, cell, q
+
+
 def _twin_instances(names):
     """Instances (first name components) whose nets of one name share this net: the merged twins."""
     by_path = collections.defaultdict(set)
@@ -136,13 +146,7 @@ def split_shared_registers(netlist, top="top"):
             if isinstance(b, int):
                 names[b].append(net_name)
     counts = {"registers": 0, "copies": 0}
-    for name in sorted(cells):
-        cell = cells[name]
-        if cell["type"] != "TRELLIS_FF":
-            continue
-        q = cell["connections"]["Q"][0]
-        if not isinstance(q, int):
-            continue
+    for name, cell, q in _flip_flops(cells):
         twins = _twin_instances(names.get(q, []))
         if len(twins) < 2:
             continue
@@ -179,13 +183,9 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
     loads, driver, top_bit = _index(module)
 
     counts = {"registers": 0, "copies": 0}
-    for name in sorted(cells):
-        cell = cells[name]
-        if cell["type"] != "TRELLIS_FF":
-            continue
-        q = cell["connections"]["Q"][0]
+    for name, cell, q in _flip_flops(cells):
         users = loads.get(q, [])
-        if not isinstance(q, int) or len(users) <= max_fanout:
+        if len(users) <= max_fanout:
             continue
         cone = _next_state_cone(cell, cells, driver) or set()
         own = [u for u in users if u[0] in cone]
