@@ -14,9 +14,12 @@ to a PDC / CST file by :mod:`fpga.constraints`) and the counts include the harne
 in the result says what it adds). The Xilinx 7-series device is a Yosys resource estimate
 (``synth_xilinx``) without place and route. On ECP5 the netlist first goes through
 :func:`~fpga.register_packing.pack_registers`, which moves the flip-flops behind block-RAM
-reads and multipliers into those blocks' own registers, as the vendor flow does, and then
+reads and multipliers into those blocks' own registers, as the vendor flow does (for the designs
+of :data:`PACKED_MULTIPLIER_INPUTS` the multipliers' operand registers too), then
+:func:`~fpga.register_replication.split_shared_registers` gives a flip-flop Yosys merged from twin
+instances (the ESTMD's ON and OFF channels) a copy per instance, and
 :func:`~fpga.register_replication.replicate_registers` gives a flip-flop of thousands of loads
-(the beat enable) copies that each drive a share of them (the counts are after both;
+(the beat enable) copies that each drive a share of them (the counts are after all three;
 ``packed_registers`` in the result says what moved and what was copied).
 
 Frame stores (one word per pixel, :mod:`hdl.frame_store`) are the big memories. They are sized
@@ -60,10 +63,10 @@ from emdfx_base.errors import ParameterError
 from .constraints import CONSTRAINT_FILES, PACKAGE_PINS, constraints_text
 from .fmax_harness import FmaxHarness
 from .register_packing import pack_registers
-from .register_replication import replicate_registers
+from .register_replication import replicate_registers, split_shared_registers
 
 __all__ = ["Device", "DEVICES", "PIPELINE_NAMES", "SYNTH_COMMANDS", "store_blocks", "frame_stores", "plan", "count_multipliers",
-           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "ROUTER_CHOICES", "ToolTimeout", "NEXTPNR", "HARNESSED", "unchain_constant_carries", "synthesize_cached", "clear_synth_cache"]
+           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "ROUTER_CHOICES", "ToolTimeout", "NEXTPNR", "HARNESSED", "PACKED_MULTIPLIER_INPUTS", "unchain_constant_carries", "synthesize_cached", "clear_synth_cache"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,6 +138,14 @@ def store_blocks(depth, width, device):
     shapes = _device(device).bram_shapes
     return sum(min(math.ceil(depth / d) * math.ceil(bits / w) for d, w in shapes) for bits in memory_widths(width))
 
+
+#: Designs whose multipliers take their operand registers into the MULT18X18D input registers
+#: (:func:`~fpga.register_packing.pack_registers` ``multiplier_inputs=True``), decided here
+#: for the ECP5 flow. The ESTMD: its operands are pipeline registers (43 of its 51 loaded straight
+#: from another flip-flop), and at 480x270 on the ECP5-85k, seed 1, it measured 146.4 MHz with
+#: it against 142.1 without (both with :func:`~fpga.register_replication.split_shared_registers`;
+#: docs/hardware.md, the ESTMD Fmax table). Not the pixelEMD: 127 against 140 MHz at 16x12.
+PACKED_MULTIPLIER_INPUTS = frozenset({pipelines.ESTMD.name})
 
 #: ``--multipliers`` choices: the :data:`hdl.const_product.MULTIPLIER_MODES` and ``"auto"``.
 MULTIPLIER_CHOICES = ("auto", "dsp", "logic")
@@ -429,7 +440,9 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
                 top = FmaxHarness(design)
                 with open(os.path.join(wd, CONSTRAINT_FILES[dev.family]), "w") as f:
                     f.write(constraints_text(dev.family))
-            counts, cells, packed, text, synth_seconds = _yosys(top, dev, wd, timeout, width * height)
+            counts, cells, packed, text, synth_seconds = _yosys(
+                top, dev, wd, timeout, width * height,
+                multiplier_inputs=pipeline in PACKED_MULTIPLIER_INPUTS)
             if counts["dsp"] <= dev.dsps:
                 break
         fmax, pnr_seconds, path = None, None, None
@@ -454,13 +467,16 @@ def synthesize(pipeline, config, width, height, device, pnr=False, *, freq=150.0
     }
 
 
-def _yosys(design, dev, wd, timeout, store_depth=None):
+def _yosys(design, dev, wd, timeout, store_depth=None, *, multiplier_inputs=False):
     """Export ``design`` to ``wd/top.v`` and synthesise it: ``(counts, cells, packed, verilog, seconds)``.
 
     Memories of ``store_depth`` words (the frame stores) lose their zero initialiser
     (:func:`testvectors.export.drop_store_initialisers`): one Verilog line per word, which at
     480x270 keeps Yosys ``read_verilog`` busy for more than half an hour; no result reads a
     stored word before writing it.
+
+    ``multiplier_inputs``: the ECP5 register packing also moves the multipliers' operand
+    registers (:data:`PACKED_MULTIPLIER_INPUTS`).
     """
     from amaranth.back import verilog
 
@@ -495,14 +511,17 @@ def _yosys(design, dev, wd, timeout, store_depth=None):
         netlist_path = os.path.join(wd, "top.json")
         with open(netlist_path) as f:
             netlist = json.load(f)
-        packed = pack_registers(netlist)
-        # The beat enable (and any other flip-flop of thousands of loads) in copies that each
-        # drive a share of them (fpga.register_replication).
+        packed = pack_registers(netlist, multiplier_inputs=multiplier_inputs)
+        # A flip-flop Yosys merged from twin instances (the ESTMD's ON and OFF channels) gets a
+        # copy per instance; the beat enable (and any other flip-flop of thousands of loads) gets
+        # copies that each drive a share of them (fpga.register_replication).
+        split = split_shared_registers(netlist)
         replicated = replicate_registers(netlist)
-        packed.update(replicated_registers=replicated["registers"], register_copies=replicated["copies"])
+        packed.update(replicated_registers=replicated["registers"], register_copies=replicated["copies"],
+                      split_registers=split["registers"], split_copies=split["copies"])
         with open(netlist_path, "w") as f:
             json.dump(netlist, f)
-        counts["ff"] += replicated["copies"] - packed["flops_absorbed"]
+        counts["ff"] += replicated["copies"] + split["copies"] - packed["flops_absorbed"]
         cells["TRELLIS_FF"] = counts["ff"]
     return counts, cells, packed, text, seconds
 
@@ -597,7 +616,7 @@ def _flow_fingerprint():
     hdl_dir = os.path.dirname(hdl.__file__)
     here = os.path.dirname(__file__)
     files = sorted(os.path.join(hdl_dir, n) for n in os.listdir(hdl_dir) if n.endswith(".py"))
-    files += [os.path.join(here, "synth.py"), os.path.join(here, "register_packing.py")]
+    files += [os.path.join(here, n) for n in ("synth.py", "register_packing.py", "register_replication.py")]
     for path in files:
         with open(path, "rb") as f:
             h.update(os.path.basename(path).encode() + b"\0" + f.read() + b"\0")

@@ -13,6 +13,7 @@ from amaranth.lib import wiring
 from emdfx.cli import main
 from emdfx_base.errors import ParameterError
 from fpga import synth
+import pipelines
 
 
 # -- block-RAM sizing (hand-computed) ---------------------------------------------------------
@@ -284,6 +285,37 @@ def fake_result(device="ecp5-25k", freq=None, fmax=None, **counts):
     r.update(counts)
     r["over_capacity"] = sorted(k for k, v in r["capacity"].items() if r[k] > v)
     return r
+
+
+@pytest.mark.parametrize("design", pipelines.DESIGN_NAMES)
+def test_multiplier_operands_are_packed_for_the_estmd_only(monkeypatch, design):
+    # The choice is made in one place (synth.PACKED_MULTIPLIER_INPUTS) and reaches the packing.
+    assert synth.PACKED_MULTIPLIER_INPUTS == {pipelines.ESTMD.name}
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_yosys(design, dev, wd, timeout, store_depth=None, *, multiplier_inputs=False):
+        seen.append(multiplier_inputs)
+        raise Stop
+
+    monkeypatch.setattr(synth, "_yosys", fake_yosys)
+    with pytest.raises(Stop):
+        synth.synthesize(design, None, 8, 6, "ecp5-85k", multipliers="dsp")
+    assert seen == [design == pipelines.ESTMD.name]
+
+
+def test_report_names_the_copied_registers():
+    from emdfx.commands.synth import report
+    packed = {"bram_output_registers": 3, "multiplier_output_registers": 4, "multiplier_input_registers": 5,
+              "flops_absorbed": 60, "replicated_registers": 1, "register_copies": 39,
+              "split_registers": 16, "split_copies": 16}
+    lines = report(fake_result(packed_registers=packed))
+    assert "  high-fanout registers replicated: 1 (39 copies)" in lines
+    assert "  registers shared by twin instances split: 16 (16 copies)" in lines
+    quiet = report(fake_result(packed_registers={**packed, "split_registers": 0, "split_copies": 0}))
+    assert not [t for t in quiet if "twin" in t]
 
 
 def test_device_table_has_the_data_sheet_capacities():
