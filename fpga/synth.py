@@ -47,6 +47,7 @@ Counted cells, per family (a weight ``x4``: the cell counts as that many 18 x 18
     lutram   TRELLIS_DPR16X4   (none)        DPR16X4            RAM16SDP*        RAM32-256*, SRL*
 """
 
+import collections
 import dataclasses
 import json
 import math
@@ -66,7 +67,7 @@ from .register_packing import pack_registers
 from .register_replication import replicate_registers, split_shared_registers
 
 __all__ = ["Device", "DEVICES", "PIPELINE_NAMES", "SYNTH_COMMANDS", "store_blocks", "frame_stores", "plan", "count_multipliers",
-           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "ROUTER_CHOICES", "ToolTimeout", "NEXTPNR", "HARNESSED", "PACKED_MULTIPLIER_INPUTS", "unchain_constant_carries", "synthesize_cached", "clear_synth_cache"]
+           "parse_stat", "parse_fmax", "parse_critical_path", "verdict", "synthesize", "MULTIPLIER_CHOICES", "ROUTER_CHOICES", "ToolTimeout", "NEXTPNR", "HARNESSED", "PACKED_MULTIPLIER_INPUTS", "unchain_constant_carries", "unfork_carries", "synthesize_cached", "clear_synth_cache"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -511,7 +512,12 @@ def _yosys(design, dev, wd, timeout, store_depth=None, *, multiplier_inputs=Fals
         netlist_path = os.path.join(wd, "top.json")
         with open(netlist_path) as f:
             netlist = json.load(f)
+        # nextpnr-ecp5 packs a carry chain only where each COUT feeds at most one CIN; Yosys can
+        # share a chain's first cells between two sums (measured: the combined design at 480x270,
+        # "cell type 'CCU2C' is unsupported"). Each extra chain gets its own copy of the shared cells.
+        unforked = unfork_carries(netlist)
         packed = pack_registers(netlist, multiplier_inputs=multiplier_inputs)
+        packed["carry_cells_copied"] = unforked
         # A flip-flop Yosys merged from twin instances (the ESTMD's ON and OFF channels) gets a
         # copy per instance; the beat enable (and any other flip-flop of thousands of loads) gets
         # copies that each drive a share of them (fpga.register_replication).
@@ -540,6 +546,55 @@ def unchain_constant_carries(netlist):
                 cell["connections"]["CIN"] = ["x"]
                 changed += 1
     return changed
+
+
+def unfork_carries(netlist, top="top"):
+    """Give every ``CCU2C`` carry chain of a Yosys JSON netlist its own cells, in place.
+
+    Where a ``COUT`` net feeds the ``CIN`` of more than one ``CCU2C``, each ``CIN`` after the first
+    is moved to a copy of the driving cell, and so on up the chain while the copy's own ``CIN``
+    comes from another ``CCU2C`` (the copies' sum outputs drive new, unloaded nets). The function
+    is unchanged: the copies compute the same carries. Returns the number of cells added.
+    """
+    module = netlist["modules"][top]
+    cells = module["cells"]
+    driver, cin_loads = {}, collections.defaultdict(list)
+    top_bit = 1
+    for name, cell in cells.items():
+        for pin, bits in cell["connections"].items():
+            for b in bits:
+                if isinstance(b, int):
+                    top_bit = max(top_bit, b)
+        if cell["type"] == "CCU2C":
+            cout = cell["connections"].get("COUT", [None])[0]
+            if isinstance(cout, int):
+                driver[cout] = name
+    for net in module.get("netnames", {}).values():
+        top_bit = max([top_bit] + [b for b in net["bits"] if isinstance(b, int)])
+    for name in sorted(cells):
+        cell = cells[name]
+        if cell["type"] == "CCU2C":
+            cin = cell["connections"].get("CIN", [None])[0]
+            if isinstance(cin, int) and cin in driver:
+                cin_loads[cin].append(name)
+    added = 0
+    for cin in sorted(b for b, users in cin_loads.items() if len(users) > 1):
+        for user in cin_loads[cin][1:]:
+            bit, load = cin, user
+            while bit in driver:  # copy the chain upstream of ``load`` up to its root
+                source = cells[driver[bit]]
+                conns = {pin: list(bits) for pin, bits in source["connections"].items()}
+                for pin, bits in conns.items():
+                    if source["port_directions"].get(pin) == "output":
+                        top_bit += 1
+                        conns[pin] = [top_bit]
+                added += 1
+                copy_name = f"{driver[bit]}$unfork{added}"
+                cells[copy_name] = {**source, "connections": conns,
+                                    "port_directions": dict(source["port_directions"])}
+                cells[load]["connections"]["CIN"] = [conns["COUT"][0]]
+                bit, load = source["connections"].get("CIN", [None])[0], copy_name
+    return added
 
 
 def _place_and_route(design, dev, wd, freq, seed, timeout, router=None):

@@ -469,3 +469,30 @@ def test_frame_stores_are_exported_without_their_zero_initialiser(tmp_path, monk
     others = [(name, init) for name, last, init in memories if int(last) + 1 != 8 * 7]
     assert len(stores) == 2 and not any(init for _, init in stores)     # pixel_store, filter_store
     assert others and all(init for _, init in others)
+
+
+def _carry(cin, cout, s0, s1, a0=100, a1=101):
+    return {"type": "CCU2C", "parameters": {}, "attributes": {},
+            "port_directions": {"CIN": "input", "A0": "input", "A1": "input",
+                                "COUT": "output", "S0": "output", "S1": "output"},
+            "connections": {"CIN": [cin], "A0": [a0], "A1": [a1], "COUT": [cout], "S0": [s0], "S1": [s1]}}
+
+
+def test_unfork_carries_gives_each_chain_its_own_cells():
+    # root -> mid -> (a, b): mid's COUT feeds two CINs (Yosys shared the first cells of two sums).
+    cells = {"root": _carry("0", 10, 20, 21), "mid": _carry(10, 11, 22, 23),
+             "a": _carry(11, 12, 24, 25), "b": _carry(11, 13, 26, 27)}
+    netlist = {"modules": {"top": {"cells": cells, "ports": {}, "netnames": {}}}}
+    assert synth.unfork_carries(netlist) == 2  # mid and root copied for b
+    cin = {n: c["connections"]["CIN"][0] for n, c in cells.items()}
+    cout = {n: c["connections"]["COUT"][0] for n, c in cells.items()}
+    assert cin["a"] == 11 and cin["b"] not in (11, 10)
+    users = [n for n in cells if cin[n] in cout.values()]
+    assert sorted(cin[n] for n in users) == sorted(set(cin[n] for n in users))  # no COUT feeds two CINs
+    mid2 = next(n for n in cells if cout[n] == cin["b"])
+    root2 = next(n for n in cells if cout[n] == cin[mid2])
+    assert mid2.startswith("mid$") and root2.startswith("root$") and cin[root2] == "0"
+    assert cells[mid2]["connections"]["A0"] == cells["mid"]["connections"]["A0"]  # same inputs
+    outs = {b for c in cells.values() for p in ("S0", "S1", "COUT") for b in c["connections"][p]}
+    assert len(outs) == 3 * len(cells)  # every output its own net
+    assert synth.unfork_carries(netlist) == 0

@@ -117,6 +117,8 @@ def report(r):
         if packed.get("split_copies"):
             lines.append(f"  registers shared by twin instances split: {packed['split_registers']} "
                          f"({packed['split_copies']} copies)")
+        if packed.get("carry_cells_copied"):
+            lines.append(f"  carry-chain cells copied for chains that shared them: {packed['carry_cells_copied']}")
     if r["over_capacity"]:
         lines.append(f"over the device's capacity: {', '.join(r['over_capacity'])}")
     h = r.get("harness")
