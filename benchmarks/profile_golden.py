@@ -4,8 +4,12 @@ Usage::
 
     python benchmarks/profile_golden.py [--frames 12] [--repeats 8] [--width 480] [--height 270]
 
-Each stage function of ``golden.estmd`` (as :class:`golden.estmd.ESTMDStepper` calls it) is
-wrapped with a process-CPU timer; ``golden.estmd`` and :func:`benchmarks.references.numpy_estmd`
+Each stage function of ``golden.estmd`` that :class:`golden.estmd.ESTMDStepper` calls is wrapped
+with a process-CPU timer (since session 9 the stepper calls fused kernels: ``_blur3x3_u8`` the
+retina of uint8 frames, ``_powers`` the adaptation lowpass and the two powers,
+``_lipetz_to_fdsr`` the quotient, lamina, ON/OFF split and both FDSRs, and
+``_lateral_inhibition_rows`` the inhibition at ``li_scale = 1``; the stage functions are still
+listed, 0 when not called); ``golden.estmd`` and :func:`benchmarks.references.numpy_estmd`
 run alternately ``--repeats`` times on the panning texture, and the run with the least total is
 printed stage by stage (CPU ms per frame), with the reference's best and the ratio. "rest" is
 what no stage function covers (``to_unit``, the result arrays, the stepper's glue). One thread.
@@ -30,8 +34,8 @@ import golden  # noqa: E402
 from benchmarks.references import numpy_estmd  # noqa: E402
 from testvectors import stimuli  # noqa: E402
 
-STAGES = ("receptor_sampling", "retina_blur", "photoreceptor", "lamina", "medulla_split", "fdsr",
-          "lateral_inhibition", "lobula")
+STAGES = ("receptor_sampling", "retina_blur", "_blur3x3_u8", "photoreceptor", "_powers", "_lipetz_to_fdsr", "lamina",
+          "medulla_split", "fdsr", "_lateral_inhibition_rows", "lateral_inhibition", "lobula")
 
 
 def main(argv=None):
@@ -75,9 +79,9 @@ def main(argv=None):
     print(f"golden ESTMD, {T} frames of {args.width}x{args.height}, CPU ms per frame (least total of "
           f"{args.repeats}); load average {os.getloadavg()[0]:.1f}")
     for name in STAGES:
-        print(f"  {name:20s} {stages.get(name, 0.0) * ms:7.3f}")
-    print(f"  {'rest':20s} {(total - sum(stages.values())) * ms:7.3f}")
-    print(f"  {'total':20s} {total * ms:7.3f}   numpy_estmd {min(ref) * ms:.3f}: ratio {min(ref) / total:.2f}x")
+        print(f"  {name:24s} {stages.get(name, 0.0) * ms:7.3f}")
+    print(f"  {'rest':24s} {(total - sum(stages.values())) * ms:7.3f}")
+    print(f"  {'total':24s} {total * ms:7.3f}   numpy_estmd {min(ref) * ms:.3f}: ratio {min(ref) / total:.2f}x")
 
 
 if __name__ == "__main__":

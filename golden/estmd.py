@@ -25,7 +25,7 @@ from emdfx_base.clip import check_clip, check_params, to_unit
 from emdfx_base.errors import InputError, ParameterError
 
 from . import velocity
-from .lowpass import _frame_state, alpha, lowpass
+from .lowpass import _frame_state, _recursion, alpha, lowpass
 
 __all__ = [
     "ESTMDParams", "ESTMDResult", "estmd", "ESTMDStepper",
@@ -333,7 +333,7 @@ def _conv2(x, kernel):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _conv2_taps(pad, ti, tj, tk, out):
     """``out[y, x] = 0 + sum_n tk[n] pad[y + ti[n], x + tj[n]]``, the taps added in order."""
     h, w = out.shape
@@ -348,7 +348,7 @@ def _conv2_taps(pad, ti, tj, tk, out):
         out[y] = acc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _conv3x3(pad, k, out):
     """``out[y, x] = 0 + sum k[i, j] pad[y + i, x + j]``, the nine products added in raster order."""
     h, w = out.shape
@@ -375,6 +375,23 @@ def retina_blur(x, kernel):
     return _conv2(x, kernel)
 
 
+@numba.njit(cache=True, nogil=True)
+def _blur3x3_u8(frames, k, pad, out):
+    """:func:`retina_blur` of ``to_unit(frames)`` for uint8 frames and a 3x3 kernel ``k`` (flipped),
+    every frame of the block in one call: each frame's ``p / 255.0`` written straight into the
+    interior of the zero-bordered ``pad`` (as :func:`emdfx_base.clip.to_unit` computes it: the
+    same division), then :func:`_conv3x3`. Equal to the last bit to ``_conv2(to_unit(frames), k)``
+    without its whole-block float copy of the frames."""
+    T, h, w = frames.shape
+    for t in range(T):
+        src = frames[t]
+        for y in range(h):
+            row, prow = src[y], pad[y + 1]
+            for x in range(w):
+                prow[x + 1] = np.float64(row[x]) / 255.0
+        _conv3x3(pad, k, out[t])
+
+
 def photoreceptor(I, params, zi=None, return_state=False, out=None):
     """Lipetz transform with adaptation: ``P = I^u / (I^u + L^u)``, ``L = LP(I, tau_adapt)``.
 
@@ -394,7 +411,7 @@ def photoreceptor(I, params, zi=None, return_state=False, out=None):
     return (P, state) if return_state else P
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _lipetz(iu, lu, out):
     """``out = iu / (iu + lu)``, 0.5 where ``iu + lu == 0``, over flat arrays (``out`` may be ``iu``)."""
     for n in range(len(lu)):
@@ -425,7 +442,7 @@ def lamina(P, a_delay, a_lmc, zi=None, return_state=False, out=None):
     return (Y, (X, Lc)) if return_state else Y
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _lamina_steps(P, a_delay, a_lmc, X, Lc, start, Y):
     """Rows ``n >= start`` of ``(T, N)`` arrays: ``X += a_delay (P[n] - X)``,
     ``Lc += a_lmc (X - Lc)``, ``Y[n] = X - Lc``; ``X`` and ``Lc`` updated in place."""
@@ -451,7 +468,7 @@ def medulla_split(Y):
     return on, off
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _half_waves(y, on, off):
     """``on = max(y, 0)``, ``off = max(-y, 0)`` over flat arrays."""
     for n in range(len(y)):
@@ -489,7 +506,7 @@ def fdsr(v, a_fast, a_slow, zi=None, return_state=False, out=None):
     return (f, S) if return_state else f
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _fdsr_steps(v, a_fast, a_slow, S, start, f):
     """The FDSR recursion over rows ``n >= start`` of ``(T, N)`` arrays, ``S`` updated in place."""
     T, N = v.shape
@@ -499,6 +516,56 @@ def _fdsr_steps(v, a_fast, a_slow, S, start, f):
             d = row[i] - S[i]
             S[i] += (a_fast if d > 0 else a_slow) * d
             out[i] = max(row[i] - S[i], 0.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _lipetz_to_fdsr(iu, lu, a_delay, a_lmc, a_fast, a_slow, X, Lc, S_on, S_off, start, P, Y, f_on, f_off):
+    """:func:`ESTMDStepper`'s photoreceptor quotient, lamina, medulla split and both FDSRs over
+    rows of ``(T, N)`` arrays, sample by sample in one pass, the state ``X, Lc, S_on, S_off``
+    updated in place. Each sample goes through the same IEEE operations in the same order as the
+    stage functions one after the other (equal to the last bit):
+
+    - ``P = iu / (iu + lu)``, 0.5 where the sum is 0 (:func:`_lipetz`; ``iu = I**u``, ``lu = L**u``);
+    - ``X += a_delay (P - X)``, ``Lc += a_lmc (X - Lc)``, ``Y = X - Lc`` (:func:`_lamina_steps`);
+    - ``on = max(Y, 0)``, ``off = max(-Y, 0)`` (:func:`_half_waves`);
+    - per channel ``d = v - S``, ``S += (a_fast if d > 0 else a_slow) d``, ``f = max(v - S, 0)``
+      (:func:`_fdsr_steps`).
+
+    Rows ``n < start`` (``start = 1``: the clip's first frame) load the state as the stage
+    functions do at the clip start: ``X = Lc = P``, ``Y = 0``, ``S = v``, ``f = 0``. The ON/OFF
+    planes are never stored: they live in a register between the lamina and the FDSR.
+    """
+    T, N = iu.shape
+    for n in range(T):
+        iur, lur, pr, yr, fon, foff = iu[n], lu[n], P[n], Y[n], f_on[n], f_off[n]
+        for i in range(N):
+            den = iur[i] + lur[i]
+            p = iur[i] / den if den != 0 else 0.5
+            pr[i] = p
+            if n < start:
+                X[i] = p
+                Lc[i] = p
+                y = 0.0
+            else:
+                x = X[i] + a_delay * (p - X[i])
+                c = Lc[i] + a_lmc * (x - Lc[i])
+                X[i], Lc[i] = x, c
+                y = x - c
+            yr[i] = y
+            on = max(y, 0.0)
+            off = max(-y, 0.0)
+            if n < start:
+                S_on[i] = on
+                S_off[i] = off
+                fon[i] = 0.0
+                foff[i] = 0.0
+            else:
+                d = on - S_on[i]
+                S_on[i] += (a_fast if d > 0 else a_slow) * d
+                fon[i] = max(on - S_on[i], 0.0)
+                d = off - S_off[i]
+                S_off[i] += (a_fast if d > 0 else a_slow) * d
+                foff[i] = max(off - S_off[i], 0.0)
 
 
 # Medulla lateral inhibition: centre 2, the eight inner neighbours 0, the outer ring -1. The
@@ -538,7 +605,7 @@ def _lateral_inhibition_5x5(f, g):
     return g
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _li_ring(p, centre, ring_weight, g):
     """``g = max(centre f + ring_weight ring, 0)`` of the frame ``f`` zero-padded by 2 in ``p``."""
     h, w = g.shape
@@ -556,6 +623,39 @@ def _li_ring(p, centre, ring_weight, g):
         for x in range(w):
             ring = top[x] + bot[x] + cols3[x] + cols3[x + 4]
             out[x] = max(mid[x + 2] * centre + ring * ring_weight, 0.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _li_ring_rows(f, centre, ring_weight, g, prow, r5):
+    """:func:`_lateral_inhibition_5x5` of every frame of ``f`` in one call, from a ring of rows:
+    ``prow`` (5, w + 4) holds rows ``r`` of the zero-padded frame ``p`` in slot ``r % 5`` (zero
+    rows above and below the frame, zero columns either side), ``r5`` (5, w) their five-wide sums
+    ``rows5``. The same additions in the same order as :func:`_li_ring` (equal to the last bit);
+    only the frame itself and ``g`` go through memory, not a padded copy of the frame and a
+    ``rows5`` plane."""
+    T, h, w = f.shape
+    prow[:, :] = 0.0
+    for t in range(T):
+        frame, out = f[t], g[t]
+        for r in range(h + 4):
+            slot = r % 5
+            row = prow[slot]
+            if 2 <= r < h + 2:
+                src = frame[r - 2]
+                for x in range(w):
+                    row[x + 2] = src[x]
+            elif r >= h + 2 or t > 0:   # the zero rows below the frame (and above it, once used)
+                row[:] = 0.0
+            o5 = r5[slot]
+            for x in range(w):
+                o5[x] = row[x] + row[x + 1] + row[x + 2] + row[x + 3] + row[x + 4]
+            y = r - 4   # the output row whose rows y .. y + 4 of p are now all in the ring
+            if y >= 0:
+                up, mid, down = prow[(y + 1) % 5], prow[(y + 2) % 5], prow[(y + 3) % 5]
+                top, bot, o = r5[y % 5], r5[r % 5], out[y]
+                for x in range(w):
+                    ring = top[x] + bot[x] + (up[x] + mid[x] + down[x]) + (up[x + 4] + mid[x + 4] + down[x + 4])
+                    o[x] = max(mid[x + 2] * centre + ring * ring_weight, 0.0)
 
 
 MAX_LI_SCALE = 16
@@ -674,7 +774,7 @@ def _correlate(g, h, a, zi, out, add):
     return d.reshape(g.shape[1:])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _correlate_steps(g, h, a, d, start, out, add):
     """Rows of ``(T, N)`` arrays: ``d += a (h[n] - d)`` from row ``start`` (row 0 is ``d``
     itself for ``start = 1``), ``out[n] = g[n] d`` or, with ``add``, ``out[n] += g[n] d``."""
@@ -686,6 +786,30 @@ def _correlate_steps(g, h, a, d, start, out, add):
                 d[i] = d[i] + a * (hrow[i] - d[i])
             p = d[i] * grow[i]
             o[i] = o[i] + p if add else p
+
+def _powers(I, a_adapt, u, zi, L, iu):
+    """:func:`photoreceptor`'s adaptation and powers: ``L = LP(I, a_adapt)`` (state ``zi``) into
+    ``L``, then ``L**u`` in place and ``I**u`` into ``iu``, both by numpy's ``np.power``
+    (vectorised; numba's ``**`` is the C library's pow, which rounds some inputs differently).
+    Returns ``(iu, L_last)``: the last frame's ``L`` (the state) before its power."""
+    n = I.shape[0]
+    flat = I.reshape(n, -1)
+    if zi is None:
+        y0, start = flat[0], 1
+    else:
+        y0, start = _frame_state(zi, I.shape[1:]).reshape(-1), 0
+    _recursion(flat, float(a_adapt), y0, start, L.reshape(flat.shape))
+    state = L[-1].copy()
+    np.power(I, u, out=iu)
+    np.power(L, u, out=L)
+    return iu, state
+
+
+def _lateral_inhibition_rows(f, g, rows, sums):
+    """:func:`lateral_inhibition` at ``s = 1`` into ``g``, by :func:`_li_ring_rows`."""
+    _li_ring_rows(f, float(LI_CENTRE), float(LI_RING), g, rows, sums)
+    return g
+
 
 def peak_position(output_frame):
     """``(y, x)`` of the maximum of one output frame; ties go to the first in raster order."""
@@ -756,6 +880,7 @@ class ESTMDStepper:
         self.frames_out = 0
         self._state = None
         self._shape = None
+        self._work = {}
 
     def process(self, frames, last=False):
         """Take the next chunk of ``n >= 1`` frames ``(n, H, W)``; return its ``n`` output frames.
@@ -795,20 +920,40 @@ class ESTMDStepper:
 
     def _step(self, frames, out):
         """Every stage over one block of frames, the state carried; the stage outputs are written
-        into the arrays ``out`` holds under their :attr:`ESTMDResult.FIELDS` names."""
+        into the arrays ``out`` holds under their :attr:`ESTMDResult.FIELDS` names.
+
+        The stage functions' formulas, run by kernels that fuse them (each equal to the last bit
+        to the stage functions one after the other, ``tests/test_golden_estmd.py``; issue #18):
+        the retina (:func:`_retina`), the adaptation lowpass into a kept scratch plane and its two
+        powers by numpy (:func:`_powers`), the quotient to both FDSRs in one pass
+        (:func:`_lipetz_to_fdsr`: the ON/OFF planes never stored), the inhibition from a ring of
+        rows (:func:`_li_ring_rows`, ``li_scale = 1``), the lobula (:func:`lobula`).
+        """
         p, a = self.params, self._alphas
         z = self._state or {}
-        x = receptor_sampling(to_unit(frames), p.subsample)
-        I = retina_blur(x, self._kernel)
-        P, z_adapt = photoreceptor(I, p, zi=z.get("adapt"), return_state=True, out=out["photoreceptor"])
-        Y, z_lamina = lamina(P, a["tau_delay"], a["tau_lmc"], zi=z.get("lamina"), return_state=True, out=out["lmc"])
-        on, off = medulla_split(Y)
-        f_on, z_on = fdsr(on, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_on"), return_state=True, out=out["f_on"])
-        f_off, z_off = fdsr(off, a["tau_fast"], a["tau_slow"], zi=z.get("fdsr_off"), return_state=True,
-                            out=out["f_off"])
+        n = frames.shape[0]
+        I = self._retina(frames)
+        shape = I.shape[1:]
+        N = I[0].size
+        L = self._scratch("adapt", shape, n)
+        iu, z_adapt = _powers(I, a["tau_adapt"], p.u, z.get("adapt"), L, out["photoreceptor"])
+        if "lamina" in z:
+            (X, Lc), S_on, S_off, first = z["lamina"], z["fdsr_on"], z["fdsr_off"], 0
+        else:   # the clip's first frame loads the state (_lipetz_to_fdsr)
+            X, Lc, S_on, S_off = (np.empty(shape) for _ in range(4))
+            first = 1
+        _lipetz_to_fdsr(iu.reshape(n, N), L.reshape(n, N), float(a["tau_delay"]), float(a["tau_lmc"]),
+                        float(a["tau_fast"]), float(a["tau_slow"]), X.reshape(N), Lc.reshape(N), S_on.reshape(N),
+                        S_off.reshape(N), first, *(out[k].reshape(n, N) for k in ("photoreceptor", "lmc", "f_on", "f_off")))
+        f_on, f_off = out["f_on"], out["f_off"]
         if p.lateral_inhibition == "kernel":
-            g_on = lateral_inhibition(f_on, p.li_scale, out=out["li_on"])
-            g_off = lateral_inhibition(f_off, p.li_scale, out=out["li_off"])
+            if p.li_scale == 1:
+                rows, sums = self._scratch("li_rows", (5, shape[1] + 4)), self._scratch("li_sums", (5, shape[1]))
+                g_on = _lateral_inhibition_rows(f_on, out["li_on"], rows, sums)
+                g_off = _lateral_inhibition_rows(f_off, out["li_off"], rows, sums)
+            else:
+                g_on = lateral_inhibition(f_on, p.li_scale, out=out["li_on"])
+                g_off = lateral_inhibition(f_off, p.li_scale, out=out["li_off"])
         else:
             U, V = velocity.motion_field(I, p.block, p.search, prev=z.get("retina"))
             w = velocity.velocity_difference(U, V, p.surround)
@@ -816,8 +961,32 @@ class ESTMDStepper:
             g_off = out["li_off"][...] = velocity.velocity_inhibition(f_off, w, p.k1, p.k2)
         _, z_lobula = lobula(g_on, g_off, a["tau_lobula"], p.polarity, zi=z.get("lobula"), return_state=True,
                              out=out["output"])
-        self._state = {"adapt": z_adapt, "lamina": z_lamina, "fdsr_on": z_on, "fdsr_off": z_off,
-                       "lobula": z_lobula, "retina": I[-1].copy()}
+        self._state = {"adapt": z_adapt, "lamina": (X, Lc), "fdsr_on": S_on, "fdsr_off": S_off,
+                       "lobula": z_lobula,
+                       "retina": I[-1].copy() if p.lateral_inhibition == "velocity" else None}
+
+    def _retina(self, frames):
+        """``retina_blur(receptor_sampling(to_unit(frames), k), kernel)``: uint8 frames at ``k = 1``
+        with a 3x3 kernel by :func:`_blur3x3_u8` (no float copy of the frames), else the stages."""
+        p = self.params
+        if frames.dtype == np.uint8 and p.subsample == 1 and self._kernel.shape == (3, 3):
+            n, h, w = frames.shape
+            pad = self._scratch("blur_pad", (h + 2, w + 2), zero=True)
+            I = self._scratch("retina", (h, w), n)
+            _blur3x3_u8(frames, np.ascontiguousarray(self._kernel[::-1, ::-1]), pad, I)
+            return I
+        return retina_blur(receptor_sampling(to_unit(frames), p.subsample), self._kernel)
+
+    def _scratch(self, name, shape, frames=None, zero=False):
+        """A float64 working array of ``shape`` (with ``frames``: ``frames`` of them, a view of a
+        buffer of at least that many) kept between blocks and chunks: fresh memory costs a page
+        fault per 4 KiB at its first touch. ``zero``: zeroed when made (a padded plane's border,
+        which the kernels never write)."""
+        full = shape if frames is None else (frames,) + tuple(shape)
+        a = self._work.get(name)
+        if a is None or a.shape[1:] != full[1:] or a.shape[0] < full[0] or (frames is None and a.shape != full):
+            a = self._work[name] = np.zeros(full) if zero else np.empty(full)
+        return a if frames is None else a[:frames]
 
     def flush(self):
         """End of the clip; the ESTMD holds no frame back, so the result is empty."""

@@ -62,7 +62,7 @@ def _frame_state(zi, shape):
     return np.array(np.broadcast_to(np.asarray(zi, dtype=np.float64), shape))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _recursion(x, a, y0, start, y):
     """``y[n] = y[n-1] + a (x[n] - y[n-1])`` over rows ``n >= start`` of ``(T, N)`` arrays;
     ``y[-1]`` is ``y0``, and with ``start = 1`` row 0 is ``y0`` itself."""
