@@ -10,8 +10,13 @@ gives the same words (``tests/test_fixedpoint_*::test_any_row_bands_give_the_one
 Cases: the integer ESTMD keeping ``output`` only on a panning texture, the integer pixelEMD on
 full-frame noise (its worst case; also writing into the same ``out=`` arrays every call, without
 the first touch of fresh memory), and ``emdfx run estmd --model fixed --jobs N`` end to end on the
-texture (reading the ``.npy``, writing ``result.npz``, deflated in N threads beside the model; no
-pictures). ``--only TEXT`` runs the cases whose name holds TEXT. The thread counts are
+texture (reading the ``.npy``, writing ``result.npz``; no pictures): ``--jobs 1`` all in one thread,
+``--jobs N`` the kernel on N threads, each chunk's saving beside the next chunk's model and the
+deflate in N threads. Its row "1, before" is the behaviour of before session 9 at ``--jobs 1``
+(the kernel on one thread, the deflate in one thread beside it, the saving in turn:
+``stream_run(deflate_threads=1, overlap=False)``), which used 1.4-1.5 cores; the speed-up column
+is over ``--jobs 1``, the last column over "1, before". ``--only TEXT`` runs the cases whose name
+holds TEXT. The thread counts are
 interleaved (1, 2, ..., N, 1, 2, ...) and the best wall time of each kept, so that load from other
 processes hits them alike; on a shared machine the speed-up is bounded by the cores actually
 free: the load average is printed, and the process CPU time per frame beside the wall time
@@ -24,6 +29,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", str(os.cpu_count() or 1))
 
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
+import functools  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -57,11 +63,18 @@ def main(argv=None):
     clip = os.path.join(tmp, "texture.npy")
     np.save(clip, texture)
 
-    def emdfx_run(n):
+    def emdfx_run(n, before=False):
         from emdfx.cli import main as emdfx_main
-        with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
-            rc = emdfx_main(["run", "estmd", clip, "--out", os.path.join(tmp, "out"), "--model", "fixed",
-                             "--jobs", str(n), "--no-animation", "--panels", "0"])
+        from emdfx.commands import run as run_cmd
+        stream_run = run_cmd.stream_run
+        if before:  # session 8's --jobs 1: the deflate in one thread beside the model, the rest in turn
+            run_cmd.stream_run = functools.partial(stream_run, deflate_threads=1, overlap=False)
+        try:
+            with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
+                rc = emdfx_main(["run", "estmd", clip, "--out", os.path.join(tmp, "out"), "--model", "fixed",
+                                 "--jobs", str(n), "--no-animation", "--panels", "0"])
+        finally:
+            run_cmd.stream_run = stream_run
         if rc not in (0, None):
             raise SystemExit(f"emdfx run failed with exit code {rc}")
 
@@ -74,21 +87,27 @@ def main(argv=None):
     counts = list(range(1, min(args.max_threads, numba.config.NUMBA_NUM_THREADS) + 1))
     print(f"{T} frames of {W}x{H}, best of {args.repeats}, threads {counts[0]}..{counts[-1]}, "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    print(f"{'model':40s} {'threads':>7s} {'Mpx/s':>7s} {'speed-up':>8s} {'CPU ms/frame':>12s} {'load':>5s}")
+    print(f"{'model':40s} {'threads':>10s} {'Mpx/s':>7s} {'speed-up':>8s} {'CPU ms/frame':>12s} {'load':>5s} "
+          f"{'over before':>11s}")
     for name, fn in cases:
+        # (label, threads, call): every thread count, and for emdfx run the behaviour of before.
+        variants = [(str(n), n, functools.partial(fn, n)) for n in counts]
+        if fn is emdfx_run:
+            variants.append(("1, before", 1, functools.partial(fn, 1, before=True)))
         fn(1)  # JIT compile or cache load
-        best = dict.fromkeys(counts, float("inf"))
-        cpu = dict.fromkeys(counts, float("inf"))
+        best = {label: float("inf") for label, _, _ in variants}
+        cpu = dict(best)
         for _ in range(args.repeats):
-            for n in counts:
+            for label, n, call in variants:
                 numba.set_num_threads(n)
                 t0, c0 = time.perf_counter(), time.process_time()
-                fn(n)
-                best[n] = min(best[n], time.perf_counter() - t0)
-                cpu[n] = min(cpu[n], time.process_time() - c0)
-        for n in counts:
-            print(f"{name:40s} {n:7d} {T * H * W / best[n] / 1e6:7.1f} {best[1] / best[n]:7.2f}x "
-                  f"{cpu[n] / T * 1e3:12.2f} {os.getloadavg()[0]:5.1f}", flush=True)
+                call()
+                best[label] = min(best[label], time.perf_counter() - t0)
+                cpu[label] = min(cpu[label], time.process_time() - c0)
+        for label, n, _ in variants:
+            before = f"{best['1, before'] / best[label]:10.2f}x" if "1, before" in best else ""
+            print(f"{name:40s} {label:>10s} {T * H * W / best[label] / 1e6:7.1f} {best['1'] / best[label]:7.2f}x "
+                  f"{cpu[label] / T * 1e3:12.2f} {os.getloadavg()[0]:5.1f} {before}", flush=True)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 

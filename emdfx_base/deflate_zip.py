@@ -8,6 +8,8 @@ deflates every piece in a thread pool at once (zlib releases the GIL), the way `
   ends it on a byte boundary, not marked final), so the pieces of a member, concatenated in order
   and followed by one empty final block, are one valid deflate stream (no back-reference crosses
   a piece: each is deflated without the previous piece's window, a few bytes lost per MiB);
+- with ``threads=0`` every piece is deflated at once in the caller's thread instead (no pool, no
+  helper thread: one core, e.g. ``emdfx run --jobs 1``), the same pieces and the same bytes;
 - each piece's CRC-32 is computed in its thread and the member's CRC-32 is combined from them
   (:func:`crc32_combine`, zlib's method);
 - the compressed pieces go to a spool file per member as they complete (in order), so memory
@@ -103,7 +105,8 @@ class DeflateZip:
     folder : str
         Where the spool files go (one per member; removed by :meth:`close`).
     threads : int
-        Deflating threads (at least 1; they run beside the caller's own work).
+        Deflating threads (they run beside the caller's own work); 0 deflates each piece in
+        :meth:`add`, in the caller's thread (the same archive, byte for byte).
     level : int
         zlib compression level.
     piece : int
@@ -112,9 +115,9 @@ class DeflateZip:
 
     def __init__(self, folder, threads=1, level=1, piece=PIECE_BYTES):
         self.level, self.piece = int(level), int(piece)
-        self.threads = max(1, int(threads))
+        self.threads = max(0, int(threads))
         self._dir = tempfile.mkdtemp(prefix=".deflate.", dir=folder)
-        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="deflate")
+        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="deflate") if self.threads else None
         self._members = {}
         self._in_flight = collections.deque()   # (member, future), oldest first
 
@@ -124,6 +127,10 @@ class DeflateZip:
         if member is None:
             member = self._members[name] = _Member(open(os.path.join(self._dir, f"{len(self._members)}.z"), "wb"))
         view = memoryview(data).cast("B")
+        if self._pool is None:  # inline: the caller's thread deflates, nothing kept in flight
+            for start in range(0, len(view), self.piece):
+                self._spool(member, *deflate_piece(view[start:start + self.piece], self.level))
+            return
         for start in range(0, len(view), self.piece):
             fut = self._pool.submit(deflate_piece, view[start:start + self.piece], self.level)
             member.pending.append(fut)
@@ -137,12 +144,16 @@ class DeflateZip:
     def _drain(self, member, wait):
         """Spool the member's completed pieces, in order (``wait``: at least the oldest one)."""
         while member.pending and (wait or member.pending[0].done()):
-            data, crc, n = member.pending.popleft().result()
-            member.spool.write(data)
-            member.crc = crc32_combine(member.crc, crc, n)
-            member.size += n
-            member.compressed += len(data)
+            self._spool(member, *member.pending.popleft().result())
             wait = False
+
+    @staticmethod
+    def _spool(member, data, crc, n):
+        """Append one deflated piece to the member's spool, its CRC-32 and sizes to the member's."""
+        member.spool.write(data)
+        member.crc = crc32_combine(member.crc, crc, n)
+        member.size += n
+        member.compressed += len(data)
 
     def write(self, fh, names, heads=None):
         """Write the archive of members ``names`` (in that order) to the binary file ``fh``.
@@ -198,7 +209,8 @@ class DeflateZip:
 
     def close(self):
         """Stop the threads and remove the spool files."""
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
         for member in self._members.values():
             member.spool.close()
         shutil.rmtree(self._dir, ignore_errors=True)

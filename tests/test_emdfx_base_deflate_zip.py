@@ -55,7 +55,7 @@ def _zip(tmp_path, members, heads, threads, piece, names=None):
 
 @settings(max_examples=30, deadline=None)
 @given(sizes=st.lists(st.lists(st.integers(0, 3000), max_size=4), min_size=1, max_size=4),
-       threads=st.integers(1, 3), piece=st.sampled_from([1, 7, 256, 1 << 20]), seed=st.integers(0, 2 ** 32 - 1),
+       threads=st.integers(0, 3), piece=st.sampled_from([1, 7, 256, 1 << 20]), seed=st.integers(0, 2 ** 32 - 1),
        head=st.binary(max_size=40))
 def test_zipfile_reads_every_member_with_its_crc(tmp_path_factory, sizes, threads, piece, seed, head):
     rng = np.random.default_rng(seed)
@@ -70,6 +70,22 @@ def test_zipfile_reads_every_member_with_its_crc(tmp_path_factory, sizes, thread
             assert zf.read(name) == expected
             info = zf.getinfo(name)
             assert info.compress_type == zipfile.ZIP_DEFLATED and info.file_size == len(expected)
+
+
+def test_inline_deflate_makes_the_archive_of_the_threads_byte_for_byte(tmp_path, monkeypatch):
+    # threads=0 (emdfx run --jobs 1: one core, no helper thread) deflates each piece in add():
+    # the same pieces in the same order, so the same bytes as any pool of threads.
+    monkeypatch.setattr(deflate_zip.time, "localtime", lambda: __import__("time").gmtime(0))
+    rng = np.random.default_rng(3)
+    members = {f"m{i}.bin": [rng.integers(0, 5, int(n), dtype=np.uint8).tobytes() for n in rng.integers(0, 5000, 4)]
+               for i in range(3)}
+    archives = []
+    for threads in (0, 1, 3):
+        (tmp_path / f"t{threads}").mkdir()
+        archives.append(_zip(tmp_path / f"t{threads}", members, {"m1.bin": b"head"}, threads, 999))
+    assert archives[0] == archives[1] == archives[2]
+    with zipfile.ZipFile(io.BytesIO(archives[0])) as zf:
+        assert zf.testzip() is None and zf.read("m1.bin") == b"head" + b"".join(members["m1.bin"])
 
 
 def test_numpy_load_and_unzip_read_an_npz(tmp_path):

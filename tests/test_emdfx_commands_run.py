@@ -252,3 +252,80 @@ def test_truth_reaches_the_panels_and_the_animation(tmp_path, clips, monkeypatch
     np.testing.assert_array_equal(seen["movie"], want)
     assert "nothing scored" in (out / "summary.txt").read_text()   # both truth frames are in the warm-up
     assert load(out)["metadata"]["truth"] == str(tmp_path / "track.csv")
+
+
+# --- --jobs: cores, the same results for any N --------------------------------------------------
+
+def _summary_without_times(out):
+    """summary.txt without the lines that hold a time (the model time, the total)."""
+    return [ln for ln in (out / "summary.txt").read_text().splitlines()
+            if not ln.startswith("model time:") and " s in all)" not in ln]
+
+
+@pytest.mark.parametrize("pipeline,model", [("estmd", "fixed"), ("pixel-emd", "fixed"), ("estmd", "golden")])
+def test_any_jobs_gives_the_same_result_and_summary(tmp_path, clips, pipeline, model):
+    # --jobs 1 runs the model, the saving and the deflate in turn in one thread; --jobs N the
+    # kernels on N threads and each chunk's saving beside the next chunk's model: every saved
+    # array, the panels' inputs and the summary are the same.
+    path, _ = clips[pipeline]
+    results = {}
+    for jobs in (1, 2, 3):
+        out = tmp_path / f"j{jobs}"
+        assert cli.main(["run", pipeline, str(path), "--out", str(out), "--model", model, "--jobs", str(jobs),
+                         "--chunk", "3", "--save", "all,frames", "--panels", "2", "--no-animation"]) == 0
+        results[jobs] = (load(out), _summary_without_times(out), sorted(os.listdir(out)))
+    ref, ref_summary, ref_files = results[1]
+    assert any("respond" in ln or "mean dh" in ln for ln in ref_summary)
+    for jobs in (2, 3):
+        data, summary, files = results[jobs]
+        assert summary == ref_summary and files == ref_files
+        assert sorted(data) == sorted(ref)
+        for name in ref:
+            if name != "metadata":
+                np.testing.assert_array_equal(data[name], ref[name], err_msg=f"--jobs {jobs}: {name}")
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+@pytest.mark.parametrize("where", ["model", "saving"])
+def test_an_interrupted_run_leaves_no_partial_output(tmp_path, clips, monkeypatch, jobs, where):
+    # Ctrl-C in the model (the main thread) or in the saving of a chunk (its thread at --jobs 2,
+    # handed to the main thread): nothing is left in the output's folder, and the thread stops.
+    import threading
+
+    path, _ = clips["estmd"]
+    calls = []
+    if where == "model":
+        process = fixedpoint.ESTMDStepper.process
+
+        def interrupted(self, frames, last=False):
+            calls.append(1)
+            if len(calls) == 3:
+                raise KeyboardInterrupt
+            return process(self, frames, last)
+
+        monkeypatch.setattr(fixedpoint.ESTMDStepper, "process", interrupted)
+    else:
+        add = run_cmd.Summary.add
+
+        def interrupted(self, arrays):
+            calls.append(1)
+            if len(calls) == 2:
+                raise KeyboardInterrupt
+            return add(self, arrays)
+
+        monkeypatch.setattr(run_cmd.Summary, "add", interrupted)
+    before = set(threading.enumerate())
+    assert cli.main(quiet("estmd", path, "--out", tmp_path / "out", "--model", "fixed", "--jobs", str(jobs),
+                          "--chunk", "2")) == 130   # cli.main's exit code for an interrupt
+    assert len(calls) == (3 if where == "model" else 2)
+    assert os.listdir(tmp_path) == []
+    assert not [t for t in set(threading.enumerate()) - before if t.name.startswith("emdfx-run")]
+
+
+def test_default_jobs_is_the_cpu_affinity(monkeypatch):
+    from emdfx.commands import run_many
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 3, 5}, raising=False)
+    assert run_many.default_jobs() == 3
+    args = cli.build_parser().parse_args(["run", "estmd", "x.npy", "--out", "o"])
+    assert args.jobs is None   # resolved to default_jobs() when the run starts

@@ -22,8 +22,18 @@ Writes into ``--out DIR``:
 Memory does not grow with the clip's length: the clip is read in chunks of frames
 (:func:`emdfx.io.open_clip`), the model carries its state from chunk to chunk
 (:func:`emdfx.models.open_model`), each saved array is appended to a file of its own, each chunk
-deflated at once in ``--jobs`` threads beside the model, and ``result.npz`` written from the
-deflated pieces at the end (:class:`NpzStream`, :mod:`emdfx_base.deflate_zip`). The pictures need the clip-wide
+deflated at once, and ``result.npz`` written from the deflated pieces at the end
+(:class:`NpzStream`, :mod:`emdfx_base.deflate_zip`).
+
+``--jobs N`` is the number of cores the run uses (default: the cores this process may run on,
+``os.sched_getaffinity``). ``--jobs 1`` does everything in one thread: the model, then the chunk's
+saving (the float32 copies, the summary's sums and maxima, the peak search) and its deflate, then
+the next chunk; no helper
+thread, so a cluster task of one core is not oversubscribed. ``--jobs N > 1``: the integer
+models' kernels run their row bands on ``N`` threads, the saving of a chunk runs in a thread
+beside the model's next chunk (the kernels' parallel regions release the GIL), and the deflate
+in ``N`` threads (zlib releases it too). At most two chunks are in flight (one in the model, one
+being saved), and the results are the same bytes for every ``N``. The pictures need the clip-wide
 maximum of the outputs, known only after the last chunk, so they are drawn in a second pass that
 reads the clip again beside the saved outputs, a chunk at a time. The thesis preset is whole-clip by
 nature (relative thresholds, 26-connected regions over the whole clip): it holds the clip in
@@ -37,8 +47,10 @@ import argparse
 import io
 import json
 import os
+import queue
 import shutil
 import sys
+import threading
 import time
 from types import SimpleNamespace
 
@@ -269,13 +281,13 @@ class NpzStream:
 
     Each array is appended, chunk by chunk along axis 0, to a raw file of its own in ``folder``
     (:meth:`read` reads frames back: the pictures take the outputs from there), and each chunk is
-    deflated at once in ``threads`` threads beside the model's work
-    (:class:`emdfx_base.deflate_zip.DeflateZip`); :meth:`write` then writes the ``.npz``, each
+    deflated at once, in ``threads`` threads beside the caller or, with ``threads=0``, in the
+    caller's thread (:class:`emdfx_base.deflate_zip.DeflateZip`); :meth:`write` then writes the ``.npz``, each
     member's ``.npy`` header made from the final shape (the number of frames need not be known in
     advance) and stored before its deflated chunks.
     """
 
-    def __init__(self, folder, threads=1):
+    def __init__(self, folder, threads=0):
         self.folder = folder
         os.makedirs(folder, exist_ok=True)
         self._parts = {}   # name -> [file, dtype, frame shape, frames]
@@ -409,9 +421,76 @@ def _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, bar, preset):
         t += n
 
 
+class _Inline:
+    """:class:`_Beside`'s interface, calling ``fn`` at once in the caller's thread (``--jobs 1``)."""
+
+    def __init__(self, fn):
+        self.submit = fn
+
+    def finish(self):
+        pass
+
+    def abort(self):
+        pass
+
+
+class _Beside:
+    """``fn(*item)`` for each submitted item, in order, in one thread beside the caller.
+
+    :meth:`submit` first waits until the item before has been done, so at most one item is
+    being worked on here while the caller makes the next one (memory: two chunks in flight).
+    An exception in ``fn`` is raised in the caller at its next :meth:`submit` or :meth:`finish`
+    (the items after it are dropped); :meth:`abort` (the caller failed or was interrupted)
+    drops what is left and waits for the thread.
+    """
+
+    def __init__(self, fn):
+        self._fn = fn
+        self._items = queue.Queue()
+        self._error = None
+        self._stop = False
+        self._thread = threading.Thread(target=self._work, name="emdfx-run-save", daemon=True)
+        self._thread.start()
+
+    def _work(self):
+        while True:
+            item = self._items.get()
+            try:
+                if item is None:
+                    return
+                if self._error is None and not self._stop:
+                    self._fn(*item)
+            except BaseException as exc:   # handed to the caller's thread
+                self._error = exc
+            finally:
+                self._items.task_done()
+
+    def _check(self):
+        if self._error is not None:
+            error, self._error = self._error, None
+            self._stop = True
+            raise error
+
+    def submit(self, *item):
+        self._items.join()
+        self._check()
+        self._items.put(item)
+
+    def finish(self):
+        self._items.put(None)
+        self._thread.join()
+        self._check()
+
+    def abort(self):
+        self._stop = True
+        self._items.put(None)
+        self._thread.join()
+
+
 def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False, dtype="float32",
                panels=4, panel_frames=None, truth=None, animate=True, head_lines=(), figures=True,
-               extra=None, meta=None, chunk=None, progress=True, score_lines=None, threads=1):
+               extra=None, meta=None, chunk=None, progress=True, score_lines=None, threads=1,
+               deflate_threads=None, overlap=None):
     """Run ``model_run`` over ``reader`` chunk by chunk and write a result folder atomically.
 
     Parameters
@@ -452,7 +531,14 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     score_lines : callable, optional
         ``score_lines(peaks, truth) -> lines`` appended to the summary when there is a truth.
     threads : int
-        Threads deflating ``result.npz``'s chunks beside the model (:class:`NpzStream`).
+        Cores the run uses (``--jobs``; the numba thread count is set by the caller). 1: one
+        thread does everything in turn; more: each chunk is saved (float32 copies, summary,
+        peak search) in a thread beside the model's next chunk, and deflated in ``threads``
+        threads. The same results for any value.
+    deflate_threads, overlap : optional
+        Override what ``threads`` implies (deflating threads, 0 for the caller's thread; the
+        saving beside the model): ``benchmarks/bench_scaling.py`` reproduces the behaviour of
+        before session 9 (``deflate_threads=1, overlap=False``) with them.
 
     Returns
     -------
@@ -499,42 +585,59 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
         if progress:
             print(line, file=sys.stderr, flush=True)
 
+    if deflate_threads is None:
+        deflate_threads = 0 if threads <= 1 else threads
+    if overlap is None:
+        overlap = threads > 1
+    counted = {"frames": 0}
+
+    def save_chunk(frames, arrays):
+        """Everything a chunk's outputs go to: result.npz's parts, the summary, the checks."""
+        if save_frames:
+            npz.append("frames", frames)
+        n = arrays[model_run.names[0]].shape[0]
+        if n:
+            for name in save:
+                a = arrays[name]
+                npz.append(name, a, dtype if a.dtype.kind == "f" else None)
+            for name in display:
+                if name not in save:
+                    npz.append(f".{name}", arrays[name], np.float32)
+            summary.add(arrays)
+            degenerate.add(arrays)
+            if peaked:
+                npz.append("peak", estmd_peaks(arrays["output" if pipeline == pipelines.ESTMD.name else "d"], k))
+            counted["frames"] += n
+
     with atomic_dir(out) as stage:
-        npz = NpzStream(os.path.join(stage, ".parts"), threads=threads)
+        npz = NpzStream(os.path.join(stage, ".parts"), threads=deflate_threads)
         try:
             bar = Progress(f"{pipeline} ({model_run.model})", reader.n_frames, enabled=progress)
             t_in = 0
-            t_out = 0
             chunks = reader.chunks(chunk)
             pending = next(chunks)
-            while pending is not None:
-                frames = pending
-                pending = next(chunks, None)
-                last = pending is None
-                for i in wanted & set(range(t_in, t_in + frames.shape[0])):
-                    captured[i] = frames[i - t_in].copy()
-                if save_frames:
-                    npz.append("frames", frames)
-                t_in += frames.shape[0]
-                if last and t_in < 2:
-                    raise InputError(f"{reader.path}: {t_in} frame(s); at least 2 are needed for motion")
-                if last and getattr(model_run, "whole_clip", False):
-                    note(f"{pipeline} ({model_run.model}): the whole clip of {t_in} frames at once (thesis preset)")
-                arrays = model_run.process(frames, last=last)
-                n = arrays[model_run.names[0]].shape[0]
-                if n:
-                    for name in save:
-                        a = arrays[name]
-                        npz.append(name, a, dtype if a.dtype.kind == "f" else None)
-                    for name in display:
-                        if name not in save:
-                            npz.append(f".{name}", arrays[name], np.float32)
-                    summary.add(arrays)
-                    degenerate.add(arrays)
-                    if peaked:
-                        npz.append("peak", estmd_peaks(arrays["output" if pipeline == pipelines.ESTMD.name else "d"], k))
-                    t_out += n
-                bar.update(frames.shape[0], final=last)
+            saver = _Beside(save_chunk) if overlap else _Inline(save_chunk)
+            try:
+                while pending is not None:
+                    frames = pending
+                    pending = next(chunks, None)
+                    last = pending is None
+                    for i in wanted & set(range(t_in, t_in + frames.shape[0])):
+                        captured[i] = frames[i - t_in].copy()
+                    t_in += frames.shape[0]
+                    if last and t_in < 2:
+                        raise InputError(f"{reader.path}: {t_in} frame(s); at least 2 are needed for motion")
+                    if last and getattr(model_run, "whole_clip", False):
+                        note(f"{pipeline} ({model_run.model}): the whole clip of {t_in} frames at once (thesis preset)")
+                    arrays = model_run.process(frames, last=last)
+                    # Saved beside the next chunk's model (--jobs > 1), or now (--jobs 1).
+                    saver.submit(frames, arrays)
+                    bar.update(frames.shape[0], final=last)
+                saver.finish()
+            except BaseException:
+                saver.abort()
+                raise
+            t_out = counted["frames"]
             bar.close()
             T = t_out
             chosen = pictures.select_frames(T, panels, panel_frames)
@@ -651,12 +754,14 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
 
 def run(args):
     start = time.perf_counter()
-    if getattr(args, "jobs", 1) < 1:
+    if getattr(args, "jobs", None) is None:
+        args.jobs = run_many.default_jobs()
+    if args.jobs < 1:
         raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
     clips = run_many.clip_list(args) if hasattr(args, "inputs") else None
     if clips is not None:
         return run_many.run_many(args, clips)
-    threads = run_many.set_threads(getattr(args, "jobs", 1))
+    threads = run_many.set_threads(args.jobs)
     out = check_out_dir(args.out)
     rng = parse_frames(args.frames)
     panel_frames = pictures.parse_panel_frames(args.panel_frames)

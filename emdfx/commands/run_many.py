@@ -1,12 +1,17 @@
 """``emdfx run`` on all cores and over many clips: ``--jobs``, ``--inputs``, ``--scheduler``.
 
+- ``--jobs N`` is the number of cores to use; the default is the cores this process may run on
+  (:func:`default_jobs`: ``os.sched_getaffinity``, which follows ``taskset``, cgroup cpusets and
+  a batch system's binding, so a task given one core runs on one).
 - One clip, ``--jobs N``: the integer models' numba kernels run the rows of each frame on ``N``
   threads (``numba.set_num_threads``; at most ``NUMBA_NUM_THREADS``, which numba fixes when it
-  starts), the frames in order; the words are the same for any ``N``.
+  starts), the frames in order, and each chunk's saving and deflate run beside the next chunk's
+  model (:func:`emdfx.commands.run.stream_run`); ``--jobs 1`` runs all of it in one thread. The
+  results are the same for any ``N``.
 - Many clips: INPUT a folder of videos (video files and no images; a folder of images stays one
   clip), or ``--inputs LIST`` (a text file, one clip per line; ``#`` comments and blank lines
   skipped; relative paths from the list's folder). One clip per task, ``--jobs N`` worker
-  processes (each single-threaded) or the Dask ``--scheduler`` (as ``emdfx sweep``); clip
+  processes (each clip run as ``--jobs 1``: one thread) or the Dask ``--scheduler`` (as ``emdfx sweep``); clip
   ``path/to/name.mp4`` goes to ``OUT/name/`` (a numbered suffix when two clips share a name),
   and ``OUT/clips.txt`` (one line per clip: its subfolder, input, status and last line). The
   whole folder is staged and moved in when every clip is done, ``clips.txt`` last
@@ -24,7 +29,7 @@ from emdfx_base.errors import InputError, ParameterError
 
 from ..io import IMAGE_EXTENSIONS, VIDEO_EXTENSIONS
 
-__all__ = ["add_options", "set_threads", "clip_list", "is_many", "run_many", "subfolders"]
+__all__ = ["add_options", "default_jobs", "set_threads", "clip_list", "is_many", "run_many", "subfolders"]
 
 #: Inputs of a folder of clips (a .npy is a clip too).
 CLIP_EXTENSIONS = VIDEO_EXTENSIONS + (".npy",)
@@ -32,9 +37,11 @@ CLIP_EXTENSIONS = VIDEO_EXTENSIONS + (".npy",)
 
 def add_options(p):
     """Add ``--jobs``, ``--inputs`` and ``--scheduler`` to the ``emdfx run`` parser."""
-    p.add_argument("--jobs", type=int, default=1, metavar="N",
-                   help="one clip: threads of the integer models (rows in parallel, same words for any N); "
-                        "many clips: worker processes, one clip each (default 1)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="cores to use (default: the cores this process may run on). One clip: the integer "
+                        "models' rows on N threads and each chunk saved beside the next one's model (1: all in "
+                        "one thread); the same results for any N. Many clips: N worker processes, one "
+                        "single-threaded clip each")
     p.add_argument("--inputs", metavar="LIST", default=None,
                    help="text file of clips, one per line (INPUT is then omitted or '-'); each clip's "
                         "results go to OUT/<clip name>/")
@@ -43,8 +50,24 @@ def add_options(p):
                         "overrides --jobs")
 
 
+def default_jobs():
+    """The ``--jobs`` default: the number of cores this process may run on (its CPU affinity)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):   # no sched_getaffinity (macOS, Windows)
+        return max(1, os.cpu_count() or 1)
+
+
 def set_threads(jobs):
-    """Run the numba kernels on ``jobs`` threads (clipped to ``NUMBA_NUM_THREADS``); returns the count."""
+    """Run the numba kernels on ``jobs`` threads (clipped to ``NUMBA_NUM_THREADS``); returns the count.
+
+    Sets ``OMP_WAIT_POLICY=passive`` unless the environment sets it, before numba starts its
+    OpenMP threads (the first call starts them): a worker then sleeps between two kernel calls
+    instead of spinning, and leaves its core to the saving and the deflate of the chunk before
+    (:func:`emdfx.commands.run.stream_run`). Spinning, ``emdfx run --jobs 2`` took 6.1 CPU ms a
+    frame against 3.0 at ``--jobs 1`` (120 frames of 480x270, load 9); passive, 4.5 against 4.1.
+    """
+    os.environ.setdefault("OMP_WAIT_POLICY", "passive")
     import numba
 
     n = max(1, min(int(jobs), numba.config.NUMBA_NUM_THREADS))
@@ -129,6 +152,8 @@ def run_many(args, clips, scheduler=None):
 
     ``scheduler``: a ``dask.distributed.Client`` (tests) instead of ``args.scheduler``.
     """
+    if args.jobs is None:
+        args.jobs = default_jobs()
     if args.jobs < 1:
         raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
     out = check_out_dir(args.out, markers=("clips.txt",))
