@@ -294,20 +294,26 @@ class NpzStream:
         self._small = {}
         self._zip = DeflateZip(folder, threads=threads, level=1)
 
-    def append(self, name, chunk, dtype=None):
-        """Append ``chunk`` (``(n, ...)``) to the array ``name``, cast to ``dtype`` (its first dtype)."""
+    def append(self, name, chunk, dtype=None, readable=True):
+        """Append ``chunk`` (``(n, ...)``) to the array ``name``, cast to ``dtype`` (its first dtype).
+
+        ``readable=False`` (on the first chunk of ``name``): no raw file, so :meth:`read` cannot
+        read it back (a run without pictures reads back only the peak track).
+        """
         chunk = np.asarray(chunk)
         part = self._parts.get(name)
         if part is None:
             dt = np.dtype(dtype or chunk.dtype)
-            part = self._parts[name] = [open(os.path.join(self.folder, f"{name}.raw"), "wb"), dt, chunk.shape[1:], 0]
+            fh = open(os.path.join(self.folder, f"{name}.raw"), "wb") if readable else None
+            part = self._parts[name] = [fh, dt, chunk.shape[1:], 0]
         fh, dt, shape, _ = part
         if chunk.shape[1:] != shape:
             raise ValueError(f"{name}: chunk of shape {chunk.shape} after chunks of frames {shape}")
         data = np.ascontiguousarray(chunk, dtype=dt)
         if data is chunk:  # deflated later: a copy the caller cannot change meanwhile
             data = data.copy()
-        fh.write(data.data)
+        if fh is not None:
+            fh.write(data.data)
         self._zip.add(f"{name}.npy", data)
         part[3] += chunk.shape[0]
 
@@ -326,6 +332,8 @@ class NpzStream:
         accumulate its pages in the process's resident memory.
         """
         fh, dt, shape, n = self._parts[name]
+        if fh is None:
+            raise ValueError(f"{name}: appended with readable=False, not kept for reading back")
         fh.flush()
         stop = n if stop is None else min(stop, n)
         count = max(stop - start, 0)
@@ -356,7 +364,8 @@ class NpzStream:
     def close(self):
         self._zip.close()
         for fh, *_ in self._parts.values():
-            fh.close()
+            if fh is not None:
+                fh.close()
         shutil.rmtree(self.folder, ignore_errors=True)
 
 
@@ -590,18 +599,21 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     if overlap is None:
         overlap = threads > 1
     counted = {"frames": 0}
+    # The pictures read the displayed outputs back from the raw files; without pictures only the
+    # peak track is read back, and the other arrays go to the deflate alone.
+    pictured = bool(animate or panels or panel_frames)
 
     def save_chunk(frames, arrays):
         """Everything a chunk's outputs go to: result.npz's parts, the summary, the checks."""
         if save_frames:
-            npz.append("frames", frames)
+            npz.append("frames", frames, readable=False)
         n = arrays[model_run.names[0]].shape[0]
         if n:
             for name in save:
                 a = arrays[name]
-                npz.append(name, a, dtype if a.dtype.kind == "f" else None)
+                npz.append(name, a, dtype if a.dtype.kind == "f" else None, readable=pictured and name in display)
             for name in display:
-                if name not in save:
+                if name not in save and pictured:
                     npz.append(f".{name}", arrays[name], np.float32)
             summary.add(arrays)
             degenerate.add(arrays)
