@@ -14,7 +14,8 @@ texture (reading the ``.npy``, writing ``result.npz``; no pictures): ``--jobs 1`
 ``--jobs N`` the kernel on N threads, each chunk's saving beside the next chunk's model and the
 deflate in N threads. Its row "1, before" is the behaviour of before session 9 at ``--jobs 1``
 (the kernel on one thread, the deflate in one thread beside it, the saving in turn:
-``stream_run(deflate_threads=1, overlap=False)``), which used 1.4-1.5 cores; the speed-up column
+``stream_run(deflate_threads=1, overlap=False)``, and zlib's default strategy), which used
+1.4-1.5 cores; the speed-up column
 is over ``--jobs 1``, the last column over "1, before". ``--only TEXT`` runs the cases whose name
 holds TEXT. The thread counts are
 interleaved (1, 2, ..., N, 1, 2, ...) and the best wall time of each kept, so that load from other
@@ -33,6 +34,7 @@ import functools  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+import zlib  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
@@ -40,6 +42,7 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
 import fixedpoint  # noqa: E402
+from emdfx_base import deflate_zip  # noqa: E402
 import golden  # noqa: E402
 from fixedpoint.pixel_emd import OUTPUTS as PIXEL_EMD_OUTPUTS  # noqa: E402
 from testvectors import stimuli  # noqa: E402
@@ -66,15 +69,17 @@ def main(argv=None):
     def emdfx_run(n, before=False):
         from emdfx.cli import main as emdfx_main
         from emdfx.commands import run as run_cmd
-        stream_run = run_cmd.stream_run
-        if before:  # session 8's --jobs 1: the deflate in one thread beside the model, the rest in turn
+        stream_run, strategy = run_cmd.stream_run, deflate_zip.STRATEGY
+        if before:  # session 8's --jobs 1: the deflate in one thread beside the model, the rest in
+            # turn, and zlib's default strategy
             run_cmd.stream_run = functools.partial(stream_run, deflate_threads=1, overlap=False)
+            deflate_zip.STRATEGY = zlib.Z_DEFAULT_STRATEGY
         try:
             with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
                 rc = emdfx_main(["run", "estmd", clip, "--out", os.path.join(tmp, "out"), "--model", "fixed",
                                  "--jobs", str(n), "--no-animation", "--panels", "0"])
         finally:
-            run_cmd.stream_run = stream_run
+            run_cmd.stream_run, deflate_zip.STRATEGY = stream_run, strategy
         if rc not in (0, None):
             raise SystemExit(f"emdfx run failed with exit code {rc}")
 

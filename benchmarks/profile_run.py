@@ -12,7 +12,8 @@ the peak search) and the deflate of each piece (``deflate_piece``: zlib and the 
 phase is timed in the thread that runs it (``time.thread_time``, CPU seconds of that thread),
 so the phases add up to the process CPU time whether they ran in turn or side by side; the
 wall time is the run's. Best run (least wall) of ``--repeats`` per ``--jobs``; ``--before`` adds
-the behaviour of before session 9 at ``--jobs 1`` (the deflate in one thread beside the model).
+the behaviour of before session 9 at ``--jobs 1`` (the deflate in one thread beside the model,
+zlib's default strategy).
 """
 
 import os
@@ -27,6 +28,7 @@ import sys  # noqa: E402
 import tempfile  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
+import zlib  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
@@ -83,12 +85,16 @@ def main(argv=None):
     deflate_zip.deflate_piece = timed("deflate", deflate_zip.deflate_piece)
     stream_run = run_cmd.stream_run
 
+    strategy = deflate_zip.STRATEGY
+
     def one(jobs, before=False):
+        # before: session 8's --jobs 1 (the deflate in one thread beside the model, zlib's default strategy)
         run_cmd.stream_run = functools.partial(stream_run, deflate_threads=1, overlap=False) if before else stream_run
+        deflate_zip.STRATEGY = zlib.Z_DEFAULT_STRATEGY if before else strategy
         with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
             rc = emdfx_main(["run", "estmd", clip, "--out", os.path.join(tmp, "out"), "--model", "fixed",
                              "--jobs", str(jobs), "--no-animation", "--panels", "0"])
-        run_cmd.stream_run = stream_run
+        run_cmd.stream_run, deflate_zip.STRATEGY = stream_run, strategy
         assert rc == 0
 
     variants = [(f"--jobs {j}", int(j), False) for j in args.jobs.split(",")]
