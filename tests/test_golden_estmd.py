@@ -686,3 +686,36 @@ def test_blur_kernel_paths_agree():
     k5[1:4, 1:4] = k
     np.testing.assert_array_equal(retina_blur(x, k), retina_blur(x, k5))
     np.testing.assert_allclose(retina_blur(x, k), ref_conv2(x, k), rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize("options", [{}, {"polarity": "both"}, {"polarity": "light", "fps": 60.0},
+                                     {"li_scale": 2, "blur_size": 5}, {"subsample": 2}])
+def test_stepper_fused_kernels_equal_the_stage_functions_chained(options):
+    # ESTMDStepper runs fused kernels (the blur of uint8 frames, the quotient through both FDSRs,
+    # the inhibition from a ring of rows); chained one after the other, the stage functions give
+    # the same words to the last bit, across chunks (the state carried in place).
+    from emdfx_base.clip import to_unit
+    from golden.estmd import (gaussian_kernel, lamina, lateral_inhibition, lobula, medulla_split, photoreceptor,
+                              receptor_sampling, retina_blur)
+
+    rng = np.random.default_rng(11)
+    frames = rng.integers(0, 256, (9, 17, 23), dtype=np.uint8)
+    frames[:, 5:8, 2 + np.arange(9)] = 5
+    frames[:, 0, :] = 0   # black rows: the P = 0.5 branch
+    p = ESTMDParams(**options)
+    a = p.alphas()
+    I = retina_blur(receptor_sampling(to_unit(frames), p.subsample), gaussian_kernel(p.blur_size, p.blur_sigma))
+    P = photoreceptor(I, p)
+    Y = lamina(P, a["tau_delay"], a["tau_lmc"])
+    on, off = medulla_split(Y)
+    f_on, f_off = fdsr(on, a["tau_fast"], a["tau_slow"]), fdsr(off, a["tau_fast"], a["tau_slow"])
+    g_on, g_off = lateral_inhibition(f_on, p.li_scale), lateral_inhibition(f_off, p.li_scale)
+    chain = {"photoreceptor": P, "lmc": Y, "f_on": f_on, "f_off": f_off, "li_on": g_on, "li_off": g_off,
+             "output": lobula(g_on, g_off, a["tau_lobula"], p.polarity)}
+    stepper = ESTMDStepper(p)
+    parts = [stepper.process(frames[t0:t0 + 4]) for t0 in (0, 4, 8)]
+    for name in ESTMDResult.FIELDS:
+        got = np.concatenate([getattr(r, name) for r in parts])
+        np.testing.assert_array_equal(got, chain[name], err_msg=f"{options} {name}")
+        assert np.array_equal(np.signbit(got), np.signbit(chain[name])), name
+    assert np.any(chain["output"] > 0)
