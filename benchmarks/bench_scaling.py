@@ -31,6 +31,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", str(os.cpu_count() or 1))
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import functools  # noqa: E402
+import shutil  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -114,6 +115,7 @@ def main(argv=None):
             print(f"{name:40s} {label:>10s} {T * H * W / best[label] / 1e6:7.1f} {best['1'] / best[label]:7.2f}x "
                   f"{cpu[label] / T * 1e3:12.2f} {os.getloadavg()[0]:5.1f} {before}", flush=True)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":

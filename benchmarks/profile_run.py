@@ -24,6 +24,7 @@ import argparse  # noqa: E402
 import collections  # noqa: E402
 import contextlib  # noqa: E402
 import functools  # noqa: E402
+import shutil  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import threading  # noqa: E402
@@ -125,6 +126,7 @@ def main(argv=None):
     print(f"  {'wall':44s}" + "".join(f"{best[lb][0] / T * 1e3:18.3f}" for lb in best))
     print(f"  {'cores used (CPU / wall)':44s}" + "".join(f"{best[lb][1] / best[lb][0]:18.2f}" for lb in best))
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
+    shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":
