@@ -8,6 +8,8 @@ deflates every piece in a thread pool at once (zlib releases the GIL), the way `
   ends it on a byte boundary, not marked final), so the pieces of a member, concatenated in order
   and followed by one empty final block, are one valid deflate stream (no back-reference crosses
   a piece: each is deflated without the previous piece's window, a few bytes lost per MiB);
+- with ``threads=0`` every piece is deflated at once in the caller's thread instead (no pool, no
+  helper thread: one core, e.g. ``emdfx run --jobs 1``), the same pieces and the same bytes;
 - each piece's CRC-32 is computed in its thread and the member's CRC-32 is combined from them
   (:func:`crc32_combine`, zlib's method);
 - the compressed pieces go to a spool file per member as they complete (in order), so memory
@@ -33,7 +35,7 @@ import time
 import zlib
 from concurrent.futures import ThreadPoolExecutor
 
-__all__ = ["DeflateZip", "crc32_combine", "deflate_piece", "PIECE_BYTES"]
+__all__ = ["DeflateZip", "crc32_combine", "deflate_piece", "PIECE_BYTES", "STRATEGY"]
 
 #: Bytes of a member's data deflated as one piece (one thread's task).
 PIECE_BYTES = 1 << 22
@@ -41,9 +43,20 @@ _FINAL_BLOCK = b"\x03\x00"  # an empty fixed-Huffman block marked final
 _U32 = 0xFFFFFFFF
 
 
+#: zlib's strategy: run-length matches only (distance 1) and Huffman-coded literals. On the
+#: arrays ``emdfx run`` saves it is 1.2-3.2x faster than the default strategy at level 1, and
+#: the files are about as large: the ESTMD output (float32, 98 % zeros) 537 against 458 MB/s,
+#: 1.10 against 1.67 MB for 96 frames of 480x270; the golden ``lmc`` 129 against 40 MB/s, 0.851
+#: against 0.854 of its size; ``photoreceptor`` 88 against 36 MB/s, 0.790 against 0.762; the
+#: pixelEMD's ``c`` 653 against 654 MB/s (session 9, one core, load 5). Float words rarely
+#: repeat at longer distances, so the hash search of the default strategy seldom pays.
+STRATEGY = zlib.Z_RLE
+
+
 def deflate_piece(data, level):
-    """``(compressed, crc32, length)`` of one piece: raw deflate, sync-flushed, not final."""
-    c = zlib.compressobj(level, zlib.DEFLATED, -15)
+    """``(compressed, crc32, length)`` of one piece: raw deflate (:data:`STRATEGY`), sync-flushed,
+    not final."""
+    c = zlib.compressobj(level, zlib.DEFLATED, -15, 8, STRATEGY)
     return c.compress(data) + c.flush(zlib.Z_SYNC_FLUSH), zlib.crc32(data), len(data)
 
 
@@ -103,7 +116,8 @@ class DeflateZip:
     folder : str
         Where the spool files go (one per member; removed by :meth:`close`).
     threads : int
-        Deflating threads (at least 1; they run beside the caller's own work).
+        Deflating threads (they run beside the caller's own work); 0 deflates each piece in
+        :meth:`add`, in the caller's thread (the same archive, byte for byte).
     level : int
         zlib compression level.
     piece : int
@@ -112,9 +126,9 @@ class DeflateZip:
 
     def __init__(self, folder, threads=1, level=1, piece=PIECE_BYTES):
         self.level, self.piece = int(level), int(piece)
-        self.threads = max(1, int(threads))
+        self.threads = max(0, int(threads))
         self._dir = tempfile.mkdtemp(prefix=".deflate.", dir=folder)
-        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="deflate")
+        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="deflate") if self.threads else None
         self._members = {}
         self._in_flight = collections.deque()   # (member, future), oldest first
 
@@ -124,6 +138,10 @@ class DeflateZip:
         if member is None:
             member = self._members[name] = _Member(open(os.path.join(self._dir, f"{len(self._members)}.z"), "wb"))
         view = memoryview(data).cast("B")
+        if self._pool is None:  # inline: the caller's thread deflates, nothing kept in flight
+            for start in range(0, len(view), self.piece):
+                self._spool(member, *deflate_piece(view[start:start + self.piece], self.level))
+            return
         for start in range(0, len(view), self.piece):
             fut = self._pool.submit(deflate_piece, view[start:start + self.piece], self.level)
             member.pending.append(fut)
@@ -137,12 +155,16 @@ class DeflateZip:
     def _drain(self, member, wait):
         """Spool the member's completed pieces, in order (``wait``: at least the oldest one)."""
         while member.pending and (wait or member.pending[0].done()):
-            data, crc, n = member.pending.popleft().result()
-            member.spool.write(data)
-            member.crc = crc32_combine(member.crc, crc, n)
-            member.size += n
-            member.compressed += len(data)
+            self._spool(member, *member.pending.popleft().result())
             wait = False
+
+    @staticmethod
+    def _spool(member, data, crc, n):
+        """Append one deflated piece to the member's spool, its CRC-32 and sizes to the member's."""
+        member.spool.write(data)
+        member.crc = crc32_combine(member.crc, crc, n)
+        member.size += n
+        member.compressed += len(data)
 
     def write(self, fh, names, heads=None):
         """Write the archive of members ``names`` (in that order) to the binary file ``fh``.
@@ -198,7 +220,8 @@ class DeflateZip:
 
     def close(self):
         """Stop the threads and remove the spool files."""
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
         for member in self._members.values():
             member.spool.close()
         shutil.rmtree(self._dir, ignore_errors=True)
