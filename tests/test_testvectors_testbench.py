@@ -54,8 +54,10 @@ def test_no_overflow_port_and_verilog_2005():
     assert ".overflow(" not in tb and "parameter CHECK_OVERFLOW = 0;" in tb
     plain = preprocess(tb, set())     # Icarus and other Verilog-2005 simulators
     assert "$fatal" not in plain and tb.count("$fatal") == 1 and "$fatal" in preprocess(tb, {"VERILATOR"})
+    code = re.sub(r'"(?:[^"\\]|\\.)*"', '""', tb)   # string literals out (the $c loader's C++ is one)
+    assert code.count("$c32(") == 2
     for keyword in ("logic ", "always_ff", "always_comb", "int ", "import"):
-        assert keyword not in tb
+        assert keyword not in code
 
 
 def test_clock_from_always_block_or_from_the_verilator_main():
@@ -74,10 +76,16 @@ def test_clock_from_always_block_or_from_the_verilator_main():
 def test_binary_fast_load_only_under_verilator_with_hex_fallback():
     tb = make(n_in=10, n_out=8)   # 10-bit stimulus words: 2 bytes each; 18-bit expected words: 3 bytes
     plain, veril = preprocess(tb, set()), preprocess(tb, {"VERILATOR"})
-    assert '$fopen("stimulus.bin", "rb")' in veril and '$fopen("expected.bin", "rb")' in veril
-    assert "$fread" in veril and "$fread" not in plain and ".bin" not in plain
+    fread = preprocess(tb, {"VERILATOR", "EMDFX_FREAD"})
+    # Verilator: run_verilator.sh's C++ loader through $c, with the number of words, their width
+    # and their bytes; with EMDFX_FREAD (BIN_LOAD=fread) the testbench's own $fread.
+    assert 'emdfx_load_bin(\\"stimulus.bin\\", &m[0], (int)sizeof(m[0]), 10UL, 10, 2)' in veril
+    assert 'emdfx_load_bin(\\"expected.bin\\", &m[0], (int)sizeof(m[0]), 8UL, 18, 3)' in veril
+    assert "$fread" not in veril and "$c32(" not in fread
+    assert '$fopen("stimulus.bin", "rb")' in fread and '$fopen("expected.bin", "rb")' in fread
+    assert "$fread" in fread and "$fread" not in plain and ".bin" not in plain and "$c" not in plain
     # The .hex is read whenever the .bin did not deliver exactly N words (absent, short, Icarus).
-    for text in (plain, veril):
+    for text in (plain, veril, fread):
         assert 'if (got_in != N_IN * ((IN_BITS + 7) / 8)) $readmemh("stimulus.hex", stim);' in text
         assert 'if (got_out != N_OUT * ((OUT_BITS + 7) / 8)) $readmemh("expected.hex", expect_mem);' in text
 

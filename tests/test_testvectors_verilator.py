@@ -75,6 +75,32 @@ def test_binary_image_is_what_the_testbench_reads(built, tmp_path):
     assert not run_verilator(folder).passed
 
 
+def test_the_loader_reads_every_byte_of_wide_words(built, tmp_path):
+    # The pixelEMD's expected words are 82 bits (11 bytes, two 32-bit words and a third of 18 bits
+    # in Verilator): the first beat's tuser, bit 80, is in the first byte of the image. Flipped
+    # in the .bin alone, the run fails at that beat: the loader put the top byte where it belongs.
+    folder = shutil.copytree(built["pixel-emd"][0], tmp_path / "wide", copy_function=shutil.copy2)
+    raw = bytearray((folder / "expected.bin").read_bytes())
+    assert len(raw) == len(export.read_hex(folder / "expected.hex")) * 11
+    raw[0] ^= 0x01
+    (folder / "expected.bin").write_bytes(bytes(raw))
+    run = run_verilator(folder)
+    assert not run.passed and run.mismatches == 1 and run.locations == [(0, 0, 0)], run.output[-2000:]
+
+
+def test_fread_of_the_testbench_before_the_loader_gives_the_same_run(built, tmp_path, monkeypatch):
+    # BIN_LOAD=fread (the testbench's $fread, bench_cosim.py's "before"): same beats, same cycles.
+    for pipeline in ("pixel-emd", "estmd"):
+        folder, plain = built[pipeline]
+        copy = shutil.copytree(folder, tmp_path / pipeline, copy_function=shutil.copy2)
+        shutil.rmtree(copy / "obj_dir")
+        monkeypatch.setenv("BIN_LOAD", "fread")
+        run = run_verilator(copy)
+        monkeypatch.delenv("BIN_LOAD")
+        assert "+define+EMDFX_FREAD" in (copy / "obj_dir" / "Vtb__verFiles.dat").read_text()
+        assert run.passed and _cycles(run) == _cycles(plain), run.output[-2000:]
+
+
 def test_wrong_expected_value_fails_at_its_location(built, tmp_path):
     folder = shutil.copytree(built["pixel-emd"][0], tmp_path / "bad")
     path = folder / "expected.hex"

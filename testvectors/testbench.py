@@ -15,10 +15,13 @@ testbench's input port ``aclk`` (``module tb(input wire aclk)``), toggled by the
 ``--timing``: a ``#5`` delay there costs a coroutine resume and heap traffic every half period
 (the ESTMD at 480x270x8: 0.54 s of CPU built with ``--timing``, 0.45 s without).
 
-Under Verilator it first tries ``$fread`` of ``stimulus.bin`` / ``expected.bin`` (the same words
-raw, :func:`testvectors.export.bin_bytes`; about 10x faster to load than ``$readmemh``) and reads
-the ``.hex`` file when the ``.bin`` is absent or does not hold exactly ``N`` words; other
-simulators always read the ``.hex`` files.
+Under Verilator it first loads ``stimulus.bin`` / ``expected.bin`` (the same words raw,
+:func:`testvectors.export.bin_bytes`) with ``emdfx_load_bin()``, a C++ function of
+``run_verilator.sh``'s main called through ``$c`` (:data:`BIN_LOAD`; with ``EMDFX_FREAD`` defined,
+``BIN_LOAD=fread`` in the script, with ``$fread`` as before issue #18: about 10x faster than
+``$readmemh``, and an ESTMD start-up of 503 M instructions at 480x270x8 against 199 M with the
+loader), and reads the ``.hex`` file when the ``.bin`` is
+absent or does not hold exactly ``N`` words; other simulators always read the ``.hex`` files.
 
 Parameters (defaults from the export) can be overridden at run time with plusargs
 ``+seed=N +stall_in=N +stall_out=N +timeout=N`` (integers; stalls in 1/65536).
@@ -97,8 +100,7 @@ module tb;
 `ifdef VERILATOR
     // Fast path: the raw .bin images (same words) load about 10x faster than $readmemh;
     // run_verilator.sh deletes a .bin older than its .hex, so an edited .hex always wins.
-    fd = $fopen("stimulus.bin", "rb");
-    if (fd != 0) begin got_in = $fread(stim, fd); $fclose(fd); end{bin_loads}
+{stim_load}{bin_loads}
 `endif
     if (got_in != N_IN * ((IN_BITS + 7) / 8)) $readmemh("stimulus.hex", stim);{hex_loads}
     seed = SEED; stall_in = STALL_IN; stall_out = STALL_OUT; timeout = TIMEOUT;
@@ -150,6 +152,30 @@ module tb;
   end
 endmodule
 """
+
+# Under Verilator a .bin image is read by emdfx_load_bin() of run_verilator.sh's C++ main
+# (testvectors.verilator, compiled with the per-cycle code's optimisation), called through $c: one
+# fread of the file, then the big-endian words ($fread's byte order) copied into the memory.
+# $fread itself takes every byte through getc and a bit-insert (about 80 instructions a byte:
+# 430 M instructions, 5 % of an ESTMD run at 480x270x8, 13 % of a pixelEMD run). Like $fread it
+# returns the bytes read, so the size check that falls back to $readmemh is the same.
+BIN_LOAD = ('''    {got} = $c32("[&]() -> int {{ extern int emdfx_load_bin(const char*, void*, int, unsigned long, int, int);",
+                 " auto& m = ", {mem}, "; return emdfx_load_bin(\\"{file}\\", &m[0], (int)sizeof(m[0]), {n}UL, {bits}, {nbytes}); }}()");''')
+
+
+BIN_FREAD = ('''    fd = $fopen("{file}", "rb");
+    if (fd != 0) begin {got} = $fread({mem}, fd); $fclose(fd); end''')
+
+
+def _bin_load(got, mem, file, n, bits):
+    """Lines of tb.v that load ``file`` into ``mem`` (``n`` words of ``bits``) under Verilator.
+
+    ``EMDFX_FREAD`` defined (``run_verilator.sh`` with ``BIN_LOAD=fread``): ``$fread``, the
+    testbench before issue #18, for ``benchmarks/bench_cosim.py``'s ``before``.
+    """
+    return ("`ifdef EMDFX_FREAD\n" + BIN_FREAD.format(got=got, mem=mem, file=file) + "\n`else\n"
+            + BIN_LOAD.format(got=got, mem=mem, file=file, n=n, bits=bits, nbytes=(bits + 7) // 8) + "\n`endif")
+
 
 STREAM_PARAMS = r"""  parameter N_OUT{S} = {n_out};
   parameter OUT_BITS{S} = {out_bits};        // expected word
@@ -271,8 +297,8 @@ def render_testbench(*, dut, pipeline, n_in, in_packing, seed=1, stall=0.0, time
                               + (f",\n    .{o['overflow']}(overflow{S})" if ob else ""))
         parts["got"].append(f", got_out{S}")
         parts["got0"].append(f" got_out{S} = 0;")
-        parts["bins"].append(f'\n    fd = $fopen("expected{S}.bin", "rb");\n'
-                             f"    if (fd != 0) begin got_out{S} = $fread(expect_mem{S}, fd); $fclose(fd); end")
+        parts["bins"].append("\n" + _bin_load(f"got_out{S}", f"expect_mem{S}", f"expected{S}.bin", o["n_out"],
+                                               o["packing"].word_bits))
         parts["hexes"].append(f"\n    if (got_out{S} != N_OUT{S} * ((OUT_BITS{S} + 7) / 8)) "
                               f'$readmemh("expected{S}.hex", expect_mem{S});')
         parts["lfsr"].append(f"\n    lfsr_out{S} = xorshift(lfsr_in ^ 32'h{_lfsr_constant(k):08X});\n"
@@ -297,6 +323,7 @@ def render_testbench(*, dut, pipeline, n_in, in_packing, seed=1, stall=0.0, time
     return TEMPLATE.format(
         dut=dut, pipeline=pipeline, n_in=n_in, summary=summary, in_bits=in_packing.word_bits,
         tdata_in=in_packing.tdata_bits, seed=seed, stall_in=p16, stall_out=p16, timeout=timeout, drain=drain,
+        stim_load=_bin_load("got_in", "stim", "stimulus.bin", n_in, in_packing.word_bits),
         stream_params="".join(parts["params"]), stream_wires="".join(parts["wires"]), store_models=models,
         stream_ports="".join(parts["ports"]), store_ports=ports, got_outs="".join(parts["got"]),
         got_out_zero="".join(parts["got0"]), bin_loads="".join(parts["bins"]), hex_loads="".join(parts["hexes"]),

@@ -41,10 +41,15 @@ interleaved):
   starts a thread pool even for a single-threaded model; once a second thread exists glibc locks
   every ``getc``, and ``$fread`` of the ``.bin`` images (8 MB byte by byte) took about 0.15 s
   instead of 0.03 s (``--binary``'s own main sets one thread too).
-* the testbench ``$fread`` s the ``.bin`` images itself. Copying them into the memories from
-  the C++ main instead (tried for issue #18) gave 1.02-1.06x (pixelEMD) and 0.96-0.97x (ESTMD:
-  the ``public_flat`` memories it needs put ``s_word`` into Verilator's input-combinational
-  region, run at both clock edges), within the noise of the shared machine, so it was left out.
+* the ``.bin`` images are loaded by ``emdfx_load_bin()``, a function of the main that
+  ``tb.v``'s ``initial`` block calls through ``$c`` (:mod:`testvectors.testbench`): one
+  ``fread`` of the file, then the big-endian words copied into the memory, at ``OPT_FAST``.
+  ``$fread`` took every byte through ``getc`` and a bit-insert: 430 M of the ESTMD's 503 M
+  start-up instructions at 480x270x8 (5 % of the run), 13 % of a pixelEMD run; with the loader
+  the start-up is 199 M (callgrind). ``BIN_LOAD=fread`` builds the testbench's own ``$fread``.
+  (Copying the images into ``public_flat`` memories from the main instead, tried earlier for
+  issue #18, put ``s_word`` into Verilator's input-combinational region, run at both clock edges:
+  0.96-1.06x. ``$c`` needs no public memory, so the per-cycle code is unchanged.)
 * ``-O2 --x-assign fast --x-initial fast``: Verilator's own optimisations (``-O3``: 1.00-1.05x;
   ``-fno-dfg`` 0.93x; ``-fno-table`` 1.00x).
 * ``OPT_FAST=-O2``: the per-cycle model code, where 88-90% of the run goes (one function,
@@ -54,12 +59,19 @@ interleaved):
   ``-O3 -march=native`` 1.02-1.10x; gcc profile-guided optimisation (``-fprofile-generate``, a
   training run, ``-fprofile-use``) 0.96x; clang 14 0.96x; ``-fno-pie -no-pie`` 0.97x;
   ``-fno-tree-slp-vectorize`` 25% slower.
+* not ``-CFLAGS -flto -LDFLAGS -flto`` (link-time optimisation, ``bench_cosim.py``'s ``lto``):
+  1-2 % fewer instructions per cycle (callgrind), within the noise in time.
 * ``OPT_SLOW=-O0``: code run once (constructors and ``initial`` blocks; measured when the frame
   stores still had 130k-statement initialisers): a few seconds less to build.
 * ``OPT_GLOBAL=-O2``: the Verilator runtime (``verilated.cpp``: ``$fread``, per-``eval``
   bookkeeping) instead of its default ``-Os``: about 2% of the run, at the edge of the noise.
 * not ``--threads 2``: on the two shared cores (load 10-12) a threaded run took 30-180x the CPU
-  time of a single-threaded one (its workers spin while the other core is busy).
+  time of a single-threaded one (its workers spin while the other core is busy). Issue #18, ninth
+  session (load 7-10, the other jobs at nice 19): still stopped after 30 s wall, against 0.4-1.0 s
+  single-threaded, on ``dut.v`` and on the netlist alike; 20,000 cycles of the pixelEMD took 33 s
+  wall (19.6 s of spinning, 1 ms a cycle: Verilator's worker hands over up to four times a cycle,
+  and a plain two-thread ping-pong took 50 us a round trip on this machine at that load, where an
+  idle pair of cores takes well under 1 us). Threads need two idle cores.
 * a C++ testbench driving the DUT's ports directly (``dut.v`` as the top, no ``tb.v``) was 2x
   slower: with ``m_axis_tready`` a top-level input, the pipeline enable and everything it gates
   become input-dependent logic that Verilator evaluates in the ``ico`` region of every ``eval()``
@@ -91,7 +103,8 @@ SCRIPT = r"""#!/bin/sh
 # BUILD_ONLY=1 builds without running. Opt-in build settings (delete obj_dir after changing them):
 # OPT_FAST (default -O2) the C++ optimisation of the per-cycle model code, e.g. "-O3 -march=native"
 # (machine-specific: such a binary may not run elsewhere); THREADS (default 1) Verilator --threads;
-# VERILATOR_FLAGS extra Verilator options. NETLIST: what is simulated; by default dut_sim.v (the
+# VERILATOR_FLAGS extra Verilator options; BIN_LOAD=fread: tb.v loads the .bin images with its own
+# $fread instead of emdfx_load_bin() below (the testbench before issue #18). NETLIST: what is simulated; by default dut_sim.v (the
 # Yosys-optimised simulation netlist of dut.v, testvectors/sim_netlist.py) when present and made
 # from this dut.v (its first line holds dut.v's sha256), else dut.v; NETLIST=dut always dut.v.
 set -e
@@ -124,9 +137,53 @@ if [ ! -x obj_dir/Vtb ] || [ tb.v -nt obj_dir/Vtb ] || [ "$DUT" -nt obj_dir/Vtb 
   # Under Verilator tb.v takes its clock as an input (no --timing, no coroutine per half period):
   # this main toggles it every 5 ns until $finish.
   cat > obj_dir/tb_main.cpp <<'CPP'
+#include <cstdint>
+#include <cstdio>
 #include <memory>
+#include <string>
 #include "verilated.h"
 #include "Vtb.h"
+// tb.v's loader of a .bin image ($c): n words of `bits`, `nbytes` big-endian bytes each ($fread's
+// order), into a memory of n elements of `elem` bytes (Verilator's CData/SData/IData/QData, or
+// VlWide: 32-bit words, least significant first; this little-endian host: its bytes are the
+// value's, least significant first). Returns the bytes read (tb.v falls back to
+// $readmemh unless that is n * nbytes), as $fread does.
+template <typename T>
+static void emdfx_words(const unsigned char* src, T* dst, unsigned long n, int nbytes, uint64_t mask) {
+    for (unsigned long i = 0; i < n; ++i, src += nbytes) {
+        uint64_t w = 0;
+        for (int k = 0; k < nbytes; ++k) w = (w << 8) | src[k];
+        dst[i] = static_cast<T>(w & mask);
+    }
+}
+int emdfx_load_bin(const char* path, void* mem, int elem, unsigned long n, int bits, int nbytes) {
+    std::FILE* f = std::fopen(path, "rb");
+    if (!f) return 0;
+    std::string buf(n * nbytes, '\0');
+    const size_t got = std::fread(&buf[0], 1, buf.size(), f);
+    std::fclose(f);
+    if (got != buf.size()) return static_cast<int>(got);
+    const unsigned char* src = reinterpret_cast<const unsigned char*>(buf.data());
+    const uint64_t mask = bits >= 64 ? ~uint64_t{0} : (uint64_t{1} << bits) - 1;
+    switch (elem) {
+    case 1: emdfx_words(src, static_cast<uint8_t*>(mem), n, nbytes, mask); break;
+    case 2: emdfx_words(src, static_cast<uint16_t*>(mem), n, nbytes, mask); break;
+    case 4: emdfx_words(src, static_cast<uint32_t*>(mem), n, nbytes, mask); break;
+    case 8: emdfx_words(src, static_cast<uint64_t*>(mem), n, nbytes, mask); break;
+    default: {  // VlWide: elem / 4 32-bit words, least significant first (little-endian bytes here)
+        uint32_t* dst = static_cast<uint32_t*>(mem);
+        const int words = elem / 4;
+        const uint32_t top = bits % 32 ? (uint32_t{1} << (bits % 32)) - 1 : ~uint32_t{0};
+        for (unsigned long i = 0; i < n; ++i, src += nbytes, dst += words) {
+            for (int j = 0; j < words; ++j) dst[j] = 0;
+            unsigned char* d = reinterpret_cast<unsigned char*>(dst);
+            for (int k = 0; k < nbytes; ++k) d[k] = src[nbytes - 1 - k];
+            dst[(bits - 1) / 32] &= top;
+        }
+    }
+    }
+    return static_cast<int>(got);
+}
 #ifndef TB_THREADS
 #define TB_THREADS 1
 #endif
@@ -153,6 +210,7 @@ int main(int argc, char** argv) {
 CPP
   EXTRA=""
   if [ "$THREADS" -gt 1 ]; then EXTRA="--threads $THREADS -CFLAGS -DTB_THREADS=$THREADS"; fi
+  if [ "$BIN_LOAD" = fread ]; then EXTRA="$EXTRA +define+EMDFX_FREAD"; fi
   # shellcheck disable=SC2086
   "$VERILATOR" --cc --exe --build -O2 --x-assign fast --x-initial fast -Wno-fatal -Wno-lint -Wno-style \
     -j "$JOBS" --top-module tb --Mdir obj_dir -o Vtb $EXTRA $VERILATOR_FLAGS \
