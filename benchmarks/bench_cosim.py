@@ -10,32 +10,46 @@ rate of the whole run (process start-up, vector load, simulation; CPU time), the
 alone (the same binary with ``+timeout=1``: it loads, resets, stops at the first counted cycle),
 and the ratio to ``before`` measured in the same run.
 
-Configurations (``--configs``, comma-separated; default ``before,sim``, ``all`` for every one):
+Configurations (``--configs``, comma-separated; default ``before,dut,sim``, ``all`` for every one):
 
     before        the build of the figures before issue #18: ``dut.v`` itself (``NETLIST=dut``),
                   the script's flags, the testbench's own ``$fread`` of the ``.bin`` images
+                  (``BIN_LOAD=fread``)
+    dut           ``dut.v`` with the testbench's C++ loader of the ``.bin`` images (``$c``)
     sim           as ``run_verilator(folder, netlist="sim")`` does it: the simulation
                   netlist ``dut_sim.v`` (:mod:`testvectors.sim_netlist`, written first; its Yosys
                   CPU time is the ``netlist`` column, apart from the build) with the script's flags
+                  and the C++ loader: the best portable configuration, the one ``--target`` checks
+    sim-fread     the netlist with ``$fread`` (the loader's share)
+    lto           the netlist with link-time optimisation (``-CFLAGS -flto -LDFLAGS -flto``)
     sim-wreduce   the same from the earlier pass list with ``wreduce``
                   (:data:`testvectors.sim_netlist.WREDUCE_PASSES`, narrower registers; not proven)
     o3            the same with OPT_FAST=-O3 (portable)
     o3-native     the same with OPT_FAST="-O3 -march=native" (machine-specific, opt-in)
     verilator-O3  the same with VERILATOR_FLAGS=-O3
-    threads-2     THREADS=2 (Verilator --threads 2; run once, stopped after ``--thread-limit`` s)
+    threads-2     THREADS=2 (Verilator --threads 2) on the netlist; threads-2-dut the same on dut.v.
+                  Runs interleaved like the others; a run past ``--thread-limit`` s wall stops the
+                  configuration. Threaded runs are compared by wall time (two cores), the others by CPU.
 
-Target (issue #18): ``sim`` >= ``--target`` (2.0) times ``before`` for every pipeline; exit
-status 1 below it (``--target 0`` only reports).
+Target (issue #18): ``sim``, the best portable configuration, >= ``--target`` (2.0) times
+``before`` for every pipeline; exit status 1 below it (``--target 0`` only reports).
 
     python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--configs LIST]
 
-Measured (2-core machine shared with four other jobs, load 12-14, 480x270x8, best of 5
-interleaved runs; docs/hardware.md): see docs/hardware.md "Co-simulation speed" for the table.
-The 2x target is not reached (exit status 1).
+    python benchmarks/bench_cosim.py --instructions 20000   # also instructions per cycle (callgrind)
+
+``--instructions CYCLES`` also counts, with valgrind's callgrind, the instructions of one simulated
+cycle and of the start-up of each single-threaded binary (steady where CPU times of the shared
+machine are not; blind to compiler flags that run the same instructions faster).
+
+Measured (2-core machine shared with other jobs, load 6-10, 480x270x8, best of 5 interleaved
+runs; docs/hardware.md "Co-simulation speed", ninth session): ``sim`` 1.62x (pixelEMD) and 1.28x
+(ESTMD) in CPU time, 1.26x and 1.21x in instructions. The 2x target is not reached (exit status 1).
 """
 
 import argparse
 import os
+import re
 import resource
 import shutil
 import subprocess
@@ -52,13 +66,17 @@ TARGET_RATIO = 2.0   # issue #18: twice the co-simulation Mpx/s of before, each 
 JOBS = 1             # compile jobs per build (the machine is shared; the build CPU time is what is compared)
 
 CONFIGS = {
-    "before": {"NETLIST": "dut"},
+    "before": {"NETLIST": "dut", "BIN_LOAD": "fread"},
+    "dut": {"NETLIST": "dut"},
     "sim": {},
+    "sim-fread": {"BIN_LOAD": "fread"},
+    "lto": {"VERILATOR_FLAGS": "-CFLAGS -flto -LDFLAGS -flto"},
     "sim-wreduce": {"_passes": WREDUCE_PASSES},
     "o3": {"OPT_FAST": "-O3"},
     "o3-native": {"OPT_FAST": "-O3 -march=native"},
     "verilator-O3": {"VERILATOR_FLAGS": "-O3"},
     "threads-2": {"THREADS": "2"},
+    "threads-2-dut": {"NETLIST": "dut", "THREADS": "2"},
 }
 
 
@@ -76,6 +94,32 @@ def timed(cmd, cwd, env=None, timeout=None, check=True):
     if check and (p.returncode != 0 or "PASS" not in p.stdout):
         raise SystemExit(f"{' '.join(cmd)} in {cwd} failed:\n{p.stdout[-2000:]}")
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def instructions(folder, cycles):
+    """(per-cycle, start-up and load) instructions of ``folder``'s binary from two ``callgrind`` runs.
+
+    The runs stop at ``+timeout=cycles`` and ``+timeout=2*cycles`` (failing, which is fine: the
+    count is what is wanted); the difference over ``cycles`` is the instructions of one simulated
+    cycle, both ``eval()`` calls and the testbench included, and the rest of the first run is the
+    start-up and vector load. Instruction counts do not depend on the load of the machine, so
+    they compare configurations that differ in generated code (netlist, Verilator options) where
+    the CPU times of a shared machine are noisy; they say nothing about compiler flags that change
+    how fast the same instructions run.
+    """
+    counts = []
+    for n in (cycles, 2 * cycles):
+        p = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", "./obj_dir/Vtb",
+                            f"+timeout={n}"], cwd=folder, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        m = re.search(r"Collected : (\d+)", p.stderr)
+        if m is None:
+            raise SystemExit(f"callgrind in {folder} failed:\n{p.stderr[-2000:]}")
+        counts.append(int(m.group(1)))
+    per_cycle = (counts[1] - counts[0]) / cycles
+    full = subprocess.run(["./obj_dir/Vtb"], cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    run_cycles = int(re.search(r"in (\d+) cycles", full.stdout).group(1))
+    start = counts[0] - per_cycle * cycles
+    return per_cycle, start, per_cycle * run_cycles + start
 
 
 def build(folder, settings):
@@ -119,35 +163,59 @@ def bench_pipeline(name, frames, configs, args):
             progress(f"{name}: building {c} ({shown or 'as exported'})")
             builds[c] = build(folders[c], CONFIGS[c])
             progress(f"{name}: build {c} {builds[c][0]:.1f} s wall, {builds[c][1]:.1f} s CPU")
-        run, load = {c: None for c in configs}, {c: None for c in configs}
-        steady = [c for c in configs if not CONFIGS[c].get("THREADS")]
+        run, wall, load = {c: None for c in configs}, {c: None for c in configs}, {c: None for c in configs}
+        stopped = set()
         for k in range(args.repeat):
             progress(f"{name}: runs {k + 1}/{args.repeat}")
-            for c in steady:
-                r = timed(["./obj_dir/Vtb"], folders[c])
+            for c in configs:
+                if c in stopped:
+                    continue
+                threaded = bool(CONFIGS[c].get("THREADS"))
+                r = timed(["./obj_dir/Vtb"], folders[c], timeout=args.thread_limit if threaded else None)
+                if r is None:
+                    progress(f"{name}: {c} stopped after {args.thread_limit:g} s wall")
+                    stopped.add(c)
+                    run[c] = wall[c] = None
+                    continue
+                wall[c] = r[0] if wall[c] is None else min(wall[c], r[0])
                 run[c] = r[1] if run[c] is None else min(run[c], r[1])
                 lo = timed(["./obj_dir/Vtb", "+timeout=1"], folders[c], check=False)
                 load[c] = lo[1] if load[c] is None else min(load[c], lo[1])
-        for c in configs:
-            if c not in steady:
-                progress(f"{name}: one {c} run (stopped after {args.thread_limit:g} s)")
-                r = timed(["./obj_dir/Vtb"], folders[c], timeout=args.thread_limit)
-                run[c] = None if r is None else r[1]
-        rows = [(c, *builds[c], run[c], load[c], netlist_cpu[c]) for c in configs]
-    ref = run.get("before")
+        counted = {}
+        if args.instructions:
+            for c in configs:
+                if not CONFIGS[c].get("THREADS"):
+                    progress(f"{name}: callgrind {c}")
+                    counted[c] = instructions(folders[c], args.instructions)
+        rows = [(c, *builds[c], run[c], load[c], netlist_cpu[c], wall[c]) for c in configs]
+    ref, ref_wall = run.get("before"), wall.get("before")
     print(f"\n{name} {frames.shape[2]}x{frames.shape[1]}x{frames.shape[0]} ({px} input pixels), "
-          f"CPU seconds, best of {args.repeat}:")
-    print(f"  (load average {os.getloadavg()[0]:.1f}; netlist: Yosys CPU seconds of {SIM_FILE}, 0 for dut.v)")
+          f"best of {args.repeat}:")
+    print(f"  (load average {os.getloadavg()[0]:.1f}; netlist: Yosys CPU seconds of {SIM_FILE}, 0 for dut.v; "
+          "Mpx/s and 'vs before' from CPU time, from wall time for threaded runs)")
     print(f"  {'configuration':14s} {'netlist':>8s} {'build wall':>10s} {'build cpu':>9s} {'run cpu':>8s} "
-          f"{'Mpx/s':>6s} {'load+start':>10s} {'vs before':>9s}")
-    for c, bw, bc, rc, lc, nc in rows:
+          f"{'run wall':>8s} {'Mpx/s':>6s} {'load+start':>10s} {'vs before':>9s}")
+    for c, bw, bc, rc, lc, nc, rw in rows:
         if rc is None:
             print(f"  {c:14s} {nc:7.1f}s {bw:9.1f}s {bc:8.1f}s "
                   f"{'>' + format(args.thread_limit, 'g') + ' s wall (stopped)':>35s}")
             continue
-        ratio = f"{ref / rc:8.2f}x" if ref else ""
+        threaded = bool(CONFIGS[c].get("THREADS"))
+        t, t_ref = (rw, ref_wall) if threaded else (rc, ref)
+        ratio = f"{t_ref / t:8.2f}x" if t_ref else ""
         lcs = f"{lc:9.3f}s" if lc is not None else ""
-        print(f"  {c:14s} {nc:7.1f}s {bw:9.1f}s {bc:8.1f}s {rc:7.3f}s {px / rc / 1e6:6.2f} {lcs:>10s} {ratio:>9s}")
+        print(f"  {c:14s} {nc:7.1f}s {bw:9.1f}s {bc:8.1f}s {rc:7.3f}s {rw:7.3f}s {px / t / 1e6:6.2f} {lcs:>10s} "
+              f"{ratio:>9s}")
+    if counted:
+        ref_i = counted.get("before", (None, None, None))[0]
+        print(f"  instructions (callgrind, +timeout={args.instructions} and {2 * args.instructions}; "
+              "independent of the load):")
+        ref_run = counted.get("before", (None, None, None))[2]
+        for c, (per, start, whole) in counted.items():
+            ratio = f"{ref_i / per:6.2f}x" if ref_i else ""
+            whole_ratio = f"{ref_run / whole:6.2f}x" if ref_run else ""
+            print(f"  {c:14s} {per:8.0f} per cycle {ratio:>7s} {start / 1e6:7.0f} M start+load "
+                  f"{whole / 1e9:7.2f} G whole run {whole_ratio:>7s} (vs before)")
     return rows
 
 
@@ -159,8 +227,11 @@ def main():
     ap.add_argument("--pipeline", default="all", choices=("all", *pipelines.NAMES))
     ap.add_argument("--stall", type=float, default=0.0)
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--configs", default="before,sim",
-                    help=f"comma-separated from {', '.join(CONFIGS)}, or all (default before,sim)")
+    ap.add_argument("--instructions", type=int, default=0, metavar="CYCLES",
+                    help="also count instructions per simulated cycle with valgrind's callgrind "
+                         "(runs of CYCLES and 2*CYCLES cycles; 0: off, the default)")
+    ap.add_argument("--configs", default="before,dut,sim",
+                    help=f"comma-separated from {', '.join(CONFIGS)}, or all (default before,dut,sim)")
     ap.add_argument("--thread-limit", type=float, default=60.0, metavar="S",
                     help="wall seconds after which a threaded run is stopped (default 60)")
     ap.add_argument("--target", type=float, default=TARGET_RATIO, metavar="RATIO",
