@@ -44,7 +44,7 @@ machine are not; blind to compiler flags that run the same instructions faster).
 
 Measured (2-core machine shared with other jobs, load 6-10, 480x270x8, best of 5 interleaved
 runs; docs/hardware.md "Co-simulation speed", ninth session): ``sim`` 1.62x (pixelEMD) and 1.28x
-(ESTMD) in CPU time, 1.26x and 1.21x in instructions. The 2x target is not reached (exit status 1).
+(ESTMD) in CPU time, 1.27x and 1.21x in instructions. The 2x target is not reached (exit status 1).
 """
 
 import argparse
