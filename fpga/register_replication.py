@@ -17,9 +17,14 @@ flip-flop's own next-state logic (the combinational cells between flip-flops tha
 ``DI`` or ``CE``: ``step`` depends on ``step``) come first, on the original alone: that copy
 then sits next to the logic, which otherwise reached it from a copy placed among a stage's
 registers and back (measured on the ESTMD 16x12 on an ECP5-25k, seed 2: 6.90 ns, 5.67 of it
-routing, ``step`` -> three LUTs -> a copy of ``step``). Every copy holds the same value in every
-cycle: the circuit is the same clock for clock. Top-level output ports stay on the original.
-The exported Verilog is untouched.
+routing, ``step`` -> three LUTs -> a copy of ``step``). Then every other flip-flop that the
+next-state logic reads, and that has loads outside it, gets a copy that drives that logic alone
+(``sources=True``): the copy sits by the logic, and the original goes where its other loads
+pull it (measured on the ESTMD 16x12 on an ECP5-25k, seed 2: 7.99 ns, 6.76 of it routing, from
+the output register's slice, placed by the pins with its payload, through ``step``'s next-state
+LUTs into ``step``); the long route then ends at the copy's ``DI``, a clock of its own. Every
+copy holds the same value in every cycle: the circuit is the same clock for clock. Top-level
+output ports stay on the original. The exported Verilog is untouched.
 
 :func:`split_shared_registers` undoes one kind of ``opt_merge``: two instances of one unit fed
 the same inputs (the ESTMD's ON and OFF lateral inhibitions, on one raster position) compute the
@@ -167,14 +172,16 @@ def split_shared_registers(netlist, top="top"):
     return counts
 
 
-def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
+def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT, sources=True):
     """Replicate the flip-flops of ``netlist`` (a Yosys JSON dict) with more than ``max_fanout``
-    loads, in place.
+    loads, in place; with ``sources``, also copy the flip-flops their next-state logic reads
+    for that logic alone (module docstring).
 
     Returns
     -------
     dict
-        ``registers`` (flip-flops replicated), ``copies`` (flip-flops added).
+        ``registers`` (flip-flops replicated), ``copies`` (their copies), ``source_copies``
+        (copies of flip-flops read by their next-state logic).
     """
     if max_fanout < 1:
         raise ValueError(f"max_fanout must be >= 1, got {max_fanout}")
@@ -182,7 +189,8 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
     cells = module["cells"]
     loads, driver, top_bit = _index(module)
 
-    counts = {"registers": 0, "copies": 0}
+    counts = {"registers": 0, "copies": 0, "source_copies": 0}
+    cones = []
     for name, cell, q in _flip_flops(cells):
         users = loads.get(q, [])
         if len(users) <= max_fanout:
@@ -197,4 +205,39 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
             top_bit += 1
             _copy_register(module, name, group, top_bit, f"copy{k}")
             counts["copies"] += 1
+        if cone and sources:
+            cones.append((name, cone))
+    # The flip-flops the cones read get a copy for the cone alone (after all the replication:
+    # a source that is itself replicated keeps its loads as dealt out above).
+    for name, cone in cones:
+        for src, group in _cone_sources(cells, driver, loads, name, cone, max_fanout):
+            top_bit += 1
+            _copy_register(module, src, group, top_bit, f"cone_{name}")
+            counts["source_copies"] += 1
     return counts
+
+
+def _cone_sources(cells, driver, loads, name, cone, max_fanout):
+    """``[(flip-flop, loads)]``: every flip-flop other than ``name`` whose output enters ``cone``
+    and also has loads outside it, with its loads inside ``cone`` (those still connected as
+    indexed); flip-flops of more than ``max_fanout`` loads are left to the replication."""
+    found = {}
+    for cell in sorted(cone):
+        dirs = cells[cell].get("port_directions", {})
+        for pin, bits in cells[cell]["connections"].items():
+            if dirs.get(pin) != "input":
+                continue
+            for b in bits:
+                src = driver.get(b) if isinstance(b, int) else None
+                if src is None or src[1] != "Q" or src[0] == name or cells[src[0]]["type"] != "TRELLIS_FF":
+                    continue
+                found.setdefault(src[0], b)
+    out = []
+    for src, b in sorted(found.items()):
+        users = loads.get(b, [])
+        if len(users) > max_fanout:
+            continue
+        inside = [u for u in users if u[0] in cone and cells[u[0]]["connections"][u[1]][u[2]] == b]
+        if inside and len(inside) < len(users):
+            out.append((src, inside))
+    return out

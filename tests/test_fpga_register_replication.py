@@ -103,7 +103,7 @@ def test_same_outputs_every_cycle(netlist):
 
 def test_small_fanout_is_left_alone(netlist):
     after = copy.deepcopy(netlist)
-    assert replicate_registers(after) == {"registers": 0, "copies": 0}
+    assert replicate_registers(after) == {"registers": 0, "copies": 0, "source_copies": 0}
     assert after == netlist
     with pytest.raises(ValueError, match="max_fanout"):
         replicate_registers(after, max_fanout=0)
@@ -131,6 +131,65 @@ def test_next_state_logic_gets_the_original():
     outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
     assert all(b == a for b, a in outs)
     assert len({b["q"] for b, _ in outs}) > 10
+
+
+class Sourced(wiring.Component):
+    """An enable whose next value reads a state flip-flop ``s`` that also has other loads (as
+    ``step`` reads the output register's slice): ``en = s & a | en & ~b``, ``s = s ^ a``, and a
+    register ``t`` accumulating ``s`` (an output); ``N`` registers load ``d`` on ``en``."""
+
+    def __init__(self):
+        super().__init__({"a": In(1), "b": In(1), "d": In(N * BITS), "q": Out(N * BITS), "t": Out(1)})
+
+    def elaborate(self, platform):
+        m = Module()
+        en, s = Signal(name="en"), Signal(name="s")
+        m.d.sync += [en.eq(s & self.a | en & ~self.b), s.eq(s ^ self.a), self.t.eq(self.t ^ s)]
+        regs = []
+        for k in range(N):
+            r = Signal(BITS, name=f"r{k}")
+            with m.If(en):
+                m.d.sync += r.eq(self.d[k * BITS:(k + 1) * BITS])
+            regs.append(r)
+        m.d.comb += self.q.eq(Cat(*regs))
+        return m
+
+
+def test_next_state_sources_get_a_copy_for_the_cone():
+    # `s` feeds the enable's next-state LUT and two others: after the pass a copy of `s` (same
+    # D, clock, enable, reset) drives the enable's next-state logic alone and the original keeps
+    # the rest; the outputs are the same on every cycle. Without `sources` there is no copy.
+    netlist = synthesize(verilog.convert(Sourced(), name="top"))
+    module = netlist["modules"]["top"]
+    ff = cells(netlist, "TRELLIS_FF")
+    name = _enable_flop(netlist)
+    s_bit = module["netnames"]["s"]["bits"][0]
+    s_name = next(n for n, c in ff.items() if c["connections"]["Q"] == [s_bit])
+    use = loads(netlist)
+    en_q = ff[name]["connections"]["Q"][0]
+    cone = {c for c, pin in use[en_q] if pin != "CE"} & {c for c, _ in use[s_bit]}
+    assert cone and len({c for c, _ in use[s_bit]}) > len(cone)     # `s` has loads outside the cone
+    plain = copy.deepcopy(netlist)
+    assert replicate_registers(plain, max_fanout=4, sources=False)["source_copies"] == 0
+    after = copy.deepcopy(netlist)
+    counts = replicate_registers(after, max_fanout=4)
+    assert counts["source_copies"] == 1
+    assert len(after["modules"]["top"]["cells"]) == len(module["cells"]) + counts["copies"] + 1
+    ff_after = cells(after, "TRELLIS_FF")
+    twin = f"{s_name}$cone_{name}"
+    assert {p: b for p, b in ff_after[twin]["connections"].items() if p != "Q"} == \
+        {p: b for p, b in ff[s_name]["connections"].items() if p != "Q"}
+    assert ff_after[twin]["parameters"] == ff[s_name]["parameters"]
+    use_after = loads(after)
+    assert {c for c, _ in use_after[ff_after[twin]["connections"]["Q"][0]]} == cone
+    assert {c for c, _ in use_after[s_bit]} == {c for c, _ in use[s_bit]} - cone
+    rng = np.random.default_rng(13)
+    frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
+               "d": int(rng.integers(1 << (N * BITS)))} for t in range(300)]
+    before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
+    outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
+    assert all(b == a for b, a in outs)
+    assert len({b["q"] for b, _ in outs}) > 10 and len({b["t"] for b, _ in outs}) == 2
 
 
 class Twin(wiring.Component):
