@@ -29,7 +29,7 @@ negation); ``25 s**2`` window cells would need ``17 s**2`` adder inputs, this ne
 ``5 s + 8 s`` (``s = 3``: 39 against 153).
 """
 
-from amaranth.hdl import Module, Mux, signed
+from amaranth.hdl import Module, Mux, Signal, signed
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -168,7 +168,10 @@ class LateralInhibition(wiring.Component):
         valid = delay(m, en, valid_row, self._depth_ring, name="valid")
 
         # 4. the weighted difference (one carry chain, registered), then max(., 0) and q_li
-        acc = register(m, en, _weighted(centre, CENTRE_WEIGHT) + _weighted(ring, RING_WEIGHT), "acc")
+        acc = Signal((_weighted(centre, CENTRE_WEIGHT) + _weighted(ring, RING_WEIGHT)).shape(), name="acc",
+                     reset_less=True)
+        with m.If(en):
+            m.d.sync += acc.eq(_weighted_sum(centre, CENTRE_WEIGHT, ring, RING_WEIGHT))
         valid = delay(m, en, valid, 1, name="valid_acc")
         g, over = requantize_rounded(m, en, Mux(acc < 0, 0, acc), self._fdsr.scale, self._li, "acc")
         valid = delay(m, en, valid, 1, name="valid_rounded")
@@ -179,6 +182,22 @@ class LateralInhibition(wiring.Component):
                 self.valid_out.eq(valid),
             ]
         return m
+
+
+def _weighted_sum(a, weight_a, b, weight_b):
+    """``a * weight_a + b * weight_b`` (weights ``±2**n``) with the negation inside one adder or
+    subtracter: ``x + (-y)`` is two carry chains, a negation then a sum, with a route between
+    them (measured on the ECP5-85k at 480x270, seed 1: 7.05 ns, `ring_l2_0` -> `acc`, the
+    critical path), ``x - y`` one."""
+    terms = [(_weighted(v, abs(w)), w > 0) for v, w in ((a, weight_a), (b, weight_b))]
+    (va, pa), (vb, pb) = terms
+    if pa and pb:
+        return va + vb
+    if pa:
+        return va - vb
+    if pb:
+        return vb - va
+    return -(va + vb)
 
 
 def _weighted(value, weight):
