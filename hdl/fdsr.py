@@ -9,7 +9,8 @@
                else:   a = a_slow,  f = 0
                S = fit_fdsr_state(S + rs(a * d, alpha.scale, fdsr_state.rounding))
 
-The comparator ``d > 0`` selects the coefficient of the one state multiplier; the second
+The comparator ``d > 0`` selects the coefficient of the one state multiplier (in hardware the
+sign of ``d``, ``d >= 0``: at ``d = 0`` both choices give the same outputs); the second
 multiplier makes the output ``f = (1 - a_fast) (v - S[n-1])`` with the FDSR gain in ``abar``.
 Both are products with constants (:func:`hdl.const_product.constant_product`, in multiplier
 blocks or as shift-add networks).
@@ -34,7 +35,7 @@ class FDSR(wiring.Component):
     """FDSR of one channel, one pixel per enabled clock.
 
     Latency: ``1 + PRODUCT_LATENCY + TAIL_LATENCY`` = 8 enabled cycles for ``f`` and for
-    ``s_out`` (``state_latency = latency``): (1) ``v'``, ``d = v' - S`` and ``d > 0``, (2-5) both products,
+    ``s_out`` (``state_latency = latency``): (1) ``v'`` and ``d = v' - S``, (2-5) both products,
     (6) both roundings, (7) the state sum and the fit of ``f``, (8) the fit of ``S`` and the
     selects. Widths
     (default ESTMD config): ``v`` 22 (s1.20 lmc word, 21 bits used), ``S`` 25 (u1.24), ``d`` 26
@@ -121,16 +122,17 @@ class FDSR(wiring.Component):
         S = self._S
 
         # (1) the input at the state's scale, its difference with the state, the frame-0 load
-        vs = self._v_scaled(self.v)
-        d, c1 = difference_stage(m, en, vs, self.s_in, S, self._d_shape, self.first, self.valid)
-        # `d > 0`, compared beside the difference on the same beat (`d` is the exact `vs - s_in`):
-        # the coefficient select then starts at a register. Compared on `d`, the carry chain
-        # of `d > 0` was in front of the coefficient's operand register, packed in the
-        # MULT18X18D (measured on the ECP5-85k at 480x270, seed 1: 7.03 ns, `fdsr_off.diff` ->
-        # the multiplier, the critical path).
-        rising = register(m, en, vs > self.s_in, "rising", reset=False)
+        d, c1 = difference_stage(m, en, self._v_scaled(self.v), self.s_in, S, self._d_shape, self.first,
+                                 self.valid)
 
-        # (2) the comparator picks the state coefficient; abar scales the positive difference
+        # (2) the sign of `d` picks the state coefficient; abar scales the positive difference.
+        # `d >= 0` (its sign bit, no logic) stands for the model's `d > 0`: at `d = 0` both
+        # coefficients give the product 0, and `f` is 0 either way (`abar * 0` rounds and fits to
+        # 0, no overflow), so every output is the same. A comparator here (a carry chain on `d`)
+        # was in front of the coefficient operand packed in the MULT18X18D (the ECP5-85k's
+        # critical path at 480x270, seed 1: 7.03 ns, `fdsr_off.diff` -> the multiplier); computed
+        # beside `d` in stage 1, `v' > S` was the next one at seed 2 (6.85 ns, `s_in` -> it).
+        rising = ~d[len(d) - 1]
         d_pos = d.as_unsigned()[:len(d) - 1]  # d itself where rising (its sign bit is 0 there)
         prod_s = constant_product(m, en, d, (self._a_slow, self._a_fast), rising, mode=self._mode, name="prod_s")
         prod_f = constant_product(m, en, d_pos, self._abar_word, mode=self._mode, name="prod_f")
