@@ -19,7 +19,8 @@ of :data:`PACKED_MULTIPLIER_INPUTS` the multipliers' operand registers too), the
 :func:`~fpga.register_replication.split_shared_registers` gives a flip-flop Yosys merged from twin
 instances (the ESTMD's ON and OFF channels) a copy per instance, and
 :func:`~fpga.register_replication.replicate_registers` gives a flip-flop of thousands of loads
-(the beat enable) copies that each drive a share of them (the counts are after all three;
+(the beat enable) copies that each drive a share of them, and the flip-flops its next-state
+logic reads a copy for that logic (the counts are after all three;
 ``packed_registers`` in the result says what moved and what was copied).
 
 Frame stores (one word per pixel, :mod:`hdl.frame_store`) are the big memories. They are sized
