@@ -19,7 +19,8 @@ then sits next to the logic, which otherwise reached it from a copy placed among
 registers and back (measured on the ESTMD 16x12 on an ECP5-25k, seed 2: 6.90 ns, 5.67 of it
 routing, ``step`` -> three LUTs -> a copy of ``step``). Then every other flip-flop that the
 next-state logic reads, and that has loads outside it, gets a copy that drives that logic alone
-(``sources=True``): the copy sits by the logic, and the original goes where its other loads
+(``sources=True``, off by default: on the final ESTMD 16x12 code, seed 1, 146.6 MHz with it
+against 153.2 without, the copies themselves placed away from the logic): the copy sits by the logic, and the original goes where its other loads
 pull it (measured on the ESTMD 16x12 on an ECP5-25k, seed 2: 7.99 ns, 6.76 of it routing, from
 the output register's slice, placed by the pins with its payload, through ``step``'s next-state
 LUTs into ``step``); the long route then ends at the copy's ``DI``, a clock of its own. Every
@@ -172,7 +173,7 @@ def split_shared_registers(netlist, top="top"):
     return counts
 
 
-def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT, sources=True):
+def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT, sources=False):
     """Replicate the flip-flops of ``netlist`` (a Yosys JSON dict) with more than ``max_fanout``
     loads, in place; with ``sources``, also copy the flip-flops their next-state logic reads
     for that logic alone (module docstring).

@@ -20,7 +20,7 @@ of :data:`PACKED_MULTIPLIER_INPUTS` the multipliers' operand registers too), the
 instances (the ESTMD's ON and OFF channels) a copy per instance, and
 :func:`~fpga.register_replication.replicate_registers` gives a flip-flop of thousands of loads
 (the beat enable) copies that each drive a share of them, and the flip-flops its next-state
-logic reads a copy for that logic (the counts are after all three;
+logic, on request, a copy for that logic (the counts are after all three;
 ``packed_registers`` in the result says what moved and what was copied).
 
 Frame stores (one word per pixel, :mod:`hdl.frame_store`) are the big memories. They are sized

@@ -172,7 +172,7 @@ def test_next_state_sources_get_a_copy_for_the_cone():
     plain = copy.deepcopy(netlist)
     assert replicate_registers(plain, max_fanout=4, sources=False)["source_copies"] == 0
     after = copy.deepcopy(netlist)
-    counts = replicate_registers(after, max_fanout=4)
+    counts = replicate_registers(after, max_fanout=4, sources=True)
     assert counts["source_copies"] == 1
     assert len(after["modules"]["top"]["cells"]) == len(module["cells"]) + counts["copies"] + 1
     ff_after = cells(after, "TRELLIS_FF")
