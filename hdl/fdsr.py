@@ -9,7 +9,8 @@
                else:   a = a_slow,  f = 0
                S = fit_fdsr_state(S + rs(a * d, alpha.scale, fdsr_state.rounding))
 
-The comparator ``d > 0`` selects the coefficient of the one state multiplier; the second
+The comparator ``d > 0`` selects the coefficient of the one state multiplier (in hardware the
+sign of ``d``, ``d >= 0``: at ``d = 0`` both choices give the same outputs); the second
 multiplier makes the output ``f = (1 - a_fast) (v - S[n-1])`` with the FDSR gain in ``abar``.
 Both are products with constants (:func:`hdl.const_product.constant_product`, in multiplier
 blocks or as shift-add networks).
@@ -124,8 +125,14 @@ class FDSR(wiring.Component):
         d, c1 = difference_stage(m, en, self._v_scaled(self.v), self.s_in, S, self._d_shape, self.first,
                                  self.valid)
 
-        # (2) the comparator picks the state coefficient; abar scales the positive difference
-        rising = d > 0
+        # (2) the sign of `d` picks the state coefficient; abar scales the positive difference.
+        # `d >= 0` (its sign bit, no logic) stands for the model's `d > 0`: at `d = 0` both
+        # coefficients give the product 0, and `f` is 0 either way (`abar * 0` rounds and fits to
+        # 0, no overflow), so every output is the same. A comparator here (a carry chain on `d`)
+        # was in front of the coefficient operand packed in the MULT18X18D (the ECP5-85k's
+        # critical path at 480x270, seed 1: 7.03 ns, `fdsr_off.diff` -> the multiplier); computed
+        # beside `d` in stage 1, `v' > S` was the next one at seed 2 (6.85 ns, `s_in` -> it).
+        rising = ~d[len(d) - 1]
         d_pos = d.as_unsigned()[:len(d) - 1]  # d itself where rising (its sign bit is 0 there)
         prod_s = constant_product(m, en, d, (self._a_slow, self._a_fast), rising, mode=self._mode, name="prod_s")
         prod_f = constant_product(m, en, d_pos, self._abar_word, mode=self._mode, name="prod_f")
