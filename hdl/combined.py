@@ -19,18 +19,25 @@ Interfaces
                              only with ``external_stores=True``: every frame-store port of both
                              designs (:class:`hdl.frame_store.FrameStorePort`)
 
-The input is a broadcast: a pixel is taken when both halves are ready (``i.ready`` is the AND of
-their input-slice readies, which are registers), so back-pressure on either output stalls both
-halves, and neither ever sees a pixel the other missed.
+The input is a broadcast: a pixel is taken when both halves are ready, so back-pressure on
+either output stalls both halves, and neither ever sees a pixel the other missed. For timing the
+two halves share nothing but the input word: each half has a register slice of its own in front
+of it (:class:`~hdl.skid_buffer.SkidBuffer`, one clock more from the input to each half; beats and
+results are unchanged), and ``i.ready`` is one register, ``take``, computed one clock ahead from
+the next values of both slices' readies (``take`` = both slices have room). The load of each
+branch's slice then depends on ``i.valid`` and ``take`` only, never on the other half's state,
+and no combinational path runs from one half to the other (with both designs on an ECP5-85k at
+480x270 the placer puts them far apart: a route between them costs several nanoseconds).
 """
 
-from amaranth.hdl import Module
+from amaranth.hdl import Module, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
 from .estmd import ESTMD
 from .pixel_emd import PixelEMD
-from .stream import frame_signature
+from .skid_buffer import SkidBuffer
+from .stream import frame_layout, frame_signature
 
 __all__ = ["PixelEMDAndESTMD"]
 
@@ -87,12 +94,17 @@ class PixelEMDAndESTMD(wiring.Component):
         m = Module()
         m.submodules.pixel_emd = a = self.pixel_emd
         m.submodules.estmd = b = self.estmd
-        # broadcast: a pixel goes to both halves in the same cycle, when both take it
-        m.d.comb += [
-            a.i.payload.eq(self.i.payload), b.i.payload.eq(self.i.payload),
-            a.i.valid.eq(self.i.valid & b.i.ready), b.i.valid.eq(self.i.valid & a.i.ready),
-            self.i.ready.eq(a.i.ready & b.i.ready),
-        ]
+        # Broadcast: a pixel goes into both branch slices on the same edge, when both have room.
+        # `take` (= both slices' `i.ready`, which are registers) is itself a register, from their
+        # next values, so that neither slice's load depends on the other slice.
+        take = Signal(init=1)
+        slices = {}
+        for key, half in self.halves.items():
+            m.submodules[f"{key}_input_slice"] = sl = slices[key] = SkidBuffer(frame_layout(8))
+            m.d.comb += [sl.i.payload.eq(self.i.payload), sl.i.valid.eq(self.i.valid & take)]
+            wiring.connect(m, sl.o, half.i)
+        m.d.sync += take.eq(slices["emd"].ready_next & slices["stmd"].ready_next)
+        m.d.comb += self.i.ready.eq(take)
         for key, half in self.halves.items():
             wiring.connect(m, half.o, wiring.flipped(getattr(self, f"o_{key}")))
             m.d.comb += [getattr(self, f"status_{key}").eq(half.status),
