@@ -17,7 +17,9 @@ flip-flop's own next-state logic (the combinational cells between flip-flops tha
 ``DI`` or ``CE``: ``step`` depends on ``step``) come first, on the original alone: that copy
 then sits next to the logic, which otherwise reached it from a copy placed among a stage's
 registers and back (measured on the ESTMD 16x12 on an ECP5-25k, seed 2: 6.90 ns, 5.67 of it
-routing, ``step`` -> three LUTs -> a copy of ``step``). Every copy holds the same value in every
+routing, ``step`` -> three LUTs -> a copy of ``step``); so do its loads in the next-state logic
+of the other replicated flip-flops (``rewind`` and ``padded`` are computed one clock ahead from
+``step``: the original ``step`` sits next to that logic too). Every copy holds the same value in every
 cycle: the circuit is the same clock for clock. Top-level output ports stay on the original.
 The exported Verilog is untouched.
 
@@ -183,11 +185,16 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
     loads, driver, top_bit = _index(module)
 
     counts = {"registers": 0, "copies": 0}
-    for name, cell, q in _flip_flops(cells):
+    wide = [(name, cell, q) for name, cell, q in _flip_flops(cells) if len(loads.get(q, [])) > max_fanout]
+    # The next-state logic of every replicated flip-flop: `rewind`'s next value takes `step`
+    # (the frame controller computes both one clock ahead), and on a copy of `step` placed among
+    # a stage's registers that was the combined design's critical path (85k 480x270, seed 2:
+    # 9.28 ns, 7.65 of it routing, copy of `step` -> `last`'s next value -> `rewind`).
+    cones = {name: _next_state_cone(cell, cells, driver) or set() for name, cell, _ in wide}
+    control = set().union(*cones.values())
+    for name, cell, q in wide:
         users = loads.get(q, [])
-        if len(users) <= max_fanout:
-            continue
-        cone = _next_state_cone(cell, cells, driver) or set()
+        cone = cones[name] | control
         own = [u for u in users if u[0] in cone]
         own = own if len(own) <= max_fanout else []
         rest = sorted(u for u in users if u[0] not in cone)

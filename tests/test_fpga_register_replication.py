@@ -194,3 +194,52 @@ def test_merged_twin_flag_is_split_per_instance():
     plain = synthesize(verilog.convert(Enabled(), name="top"))
     again = copy.deepcopy(plain)
     assert split_shared_registers(again) == {"registers": 0, "copies": 0} and again == plain
+
+
+class TwoControls(wiring.Component):
+    """The enable of :class:`Enabled` (with feedback) and a second control register computed from
+    it, ``rew = en & b | rew & ~a`` (as the frame controller's ``rewind`` from ``step``), each
+    the clock enable of ``N`` registers."""
+
+    def __init__(self):
+        super().__init__({"a": In(1), "b": In(1), "d": In(N * BITS), "q": Out(2 * N * BITS)})
+
+    def elaborate(self, platform):
+        m = Module()
+        en, rew = Signal(name="en"), Signal(name="rew")
+        m.d.sync += [en.eq(self.a & ~en | self.b & en), rew.eq(en & self.b | rew & ~self.a)]
+        regs = []
+        for ctl in (en, rew):
+            for k in range(N):
+                r = Signal(BITS, name=f"r_{ctl.name}{k}")
+                with m.If(ctl):
+                    m.d.sync += r.eq(self.d[k * BITS:(k + 1) * BITS])
+                regs.append(r)
+        m.d.comb += self.q.eq(Cat(*regs))
+        return m
+
+
+def test_next_state_logic_of_other_replicated_registers_gets_the_original():
+    # `en`'s loads in `rew`'s next-state logic (rew is replicated too) stay on the original `en`,
+    # with those of its own; the outputs are the same.
+    netlist = synthesize(verilog.convert(TwoControls(), name="top"))
+    ff = cells(netlist, "TRELLIS_FF")
+    use = loads(netlist)
+    ce_loads = {n: sum(pin == "CE" for _, pin in use.get(ff[n]["connections"]["Q"][0], [])) for n in ff}
+    controls = sorted(ff, key=lambda n: -ce_loads[n])[:2]
+    assert all(ce_loads[n] >= N for n in controls)
+    qs = {n: ff[n]["connections"]["Q"][0] for n in controls}
+    logic = {n: {c for c, pin in use[qs[n]] if pin != "CE"} for n in controls}
+    en = max(controls, key=lambda n: len(logic[n]))    # `en` feeds both next-state functions
+    assert logic[en]
+    after = copy.deepcopy(netlist)
+    counts = replicate_registers(after, max_fanout=4)
+    assert counts["registers"] == 2
+    assert {c for c, _ in loads(after)[qs[en]]} == logic[en]
+    rng = np.random.default_rng(11)
+    frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
+               "d": int(rng.integers(1 << (N * BITS)))} for t in range(200)]
+    before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
+    outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
+    assert all(b == a for b, a in outs)
+    assert len({b["q"] for b, _ in outs}) > 10
