@@ -94,7 +94,7 @@ from emdfx_base.errors import ParameterError
 from .const_product import check_mode
 from ._signals import register
 from .fdsr import FDSR
-from .frame_store import FrameStorePort, frame_store, read_at, write_at
+from .frame_store import STORE_READ_LATENCY, FrameStorePort, frame_store, read_at, write_at
 from .framing import FrameController, FramingStatus, RasterCounter, drive_output_valid
 from .lamina import Lamina
 from .lateral_inhibition import LateralInhibition
@@ -111,8 +111,8 @@ from .window import Window, tap_lag
 
 __all__ = ["ESTMD", "OverflowStatus", "OVERFLOW_COUNTER", "result_layout", "RESULT_FIELDS", "DEBUG_FIELDS"]
 
-#: Beats from a frame-store read to the unit taking the word: the read, two registers behind it.
-STORE_READ_AHEAD = 3
+#: Beats from a frame-store read to the unit taking the word (the stores' own read latency).
+STORE_READ_AHEAD = STORE_READ_LATENCY
 
 
 def _probe(cls, *args):
@@ -348,26 +348,22 @@ class ESTMD(wiring.Component):
 
     def _frame_stores(self, m, rstep, at):
         """Frame stores, on chip or the external ports: read :data:`STORE_READ_AHEAD` beats
-        before the unit takes the sample (the word is registered twice behind the read: the
-        block RAM's output register, where the register packing moves it (the on-chip store's
-        memories are at most 18 bits a word, :func:`hdl.frame_store.memory_widths`, so no
-        block is in its 36-bit mode, whose output register stays off), and a register next to
-        the block for the route across the chip; an external store's read gets the same two),
-        written back when
+        before the unit takes the sample (the store's read latency,
+        :data:`hdl.frame_store.STORE_READ_LATENCY`: on chip the bank registers, one the block
+        RAM's output register, where the register packing moves it; external, two beat
+        registers behind the port), written back when
         the unit gives the new state (``state_latency`` beats later). Each store is
         ``(read_data, write_data)`` as the units see them."""
         n = self.out_width * self.out_height
         stores = {}
         for name in self.store_names:
-            port = frame_store(m, name, self.store_shapes[name], n, getattr(self, name) if self.external_stores else None)
+            port = frame_store(m, name, self.store_shapes[name], n, getattr(self, name) if self.external_stores else None,
+                               step=rstep)
             lag_in, lat = self._state_lags[name]
             rd, wr = at(lag_in - STORE_READ_AHEAD), at(lag_in + lat)
             read_at(m, port, rstep, rd)
             write_at(m, port, rstep, wr)
-            word = port.read_data
-            for k in range(STORE_READ_AHEAD - 1):
-                word = register(m, rstep, word, f"{name}_word{k}", reset=False)
-            stores[name] = SimpleNamespace(read_data=word, write_data=port.write_data)
+            stores[name] = SimpleNamespace(read_data=port.read_data, write_data=port.write_data)
         return stores
 
     def _retina_blur(self, m, rstep, at, r):

@@ -46,20 +46,20 @@ checks this table against the design)::
     lag                      key                  stage
     0                        input                input; read pixel_store (previous pixel,
                                                   hysteresis bits)
-    3                        temporal_derivative  pixel_store word registered (1),
-                                                  temporal_derivative registered (2);
-                                                  strong/weak bits; 3x3 window in
-    4                        pixel_store_write    write pixel_store (the word registered)
-    W + 6                    mask                 hysteresis mask at the window centre; read
-                                                  filter_store
-    W + 8                    filters_in           hg_filters in (mask and filter_store word
-                                                  registered once more)
-    W + 10                   filters_out          hg_filters out (FIR and recursive: 2 beats);
+    4                        temporal_derivative  pixel_store word (3: the store's read
+                                                  latency), temporal_derivative registered
+                                                  (1); strong/weak bits; 3x3 window in
+    5                        pixel_store_write    write pixel_store (the word registered)
+    W + 6                    filter_store_read    read filter_store
+    W + 7                    mask                 hysteresis mask at the window centre
+    W + 9                    filters_in           hg_filters in (mask registered twice, the
+                                                  filter_store word after its read latency)
+    W + 11                   filters_out          hg_filters out (FIR and recursive: 2 beats);
                                                   write filter_store; gx cross window and hx
                                                   delay window in
-    (s+1) W + s + 19         emd_products         dh, dv, ch, cv (taps, y products, y rounded,
+    (s+1) W + s + 20         emd_products         dh, dv, ch, cv (taps, y products, y rounded,
                                                   q_y, full dh/dv/ch/cv, rounded, their q)
-    (s+1) W + s + 24 + q     pooling              c, d (sums of squares 3, rounding 1, roots q,
+    (s+1) W + s + 25 + q     pooling              c, d (sums of squares 3, rounding 1, roots q,
                                                   root register 1); loaded into the output
                                                   register with mask, dh, dv (delayed)
 
@@ -73,12 +73,14 @@ raster position (:class:`hdl.framing.RasterCounter`).
 Numbers (all from the properties of an instance)
 ------------------------------------------------
 - Throughput: one pixel per clock; a frame takes ``W * H + flush`` cycles without stalls.
-- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 24 + q``.
-  480x270, s = 1, default formats: 1010 (vector) / 1002 (sum, product), FIR or recursive,
-  i.e. 0.78 % over ``W * H``; 8x6: 66 (vector).
+- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 25 + q``.
+  480x270, s = 1, default formats: 1011 (vector) / 1003 (sum, product), FIR or recursive,
+  i.e. 0.78 % over ``W * H``; 8x6: 67 (vector). The frame-store reads take
+  :data:`hdl.frame_store.STORE_READ_LATENCY` (3) beats, on chip (banked block RAM, two read
+  registers) and external (the port's clock, then two beat registers) alike.
 - Latency (:attr:`latency`) = ``flush + 1`` beats (plus the two register-slice clocks) from a
   pixel's input beat to its result on
-  ``o`` (480 wide: 1011); for neighbourhood 26 counted from the same pixel of
+  ``o`` (480 wide: 1012); for neighbourhood 26 counted from the same pixel of
   the *next* frame, i.e. ``W * H + 2 flush + 1`` beats from the pixel of its own frame.
 - Frame stores, bits per pixel (:attr:`store_bits`): ``pixel_store`` = 8 + (0, 1, 3) for
   neighbourhood (8, 18, 26); ``filter_store`` = FIR ``max(h_len, g_delay + g_len) - 1`` (10 with
@@ -100,7 +102,7 @@ from emdfx_base.errors import ParameterError
 
 from ._signals import register
 from .temporal_derivative import TemporalDerivative
-from .frame_store import FrameStorePort, frame_store, read_at, write_at
+from .frame_store import STORE_READ_LATENCY, FrameStorePort, frame_store, read_at, write_at
 from .framing import FrameController, FramingStatus, RasterCounter, drive_output_valid
 from .hg_filters import HGFilters
 from .hysteresis import Hysteresis, frame_delay, history_layout
@@ -161,11 +163,13 @@ class PixelEMD(wiring.Component):
         self._y_shape = Shape.cast(range(-margin, height + margin))
 
         self.steps_per_stage = steps_per_stage
-        # Frame-store read data and the derivative are registered (the block RAM's clock-to-out
-        # leaves no time for logic behind it): the voxel reaches the hysteresis at lag 3.
-        self.lags = {"input": 0, "temporal_derivative": 3, "mask": 3 + Hysteresis.lag_for(width)}
-        self.lags["pixel_store_write"] = self.lags["temporal_derivative"] + 1   # the word is registered first
+        # The pixel_store word comes STORE_READ_LATENCY beats after its read at the input beat,
+        # and the derivative is registered: the voxel reaches the hysteresis at lag 4.
+        td = STORE_READ_LATENCY + 1
+        self.lags = {"input": 0, "temporal_derivative": td, "mask": td + Hysteresis.lag_for(width)}
+        self.lags["pixel_store_write"] = td + 1   # the word is registered first
         self.lags["filters_in"] = self.lags["mask"] + 2
+        self.lags["filter_store_read"] = self.lags["filters_in"] - STORE_READ_LATENCY
         self.lags["filters_out"] = self.lags["filters_in"] + HGFilters.lag_for(config)
         self.lags["emd_products"] = self.lags["filters_out"] + EMDProducts.lag_for(width, p.shift)
         self.lags["pooling"] = self.lags["emd_products"] + Pooling.lag_for(config, steps_per_stage)
@@ -232,8 +236,9 @@ class PixelEMD(wiring.Component):
             m.d.comb += [c.en.eq(step), c.rewind.eq(ctrl.rewind)]
             return c
 
-        at_1, at_write, at_mask, at_fout, at_prod, at_out = (
-            counter(n) for n in ("temporal_derivative", "pixel_store_write", "mask", "filters_out", "emd_products", "pooling"))
+        at_1, at_write, at_fread, at_fout, at_prod, at_out = (
+            counter(n) for n in ("temporal_derivative", "pixel_store_write", "filter_store_read", "filters_out",
+                                 "emd_products", "pooling"))
 
         # Frame flags; the frame index is global because every stage of a frame finishes inside
         # that frame's cycle (flush = lag of the last stage).
@@ -243,44 +248,45 @@ class PixelEMD(wiring.Component):
 
         # Frame stores: on chip, or the external ports.
         pixel_store = frame_store(m, "pixel_store", self.pixel_store_shape, W * H,
-                                  self.pixel_store if self.external_stores else None)
+                                  self.pixel_store if self.external_stores else None, step=step)
         filter_store = frame_store(m, "filter_store", self.filter_store_shape, W * H,
-                                   self.filter_store if self.external_stores else None)
+                                   self.filter_store if self.external_stores else None, step=step)
 
         # lag 0: input pixel, read what this pixel left in the previous frame.
         read_at(m, pixel_store, step, ctrl)
-        pixel = register(m, step, ctrl.data, "pixel")
+        pixels = [ctrl.data]        # pixels[k]: the input pixel at lag k
+        for k in range(1, STORE_READ_LATENCY + 2):
+            pixels.append(register(m, step, pixels[-1], f"pixel{k}"))
 
-        # lag 1: register what the store returned; lag 2: derivative, registered.
-        stored = register(m, step, pixel_store.read_data, "stored", reset=False)
-        pixel2 = register(m, step, pixel, "pixel2")
+        # lag STORE_READ_LATENCY: the stored word; the derivative, registered.
+        stored = pixel_store.read_data
         m.submodules.temporal_derivative = deriv = TemporalDerivative()
-        m.d.comb += [deriv.p.eq(pixel2), deriv.prev.eq(stored.prev), deriv.first.eq(first_in)]
+        m.d.comb += [deriv.p.eq(pixels[STORE_READ_LATENCY]), deriv.prev.eq(stored.prev), deriv.first.eq(first_in)]
         dp = register(m, step, deriv.dp, "dp")
         past = register(m, step, stored.past, "past", reset=False)
-        pixel3 = register(m, step, pixel2, "pixel3")
 
-        # lag 3: hysteresis voxel.
+        # lag STORE_READ_LATENCY + 1: hysteresis voxel.
         m.submodules.hysteresis = hyst = Hysteresis(self.neighborhood, self.config.thresholds, W, H,
                                                     y_shape=self._y_shape)
         m.d.comb += [
             hyst.en.eq(step), hyst.y.eq(at_1.y), hyst.x.eq(at_1.x),
             hyst.dp.eq(dp), hyst.past.eq(past), hyst.first.eq(first_in),
         ]
-        # lag 4: write pixel_store (the word registered: the hysteresis bits take several LUT
+        # lag 5: write pixel_store (the word registered: the hysteresis bits take several LUT
         # levels, and the block RAM's data pins are a long route away).
         word = Signal(self.pixel_store_shape, name="pixel_store_word_next")
-        m.d.comb += [word.prev.eq(pixel3), word.past.eq(hyst.past_next)]
+        m.d.comb += [word.prev.eq(pixels[STORE_READ_LATENCY + 1]), word.past.eq(hyst.past_next)]
         word = register(m, step, word, "pixel_store_word", reset=False)
         write_at(m, pixel_store, step, at_write, word)
 
-        # lag W + 6: the mask at the window centre; read this pixel's filter state.
-        read_at(m, filter_store, step, at_mask)
+        # lag W + 6: read this pixel's filter state (it comes at filters_in); lag W + 7: the
+        # mask at the window centre, registered twice.
+        read_at(m, filter_store, step, at_fread)
         mask = register(m, step, hyst.mask, "mask")
-        state = register(m, step, filter_store.read_data, "filter_state", reset=False)
+        state = filter_store.read_data
         mask = register(m, step, mask, "mask2")
 
-        # lag W + 8 (+2 at the outputs): H and G filters; store the new state.
+        # lag W + 9 (+2 at the outputs): H and G filters; store the new state.
         m.submodules.hg_filters = hg = HGFilters(self.config)
         m.d.comb += [
             hg.en.eq(step), hg.mask.eq(mask), hg.first.eq(first_out), hg.state.eq(state),

@@ -10,7 +10,8 @@ from amaranth.hdl import Shape, Value, signed
 from amaranth.lib import data, wiring
 from amaranth.sim import Simulator
 
-from hdl.frame_store import FrameStore, FrameStorePort, memory_widths
+from hdl.frame_store import (STORE_READ_LATENCY, BankedFrameStore, FrameStore, FrameStorePort, bank_depth,
+                              memory_widths)
 from hdl.line_buffer import MEMORY_WORD_BITS
 
 
@@ -101,8 +102,7 @@ class _Wiring(wiring.Component):
 
         from hdl.frame_store import frame_store, read_at, write_at
         m = Module()
-        port = frame_store(m, "store", 6, self.depth, self.store if self.external else None)
-        assert (port is getattr(self, "store", None)) == self.external
+        port = frame_store(m, "store", 6, self.depth, self.store if self.external else None, step=self.step)
         read_at(m, port, self.step, SimpleNamespace(valid=self.rd_valid, pos=self.rd_pos))
         write_at(m, port, self.step, SimpleNamespace(valid=self.wr_valid, pos=self.wr_pos), self.data)
         m.d.comb += self.q.eq(port.read_data)
@@ -138,14 +138,82 @@ def test_shared_wiring_drives_addresses_and_enables_only_on_valid_beats(external
     sim.add_testbench(testbench)
     sim.run()
 
-    words, shown = [0] * depth, 0
-    for (step, rv, rp, wv, wp, d), ports, q in log:
-        if external:   # the address is 0 off a valid position; the enables need a beat too
+    if external:   # the address is 0 off a valid position; the enables need a beat too
+        for (step, rv, rp, wv, wp, d), ports, q in log:
             assert ports == (rp if rv else 0, int(step and rv), wp if wv else 0, int(step and wv), d)
-            continue
-        assert q == shown
-        if step and rv:
-            shown = words[rp]
-        if step and wv:
-            words[wp] = d
-    assert external or any(w for w in words)
+        return
+    model = _BeatModel(depth)
+    for (step, rv, rp, wv, wp, d), _, q in log:
+        assert q == model.out
+        model.edge(step, step and rv, rp, step and wv, wp, d)
+    assert any(model.words)
+
+
+class _BeatModel:
+    """The pipeline's side of an on-chip store (:class:`BankedFrameStore`), clock by clock: the
+    word read on a beat shows ``STORE_READ_LATENCY`` beats later; a write lands one clock after
+    its edge (a read on that next edge still sees the old word)."""
+
+    def __init__(self, depth):
+        self.words, self.pending = [0] * depth, None
+        self.mem = 0                               # the block's read data
+        self.regs = [0] * (STORE_READ_LATENCY - 1)   # the bank register, the select register
+
+    @property
+    def out(self):
+        return self.regs[-1]
+
+    def edge(self, en, read_en, read_addr, write_en, write_addr, data):
+        if en:
+            self.regs = [self.mem] + self.regs[:-1]
+        if read_en:
+            self.mem = self.words[read_addr]
+        if self.pending is not None:
+            self.words[self.pending[0]] = self.pending[1]
+        self.pending = (write_addr, data) if write_en else None
+
+
+@pytest.mark.parametrize("shape, depth, bank_words", [
+    (6, 10, 4),                                              # three banks, the last of 2 words
+    (40, 19, 8),                                             # three memories (18 + 18 + 4) of three banks
+    (data.StructLayout({"a": 5, "b": signed(4)}), 12, None),   # one bank (bank_depth(9): 2048 words)
+])
+def test_banked_store_is_the_port_with_its_read_latency_in_beats(shape, depth, bank_words):
+    bits = Shape.cast(shape).width
+    store = BankedFrameStore(shape, depth, bank_words=bank_words)
+    rng = random.Random(7)
+    log = []
+
+    async def testbench(ctx):
+        p = store.port
+        for _ in range(600):
+            en = rng.random() < 0.7
+            op = (en, en and rng.random() < 0.8, rng.randrange(depth), en and rng.random() < 0.6,
+                  rng.randrange(depth), rng.randrange(1 << bits))
+            for sig, v in zip((store.en, p.read_en, p.read_addr, p.write_en, p.write_addr, Value.cast(p.write_data)), op):
+                ctx.set(sig, v)
+            log.append((op, ctx.get(Value.cast(p.read_data))))
+            await ctx.tick()
+
+    sim = Simulator(store)
+    sim.add_clock(1e-8)
+    sim.add_testbench(testbench)
+    sim.run()
+
+    model = _BeatModel(depth)
+    for op, read_data in log:
+        assert read_data == model.out
+        model.edge(*op)
+    assert len({w for w in model.words}) > 3
+
+
+def test_banks_hand_computed():
+    # One column of blocks per bank: the DP16KD aspect with the fewest blocks per word.
+    assert [bank_depth(b) for b in (1, 2, 4, 9, 10, 11, 18)] == [16384, 16384, 16384, 2048, 16384, 16384, 2048]
+    store = BankedFrameStore(11, 480 * 270)
+    assert store.banks(11) == (16384, 8)            # 7 full banks and one of 14912 words
+    text = rtlil.convert(BankedFrameStore(6, 10, bank_words=4), emit_src=False)
+    assert sorted(re.findall(r"memory width (\d+) size (\d+) \\(\S+)", text)) == [
+        ("6", "2", "words_2"), ("6", "4", "words_0"), ("6", "4", "words_1")]
+    with pytest.raises(ValueError, match="power of two"):
+        BankedFrameStore(6, 10, bank_words=3)

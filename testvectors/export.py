@@ -219,8 +219,18 @@ _ZERO_INIT = re.compile(r"^(  reg \[[0-9]+:0\] (\S+) \[(\d+):0\];\n)  initial be
 
 def drop_store_initialisers(text, store_depth):
     """``text`` (Verilog from Yosys ``write_verilog``) without the zero initialiser of every
-    memory of ``store_depth`` words (the frame stores; see :func:`design_verilog`)."""
-    return _ZERO_INIT.sub(lambda m: m.group(1) if int(m.group(3)) + 1 == store_depth else m.group(0), text)
+    memory of a frame store of ``store_depth`` words (see :func:`design_verilog`): of that depth,
+    or a bank of one (:class:`hdl.frame_store.BankedFrameStore`: a store deeper than a block RAM
+    is banked in depth; its memories ``words_<bank>``, ``words<k>_<bank>``, have the depths of
+    :func:`hdl.frame_store.store_memory_depths`)."""
+    from hdl.frame_store import store_memory_depths
+    banks = store_memory_depths(store_depth)
+
+    def drop(m):
+        depth = int(m.group(3)) + 1
+        bank = depth in banks and re.fullmatch(r"words\d*_\d+", m.group(2))
+        return m.group(1) if depth == store_depth or bank else m.group(0)
+    return _ZERO_INIT.sub(drop, text)
 
 def design_verilog(top, name, *, store_depth=None):
     """Verilog of ``top`` that is the same on every machine, that synthesis tools read quickly
