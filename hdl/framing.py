@@ -177,6 +177,10 @@ class FrameController(wiring.Component):
         A framing error restarts the pipeline's temporal state in this cycle (never with ``step``).
     frame : Out(range(max_frame + 1))
         Frames started since the last (re)start, saturating: 0 during the first frame cycle.
+    frame_next : Out(range(max_frame + 1))
+        The value ``frame`` takes at the next clock edge, for flags of the frame index that a
+        pipeline registers one clock ahead (a comparator of ``frame`` in front of a stage far
+        away costs a route and LUT levels before that stage's registers).
     status : Out(FramingStatus)
         Sticky framing-error bits.
     padded : Out(1)
@@ -205,6 +209,7 @@ class FrameController(wiring.Component):
             "rewind": Out(1),
             "restart": Out(1),
             "frame": Out(range(max_frame + 1)),
+            "frame_next": Out(range(max_frame + 1)),
             "status": Out(FramingStatus),
             "padded": Out(1),
         })
@@ -322,9 +327,12 @@ class FrameController(wiring.Component):
         padding_next = Mux(self.restart, 0, padding | (self.step & head.payload.pad))
         m.d.sync += [padding.eq(padding_next), self.padded.eq(padding_next | beats.payload_next.pad)]
         with m.If(self.restart):
-            m.d.sync += self.frame.eq(0)
+            m.d.comb += self.frame_next.eq(0)
         with m.Elif(self.step & bc.last & (self.frame != self.max_frame)):
-            m.d.sync += self.frame.eq(self.frame + 1)
+            m.d.comb += self.frame_next.eq(self.frame + 1)
+        with m.Else():
+            m.d.comb += self.frame_next.eq(self.frame)
+        m.d.sync += self.frame.eq(self.frame_next)
         return m
 
 

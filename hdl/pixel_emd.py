@@ -242,9 +242,16 @@ class PixelEMD(wiring.Component):
 
         # Frame flags; the frame index is global because every stage of a frame finishes inside
         # that frame's cycle (flush = lag of the last stage).
-        first_in = ctrl.frame == 0
-        first_out = ctrl.frame == self.frame_delay
-        emit = ctrl.frame >= self.frame_delay
+        # Registers, from the index's next value: the same value as the comparators of `frame`
+        # on every clock, without them (and the route from the controller) in front of the
+        # stages' resets and of `step`'s next value (`emit`; the combined design's ECP5-85k
+        # critical path was `frame` -> 3 LUTs -> the reset of an hg_filters register).
+        flags = {}
+        for name, value in (("first_in", lambda f: f == 0), ("first_out", lambda f: f == self.frame_delay),
+                            ("emit", lambda f: f >= self.frame_delay)):
+            flags[name] = Signal(name=f"frame_{name}", init=int(value(0)))
+            m.d.sync += flags[name].eq(value(ctrl.frame_next))
+        first_in, first_out, emit = flags["first_in"], flags["first_out"], flags["emit"]
 
         # Frame stores: on chip, or the external ports.
         pixel_store = frame_store(m, "pixel_store", self.pixel_store_shape, W * H,
