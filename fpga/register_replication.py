@@ -18,8 +18,9 @@ flip-flop's own next-state logic (the combinational cells between flip-flops tha
 then sits next to the logic, which otherwise reached it from a copy placed among a stage's
 registers and back (measured on the ESTMD 16x12 on an ECP5-25k, seed 2: 6.90 ns, 5.67 of it
 routing, ``step`` -> three LUTs -> a copy of ``step``); so do its loads in the next-state logic
-of the other replicated flip-flops (``rewind`` and ``padded`` are computed one clock ahead from
-``step``: the original ``step`` sits next to that logic too). Every copy holds the same value in every
+of the other flip-flops of its own instance (``rewind`` and ``padded`` are computed one clock
+ahead from ``step`` in the frame controller: the original ``step`` sits next to that logic too).
+Every copy holds the same value in every
 cycle: the circuit is the same clock for clock. Top-level output ports stay on the original.
 The exported Verilog is untouched.
 
@@ -185,17 +186,23 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
     loads, driver, top_bit = _index(module)
 
     counts = {"registers": 0, "copies": 0}
-    wide = [(name, cell, q) for name, cell, q in _flip_flops(cells) if len(loads.get(q, [])) > max_fanout]
-    # The next-state logic of every replicated flip-flop: `rewind`'s next value takes `step`
-    # (the frame controller computes both one clock ahead), and on a copy of `step` placed among
-    # a stage's registers that was the combined design's critical path (85k 480x270, seed 2:
-    # 9.28 ns, 7.65 of it routing, copy of `step` -> `last`'s next value -> `rewind`).
-    cones = {name: _next_state_cone(cell, cells, driver) or set() for name, cell, _ in wide}
-    control = set().union(*cones.values())
-    for name, cell, q in wide:
+    flops = list(_flip_flops(cells))
+    for name, cell, q in flops:
         users = loads.get(q, [])
-        cone = cones[name] | control
+        if len(users) <= max_fanout:
+            continue
+        # The next-state logic of the flip-flops of its own instance too: the frame controller
+        # computes `rewind` one clock ahead from `step`, and a copy of `step` placed among a
+        # stage's registers was the combined design's critical path (85k 480x270, seed 2:
+        # 9.28 ns, 7.65 of it routing, copy of `step` -> `last`'s next value -> `rewind`).
+        home = name.rsplit(".", 1)[0] + "." if "." in name else ""
+        cone = set()
+        for other, other_cell, _ in flops:
+            if other == name or (other.startswith(home) and "." not in other[len(home):]):
+                cone |= _next_state_cone(other_cell, cells, driver) or set()
         own = [u for u in users if u[0] in cone]
+        if len(own) > max_fanout:
+            own = [u for u in users if u[0] in (_next_state_cone(cell, cells, driver) or set())]
         own = own if len(own) <= max_fanout else []
         rest = sorted(u for u in users if u[0] not in cone)
         groups = ([own] if own else []) + [rest[k:k + max_fanout] for k in range(0, len(rest), max_fanout)]

@@ -197,20 +197,21 @@ def test_merged_twin_flag_is_split_per_instance():
 
 
 class TwoControls(wiring.Component):
-    """The enable of :class:`Enabled` (with feedback) and a second control register computed from
-    it, ``rew = en & b | rew & ~a`` (as the frame controller's ``rewind`` from ``step``), each
-    the clock enable of ``N`` registers."""
+    """The enable of :class:`Enabled` (with feedback), the clock enable of ``N`` registers, and
+    a second control register computed from it, ``rew = en & b | rew & ~a`` (as the frame
+    controller's ``rewind`` from ``step``), the clock enable of ``rew_regs`` registers."""
 
-    def __init__(self):
-        super().__init__({"a": In(1), "b": In(1), "d": In(N * BITS), "q": Out(2 * N * BITS)})
+    def __init__(self, rew_regs):
+        self.rew_regs = rew_regs
+        super().__init__({"a": In(1), "b": In(1), "d": In(N * BITS), "q": Out((N + rew_regs) * BITS)})
 
     def elaborate(self, platform):
         m = Module()
         en, rew = Signal(name="en"), Signal(name="rew")
         m.d.sync += [en.eq(self.a & ~en | self.b & en), rew.eq(en & self.b | rew & ~self.a)]
         regs = []
-        for ctl in (en, rew):
-            for k in range(N):
+        for ctl, n in ((en, N), (rew, self.rew_regs)):
+            for k in range(n):
                 r = Signal(BITS, name=f"r_{ctl.name}{k}")
                 with m.If(ctl):
                     m.d.sync += r.eq(self.d[k * BITS:(k + 1) * BITS])
@@ -219,22 +220,23 @@ class TwoControls(wiring.Component):
         return m
 
 
-def test_next_state_logic_of_other_replicated_registers_gets_the_original():
-    # `en`'s loads in `rew`'s next-state logic (rew is replicated too) stay on the original `en`,
-    # with those of its own; the outputs are the same.
-    netlist = synthesize(verilog.convert(TwoControls(), name="top"))
+@pytest.mark.parametrize("rew_regs", [N, 1])
+def test_next_state_logic_of_the_instance_gets_the_original(rew_regs):
+    # `en`'s loads in `rew`'s next-state logic (a flip-flop of the same instance, replicated too
+    # or not) stay on the original `en`, with those of its own; the outputs are the same.
+    netlist = synthesize(verilog.convert(TwoControls(rew_regs), name="top"))
     ff = cells(netlist, "TRELLIS_FF")
     use = loads(netlist)
     ce_loads = {n: sum(pin == "CE" for _, pin in use.get(ff[n]["connections"]["Q"][0], [])) for n in ff}
     controls = sorted(ff, key=lambda n: -ce_loads[n])[:2]
-    assert all(ce_loads[n] >= N for n in controls)
+    assert ce_loads[controls[0]] >= N and ce_loads[controls[1]] >= rew_regs * BITS
     qs = {n: ff[n]["connections"]["Q"][0] for n in controls}
     logic = {n: {c for c, pin in use[qs[n]] if pin != "CE"} for n in controls}
     en = max(controls, key=lambda n: len(logic[n]))    # `en` feeds both next-state functions
     assert logic[en]
     after = copy.deepcopy(netlist)
     counts = replicate_registers(after, max_fanout=4)
-    assert counts["registers"] == 2
+    assert counts["registers"] == (2 if rew_regs * BITS > 4 else 1)
     assert {c for c, _ in loads(after)[qs[en]]} == logic[en]
     rng = np.random.default_rng(11)
     frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
