@@ -280,7 +280,8 @@ def test_external_store_export_passes_with_the_testbench_memory_model(tmp_path, 
         assert re.search(rf"^\s*output \[\d+:0\] {name}_read_addr;", text, re.M)
         assert re.search(rf"^\s*input \[{store['width'] - 1}:0\] {name}_read_data;", text, re.M)
         assert f"{name}_mem" in (folder / "tb.v").read_text()
-    assert " words [47:0];" not in text   # no on-chip store (hdl.frame_store.FrameStore) left
+    # no on-chip store (hdl.frame_store.BankedFrameStore: memories words_<bank>, words<k>_<bank>) left
+    assert not re.search(r" words\d*(_\d+)? \[47:0\];", text)
     assert "lint_off" not in text and lint_warnings(folder / "dut.v", "emdfx_" + pipeline.replace("-", "_")) == []
     assert vectors.verify(folder) == []
     run = run_verilator(folder)
