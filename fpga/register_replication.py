@@ -17,7 +17,10 @@ flip-flop's own next-state logic (the combinational cells between flip-flops tha
 ``DI`` or ``CE``: ``step`` depends on ``step``) come first, on the original alone: that copy
 then sits next to the logic, which otherwise reached it from a copy placed among a stage's
 registers and back (measured on the ESTMD 16x12 on an ECP5-25k, seed 2: 6.90 ns, 5.67 of it
-routing, ``step`` -> three LUTs -> a copy of ``step``). Then every other flip-flop that the
+routing, ``step`` -> three LUTs -> a copy of ``step``); so do its loads in the next-state logic
+of the other flip-flops of its own instance (``rewind`` and ``padded`` are computed one clock
+ahead from ``step`` in the frame controller: the original ``step`` sits next to that logic too).
+Then every other flip-flop that the
 next-state logic reads, and that has loads outside it, gets a copy that drives that logic alone
 (``sources=True``, off by default: on the final ESTMD 16x12 code, seed 1, 146.6 MHz with it
 against 153.2 without, the copies themselves placed away from the logic): the copy sits by the logic, and the original goes where its other loads
@@ -192,12 +195,23 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT, sources=Fa
 
     counts = {"registers": 0, "copies": 0, "source_copies": 0}
     cones = []
-    for name, cell, q in _flip_flops(cells):
+    flops = list(_flip_flops(cells))
+    for name, cell, q in flops:
         users = loads.get(q, [])
         if len(users) <= max_fanout:
             continue
-        cone = _next_state_cone(cell, cells, driver) or set()
+        # The next-state logic of the flip-flops of its own instance too: the frame controller
+        # computes `rewind` one clock ahead from `step`, and a copy of `step` placed among a
+        # stage's registers was the combined design's critical path (85k 480x270, seed 2:
+        # 9.28 ns, 7.65 of it routing, copy of `step` -> `last`'s next value -> `rewind`).
+        home = name.rsplit(".", 1)[0] + "." if "." in name else ""
+        cone = set()
+        for other, other_cell, _ in flops:
+            if other == name or (other.startswith(home) and "." not in other[len(home):]):
+                cone |= _next_state_cone(other_cell, cells, driver) or set()
         own = [u for u in users if u[0] in cone]
+        if len(own) > max_fanout:
+            own = [u for u in users if u[0] in (_next_state_cone(cell, cells, driver) or set())]
         own = own if len(own) <= max_fanout else []
         rest = sorted(u for u in users if u[0] not in cone)
         groups = ([own] if own else []) + [rest[k:k + max_fanout] for k in range(0, len(rest), max_fanout)]
@@ -206,8 +220,11 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT, sources=Fa
             top_bit += 1
             _copy_register(module, name, group, top_bit, f"copy{k}")
             counts["copies"] += 1
-        if cone and sources:
-            cones.append((name, cone))
+        if sources:
+            # the copies serve the flip-flop's own next-state logic only
+            own_cone = _next_state_cone(cell, cells, driver)
+            if own_cone:
+                cones.append((name, own_cone))
     # The flip-flops the cones read get a copy for the cone alone (after all the replication:
     # a source that is itself replicated keeps its loads as dealt out above).
     for name, cone in cones:
