@@ -28,6 +28,18 @@ N, BITS = 24, 2
 ACC = 6     # accumulator bits of the twin test
 
 
+
+def _enabled_registers(m, en, d, q):
+    """``N`` registers of ``BITS`` bits loading slices of ``d`` when ``en``, out on ``q``: the
+    wide fan-out of ``en`` that the pass replicates."""
+    regs = []
+    for k in range(N):
+        r = Signal(BITS, name=f"r{k}")
+        with m.If(en):
+            m.d.sync += r.eq(d[k * BITS:(k + 1) * BITS])
+        regs.append(r)
+    m.d.comb += q.eq(Cat(*regs))
+
 class Enabled(wiring.Component):
     """``en = a & b`` registered; ``N`` registers of ``BITS`` bits load their slice of ``d`` on it.
 
@@ -42,13 +54,7 @@ class Enabled(wiring.Component):
         m = Module()
         en = Signal()
         m.d.sync += en.eq(self.a & ~en | self.b & en if self.feedback else self.a & self.b)
-        regs = []
-        for k in range(N):
-            r = Signal(BITS, name=f"r{k}")
-            with m.If(en):
-                m.d.sync += r.eq(self.d[k * BITS:(k + 1) * BITS])
-            regs.append(r)
-        m.d.comb += self.q.eq(Cat(*regs))
+        _enabled_registers(m, en, self.d, self.q)
         return m
 
 
@@ -145,13 +151,7 @@ class Sourced(wiring.Component):
         m = Module()
         en, s = Signal(name="en"), Signal(name="s")
         m.d.sync += [en.eq(s & self.a | en & ~self.b), s.eq(s ^ self.a), self.t.eq(self.t ^ s)]
-        regs = []
-        for k in range(N):
-            r = Signal(BITS, name=f"r{k}")
-            with m.If(en):
-                m.d.sync += r.eq(self.d[k * BITS:(k + 1) * BITS])
-            regs.append(r)
-        m.d.comb += self.q.eq(Cat(*regs))
+        _enabled_registers(m, en, self.d, self.q)
         return m
 
 

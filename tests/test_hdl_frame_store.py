@@ -14,6 +14,8 @@ from hdl.frame_store import (STORE_READ_LATENCY, BankedFrameStore, FrameStore, F
                               memory_widths)
 from hdl.line_buffer import MEMORY_WORD_BITS
 
+from .hdl_helpers import simulate
+
 
 def test_memory_widths_hand_computed():
     assert MEMORY_WORD_BITS == 18
@@ -52,10 +54,7 @@ def test_port_timing_matches_the_documented_model(shape):
             log.append((op, ctx.get(Value.cast(p.read_data))))
             await ctx.tick()
 
-    sim = Simulator(store)
-    sim.add_clock(1e-8)
-    sim.add_testbench(testbench)
-    sim.run()
+    simulate(store, testbench)
 
     words = [0] * depth
     shown = 0
@@ -195,10 +194,7 @@ def test_banked_store_is_the_port_with_its_read_latency_in_beats(shape, depth, b
             log.append((op, ctx.get(Value.cast(p.read_data))))
             await ctx.tick()
 
-    sim = Simulator(store)
-    sim.add_clock(1e-8)
-    sim.add_testbench(testbench)
-    sim.run()
+    simulate(store, testbench)
 
     model = _BeatModel(depth)
     for op, read_data in log:
