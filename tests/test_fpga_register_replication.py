@@ -29,6 +29,18 @@ ACC = 6     # accumulator bits of the twin test
 
 
 
+def _assert_same_every_cycle(netlist, after, seed):
+    """The netlists before and after a pass give the same outputs on 200 random cycles (resets,
+    enables and data), and ``q`` takes more than 10 values (the registers really load)."""
+    rng = np.random.default_rng(seed)
+    frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
+               "d": int(rng.integers(1 << (N * BITS)))} for t in range(200)]
+    before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
+    outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
+    assert all(b == a for b, a in outs)
+    assert len({b["q"] for b, _ in outs}) > 10
+
+
 def _enabled_registers(m, en, d, q):
     """``N`` registers of ``BITS`` bits loading slices of ``d`` when ``en``, out on ``q``: the
     wide fan-out of ``en`` that the pass replicates."""
@@ -130,13 +142,7 @@ def test_next_state_logic_gets_the_original():
     assert counts["copies"] == -(-N * BITS // 4)          # the CE groups, all on copies
     use_after = loads(after)
     assert {c for c, _ in use_after[q]} == feedback
-    rng = np.random.default_rng(7)
-    frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
-               "d": int(rng.integers(1 << (N * BITS)))} for t in range(200)]
-    before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
-    outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
-    assert all(b == a for b, a in outs)
-    assert len({b["q"] for b, _ in outs}) > 10
+    _assert_same_every_cycle(netlist, after, seed=7)
 
 
 class Sourced(wiring.Component):
@@ -297,10 +303,4 @@ def test_next_state_logic_of_the_instance_gets_the_original(rew_regs):
     counts = replicate_registers(after, max_fanout=4)
     assert counts["registers"] == (2 if rew_regs * BITS > 4 else 1)
     assert {c for c, _ in loads(after)[qs[en]]} == logic[en]
-    rng = np.random.default_rng(11)
-    frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
-               "d": int(rng.integers(1 << (N * BITS)))} for t in range(200)]
-    before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
-    outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
-    assert all(b == a for b, a in outs)
-    assert len({b["q"] for b, _ in outs}) > 10
+    _assert_same_every_cycle(netlist, after, seed=11)
