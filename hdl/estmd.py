@@ -95,7 +95,7 @@ from emdfx_base.errors import ParameterError
 from .const_product import check_mode
 from .fdsr import FDSR
 from .frame_store import STORE_READ_LATENCY, FrameStorePort, frame_store, read_at, write_at
-from .framing import FrameController, FramingStatus, OutputQueue, RasterCounter, drive_output
+from .framing import FrameController, FramingStatus, RasterCounter, drive_output
 from .lamina import Lamina
 from .lateral_inhibition import LateralInhibition
 from .line_buffer import Delay
@@ -435,10 +435,7 @@ class ESTMD(wiring.Component):
         beat is decided only with a credit, so there is always room: `step` never depends on
         the downstream `ready`). With ``debug``, ``lmc`` and ``li`` are delayed to it."""
         step, lags, f = ctrl.step, self.lags, self.config.formats
-        m.submodules.output_queue = queue = OutputQueue(self.o.payload.shape(), ctrl.credits)
-        wiring.connect(m, queue.o, wiring.flipped(self.o))
-        o = queue.i
-        drive_output(m, ctrl, queue, at_o.valid & rstep)
+        o = drive_output(m, ctrl, self.o, at_o.valid & rstep)
         with m.If(step):
             m.d.sync += [o.p.sof.eq(at_o.sof), o.p.eol.eq(at_o.eol), o.p.data.output.eq(output)]
         if self.debug:

@@ -441,22 +441,27 @@ class OutputQueue(wiring.Component):
         return m
 
 
-def drive_output(m, ctrl, queue, valid):
-    """Drive a pipeline's output-register ``valid`` (``queue.i.valid``) and the controller's
-    credit returns.
+def drive_output(m, ctrl, port, valid):
+    """Build a pipeline's output side: an :class:`OutputQueue` (``m.submodules.output_queue``,
+    ``ctrl.credits`` entries) feeding ``port``, its output register's ``valid``, and the
+    controller's credit returns. Returns the output register (the queue's ``i``).
 
-    The output register is ``queue.i`` (an :class:`OutputQueue`): the caller loads its payload
-    on ``ctrl.step``; its ``valid`` is high the clock after a beat whose output is a pixel, and
-    the queue takes it then. A beat without output returns its credit at once (a register).
+    The caller loads the returned register's payload on ``ctrl.step``; its ``valid`` is high the
+    clock after a beat whose output is a pixel, and the queue takes it then. A beat without
+    output returns its credit at once (a register).
 
     Parameters
     ----------
     m : Module
     ctrl : FrameController
-    queue : OutputQueue
+    port : stream interface
+        The pipeline's output stream (``self.o``).
     valid : Value
         The beat's output is a pixel (sampled on ``ctrl.step``).
     """
+    m.submodules.output_queue = queue = OutputQueue(port.payload.shape(), ctrl.credits)
+    wiring.connect(m, queue.o, wiring.flipped(port))
     skip = Signal(name="out_skip")
     m.d.sync += [queue.i.valid.eq(ctrl.step & valid), skip.eq(ctrl.step & ~valid)]
     m.d.comb += ctrl.credit_return.eq(Cat(skip, queue.returned))
+    return queue.i

@@ -104,7 +104,7 @@ from emdfx_base.errors import ParameterError
 from ._signals import register
 from .temporal_derivative import TemporalDerivative
 from .frame_store import STORE_READ_LATENCY, FrameStorePort, frame_store, read_at, write_at
-from .framing import FrameController, FramingStatus, OutputQueue, RasterCounter, drive_output
+from .framing import FrameController, FramingStatus, RasterCounter, drive_output
 from .hg_filters import HGFilters
 from .hysteresis import Hysteresis, frame_delay, history_layout
 from .line_buffer import Delay
@@ -317,10 +317,7 @@ class PixelEMD(wiring.Component):
         # Output register: loaded on a beat, taken by the output queue the clock after (a beat
         # is decided only with a credit, so there is always room: `step` never depends on the
         # downstream `ready`).
-        m.submodules.output_queue = queue = OutputQueue(self.o.payload.shape(), ctrl.credits)
-        wiring.connect(m, queue.o, wiring.flipped(self.o))
-        o = queue.i
-        drive_output(m, ctrl, queue, at_out.valid & emit)
+        o = drive_output(m, ctrl, self.o, at_out.valid & emit)
         with m.If(step):
             m.d.sync += [
                 o.p.sof.eq(at_out.sof), o.p.eol.eq(at_out.eol),

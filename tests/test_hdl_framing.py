@@ -8,10 +8,10 @@ import pytest
 from amaranth.sim import Simulator
 
 from amaranth.hdl import Module, Mux, Signal
-from amaranth.lib import wiring
+from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 
-from hdl.framing import OUTPUT_CREDITS, FrameController, FramingStatus, OutputQueue, RasterCounter, drive_output
+from hdl.framing import OUTPUT_CREDITS, FrameController, FramingStatus, RasterCounter, drive_output
 from hdl.simulate import simulate_stream
 from hdl.stream import frame_layout, frame_signature
 
@@ -256,12 +256,10 @@ class DelayPipeline(wiring.Component):
             with m.If(ctrl.step):
                 m.d.sync += r.eq(chain[-1])
             chain.append(r)
-        m.submodules.out_queue = out = OutputQueue(frame_layout(8), ctrl.credits)
-        wiring.connect(m, out.o, wiring.flipped(self.o))
-        drive_output(m, ctrl, out, at.valid & (ctrl.frame >= 0))
+        out = drive_output(m, ctrl, self.o, at.valid & (ctrl.frame >= 0))
         with m.If(ctrl.step):
-            m.d.sync += [out.i.payload.sof.eq(at.sof), out.i.payload.eol.eq(at.eol),
-                         out.i.payload.data.eq(Mux(ctrl.padded, 0, chain[LAG]))]
+            m.d.sync += [out.payload.sof.eq(at.sof), out.payload.eol.eq(at.eol),
+                         out.payload.data.eq(Mux(ctrl.padded, 0, chain[LAG]))]
         return m
 
 
@@ -315,12 +313,12 @@ def beats_per_clock(credits):
     ``credits`` entries, the input always valid and the output always ready."""
     m = Module()
     m.submodules.ctrl = ctrl = FrameController(8, W, H, flush=FLUSH, credits=credits)
-    m.submodules.queue = queue = OutputQueue(frame_layout(8), credits)
-    drive_output(m, ctrl, queue, ctrl.valid)
+    port = stream.Signature(frame_layout(8)).create()         # stands for a pipeline's `o`
+    drive_output(m, ctrl, port, ctrl.valid)
     count = {"steps": 0}
 
     async def testbench(ctx):
-        ctx.set(queue.o.ready, 1)
+        ctx.set(port.ready, 1)
         ctx.set(ctrl.i.valid, 1)
         k = 0
         for cycle in range(300):
