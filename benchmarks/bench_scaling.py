@@ -39,6 +39,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", str(os.cpu_count() or 1))
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import functools  # noqa: E402
+import re  # noqa: E402
 import resource  # noqa: E402
 import shutil  # noqa: E402
 import statistics  # noqa: E402
@@ -75,6 +76,11 @@ def main(argv=None):
     ap.add_argument("--model", default="fixed", help="--processes: the model")
     ap.add_argument("--pictures", default="no,yes",
                     help="--processes: without pictures (no: --panels 0 --no-animation), with (yes: the defaults)")
+    ap.add_argument("--loops", default="1", metavar="K,K,...",
+                    help="--processes: the clip also looped K times (a long clip, made in a temporary folder: "
+                         "a video by ffmpeg's -stream_loop without re-encoding, a .npy repeated), e.g. 1,5: "
+                         "the clip as it is and 5 times over; with two or more the steady state (the time per "
+                         "frame beyond the start-up) is printed too")
     ap.add_argument("--before", default=None, metavar="DIR",
                     help="--processes: also run the source tree DIR (e.g. a `git archive` of the base), "
                          "interleaved, as `PYTHONPATH=DIR python -m emdfx.cli`")
@@ -148,18 +154,42 @@ def _uptime():
         return f"load average {os.getloadavg()[0]:.2f}"
 
 
+def _looped(clip, k, tmp):
+    """``clip`` played ``k`` times in a row, as a file in ``tmp`` (the clip itself for ``k = 1``): a
+    video by ffmpeg's ``-stream_loop`` with the stream copied (decoded as the original is), a
+    ``.npy`` repeated along time."""
+    if k == 1:
+        return clip
+    if clip.endswith(".npy"):
+        path = os.path.join(tmp, f"looped{k}.npy")
+        np.save(path, np.concatenate([np.load(clip)] * k))
+        return path
+    import imageio_ffmpeg
+
+    path = os.path.join(tmp, f"looped{k}" + os.path.splitext(clip)[1])
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-v", "error", "-y", "-stream_loop", str(k - 1),
+                    "-i", clip, "-map", "0:v:0", "-c", "copy", path], check=True)
+    return path
+
+
 def end_to_end(args):
     """``emdfx run PIPELINE CLIP --model M --jobs J`` as a user runs it: a process per run (start-up,
     imports, numba's cache, the clip's decoding, the pictures all counted), for J = 1 .. N, every
     (pipeline, pictures, J[, before]) interleaved in each of ``--repeats`` rounds, the least wall
     time kept; CPU is that run's user + system time with its children (ffmpeg). The speed-up is
     over ``--jobs 1`` of the same code in the same rounds; ``uptime`` is printed beside each case.
+
+    ``--loops 1,K``: each case also on the clip looped ``K`` times; then the steady state, the
+    time per frame beyond the start-up (the difference of the two lengths' best times over the
+    difference of their frame counts), and its ratio to ``--jobs 1``'s, are printed per ``--jobs``.
     """
     tmp = tempfile.mkdtemp(prefix="bench_e2e_")
     clip = args.clip
     if clip is None:
         clip = os.path.join(tmp, "texture.npy")
         np.save(clip, stimuli.panning_texture(T=args.frames, H=args.height, W=args.width, velocity=(0.0, 1.0)).frames)
+    loops = [int(k) for k in str(args.loops).split(",")]
+    clips = {k: _looped(clip, k, tmp) for k in loops}
     counts = list(range(1, args.max_threads + 1))
     exe = os.path.join(os.path.dirname(sys.executable), "emdfx")
     trees = [("this tree", [exe], None)]   # the venv's editable install of this tree
@@ -168,44 +198,60 @@ def end_to_end(args):
         trees.append(("before", [sys.executable, "-P", "-m", "emdfx.cli"], os.path.abspath(args.before)))
     flags = {"no": ["--panels", "0", "--no-animation"], "yes": []}
     print(f"emdfx run end to end: {clip}, --model {args.model}, best of {args.repeats} interleaved, "
-          f"--jobs {counts[0]}..{counts[-1]}, {os.cpu_count()} CPUs")
-    print(f"{'pipeline':10s} {'pictures':8s} {'code':9s} {'--jobs':>6s} {'best s':>7s} {'median s':>8s} "
+          f"--jobs {counts[0]}..{counts[-1]}, loops {loops}, {os.cpu_count()} CPUs")
+    print(f"{'pipeline':10s} {'pictures':8s} {'frames':>6s} {'code':9s} {'--jobs':>6s} {'best s':>7s} {'median s':>8s} "
           f"{'CPU s':>6s} {'over --jobs 1':>13s}")
     for pipeline in args.pipelines.split(","):
         for pictured in args.pictures.split(","):
-            runs = {(tree, n): [] for tree, _, _ in trees for n in counts}
-            up = _uptime()
+            best = {}     # (tree, loops, jobs) -> (wall, CPU) of the least wall
+            frames = {}   # loops -> frames of the clip (from the run's summary)
+            for k in loops:
+                runs = {(tree, n): [] for tree, _, _ in trees for n in counts}
+                up = _uptime()
 
-            def one(cmd, path, n):
-                env = dict(os.environ)
-                if path is not None:
-                    env["PYTHONPATH"] = path + os.pathsep + env.get("PYTHONPATH", "")
-                out = os.path.join(tmp, "out")
-                r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-                t0 = time.perf_counter()
-                done = subprocess.run(cmd + ["run", pipeline, clip, "--out", out, "--model", args.model,
-                                             "--jobs", str(n)] + flags[pictured],
-                                      env=env, cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-                wall = time.perf_counter() - t0
-                r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-                if done.returncode != 0:
-                    raise SystemExit(f"emdfx run failed: {done.stderr[-2000:]}")
-                return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+                def one(cmd, path, n):
+                    env = dict(os.environ)
+                    if path is not None:
+                        env["PYTHONPATH"] = path + os.pathsep + env.get("PYTHONPATH", "")
+                    out = os.path.join(tmp, "out")
+                    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    t0 = time.perf_counter()
+                    done = subprocess.run(cmd + ["run", pipeline, clips[k], "--out", out, "--model", args.model,
+                                                 "--jobs", str(n)] + flags[pictured],
+                                          env=env, cwd=tmp, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                    wall = time.perf_counter() - t0
+                    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                    if done.returncode != 0:
+                        raise SystemExit(f"emdfx run failed: {done.stderr[-2000:]}")
+                    found = re.search(r"^clip: (\d+) frames", done.stdout, re.M)
+                    if found:
+                        frames[k] = int(found.group(1))
+                    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
-            for tree, cmd, path in trees:
-                one(cmd, path, 1)  # numba's cache and the page cache warm
-            for _ in range(args.repeats):
-                for n in counts:
-                    for tree, cmd, path in trees:
-                        runs[tree, n].append(one(cmd, path, n))
-            for tree, _, _ in trees:
-                base = min(w for w, _ in runs[tree, 1])
-                for n in counts:
-                    walls = [w for w, _ in runs[tree, n]]
-                    best = min(runs[tree, n])
-                    print(f"{pipeline:10s} {pictured:8s} {tree:9s} {n:6d} {best[0]:7.2f} {statistics.median(walls):8.2f} "
-                          f"{best[1]:6.2f} {base / best[0]:12.2f}x", flush=True)
-            print(f"  uptime before: {up}\n  uptime after:  {_uptime()}", flush=True)
+                for tree, cmd, path in trees:
+                    one(cmd, path, 1)  # numba's cache and the page cache warm
+                for _ in range(args.repeats):
+                    for n in counts:
+                        for tree, cmd, path in trees:
+                            runs[tree, n].append(one(cmd, path, n))
+                for tree, _, _ in trees:
+                    base = min(w for w, _ in runs[tree, 1])
+                    for n in counts:
+                        walls = [w for w, _ in runs[tree, n]]
+                        best[tree, k, n] = min(runs[tree, n])
+                        print(f"{pipeline:10s} {pictured:8s} {frames.get(k, 0):6d} {tree:9s} {n:6d} "
+                              f"{best[tree, k, n][0]:7.2f} {statistics.median(walls):8.2f} "
+                              f"{best[tree, k, n][1]:6.2f} {base / best[tree, k, n][0]:12.2f}x", flush=True)
+                print(f"  uptime before: {up}\n  uptime after:  {_uptime()}", flush=True)
+            if len(loops) > 1:
+                short, long = min(loops), max(loops)
+                extra = frames.get(long, 0) - frames.get(short, 0)
+                for tree, _, _ in trees:
+                    per = {n: (best[tree, long, n][0] - best[tree, short, n][0]) / max(extra, 1) for n in counts}
+                    for n in counts:
+                        print(f"{pipeline:10s} {pictured:8s} steady state ({frames.get(short)} -> {frames.get(long)} "
+                              f"frames), {tree}, --jobs {n}: {per[n] * 1e3:.2f} ms a frame, "
+                              f"{per[1] / per[n]:.2f}x --jobs 1's", flush=True)
     shutil.rmtree(tmp, ignore_errors=True)
 
 

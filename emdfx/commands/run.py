@@ -70,6 +70,7 @@ from .. import pictures
 from ..degenerate import MAIN, Degeneracy
 from . import run_many
 from ..io import ClipReader, open_clip, parse_frames
+from ..numba_load import fast_cache_loads
 from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, check_config, chunk_frames, open_model
 from ..overrides import SHORTCUTS, add_param_options, from_args
 
@@ -937,6 +938,13 @@ def write_run(out, pipeline, frames, arrays, info, *, panels=4, panel_frames=Non
 
 
 def run(args):
+    # The cached kernels load without numba's whole-target refresh (0.25 s of a run's start-up:
+    # :mod:`emdfx.numba_load`).
+    with fast_cache_loads():
+        return _run(args)
+
+
+def _run(args):
     start = time.perf_counter()
     if getattr(args, "jobs", None) is None:
         args.jobs = run_many.default_jobs()
