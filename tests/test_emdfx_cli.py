@@ -322,6 +322,35 @@ def test_run_imports_only_what_it_needs(tmp_path, target_clip, argv, pictured):
     assert "emdfx.commands.run" in modules and "emdfx.commands.sweep" not in modules
 
 
+@pytest.mark.parametrize("pipeline", ["estmd", "pixel-emd"])
+def test_cached_kernels_load_without_numbas_registries(tmp_path, target_clip, pipeline):
+    """A fresh process: ``emdfx run --model fixed`` loads its cached kernels without numba's
+    whole-target refresh (emdfx.numba_load), so neither numba's array-math registry nor
+    scipy.linalg (numba's BLAS check) is imported, and the words are those of this process's model."""
+    import fixedpoint
+    from emdfx.models import integer_config
+
+    path, frames = target_clip
+    code = ("import json, sys\n"
+            "from emdfx import cli\n"
+            f"rc = cli.main(['run', {pipeline!r}, {str(path)!r}, '--out', sys.argv[1], '--model', 'fixed', "
+            "'--no-animation', '--panels', '0', '--save', 'all'])\n"
+            "print(json.dumps([rc, sorted(sys.modules)]))\n")
+    for i in range(2):   # the first may compile (a fresh cache): the second loads from the cache
+        out = tmp_path / f"o{i}"
+        done = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True, text=True, cwd=tmp_path,
+                              timeout=600)
+        assert done.returncode == 0, done.stderr
+    rc, modules = json.loads(done.stdout.splitlines()[-1])
+    assert rc == 0
+    assert "numba.np.arraymath" not in modules and "scipy.linalg" not in modules
+    run = fixedpoint.estmd if pipeline == "estmd" else fixedpoint.pixel_emd
+    ref = run(frames, integer_config(pipeline))
+    data = load(out)
+    name = "output" if pipeline == "estmd" else "d"
+    np.testing.assert_array_equal(data[name], getattr(ref.to_float(), name).astype(np.float32))
+
+
 def test_entry_point_subprocess(tmp_path, target_clip):
     exe = os.path.join(os.path.dirname(sys.executable), "emdfx")
     path, frames = target_clip

@@ -244,6 +244,8 @@ def test_truth_reaches_the_panels_and_the_animation(tmp_path, clips, monkeypatch
 
     monkeypatch.setattr(pictures, "estmd_panel", spy_panel)
     monkeypatch.setattr(pictures, "estmd_movie", spy_movie)
+    # The spy sees this process's drawing only (the movie's process: test_the_movie_process_*).
+    monkeypatch.setattr(run_cmd, "MOVIE_PROCESS", False)
     out = tmp_path / "t"
     assert cli.main(["run", "estmd", str(path), "--out", str(out), "--frames", "3:15", "--panel-frames", "2,5",
                      "--truth", str(tmp_path / "track.csv"), "--jobs", str(jobs)]) == 0
@@ -320,6 +322,7 @@ def test_the_animation_frames_are_the_same_for_any_jobs(clips, monkeypatch):
         return None
 
     monkeypatch.setattr(run_cmd.pictures, "animation", keep)
+    monkeypatch.setattr(run_cmd, "MOVIE_PROCESS", False)   # its frames in this process, in threads
     for jobs in (1, 2):
         assert cli.main(["run", "estmd", str(path), "--out", str(path.parent / f"anim{jobs}"), "--model", "fixed",
                          "--jobs", str(jobs), "--chunk", "4", "--panels", "1"]) == 0
@@ -361,6 +364,7 @@ def test_an_interrupted_run_leaves_no_partial_output(tmp_path, clips, monkeypatc
             return movie(*a, **k)
 
         monkeypatch.setattr(run_cmd.pictures, "estmd_movie", interrupted)
+        monkeypatch.setattr(run_cmd, "MOVIE_PROCESS", False)   # drawn in this process (the other: below)
     elif where == "model":
         process = fixedpoint.ESTMDStepper.process
 
@@ -389,6 +393,104 @@ def test_an_interrupted_run_leaves_no_partial_output(tmp_path, clips, monkeypatc
     assert len(calls) == (3 if where in ("model", "reading") else 2) or (where == "animation" and jobs > 1)
     assert os.listdir(tmp_path) == []
     assert not [t for t in set(threading.enumerate()) - before if t.name.startswith("emdfx-run")]
+
+
+def _movie_workers():
+    """The ``emdfx.movie_worker`` processes whose parent is this process."""
+    found = []
+    for pid in os.listdir("/proc"):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{pid}/cmdline", "rb") as fh:
+                cmd = fh.read()
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == os.getpid() and b"emdfx.movie_worker" in cmd:
+            found.append(int(pid))
+    return found
+
+
+@pytest.mark.parametrize("truth", [False, True])
+def test_the_movie_process_writes_the_same_mp4(tmp_path, clips, monkeypatch, truth):
+    # --jobs 2: the ESTMD movie drawn and encoded in a process of its own during the model's pass
+    # (emdfx.movie_worker) gives the MP4 of --jobs 1, drawn after the pass in this process, byte
+    # for byte (the same frames into the same encoder); with a truth track the target is in it.
+    from emdfx import movie_worker
+    from emdfx_base.truth import write_truth
+
+    path, frames = clips["estmd"]
+    started = []
+    init = movie_worker.MovieProcess.__init__
+
+    def spy(self, *a, **k):
+        started.append(1)
+        return init(self, *a, **k)
+
+    monkeypatch.setattr(movie_worker.MovieProcess, "__init__", spy)
+    extra = ["--save", "output", "--dtype", "float64"]
+    if truth:
+        track = np.full((frames.shape[0], 2), np.nan)
+        track[4], track[9] = [7.0, 9.5], [10.0, 12.0]
+        write_truth(tmp_path / "track.csv", track)
+        extra = ["--truth", str(tmp_path / "track.csv")]
+    outs = {}
+    for jobs in (1, 2):
+        outs[jobs] = tmp_path / f"j{jobs}"
+        assert cli.main(["run", "estmd", str(path), "--out", str(outs[jobs]), "--model", "fixed", "--jobs", str(jobs),
+                         "--chunk", "3", "--panels", "2"] + extra) == 0
+    assert started == [1]   # at --jobs 2 only
+    assert (outs[1] / "animation.mp4").read_bytes() == (outs[2] / "animation.mp4").read_bytes()
+    assert sorted(os.listdir(outs[1])) == sorted(os.listdir(outs[2]))
+    for name in os.listdir(outs[1]):
+        if name.startswith("panel_"):
+            assert (outs[1] / name).read_bytes() == (outs[2] / name).read_bytes(), name
+    if truth:   # the truth's squares are drawn: not the movie without them
+        plain = tmp_path / "plain"
+        assert cli.main(["run", "estmd", str(path), "--out", str(plain), "--model", "fixed", "--jobs", "2",
+                         "--chunk", "3", "--panels", "0"]) == 0
+        assert (plain / "animation.mp4").read_bytes() != (outs[2] / "animation.mp4").read_bytes()
+    assert _movie_workers() == []
+
+
+def test_a_failed_movie_process_falls_back_to_drawing_here(tmp_path, clips, monkeypatch, capsys):
+    from emdfx import movie_worker
+
+    path, _ = clips["estmd"]
+
+    def failed(self):
+        self.abort()
+        self.error = "a failure for the test"
+        return False
+
+    monkeypatch.setattr(movie_worker.MovieProcess, "finish", failed)
+    outs = {}
+    for jobs in (1, 2):
+        outs[jobs] = tmp_path / f"j{jobs}"
+        assert cli.main(["run", "estmd", str(path), "--out", str(outs[jobs]), "--model", "fixed", "--jobs", str(jobs),
+                         "--chunk", "3", "--panels", "0"]) == 0
+    assert "the drawing process failed (a failure for the test); drawing it here" in capsys.readouterr().err
+    assert (outs[1] / "animation.mp4").read_bytes() == (outs[2] / "animation.mp4").read_bytes()
+
+
+def test_an_interrupted_run_stops_the_movie_process(tmp_path, clips, monkeypatch):
+    # Ctrl-C in the model while the movie's process draws: nothing left, no process left.
+    path, _ = clips["estmd"]
+    process = fixedpoint.ESTMDStepper.process
+    calls = []
+
+    def interrupted(self, frames, last=False):
+        calls.append(1)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return process(self, frames, last)
+
+    monkeypatch.setattr(fixedpoint.ESTMDStepper, "process", interrupted)
+    argv = ["run", "estmd", str(path), "--out", str(tmp_path / "out"), "--model", "fixed", "--jobs", "2",
+            "--chunk", "2", "--panels", "0"]
+    assert cli.main(argv) == 130
+    assert os.listdir(tmp_path) == []
+    assert _movie_workers() == []
 
 
 def test_default_jobs_is_the_cpu_affinity(monkeypatch):

@@ -300,7 +300,8 @@ class NpzStream:
         self._zip = DeflateZip(folder, threads=threads, level=1)
 
     def append(self, name, chunk, dtype=None, readable=True):
-        """Append ``chunk`` (``(n, ...)``) to the array ``name``, cast to ``dtype`` (its first dtype).
+        """Append ``chunk`` (``(n, ...)``) to the array ``name``, cast to ``dtype`` (its first dtype);
+        return the cast copy (what :meth:`read` reads back; not to be changed).
 
         ``readable=False`` (on the first chunk of ``name``): no raw file, so :meth:`read` cannot
         read it back (a run without pictures reads back only the peak track).
@@ -309,7 +310,7 @@ class NpzStream:
         part = self._parts.get(name)
         if part is None:
             dt = np.dtype(dtype or chunk.dtype)
-            fh = open(os.path.join(self.folder, f"{name}.raw"), "wb") if readable else None
+            fh = open(self.raw_path(name), "wb") if readable else None
             part = self._parts[name] = [fh, dt, chunk.shape[1:], 0]
         fh, dt, shape, _ = part
         if chunk.shape[1:] != shape:
@@ -321,10 +322,19 @@ class NpzStream:
             fh.write(data.data)
         self._zip.add(f"{name}.npy", data)
         part[3] += chunk.shape[0]
+        return data
 
     def put(self, name, value):
         """A small array written whole (metadata, a track)."""
         self._small[name] = np.asanyarray(value)
+
+    def raw_path(self, name):
+        """The raw file ``name``'s frames are appended to (created at its first chunk)."""
+        return os.path.join(self.folder, f"{name}.raw")
+
+    def raw_file(self, name):
+        """The open raw file of ``name`` (to flush it for a reader in another process)."""
+        return self._parts[name][0]
 
     def shape(self, name):
         _, _, shape, n = self._parts[name]
@@ -627,6 +637,10 @@ class _Ahead:
         self._thread.join(timeout=CLOSE_TIMEOUT)
 
 
+#: ``--jobs > 1``: the ESTMD animation drawn and encoded in a process of its own during the model's
+#: pass (:mod:`emdfx.movie_worker`); False draws it after the pass in threads of this process.
+MOVIE_PROCESS = True
+
 #: Seconds :meth:`_Ahead.close` waits for its thread.
 CLOSE_TIMEOUT = 10.0
 
@@ -751,7 +765,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     pictured = bool(animate or panels or panel_frames)
 
     def save_chunk(frames, arrays):
-        """Everything a chunk's outputs go to: result.npz's parts, the summary, the checks."""
+        """Everything a chunk's outputs go to: result.npz's parts, the summary, the checks (and,
+        at ``--jobs > 1``, the ESTMD animation's drawing process)."""
         if save_frames:
             npz.append("frames", frames, readable=False)
         n = arrays[model_run.names[0]].shape[0]
@@ -764,12 +779,31 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                     npz.append(f".{name}", arrays[name], np.float32)
             summary.add(arrays)
             degenerate.add(arrays)
+            peak = None
             if peaked:
-                npz.append("peak", estmd_peaks(arrays["output" if pipeline == pipelines.ESTMD.name else "d"], k))
+                peak = estmd_peaks(arrays["output" if pipeline == pipelines.ESTMD.name else "d"], k)
+                npz.append("peak", peak)
+            t0 = counted["frames"]
             counted["frames"] += n
+            if movie is not None:
+                rows = None
+                if truth is not None:   # a truth track's rows do not depend on the clip's length
+                    rows = np.asarray(truth(t0 + n) if callable(truth) else truth, dtype=np.float64)[t0:t0 + n]
+                movie.add(frames[:n], npz.raw_file(shown_output), peak, rows)
 
     with atomic_dir(out) as stage:
         npz = NpzStream(os.path.join(stage, ".parts"), threads=deflate_threads)
+        movie = None
+        shown_output = "output" if "output" in save else ".output"   # the file the pictures read it from
+        if MOVIE_PROCESS and overlap and animate and pipeline == pipelines.ESTMD.name \
+                and not getattr(model_run, "whole_clip", False):
+            # --jobs > 1: the ESTMD movie drawn and encoded in a process of its own as the chunks
+            # come (its drawing is GIL-bound; emdfx.movie_worker), the same frames and bytes.
+            from ..movie_worker import MovieProcess
+
+            movie = MovieProcess(os.path.join(stage, "animation.mp4"), fps, (H, W), (H // k, W // k),
+                                 np.dtype(dtype) if "output" in save else np.float32, k, peaked, truth is not None,
+                                 os.path.join(npz.folder, "movie_frames.raw"), npz.raw_path(shown_output))
         try:
             bar = Progress(f"{pipeline} ({model_run.model})", reader.n_frames, enabled=progress)
             t_in = 0
@@ -852,11 +886,24 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 note(f"panel {i}/{len(chosen)}: {name} ({time.perf_counter() - t_panel:.1f} s)")
 
             # --jobs > 1: the panels (matplotlib, 0.3-0.6 s each) in a thread beside the animation,
-            # whose main thread mostly waits for the video encoder.
-            panels_beside = _Beside(draw_panels) if overlap and animate and chosen else _Inline(draw_panels)
+            # whose main thread mostly waits for the video encoder; beside the movie's process, in
+            # this thread.
+            panels_beside = _Beside(draw_panels) if overlap and animate and chosen and movie is None \
+                else _Inline(draw_panels)
             try:
                 panels_beside.submit()
-                if animate:
+                if movie is not None:
+                    done = movie.finish()   # (interrupted here: aborted at the end of this function)
+                    worker, movie = movie, None
+                    if done:
+                        movie_bar = Progress("animation", T, enabled=progress)
+                        movie_bar.update(T, final=True)
+                        movie_bar.close()
+                        written["animation"] = "animation.mp4"
+                    else:
+                        note(f"animation: the drawing process failed ({worker.error}); "
+                             "drawing it here")
+                if animate and written["animation"] is None:
                     movie_bar = Progress("animation", T, enabled=progress)
                     path = pictures.animation(
                         os.path.join(stage, "animation.mp4"),
@@ -895,6 +942,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             note(f"wrote result.npz ({os.path.getsize(os.path.join(stage, 'result.npz')) / 2 ** 20:.1f} MiB, "
                  f"{time.perf_counter() - t_npz:.1f} s)")
         finally:
+            if movie is not None:   # failed or interrupted before the movie was finished
+                movie.abort()
             npz.close()
     final = os.path.abspath(out)
     paths = {
