@@ -29,7 +29,7 @@ import tempfile
 
 import numpy as np
 
-__all__ = ["MovieProcess", "DrawProcesses"]
+__all__ = ["MovieProcess"]
 
 #: Seconds :meth:`MovieProcess.abort` waits for the worker after closing its input.
 ABORT_TIMEOUT = 10.0
@@ -46,9 +46,17 @@ class MovieProcess:
 
     def __init__(self, path, fps, frame_shape, output_shape, output_dtype, scale, peaks, truth,
                  frames_path, output_path):
+        import emdfx
+
+        env = dict(os.environ)
+        # The worker imports this very emdfx (an editable tree, a PYTHONPATH one), not one that
+        # the current folder happens to hold (-P).
+        root = os.path.dirname(os.path.dirname(os.path.abspath(emdfx.__file__)))
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self._log = tempfile.TemporaryFile()
         self._frames = open(frames_path, "wb")
-        self._proc = _start(self._log)
+        self._proc = subprocess.Popen([sys.executable, "-P", "-m", "emdfx.movie_worker"], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, stderr=self._log, env=env)
         self._peaks, self._truth = bool(peaks), bool(truth)
         self.error = None
         self._send_line({"path": os.path.abspath(path), "fps": float(fps), "frame_shape": list(frame_shape),
@@ -114,102 +122,6 @@ class MovieProcess:
         self._log.close()
 
 
-def _start(log):
-    """A worker process (``python -P -m emdfx.movie_worker``) of this very emdfx."""
-    import emdfx
-
-    env = dict(os.environ)
-    # This very emdfx (an editable tree, a PYTHONPATH one), not one the current folder holds (-P).
-    root = os.path.dirname(os.path.dirname(os.path.abspath(emdfx.__file__)))
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return subprocess.Popen([sys.executable, "-P", "-m", "emdfx.movie_worker"], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, stderr=log, env=env)
-
-
-class DrawProcesses:
-    """``count`` worker processes drawing the pixelEMD animation's frames after the model's pass
-    (its colour scales are the clip's maxima, known only then), frame ``t`` in worker
-    ``t % count``, each frame by itself from the raw files of the clip's frames and the saved
-    outputs (:func:`emdfx.pictures.pixel_emd_movie` of one frame, as the threads of
-    ``emdfx.commands.run._movie_draws`` draw it); :meth:`frames` yields them in order.
-
-    Started before the pass, so their imports overlap it; they wait for :meth:`frames`' message.
-    """
-
-    def __init__(self, count):
-        self._log = tempfile.TemporaryFile()
-        self._procs = [_start(self._log) for _ in range(max(1, int(count)))]
-        for i, proc in enumerate(self._procs):
-            proc.stdin.write(json.dumps({"mode": "draw", "index": i, "count": len(self._procs)}).encode() + b"\n")
-            proc.stdin.flush()
-
-    def frames(self, T, frames_path, frame_shape, arrays, c_max, d_max, preset):
-        """The ``T`` RGB frames in order; ``arrays``: ``{name: (raw path, dtype, frame shape)}`` for
-        ``c, d, dh, dv``."""
-        go = {"T": int(T), "frames_path": os.path.abspath(frames_path), "frame_shape": list(frame_shape),
-              "arrays": {n: [os.path.abspath(p), np.dtype(dt).str, list(sh)] for n, (p, dt, sh) in arrays.items()},
-              "c_max": float(c_max), "d_max": float(d_max), "preset": preset}
-        for proc in self._procs:
-            proc.stdin.write(json.dumps(go).encode() + b"\n")
-            proc.stdin.close()
-        for t in range(int(T)):
-            out = self._procs[t % len(self._procs)].stdout
-            head = out.read(24)
-            if len(head) != 24:
-                raise RuntimeError(f"the drawing process stopped at frame {t}{self._last_log()}")
-            shape = tuple(int(v) for v in np.frombuffer(head, np.int64))
-            data = out.read(int(np.prod(shape)))
-            if len(data) != int(np.prod(shape)):
-                raise RuntimeError(f"the drawing process stopped in frame {t}{self._last_log()}")
-            yield np.frombuffer(data, np.uint8).reshape(shape)
-
-    def _last_log(self):
-        self._log.seek(0)
-        lines = self._log.read().decode("utf-8", "replace").strip().splitlines()
-        return f" ({lines[-1]})" if lines else ""
-
-    def close(self):
-        """End the workers (done, failed or interrupted) and wait for them."""
-        for proc in self._procs:
-            for stream in (proc.stdin, proc.stdout):
-                try:
-                    stream.close()
-                except OSError:
-                    pass
-        for proc in self._procs:
-            try:
-                proc.wait(timeout=ABORT_TIMEOUT)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        self._log.close()
-
-
-def _draw(stream, head):
-    """A :class:`DrawProcesses` worker: its frames of the pixelEMD movie to stdout, in order."""
-    from emdfx import pictures
-
-    line = stream.readline()
-    if not line:
-        return 0   # closed before the pass ended (no animation after all, or interrupted)
-    go = json.loads(line)
-    H, W = go["frame_shape"]
-    out = sys.stdout.buffer
-    for t in range(head["index"], go["T"], head["count"]):
-        frame = _read(go["frames_path"], t * H * W, (1, H, W), np.uint8)
-        a = {}
-        for name, (path, dtype, shape) in go["arrays"].items():
-            size = int(np.prod(shape, dtype=np.int64))
-            a[name] = _read(path, t * size, (1,) + tuple(shape), dtype)
-        img = next(iter(pictures.pixel_emd_movie(frame, a["c"], a["d"], a["dh"], a["dv"], c_max=go["c_max"],
-                                                 d_max=go["d_max"], preset=go["preset"])))
-        img = np.ascontiguousarray(img, np.uint8)
-        out.write(np.array(img.shape, np.int64).tobytes())
-        out.write(img.data)
-    out.flush()
-    return 0
-
-
 def _messages(stream, out):
     """Every message of the run into the queue ``out`` as ``(header, data)``, then ``None`` (read
     in a thread, so the run's pipe never fills while the drawing is behind)."""
@@ -273,8 +185,6 @@ def main():
 
     stream = sys.stdin.buffer
     head = json.loads(stream.readline())
-    if head.get("mode") == "draw":
-        return _draw(stream, head)
     chunks = _chunks(stream, head)
 
     def movie():

@@ -411,26 +411,24 @@ def _movie_workers():
     return found
 
 
-@pytest.mark.parametrize("pipeline, truth", [("estmd", False), ("estmd", True), ("pixel-emd", False)])
-def test_the_movie_process_writes_the_same_mp4(tmp_path, clips, monkeypatch, pipeline, truth):
-    # --jobs 2: the ESTMD movie drawn and encoded in a process of its own during the model's pass,
-    # the pixelEMD movie's frames drawn in 2 processes after it (emdfx.movie_worker): the MP4 of
-    # --jobs 1, drawn after the pass in this process, byte for byte (the same frames into the same
-    # encoder); with a truth track the target is in it.
+@pytest.mark.parametrize("truth", [False, True])
+def test_the_movie_process_writes_the_same_mp4(tmp_path, clips, monkeypatch, truth):
+    # --jobs 2: the ESTMD movie drawn and encoded in a process of its own during the model's pass
+    # (emdfx.movie_worker) gives the MP4 of --jobs 1, drawn after the pass in this process, byte
+    # for byte (the same frames into the same encoder); with a truth track the target is in it.
     from emdfx import movie_worker
     from emdfx_base.truth import write_truth
 
-    path, frames = clips[pipeline]
+    path, frames = clips["estmd"]
     started = []
-    cls = movie_worker.MovieProcess if pipeline == "estmd" else movie_worker.DrawProcesses
-    init = cls.__init__
+    init = movie_worker.MovieProcess.__init__
 
     def spy(self, *a, **k):
         started.append(1)
         return init(self, *a, **k)
 
-    monkeypatch.setattr(cls, "__init__", spy)
-    extra = ["--save", "output", "--dtype", "float64"] if pipeline == "estmd" else ["--save", "c,d"]
+    monkeypatch.setattr(movie_worker.MovieProcess, "__init__", spy)
+    extra = ["--save", "output", "--dtype", "float64"]
     if truth:
         track = np.full((frames.shape[0], 2), np.nan)
         track[4], track[9] = [7.0, 9.5], [10.0, 12.0]
@@ -439,7 +437,7 @@ def test_the_movie_process_writes_the_same_mp4(tmp_path, clips, monkeypatch, pip
     outs = {}
     for jobs in (1, 2):
         outs[jobs] = tmp_path / f"j{jobs}"
-        assert cli.main(["run", pipeline, str(path), "--out", str(outs[jobs]), "--model", "fixed", "--jobs", str(jobs),
+        assert cli.main(["run", "estmd", str(path), "--out", str(outs[jobs]), "--model", "fixed", "--jobs", str(jobs),
                          "--chunk", "3", "--panels", "2"] + extra) == 0
     assert started == [1]   # at --jobs 2 only
     assert (outs[1] / "animation.mp4").read_bytes() == (outs[2] / "animation.mp4").read_bytes()
@@ -475,22 +473,20 @@ def test_a_failed_movie_process_falls_back_to_drawing_here(tmp_path, clips, monk
     assert (outs[1] / "animation.mp4").read_bytes() == (outs[2] / "animation.mp4").read_bytes()
 
 
-@pytest.mark.parametrize("pipeline", ["estmd", "pixel-emd"])
-def test_an_interrupted_run_stops_the_movie_process(tmp_path, clips, monkeypatch, pipeline):
-    # Ctrl-C in the model while the movie's processes draw or wait: nothing left, no process left.
-    path, _ = clips[pipeline]
-    stepper = fixedpoint.ESTMDStepper if pipeline == "estmd" else fixedpoint.PixelEMDStepper
-    process = stepper.process
+def test_an_interrupted_run_stops_the_movie_process(tmp_path, clips, monkeypatch):
+    # Ctrl-C in the model while the movie's process draws: nothing left, no process left.
+    path, _ = clips["estmd"]
+    process = fixedpoint.ESTMDStepper.process
     calls = []
 
-    def interrupted(self, frames, last=False, **kw):
+    def interrupted(self, frames, last=False):
         calls.append(1)
         if len(calls) == 4:
             raise KeyboardInterrupt
-        return process(self, frames, last, **kw)
+        return process(self, frames, last)
 
-    monkeypatch.setattr(stepper, "process", interrupted)
-    argv = ["run", pipeline, str(path), "--out", str(tmp_path / "out"), "--model", "fixed", "--jobs", "2",
+    monkeypatch.setattr(fixedpoint.ESTMDStepper, "process", interrupted)
+    argv = ["run", "estmd", str(path), "--out", str(tmp_path / "out"), "--model", "fixed", "--jobs", "2",
             "--chunk", "2", "--panels", "0"]
     assert cli.main(argv) == 130
     assert os.listdir(tmp_path) == []

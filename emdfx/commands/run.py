@@ -332,12 +332,6 @@ class NpzStream:
         """The raw file ``name``'s frames are appended to (created at its first chunk)."""
         return os.path.join(self.folder, f"{name}.raw")
 
-    def raw_part(self, name):
-        """``(raw path, dtype, frame shape)`` of an appended array (for a reader in another process)."""
-        fh, dt, shape, _ = self._parts[name]
-        fh.flush()
-        return fh.name, dt, tuple(shape)
-
     def raw_file(self, name):
         """The open raw file of ``name`` (to flush it for a reader in another process)."""
         return self._parts[name][0]
@@ -651,20 +645,6 @@ MOVIE_PROCESS = True
 CLOSE_TIMEOUT = 10.0
 
 
-def _counted(frames, bar):
-    for img in frames:
-        bar.update(1)
-        yield img
-
-
-def _closing(frames, owner):
-    """The items of ``frames``, then (or on an error, or when closed) ``owner.close()``."""
-    try:
-        yield from frames
-    finally:
-        owner.close()
-
-
 def _close(items):
     """Close an iterator that can be (a generator: its ``finally`` runs now, e.g. a decoder killed)."""
     close = getattr(items, "close", None)
@@ -789,8 +769,6 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
         at ``--jobs > 1``, the ESTMD animation's drawing process)."""
         if save_frames:
             npz.append("frames", frames, readable=False)
-        if draws_frames is not None:   # every input frame, for the pixelEMD movie's processes
-            draws_frames.write(np.ascontiguousarray(frames, np.uint8).data)
         n = arrays[model_run.names[0]].shape[0]
         if n:
             for name in save:
@@ -815,16 +793,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
 
     with atomic_dir(out) as stage:
         npz = NpzStream(os.path.join(stage, ".parts"), threads=deflate_threads)
-        movie = draws = draws_frames = None
+        movie = None
         shown_output = "output" if "output" in save else ".output"   # the file the pictures read it from
-        if MOVIE_PROCESS and overlap and animate and pipeline == pipelines.PIXEL_EMD.name \
-                and not getattr(model_run, "whole_clip", False):
-            # --jobs > 1: the pixelEMD movie's frames drawn in `threads` processes after the pass
-            # (its colour scales are the clip's maxima), the same frames (emdfx.movie_worker).
-            from ..movie_worker import DrawProcesses
-
-            draws = DrawProcesses(threads)
-            draws_frames = open(os.path.join(npz.folder, "movie_frames.raw"), "wb")
         if MOVIE_PROCESS and overlap and animate and pipeline == pipelines.ESTMD.name \
                 and not getattr(model_run, "whole_clip", False):
             # --jobs > 1: the ESTMD movie drawn and encoded in a process of its own as the chunks
@@ -935,22 +905,10 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                              "drawing it here")
                 if animate and written["animation"] is None:
                     movie_bar = Progress("animation", T, enabled=progress)
-
-                    used = []
-
-                    def source():
-                        if draws is not None and T and not used:   # first from the drawing processes
-                            used.append(draws)
-                            drawn = draws
-                            draws_frames.close()
-                            parts = {name: npz.raw_part(name if name in save else f".{name}")
-                                     for name in ("c", "d", "dh", "dv")}
-                            return _counted(_closing(drawn.frames(T, draws_frames.name, (H, W), parts, maxima["c"],
-                                                                  maxima["d"], preset), drawn), movie_bar)
-                        return _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, movie_bar, preset,
-                                      overlap, threads)   # (again for the GIF fallback)
-
-                    path = pictures.animation(os.path.join(stage, "animation.mp4"), source, fps)
+                    path = pictures.animation(
+                        os.path.join(stage, "animation.mp4"),
+                        lambda: _movie(pipeline, reader, view, peaks, truth, k, maxima, chunk, movie_bar, preset,
+                                       overlap, threads), fps)
                     movie_bar.close()
                     written["animation"] = None if path is None else os.path.basename(path)
                 panels_beside.finish()
@@ -986,10 +944,6 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
         finally:
             if movie is not None:   # failed or interrupted before the movie was finished
                 movie.abort()
-            if draws is not None:
-                draws.close()
-            if draws_frames is not None:
-                draws_frames.close()
             npz.close()
     final = os.path.abspath(out)
     paths = {
