@@ -4,13 +4,15 @@ Usage::
 
     python benchmarks/bench_scaling.py [--frames 20] [--repeats 5] [--max-threads N] [--only TEXT]
     python benchmarks/bench_scaling.py --processes [--clip CLIP] [--pipelines estmd,pixel-emd]
-        [--pictures no,yes] [--model fixed] [--repeats 3] [--max-threads N] [--before DIR]
+        [--pictures no,yes] [--model fixed] [--repeats 3] [--max-threads N] [--loops 1,5] [--before DIR]
 
 ``--processes``: ``emdfx run`` end to end, every run a process of its own as a user starts it
 (start-up, numba's cache, decoding, pictures and all), ``--jobs 1 .. N`` interleaved, the least
 wall time of the repeats and its ratio to ``--jobs 1`` of the same round, ``uptime`` beside each
-case; ``--before DIR`` runs another source tree (a ``git archive`` of a base) interleaved with it
-(:func:`end_to_end`). Run it under ``flock /tmp/bench.lock`` on a shared machine.
+case; ``--before DIR`` runs another source tree (a ``git archive`` of a base) interleaved with it;
+``--loops 1,5`` also runs the clip looped 5 times and prints the steady state, the time per frame
+beyond the start-up, per ``--jobs`` (:func:`end_to_end`). Run it with the machine to itself
+(``/work/notes/slot --all`` here).
 
 Each thread runs a band of rows with its halo over every frame of a call
 (:mod:`fixedpoint.bands`), so the threads meet once per call, not once per frame; every band count

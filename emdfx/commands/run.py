@@ -33,11 +33,14 @@ thread, so a cluster task of one core is not oversubscribed. ``--jobs N > 1``: t
 models' kernels run their row bands on ``N`` threads, the saving of a chunk runs in a thread
 beside the model's next chunk (the kernels' parallel regions release the GIL), and the deflate
 in ``N`` threads (zlib releases it too); the clip is read a chunk ahead in a thread (the decoder
-and the grey kernel leave the GIL), the animation's frames are drawn in ``N`` threads and the
-panels beside the animation. At most two chunks are in flight (one in the model, one being
+and the grey kernel leave the GIL); the ESTMD animation is drawn and encoded in a process of its
+own as the chunks come (:mod:`emdfx.movie_worker`; its drawing holds the GIL), the panels
+meanwhile in the main thread; the pixelEMD animation's frames are drawn in ``N`` threads after
+the pass and the panels beside it. At most two chunks are in flight (one in the model, one being
 saved), and the results are the same bytes for every ``N``. The pictures need the clip-wide
-maximum of the outputs, known only after the last chunk, so they are drawn in a second pass that
-reads the clip again beside the saved outputs, a chunk at a time. The thesis preset is whole-clip by
+maximum of the outputs (the pixelEMD's colour scales; the ESTMD's movie needs none), known only
+after the last chunk, so they are drawn in a second pass that reads the clip again beside the
+saved outputs, a chunk at a time. The thesis preset is whole-clip by
 nature (relative thresholds, 26-connected regions over the whole clip): it holds the clip in
 memory.
 
