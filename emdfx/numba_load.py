@@ -9,14 +9,19 @@ the first call of a cached kernel in a fresh process took 0.26-0.29 s with the r
 
 :func:`fast_cache_loads` swaps in a ``load_overload`` that starts the runtime and reads the
 cache; a cache miss still compiles through numba's own path, which refreshes the context itself
-(``numba.core.compiler.compile_extra``), so nothing changes for a kernel not yet cached. If this
-numba lacks the private pieces used here, it leaves numba as it is.
+(``numba.core.compiler.compile_extra``), so nothing changes for a kernel not yet cached. The
+pieces used here are numba's private ones: the swap is made only on the numba releases it was
+checked on (:data:`CHECKED_NUMBA`) and if those pieces are there; otherwise numba is left as it
+is (only slower to start).
 """
 
 import contextlib
 import threading
 
-__all__ = ["fast_cache_loads"]
+__all__ = ["fast_cache_loads", "CHECKED_NUMBA"]
+
+#: numba releases (major, minor) whose ``Cache.load_overload`` was read and tested for the swap.
+CHECKED_NUMBA = frozenset({(0, 68)})
 
 _lock = threading.Lock()
 _depth = [0]
@@ -35,11 +40,13 @@ def _fast_load_overload(self, sig, target_context):
 def fast_cache_loads():
     """Within this block (any thread), cached numba kernels load without the target refresh."""
     try:
+        import numba
         from numba.core import caching
         from numba.core.runtime import rtsys  # noqa: F401
-        usable = all(hasattr(caching.Cache, n) for n in ("load_overload", "_load_overload",
-                                                          "_guard_against_spurious_io_errors"))
-    except ImportError:
+        release = tuple(int(v) for v in numba.__version__.split(".")[:2])
+        usable = release in CHECKED_NUMBA and all(
+            hasattr(caching.Cache, n) for n in ("load_overload", "_load_overload", "_guard_against_spurious_io_errors"))
+    except (ImportError, ValueError):     # no numba pieces, or a version string not understood
         usable = False
     if not usable:
         yield

@@ -343,7 +343,11 @@ def test_cached_kernels_load_without_numbas_registries(tmp_path, target_clip, pi
         assert done.returncode == 0, done.stderr
     rc, modules = json.loads(done.stdout.splitlines()[-1])
     assert rc == 0
-    assert "numba.np.arraymath" not in modules and "scipy.linalg" not in modules
+    import numba
+    from emdfx.numba_load import CHECKED_NUMBA
+    swapped = tuple(int(v) for v in numba.__version__.split(".")[:2]) in CHECKED_NUMBA
+    # On a numba release the swap was not checked on, numba loads as it always did.
+    assert ("numba.np.arraymath" not in modules and "scipy.linalg" not in modules) == swapped
     run = fixedpoint.estmd if pipeline == "estmd" else fixedpoint.pixel_emd
     ref = run(frames, integer_config(pipeline))
     data = load(out)
