@@ -334,7 +334,8 @@ class ESTMD(wiring.Component):
 
         def at(lag):
             if lag not in counters:
-                cnt = RasterCounter(self.out_width, self.out_height, lag=self._r_base + lag, period=self._r_period)
+                cnt = RasterCounter(self.out_width, self.out_height, lag=self._r_base + lag, period=self._r_period,
+                                    reset_less=True)
                 m.submodules[f"at_{lag}"] = cnt
                 m.d.comb += [cnt.en.eq(rstep), cnt.rewind.eq(ctrl.rewind)]
                 counters[lag] = cnt

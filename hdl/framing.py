@@ -29,7 +29,10 @@ later, a plain register with no logic in front of it; :mod:`fpga.register_replic
 copy, and one from the copy to its share of the pipeline's registers). Every other output
 (``data``, ``rewind``, ``restart``, ``padded``, the position, ``frame``) is likewise its early
 value registered once more, so all stay aligned with ``step``; ``frame_next`` is the early
-``frame``. The output side is an :class:`OutputQueue` of ``credits`` entries (default
+``frame``. ``rewind`` and ``padded`` are marked :data:`FANOUT_TREE`, so the replication copies
+them per loading instance too (their loads are fewer than ``step``'s but spread as far), and
+``rewind`` is high the clock after a reset: the pipelines' raster counters have no reset of their
+own, so ``rewind`` alone drives their set/reset pins. The output side is an :class:`OutputQueue` of ``credits`` entries (default
 :data:`OUTPUT_CREDITS`): a beat is decided only with a credit, so the output register always
 finds room in the queue when the consumer stops (the beats in flight included), and the queue
 returns a credit the clock after an entry leaves it (a registered pulse; beats without output
@@ -66,7 +69,15 @@ from amaranth.lib.wiring import In, Out
 from .skid_buffer import SkidBuffer
 from .stream import frame_layout, frame_signature
 
-__all__ = ["FramingStatus", "RasterCounter", "FrameController", "OutputQueue", "drive_output", "OUTPUT_CREDITS"]
+__all__ = ["FramingStatus", "RasterCounter", "FrameController", "OutputQueue", "drive_output", "OUTPUT_CREDITS",
+           "FANOUT_TREE"]
+
+#: Verilog attribute on the output of a fan-out tree (a register whose D is another register, with
+#: no logic between, loaded by registers all over the pipeline: the controller's ``rewind`` and
+#: ``padded``). Yosys keeps it on the flip-flop's net, and :mod:`fpga.register_replication` gives
+#: such a flip-flop a copy per instance that loads it, whatever its fan-out, so each copy is placed
+#: by its loads.
+FANOUT_TREE = "emdfx_fanout_tree"
 
 #: Output entries of a pipeline (:class:`OutputQueue`), one credit each: a beat is decided two
 #: clocks before its output register holds it and the credit comes back the clock after the entry
@@ -92,6 +103,13 @@ class RasterCounter(wiring.Component):
         Beats between the input beat of a pixel and the beat where this stage handles it.
     period : int
         Beats per frame cycle (``width * height + flush``); default ``width * height``.
+    reset_less : bool
+        The registers have no reset: the position comes from ``rewind`` alone, which must then be
+        high for a clock after every reset (the :class:`FrameController`'s ``rewind`` is). Then
+        ``rewind`` is the flip-flops' synchronous set/reset by itself; with a reset, the FPGA
+        flow ORs it with the reset in one LUT shared by every counter of the pipeline, which no
+        copy of ``rewind`` brings closer to its loads (measured on the combined design, ECP5-85k:
+        the critical path, 9.17 ns of route from ``rewind`` to a far counter).
 
     Members
     -------
@@ -114,12 +132,13 @@ class RasterCounter(wiring.Component):
     pipeline's beat enable and memory ports, where a comparator chain would cost a clock period.
     """
 
-    def __init__(self, width, height, *, lag=0, period=None):
+    def __init__(self, width, height, *, lag=0, period=None, reset_less=False):
         if period is None:
             period = width * height
         if width < 1 or height < 1 or period < width * height or lag < 0:
             raise ValueError(f"bad raster geometry: width={width} height={height} lag={lag} period={period}")
         self.width, self.height, self.lag, self.period = width, height, lag, period
+        self.reset_less = reset_less
         lo, hi = -lag, period - 1 - lag
         y0, x0 = divmod(lo, width)
         self.start = (lo, y0, x0)
@@ -140,23 +159,31 @@ class RasterCounter(wiring.Component):
         W = self.width
         lo, y0, x0 = self.start
         hi = self.period - 1 - self.lag
-        start = [self.pos.eq(lo), self.y.eq(y0), self.x.eq(x0), self.valid.eq(0 <= lo < W * self.height),
-                 self.sof.eq(lo == 0), self.eol.eq(x0 == W - 1), self.last.eq(lo == hi)]
+        ports = ("pos", "y", "x", "valid", "sof", "eol", "last")
+        if self.reset_less:
+            # The registers are internal (a port's reset cannot be dropped), the ports their wires.
+            regs = {n: Signal.like(getattr(self, n), name=n, reset_less=True) for n in ports}
+            m.d.comb += [getattr(self, n).eq(r) for n, r in regs.items()]
+        else:
+            regs = {n: getattr(self, n) for n in ports}
+        pos, y, x = regs["pos"], regs["y"], regs["x"]
+        start = [pos.eq(lo), y.eq(y0), x.eq(x0), regs["valid"].eq(0 <= lo < W * self.height),
+                 regs["sof"].eq(lo == 0), regs["eol"].eq(x0 == W - 1), regs["last"].eq(lo == hi)]
         with m.If(self.rewind):
             m.d.sync += start
         with m.Elif(self.en):
             # The flags of the next position, compared on this one.
             m.d.sync += [
-                self.pos.eq(self.pos + 1),
-                self.valid.eq((self.pos >= -1) & (self.pos < W * self.height - 1)),
-                self.sof.eq(self.pos == -1),
-                self.eol.eq(1 if W == 1 else self.x == W - 2),
-                self.last.eq(self.pos == hi - 1),
+                pos.eq(pos + 1),
+                regs["valid"].eq((pos >= -1) & (pos < W * self.height - 1)),
+                regs["sof"].eq(pos == -1),
+                regs["eol"].eq(1 if W == 1 else x == W - 2),
+                regs["last"].eq(pos == hi - 1),
             ]
-            with m.If(self.x == W - 1):
-                m.d.sync += [self.x.eq(0), self.y.eq(self.y + 1)]
+            with m.If(x == W - 1):
+                m.d.sync += [x.eq(0), y.eq(y + 1)]
             with m.Else():
-                m.d.sync += self.x.eq(self.x + 1)
+                m.d.sync += x.eq(x + 1)
         return m
 
 
@@ -194,9 +221,11 @@ class FrameController(wiring.Component):
     pos, x, y, valid : Out
         Raster position of this beat (lag 0); ``valid`` on input beats.
     rewind : Out(1)
-        The next beat is the first of a frame cycle (end of a cycle, or a restart). Drive every
-        :class:`RasterCounter`'s ``rewind`` with it. A register (``restart | (step & last)``
-        computed one clock ahead, then registered once more), like ``step``.
+        The next beat is the first of a frame cycle (end of a cycle, a restart, or the clock
+        after a reset). Drive every :class:`RasterCounter`'s ``rewind`` with it (the pipelines'
+        counters are ``reset_less``: this is their only start). A register (``restart | (step &
+        last)`` computed one clock ahead, then registered once more, reset to 1), like ``step``;
+        marked :data:`FANOUT_TREE`.
     restart : Out(1)
         A framing error restarts the pipeline's temporal state in this cycle (never with ``step``).
     frame : Out(range(max_frame + 1))
@@ -211,7 +240,7 @@ class FrameController(wiring.Component):
     padded : Out(1)
         This beat (on ``step``) is, or comes after, a padding beat of a broken frame cycle (see
         the module docstring): its outputs are computed from padding, and the pipelines send
-        zeros instead. A register.
+        zeros instead. A register, marked :data:`FANOUT_TREE`.
     """
 
     def __init__(self, data_shape, width, height, *, flush=0, max_frame=2, credits=None):
@@ -378,9 +407,18 @@ class FrameController(wiring.Component):
         # with `step`. `step` (thousands of clock-enable loads, copied by
         # fpga.register_replication) is a plain register whose D is `step_e`: a full clock for
         # the route from `step_e` to each copy, and one from each copy to its loads.
+        # `rewind` and `padded` fan out across the pipeline too, to fewer loads than `step`
+        # (the raster counters' set/reset pins; the zero select of the output register and the
+        # sticky overflow bits) but in instances placed far apart: they are marked as fan-out tree
+        # outputs, and the replication gives each loading instance its own copy.
+        # `rewind` is high the clock after a reset (its init): a reset starts a frame cycle, and
+        # the pipelines' counters (reset-less) take their start from it.
+        rewind = Signal(init=1, name="rewind_q", attrs={FANOUT_TREE: 1})
+        padded = Signal(name="padded_q", attrs={FANOUT_TREE: 1})
+        m.d.comb += [self.rewind.eq(rewind), self.padded.eq(padded)]
         m.d.sync += [
-            self.step.eq(step_e), self.rewind.eq(rewind_e), self.restart.eq(restart_e),
-            self.padded.eq(padded_e), self.frame.eq(frame_e),
+            self.step.eq(step_e), rewind.eq(rewind_e), self.restart.eq(restart_e),
+            padded.eq(padded_e), self.frame.eq(frame_e),
             self.data.eq(head.payload.data),
             self.pos.eq(bc.pos), self.x.eq(bc.x), self.y.eq(bc.y), self.valid.eq(bc.valid),
         ]

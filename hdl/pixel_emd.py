@@ -231,7 +231,7 @@ class PixelEMD(wiring.Component):
         m.d.comb += self.status.eq(ctrl.status)
 
         def counter(name):
-            c = RasterCounter(W, H, lag=lags[name], period=self.period)
+            c = RasterCounter(W, H, lag=lags[name], period=self.period, reset_less=True)
             m.submodules[f"at_{name}"] = c
             m.d.comb += [c.en.eq(step), c.rewind.eq(ctrl.rewind)]
             return c

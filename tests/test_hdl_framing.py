@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from amaranth.sim import Simulator
 
-from amaranth.hdl import Module, Mux, Signal
+from amaranth.hdl import Module, Mux, ResetInserter, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
@@ -200,7 +200,8 @@ def test_step_never_depends_on_this_cycles_input_handshake():
 @pytest.mark.parametrize("kind", list(FAULTS))
 def test_rewind_register_is_restart_or_last_beat(kind):
     # `rewind` is a register computed one clock ahead; its value must be what it stands for:
-    # a restart, or a beat at the last position of the frame cycle (straight reference here).
+    # a restart, or a beat at the last position of the frame cycle (straight reference here), or
+    # the first clock (after the reset: the pipelines' reset-less counters start from it).
     dut = FrameController(8, W, H, flush=FLUSH)
     rng = random.Random(21 + list(FAULTS).index(kind))
     frames = np.arange(4 * H * W).reshape(4, H, W) % 256
@@ -208,7 +209,7 @@ def test_rewind_register_is_restart_or_last_beat(kind):
     seen = {"rewind": 0, "restart": 0}
 
     async def testbench(ctx):
-        k, held = 0, 0
+        k, held, first = 0, 0, True
         while k < len(beats):
             value, sof, eol = beats[k]
             valid = rng.random() < 0.8
@@ -218,7 +219,8 @@ def test_rewind_register_is_restart_or_last_beat(kind):
             ctx.set(dut.i.valid, valid)
             step, restart, pos = ctx.get(dut.step), ctx.get(dut.restart), ctx.get(dut.pos)
             held += step - free
-            assert ctx.get(dut.rewind) == (restart | (step & (pos == dut.period - 1)))
+            assert ctx.get(dut.rewind) == (restart | (step & (pos == dut.period - 1)) | first)
+            first = False
             seen["rewind"] += ctx.get(dut.rewind)
             seen["restart"] += restart
             k += valid and ctx.get(dut.i.ready)
@@ -229,6 +231,65 @@ def test_rewind_register_is_restart_or_last_beat(kind):
     sim.add_testbench(testbench)
     sim.run()
     assert seen["rewind"] >= 2 and seen["restart"] >= 1
+
+
+class ResetCounters(wiring.Component):
+    """A frame controller and a reset-less raster counter of lag 0 (as the pipelines build
+    theirs) on its ``step`` and ``rewind``, both under the synchronous reset ``rst``."""
+
+    def __init__(self):
+        self.ctrl = FrameController(8, W, H, flush=FLUSH)
+        self.free = RasterCounter(W, H, lag=0, period=self.ctrl.period, reset_less=True)
+        super().__init__({"i": In(frame_signature(8)), "credit_return": In(2), "rst": In(1)})
+
+    def elaborate(self, platform):
+        m = Module()
+        ctrl, free = self.ctrl, self.free
+        m.submodules.ctrl = ResetInserter(self.rst)(ctrl)
+        m.submodules.free = ResetInserter(self.rst)(free)
+        wiring.connect(m, wiring.flipped(self.i), ctrl.i)
+        m.d.comb += [ctrl.credit_return.eq(self.credit_return), free.en.eq(ctrl.step), free.rewind.eq(ctrl.rewind)]
+        return m
+
+
+def test_reset_less_counter_starts_from_rewind_after_every_reset():
+    # A reset in the middle of a frame (the counter without reset keeps counting through it):
+    # `rewind` is high the clock after, so at every beat the counter is at the controller's own
+    # position, before and after each reset.
+    dut = ResetCounters()
+    rng = random.Random(31)
+    frames = np.arange(6 * H * W).reshape(6, H, W) % 256
+    beats = frame_beats(frames)
+    resets = {9, 35, 36}                       # clocks with the reset high (two in a row once)
+    seen = {"step": 0, "after": 0}
+
+    async def testbench(ctx):
+        k, held, t = 0, 0, 0
+        while k < len(beats) and t < 2000:
+            value, sof, eol = beats[k]
+            rst = t in resets
+            valid = rng.random() < 0.8
+            free = held > 0 and rng.random() < 0.8
+            ctx.set(dut.i.payload, {"data": value, "sof": sof, "eol": eol})
+            ctx.set(dut.i.valid, valid)
+            ctx.set(dut.credit_return, 2 * free)
+            ctx.set(dut.rst, rst)
+            step = ctx.get(dut.ctrl.step)
+            if step:
+                assert ctx.get(dut.free.pos) == ctx.get(dut.ctrl.pos)
+                assert ctx.get(dut.free.valid) == ctx.get(dut.ctrl.valid)
+                seen["step"] += 1
+                seen["after"] += t > max(resets)
+            held = 0 if rst else held + step - free
+            k += valid and ctx.get(dut.i.ready) and not rst
+            t += 1
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(testbench)
+    sim.run()
+    assert seen["after"] > 2 * H * W              # whole frames after the last reset
 
 
 # -- the output stream of a pipeline stays well formed under every framing fault -------------------
