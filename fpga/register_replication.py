@@ -31,6 +31,18 @@ between flip-flops that compute its ``DI`` or ``CE``) come first, on the origina
 then sits next to that logic (measured on the ESTMD 16x12 on an ECP5-25k, seed 2, before the
 tree: 6.90 ns, 5.67 of it routing, ``step`` -> three LUTs -> a copy of ``step``).
 
+The frame controller's other tree outputs, ``rewind`` and ``padded``, have fewer loads than
+``max_fanout`` (the ESTMD 16x12 on an ECP5-25k: ``rewind`` 185 set/reset pins in 17 instances,
+15 raster counters and two line buffers whose read address Yosys merged with a counter's
+``x``; ``padded`` 4 LUTs, 3 of the sticky overflow bits and the output register's zero select)
+but in instances the placer puts far apart: a flip-flop whose net carries the Verilog
+attribute :data:`hdl.framing.FANOUT_TREE` gets one copy per *instance* that loads it, whatever
+its fan-out (and at most ``max_fanout`` loads per copy). A load's instance is the first name
+component below the design that holds the flip-flop's own instance (``at_139`` for
+``framing.rewind``'s load ``at_139.pos``; ``estmd.at_139`` in the combined design); a LUT's is the
+instance of the sequential cells it feeds (the most of them), since a LUT is named after one of
+its nets, not after where it is. The instance with the most loads keeps the original.
+
 :func:`split_shared_registers` undoes one kind of ``opt_merge``: two instances of one unit fed
 the same inputs (the ESTMD's ON and OFF lateral inhibitions, on one raster position) compute the
 same border flags, and Yosys keeps one flip-flop for both. Its net then carries the names of
@@ -42,7 +54,9 @@ load it (by the first component of the load's cell name), each instance's loads 
 
 import collections
 
-__all__ = ["replicate_registers", "split_shared_registers", "MAX_FANOUT"]
+from hdl.framing import FANOUT_TREE
+
+__all__ = ["replicate_registers", "split_shared_registers", "MAX_FANOUT", "FANOUT_TREE"]
 
 #: Loads per copy.
 MAX_FANOUT = 256
@@ -177,14 +191,70 @@ def split_shared_registers(netlist, top="top"):
     return counts
 
 
+def _marked_bits(module):
+    """Net bits whose net carries the :data:`FANOUT_TREE` attribute."""
+    return {b for net in module.get("netnames", {}).values() if FANOUT_TREE in net.get("attributes", {})
+            for b in net["bits"] if isinstance(b, int)}
+
+
+def _instance(name, root):
+    """The instance of cell ``name`` one level below the design ``root`` (a name prefix ending in
+    a dot, or empty): its first name component after ``root``; "" for a cell of ``root`` itself."""
+    rest = name[len(root):] if name.startswith(root) else name
+    return rest.split(".", 1)[0] if "." in rest else ""
+
+
+def _sequential_sinks(name, cells, loads):
+    """Names of the non-combinational cells that combinational cell ``name`` feeds (at most
+    :data:`MAX_CONE` cells visited)."""
+    todo, seen, sinks = [name], set(), collections.Counter()
+    while todo and len(seen) < MAX_CONE:
+        n = todo.pop()
+        if n in seen:
+            continue
+        seen.add(n)
+        cell = cells[n]
+        if cell["type"] not in COMBINATIONAL:
+            sinks[n] += 1
+            continue
+        dirs = cell.get("port_directions", {})
+        todo += [u[0] for pin, bits in cell["connections"].items() if dirs.get(pin) == "output"
+                 for b in bits if isinstance(b, int) for u in loads.get(b, [])]
+    return sinks
+
+
+def _instance_groups(name, users, cells, loads, max_fanout):
+    """The loads of flip-flop ``name`` by instance (:func:`_instance`), the largest first, each cut
+    into groups of at most ``max_fanout``."""
+    parts = name.split(".")
+    root = ".".join(parts[:-2]) + "." if len(parts) > 2 else ""
+    by = collections.defaultdict(list)
+    for u in users:
+        if cells[u[0]]["type"] in COMBINATIONAL:
+            sinks = _sequential_sinks(u[0], cells, loads)
+            where = collections.Counter()
+            for sink, n in sinks.items():
+                where[_instance(sink, root)] += n
+            key = min(where, key=lambda k: (-where[k], k)) if where else _instance(u[0], root)
+        else:
+            key = _instance(u[0], root)
+        by[key].append(u)
+    ordered = sorted(by.items(), key=lambda kv: (-len(kv[1]), kv[0]))
+    return [sorted(g)[k:k + max_fanout] for _, g in ordered for k in range(0, len(g), max_fanout)]
+
+
 def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
     """Replicate the flip-flops of ``netlist`` (a Yosys JSON dict) with more than ``max_fanout``
     loads, in place (module docstring).
 
+    A flip-flop marked :data:`FANOUT_TREE` is copied per loading instance instead, whatever its
+    fan-out.
+
     Returns
     -------
     dict
-        ``registers`` (flip-flops replicated), ``copies`` (their copies).
+        ``registers`` (flip-flops replicated), ``copies`` (their copies), ``tree_registers`` and
+        ``tree_copies`` (of these, the marked ones).
     """
     if max_fanout < 1:
         raise ValueError(f"max_fanout must be >= 1, got {max_fanout}")
@@ -192,19 +262,28 @@ def replicate_registers(netlist, top="top", *, max_fanout=MAX_FANOUT):
     cells = module["cells"]
     loads, driver, top_bit = _index(module)
 
-    counts = {"registers": 0, "copies": 0}
+    marked = _marked_bits(module)
+    counts = {"registers": 0, "copies": 0, "tree_registers": 0, "tree_copies": 0}
     for name, cell, q in list(_flip_flops(cells)):
         users = loads.get(q, [])
-        if len(users) <= max_fanout:
-            continue
-        cone = _next_state_cone(cell, cells, driver) or set()
-        own = [u for u in users if u[0] in cone]
-        own = own if len(own) <= max_fanout else []
-        rest = sorted(u for u in users if u[0] not in cone)
-        groups = ([own] if own else []) + [rest[k:k + max_fanout] for k in range(0, len(rest), max_fanout)]
+        tree = q in marked
+        if tree:
+            groups = _instance_groups(name, users, cells, loads, max_fanout)
+            if len(groups) < 2:
+                continue
+        else:
+            if len(users) <= max_fanout:
+                continue
+            cone = _next_state_cone(cell, cells, driver) or set()
+            own = [u for u in users if u[0] in cone]
+            own = own if len(own) <= max_fanout else []
+            rest = sorted(u for u in users if u[0] not in cone)
+            groups = ([own] if own else []) + [rest[k:k + max_fanout] for k in range(0, len(rest), max_fanout)]
         counts["registers"] += 1
+        counts["tree_registers"] += tree
         for k, group in enumerate(groups[1:], start=1):
             top_bit += 1
             _copy_register(module, name, group, top_bit, f"copy{k}")
             counts["copies"] += 1
+            counts["tree_copies"] += tree
     return counts

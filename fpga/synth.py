@@ -530,6 +530,7 @@ def _yosys(design, dev, wd, timeout, store_depth=None, *, multiplier_inputs=Fals
         split = split_shared_registers(netlist)
         replicated = replicate_registers(netlist)
         packed.update(replicated_registers=replicated["registers"], register_copies=replicated["copies"],
+                      tree_registers=replicated["tree_registers"], tree_copies=replicated["tree_copies"],
                       split_registers=split["registers"], split_copies=split["copies"])
         with open(netlist_path, "w") as f:
             json.dump(netlist, f)

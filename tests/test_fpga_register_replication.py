@@ -19,7 +19,7 @@ from amaranth.hdl import Cat, Module, Mux, Signal
 from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 
-from fpga.register_replication import replicate_registers, split_shared_registers
+from fpga.register_replication import FANOUT_TREE, replicate_registers, split_shared_registers
 
 from .ecp5_cells import NetlistSim
 from .test_fpga_register_packing import cells, loads, synthesize
@@ -121,7 +121,7 @@ def test_same_outputs_every_cycle(netlist):
 
 def test_small_fanout_is_left_alone(netlist):
     after = copy.deepcopy(netlist)
-    assert replicate_registers(after) == {"registers": 0, "copies": 0}
+    assert replicate_registers(after) == {"registers": 0, "copies": 0, "tree_registers": 0, "tree_copies": 0}
     assert after == netlist
     with pytest.raises(ValueError, match="max_fanout"):
         replicate_registers(after, max_fanout=0)
@@ -174,7 +174,7 @@ def test_two_level_tree_copies_are_plain_registers_of_the_early_enable():
     assert ff[name]["connections"]["DI"] == [early_bit]
     after = copy.deepcopy(netlist)
     counts = replicate_registers(after, max_fanout=4)
-    assert counts == {"registers": 1, "copies": -(-N * BITS // 4) - 1}
+    assert counts == {"registers": 1, "copies": -(-N * BITS // 4) - 1, "tree_registers": 0, "tree_copies": 0}
     ff_after = cells(after, "TRELLIS_FF")
     copies = [n for n in ff_after if n.startswith(f"{name}$copy")]
     assert len(copies) == counts["copies"]
@@ -246,3 +246,93 @@ def test_merged_twin_flag_is_split_per_instance():
     plain = synthesize(verilog.convert(Enabled(), name="top"))
     again = copy.deepcopy(plain)
     assert split_shared_registers(again) == {"registers": 0, "copies": 0} and again == plain
+
+
+class Stage(wiring.Component):
+    """A stage of ``N // 4`` registers of ``BITS`` bits loading slices of ``d`` when ``en`` (a
+    plain clock enable), and an accumulator that adds ``d`` when ``en & x`` (``en`` into a LUT)."""
+
+    def __init__(self):
+        super().__init__({"en": In(1), "x": In(1), "d": In(N // 4 * BITS), "q": Out(N // 4 * BITS + ACC)})
+
+    def elaborate(self, platform):
+        m = Module()
+        acc = Signal(ACC, name="acc")
+        regs = []
+        for k in range(N // 4):
+            r = Signal(BITS, name=f"r{k}")
+            with m.If(self.en):
+                m.d.sync += r.eq(self.d[k * BITS:(k + 1) * BITS])
+            regs.append(r)
+        with m.If(self.en & self.x):
+            m.d.sync += acc.eq(acc + self.d)
+        m.d.comb += self.q.eq(Cat(*regs, acc))
+        return m
+
+
+class MarkedTree(wiring.Component):
+    """``en``, the early enable one clock later, marked :data:`~hdl.framing.FANOUT_TREE` (as the
+    frame controller's ``rewind`` and ``padded``), loaded by three :class:`Stage` instances."""
+
+    def __init__(self):
+        super().__init__({"a": In(1), "b": In(1), "d": In(N * BITS), "q": Out(3 * (N // 4 * BITS + ACC))})
+
+    def elaborate(self, platform):
+        m = Module()
+        early = Signal(name="early")
+        en = Signal(name="en", attrs={FANOUT_TREE: 1})
+        m.d.sync += [early.eq(self.a & ~early | self.b & early), en.eq(early)]
+        w = N // 4 * BITS + ACC
+        for k, name in enumerate(("s0", "s1", "s2")):
+            m.submodules[name] = s = Stage()
+            m.d.comb += [s.en.eq(en), s.x.eq(self.d[-1 - k]), s.d.eq(self.d[k * N // 4 * BITS:(k + 1) * N // 4 * BITS]),
+                         self.q[k * w:(k + 1) * w].eq(~s.q)]    # not the port: flip-flops keep the stage's names
+        return m
+
+
+def test_marked_tree_output_gets_a_copy_per_loading_instance():
+    # Far below max_fanout, the marked flip-flop still gets a copy per stage that loads it (its
+    # clock enables and the LUT of `en & x`, which counts for the stage of the register it
+    # feeds); every copy drives one stage only, is a twin of the original (the same D, the
+    # early enable), and the outputs are the same on every cycle.
+    netlist = synthesize(verilog.convert(MarkedTree(), name="top"))
+    module = netlist["modules"]["top"]
+    ff = cells(netlist, "TRELLIS_FF")
+    en_bit = module["netnames"]["en"]["bits"][0]
+    name = next(n for n, c in ff.items() if c["connections"]["Q"] == [en_bit])
+    use = loads(netlist)
+    assert len(use[en_bit]) < 64
+    assert {c.split(".", 1)[0] for c, _ in use[en_bit]} >= {"s0", "s1", "s2"}
+    after = copy.deepcopy(netlist)
+    counts = replicate_registers(after)                      # the default max_fanout
+    assert counts == {"registers": 1, "copies": 2, "tree_registers": 1, "tree_copies": 2}
+    ff_after = cells(after, "TRELLIS_FF")
+    twins = [name] + [n for n in ff_after if n.startswith(f"{name}$copy")]
+    assert len(twins) == 3
+    use_after = loads(after)
+    stages = []
+    for n in twins:
+        assert {p: b for p, b in ff_after[n]["connections"].items() if p != "Q"} == \
+            {p: b for p, b in ff[name]["connections"].items() if p != "Q"}
+        sinks = set()
+        for c, _ in use_after[ff_after[n]["connections"]["Q"][0]]:
+            if after["modules"]["top"]["cells"][c]["type"] == "TRELLIS_FF":
+                sinks.add(c.split(".", 1)[0])
+            else:      # a LUT: where the flip-flops it feeds are
+                out = [b for p, bits in after["modules"]["top"]["cells"][c]["connections"].items()
+                       if after["modules"]["top"]["cells"][c]["port_directions"][p] == "output" for b in bits]
+                sinks |= {u.split(".", 1)[0] for b in out for u, _ in use_after.get(b, [])}
+        stages.append(sinks)
+    assert sorted(map(sorted, stages)) == [["s0"], ["s1"], ["s2"]]
+    rng = np.random.default_rng(23)
+    frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
+               "d": int(rng.integers(1 << (N * BITS)))} for t in range(200)]
+    before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
+    outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
+    assert all(b == a for b, a in outs)
+    assert len({b["q"] for b, _ in outs}) > 10
+    # Unmarked, the same netlist is left alone (3 x 6 clock enables and 3 LUTs: < max_fanout).
+    plain = copy.deepcopy(netlist)
+    for net in plain["modules"]["top"]["netnames"].values():
+        net["attributes"].pop(FANOUT_TREE, None)
+    assert replicate_registers(plain)["copies"] == 0
