@@ -65,6 +65,11 @@ class SkidBuffer(wiring.Component):
         ]
         m.d.sync += [o.valid.eq(self.valid_next), o.payload.eq(self.payload_next),
                      skid_valid.eq(~self.ready_next)]
-        with m.If(~load & incoming):
+        # The skid entry takes `i.payload` whenever it is empty and the output entry stays taken,
+        # a transfer or not: it is read only once `skid_valid` says it holds one. So its enable
+        # is a function of three registers here, never of `i.valid`, which in the frame
+        # controller's token slice is the framing checker's whole decision (the ESTMD's ECP5
+        # critical path at 16x12 seed 2: `broken` -> the checks -> the skid entry's enable).
+        with m.If(~load & ~skid_valid):
             m.d.sync += skid.eq(i.payload)
         return m
