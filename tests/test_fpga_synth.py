@@ -318,6 +318,10 @@ def test_report_names_the_copied_registers():
     assert "  registers shared by twin instances split: 16 (16 copies)" in lines
     quiet = report(fake_result(packed_registers={**packed, "split_registers": 0, "split_copies": 0}))
     assert not [t for t in quiet if "twin" in t]
+    trees = report(fake_result(packed_registers={**packed, "replicated_registers": 3, "register_copies": 55,
+                                                 "tree_registers": 2, "tree_copies": 16}))
+    assert ("  high-fanout registers replicated: 3 (55 copies; of them 2 fan-out tree outputs, 16 copies, "
+            "one per loading instance)") in trees
 
 
 def test_device_table_has_the_data_sheet_capacities():

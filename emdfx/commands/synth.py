@@ -112,8 +112,10 @@ def report(r):
                      f"{packed['multiplier_input_registers']} multiplier operands "
                      f"({packed['flops_absorbed']} flip-flops)")
         if packed.get("register_copies"):
+            tree = (f"; of them {packed['tree_registers']} fan-out tree outputs, {packed['tree_copies']} copies, "
+                    "one per loading instance" if packed.get("tree_copies") else "")
             lines.append(f"  high-fanout registers replicated: {packed['replicated_registers']} "
-                         f"({packed['register_copies']} copies)")
+                         f"({packed['register_copies']} copies{tree})")
         if packed.get("split_copies"):
             lines.append(f"  registers shared by twin instances split: {packed['split_registers']} "
                          f"({packed['split_copies']} copies)")
