@@ -31,7 +31,10 @@ between flip-flops that compute its ``DI`` or ``CE``) come first, on the origina
 then sits next to that logic (measured on the ESTMD 16x12 on an ECP5-25k, seed 2, before the
 tree: 6.90 ns, 5.67 of it routing, ``step`` -> three LUTs -> a copy of ``step``).
 
-The frame controller's other tree outputs, ``rewind`` and ``padded``, have fewer loads than
+The frame controller's tree outputs are marked for it (since session 11): ``step``, ``rewind`` and
+``padded``. ``step``'s copies by groups of loads in name order spanned instances placed apart (the
+combined design on an ECP5-85k: a copy by the photoreceptor's 240 loads, 8.84 ns of route from
+its 16 others in the retina blur, the critical path); ``rewind`` and ``padded`` have fewer loads than
 ``max_fanout`` (the ESTMD 16x12 on an ECP5-25k: ``rewind`` 185 set/reset pins in 17 instances,
 15 raster counters and two line buffers whose read address Yosys merged with a counter's
 ``x``; ``padded`` 4 LUTs, 3 of the sticky overflow bits and the output register's zero select)

@@ -29,8 +29,9 @@ later, a plain register with no logic in front of it; :mod:`fpga.register_replic
 copy, and one from the copy to its share of the pipeline's registers). Every other output
 (``data``, ``rewind``, ``restart``, ``padded``, the position, ``frame``) is likewise its early
 value registered once more, so all stay aligned with ``step``; ``frame_next`` is the early
-``frame``. ``rewind`` and ``padded`` are marked :data:`FANOUT_TREE`, so the replication copies
-them per loading instance too (their loads are fewer than ``step``'s but spread as far), and
+``frame``. ``step``, ``rewind`` and ``padded`` are marked :data:`FANOUT_TREE`, so the replication
+copies them per loading instance (``rewind``'s and ``padded``'s loads are fewer than ``step``'s
+but spread as far), and
 ``rewind`` is high the clock after a reset: the pipelines' raster counters have no reset of their
 own, so ``rewind`` alone drives their set/reset pins. The output side is an :class:`OutputQueue` of ``credits`` entries (default
 :data:`OUTPUT_CREDITS`): a beat is decided only with a credit, so the output register always
@@ -73,8 +74,8 @@ __all__ = ["FramingStatus", "RasterCounter", "FrameController", "OutputQueue", "
            "FANOUT_TREE"]
 
 #: Verilog attribute on the output of a fan-out tree (a register whose D is another register, with
-#: no logic between, loaded by registers all over the pipeline: the controller's ``rewind`` and
-#: ``padded``). Yosys keeps it on the flip-flop's net, and :mod:`fpga.register_replication` gives
+#: no logic between, loaded by registers all over the pipeline: the controller's ``step``,
+#: ``rewind`` and ``padded``). Yosys keeps it on the flip-flop's net, and :mod:`fpga.register_replication` gives
 #: such a flip-flop a copy per instance that loads it, whatever its fan-out, so each copy is placed
 #: by its loads.
 FANOUT_TREE = "emdfx_fanout_tree"
@@ -215,7 +216,7 @@ class FrameController(wiring.Component):
     step : Out(1)
         A beat happens in this cycle: an accepted, well-framed input pixel or a flush beat.
         A register whose D is the beat side's early ``step_e`` register (no logic in front of
-        it: its copies fan out to every register of the pipeline).
+        it: its copies fan out to every register of the pipeline); marked :data:`FANOUT_TREE`.
     data : Out(data_shape)
         The sample of this beat (0 on flush beats).
     pos, x, y, valid : Out
@@ -406,18 +407,21 @@ class FrameController(wiring.Component):
         # The second level: every output is the early value one clock later, so all stay aligned
         # with `step`. `step` (thousands of clock-enable loads, copied by
         # fpga.register_replication) is a plain register whose D is `step_e`: a full clock for
-        # the route from `step_e` to each copy, and one from each copy to its loads.
-        # `rewind` and `padded` fan out across the pipeline too, to fewer loads than `step`
-        # (the raster counters' set/reset pins; the zero select of the output register and the
-        # sticky overflow bits) but in instances placed far apart: they are marked as fan-out tree
-        # outputs, and the replication gives each loading instance its own copy.
+        # the route from `step_e` to each copy, and one from each copy to its loads. `rewind`
+        # and `padded` fan out across the pipeline too, to fewer loads (the raster counters'
+        # set/reset pins; the zero select of the output register and the sticky overflow bits)
+        # but in instances placed as far apart. All three are marked as fan-out tree outputs: the
+        # replication gives each loading instance its own copies (`step`'s copies by groups of
+        # loads in name order spanned instances: the combined design's top path was a copy by
+        # the photoreceptor's 240 loads, 8.84 ns of route from its 16 in the retina blur).
         # `rewind` is high the clock after a reset (its init): a reset starts a frame cycle, and
         # the pipelines' counters (reset-less) take their start from it.
+        step = Signal(name="step_q", attrs={FANOUT_TREE: 1})
         rewind = Signal(init=1, name="rewind_q", attrs={FANOUT_TREE: 1})
         padded = Signal(name="padded_q", attrs={FANOUT_TREE: 1})
-        m.d.comb += [self.rewind.eq(rewind), self.padded.eq(padded)]
+        m.d.comb += [self.step.eq(step), self.rewind.eq(rewind), self.padded.eq(padded)]
         m.d.sync += [
-            self.step.eq(step_e), rewind.eq(rewind_e), self.restart.eq(restart_e),
+            step.eq(step_e), rewind.eq(rewind_e), self.restart.eq(restart_e),
             padded.eq(padded_e), self.frame.eq(frame_e),
             self.data.eq(head.payload.data),
             self.pos.eq(bc.pos), self.x.eq(bc.x), self.y.eq(bc.y), self.valid.eq(bc.valid),
