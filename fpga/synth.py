@@ -18,9 +18,10 @@ reads and multipliers into those blocks' own registers, as the vendor flow does 
 of :data:`PACKED_MULTIPLIER_INPUTS` the multipliers' operand registers too), then
 :func:`~fpga.register_replication.split_shared_registers` gives a flip-flop Yosys merged from twin
 instances (the ESTMD's ON and OFF channels) a copy per instance, and
-:func:`~fpga.register_replication.replicate_registers` gives a flip-flop of thousands of loads
-(the beat enable) copies that each drive a share of them, and the flip-flops its next-state
-logic, on request, a copy for that logic (the counts are after all three;
+:func:`~fpga.register_replication.replicate_registers` gives the frame controllers' fan-out tree
+outputs (the beat enable ``step``, ``rewind``, ``padded``) a copy per instance that loads them,
+and any other flip-flop of thousands of loads copies that each drive a share of them (the
+counts are after all three;
 ``packed_registers`` in the result says what moved and what was copied).
 
 Frame stores (one word per pixel, :mod:`hdl.frame_store`) are the big memories. They are sized
@@ -525,8 +526,9 @@ def _yosys(design, dev, wd, timeout, store_depth=None, *, multiplier_inputs=Fals
         packed = pack_registers(netlist, multiplier_inputs=multiplier_inputs)
         packed["carry_cells_copied"] = unforked
         # A flip-flop Yosys merged from twin instances (the ESTMD's ON and OFF channels) gets a
-        # copy per instance; the beat enable (and any other flip-flop of thousands of loads) gets
-        # copies that each drive a share of them (fpga.register_replication).
+        # copy per instance; the frame controller's fan-out tree outputs (`step`, `rewind`,
+        # `padded`, marked in the RTL) get a copy per loading instance, and any other flip-flop
+        # of thousands of loads gets copies that each drive a share of them (fpga.register_replication).
         split = split_shared_registers(netlist)
         replicated = replicate_registers(netlist)
         packed.update(replicated_registers=replicated["registers"], register_copies=replicated["copies"],
