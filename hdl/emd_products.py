@@ -9,7 +9,8 @@ With ``s = config.params.shift`` and zero padding outside the frame::
 The shifted ``gx`` come from a ``(2s + 1)`` square :class:`~hdl.window.Window` of which only the
 cross taps are built; ``hx`` is delayed to the window centre by an ``(s + 1)`` square window
 built for its top-left tap only. Seven beat registers follow (one arithmetic step each, for Fmax):
-the window taps, the full ``y`` products (the multiplier output registers), the rounded ``y``,
+the raw window taps (the multiplier input registers: the zero padding is applied to the rounded
+``y``, from the windows' inside flags), the full ``y`` products (the multiplier output registers), the rounded ``y``,
 the fitted ``y``, the full differences and ``ch, cv`` products, their rounding, and the fitted
 ``dh, dv, ch, cv``.
 """
@@ -99,26 +100,34 @@ class EMDProducts(wiring.Component):
         f = self.config.formats
         s, W, H, ys = self.shift, self.width, self.height, self.y_shape
         m.submodules.gx_window = gw = Window(shape_of(f["gx"]), W, H, 2 * s + 1, 2 * s + 1,
-                                             taps=self.taps.values(), y_shape=ys)
+                                             taps=self.taps.values(), y_shape=ys, pad=False)
         m.submodules.hx_window = hw = Window(shape_of(f["hx"]), W, H, s + 1, s + 1,
-                                             taps=[(0, 0)], anchor=(0, 0), y_shape=ys)
+                                             taps=[(0, 0)], anchor=(0, 0), y_shape=ys, pad=False)
         for w, word in ((gw, self.gx), (hw, self.hx)):
             m.d.comb += [w.en.eq(self.en), w.y.eq(self.y), w.x.eq(self.x), w.i.eq(word)]
 
-        # Beat 1: the window taps (zero padding done), the multiplier input registers.
+        # Beat 1: the raw window taps, the multiplier input registers, and per product whether
+        # both its taps lie inside the frame. The zero padding is applied to the rounded product
+        # (beat 3) instead of the operands: a product with a zero operand is zero, and q_y(0) = 0,
+        # so the words are the same; but a zero select in front of an operand register becomes
+        # its synchronous clear, and a register with a clear cannot go into the MULT18X18D's
+        # input register (fpga.register_packing).
         en = self.en
         t = self.taps
         hx = register(m, en, hw.taps[0][0], "hx_t")
         neighbour = {"yr": t["left"], "yl": t["right"], "yd": t["up"], "yu": t["down"]}
         g = {name: register(m, en, gw.taps[i][j], f"{name}_gx") for name, (i, j) in neighbour.items()}
+        keep = {name: register(m, en, hw.inside[0][0] & gw.inside[i][j], f"{name}_inside", reset=False)
+                for name, (i, j) in neighbour.items()}
 
         # Beat 2: the four correlator products (multiplier output registers); beats 3, 4: their
-        # rounding and overflow rule (q_y).
+        # rounding (zero where a tap is padding) and overflow rule (q_y).
         scale = f["hx"].scale + f["gx"].scale
         y, y_over = {}, 0
         for name in neighbour:
             full = register(m, en, hx * g[name], f"{name}_full")
-            word, over = requantize_rounded(m, en, full, scale, f["y"], name)
+            inside = register(m, en, keep[name], f"{name}_inside_d", reset=False)
+            word, over = requantize_rounded(m, en, full, scale, f["y"], name, keep=inside)
             y[name] = register(m, en, word, name)
             y_over = y_over | over
         y_over = register(m, en, y_over, "y_over")

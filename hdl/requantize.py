@@ -73,12 +73,19 @@ def requantize(value, from_scale, fmt: Format):
     return fit(round_shift(value, from_scale - fmt.scale, fmt.rounding), fmt)
 
 
-def requantize_rounded(m, en, value, from_scale, fmt: Format, name):
+def requantize_rounded(m, en, value, from_scale, fmt: Format, name, *, keep=None):
     """:func:`requantize` with a beat register between the rounding and the overflow rule.
 
     For a ``value`` that comes straight from a multiplier: the rounding adder and the range
     compare are two carry chains, too much for one clock after the block's output. Returns
     ``(word, overflowed)`` of the word registered on the previous beat (``en``).
+
+    ``keep``: a one-bit value beside ``value``; where it is 0 the registered word is 0 (so the
+    result is 0, not overflowed, under every rounding and overflow rule). It moves a zero select
+    from a product's operands (zero padding) behind the multiplier.
     """
-    rounded = register(m, en, round_shift(value, from_scale - fmt.scale, fmt.rounding), f"{name}_rounded")
+    rounded = round_shift(value, from_scale - fmt.scale, fmt.rounding)
+    if keep is not None:
+        rounded = Mux(keep, rounded, 0)
+    rounded = register(m, en, rounded, f"{name}_rounded")
     return fit(rounded, fmt)

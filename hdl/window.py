@@ -9,6 +9,10 @@ centre): the anchor stands for the output position ``(ya, xa)``, and tap ``(i, j
 unless ``(ya + i - ai, xa + j - aj)`` lies inside the frame. So a consumer sees exactly the
 zero-padded neighbourhood of the anchor position, at the left/right borders too (where the raw
 words of the shift registers belong to the neighbouring line), with no reliance on blanking.
+With ``pad=False`` the taps are the raw words and ``inside`` says which of them the padding would
+keep: for a consumer that applies the padding itself further on (a product's operands, which
+must be plain registers to go into a multiplier block's input register: a zero select in front
+of a register becomes its synchronous clear).
 
 It is a :class:`~hdl.line_buffer.LineBuffer` of ``rows - 1`` lines and, per row, a shift
 register as long as that row's leftmost requested tap. Shifted-neighbour taps (a cross, a single
@@ -63,6 +67,8 @@ class Window(wiring.Component):
         The tap standing for the output position; default the centre ``(rows // 2, cols // 2)``.
     y_shape : shape-like
         Shape of the ``y`` position input and output (signed).
+    pad : bool
+        Whether ``taps`` are zero outside the frame (default) or the raw words (see ``inside``).
 
     Members
     -------
@@ -73,13 +79,15 @@ class Window(wiring.Component):
     y, x : In
         Raster position of the input word.
     taps : Out(ArrayLayout(ArrayLayout(shape, cols), rows))
-        The window, two beats after the newest word entered; 0 outside the frame and for taps not
-        built.
+        The window, two beats after the newest word entered; 0 outside the frame (with ``pad``)
+        and for taps not built.
+    inside : Out(ArrayLayout(ArrayLayout(1, cols), rows))
+        Per tap, whether its position lies inside the frame (0 for taps not built).
     anchor_y, anchor_x, anchor_valid : Out
         Position of the anchor tap, and whether it is a pixel of the frame.
     """
 
-    def __init__(self, shape, width, height, rows, cols, *, taps=None, anchor=None, y_shape=signed(16)):
+    def __init__(self, shape, width, height, rows, cols, *, taps=None, anchor=None, y_shape=signed(16), pad=True):
         if rows < 1 or cols < 1:
             raise ValueError(f"window size must be >= 1x1, got {rows}x{cols}")
         if width < 2:
@@ -91,12 +99,14 @@ class Window(wiring.Component):
         if bad:
             raise ValueError(f"taps {sorted(bad)} are outside a {rows}x{cols} window")
         self.shape, self.width, self.height, self.rows, self.cols = shape, width, height, rows, cols
+        self.pad = pad
         super().__init__({
             "en": In(1),
             "i": In(shape),
             "y": In(y_shape),
             "x": In(range(width)),
             "taps": Out(data.ArrayLayout(data.ArrayLayout(shape, cols), rows)),
+            "inside": Out(data.ArrayLayout(data.ArrayLayout(1, cols), rows)),
             "anchor_y": Out(y_shape),
             "anchor_x": Out(range(width)),
             "anchor_valid": Out(1),
@@ -175,5 +185,6 @@ class Window(wiring.Component):
                 raw.append(reg)
             for j in row_taps:
                 ok = register(m, self.en, row_ok & col_q[j], f"ok{i}_{j}")
-                m.d.comb += self.taps[i][j].eq(Mux(ok, raw[self.cols - 1 - j], 0))
+                word = raw[self.cols - 1 - j]
+                m.d.comb += [self.inside[i][j].eq(ok), self.taps[i][j].eq(Mux(ok, word, 0) if self.pad else word)]
         return m

@@ -1,9 +1,15 @@
-"""hdl.emd_products: neighbour shifts (zero padding) and correlator products against Format.convert."""
+"""hdl.emd_products: neighbour shifts (zero padding) and correlator products against Format.convert;
+its multiplier operands pack into the ECP5 blocks' input registers."""
+
+import json
 
 import numpy as np
 import pytest
+from amaranth.back import verilog
 
 from fixedpoint import PixelEMDConfig
+from fpga.register_packing import pack_registers
+from fpga.synth import _YOSYS, SYNTH_COMMANDS, _run_tool
 from golden import PixelEMDParams
 from golden.pixel_emd import neighbour_shift
 from hdl.emd_products import EMDProducts
@@ -81,3 +87,19 @@ def test_products_match_reference(W, H, shift, kind):
 def test_lag_formula():
     assert EMDProducts.lag_for(10, 1) == 2 + 10 + 1 + 7
     assert EMDProducts.lag_for(10, 2) == 2 + 20 + 2 + 7
+
+
+def test_every_product_operand_goes_into_the_multiplier_input_register(tmp_path):
+    # The zero padding is applied behind the y products, so their operands are plain registers
+    # (no synchronous clear from the padding's zero select) and the ECP5 register packing moves
+    # all of them into the MULT18X18D input registers: the four y products and ch, cv.
+    dut = EMDProducts(PixelEMDConfig(PixelEMDParams()), 7, 5)
+    (tmp_path / "top.v").write_text(verilog.convert(dut, name="top"))
+    _run_tool("yosys", _YOSYS, ["-q", "-l", "yosys.log", "-p", f"read_verilog top.v; {SYNTH_COMMANDS['ecp5']}"],
+              str(tmp_path), "yosys.log", 600)
+    netlist = json.loads((tmp_path / "top.json").read_text())
+    counts = pack_registers(netlist, multiplier_inputs=True)
+    mults = [c for c in netlist["modules"]["top"]["cells"].values() if c["type"] == "MULT18X18D"]
+    assert len(mults) == 6
+    assert counts["multiplier_input_registers"] == 2 * len(mults)
+    assert all(c["parameters"][f"REG_INPUT{op}_CLK"] == "CLK0" for c in mults for op in "AB")

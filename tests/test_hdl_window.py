@@ -12,17 +12,20 @@ from .hdl_helpers import raster_beats, run_beats
 
 
 def reference_taps(frame, ya, xa, rows, cols, anchor, taps):
-    """The zero-padded neighbourhood of ``(ya, xa)`` (only ``taps``; others 0)."""
+    """The zero-padded neighbourhood of ``(ya, xa)`` (only ``taps``; others 0) and its inside flags."""
     H, W = frame.shape
     ai, aj = anchor
     out = np.zeros((rows, cols), dtype=np.int64)
+    inside = np.zeros((rows, cols), dtype=np.int64)
     for i, j in taps:
         y, x = ya + i - ai, xa + j - aj
         if 0 <= y < H and 0 <= x < W:
             out[i, j] = frame[y, x]
-    return out
+            inside[i, j] = 1
+    return out, inside
 
 
+@pytest.mark.parametrize("pad", [True, False], ids=["padded", "raw"])
 @pytest.mark.parametrize("W, H, rows, cols, anchor, taps", [
     (5, 4, 3, 3, None, None),                       # hysteresis-style centre window
     (6, 5, 5, 5, None, "cross"),                    # neighbour-shift cross, shift 2
@@ -30,10 +33,12 @@ def reference_taps(frame, ya, xa, rows, cols, anchor, taps):
     (3, 4, 3, 3, (0, 0), [(0, 0)]),                 # a pure delay of one line and one column
     (2, 3, 5, 5, None, "cross"),                    # window larger than the frame
 ])
-def test_window_matches_zero_padded_neighbourhood(W, H, rows, cols, anchor, taps):
+def test_window_matches_zero_padded_neighbourhood(W, H, rows, cols, anchor, taps, pad):
+    # pad=False: the taps are the raw words, and the inside flags say which the padding keeps;
+    # so the raw taps times their flags must be the padded neighbourhood.
     if taps == "cross":
         taps = list(cross_taps(rows // 2).values())
-    win = Window(4, W, H, rows, cols, taps=taps, anchor=anchor, y_shape=signed(8))
+    win = Window(4, W, H, rows, cols, taps=taps, anchor=anchor, y_shape=signed(8), pad=pad)
     anchor = win.anchor
     taps = sorted(win.tap_set)
     lag = win.lag()
@@ -45,11 +50,12 @@ def test_window_matches_zero_padded_neighbourhood(W, H, rows, cols, anchor, taps
     beats = [[(win.i, int(frames[c, y, x]) if p < W * H else int(rng.integers(16))), (win.y, y), (win.x, x)]
              for c, p, y, x in positions]
     read = {"valid": win.anchor_valid, "y": win.anchor_y, "x": win.anchor_x,
-            **{f"t{i}{j}": win.taps[i][j] for i in range(rows) for j in range(cols)}}
+            **{f"t{i}{j}": win.taps[i][j] for i in range(rows) for j in range(cols)},
+            **{f"in{i}{j}": win.inside[i][j] for i in range(rows) for j in range(cols)}}
     garbage = [(win.i, lambda r: r.randrange(16)), (win.y, lambda r: r.randrange(-3, 8)), (win.x, lambda r: r.randrange(W))]
     out = run_beats(win, beats, read, stall=0.3, seed=1, garbage=garbage)
 
-    checked = 0
+    checked, raw_outside, outside_taps = 0, False, False
     for k in range(LAG, len(positions)):
         c, p, _, _ = positions[k - LAG]        # the newest word shown at beat k
         a = p - (lag - LAG)
@@ -59,11 +65,18 @@ def test_window_matches_zero_padded_neighbourhood(W, H, rows, cols, anchor, taps
             continue
         ya, xa = divmod(a, W)
         assert (o["y"], o["x"]) == (ya, xa)
-        want = reference_taps(frames[c], ya, xa, rows, cols, anchor, taps)
+        want, want_inside = reference_taps(frames[c], ya, xa, rows, cols, anchor, taps)
         got = np.array([[o[f"t{i}{j}"] for j in range(cols)] for i in range(rows)])
-        np.testing.assert_array_equal(got, want, err_msg=f"anchor ({ya}, {xa}) of frame {c}")
+        inside = np.array([[o[f"in{i}{j}"] for j in range(cols)] for i in range(rows)])
+        np.testing.assert_array_equal(inside, want_inside, err_msg=f"anchor ({ya}, {xa}) of frame {c}")
+        np.testing.assert_array_equal(got * inside if not pad else got, want, err_msg=f"anchor ({ya}, {xa}) of frame {c}")
+        outside_taps |= any(not want_inside[t] for t in taps)
+        if not pad:
+            raw_outside |= bool((got * (1 - inside)).any())
         checked += 1
     assert checked == cycles * W * H
+    # Unpadded, some taps outside the frame show a nonzero raw word (the padding is really off).
+    assert raw_outside == (outside_taps and not pad)
 
 
 def test_tap_lag_and_cross_taps():
