@@ -10,16 +10,19 @@ rate of the whole run (process start-up, vector load, simulation; CPU time), the
 alone (the same binary with ``+timeout=1``: it loads, resets, stops at the first counted cycle),
 and the ratio to ``before`` measured in the same run.
 
-Configurations (``--configs``, comma-separated; default ``before,dut,sim``, ``all`` for every one):
+Configurations (``--configs``, comma-separated; default ``before,dut,cosim,sim``, ``all`` for every one):
 
-    before        the build of the figures before issue #18: ``dut.v`` itself (``NETLIST=dut``),
-                  the script's flags, the testbench's own ``$fread`` of the ``.bin`` images
-                  (``BIN_LOAD=fread``)
+    before        the build of the figures before issue #18: ``dut.v`` itself (``NETLIST=dut``,
+                  the banked frame stores of synthesis), the script's flags, the testbench's own
+                  ``$fread`` of the ``.bin`` images (``BIN_LOAD=fread``)
     dut           ``dut.v`` with the testbench's C++ loader of the ``.bin`` images (``$c``)
+    cosim         ``dut_cosim.v`` (the same design with one memory per frame store, eleventh
+                  session) with the loader: ``run_verilator(folder)``'s default, the one
+                  ``--target`` checks; cosim-fread: the same with ``$fread`` (the unbanked stores alone)
     sim           as ``run_verilator(folder, netlist="sim")`` does it: the simulation
-                  netlist ``dut_sim.v`` (:mod:`testvectors.sim_netlist`, written first; its Yosys
-                  CPU time is the ``netlist`` column, apart from the build) with the script's flags
-                  and the C++ loader: the best portable configuration, the one ``--target`` checks
+                  netlist ``dut_sim.v`` of ``dut_cosim.v`` (:mod:`testvectors.sim_netlist`, written
+                  first; its Yosys CPU time is the ``netlist`` column, apart from the build) with
+                  the script's flags and the C++ loader
     sim-fread     the netlist with ``$fread`` (the loader's share)
     lto           the netlist with link-time optimisation (``-CFLAGS -flto -LDFLAGS -flto``)
     sim-wreduce   the same from the earlier pass list with ``wreduce``
@@ -42,8 +45,8 @@ Configurations (``--configs``, comma-separated; default ``before,dut,sim``, ``al
 
 Fragments join with ``+`` (``script+nooob+native``): their settings merged.
 
-Target (issue #18): ``sim``, the best portable configuration, >= ``--target`` (2.0) times
-``before`` for every pipeline; exit status 1 below it (``--target 0`` only reports).
+Target (issue #18): ``cosim``, the flow's default, >= ``--target`` (2.0) times ``before`` for
+every pipeline; exit status 1 below it (``--target 0`` only reports).
 
     python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--configs LIST]
 
@@ -80,7 +83,7 @@ import time
 
 import pipelines
 from testvectors import stimuli, vectors
-from testvectors.sim_netlist import PASSES, SIM_FILE, WREDUCE_PASSES, write_sim_netlist
+from testvectors.sim_netlist import PASSES, SIM_FILE, WREDUCE_PASSES, source_file, write_sim_netlist
 from testvectors.verilator import SCRIPT, find_verilator
 
 TARGET_RATIO = 2.0   # issue #18: twice the co-simulation Mpx/s of before, each pipeline
@@ -89,6 +92,8 @@ JOBS = 1             # compile jobs per build (the machine is shared; the build 
 CONFIGS = {
     "before": {"NETLIST": "dut", "BIN_LOAD": "fread"},
     "dut": {"NETLIST": "dut"},
+    "cosim": {"NETLIST": "cosim"},
+    "cosim-fread": {"NETLIST": "cosim", "BIN_LOAD": "fread"},
     "sim": {},
     "sim-fread": {"BIN_LOAD": "fread"},
     "lto": {"VERILATOR_FLAGS": "-CFLAGS -flto -LDFLAGS -flto"},
@@ -270,12 +275,13 @@ def prepare(name, frames, configs, args, top):
             # in --workdir from an older checkout)
             with open(os.path.join(folders[c], "run_verilator.sh"), "w") as f:
                 f.write(SCRIPT)
-        if st.get("NETLIST") != "dut":
+        if st.get("NETLIST") not in ("dut", "cosim"):
             # as run_verilator() does: the simulation netlist first (Yosys, timed apart); the passes
             # are deterministic, so a netlist already made from this export with the same passes
             # is copied (its Yosys time reported again)
             passes = st.get("_passes", PASSES)
-            made = os.path.join(top, f"netlist-{hashlib.sha256(passes.encode()).hexdigest()[:12]}")
+            key_text = f"{source_file(folders[c])} {passes}"   # made from dut_cosim.v when the export has one
+            made = os.path.join(top, f"netlist-{hashlib.sha256(key_text.encode()).hexdigest()[:12]}")
             if os.path.exists(made + ".json"):
                 shutil.copy2(made + ".v", os.path.join(folders[c], SIM_FILE))
                 with open(made + ".json") as f:
@@ -395,15 +401,15 @@ def main():
     ap.add_argument("--instructions", type=int, default=0, metavar="CYCLES",
                     help="also count instructions per simulated cycle with valgrind's callgrind "
                          "(runs of CYCLES and 2*CYCLES cycles; 0: off, the default)")
-    ap.add_argument("--configs", default="before,dut,sim",
-                    help=f"comma-separated from {', '.join(CONFIGS)}, or all (default before,dut,sim)")
+    ap.add_argument("--configs", default="before,dut,cosim,sim",
+                    help=f"comma-separated from {', '.join(CONFIGS)}, or all (default before,dut,cosim,sim)")
     ap.add_argument("--thread-limit", type=float, default=60.0, metavar="S",
                     help="wall seconds after which a threaded run is stopped (default 60)")
     ap.add_argument("--target", type=float, default=TARGET_RATIO, metavar="RATIO",
                     help=f"least ratio --best/--reference of every pipeline (default {TARGET_RATIO:g}); exit status 1 "
                          "below it; 0 only reports")
-    ap.add_argument("--best", default="sim", metavar="CONFIG",
-                    help="the configuration --target checks (default sim, the flow's default)")
+    ap.add_argument("--best", default="cosim", metavar="CONFIG",
+                    help="the configuration --target checks (default cosim, the flow's default)")
     ap.add_argument("--reference", default="before", metavar="CONFIG",
                     help="the configuration the ratios are taken to (default before, the issue's baseline)")
     ap.add_argument("--workdir", metavar="DIR",

@@ -53,6 +53,8 @@ class PixelEMDAndESTMD(wiring.Component):
         Input frame size in pixels.
     external_stores : bool
         Expose every frame-store port instead of building on-chip stores.
+    banked_stores : bool
+        Both halves' on-chip stores banked (default) or one memory each (co-simulation).
     multiplier_mode : {"dsp", "logic"}
         The ESTMD's constant multipliers (:mod:`hdl.const_product`).
 
@@ -62,10 +64,12 @@ class PixelEMDAndESTMD(wiring.Component):
         The two halves (their numbers: ``lags``, ``flush``, ``latency``, ...).
     """
 
-    def __init__(self, pixel_config, estmd_config, width, height, *, external_stores=False, multiplier_mode="dsp"):
-        self.pixel_emd = PixelEMD(pixel_config, width, height, external_stores=external_stores)
+    def __init__(self, pixel_config, estmd_config, width, height, *, external_stores=False, banked_stores=True,
+                 multiplier_mode="dsp"):
+        self.pixel_emd = PixelEMD(pixel_config, width, height, external_stores=external_stores,
+                                  banked_stores=banked_stores)
         self.estmd = ESTMD(estmd_config, width, height, external_stores=external_stores,
-                           multiplier_mode=multiplier_mode)
+                           banked_stores=banked_stores, multiplier_mode=multiplier_mode)
         self.width, self.height, self.external_stores = width, height, external_stores
         self.multiplier_mode = multiplier_mode
         self.halves = {"emd": self.pixel_emd, "stmd": self.estmd}

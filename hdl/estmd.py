@@ -152,6 +152,10 @@ class ESTMD(wiring.Component):
         least 2 columns and 1 row.
     external_stores : bool
         Expose the four frame-store ports instead of building on-chip stores.
+    banked_stores : bool
+        On-chip stores banked in depth for block RAM (default) or one memory each (the
+        co-simulation export's ``dut_cosim.v``): the same words on every clock
+        (:class:`hdl.frame_store.BankedFrameStore`).
     debug : bool
         Add ``lmc``, ``li_on``, ``li_off`` to the output payload.
     multiplier_mode : {"dsp", "logic"}
@@ -167,8 +171,10 @@ class ESTMD(wiring.Component):
         cls._check(config, width, height)
         return super().__new__(cls, src_loc_at=1)
 
-    def __init__(self, config, width, height, *, external_stores=False, debug=False, multiplier_mode="dsp"):
+    def __init__(self, config, width, height, *, external_stores=False, banked_stores=True, debug=False,
+                 multiplier_mode="dsp"):
         self.multiplier_mode = check_mode(multiplier_mode)
+        self.banked_stores = banked_stores
         self._build(config, width, height, external_stores, debug)
 
     @staticmethod
@@ -353,7 +359,7 @@ class ESTMD(wiring.Component):
         stores = {}
         for name in self.store_names:
             port = frame_store(m, name, self.store_shapes[name], n, getattr(self, name) if self.external_stores else None,
-                               step=rstep)
+                               step=rstep, banked=self.banked_stores)
             lag_in, lat = self._state_lags[name]
             rd, wr = at(lag_in - STORE_READ_LATENCY), at(lag_in + lat)
             read_at(m, port, rstep, rd)

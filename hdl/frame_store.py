@@ -45,6 +45,14 @@ at the port; its writes are registered too (they land one clock after the edge t
 them, so the write address, data and per-bank enables reach the blocks straight from flip-flops;
 the access pattern never reads an address within a frame cycle of its write).
 
+``banked=False`` (:func:`frame_store`'s and the tops' ``banked_stores=False``) builds the same
+store as one memory of the whole word and one bank: the same registers, the same read latency,
+the same words on every clock, with nothing for block-RAM mapping. It is the co-simulation's
+store (:func:`testvectors.vectors.build_vectors` writes ``dut_cosim.v`` with it): Verilator
+evaluates every bank's read register, write enable and select on every cycle, and the ESTMD's
+banked stores at 480x270 (378 memories of 2,048 words) were half of its per-cycle code
+(docs/hardware.md, "Co-simulation speed"). Synthesis and ``dut.v`` keep the banks.
+
 Both tops wire their stores the same way: :func:`frame_store` gives the pipeline's side of a
 store, whose ``read_data`` is the word :data:`STORE_READ_LATENCY` beats after its read on
 either implementation (an external port's word passes through ``STORE_READ_LATENCY - 1`` beat
@@ -166,6 +174,9 @@ class BankedFrameStore(wiring.Component):
     bank_words : int or None
         Words per bank, a power of two (None: :func:`bank_depth` of each memory's word width;
         a small value gives several banks on small frames, for tests).
+    banked : bool
+        False: one memory of the whole word in one bank (the co-simulation's store, module
+        docstring); ``bank_words`` must then be None.
 
     Members
     -------
@@ -176,16 +187,25 @@ class BankedFrameStore(wiring.Component):
         (held between beats).
     """
 
-    def __init__(self, shape, depth, *, bank_words=None):
+    def __init__(self, shape, depth, *, bank_words=None, banked=True):
         if depth < 2:
             raise ValueError(f"a frame store needs depth >= 2, got {depth}")
         if bank_words is not None and (bank_words < 1 or bank_words & (bank_words - 1)):
             raise ValueError(f"bank_words must be a power of two, got {bank_words}")
-        self.shape, self.depth, self.bank_words = shape, depth, bank_words
+        if bank_words is not None and not banked:
+            raise ValueError("bank_words is for a banked store (banked=True)")
+        self.shape, self.depth, self.bank_words, self.banked = shape, depth, bank_words, banked
         super().__init__({"en": In(1), "port": In(FrameStorePort(shape, depth))})
+
+    def memory_widths(self):
+        """Word widths of the store's memories: :func:`memory_widths`, or the whole word unbanked."""
+        bits = Shape.cast(self.shape).width
+        return memory_widths(bits) if self.banked else [bits]
 
     def banks(self, bits):
         """``(words per bank, number of banks)`` of the memory of ``bits``-bit words."""
+        if not self.banked:
+            return self.depth, 1
         words = self.bank_words or bank_depth(bits)
         return words, -(-self.depth // words)
 
@@ -197,9 +217,10 @@ class BankedFrameStore(wiring.Component):
         wdata = Signal(Shape.cast(self.shape).width, name="write_data_q", reset_less=True)
         m.d.sync += [waddr.eq(p.write_addr), wdata.eq(Value.cast(p.write_data))]
         reads, lo = [], 0
-        for i, bits in enumerate(memory_widths(Shape.cast(self.shape).width)):
+        for i, bits in enumerate(self.memory_widths()):
             words, n = self.banks(bits)
-            k = words.bit_length() - 1
+            # the bank's address bits (one bank: the whole address, whatever its depth)
+            k = words.bit_length() - 1 if n > 1 else len(p.read_addr)
             bank_regs = []
             for b in range(n):
                 name = f"words{i}_{b}" if i else f"words_{b}"
@@ -231,7 +252,7 @@ class BankedFrameStore(wiring.Component):
         return m
 
 
-def frame_store(m, name, shape, depth, external=None, *, step):
+def frame_store(m, name, shape, depth, external=None, *, step, banked=True):
     """The pipeline's side of the frame store ``name``: a :class:`FrameStorePort` interface whose
     ``read_data`` is the word :data:`STORE_READ_LATENCY` beats after its read.
 
@@ -247,10 +268,13 @@ def frame_store(m, name, shape, depth, external=None, *, step):
         passes through ``STORE_READ_LATENCY - 1`` beat registers.
     step : Value
         The pipeline's beat enable.
+    banked : bool
+        On chip: banked in depth (synthesis, ``dut.v``) or one memory (the co-simulation's
+        ``dut_cosim.v``; :class:`BankedFrameStore`). The same words on every clock either way.
     """
     side = FrameStorePort(shape, depth).create(path=(f"{name}_side",))
     if external is None:
-        m.submodules[name] = store = BankedFrameStore(shape, depth)
+        m.submodules[name] = store = BankedFrameStore(shape, depth, banked=banked)
         m.d.comb += store.en.eq(step)
         wiring.connect(m, side, store.port)
         return side

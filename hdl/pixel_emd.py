@@ -141,18 +141,23 @@ class PixelEMD(wiring.Component):
         Frame size (``width >= 2``).
     external_stores : bool
         Expose the two frame-store ports instead of building on-chip stores.
+    banked_stores : bool
+        On-chip stores banked in depth for block RAM (default) or one memory each (the
+        co-simulation export's ``dut_cosim.v``): the same words on every clock
+        (:class:`hdl.frame_store.BankedFrameStore`).
     steps_per_stage : int or None
         Square-root steps per pipeline stage (None: combinational roots).
     """
 
-    def __init__(self, config, width, height, *, external_stores=False, steps_per_stage=STEPS_PER_STAGE):
+    def __init__(self, config, width, height, *, external_stores=False, banked_stores=True,
+                 steps_per_stage=STEPS_PER_STAGE):
         if not isinstance(config, PixelEMDConfig):
             raise ParameterError(f"config must be a PixelEMDConfig, got {type(config).__name__}")
         for name, v, lo in (("width", width, 2), ("height", height, 1)):
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ParameterError(f"{name} must be an integer >= {lo}, got {v!r}")
         self.config, self.width, self.height = config, width, height
-        self.external_stores = external_stores
+        self.external_stores, self.banked_stores = external_stores, banked_stores
         p = config.params
         self.neighborhood = p.neighborhood
         self.frame_delay = frame_delay(p.neighborhood)
@@ -255,9 +260,11 @@ class PixelEMD(wiring.Component):
 
         # Frame stores: on chip, or the external ports.
         pixel_store = frame_store(m, "pixel_store", self.pixel_store_shape, W * H,
-                                  self.pixel_store if self.external_stores else None, step=step)
+                                  self.pixel_store if self.external_stores else None, step=step,
+                                  banked=self.banked_stores)
         filter_store = frame_store(m, "filter_store", self.filter_store_shape, W * H,
-                                   self.filter_store if self.external_stores else None, step=step)
+                                   self.filter_store if self.external_stores else None, step=step,
+                                   banked=self.banked_stores)
 
         # lag 0: input pixel, read what this pixel left in the previous frame.
         read_at(m, pixel_store, step, ctrl)

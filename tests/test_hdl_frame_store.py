@@ -4,6 +4,8 @@
 import random
 import re
 
+import numpy as np
+
 import pytest
 from amaranth.back import rtlil
 from amaranth.hdl import Shape, Value, signed
@@ -172,14 +174,16 @@ class _BeatModel:
         self.pending = (write_addr, data) if write_en else None
 
 
-@pytest.mark.parametrize("shape, depth, bank_words", [
-    (6, 10, 4),                                              # three banks, the last of 2 words
-    (40, 19, 8),                                             # three memories (18 + 18 + 4) of three banks
-    (data.StructLayout({"a": 5, "b": signed(4)}), 12, None),   # one bank (bank_depth(9): 2048 words)
+@pytest.mark.parametrize("shape, depth, bank_words, banked", [
+    (6, 10, 4, True),                                              # three banks, the last of 2 words
+    (40, 19, 8, True),                                             # three memories (18 + 18 + 4) of three banks
+    (data.StructLayout({"a": 5, "b": signed(4)}), 12, None, True),   # one bank (bank_depth(9): 2048 words)
+    (40, 19, None, False),                                         # unbanked: one 40-bit memory, the same beats
+    (6, 10, None, False),
 ])
-def test_banked_store_is_the_port_with_its_read_latency_in_beats(shape, depth, bank_words):
+def test_banked_store_is_the_port_with_its_read_latency_in_beats(shape, depth, bank_words, banked):
     bits = Shape.cast(shape).width
-    store = BankedFrameStore(shape, depth, bank_words=bank_words)
+    store = BankedFrameStore(shape, depth, bank_words=bank_words, banked=banked)
     rng = random.Random(7)
     log = []
 
@@ -213,3 +217,44 @@ def test_banks_hand_computed():
         ("6", "2", "words_2"), ("6", "4", "words_0"), ("6", "4", "words_1")]
     with pytest.raises(ValueError, match="power of two"):
         BankedFrameStore(6, 10, bank_words=3)
+
+
+def test_unbanked_store_is_one_memory_of_the_whole_word():
+    # The co-simulation's store (banked=False): the ESTMD's 50-bit store at 480x270 is one memory
+    # of 129600 words, where the banked one has 64 + 64 + 8 banks.
+    store = BankedFrameStore(50, 480 * 270, banked=False)
+    assert store.memory_widths() == [50] and store.banks(50) == (480 * 270, 1)
+    text = rtlil.convert(BankedFrameStore(50, 19, banked=False), emit_src=False)
+    assert re.findall(r"memory width (\d+) size (\d+) \\(\S+)", text) == [("50", "19", "words_0")]
+    assert len(BankedFrameStore(50, 480 * 270).memory_widths()) == 3
+    with pytest.raises(ValueError, match="banked"):
+        BankedFrameStore(6, 10, bank_words=4, banked=False)
+
+
+@pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])
+def test_unbanked_and_banked_designs_give_the_same_outputs(pipeline, monkeypatch):
+    # The whole design in the simulator (random gaps and back-pressure): banks of 16 words, so
+    # every store of the 12x10 frame has 8 banks (the last of 8 words), against one memory per
+    # store (dut_cosim.v's design); the same beats out, and those of the integer model.
+    import fixedpoint
+    from hdl import frame_store
+    from hdl.simulate import run_estmd, run_pixel_emd
+    from testvectors import stimuli
+
+    monkeypatch.setattr(frame_store, "bank_depth", lambda bits: 16)
+    frames = stimuli.make("small_target", T=4, H=10, W=12, seed=3).frames
+    runs = {}
+    for banked in (True, False):
+        if pipeline == "estmd":
+            config = fixedpoint.ESTMDConfig.default()
+            runs[banked] = run_estmd(config, frames, stall=0.3, seed=5, debug=True, banked_stores=banked)
+        else:
+            config = fixedpoint.PixelEMDConfig.default()
+            runs[banked] = run_pixel_emd(config, frames, stall=0.3, seed=5, banked_stores=banked)
+    assert frame_store.BankedFrameStore(9, 120).banks(9) == (16, 8)   # the banks really are there
+    banked, unbanked = runs[True], runs[False]
+    assert banked.arrays.keys() == unbanked.arrays.keys() and banked.incomplete == unbanked.incomplete == 0
+    for name in banked.arrays:
+        assert np.array_equal(banked.arrays[name], unbanked.arrays[name]), name
+    assert (banked.cycles, banked.status, banked.overflow) == (unbanked.cycles, unbanked.status, unbanked.overflow)
+    assert sum(int(np.count_nonzero(a)) for a in unbanked.arrays.values()) > 50   # not trivially zero

@@ -22,9 +22,11 @@ with undefined (``x``) bits in the netlist; :func:`prove` leaves them unpaired (
 ``benchmarks/prove_sim_netlist.py`` runs it on a whole exported top (minutes);
 ``tests/test_testvectors_sim_netlist.py`` on random designs, with a mutant that it must reject.
 
-``run_verilator.sh`` simulates ``dut_sim.v`` when the folder holds one made from the folder's
-own ``dut.v`` (its first line names ``dut.v``'s sha256, which the script compares), else
-``dut.v``; ``NETLIST=dut`` makes it simulate ``dut.v`` whatever is there.
+The netlist is made from the folder's co-simulation source, ``dut_cosim.v`` (the same design with
+its frame stores unbanked, :data:`testvectors.verilator.COSIM_FILE`) when the folder has one,
+else ``dut.v``. ``run_verilator.sh`` simulates ``dut_sim.v`` when the folder holds one made from
+that source (its first line names the source and its sha256, which the script compares), else
+the source; ``NETLIST=dut`` makes it simulate ``dut.v`` whatever is there.
 :func:`write_sim_netlist` makes the file (a build product, like ``obj_dir``: not part of the
 export, not in the manifest); :func:`testvectors.verilator.run_verilator` calls it for
 ``netlist="sim"``.
@@ -41,8 +43,9 @@ import tempfile
 from emdfx_base.atomic import atomic_write
 
 from .export import _YOSYS, _yosys
+from .verilator import COSIM_FILE
 
-__all__ = ["PASSES", "WREDUCE_PASSES", "SIM_FILE", "header", "sim_verilog", "write_sim_netlist", "is_current",
+__all__ = ["PASSES", "WREDUCE_PASSES", "SIM_FILE", "header", "source_file", "sim_verilog", "write_sim_netlist", "is_current",
            "Proof", "prove", "unread_nets"]
 
 #: Function-preserving Yosys passes (no technology mapping, memories stay memories); registers
@@ -84,63 +87,69 @@ def unread_nets(netlist):
 #: The file name in a vector folder.
 SIM_FILE = "dut_sim.v"
 
-_HEADER = re.compile(r"^// emdfx simulation netlist of dut\.v sha256 ([0-9a-f]{64})\n")
-
-
-def header(dut_text):
-    """First line of the simulation netlist of ``dut_text`` (its sha256, which run_verilator.sh checks)."""
+def header(dut_text, source="dut.v"):
+    """First line of the simulation netlist of ``dut_text``, the folder's file ``source`` (its
+    name and sha256, which run_verilator.sh checks)."""
     digest = hashlib.sha256(dut_text.encode() if isinstance(dut_text, str) else dut_text).hexdigest()
-    return f"// emdfx simulation netlist of dut.v sha256 {digest}\n"
+    return f"// emdfx simulation netlist of {source} sha256 {digest}\n"
 
 
-def _top(dut_text):
+def source_file(folder):
+    """The file of ``folder`` the netlist is made from: ``dut_cosim.v`` if present, else ``dut.v``."""
+    return COSIM_FILE if os.path.exists(os.path.join(os.fspath(folder), COSIM_FILE)) else "dut.v"
+
+
+def _top(dut_text, source="dut.v"):
     m = re.search(r"^module\s+(\\\S+|[A-Za-z_][A-Za-z0-9_$]*)", dut_text, re.M)
     if m is None:
-        raise ValueError("dut.v: no module")
+        raise ValueError(f"{source}: no module")
     return m.group(1)
 
 
-def sim_verilog(dut_text, top=None, passes=PASSES):
+def sim_verilog(dut_text, top=None, passes=PASSES, source="dut.v"):
     """Text of the simulation netlist of the Verilog ``dut_text`` (top module ``top``, default the first).
 
-    The module keeps its name and ports; the first line is :func:`header`. ``passes``: the Yosys
-    passes (default :data:`PASSES`).
+    The module keeps its name and ports; the first line is :func:`header` (``source``: the
+    file's name in the folder). ``passes``: the Yosys passes (default :data:`PASSES`).
     """
-    top = top or _top(dut_text)
+    top = top or _top(dut_text, source)
     with tempfile.TemporaryDirectory(prefix="emdfx_sim_") as wd:
         with open(os.path.join(wd, "dut.v"), "w") as f:
             f.write(dut_text)
         _yosys(wd, f"read_verilog dut.v; hierarchy -top {top}; {passes}; write_verilog -noattr sim.v")
         with open(os.path.join(wd, "sim.v")) as f:
             text = f.read()
-    return header(dut_text) + text
+    return header(dut_text, source) + text
 
 
 def is_current(folder):
-    """True when ``folder`` holds a simulation netlist made from its present ``dut.v``."""
+    """True when ``folder`` holds a simulation netlist made from its present source (:func:`source_file`)."""
     folder = os.fspath(folder)
+    source = source_file(folder)
     try:
         with open(os.path.join(folder, SIM_FILE)) as f:
             first = f.readline()
-        with open(os.path.join(folder, "dut.v"), "rb") as f:
+        with open(os.path.join(folder, source), "rb") as f:
             dut = f.read()
     except OSError:
         return False
-    return first == header(dut)
+    return first == header(dut, source)
 
 
 def write_sim_netlist(folder, passes=PASSES):
-    """Write ``folder/dut_sim.v`` from ``folder/dut.v`` unless it is current; True when written.
+    """Write ``folder/dut_sim.v`` from the folder's source (:func:`source_file`) unless it is
+    current; True when written.
 
     ``passes`` other than :data:`PASSES` are for benchmarks (the header does not name them).
     """
     folder = os.fspath(folder)
     if is_current(folder):
         return False
-    with open(os.path.join(folder, "dut.v"), "rb") as f:
+    source = source_file(folder)
+    with open(os.path.join(folder, source), "rb") as f:
         text = f.read().decode()
     with atomic_write(os.path.join(folder, SIM_FILE), "w") as f:
-        f.write(sim_verilog(text, passes=passes))
+        f.write(sim_verilog(text, passes=passes, source=source))
     return True
 
 

@@ -8,6 +8,10 @@ manifest); :func:`write_vectors` writes it, atomically (:func:`emdfx_base.atomic
 
     dut.v              the design in an AXI4-Stream-named top (hdl.axis_top.AXISTop), from
                        amaranth.back.verilog; module emdfx_<pipeline>
+    dut_cosim.v        the same design with its on-chip frame stores unbanked (one memory per
+                       store, ``banked_stores=False``: the same words on every clock, no block-RAM
+                       banks), what run_verilator.sh simulates by default; only when the stores
+                       are on chip and it differs from dut.v (COSIM_FILE)
     tb.v               self-checking Verilog-2005 testbench (testvectors.testbench)
     stimulus.hex       input beats, one word per line, $readmemh (packing in the // header)
     expected.hex       expected output beats (the integer model), same form
@@ -46,10 +50,11 @@ from emdfx_base.errors import InputError, ParameterError
 
 from . import export
 from .testbench import render_testbench
+from .verilator import COSIM_FILE
 from .verilator import SCRIPT as VERILATOR_SCRIPT
 
 __all__ = ["build_design", "build_vectors", "write_vectors", "VectorFolder", "verify", "rebuild", "expected_arrays",
-           "IVERILOG_SCRIPT", "MANIFEST_VERSION", "BUILD_PRODUCTS"]
+           "IVERILOG_SCRIPT", "MANIFEST_VERSION", "BUILD_PRODUCTS", "COSIM_FILE"]
 
 MANIFEST_VERSION = 1
 
@@ -87,9 +92,10 @@ def _module_name(pipeline):
     return "emdfx_" + "".join(c if c.isalnum() else "_" for c in pipeline)
 
 
-def build_design(pipeline, config, width, height, external_stores=False):
+def build_design(pipeline, config, width, height, external_stores=False, banked_stores=True):
     """The design's hardware for ``config`` at ``width x height`` (errors as ParameterError);
-    ``external_stores``: its frame stores as ports (:class:`hdl.frame_store.FrameStorePort`).
+    ``external_stores``: its frame stores as ports (:class:`hdl.frame_store.FrameStorePort`);
+    ``banked_stores=False``: on-chip stores of one memory each (:data:`COSIM_FILE`).
 
     ``pipeline`` is a pipeline or a combined design of the registry (:data:`pipelines.DESIGNS`);
     a combined design takes a tuple of configs, one per part (None: the defaults).
@@ -98,9 +104,10 @@ def build_design(pipeline, config, width, height, external_stores=False):
     configs = _configs(p, config)
     for part, c in zip(_parts(p), configs):
         c.check_frame(width, height)
+    options = {"external_stores": external_stores, "banked_stores": banked_stores}
     if isinstance(p, pipelines.CombinedDesign):
-        return p.hardware(*configs, width, height, external_stores=external_stores)
-    return p.hardware(configs[0], width, height, external_stores=external_stores)
+        return p.hardware(*configs, width, height, **options)
+    return p.hardware(configs[0], width, height, **options)
 
 
 def expected_arrays(pipeline, dut, result, frames):
@@ -281,6 +288,15 @@ def build_vectors(pipeline, frames, config=None, *, stall=0.0, seed=1, source=No
                                if st.out.overflow else 0,
                                expect_overflow=rec["expected_overflow"]))
     files["dut.v"] = export.design_verilog(top, module, store_depth=W * H).encode()
+    if not external_stores:
+        from hdl.axis_top import AXISTop
+
+        # The co-simulation's design: the same config, its stores unbanked (one memory each
+        # instead of up to 378 banks that Verilator evaluates on every cycle).
+        cosim = AXISTop(build_design(pipeline, configs, W, H, banked_stores=False))
+        text = export.design_verilog(cosim, module, store_depth=W * H).encode()
+        if text != files["dut.v"]:
+            files[COSIM_FILE] = text
     files["tb.v"] = render_testbench(dut=module, pipeline=pipeline, n_in=n_in, in_packing=in_pack, seed=seed,
                                      stall=stall, timeout=timeout, drain=2 * desc["flush"] + 64,
                                      stores=desc["external_stores"], outputs=tb_outputs).encode()
