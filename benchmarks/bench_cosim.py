@@ -19,6 +19,9 @@ Configurations (``--configs``, comma-separated; default ``before,dut,cosim,sim``
     cosim         ``dut_cosim.v`` (the same design with one memory per frame store, eleventh
                   session) with the loader: ``run_verilator(folder)``'s default, the one
                   ``--target`` checks; cosim-fread: the same with ``$fread`` (the unbanked stores alone)
+    tb-only       the testbench alone: the design replaced by a stub of its ports (:func:`stub_dut`:
+                  always ready, an output beat on every clock, so the checker compares every cycle;
+                  its run fails, which is fine): the harness's own cost per cycle
     sim           as ``run_verilator(folder, netlist="sim")`` does it: the simulation
                   netlist ``dut_sim.v`` of ``dut_cosim.v`` (:mod:`testvectors.sim_netlist`, written
                   first; its Yosys CPU time is the ``netlist`` column, apart from the build) with
@@ -94,6 +97,7 @@ CONFIGS = {
     "dut": {"NETLIST": "dut"},
     "cosim": {"NETLIST": "cosim"},
     "cosim-fread": {"NETLIST": "cosim", "BIN_LOAD": "fread"},
+    "tb-only": {"NETLIST": "cosim", "_stub": True},
     "sim": {},
     "sim-fread": {"BIN_LOAD": "fread"},
     "lto": {"VERILATOR_FLAGS": "-CFLAGS -flto -LDFLAGS -flto"},
@@ -228,6 +232,27 @@ def build(folder, settings_):
     return w1 + w2 + w3, c1 + c2 + c3
 
 
+def stub_dut(text):
+    """A stand-in for the Verilog design ``text``: its top module's ports, no logic but one register.
+
+    Always ready for input, an output beat on every clock (the input pixel of the clock before
+    in ``tdata``'s low bits, so the word changes), status and overflow 0: with it the testbench
+    takes an input beat and compares an output beat on every clock, as it does at most in a real
+    run, and what the binary costs a cycle is the testbench's, the C++ main's and Verilator's own.
+    """
+    head = re.search(r"^module\s+(\S+)\(([^)]*)\);\n(.*?)^endmodule", text, re.M | re.S)
+    decls = [line for line in head.group(3).splitlines() if re.match(r"\s*(input|output)\b", line)]
+    widths = {m.group(2): m.group(1) or "" for m in
+              (re.match(r"\s*output\s+(\[[^\]]+\]\s*)?(\S+);", d) for d in decls) if m}
+    body = [f"  {d.strip()}" for d in decls]
+    body.append("  reg [7:0] last = 0;")
+    body.append("  always @(posedge aclk) last <= s_axis_tdata;")
+    for name, width in widths.items():
+        value = {"s_axis_tready": "1'b1", "m_axis_tvalid": "1'b1"}.get(name, "last" if name.endswith("tdata") else "0")
+        body.append(f"  assign {name} = {value};")
+    return f"module {head.group(1)}({head.group(2)});\n" + "\n".join(body) + "\nendmodule\n"
+
+
 def progress(line):
     print(line, file=sys.stderr, flush=True)
 
@@ -275,6 +300,12 @@ def prepare(name, frames, configs, args, top):
             # in --workdir from an older checkout)
             with open(os.path.join(folders[c], "run_verilator.sh"), "w") as f:
                 f.write(SCRIPT)
+        if st.get("_stub"):
+            src = os.path.join(folders[c], source_file(folders[c]))
+            with open(src) as f:
+                text = stub_dut(f.read())
+            with open(src, "w") as f:
+                f.write(text)
         if st.get("NETLIST") not in ("dut", "cosim"):
             # as run_verilator() does: the simulation netlist first (Yosys, timed apart); the passes
             # are deterministic, so a netlist already made from this export with the same passes
@@ -339,7 +370,8 @@ def bench_pipeline(name, frames, configs, args):
                     if c in stopped:
                         continue
                     threaded = bool(settings(c).get("THREADS"))
-                    r = timed(["./obj_dir/Vtb"], folders[c], timeout=args.thread_limit if threaded else None)
+                    r = timed(["./obj_dir/Vtb"], folders[c], timeout=args.thread_limit if threaded else None,
+                              check=not settings(c).get("_stub"))   # the stub's run fails by design
                     if r is None:
                         progress(f"{name}: {c} stopped after {args.thread_limit:g} s wall")
                         stopped.add(c)

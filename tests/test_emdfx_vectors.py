@@ -66,4 +66,5 @@ def test_check_with_the_verilator_backend(pipeline, capsys):
     out = capsys.readouterr().out
     assert code == 0, out
     assert "PASS" in out and out.rstrip().splitlines()[-1] == "mismatches: 0"
-    assert "verilator: simulated dut.v, build " in out   # the deliverable itself (the default)
+    # dut.v itself: at this size the pixelEMD's stores are one memory each, so no dut_cosim.v
+    assert "verilator: simulated dut.v, build " in out

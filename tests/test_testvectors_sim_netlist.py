@@ -97,7 +97,7 @@ def test_run_verilator_simulates_the_netlist_and_dut_v_on_request(folder, tmp_pa
     plain = run_verilator(folder)
     assert plain.passed and plain.netlist == "dut.v", plain.output[-2000:]
     assert plain.output.split("PASS")[1].splitlines()[0] == run.output.split("PASS")[1].splitlines()[0]
-    with pytest.raises(Exception, match="netlist must be one of sim, dut"):
+    with pytest.raises(Exception, match="netlist must be one of cosim, sim, dut"):
         run_verilator(folder, netlist="gates")
 
 

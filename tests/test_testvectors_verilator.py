@@ -1,13 +1,14 @@
 """Co-simulation: exported folders pass in Verilator (and Icarus when present), fail with the right location."""
 
+import json
 import re
 import shutil
 import time
 
 import pytest
 
-from testvectors import export, stimuli, vectors
-from testvectors.verilator import SCRIPT, build_phase, find_verilator, run_verilator, unguarded_array_reads
+from testvectors import export, sim_netlist, stimuli, vectors
+from testvectors.verilator import COSIM_FILE, SCRIPT, build_phase, find_verilator, run_verilator, unguarded_array_reads
 
 
 @pytest.fixture(scope="module")
@@ -27,6 +28,25 @@ def built(tmp_path_factory):
 
 def test_verilator_is_found():
     assert find_verilator()
+
+
+def test_the_default_simulates_dut_cosim_v_and_dut_v_passes_too(built, tmp_path):
+    # The co-simulation's design (one memory per frame store, vectors.COSIM_FILE) is what the
+    # default build simulates; dut.v itself, the deliverable with the banked stores of
+    # synthesis, passes with the same cycles. The ESTMD's stores are wider than a block-RAM word,
+    # so its dut_cosim.v differs at every size; the pixelEMD's are not (no dut_cosim.v here).
+    folder, run = built["estmd"]
+    assert run.netlist == COSIM_FILE and (folder / COSIM_FILE).read_bytes() != (folder / "dut.v").read_bytes()
+    assert not (built["pixel-emd"][0] / COSIM_FILE).exists() and built["pixel-emd"][1].netlist == "dut.v"
+    assert vectors.verify(folder) == [] and COSIM_FILE in json.loads((folder / "manifest.json").read_text())["files"]
+    copy = shutil.copytree(folder, tmp_path / "dut", copy_function=shutil.copy2)
+    deliverable = run_verilator(copy, netlist="dut")
+    assert deliverable.passed and deliverable.netlist == "dut.v", deliverable.output[-2000:]
+    assert _cycles(deliverable) == _cycles(run)
+    # the simulation netlist is made from dut_cosim.v and names it
+    assert sim_netlist.write_sim_netlist(copy) and sim_netlist.is_current(copy)
+    assert (copy / sim_netlist.SIM_FILE).read_text().startswith(
+        sim_netlist.header((copy / COSIM_FILE).read_bytes(), COSIM_FILE))
 
 
 @pytest.mark.parametrize("pipeline", ["pixel-emd", "estmd"])

@@ -22,10 +22,17 @@ The build, flag by flag (CPU seconds of one run at 480x270x8, about 1.05 M cycle
 ``benchmarks/bench_cosim.py``, which builds each configuration from the same export and runs them
 interleaved):
 
-* the netlist: ``dut.v`` by default; ``run_verilator(..., netlist="sim")`` writes ``dut_sim.v``
-  first (:mod:`testvectors.sim_netlist`, ``dut.v`` through function-preserving Yosys passes; a
+* the design: ``dut_cosim.v`` by default (eleventh session), the design of ``dut.v`` elaborated
+  from the same config with its on-chip frame stores unbanked (``banked_stores=False``, one memory
+  per store, :class:`hdl.frame_store.BankedFrameStore`): the banks exist for block-RAM mapping,
+  the words on every clock are the same (``tests/test_hdl_frame_store.py`` runs both designs in
+  the simulator), and at 480x270 the ESTMD's 378 banks of 2,048 words were half of Verilator's
+  per-cycle code. ``run_verilator(..., netlist="dut")`` (``NETLIST=dut``) simulates ``dut.v``
+  itself; a folder without ``dut_cosim.v`` (external stores, or nothing to unbank) uses ``dut.v``.
+* the netlist: ``run_verilator(..., netlist="sim")`` writes ``dut_sim.v``
+  first (:mod:`testvectors.sim_netlist`, the source through function-preserving Yosys passes; a
   build product, not in the manifest) and the script then simulates it (it does so whenever the
-  folder holds one made from its ``dut.v``; ``NETLIST=dut`` forces ``dut.v``). Verilator's
+  folder holds one made from its source; ``NETLIST=cosim`` forces the source, ``NETLIST=dut`` ``dut.v``). Verilator's
   per-cycle code follows the cells it is given: the ESTMD's 3,500 (1,736 of them ``$mux``) become
   about 2,050 (372 ``$mux``, the enables and resets folded into ``$dffe``/``$sdffe``); measured
   1.22-1.36x (ESTMD) and 1.10-1.41x (pixelEMD) against ``dut.v`` with the same flags with the
