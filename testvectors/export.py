@@ -26,7 +26,7 @@ from amaranth.hdl import Shape
 
 from emdfx_base.errors import InputError
 
-__all__ = ["Field", "Packing", "packing_of", "pack", "unpack", "words_to_ints", "hex_text", "coe_text",
+__all__ = ["COSIM_FILE", "Field", "Packing", "packing_of", "pack", "unpack", "words_to_ints", "hex_text", "coe_text",
            "mif_text", "bin_bytes", "read_hex", "design_verilog"]
 
 
@@ -210,6 +210,11 @@ def read_hex(path):
             except ValueError:
                 raise InputError(f"{path}: line {number}: not a hex word: {text!r}") from None
     return words
+
+
+#: The co-simulation's Verilog in a vector folder (:func:`testvectors.vectors.build_vectors`):
+#: ``dut.v``'s design elaborated with its on-chip frame stores unbanked, one memory per store.
+COSIM_FILE = "dut_cosim.v"
 
 
 # One memory declaration followed by its zero initialiser, as Yosys write_verilog prints them.

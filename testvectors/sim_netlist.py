@@ -42,8 +42,7 @@ import tempfile
 
 from emdfx_base.atomic import atomic_write
 
-from .export import _YOSYS, _yosys
-from .verilator import COSIM_FILE
+from .export import _YOSYS, COSIM_FILE, _yosys
 
 __all__ = ["PASSES", "WREDUCE_PASSES", "SIM_FILE", "header", "source_file", "sim_verilog", "write_sim_netlist", "is_current",
            "Proof", "prove", "unread_nets"]

@@ -50,7 +50,7 @@ from emdfx_base.errors import InputError, ParameterError
 
 from . import export
 from .testbench import render_testbench
-from .verilator import COSIM_FILE
+from .export import COSIM_FILE
 from .verilator import SCRIPT as VERILATOR_SCRIPT
 
 __all__ = ["build_design", "build_vectors", "write_vectors", "VectorFolder", "verify", "rebuild", "expected_arrays",

@@ -113,12 +113,10 @@ import time
 
 from emdfx_base.errors import ParameterError
 
+from .export import COSIM_FILE
+
 __all__ = ["SCRIPT", "COSIM_FILE", "NETLISTS", "find_verilator", "CosimRun", "run_verilator", "build_phase",
            "unguarded_array_reads"]
-
-#: The co-simulation's Verilog in a vector folder (:func:`testvectors.vectors.build_vectors`):
-#: ``dut.v``'s design elaborated with its on-chip frame stores unbanked, one memory per store.
-COSIM_FILE = "dut_cosim.v"
 
 SCRIPT = r"""#!/bin/sh
 # Build tb.v + dut_cosim.v (or dut.v, dut_sim.v, below) with Verilator 5 and run the self-checking testbench (exit 0 = PASS).
