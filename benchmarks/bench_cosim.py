@@ -301,10 +301,10 @@ def prepare(name, frames, configs, args, top):
             with open(os.path.join(folders[c], "run_verilator.sh"), "w") as f:
                 f.write(SCRIPT)
         if st.get("_stub"):
-            src = os.path.join(folders[c], source_file(folders[c]))
-            with open(src) as f:
+            design = os.path.join(folders[c], source_file(folders[c]))
+            with open(design) as f:
                 text = stub_dut(f.read())
-            with open(src, "w") as f:
+            with open(design, "w") as f:
                 f.write(text)
         if st.get("NETLIST") not in ("dut", "cosim"):
             # as run_verilator() does: the simulation netlist first (Yosys, timed apart); the passes
