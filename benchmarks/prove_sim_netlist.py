@@ -1,4 +1,7 @@
-"""Proof (not a test): an exported top's simulation netlist ``dut_sim.v`` is equivalent to its ``dut.v``.
+"""Proof (not a test): an exported top's simulation netlist ``dut_sim.v`` is equivalent to its source.
+
+The source is what the netlist is made from: ``dut_cosim.v`` (the design with unbanked frame
+stores) when the export has one, else ``dut.v`` (:func:`testvectors.sim_netlist.source_file`).
 
 For each pipeline, exports a small vector folder (``--width`` x ``--height``, the AXI top as
 ``emdfx vectors`` writes it: line buffers, frame stores of one word per pixel, framing), makes its
@@ -27,7 +30,7 @@ import time
 
 import pipelines
 from testvectors import stimuli, vectors
-from testvectors.sim_netlist import PASSES, prove, sim_verilog
+from testvectors.sim_netlist import PASSES, prove, sim_verilog, source_file
 
 
 def progress(line):
@@ -38,13 +41,14 @@ def prove_pipeline(name, args, workdir):
     folder = os.path.join(workdir, name, "vectors")
     frames = stimuli.make("small_target", T=2, H=args.height, W=args.width).frames
     vectors.write_vectors(folder, name, frames)
-    with open(os.path.join(folder, "dut.v")) as f:
+    source = source_file(folder)
+    with open(os.path.join(folder, source)) as f:
         gold = f.read()
     with open(os.path.join(folder, "manifest.json")) as f:
         top = json.load(f)["module"]
     t0 = time.perf_counter()
-    gate = sim_verilog(gold, top)
-    progress(f"{name}: netlist {time.perf_counter() - t0:.1f} s; proving (minutes)")
+    gate = sim_verilog(gold, top, source=source)
+    progress(f"{name}: netlist of {source} {time.perf_counter() - t0:.1f} s; proving (minutes)")
     t0 = time.perf_counter()
     proof = prove(gold, gate, top, workdir=os.path.join(workdir, name, "proof"), timeout=args.timeout)
     return proof, time.perf_counter() - t0
