@@ -65,6 +65,8 @@ runs; docs/hardware.md "Co-simulation speed", ninth session): ``sim`` 1.62x (pix
 Tenth session (load 11-20, "Session 10" there): the netlist read past a memory (a Verilator DFG
 bug); fixed, it is 1.38x (pixelEMD) in CPU time and runs more instructions than ``dut.v`` for the
 ESTMD; ``-march=native`` 1.08-1.18x, PGO 0.91-1.11x, ``--threads 2`` 20x slower.
+Eleventh session (load 3, "Session 11"): ``cosim`` (one memory per frame store) 3.29x for the
+ESTMD (1.04 Mpx/s), 1.16x for the pixelEMD, whose ``tb-only`` run is 45 % of it.
 
     python benchmarks/bench_cosim.py --workdir W --build-only --configs LIST      # nice -n 19
     python benchmarks/bench_cosim.py --workdir W --configs LIST --lock /tmp/bench.lock
