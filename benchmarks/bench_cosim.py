@@ -10,16 +10,22 @@ rate of the whole run (process start-up, vector load, simulation; CPU time), the
 alone (the same binary with ``+timeout=1``: it loads, resets, stops at the first counted cycle),
 and the ratio to ``before`` measured in the same run.
 
-Configurations (``--configs``, comma-separated; default ``before,dut,sim``, ``all`` for every one):
+Configurations (``--configs``, comma-separated; default ``before,dut,cosim,sim``, ``all`` for every one):
 
-    before        the build of the figures before issue #18: ``dut.v`` itself (``NETLIST=dut``),
-                  the script's flags, the testbench's own ``$fread`` of the ``.bin`` images
-                  (``BIN_LOAD=fread``)
+    before        the build of the figures before issue #18: ``dut.v`` itself (``NETLIST=dut``,
+                  the banked frame stores of synthesis), the script's flags, the testbench's own
+                  ``$fread`` of the ``.bin`` images (``BIN_LOAD=fread``)
     dut           ``dut.v`` with the testbench's C++ loader of the ``.bin`` images (``$c``)
+    cosim         ``dut_cosim.v`` (the same design with one memory per frame store, eleventh
+                  session) with the loader: ``run_verilator(folder)``'s default, the one
+                  ``--target`` checks; cosim-fread: the same with ``$fread`` (the unbanked stores alone)
+    tb-only       the testbench alone: the design replaced by a stub of its ports (:func:`stub_dut`:
+                  always ready, an output beat on every clock, so the checker compares every cycle;
+                  its run fails, which is fine): the harness's own cost per cycle
     sim           as ``run_verilator(folder, netlist="sim")`` does it: the simulation
-                  netlist ``dut_sim.v`` (:mod:`testvectors.sim_netlist`, written first; its Yosys
-                  CPU time is the ``netlist`` column, apart from the build) with the script's flags
-                  and the C++ loader: the best portable configuration, the one ``--target`` checks
+                  netlist ``dut_sim.v`` of ``dut_cosim.v`` (:mod:`testvectors.sim_netlist`, written
+                  first; its Yosys CPU time is the ``netlist`` column, apart from the build) with
+                  the script's flags and the C++ loader
     sim-fread     the netlist with ``$fread`` (the loader's share)
     lto           the netlist with link-time optimisation (``-CFLAGS -flto -LDFLAGS -flto``)
     sim-wreduce   the same from the earlier pass list with ``wreduce``
@@ -42,8 +48,8 @@ Configurations (``--configs``, comma-separated; default ``before,dut,sim``, ``al
 
 Fragments join with ``+`` (``script+nooob+native``): their settings merged.
 
-Target (issue #18): ``sim``, the best portable configuration, >= ``--target`` (2.0) times
-``before`` for every pipeline; exit status 1 below it (``--target 0`` only reports).
+Target (issue #18): ``cosim``, the flow's default, >= ``--target`` (2.0) times ``before`` for
+every pipeline; exit status 1 below it (``--target 0`` only reports).
 
     python benchmarks/bench_cosim.py [--frames N] [--pipeline pixel-emd|estmd|all] [--configs LIST]
 
@@ -59,6 +65,8 @@ runs; docs/hardware.md "Co-simulation speed", ninth session): ``sim`` 1.62x (pix
 Tenth session (load 11-20, "Session 10" there): the netlist read past a memory (a Verilator DFG
 bug); fixed, it is 1.38x (pixelEMD) in CPU time and runs more instructions than ``dut.v`` for the
 ESTMD; ``-march=native`` 1.08-1.18x, PGO 0.91-1.11x, ``--threads 2`` 20x slower.
+Eleventh session (load 3, "Session 11"): ``cosim`` (one memory per frame store) 3.29x for the
+ESTMD (1.04 Mpx/s), 1.16x for the pixelEMD, whose ``tb-only`` run is 45 % of it.
 
     python benchmarks/bench_cosim.py --workdir W --build-only --configs LIST      # nice -n 19
     python benchmarks/bench_cosim.py --workdir W --configs LIST --lock /tmp/bench.lock
@@ -80,7 +88,7 @@ import time
 
 import pipelines
 from testvectors import stimuli, vectors
-from testvectors.sim_netlist import PASSES, SIM_FILE, WREDUCE_PASSES, write_sim_netlist
+from testvectors.sim_netlist import PASSES, SIM_FILE, WREDUCE_PASSES, source_file, write_sim_netlist
 from testvectors.verilator import SCRIPT, find_verilator
 
 TARGET_RATIO = 2.0   # issue #18: twice the co-simulation Mpx/s of before, each pipeline
@@ -89,6 +97,9 @@ JOBS = 1             # compile jobs per build (the machine is shared; the build 
 CONFIGS = {
     "before": {"NETLIST": "dut", "BIN_LOAD": "fread"},
     "dut": {"NETLIST": "dut"},
+    "cosim": {"NETLIST": "cosim"},
+    "cosim-fread": {"NETLIST": "cosim", "BIN_LOAD": "fread"},
+    "tb-only": {"NETLIST": "cosim", "_stub": True},
     "sim": {},
     "sim-fread": {"BIN_LOAD": "fread"},
     "lto": {"VERILATOR_FLAGS": "-CFLAGS -flto -LDFLAGS -flto"},
@@ -223,6 +234,27 @@ def build(folder, settings_):
     return w1 + w2 + w3, c1 + c2 + c3
 
 
+def stub_dut(text):
+    """A stand-in for the Verilog design ``text``: its top module's ports, no logic but one register.
+
+    Always ready for input, an output beat on every clock (the input pixel of the clock before
+    in ``tdata``'s low bits, so the word changes), status and overflow 0: with it the testbench
+    takes an input beat and compares an output beat on every clock, as it does at most in a real
+    run, and what the binary costs a cycle is the testbench's, the C++ main's and Verilator's own.
+    """
+    head = re.search(r"^module\s+(\S+)\(([^)]*)\);\n(.*?)^endmodule", text, re.M | re.S)
+    decls = [line for line in head.group(3).splitlines() if re.match(r"\s*(input|output)\b", line)]
+    widths = {m.group(2): m.group(1) or "" for m in
+              (re.match(r"\s*output\s+(\[[^\]]+\]\s*)?(\S+);", d) for d in decls) if m}
+    body = [f"  {d.strip()}" for d in decls]
+    body.append("  reg [7:0] last = 0;")
+    body.append("  always @(posedge aclk) last <= s_axis_tdata;")
+    for name, width in widths.items():
+        value = {"s_axis_tready": "1'b1", "m_axis_tvalid": "1'b1"}.get(name, "last" if name.endswith("tdata") else "0")
+        body.append(f"  assign {name} = {value};")
+    return f"module {head.group(1)}({head.group(2)});\n" + "\n".join(body) + "\nendmodule\n"
+
+
 def progress(line):
     print(line, file=sys.stderr, flush=True)
 
@@ -270,12 +302,19 @@ def prepare(name, frames, configs, args, top):
             # in --workdir from an older checkout)
             with open(os.path.join(folders[c], "run_verilator.sh"), "w") as f:
                 f.write(SCRIPT)
-        if st.get("NETLIST") != "dut":
+        if st.get("_stub"):
+            design = os.path.join(folders[c], source_file(folders[c]))
+            with open(design) as f:
+                text = stub_dut(f.read())
+            with open(design, "w") as f:
+                f.write(text)
+        if st.get("NETLIST") not in ("dut", "cosim"):
             # as run_verilator() does: the simulation netlist first (Yosys, timed apart); the passes
             # are deterministic, so a netlist already made from this export with the same passes
             # is copied (its Yosys time reported again)
             passes = st.get("_passes", PASSES)
-            made = os.path.join(top, f"netlist-{hashlib.sha256(passes.encode()).hexdigest()[:12]}")
+            key_text = f"{source_file(folders[c])} {passes}"   # made from dut_cosim.v when the export has one
+            made = os.path.join(top, f"netlist-{hashlib.sha256(key_text.encode()).hexdigest()[:12]}")
             if os.path.exists(made + ".json"):
                 shutil.copy2(made + ".v", os.path.join(folders[c], SIM_FILE))
                 with open(made + ".json") as f:
@@ -333,7 +372,8 @@ def bench_pipeline(name, frames, configs, args):
                     if c in stopped:
                         continue
                     threaded = bool(settings(c).get("THREADS"))
-                    r = timed(["./obj_dir/Vtb"], folders[c], timeout=args.thread_limit if threaded else None)
+                    r = timed(["./obj_dir/Vtb"], folders[c], timeout=args.thread_limit if threaded else None,
+                              check=not settings(c).get("_stub"))   # the stub's run fails by design
                     if r is None:
                         progress(f"{name}: {c} stopped after {args.thread_limit:g} s wall")
                         stopped.add(c)
@@ -395,15 +435,15 @@ def main():
     ap.add_argument("--instructions", type=int, default=0, metavar="CYCLES",
                     help="also count instructions per simulated cycle with valgrind's callgrind "
                          "(runs of CYCLES and 2*CYCLES cycles; 0: off, the default)")
-    ap.add_argument("--configs", default="before,dut,sim",
-                    help=f"comma-separated from {', '.join(CONFIGS)}, or all (default before,dut,sim)")
+    ap.add_argument("--configs", default="before,dut,cosim,sim",
+                    help=f"comma-separated from {', '.join(CONFIGS)}, or all (default before,dut,cosim,sim)")
     ap.add_argument("--thread-limit", type=float, default=60.0, metavar="S",
                     help="wall seconds after which a threaded run is stopped (default 60)")
     ap.add_argument("--target", type=float, default=TARGET_RATIO, metavar="RATIO",
                     help=f"least ratio --best/--reference of every pipeline (default {TARGET_RATIO:g}); exit status 1 "
                          "below it; 0 only reports")
-    ap.add_argument("--best", default="sim", metavar="CONFIG",
-                    help="the configuration --target checks (default sim, the flow's default)")
+    ap.add_argument("--best", default="cosim", metavar="CONFIG",
+                    help="the configuration --target checks (default cosim, the flow's default)")
     ap.add_argument("--reference", default="before", metavar="CONFIG",
                     help="the configuration the ratios are taken to (default before, the issue's baseline)")
     ap.add_argument("--workdir", metavar="DIR",
