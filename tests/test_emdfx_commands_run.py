@@ -331,6 +331,19 @@ def test_the_animation_frames_are_the_same_for_any_jobs(clips, monkeypatch):
         np.testing.assert_array_equal(a, b)
 
 
+def interrupt_the_model(monkeypatch, calls, at_chunk):
+    """Ctrl-C in the integer ESTMD's ``at_chunk``-th chunk (each call appended to ``calls``)."""
+    process = fixedpoint.ESTMDStepper.process
+
+    def interrupted(self, frames, last=False):
+        calls.append(1)
+        if len(calls) == at_chunk:
+            raise KeyboardInterrupt
+        return process(self, frames, last)
+
+    monkeypatch.setattr(fixedpoint.ESTMDStepper, "process", interrupted)
+
+
 @pytest.mark.parametrize("jobs", [1, 2])
 @pytest.mark.parametrize("where", ["model", "saving", "reading", "animation"])
 def test_an_interrupted_run_leaves_no_partial_output(tmp_path, clips, monkeypatch, jobs, where):
@@ -366,15 +379,7 @@ def test_an_interrupted_run_leaves_no_partial_output(tmp_path, clips, monkeypatc
         monkeypatch.setattr(run_cmd.pictures, "estmd_movie", interrupted)
         monkeypatch.setattr(run_cmd, "MOVIE_PROCESS", False)   # drawn in this process (the other: below)
     elif where == "model":
-        process = fixedpoint.ESTMDStepper.process
-
-        def interrupted(self, frames, last=False):
-            calls.append(1)
-            if len(calls) == 3:
-                raise KeyboardInterrupt
-            return process(self, frames, last)
-
-        monkeypatch.setattr(fixedpoint.ESTMDStepper, "process", interrupted)
+        interrupt_the_model(monkeypatch, calls, at_chunk=3)
     else:
         add = run_cmd.Summary.add
 
@@ -476,16 +481,7 @@ def test_a_failed_movie_process_falls_back_to_drawing_here(tmp_path, clips, monk
 def test_an_interrupted_run_stops_the_movie_process(tmp_path, clips, monkeypatch):
     # Ctrl-C in the model while the movie's process draws: nothing left, no process left.
     path, _ = clips["estmd"]
-    process = fixedpoint.ESTMDStepper.process
-    calls = []
-
-    def interrupted(self, frames, last=False):
-        calls.append(1)
-        if len(calls) == 4:
-            raise KeyboardInterrupt
-        return process(self, frames, last)
-
-    monkeypatch.setattr(fixedpoint.ESTMDStepper, "process", interrupted)
+    interrupt_the_model(monkeypatch, [], at_chunk=4)
     argv = ["run", "estmd", str(path), "--out", str(tmp_path / "out"), "--model", "fixed", "--jobs", "2",
             "--chunk", "2", "--panels", "0"]
     assert cli.main(argv) == 130

@@ -107,16 +107,21 @@ def test_copies_share_the_loads(netlist):
     assert len(after["modules"]["top"]["cells"]) == len(netlist["modules"]["top"]["cells"]) + counts["copies"]
 
 
-def test_same_outputs_every_cycle(netlist):
-    after = copy.deepcopy(netlist)
-    assert replicate_registers(after, max_fanout=3)["copies"] > 0
-    rng = np.random.default_rng(5)
+def assert_same_every_cycle(netlist, after, seed):
+    """Both netlists simulated on 200 random cycles (random resets): the same outputs."""
+    rng = np.random.default_rng(seed)
     frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
                "d": int(rng.integers(1 << (N * BITS)))} for t in range(200)]
     before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
     outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
     assert all(b == a for b, a in outs)
     assert len({b["q"] for b, _ in outs}) > 10              # the registers did load
+
+
+def test_same_outputs_every_cycle(netlist):
+    after = copy.deepcopy(netlist)
+    assert replicate_registers(after, max_fanout=3)["copies"] > 0
+    assert_same_every_cycle(netlist, after, seed=5)
 
 
 def test_small_fanout_is_left_alone(netlist):
@@ -324,13 +329,7 @@ def test_marked_tree_output_gets_a_copy_per_loading_instance():
                 sinks |= {u.split(".", 1)[0] for b in out for u, _ in use_after.get(b, [])}
         stages.append(sinks)
     assert sorted(map(sorted, stages)) == [["s0"], ["s1"], ["s2"]]
-    rng = np.random.default_rng(23)
-    frames = [{"rst": int(t == 0 or rng.random() < 0.03), "a": int(rng.integers(2)), "b": int(rng.integers(2)),
-               "d": int(rng.integers(1 << (N * BITS)))} for t in range(200)]
-    before_sim, after_sim = NetlistSim(netlist), NetlistSim(after)
-    outs = [(before_sim.step(x), after_sim.step(x)) for x in frames]
-    assert all(b == a for b, a in outs)
-    assert len({b["q"] for b, _ in outs}) > 10
+    assert_same_every_cycle(netlist, after, seed=23)
     # Unmarked, the same netlist is left alone (3 x 6 clock enables and 3 LUTs: < max_fanout).
     plain = copy.deepcopy(netlist)
     for net in plain["modules"]["top"]["netnames"].values():
