@@ -319,7 +319,10 @@ def _run_tool(name, code, args, cwd, log, timeout):
         raise ToolTimeout(f"{name} did not finish in {timeout:g} s") from None
     if proc.returncode != 0:
         path = os.path.join(cwd, log)
-        text = open(path).read() if os.path.exists(path) else ""
+        text = ""
+        if os.path.exists(path):
+            with open(path) as f:      # closed here: an open file left to the collector warns
+                text = f.read()
         tail = "".join((text or proc.stdout).splitlines(keepends=True)[-15:])
         raise RuntimeError(f"{name} failed (exit {proc.returncode}); log tail:\n{tail}")
 
