@@ -75,6 +75,7 @@ def test_bad_arguments_exit_2(argv, message, capsys):
 
 # --- estmd (appended with the ESTMD top level) --------------------------------------------------
 
+@pytest.mark.slow   # about 30 s in the Amaranth simulator
 def test_estmd_stimulus_is_bit_exact_with_stalls(capsys):
     rc = main(["check", "estmd", "--stimulus", "small_target", "--width", "10", "--height", "8",
                "--frames", "4", "--stall", "0.3", "--seed", "1"])

@@ -372,6 +372,7 @@ def test_entry_point_subprocess(tmp_path, target_clip):
     assert "Traceback" not in bad.stderr
 
 
+@pytest.mark.slow   # the whole demo: two Verilator builds
 def test_demo_end_to_end(tmp_path, capsys):
     out = tmp_path / "demo"
     assert cli.main(["demo", "--out", str(out)]) == 0

@@ -20,6 +20,7 @@ def config_of(name):
     return config.replace_params(neighborhood=8) if name == pipelines.PIXEL_EMD.name else config
 
 
+@pytest.mark.slow   # 20-60 s of proof each
 @pytest.mark.parametrize("name", [pipelines.PIXEL_EMD.name, pipelines.ESTMD.name])
 def test_properties_hold_through_the_first_output_frame(name):
     config = config_of(name)

@@ -182,6 +182,7 @@ def test_frame_stores_have_no_initialiser(pixel_folder):
     assert "initial begin" in text
 
 
+@pytest.mark.slow   # a 480x270 export
 def test_full_size_export_is_small(tmp_path):
     # 480 x 270 pixelEMD: 7.7 MB of dut.v with the store initialisers, about 0.5 MB without.
     frames = clip(T=2, H=270, W=480)
