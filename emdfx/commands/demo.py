@@ -272,6 +272,34 @@ def _estmd_crop(ctx):
     return np.ascontiguousarray(stim.frames[:T, y0:y0 + H, x0:x0 + W])
 
 
+#: Run in a process of its own from the demo's start (:func:`_start_estmd_compile`): the integer
+#: ESTMD's numba kernels on the default config, compiled into numba's on-disk cache (or read from
+#: it). On a first run that compilation (about 40 s of one core) then overlaps steps 1-3 and the
+#: pixelEMD kernel's compilation on the other core instead of following them; step 4 loads the
+#: kernel from the cache. The words are the same: one compiled kernel, whichever process made it.
+_COMPILE_ESTMD = ("import numpy as np, fixedpoint; "
+                  "fixedpoint.estmd(np.zeros((2, 8, 8), np.uint8), fixedpoint.ESTMDConfig.default())")
+
+
+def _start_estmd_compile():
+    """The :data:`_COMPILE_ESTMD` process (its output discarded), importing this demo's own ``fixedpoint``."""
+    import subprocess
+
+    import fixedpoint
+    root = os.path.dirname(os.path.dirname(os.path.abspath(fixedpoint.__file__)))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
+    # -P: not the working directory first (a checkout there would be imported instead of the install).
+    return subprocess.Popen([sys.executable, "-P", "-c", _COMPILE_ESTMD], env=env, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _stop(proc):
+    """End a :func:`_start_estmd_compile` process that is still running (an interrupted or failed demo)."""
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
 def step_integer(ctx):
     import fixedpoint
     from studies.metrics import hit_rate, mask_agreement, sqnr_db
@@ -287,6 +315,9 @@ def step_integer(ctx):
                  + ", ".join(f"{k} {v:.1f} dB" for k, v in sq.items()))
     stim, gold, _ = ctx.shared["estmd-target"]
     ctx.say("ESTMD integer model on the small target (same: compiled on a first run)")
+    compiling = ctx.shared.get("estmd_compile")
+    if compiling is not None:
+        compiling.wait()   # its kernel is in the cache now (if it failed, the call below compiles)
     fixed = fixedpoint.estmd(stim.frames, fixedpoint.ESTMDConfig.default()).to_float()
     rate = hit_rate(fixed.output, stim.track, radius=HIT_RADIUS, warmup=WARM_UP)
     lines.append(f"ESTMD on the small target: output SQNR {sqnr_db(gold['output'], fixed.output):.1f} dB, "
@@ -328,24 +359,34 @@ def step_hardware(ctx):
 
 
 def step_vectors(ctx):
+    from concurrent.futures import ThreadPoolExecutor
+
     from testvectors.vectors import verify, write_vectors
     from testvectors.verilator import run_verilator
 
-    lines, failures = [], 0
-    for pipeline, clip in ((pipelines.PIXEL_EMD.name, _crop(ctx, "pixel-emd-bar")),
-                           (pipelines.ESTMD.name, _estmd_crop(ctx))):
-        folder = os.path.join(ctx.folder("vectors"), pipeline)
-        ctx.say(f"{pipeline}: exporting test vectors (dut.v, tb.v, .hex/.coe/.mif) into vectors/{pipeline}/")
-        write_vectors(folder, pipeline, clip, stall=HW_STALL, seed=1, source="emdfx demo")
-        problems = verify(folder)
+    def build_and_run(pipeline, folder):
         # Progress a little more often than the heartbeat, which then stays quiet during builds.
-        cosim = run_verilator(folder, progress=lambda line, p=pipeline: ctx.say(f"{p}: {line}"),
-                              interval=HEARTBEAT * 0.8)
-        failures += len(problems) + (0 if cosim.passed else 1)
+        cosim = run_verilator(folder, progress=lambda line: ctx.say(f"{pipeline}: {line}"), interval=HEARTBEAT * 0.8)
         shutil.rmtree(os.path.join(folder, "obj_dir"), ignore_errors=True)  # ~200 MB of C++ build; run_verilator.sh rebuilds it
-        lines.append(f"{pipeline}: vectors in vectors/{pipeline}/ verified ({'ok' if not problems else problems[0]}); "
-                     f"Verilator testbench {'PASS' if cosim.passed else 'FAIL'}, {cosim.mismatches} mismatches "
-                     f"(build {cosim.build_seconds:.0f} s, run {cosim.run_seconds:.1f} s)")
+        return cosim
+
+    lines, failures, exported = [], 0, []
+    # The Verilator builds (C++ compilers, JOBS=2) run one after the other in a thread while this
+    # one exports the next pipeline's vectors (Python and Yosys on one core), so the ESTMD's export
+    # overlaps the pixelEMD's build instead of following it; each folder is the same either way.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="emdfx-demo-verilator") as builds:
+        for pipeline, clip in ((pipelines.PIXEL_EMD.name, _crop(ctx, "pixel-emd-bar")),
+                               (pipelines.ESTMD.name, _estmd_crop(ctx))):
+            folder = os.path.join(ctx.folder("vectors"), pipeline)
+            ctx.say(f"{pipeline}: exporting test vectors (dut.v, tb.v, .hex/.coe/.mif) into vectors/{pipeline}/")
+            write_vectors(folder, pipeline, clip, stall=HW_STALL, seed=1, source="emdfx demo")
+            exported.append((pipeline, verify(folder), builds.submit(build_and_run, pipeline, folder)))
+        for pipeline, problems, build in exported:
+            cosim = build.result()
+            failures += len(problems) + (0 if cosim.passed else 1)
+            lines.append(f"{pipeline}: vectors in vectors/{pipeline}/ verified ({'ok' if not problems else problems[0]}); "
+                         f"Verilator testbench {'PASS' if cosim.passed else 'FAIL'}, {cosim.mismatches} mismatches "
+                         f"(build {cosim.build_seconds:.0f} s, run {cosim.run_seconds:.1f} s)")
     ctx.shared["vector_failures"] = failures
     return lines
 
@@ -412,20 +453,24 @@ def run(args):
     lines = [f"emdfx demo: {len(STEPS)} steps, output in {out}", ""]
     progress = Progress()
     progress.step(f"emdfx demo: {len(STEPS)} steps into {out}; {EXPECTED_TIME}")
-    with atomic_dir(out, last=("result.npz", "summary.txt")) as stage:
-        ctx = Context(root=stage, progress=progress)
-        body, detail = run_steps(STEPS, ctx)
-        detail = lines + detail  # summary.txt: the printed lines plus the steps' detail tables
-        lines = lines + body
-        failed = [what for what, bad in (
-            ("integer model accuracy", not ctx.shared.get("integer_ok", True)),
-            ("hardware vs integer model", ctx.shared.get("hardware_mismatches", 0)),
-            ("vectors / Verilator", ctx.shared.get("vector_failures", 0))) if bad]
-        verdict = "all checks passed" if not failed else "FAILED: " + ", ".join(failed)
-        tail = f"{verdict}; done in {time.perf_counter() - start:.1f} s; wrote {out}"
-        lines.append(tail)
-        detail.append(tail)
-        with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
-            fh.write("\n".join(detail) + "\n")
+    compiling = _start_estmd_compile()
+    try:
+        with atomic_dir(out, last=("result.npz", "summary.txt")) as stage:
+            ctx = Context(root=stage, progress=progress, shared={"estmd_compile": compiling})
+            body, detail = run_steps(STEPS, ctx)
+            detail = lines + detail  # summary.txt: the printed lines plus the steps' detail tables
+            lines = lines + body
+            failed = [what for what, bad in (
+                ("integer model accuracy", not ctx.shared.get("integer_ok", True)),
+                ("hardware vs integer model", ctx.shared.get("hardware_mismatches", 0)),
+                ("vectors / Verilator", ctx.shared.get("vector_failures", 0))) if bad]
+            verdict = "all checks passed" if not failed else "FAILED: " + ", ".join(failed)
+            tail = f"{verdict}; done in {time.perf_counter() - start:.1f} s; wrote {out}"
+            lines.append(tail)
+            detail.append(tail)
+            with atomic_write(os.path.join(stage, "summary.txt"), "w", encoding="utf-8") as fh:
+                fh.write("\n".join(detail) + "\n")
+    finally:
+        _stop(compiling)
     print("\n".join(lines))
     return 1 if failed else 0
