@@ -191,6 +191,19 @@ def test_full_size_export_is_small(tmp_path):
     assert size < 1_000_000, size
 
 
+def _numba_cache_only(folder, names):
+    """copytree's ignore: no Python bytecode (its code objects name the original paths, and
+    Amaranth's source locations come from them), but numba's kernel cache (``*.nbi``, ``*.nbc``)
+    is kept. Its entries are keyed by the function's code and its source file's size and mtime
+    (copytree keeps both), not by the path, so the copy's export loads the pixelEMD kernel the
+    fixture's export compiled instead of compiling it afresh (30 s, the whole of this test); the
+    kernel's words are the same either way."""
+    if os.path.basename(folder) == "__pycache__":
+        return [n for n in names if not n.endswith((".nbi", ".nbc"))]
+    return [n for n in names if n == "__pycache__" and not any(
+        f.endswith((".nbi", ".nbc")) for f in os.listdir(os.path.join(folder, n)))]
+
+
 def test_dut_has_no_machine_paths_and_hashes_the_same_from_another_checkout(pixel_folder, tmp_path):
     out, frames = pixel_folder
     text = (out / "dut.v").read_text()
@@ -201,8 +214,7 @@ def test_dut_has_no_machine_paths_and_hashes_the_same_from_another_checkout(pixe
     root = os.path.dirname(os.path.dirname(os.path.abspath(vectors.__file__)))
     copy = tmp_path / "elsewhere"
     for package in ("golden", "fixedpoint", "hdl", "testvectors", "emdfx"):
-        shutil.copytree(os.path.join(root, package), copy / package,
-                        ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copytree(os.path.join(root, package), copy / package, ignore=_numba_cache_only)
     np.save(tmp_path / "frames.npy", frames)
     code = ("import sys, numpy as np; from testvectors import vectors; "
             "assert vectors.__file__.startswith(sys.argv[2]); "
