@@ -143,9 +143,14 @@ class EMDProducts(wiring.Component):
         dv, dv_over = requantize_rounded(m, en, dv_full, ys, f["direction"], "dv")
         ch, ch_over = requantize_rounded(m, en, ch_full, 2 * ys, f["correlation"], "ch")
         cv, cv_over = requantize_rounded(m, en, cv_full, 2 * ys, f["correlation"], "cv")
+        # The output words are data registers without a reset (hdl._signals.register): they are
+        # the pooling multipliers' operands, and a register with a reset cannot go into a
+        # MULT18X18D's input register (fpga.register_packing). A port signal has a reset, so
+        # the ports are driven from the registers.
+        m.d.comb += [port.eq(register(m, en, word, f"{port.name}_word"))
+                     for port, word in ((self.dh, dh), (self.dv, dv), (self.ch, ch), (self.cv, cv))]
         with m.If(en):
             m.d.sync += [
-                self.dh.eq(dh), self.dv.eq(dv), self.ch.eq(ch), self.cv.eq(cv),
                 self.overflow.y.eq(y_over),
                 self.overflow.direction.eq(dh_over | dv_over),
                 self.overflow.correlation.eq(ch_over | cv_over),

@@ -103,3 +103,10 @@ def test_every_product_operand_goes_into_the_multiplier_input_register(tmp_path)
     assert len(mults) == 6
     assert counts["multiplier_input_registers"] == 2 * len(mults)
     assert all(c["parameters"][f"REG_INPUT{op}_CLK"] == "CLK0" for c in mults for op in "AB")
+    # The output words feed the pooling's multipliers: their flip-flops have no set/reset either.
+    module = netlist["modules"]["top"]
+    drivers = {b: c for c in module["cells"].values() if c["type"] == "TRELLIS_FF" for b in c["connections"]["Q"]}
+    for port in ("dh", "dv", "ch", "cv"):
+        flops = [drivers[b] for b in module["ports"][port]["bits"] if b in drivers]
+        assert len(flops) == len(module["ports"][port]["bits"]), port
+        assert all(c["connections"].get("LSR", ["0"]) == ["0"] for c in flops), port
