@@ -356,7 +356,8 @@ SYNTH_COMMANDS = {
     "xilinx": _abc9_safe("synth_xilinx -family xc7 -top top"),
     # synth_ice40's ABC9 LUT mapping trips an internal assertion of this Yosys on the pipelines
     # (ABC_OPS_REINTEGRATE, "count_id(wire->name) == 0"): its map_luts step with classic ABC
-    # instead, the rest as synth_ice40 does it.
+    # instead, the rest as synth_ice40 does it. (Most likely the clash ABC9_SAFE_NAMES avoids;
+    # ABC9 with it has not been tried on the iCE40 here.)
     "ice40": ("synth_ice40 -top top -run :map_luts; techmap -map +/ice40/latches_map.v; abc -dress -lut 4; "
               "ice40_wrapcarry -unwrap; techmap -map +/ice40/ff_map.v; clean; opt_lut -tech ice40; "
               "synth_ice40 -top top -json top.json -run map_cells:"),

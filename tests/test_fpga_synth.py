@@ -198,6 +198,33 @@ def test_synthesize_pixel_emd_ecp5():
                     f"0 multiplier operands ({packed['flops_absorbed']} flip-flops)"]
 
 
+# Two public wires X and X[0] at ABC9's boundary make its reintegration fail an internal
+# assertion (count_id(id) == 0; fpga.synth.ABC9_SAFE_NAMES): the 9-line design that does, through
+# each family's command (well under a second each).
+_BRACKET_NAMES = os.path.join(os.path.dirname(__file__), "data", "abc9_bracket_names.v")
+
+
+@pytest.mark.parametrize("family", ["ecp5", "nexus", "gowin", "xilinx", "ice40"])
+def test_wires_named_like_a_bit_of_another_survive_abc9(tmp_path, family):
+    script = f"read_verilog {_BRACKET_NAMES}; {synth.SYNTH_COMMANDS[family]}; tee -q -o stat.json stat -json"
+    synth._run_tool("yosys", synth._YOSYS, ["-q", "-l", "yosys.log", "-p", script], str(tmp_path), "yosys.log", 120)
+    counts, _ = synth.parse_stat((tmp_path / "stat.json").read_text(), family)
+    assert counts["ff"] == 4 + 2 and counts["lut4"] > 0   # the registers column and column[0]
+
+
+@pytest.mark.slow
+def test_synthesize_pixel_emd_ecp5_with_every_fraction_8_bits_narrower():
+    # The configuration whose synthesis asserted in ABC9 with 32fcd44's reset-less output words
+    # (the sweep's "shift -8" at 8 x 6, tests/test_studies_sweep.py::test_cli_synth_cost_columns).
+    import fixedpoint
+    r = synth.synthesize("pixel-emd", fixedpoint.PixelEMDConfig.default().widen(-8), 8, 6, "ecp5-25k")
+    _check_counts(r)
+    # y 9 bits, dh and dv 10, ch and cv 17 (unsigned): every product one MULT18X18D, the 4 y
+    # products, ch, cv and the 4 squares (the default's ch^2 and cv^2 take 3 limbs each).
+    assert r["multipliers"] == 10 and r["dsp"] == 10
+    assert r["packed_registers"]["multiplier_output_registers"] == 10
+
+
 @pytest.mark.slow
 def test_synthesize_estmd_ecp5():
     r = synth.synthesize("estmd", None, 8, 6, "ecp5-85k")   # auto: the blocks fit the 85k
