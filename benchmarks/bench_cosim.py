@@ -95,11 +95,14 @@ TARGET_RATIO = 2.0   # issue #18: twice the co-simulation Mpx/s of before, each 
 JOBS = 1             # compile jobs per build (the machine is shared; the build CPU time is what is compared)
 
 CONFIGS = {
-    "before": {"NETLIST": "dut", "BIN_LOAD": "fread"},
+    "before": {"NETLIST": "dut", "BIN_LOAD": "fread", "EVAL": "step", "NATIVE": "0"},
     "dut": {"NETLIST": "dut"},
     "cosim": {"NETLIST": "cosim"},
     "cosim-fread": {"NETLIST": "cosim", "BIN_LOAD": "fread"},
+    "cosim-step": {"NETLIST": "cosim", "EVAL": "step", "NATIVE": "0"},
+    "cosim-portable": {"NETLIST": "cosim", "NATIVE": "0"},
     "tb-only": {"NETLIST": "cosim", "_stub": True},
+    "tb-only-step": {"NETLIST": "cosim", "EVAL": "step", "NATIVE": "0", "_stub": True},
     "sim": {},
     "sim-fread": {"BIN_LOAD": "fread"},
     "lto": {"VERILATOR_FLAGS": "-CFLAGS -flto -LDFLAGS -flto"},
@@ -145,8 +148,10 @@ def settings(config):
     return merged
 
 
-def timed(cmd, cwd, env=None, timeout=None, check=True):
-    """(wall, cpu) seconds of one run of ``cmd`` (cpu = the child's user + system); None on timeout."""
+def timed(cmd, cwd, env=None, timeout=None, check=True, output=None):
+    """(wall, cpu) seconds of one run of ``cmd`` (cpu = the child's user + system); None on timeout.
+
+    ``output``: a list that receives the run's stdout."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     try:
@@ -156,6 +161,8 @@ def timed(cmd, cwd, env=None, timeout=None, check=True):
         return None
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if output is not None:
+        output.append(p.stdout)
     if check and (p.returncode != 0 or "PASS" not in p.stdout):
         raise SystemExit(f"{' '.join(cmd)} in {cwd} failed:\n{p.stdout[-2000:]}")
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -364,16 +371,30 @@ def bench_pipeline(name, frames, configs, args):
             return [(c, *builds[c], None, None, netlist_cpu[c], None) for c in configs]
         run, wall, load = {c: None for c in configs}, {c: None for c in configs}, {c: None for c in configs}
         stopped = set()
+        # The stub runs as many cycles as the design did: it never ends by itself (an output
+        # beat on every clock, so the checker never sees the idle cycles that end a run) and
+        # would run to the timeout, 4x the design's cycles at 480x270x8 (the eleventh session's
+        # tb-only figures were of such runs). Stubs run last in each round, after a design.
+        order = sorted(configs, key=lambda c: bool(settings(c).get("_stub")))
+        design_cycles = None
         with locked(args.lock):
             load_avg = os.getloadavg()
             for k in range(args.repeat):
                 progress(f"{name}: runs {k + 1}/{args.repeat}")
-                for c in configs:
+                for c in order:
                     if c in stopped:
                         continue
                     threaded = bool(settings(c).get("THREADS"))
-                    r = timed(["./obj_dir/Vtb"], folders[c], timeout=args.thread_limit if threaded else None,
-                              check=not settings(c).get("_stub"))   # the stub's run fails by design
+                    stub = bool(settings(c).get("_stub"))
+                    if stub and design_cycles is None:
+                        raise SystemExit("a tb-only configuration needs a design configuration in --configs "
+                                         "(its cycle count is the stub's run length)")
+                    out = []
+                    r = timed(["./obj_dir/Vtb", *([f"+timeout={design_cycles}"] if stub else [])], folders[c],
+                              timeout=args.thread_limit if threaded else None,
+                              check=not stub, output=out)   # the stub's run fails by design
+                    if not stub and out:
+                        design_cycles = int(re.search(r"in (\d+) cycles", out[0]).group(1))
                     if r is None:
                         progress(f"{name}: {c} stopped after {args.thread_limit:g} s wall")
                         stopped.add(c)

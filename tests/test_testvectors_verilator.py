@@ -3,6 +3,7 @@
 import json
 import re
 import shutil
+import subprocess
 import time
 
 import pytest
@@ -129,6 +130,44 @@ def test_fread_of_the_testbench_before_the_loader_gives_the_same_run(built, tmp_
         monkeypatch.delenv("BIN_LOAD")
         assert "+define+EMDFX_FREAD" in (copy / "obj_dir" / "Vtb__verFiles.dat").read_text()
         assert run.passed and _cycles(run) == _cycles(plain), run.output[-2000:]
+
+
+def test_eval_step_gives_the_same_runs_as_the_direct_eval(built, tmp_path, monkeypatch):
+    # The default main calls the model's eval function itself (no per-call bookkeeping);
+    # EVAL=step builds the loop of Vtb::eval() calls it replaced: the same output, beat for
+    # beat, in the same cycles, with and without gaps and back-pressure.
+    for pipeline in ("pixel-emd", "estmd"):
+        folder, plain = built[pipeline]
+        assert "-DEMDFX_EVAL_STEP" not in (folder / "obj_dir.build.log").read_text()
+        copy = shutil.copytree(folder, tmp_path / pipeline, copy_function=shutil.copy2)
+        shutil.rmtree(copy / "obj_dir")
+        monkeypatch.setenv("EVAL", "step")
+        step = run_verilator(copy)
+        monkeypatch.delenv("EVAL")
+        assert "-DEMDFX_EVAL_STEP" in (copy / "obj_dir.build.log").read_text()
+        assert step.passed and _cycles(step) == _cycles(plain), step.output[-2000:]
+        stalled = [run_verilator(f, stall=0.3, seed=3) for f in (copy, folder)]   # the kept builds
+        assert all(r.passed for r in stalled) and _cycles(stalled[0]) == _cycles(stalled[1]) > _cycles(plain)
+
+
+def test_built_for_this_cpu_and_rebuilt_on_another(built, tmp_path):
+    # The default build compiles the model with -march=native when the compiler takes it and
+    # records the build machine's CPU in obj_dir/cpu; a folder whose record names another CPU
+    # (copied from another machine, obj_dir and all) is rebuilt before it runs.
+    folder, plain = built["pixel-emd"]
+    record = (folder / "obj_dir" / "cpu").read_text()
+    assert record.startswith("native ")
+    probe = subprocess.run(["c++", "-O2", "-march=native", "-x", "c++", "-", "-o", str(tmp_path / "probe")],
+                           input="int main() { return 0; }\n", text=True, capture_output=True)
+    log = (folder / "obj_dir.build.log").read_text()
+    assert ("-march=native" in log) == (probe.returncode == 0)
+    copy = shutil.copytree(folder, tmp_path / "moved", copy_function=shutil.copy2)
+    (copy / "obj_dir" / "cpu").write_text("native another-machine\n")
+    (copy / "obj_dir.build.log").write_text("")
+    run = run_verilator(copy)
+    assert run.passed and _cycles(run) == _cycles(plain), run.output[-2000:]
+    assert "Vtb" in (copy / "obj_dir.build.log").read_text()        # it was built again
+    assert (copy / "obj_dir" / "cpu").read_text() == record
 
 
 def test_wrong_expected_value_fails_at_its_location(built, tmp_path):
