@@ -13,15 +13,22 @@ and the ratio to ``before`` measured in the same run.
 Configurations (``--configs``, comma-separated; default ``before,dut,cosim,sim``, ``all`` for every one):
 
     before        the build of the figures before issue #18: ``dut.v`` itself (``NETLIST=dut``,
-                  the banked frame stores of synthesis), the script's flags, the testbench's own
-                  ``$fread`` of the ``.bin`` images (``BIN_LOAD=fread``)
+                  the banked frame stores of synthesis), the script's flags at ``-O2`` (``NATIVE=0``),
+                  the testbench's own ``$fread`` of the ``.bin`` images (``BIN_LOAD=fread``), the
+                  main's ``Vtb::eval()`` loop (``EVAL=step``)
     dut           ``dut.v`` with the testbench's C++ loader of the ``.bin`` images (``$c``)
     cosim         ``dut_cosim.v`` (the same design with one memory per frame store, eleventh
                   session) with the loader: ``run_verilator(folder)``'s default, the one
-                  ``--target`` checks; cosim-fread: the same with ``$fread`` (the unbanked stores alone)
+                  ``--target`` checks (twelfth session: the model's eval function called directly,
+                  ``-march=native``); cosim-fread: the same with ``$fread`` (the unbanked stores
+                  alone); cosim-step: ``EVAL=step NATIVE=0``, the eleventh session's default;
+                  cosim-portable: ``NATIVE=0``
     tb-only       the testbench alone: the design replaced by a stub of its ports (:func:`stub_dut`:
                   always ready, an output beat on every clock, so the checker compares every cycle;
-                  its run fails, which is fine): the harness's own cost per cycle
+                  its run fails, which is fine), run for the cycles of the design run before it in
+                  the same round (``+timeout=``; without it the stub runs to the testbench's
+                  timeout, 4x the cycles): the harness's own cost per cycle; tb-only-step: with
+                  ``EVAL=step NATIVE=0``
     sim           as ``run_verilator(folder, netlist="sim")`` does it: the simulation
                   netlist ``dut_sim.v`` of ``dut_cosim.v`` (:mod:`testvectors.sim_netlist`, written
                   first; its Yosys CPU time is the ``netlist`` column, apart from the build) with
@@ -45,6 +52,7 @@ Configurations (``--configs``, comma-separated; default ``before,dut,cosim,sim``
     nooob         the two DFG rewrites that make bound-checked array reads unconditional off
                   (run_verilator.sh does it for dut_sim.v since the tenth session)
     script        this checkout's run_verilator.sh instead of the one of a kept export
+    portable      NATIVE=0 (``-O2`` without ``-march=native``); step: EVAL=step (``Vtb::eval()``)
 
 Fragments join with ``+`` (``script+nooob+native``): their settings merged.
 
@@ -66,7 +74,10 @@ Tenth session (load 11-20, "Session 10" there): the netlist read past a memory (
 bug); fixed, it is 1.38x (pixelEMD) in CPU time and runs more instructions than ``dut.v`` for the
 ESTMD; ``-march=native`` 1.08-1.18x, PGO 0.91-1.11x, ``--threads 2`` 20x slower.
 Eleventh session (load 3, "Session 11"): ``cosim`` (one memory per frame store) 3.29x for the
-ESTMD (1.04 Mpx/s), 1.16x for the pixelEMD, whose ``tb-only`` run is 45 % of it.
+ESTMD (1.04 Mpx/s), 1.16x for the pixelEMD, whose ``tb-only`` run is 45 % of it (a stub run of 4x
+the cycles: it ran to the timeout). Twelfth session (load 2-3, "Session 12"): the direct eval and
+``-march=native``: ``cosim`` 2.94x (ESTMD), 1.45x (pixelEMD; ``tb-only`` 10 % of it at the
+design's cycles), the netlist ``sim`` 2.80x (pixelEMD).
 
     python benchmarks/bench_cosim.py --workdir W --build-only --configs LIST      # nice -n 19
     python benchmarks/bench_cosim.py --workdir W --configs LIST --lock /tmp/bench.lock
@@ -123,6 +134,8 @@ CONFIGS = {
     "spin-short": {"VERILATOR_FLAGS": "-CFLAGS -DVL_LOCK_SPINS=500"},
     "spin-long": {"VERILATOR_FLAGS": "-CFLAGS -DVL_LOCK_SPINS=5000000"},
     "script": {"_script": True},
+    "portable": {"NATIVE": "0"},
+    "step": {"EVAL": "step"},
     "nooob": {"VERILATOR_FLAGS": "-fno-dfg-peephole-replace-cond-with-else-branch-zero "
                                  "-fno-dfg-peephole-replace-logand-with-and"},
 }

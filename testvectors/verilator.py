@@ -12,11 +12,12 @@ script sets it to ``-include`` on the make command line (harmless for a correct 
 rebuilt only when a source is newer than the binary) and runs it; extra arguments are passed on as
 plusargs (``+seed=N +stall_in=N +stall_out=N +timeout=N``). Before running it deletes a ``.bin``
 image older than its ``.hex`` (the testbench then loads the edited ``.hex``). Its exit status is
-the testbench's: 0 on PASS, non-zero on FAIL (``$fatal(1)``, exit status 1). Opt-in build settings
-from the environment (defaults portable; delete ``obj_dir`` after changing one): ``OPT_FAST``
-(C++ optimisation of the per-cycle code, default ``-O2``; e.g. ``-O3 -march=native``, whose binary
-may not run on another machine), ``THREADS`` (Verilator ``--threads``, default 1) and ``VERILATOR_FLAGS`` (more Verilator
-options).
+the testbench's: 0 on PASS, non-zero on FAIL (``$fatal(1)``, exit status 1). Build settings
+from the environment (delete ``obj_dir`` after changing one): ``OPT_FAST`` (C++ optimisation of
+the per-cycle code, default ``-O2 -march=native`` when the compiler takes it, ``NATIVE=0``:
+``-O2``; the build machine's CPU is recorded in ``obj_dir/cpu`` and a folder moved to another
+machine is rebuilt there), ``THREADS`` (Verilator ``--threads``, default 1), ``EVAL=step`` (the
+main's loop of ``Vtb::eval()`` calls, below) and ``VERILATOR_FLAGS`` (more Verilator options).
 
 The build, flag by flag (CPU seconds of one run at 480x270x8, about 1.05 M cycles;
 ``benchmarks/bench_cosim.py``, which builds each configuration from the same export and runs them
@@ -40,10 +41,18 @@ interleaved):
   proof (docs/hardware.md has the bench figures).
 * ``--cc --exe --build`` with a short C++ main that the script writes to ``obj_dir/tb_main.cpp``,
   instead of ``--binary``: under Verilator ``tb.v`` takes its clock as an input port
-  (:mod:`testvectors.testbench`) and the main toggles it every 5 ns and calls ``eval()`` until
+  (:mod:`testvectors.testbench`) and the main toggles it every 5 ns and evaluates the model until
   ``$finish``. The model is built without ``--timing``: the ``always #5`` clock cost a coroutine
   resume, a heap allocation and a delay-queue update every half period (0.54 -> 0.45 s for the
   ESTMD, 0.42 -> 0.31 s for the pixelEMD, together with the next point).
+* after the first ``eval()`` (initial blocks, settling) the main calls the model's own eval
+  function ``Vtb___024root___eval()`` (twelfth session): ``Vtb::eval()`` wraps it in
+  ``VlDeleter::deleteAll()`` (a mutex ``trylock``) and ``Verilated::endOfEval()`` (the thread
+  message queue's flush, the eval queue's lock), twice a cycle, for nothing on one thread (nothing
+  is deleted, a message outside an mtask runs at once). The testbench alone (a stub design) then
+  takes 0.039 s instead of 0.062 s of a pixelEMD run at 480x270x8; the whole run 0.500 ->
+  0.478 s (1.05x), the ESTMD 0.946 -> 0.881 s (1.07x). ``EVAL=step`` builds the plain loop;
+  ``THREADS`` > 1 always does.
 * ``ctx->threads(1)`` in the main: a ``VerilatedContext`` defaults to one thread per core and
   starts a thread pool even for a single-threaded model; once a second thread exists glibc locks
   every ``getc``, and ``$fread`` of the ``.bin`` images (8 MB byte by byte) took about 0.15 s
@@ -72,7 +81,8 @@ interleaved):
   ``_nba_sequent__TOP__0``: 24 KB of machine code for the pixelEMD, 42 KB for the ESTMD, about
   7200 instructions per cycle for the ESTMD in ``callgrind``, a flat profile whose largest line
   takes under 1%, executed at about 4 instructions per clock). ``-O1`` is 40% slower;
-  ``-O3`` 0.79x (tenth session, two runs); ``-O2 -march=native`` 1.08-1.18x (opt-in: machine-specific);
+  ``-O3`` 0.79x (tenth session, two runs); ``-O2 -march=native`` 1.08-1.18x (tenth session),
+  1.17x (pixelEMD) and 1.02x (ESTMD) in the twelfth: the default since then, with the CPU record;
   gcc profile-guided optimisation (``-fprofile-generate``, a training run of 50,000 cycles,
   ``-fprofile-use``) 0.91-1.11x at twice the build; clang 14 0.96x; ``-fno-pie -no-pie`` 0.97x;
   ``-fno-tree-slp-vectorize`` 25% slower.
