@@ -13,15 +13,22 @@ and the ratio to ``before`` measured in the same run.
 Configurations (``--configs``, comma-separated; default ``before,dut,cosim,sim``, ``all`` for every one):
 
     before        the build of the figures before issue #18: ``dut.v`` itself (``NETLIST=dut``,
-                  the banked frame stores of synthesis), the script's flags, the testbench's own
-                  ``$fread`` of the ``.bin`` images (``BIN_LOAD=fread``)
+                  the banked frame stores of synthesis), the script's flags at ``-O2`` (``NATIVE=0``),
+                  the testbench's own ``$fread`` of the ``.bin`` images (``BIN_LOAD=fread``), the
+                  main's ``Vtb::eval()`` loop (``EVAL=step``)
     dut           ``dut.v`` with the testbench's C++ loader of the ``.bin`` images (``$c``)
     cosim         ``dut_cosim.v`` (the same design with one memory per frame store, eleventh
                   session) with the loader: ``run_verilator(folder)``'s default, the one
-                  ``--target`` checks; cosim-fread: the same with ``$fread`` (the unbanked stores alone)
+                  ``--target`` checks (twelfth session: the model's eval function called directly,
+                  ``-march=native``); cosim-fread: the same with ``$fread`` (the unbanked stores
+                  alone); cosim-step: ``EVAL=step NATIVE=0``, the eleventh session's default;
+                  cosim-portable: ``NATIVE=0``
     tb-only       the testbench alone: the design replaced by a stub of its ports (:func:`stub_dut`:
                   always ready, an output beat on every clock, so the checker compares every cycle;
-                  its run fails, which is fine): the harness's own cost per cycle
+                  its run fails, which is fine), run for the cycles of the design run before it in
+                  the same round (``+timeout=``; without it the stub runs to the testbench's
+                  timeout, 4x the cycles): the harness's own cost per cycle; tb-only-step: with
+                  ``EVAL=step NATIVE=0``
     sim           as ``run_verilator(folder, netlist="sim")`` does it: the simulation
                   netlist ``dut_sim.v`` of ``dut_cosim.v`` (:mod:`testvectors.sim_netlist`, written
                   first; its Yosys CPU time is the ``netlist`` column, apart from the build) with
@@ -45,6 +52,7 @@ Configurations (``--configs``, comma-separated; default ``before,dut,cosim,sim``
     nooob         the two DFG rewrites that make bound-checked array reads unconditional off
                   (run_verilator.sh does it for dut_sim.v since the tenth session)
     script        this checkout's run_verilator.sh instead of the one of a kept export
+    portable      NATIVE=0 (``-O2`` without ``-march=native``); step: EVAL=step (``Vtb::eval()``)
 
 Fragments join with ``+`` (``script+nooob+native``): their settings merged.
 
@@ -66,7 +74,10 @@ Tenth session (load 11-20, "Session 10" there): the netlist read past a memory (
 bug); fixed, it is 1.38x (pixelEMD) in CPU time and runs more instructions than ``dut.v`` for the
 ESTMD; ``-march=native`` 1.08-1.18x, PGO 0.91-1.11x, ``--threads 2`` 20x slower.
 Eleventh session (load 3, "Session 11"): ``cosim`` (one memory per frame store) 3.29x for the
-ESTMD (1.04 Mpx/s), 1.16x for the pixelEMD, whose ``tb-only`` run is 45 % of it.
+ESTMD (1.04 Mpx/s), 1.16x for the pixelEMD, whose ``tb-only`` run is 45 % of it (a stub run of 4x
+the cycles: it ran to the timeout). Twelfth session (load 2-3, "Session 12"): the direct eval and
+``-march=native``: ``cosim`` 2.94x (ESTMD), 1.45x (pixelEMD; ``tb-only`` 10 % of it at the
+design's cycles), the netlist ``sim`` 2.80x (pixelEMD).
 
     python benchmarks/bench_cosim.py --workdir W --build-only --configs LIST      # nice -n 19
     python benchmarks/bench_cosim.py --workdir W --configs LIST --lock /tmp/bench.lock
@@ -95,11 +106,14 @@ TARGET_RATIO = 2.0   # issue #18: twice the co-simulation Mpx/s of before, each 
 JOBS = 1             # compile jobs per build (the machine is shared; the build CPU time is what is compared)
 
 CONFIGS = {
-    "before": {"NETLIST": "dut", "BIN_LOAD": "fread"},
+    "before": {"NETLIST": "dut", "BIN_LOAD": "fread", "EVAL": "step", "NATIVE": "0"},
     "dut": {"NETLIST": "dut"},
     "cosim": {"NETLIST": "cosim"},
     "cosim-fread": {"NETLIST": "cosim", "BIN_LOAD": "fread"},
+    "cosim-step": {"NETLIST": "cosim", "EVAL": "step", "NATIVE": "0"},
+    "cosim-portable": {"NETLIST": "cosim", "NATIVE": "0"},
     "tb-only": {"NETLIST": "cosim", "_stub": True},
+    "tb-only-step": {"NETLIST": "cosim", "EVAL": "step", "NATIVE": "0", "_stub": True},
     "sim": {},
     "sim-fread": {"BIN_LOAD": "fread"},
     "lto": {"VERILATOR_FLAGS": "-CFLAGS -flto -LDFLAGS -flto"},
@@ -120,6 +134,8 @@ CONFIGS = {
     "spin-short": {"VERILATOR_FLAGS": "-CFLAGS -DVL_LOCK_SPINS=500"},
     "spin-long": {"VERILATOR_FLAGS": "-CFLAGS -DVL_LOCK_SPINS=5000000"},
     "script": {"_script": True},
+    "portable": {"NATIVE": "0"},
+    "step": {"EVAL": "step"},
     "nooob": {"VERILATOR_FLAGS": "-fno-dfg-peephole-replace-cond-with-else-branch-zero "
                                  "-fno-dfg-peephole-replace-logand-with-and"},
 }
@@ -145,8 +161,10 @@ def settings(config):
     return merged
 
 
-def timed(cmd, cwd, env=None, timeout=None, check=True):
-    """(wall, cpu) seconds of one run of ``cmd`` (cpu = the child's user + system); None on timeout."""
+def timed(cmd, cwd, env=None, timeout=None, check=True, output=None):
+    """(wall, cpu) seconds of one run of ``cmd`` (cpu = the child's user + system); None on timeout.
+
+    ``output``: a list that receives the run's stdout."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     try:
@@ -156,6 +174,8 @@ def timed(cmd, cwd, env=None, timeout=None, check=True):
         return None
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if output is not None:
+        output.append(p.stdout)
     if check and (p.returncode != 0 or "PASS" not in p.stdout):
         raise SystemExit(f"{' '.join(cmd)} in {cwd} failed:\n{p.stdout[-2000:]}")
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -364,16 +384,30 @@ def bench_pipeline(name, frames, configs, args):
             return [(c, *builds[c], None, None, netlist_cpu[c], None) for c in configs]
         run, wall, load = {c: None for c in configs}, {c: None for c in configs}, {c: None for c in configs}
         stopped = set()
+        # The stub runs as many cycles as the design did: it never ends by itself (an output
+        # beat on every clock, so the checker never sees the idle cycles that end a run) and
+        # would run to the timeout, 4x the design's cycles at 480x270x8 (the eleventh session's
+        # tb-only figures were of such runs). Stubs run last in each round, after a design.
+        order = sorted(configs, key=lambda c: bool(settings(c).get("_stub")))
+        design_cycles = None
         with locked(args.lock):
             load_avg = os.getloadavg()
             for k in range(args.repeat):
                 progress(f"{name}: runs {k + 1}/{args.repeat}")
-                for c in configs:
+                for c in order:
                     if c in stopped:
                         continue
                     threaded = bool(settings(c).get("THREADS"))
-                    r = timed(["./obj_dir/Vtb"], folders[c], timeout=args.thread_limit if threaded else None,
-                              check=not settings(c).get("_stub"))   # the stub's run fails by design
+                    stub = bool(settings(c).get("_stub"))
+                    if stub and design_cycles is None:
+                        raise SystemExit("a tb-only configuration needs a design configuration in --configs "
+                                         "(its cycle count is the stub's run length)")
+                    out = []
+                    r = timed(["./obj_dir/Vtb", *([f"+timeout={design_cycles}"] if stub else [])], folders[c],
+                              timeout=args.thread_limit if threaded else None,
+                              check=not stub, output=out)   # the stub's run fails by design
+                    if not stub and out:
+                        design_cycles = int(re.search(r"in (\d+) cycles", out[0]).group(1))
                     if r is None:
                         progress(f"{name}: {c} stopped after {args.thread_limit:g} s wall")
                         stopped.add(c)
