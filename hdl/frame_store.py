@@ -39,7 +39,8 @@ register (the pixelEMD at 480x270 on the ECP5-85k: 80 MHz). The banked store cut
 in depth into *banks* of one block depth (:func:`bank_depth`: the block aspect that holds the
 word in the fewest blocks, so a bank is one column of blocks with no multiplexer inside), reads
 every bank into a register of its own (the block's output register, where the register packing
-moves it) and selects the bank from those registers into one more register. Its read therefore
+moves it) and selects the bank from those registers into one more register (an AND-OR with a
+registered one-hot bank select). Its read therefore
 takes :data:`STORE_READ_LATENCY` beats (``en``: the pipeline's beat enable), against one clock
 at the port; its writes are registered too (they land one clock after the edge that presents
 them, so the write address, data and per-bank enables reach the blocks straight from flip-flops;
@@ -63,7 +64,7 @@ store ``STORE_READ_LATENCY`` beats before the stage that takes the word.
 
 import math
 
-from amaranth.hdl import Array, Cat, Module, Mux, Shape, Signal, Value
+from amaranth.hdl import Cat, Module, Mux, Shape, Signal, Value
 from amaranth.lib import memory, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -240,11 +241,18 @@ class BankedFrameStore(wiring.Component):
                 bank_regs.append(register(m, en, rd.data, f"{name}_q", reset=False))
             chosen = bank_regs[0]
             if n > 1:
-                # The bank of the read, taken with it and kept in step with the bank registers.
-                sel = Signal(range(n), name=f"bank{i}_read", reset_less=True)
+                # The bank of the read as a one-hot word, taken with it and kept in step with the
+                # bank registers; the select is then an AND-OR of independent registers (two LUT4
+                # levels for 8 banks), not a binary multiplexer tree whose select bits reach every
+                # level (the pixelEMD at 480x270 on the ECP5-85k: four LUTs between the binary
+                # select register and the word register, 129.9 MHz).
+                hot = Signal(n, name=f"bank{i}_read", reset_less=True)
                 with m.If(p.read_en):
-                    m.d.sync += sel.eq(p.read_addr[k:])
-                chosen = Array(bank_regs)[register(m, en, sel, f"bank{i}_q", reset=False)]
+                    m.d.sync += hot.eq(1 << p.read_addr[k:])
+                hot = register(m, en, hot, f"bank{i}_q", reset=False)
+                chosen = 0
+                for b, q in enumerate(bank_regs):
+                    chosen = chosen | (q & hot[b].replicate(bits))
             # The select register (one bank: the same beat, so the latency never depends on depth).
             reads.append(register(m, en, chosen, f"word{i}", reset=False))
             lo += bits

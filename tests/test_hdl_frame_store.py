@@ -258,3 +258,10 @@ def test_unbanked_and_banked_designs_give_the_same_outputs(pipeline, monkeypatch
         assert np.array_equal(banked.arrays[name], unbanked.arrays[name]), name
     assert (banked.cycles, banked.status, banked.overflow) == (unbanked.cycles, unbanked.status, unbanked.overflow)
     assert sum(int(np.count_nonzero(a)) for a in unbanked.arrays.values()) > 50   # not trivially zero
+
+
+def test_bank_select_is_a_registered_one_hot_word():
+    # The 8-bank store's select: one register bit per bank (an AND-OR of independent registers
+    # in front of the word register), not a 3-bit binary index into a multiplexer tree.
+    text = rtlil.convert(BankedFrameStore(6, 30, bank_words=4), emit_src=False)
+    assert re.findall(r"wire width (\d+) \\(bank0_(?:read|q))\b", text) == [("8", "bank0_read"), ("8", "bank0_q")]
