@@ -58,32 +58,39 @@ class Isqrt(wiring.Component):
         k = self.steps
         n = Signal(2 * k, name="n_even")
         m.d.comb += n.eq(self.n)
-        rem = Const(0, k + 2)
-        root = Const(0, k)
+        # Every word is as wide as the restoring invariant needs, not the final root's width:
+        # before step s the root has s bits and the remainder 0 <= rem <= 2 root has s + 1, so
+        # the step's subtraction is an (s + 4)-bit carry chain (its top bit the sign), not a
+        # (k + 3)-bit one whose upper cells only carry the borrow (the 480x270 pixelEMD's
+        # 26-step roots: 5-29 bits a step instead of 29 every step; the words are the same).
+        rem = Const(0, 1)
+        root = Const(0, 0)
         rest = n                     # input bits not consumed yet (top pair first)
         for step in range(k):
             idx = k - 1 - step
             pair = rest[2 * idx:2 * idx + 2]
-            shifted = Signal(k + 2, name=f"s{step}_rem2")
+            shifted = Signal(step + 3, name=f"s{step}_rem2")
             m.d.comb += shifted.eq(Cat(pair, rem))
             trial = Cat(Const(1, 2), root)
             # one carry chain: the sign of shifted - trial is the compare
-            diff = Signal(k + 3, name=f"s{step}_diff")
+            diff = Signal(step + 4, name=f"s{step}_diff")
             m.d.comb += diff.eq(shifted - trial)
             ge = Signal(name=f"s{step}_ge")
             m.d.comb += ge.eq(~diff[-1])
-            rem_next = Signal(k + 2, name=f"s{step}_rem")
-            root_next = Signal(k, name=f"s{step}_root")
+            # rem_next <= 2 root_next < 2^(step + 2); without the subtraction shifted < trial
+            # < 2^(step + 2) too, so both fit step + 2 bits.
+            rem_next = Signal(step + 2, name=f"s{step}_rem")
+            root_next = Signal(step + 1, name=f"s{step}_root")
             m.d.comb += [
-                rem_next.eq(Mux(ge, diff[:k + 2], shifted)),
+                rem_next.eq(Mux(ge, diff[:step + 2], shifted[:step + 2])),
                 root_next.eq(Cat(ge, root)),
             ]
-            rem, root = rem_next, root_next
+            rem, root, rest = rem_next, root_next, rest[:2 * idx]
             last = step == k - 1
             if self.steps_per_stage is not None and not last and (step + 1) % self.steps_per_stage == 0:
                 regs = []
                 for s, nm in ((rem, "rem"), (root, "root"), (rest, "rest")):
-                    r = Signal.like(s, name=f"q{step}_{nm}")
+                    r = Signal(len(s), name=f"q{step}_{nm}")
                     with m.If(self.en):
                         m.d.sync += r.eq(s)
                     regs.append(r)

@@ -3,9 +3,11 @@
 
 import math
 import random
+import re
 
 import numpy as np
 import pytest
+from amaranth.back import rtlil
 
 from fixedpoint.formats import isqrt as model_isqrt
 from hdl.isqrt import Isqrt
@@ -52,3 +54,15 @@ def test_lag_formula():
     assert Isqrt.lag_for(35, 4) == 4 and Isqrt.lag_for(35) == 0 and Isqrt.lag_for(8, 4) == 0
     with pytest.raises(ValueError):
         Isqrt(0)
+
+
+def test_step_words_are_as_wide_as_the_invariant_needs():
+    # Before step s the root has s bits and the remainder s + 1: the registers after step s hold
+    # an (s + 2)-bit remainder, an (s + 1)-bit root and the 2 (k - 1 - s) input bits left; the
+    # subtraction of step s is s + 4 bits (not k + 3 at every step).
+    text = rtlil.convert(Isqrt(12, steps_per_stage=1), emit_src=False)
+    widths = {name: int(w) for w, name in re.findall(r"wire width (\d+) \\(q\d+_\w+|s\d+_diff)\b", text)}
+    k = 6
+    for s in range(k - 1):
+        assert (widths[f"q{s}_rem"], widths[f"q{s}_root"], widths[f"s{s}_diff"]) == (s + 2, s + 1, s + 4)
+        assert widths[f"q{s}_rest"] == 2 * (k - 1 - s)
