@@ -8,11 +8,12 @@ With ``s = config.params.shift`` and zero padding outside the frame::
 
 The shifted ``gx`` come from a ``(2s + 1)`` square :class:`~hdl.window.Window` of which only the
 cross taps are built; ``hx`` is delayed to the window centre by an ``(s + 1)`` square window
-built for its top-left tap only. Seven beat registers follow (one arithmetic step each, for Fmax):
-the raw window taps (the multiplier input registers: the zero padding is applied to the rounded
-``y``, from the windows' inside flags), the full ``y`` products (the multiplier output registers), the rounded ``y``,
-the fitted ``y``, the full differences and ``ch, cv`` products, their rounding, and the fitted
-``dh, dv, ch, cv``.
+built for its top-left tap only. :data:`BEATS` = 8 beat registers follow (one arithmetic step
+each, for Fmax): the raw window taps (the multiplier input registers: the zero padding is applied
+to the rounded ``y``, from the windows' inside flags), the full ``y`` products (the multiplier
+output registers), the rounded ``y``, the fitted ``y``, the fitted ``y`` again (the ``ch, cv``
+multipliers' input registers, loaded from a register), the full differences and ``ch, cv``
+products, their rounding, and the fitted ``dh, dv, ch, cv``.
 """
 
 from amaranth.hdl import Module, signed
@@ -23,10 +24,13 @@ from ._signals import register
 from .requantize import requantize_rounded, shape_of
 from .window import Window, cross_taps, tap_lag
 
-__all__ = ["EMDProducts", "OVERFLOW"]
+__all__ = ["EMDProducts", "OVERFLOW", "BEATS"]
 
 OVERFLOW = data.StructLayout({"y": 1, "direction": 1, "correlation": 1})
 """Overflow bits of the stage."""
+
+BEATS = 8
+"""Beat registers from the window taps to the outputs (module docstring)."""
 
 
 class EMDProducts(wiring.Component):
@@ -82,7 +86,7 @@ class EMDProducts(wiring.Component):
         s = shift
         # The hx window's only tap (its top-left) has the same lag as the gx window's centre.
         assert tap_lag(width, 2 * s + 1, 2 * s + 1, s, s) == tap_lag(width, s + 1, s + 1, 0, 0)
-        return tap_lag(width, 2 * s + 1, 2 * s + 1, s, s) + 7
+        return tap_lag(width, 2 * s + 1, 2 * s + 1, s, s) + BEATS
 
     @staticmethod
     def bits_for(config, width):
@@ -128,11 +132,16 @@ class EMDProducts(wiring.Component):
             full = register(m, en, hx * g[name], f"{name}_full")
             inside = register(m, en, keep[name], f"{name}_inside_d", reset=False)
             word, over = requantize_rounded(m, en, full, scale, f["y"], name, keep=inside)
-            y[name] = register(m, en, word, name)
+            # Beat 5: `y` once more, the operand register of the `ch, cv` multipliers: packed
+            # into the MULT18X18D, a register loaded straight from the fitted `y` leaves the
+            # route into the block on its own clock (with the fitted `y` as the operand
+            # register, the range compare and saturation ran into the block's input register:
+            # 116.0 MHz, the combined design's seed-2 top path).
+            y[name] = register(m, en, register(m, en, word, name), f"{name}_op")
             y_over = y_over | over
-        y_over = register(m, en, y_over, "y_over")
+        y_over = register(m, en, register(m, en, y_over, "y_over"), "y_over_op")
 
-        # Beat 5: full differences and products; beats 6, 7: per-axis direction and correlation.
+        # Beat 6: full differences and products; beats 7, 8: per-axis direction and correlation.
         ys = f["y"].scale
         dh_full = register(m, en, y["yr"] - y["yl"], "dh_full")
         dv_full = register(m, en, y["yd"] - y["yu"], "dv_full")

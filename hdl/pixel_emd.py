@@ -58,9 +58,10 @@ checks this table against the design)::
     W + 11                   filters_out          hg_filters out (FIR and recursive: 2 beats);
                                                   write filter_store; gx cross window and hx
                                                   delay window in
-    (s+1) W + s + 20         emd_products         dh, dv, ch, cv (taps, y products, y rounded,
-                                                  q_y, full dh/dv/ch/cv, rounded, their q)
-    (s+1) W + s + 25 + q     pooling              c, d (sums of squares 3, rounding 1, roots q,
+    (s+1) W + s + 21         emd_products         dh, dv, ch, cv (taps, y products, y rounded,
+                                                  q_y, the ch/cv operands, full dh/dv/ch/cv,
+                                                  rounded, their q)
+    (s+1) W + s + 26 + q     pooling              c, d (sums of squares 3, rounding 1, roots q,
                                                   root register 1); loaded into the output
                                                   register with mask, dh, dv (delayed)
 
@@ -74,14 +75,14 @@ raster position (:class:`hdl.framing.RasterCounter`).
 Numbers (all from the properties of an instance)
 ------------------------------------------------
 - Throughput: one pixel per clock; a frame takes ``W * H + flush`` cycles without stalls.
-- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 25 + q``.
-  480x270, s = 1, default formats: 1011 (vector) / 1003 (sum, product), FIR or recursive,
-  i.e. 0.78 % over ``W * H``; 8x6: 67 (vector). The frame-store reads take
+- Flush beats per frame (:attr:`flush`) = lag of the last stage = ``(s + 1) W + s + 26 + q``.
+  480x270, s = 1, default formats: 1012 (vector) / 1004 (sum, product), FIR or recursive,
+  i.e. 0.78 % over ``W * H``; 8x6: 68 (vector). The frame-store reads take
   :data:`hdl.frame_store.STORE_READ_LATENCY` (3) beats, on chip (banked block RAM, two read
   registers) and external (the port's clock, then two beat registers) alike.
 - Latency (:attr:`latency`) = ``flush + 1`` beats (plus the two register-slice clocks) from a
   pixel's input beat to its result on
-  ``o`` (480 wide: 1012); for neighbourhood 26 counted from the same pixel of
+  ``o`` (480 wide: 1013); for neighbourhood 26 counted from the same pixel of
   the *next* frame, i.e. ``W * H + 2 flush + 1`` beats from the pixel of its own frame.
 - Frame stores, bits per pixel (:attr:`store_bits`): ``pixel_store`` = 8 + (0, 1, 3) for
   neighbourhood (8, 18, 26); ``filter_store`` = FIR ``max(h_len, g_delay + g_len) - 1`` (10 with

@@ -10,8 +10,8 @@ def test_formal_command_full_design(tmp_path, capsys):
     keep = tmp_path / "run"
     assert cli.main(["formal", "pixel-emd", "--full", "--depth", "4", "--keep", str(keep)]) == 0
     out = capsys.readouterr().out
-    # 3 x 2 beats + the pixelEMD's flush at W = 3, (s+1) W + s + 25 + q = 57 (docs/hardware.md)
-    assert "emdfx formal pixel-emd: 3x2, config default, 63 cycles a frame cycle, depth 4 cycles\n" in out
+    # 3 x 2 beats + the pixelEMD's flush at W = 3, (s+1) W + s + 26 + q = 58 (docs/hardware.md)
+    assert "emdfx formal pixel-emd: 3x2, config default, 64 cycles a frame cycle, depth 4 cycles\n" in out
     for name in formal.PROPERTIES:
         assert f"  PASS  {name}: " in out
     assert "PASS: every property holds to 4 cycles (0.1 frame cycles)" in out

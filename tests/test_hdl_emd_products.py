@@ -85,8 +85,8 @@ def test_products_match_reference(W, H, shift, kind):
 
 
 def test_lag_formula():
-    assert EMDProducts.lag_for(10, 1) == 2 + 10 + 1 + 7
-    assert EMDProducts.lag_for(10, 2) == 2 + 20 + 2 + 7
+    assert EMDProducts.lag_for(10, 1) == 2 + 10 + 1 + 8     # BEATS: 7 before the ch, cv operand register
+    assert EMDProducts.lag_for(10, 2) == 2 + 20 + 2 + 8
 
 
 def test_every_product_operand_goes_into_the_multiplier_input_register(tmp_path):

@@ -149,7 +149,7 @@ def test_throughput_is_one_pixel_per_clock_plus_flush(name):
     d = hw.design
     p = cfg.params
     q = Isqrt.lag_for(Pooling.root_widths(cfg)[0], STEPS_PER_STAGE)
-    assert d.flush == (p.shift + 1) * W + p.shift + 25 + q      # the documented formula
+    assert d.flush == (p.shift + 1) * W + p.shift + 26 + q      # the documented formula
     # Input sof acceptances: the input slice takes frame 1's sof as soon as frame 0's last
     # pixel leaves it (before the flush); from then on one frame cycle apart.
     per_frame = np.diff(hw.sof_cycles)
