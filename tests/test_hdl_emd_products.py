@@ -103,3 +103,14 @@ def test_every_product_operand_goes_into_the_multiplier_input_register(tmp_path)
     assert len(mults) == 6
     assert counts["multiplier_input_registers"] == 2 * len(mults)
     assert all(c["parameters"][f"REG_INPUT{op}_CLK"] == "CLK0" for c in mults for op in "AB")
+    # Every operand register is loaded from a flip-flop (or a constant bit), not from logic: the
+    # `ch, cv` operands are `y` registered once more, so the fitted `y`'s range compare and
+    # saturation stop at a fabric register instead of running into the block (without that
+    # register two of the six multipliers take their operands from the saturation's LUTs).
+    cells = netlist["modules"]["top"]["cells"]
+    driver = {b: c["type"] for c in cells.values()
+              for pin, bits in c["connections"].items() if c.get("port_directions", {}).get(pin) == "output"
+              for b in bits if isinstance(b, int)}
+    fed = [{driver.get(b, "const") for op in "AB" for i in range(18)
+            for b in c["connections"].get(f"{op}{i}", []) if isinstance(b, int)} for c in mults]
+    assert all(kinds <= {"TRELLIS_FF"} for kinds in fed), fed
