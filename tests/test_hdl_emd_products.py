@@ -85,8 +85,8 @@ def test_products_match_reference(W, H, shift, kind):
 
 
 def test_lag_formula():
-    assert EMDProducts.lag_for(10, 1) == 2 + 10 + 1 + 7
-    assert EMDProducts.lag_for(10, 2) == 2 + 20 + 2 + 7
+    assert EMDProducts.lag_for(10, 1) == 2 + 10 + 1 + 8     # BEATS: 7 before the ch, cv operand register
+    assert EMDProducts.lag_for(10, 2) == 2 + 20 + 2 + 8
 
 
 def test_every_product_operand_goes_into_the_multiplier_input_register(tmp_path):
@@ -110,3 +110,14 @@ def test_every_product_operand_goes_into_the_multiplier_input_register(tmp_path)
         flops = [drivers[b] for b in module["ports"][port]["bits"] if b in drivers]
         assert len(flops) == len(module["ports"][port]["bits"]), port
         assert all(c["connections"].get("LSR", ["0"]) == ["0"] for c in flops), port
+    # Every operand register is loaded from a flip-flop (or a constant bit), not from logic: the
+    # `ch, cv` operands are `y` registered once more, so the fitted `y`'s range compare and
+    # saturation stop at a fabric register instead of running into the block (without that
+    # register two of the six multipliers take their operands from the saturation's LUTs).
+    cells = module["cells"]
+    driver = {b: c["type"] for c in cells.values()
+              for pin, bits in c["connections"].items() if c.get("port_directions", {}).get(pin) == "output"
+              for b in bits if isinstance(b, int)}
+    fed = [{driver.get(b, "const") for op in "AB" for i in range(18)
+            for b in c["connections"].get(f"{op}{i}", []) if isinstance(b, int)} for c in mults]
+    assert all(kinds <= {"TRELLIS_FF"} for kinds in fed), fed
