@@ -9,7 +9,7 @@ of the model: :class:`MovieProcess` starts ``python -m emdfx.movie_worker`` (its
 the model's first chunks), sends it each chunk as it is saved (the frames, the saved output
 words as ``result.npz`` holds them, the peaks, the truth rows), and the worker draws every frame
 with :func:`emdfx.pictures.estmd_movie` and pipes it to its own libx264 encoder
-(:func:`emdfx.pictures._write_mp4`): the same frames, in the same order, into the same encoder
+(:func:`emdfx.pictures.write_mp4`): the same frames, in the same order, into the same encoder
 command as ``--jobs 1`` draws after the pass, so the same MP4 bytes.
 
 The protocol on the worker's stdin: one JSON line (path, fps, frame and output shape, output
@@ -29,7 +29,7 @@ import tempfile
 
 import numpy as np
 
-__all__ = ["MovieProcess"]
+__all__ = ["MovieProcess", "read_raw"]
 
 #: Seconds :meth:`MovieProcess.abort` waits for the worker after closing its input.
 ABORT_TIMEOUT = 10.0
@@ -140,16 +140,41 @@ def _messages(stream, out):
         out.put(("error", exc))
 
 
-def _read(path, offset, shape, dtype):
-    """A copy of ``shape`` items of ``dtype`` at ``offset`` items into the raw file ``path``."""
+def read_raw(path, dtype, frame_shape, start, count):
+    """A copy of frames ``start .. start + count - 1`` of the raw file ``path``.
+
+    Parameters
+    ----------
+    path : str
+        A file of frames of ``frame_shape`` items of ``dtype`` appended one after another (the
+        raw files of :class:`emdfx.commands.run.NpzStream`, the movie's frame file).
+    dtype : numpy dtype
+    frame_shape : tuple of int
+    start, count : int
+        The first frame and the number of frames.
+
+    Returns
+    -------
+    ndarray ``(count,) + frame_shape``
+        A writable copy. The file is mapped for the copy and unmapped again, so reading a long
+        file piece by piece does not accumulate its pages in the process's resident memory.
+
+    Raises
+    ------
+    EOFError
+        The file holds fewer frames than asked for (its writer has not flushed them).
+    """
     dtype = np.dtype(dtype)
-    count = int(np.prod(shape, dtype=np.int64))
-    with open(path, "rb") as fh:
-        fh.seek(offset * dtype.itemsize)
-        data = fh.read(count * dtype.itemsize)
-    if len(data) != count * dtype.itemsize:
-        raise EOFError(f"{path}: shorter than the run said")
-    return np.frombuffer(data, dtype).reshape(shape)
+    shape = (max(int(count), 0),) + tuple(int(n) for n in frame_shape)
+    frame = int(np.prod(shape[1:], dtype=np.int64)) * dtype.itemsize
+    if shape[0] == 0 or frame == 0:
+        return np.zeros(shape, dtype)
+    if os.path.getsize(path) < (start + shape[0]) * frame:
+        raise EOFError(f"{path}: shorter than its writer said")
+    view = np.memmap(path, dtype=dtype, mode="r", offset=start * frame, shape=shape)
+    out = np.array(view)
+    del view
+    return out
 
 
 def _chunks(stream, head):
@@ -171,8 +196,8 @@ def _chunks(stream, head):
         if msg.get("end"):
             return
         n = int(msg["n"])
-        frames = _read(head["frames_path"], t * H * W, (n, H, W), np.uint8)
-        output = _read(head["output_path"], t * h * w, (n, h, w), head["dtype"])
+        frames = read_raw(head["frames_path"], np.uint8, (H, W), t, n)
+        output = read_raw(head["output_path"], head["dtype"], (h, w), t, n)
         rows = np.frombuffer(data, np.float64).reshape(-1, n, 2) if data else None
         peaks = rows[0] if head["peaks"] else None
         truth = rows[-1] if head["truth"] else None
@@ -187,12 +212,8 @@ def main():
     head = json.loads(stream.readline())
     chunks = _chunks(stream, head)
 
-    def movie():
-        for frames, output, peaks, truth in chunks:
-            yield from pictures.estmd_movie(frames, output, peaks=peaks, truth=truth, scale=head["scale"])
-
     try:
-        pictures._write_mp4(head["path"], movie(), head["fps"])
+        pictures.write_mp4(head["path"], pictures.estmd_movie_chunks(chunks, head["scale"]), head["fps"])
         reply = {"ok": True}
     except (OSError, RuntimeError, ValueError, StopIteration) as exc:
         reply = {"ok": False, "error": pictures._one_line(exc)}

@@ -44,7 +44,7 @@ from emdfx_base.errors import ParameterError
 __all__ = [
     "select_frames", "parse_panel_frames", "jet", "log_scale", "robust_max", "ROBUST_PERCENTILE", "flow_box", "local_mean", "flow_wheel", "flow_colours", "flow_scale",
     "estmd_figure", "estmd_panel", "pixel_emd_figure", "pixel_emd_panel", "save_figure",
-    "pixel_emd_movie", "estmd_movie", "animation", "PANEL_DPI", "PANEL_WIDTH", "DECADES",
+    "pixel_emd_movie", "estmd_movie", "estmd_movie_chunks", "animation", "write_mp4", "PANEL_DPI", "PANEL_WIDTH", "DECADES",
     "PEAK_COLOUR", "TRUTH_COLOUR", "OUTPUT_CMAP", "OUTPUT_UNITS", "MAX_SIDE", "CAPTION_ROWS",
 ]
 
@@ -749,6 +749,24 @@ def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None
         yield _with_captions([left, right], captions)
 
 
+def estmd_movie_chunks(chunks, scale=1):
+    """Yield the :func:`estmd_movie` frames of a clip given chunk by chunk.
+
+    Parameters
+    ----------
+    chunks : iterable of tuple
+        ``(frames, output, peaks, truth)`` per chunk, in clip order: ``(n, H, W)`` uint8 frames,
+        ``(n, h, w)`` outputs, and ``(n, 2)`` peak and truth rows or ``None``.
+    scale : int
+        The receptor subsampling (the output's pixel is ``scale`` input pixels a side).
+
+    Each frame is drawn from its own chunk's inputs alone (the output on the frame's own log
+    scale), so the chunking does not change the frames.
+    """
+    for frames, output, peaks, truth in chunks:
+        yield from estmd_movie(frames, output, peaks=peaks, truth=truth, scale=scale)
+
+
 #: Largest side of an animation frame in pixels (H.264 levels and players stop at 4096, GIF at
 #: 65535): a frame of an extreme clip (one row of 100000 pixels) is decimated to fit rather than
 #: failing the run.
@@ -774,7 +792,35 @@ def _fit(img):
 X264_PRESET = "veryfast"
 
 
-def _write_mp4(path, frames, fps):
+def write_mp4(path, frames, fps):
+    """Encode RGB frames as an H.264 MP4 at ``path`` with the ffmpeg of ``imageio-ffmpeg``.
+
+    Every caller that writes an animation goes through this one encoder command (libx264,
+    :data:`X264_PRESET`, ``-crf 18``, yuv420p), so the same frames give the same file's bytes
+    whichever process pipes them in (``emdfx run``'s drawing process, :mod:`emdfx.movie_worker`,
+    or the run itself).
+
+    Parameters
+    ----------
+    path : str
+        Target file, written atomically (:func:`emdfx_base.atomic.atomic_path`).
+    frames : iterable of ndarray (h, w, 3) uint8
+        The frames, consumed one at a time; each is fitted with :func:`_fit` (decimated to at
+        most :data:`MAX_SIDE` a side, padded to even sides).
+    fps : float
+        Playback rate.
+
+    Raises
+    ------
+    StopIteration
+        ``frames`` is empty.
+    ValueError
+        A frame's shape differs from the first's.
+    RuntimeError
+        ffmpeg failed (the end of its log in the message).
+    OSError
+        ffmpeg could not be started or its pipe broke.
+    """
     import imageio_ffmpeg
 
     frames = iter(frames)
@@ -839,7 +885,7 @@ def animation(path, frames, fps):
     source = frames if callable(frames) else (lambda: iter(frames))
     fps = float(fps) if fps and fps > 0 else 30.0
     try:
-        _write_mp4(path, source(), fps)
+        write_mp4(path, source(), fps)
         return path
     except (OSError, RuntimeError, ValueError, StopIteration) as exc:
         gif = os.path.splitext(path)[0] + ".gif"

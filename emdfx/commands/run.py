@@ -73,6 +73,7 @@ from .. import pictures
 from ..degenerate import MAIN, Degeneracy
 from . import run_many
 from ..io import ClipReader, open_clip, parse_frames
+from ..movie_worker import read_raw
 from ..numba_load import fast_cache_loads
 from ..models import MODELS, PIPELINES, PRESETS, SPEC_ATTRIBUTES, check_config, chunk_frames, open_model
 from ..overrides import SHORTCUTS, add_param_options, from_args
@@ -346,22 +347,15 @@ class NpzStream:
     def read(self, name, start=0, stop=None):
         """A copy of frames ``start .. stop - 1`` of what was appended to ``name``.
 
-        Mapped for the copy and unmapped again, so reading a long array piece by piece does not
-        accumulate its pages in the process's resident memory.
+        Mapped for the copy and unmapped again (:func:`emdfx.movie_worker.read_raw`), so reading
+        a long array piece by piece does not accumulate its pages in the process's resident memory.
         """
         fh, dt, shape, n = self._parts[name]
         if fh is None:
             raise ValueError(f"{name}: appended with readable=False, not kept for reading back")
         fh.flush()
         stop = n if stop is None else min(stop, n)
-        count = max(stop - start, 0)
-        frame = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
-        if count == 0 or frame == 0:
-            return np.zeros((count,) + tuple(shape), dt)
-        view = np.memmap(fh.name, dtype=dt, mode="r", offset=start * frame, shape=(count,) + tuple(shape))
-        out = np.array(view)
-        del view
-        return out
+        return read_raw(fh.name, dt, shape, start, stop - start)
 
     def write(self, path, names):
         """Write the arrays ``names`` (appended or put) into the ``.npz`` at ``path``, in that order
@@ -509,8 +503,8 @@ def _movie_frames(pipeline, chunks, view, peaks, truth, k, maxima, preset):
                                                     view("dh", t, t + n), view("dv", t, t + n), c_max=maxima["c"],
                                                     d_max=maxima["d"], preset=preset)
             else:
-                yield from pictures.estmd_movie(frames, view("output", t, t + n), peaks=peaks[sl],
-                                                truth=None if truth is None else truth[sl], scale=k)
+                yield from pictures.estmd_movie_chunks(
+                    [(frames, view("output", t, t + n), peaks[sl], None if truth is None else truth[sl])], k)
             t += n
     finally:
         _close(chunks)   # a video's decoder stopped when the movie is
@@ -754,6 +748,11 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     # The ESTMD's output peak is always kept; the pixelEMD's (of d) to be scored against a truth.
     peaked = pipeline == pipelines.ESTMD.name or truth is not None
 
+    def shown(name):
+        """The array of ``npz`` the pictures read the displayed output ``name`` from: the saved
+        one, or a float32 copy ``.name`` kept for the pictures alone."""
+        return name if name in save else f".{name}"
+
     def note(line):
         if progress:
             print(line, file=sys.stderr, flush=True)
@@ -779,7 +778,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 npz.append(name, a, dtype if a.dtype.kind == "f" else None, readable=pictured and name in display)
             for name in display:
                 if name not in save and pictured:
-                    npz.append(f".{name}", arrays[name], np.float32)
+                    npz.append(shown(name), arrays[name], np.float32)
             summary.add(arrays)
             degenerate.add(arrays)
             peak = None
@@ -792,12 +791,11 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 rows = None
                 if truth is not None:   # a truth track's rows do not depend on the clip's length
                     rows = np.asarray(truth(t0 + n) if callable(truth) else truth, dtype=np.float64)[t0:t0 + n]
-                movie.add(frames[:n], npz.raw_file(shown_output), peak, rows)
+                movie.add(frames[:n], npz.raw_file(shown("output")), peak, rows)
 
     with atomic_dir(out) as stage:
         npz = NpzStream(os.path.join(stage, ".parts"), threads=deflate_threads)
         movie = None
-        shown_output = "output" if "output" in save else ".output"   # the file the pictures read it from
         if MOVIE_PROCESS and overlap and animate and pipeline == pipelines.ESTMD.name \
                 and not getattr(model_run, "whole_clip", False):
             # --jobs > 1: the ESTMD movie drawn and encoded in a process of its own as the chunks
@@ -806,7 +804,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
 
             movie = MovieProcess(os.path.join(stage, "animation.mp4"), fps, (H, W), (H // k, W // k),
                                  np.dtype(dtype) if "output" in save else np.float32, k, peaked, truth is not None,
-                                 os.path.join(npz.folder, "movie_frames.raw"), npz.raw_path(shown_output))
+                                 os.path.join(npz.folder, "movie_frames.raw"), npz.raw_path(shown("output")))
         try:
             bar = Progress(f"{pipeline} ({model_run.model})", reader.n_frames, enabled=progress)
             t_in = 0
@@ -845,7 +843,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             chosen = pictures.select_frames(T, panels, panel_frames)
 
             def view(name, start, stop):
-                return npz.read(name if name in save else f".{name}", start, stop)
+                return npz.read(shown(name), start, stop)
 
             peaks = npz.read("peak") if peaked else None
             maxima = {name: summary.maximum(name) for name in display if name in summary.peak}
