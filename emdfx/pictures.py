@@ -42,8 +42,8 @@ from emdfx_base.atomic import atomic_path
 from emdfx_base.errors import ParameterError
 
 __all__ = [
-    "select_frames", "parse_panel_frames", "jet", "log_scale", "robust_max", "ROBUST_PERCENTILE", "flow_box", "local_mean", "flow_wheel", "flow_colours", "flow_scale",
-    "estmd_figure", "estmd_panel", "pixel_emd_figure", "pixel_emd_panel", "save_figure",
+    "select_frames", "parse_panel_frames", "jet", "log_scale", "log_colours", "robust_max", "ROBUST_PERCENTILE", "flow_box", "local_mean", "flow_wheel", "flow_colours", "flow_scale",
+    "estmd_figure", "estmd_panel", "estmd_run_panel", "pixel_emd_figure", "pixel_emd_panel", "save_figure",
     "pixel_emd_movie", "estmd_movie", "estmd_movie_chunks", "animation", "write_mp4", "PANEL_DPI", "PANEL_WIDTH", "DECADES",
     "PEAK_COLOUR", "TRUTH_COLOUR", "OUTPUT_CMAP", "OUTPUT_UNITS", "MAX_SIDE", "CAPTION_ROWS",
 ]
@@ -136,6 +136,29 @@ def log_scale(values, vmax=None, decades=DECADES):
         s = (np.log10(np.maximum(v, 0.0) / top) + decades) / decades
     below = ~(s > 0)
     return np.clip(np.nan_to_num(s, nan=0.0, neginf=0.0), 0.0, 1.0), below
+
+
+def log_colours(values, lut, decades=DECADES):
+    """``lut[rint(255 s)]`` of ``s, below = log_scale(values, decades=decades)``, black where
+    ``below``: the movie's ESTMD tile, ``(..., 3)`` uint8.
+
+    Computed at the positive values only (the rest are black whatever the scale): an ESTMD output
+    is mostly zeros (98.7 % of the real 480x270 clip's), and on the whole frame the colour
+    look-up and the blackening of the zeros were 5 of the movie's 6.3 ms a frame. Each value's
+    scale is the same expression of the same two numbers as :func:`log_scale`'s, so the same
+    colours (``tests/test_emdfx_pictures.py`` checks them against :func:`log_scale`'s rule).
+    """
+    v = np.asarray(values, dtype=np.float64)
+    rgb = np.zeros(v.shape + (3,), np.uint8)
+    top = float(v.max()) if v.size else 0.0
+    if not top > 0:
+        return rgb
+    flat = v.reshape(-1)
+    at = np.flatnonzero(flat > 0)
+    s = (np.log10(flat[at] / top) + decades) / decades
+    lit = s > 0
+    rgb.reshape(-1, 3)[at[lit]] = lut[np.rint(np.minimum(s[lit], 1.0) * 255.0).astype(np.intp)]
+    return rgb
 
 
 # --- the optic-flow colour wheel ---------------------------------------------------------------
@@ -459,6 +482,33 @@ def estmd_panel(path, frame, output, *, t=None, peak=None, truth=None, track=Non
         return save_figure(fig, path)
 
 
+def estmd_run_panel(path, frame, output, t, peaks, truth=None, *, scale=1, title=None):
+    """Write the :func:`estmd_panel` of frame ``t`` of a run at ``path``; returns ``path``.
+
+    Parameters
+    ----------
+    path : str
+    frame, output : ndarray
+        Clip frame ``t`` (``(H, W)`` uint8) and its output frame.
+    t : int
+        The frame's index in the run.
+    peaks, truth : ndarray (T, 2) or None
+        The run's output peaks and truth track so far (at least ``t + 1`` rows): a NaN peak is no
+        peak, a non-finite truth row no target; the track drawn is the truth up to ``t``.
+    scale, title
+        As :func:`estmd_panel`.
+
+    ``emdfx run`` and its drawing process (:mod:`emdfx.movie_worker`) both draw a panel with
+    this, so the same PNG bytes wherever it is drawn.
+    """
+    pk = None if np.isnan(peaks[t, 0]) else np.asarray(peaks[t])
+    tr = None if truth is None or not np.all(np.isfinite(truth[t])) else truth[t]
+    # On the frame's own log scale: the output is sparse and its peak varies by orders of
+    # magnitude between frames, so a clip-wide scale often shows nothing.
+    return estmd_panel(path, frame, output, t=t, peak=pk, truth=tr, track=None if truth is None else truth[:t + 1],
+                       scale=scale, title=title)
+
+
 def _direction_words(u, v):
     """``"rightward and downward"`` from mean image motion (empty when there is none)."""
     words = []
@@ -734,9 +784,7 @@ def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None
                          cmap=OUTPUT_CMAP, ends=(f"max/1e{decades}", "max"))]
     for t in range(frames.shape[0]):
         left = _zoom(_grey_rgb(frames[t]), k)
-        s, below = log_scale(output[t], decades=decades)
-        rgb = lut[np.rint(s * 255.0).astype(np.intp)]
-        rgb[below] = 0
+        rgb = log_colours(output[t], lut, decades)
         right = _zoom(_zoom(rgb, int(scale)), k)
         if right.shape[:2] != left.shape[:2]:   # frames not a multiple of the subsampling
             pad = ((0, left.shape[0] - right.shape[0]), (0, left.shape[1] - right.shape[1]), (0, 0))

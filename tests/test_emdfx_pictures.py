@@ -255,6 +255,30 @@ def test_estmd_movie_each_frame_on_its_own_log_scale():
     assert not (np.abs(bare - pictures.TRUTH_COLOUR).max(axis=1) <= 40).any()   # no marks, no keys
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_log_colours_are_the_log_scales_colours_to_the_bit(dtype):
+    # The movie's ESTMD tile, computed at the positive values only, against the whole-frame rule:
+    # lut[rint(255 s)] of log_scale, black where below (sparse outputs over 20 decades, values
+    # at the 3-decade edge, all-zero and negative frames, a lone NaN).
+    rng = np.random.default_rng(3)
+    lut = pictures._lut(pictures.OUTPUT_CMAP)
+    frames = []
+    for t in range(24):
+        v = np.where(rng.random((30, 41)) < 0.05, 10.0 ** rng.uniform(-20, -8, (30, 41)), 0.0)
+        if t % 6 == 1:
+            v[3, 4], v[5, 6], v[7, 8] = 1e-9, 1e-12, np.nextafter(1e-12, 1.0)   # at the black edge
+        frames.append(v)
+    frames += [np.zeros((30, 41)), -np.ones((30, 41)), np.where(frames[0] > 0, np.nan, 0.0)]
+    for v in frames:
+        v = v.astype(dtype)
+        s, below = pictures.log_scale(v)
+        want = lut[np.rint(s * 255.0).astype(np.intp)]
+        want[below] = 0
+        got = pictures.log_colours(v, lut)
+        assert got.dtype == np.uint8 and got.shape == want.shape
+        np.testing.assert_array_equal(got, want)
+
+
 def test_log_scale():
     s, below = pictures.log_scale(np.array([1e-9, 1e-10, 1e-12, 1e-13, 0.0]))
     np.testing.assert_allclose(s, [1.0, 2 / 3, 0.0, 0.0, 0.0], atol=1e-12)
