@@ -1,24 +1,27 @@
-"""The ESTMD animation drawn and encoded in a process of its own, during the model's pass
+"""The ESTMD animation and panels drawn in processes of their own, during the model's pass
 (``emdfx run estmd --jobs N > 1``).
 
-The ESTMD movie's drawing is many small numpy calls and matplotlib's caption strips, held by the
-GIL: threads beside the model gain nothing from it (``docs/benchmarks.md``, session 10). Each
-movie frame needs only its own clip frame, output frame, peak and truth (the output on the
-frame's own log scale, no clip-wide maximum), so the frames can be drawn as the chunks come out
-of the model: :class:`MovieProcess` starts ``python -m emdfx.movie_worker`` (its imports overlap
-the model's first chunks), sends it each chunk as it is saved (the frames, the saved output
-words as ``result.npz`` holds them, the peaks, the truth rows), and the worker draws every frame
-with :func:`emdfx.pictures.estmd_movie` and pipes it to its own libx264 encoder
+The ESTMD movie's drawing is many small numpy calls, and the panels are matplotlib figures
+(0.6 s each), all held by the GIL: threads beside the model gain nothing from them
+(``docs/benchmarks.md``, sessions 10-12). Each movie frame and each panel needs only its own clip
+frame, output frame, peak and truth (the output on the frame's own log scale, no clip-wide
+maximum; a panel also the truth track up to its frame), so they can be drawn as the chunks come
+out of the model: a :class:`MovieProcess` starts ``python -m emdfx.movie_worker`` (its imports
+overlap the model's first chunks) and is told of each chunk as it is saved. A movie worker draws
+every frame with :func:`emdfx.pictures.estmd_movie_chunks` and pipes it to its own libx264 encoder
 (:func:`emdfx.pictures.write_mp4`): the same frames, in the same order, into the same encoder
-command as ``--jobs 1`` draws after the pass, so the same MP4 bytes.
+command as ``--jobs 1`` draws after the pass, so the same MP4 bytes. A panel worker draws the
+panels it is given with :func:`emdfx.pictures.estmd_run_panel` as their frames come, the same
+call as the run's, so the same PNG bytes.
 
-The protocol on the worker's stdin: one JSON line (path, fps, frame and output shape, output
-dtype, subsampling, whether peaks and a truth come, the two raw files), then per chunk a JSON
-line ``{"n": n, "bytes": b}`` followed by ``b`` bytes of the chunk's peaks and truth rows
-(float64), and ``{"end": true}``; the frames and the outputs the worker reads from the raw files,
-as far as the messages said (the run never waits for the drawing). The worker answers one JSON
-line on stdout: ``{"ok": true}`` or ``{"ok": false, "error": ...}`` (the run then draws the movie
-itself, with the GIF fallback).
+The protocol on the worker's stdin: one JSON line (``movie``: the MP4's path and ``fps``, or
+``panels``: ``[[t, path], ...]`` and ``title``; frame and output shape, output dtype,
+subsampling, whether peaks and a truth come, the two raw files), then per chunk a JSON line
+``{"n": n, "bytes": b}`` followed by ``b`` bytes of the chunk's peaks and truth rows (float64),
+and ``{"end": true}``; the frames and the outputs the worker reads from the raw files the run
+writes (:func:`read_raw`), as far as the messages said (the run never waits for the drawing).
+The worker answers one JSON line on stdout: ``{"ok": true, "panels": [[t, seconds], ...]}`` or
+``{"ok": false, "error": ...}`` (the run then draws what is missing itself).
 """
 
 import json
@@ -36,16 +39,33 @@ ABORT_TIMEOUT = 10.0
 
 
 class MovieProcess:
-    """A worker process drawing and encoding the ESTMD animation at ``path`` (see the module).
+    """A worker process drawing the ESTMD animation at ``movie`` or the ``panels`` (see the module).
 
-    The frames go to a raw file ``frames_path`` written here, the outputs are read by the worker
-    from the raw file the run saves them to (``output_path``, :class:`emdfx.commands.run.NpzStream`),
-    each as far as :meth:`add` has said; so the run never waits for the drawing (the worker
-    reads its messages in a thread of its own, and they are a few bytes a frame).
+    Parameters
+    ----------
+    movie : str or None
+        The MP4 to draw and encode (``fps`` its rate); None with ``panels``.
+    fps : float
+    frame_shape, output_shape : tuple of int
+        ``(H, W)`` of a clip frame and ``(h, w)`` of an output frame.
+    output_dtype : numpy dtype
+        Of the output's raw file.
+    scale : int
+        The receptor subsampling.
+    peaks, truth : bool
+        Whether :meth:`add` sends peaks and truth rows.
+    frames_path, output_path : str
+        The raw files of the clip's frames and of the output, written by the run, read here as
+        far as :meth:`add` has said; so the run never waits for the drawing (the worker reads
+        its messages in a thread of its own, and they are a few bytes a frame).
+    panels : sequence of (int, str), optional
+        The panels to draw: frame index and PNG path.
+    title : str, optional
+        The panels' title.
     """
 
-    def __init__(self, path, fps, frame_shape, output_shape, output_dtype, scale, peaks, truth,
-                 frames_path, output_path):
+    def __init__(self, movie, fps, frame_shape, output_shape, output_dtype, scale, peaks, truth,
+                 frames_path, output_path, panels=(), title=None):
         import emdfx
 
         env = dict(os.environ)
@@ -54,15 +74,18 @@ class MovieProcess:
         root = os.path.dirname(os.path.dirname(os.path.abspath(emdfx.__file__)))
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self._log = tempfile.TemporaryFile()
-        self._frames = open(frames_path, "wb")
         self._proc = subprocess.Popen([sys.executable, "-P", "-m", "emdfx.movie_worker"], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, stderr=self._log, env=env)
         self._peaks, self._truth = bool(peaks), bool(truth)
         self.error = None
-        self._send_line({"path": os.path.abspath(path), "fps": float(fps), "frame_shape": list(frame_shape),
-                         "output_shape": list(output_shape), "dtype": np.dtype(output_dtype).str,
-                         "scale": int(scale), "peaks": self._peaks, "truth": self._truth,
-                         "frames_path": os.path.abspath(frames_path), "output_path": os.path.abspath(output_path)})
+        #: ``[[t, seconds], ...]``: the panels drawn (after :meth:`finish`).
+        self.panels = []
+        self._send_line({"movie": None if movie is None else os.path.abspath(movie), "fps": float(fps),
+                         "panels": [[int(t), os.path.abspath(path)] for t, path in panels], "title": title,
+                         "frame_shape": list(frame_shape), "output_shape": list(output_shape),
+                         "dtype": np.dtype(output_dtype).str, "scale": int(scale), "peaks": self._peaks,
+                         "truth": self._truth, "frames_path": os.path.abspath(frames_path),
+                         "output_path": os.path.abspath(output_path)})
 
     def _send_line(self, obj, data=b""):
         if self.error is not None:
@@ -73,20 +96,16 @@ class MovieProcess:
         except (BrokenPipeError, OSError) as exc:   # the worker died: the caller draws the movie
             self.error = f"the drawing process stopped ({exc})"
 
-    def add(self, frames, output_file, peaks=None, truth=None):
-        """The next chunk: its ``n`` frames (uint8 ``(n, H, W)``), written to the frames file
-        here; ``output_file``, the file the outputs were appended to (flushed here, so the
-        worker reads them); the chunk's peaks and truth rows (``(n, 2)`` float64)."""
-        self._frames.write(np.ascontiguousarray(frames, np.uint8).data)
-        self._frames.flush()
-        output_file.flush()
+    def add(self, n, peaks=None, truth=None):
+        """The next chunk: its ``n`` frames and outputs are in the raw files (flushed by the
+        caller); its peaks and truth rows (``(n, 2)`` float64)."""
         data = b"".join(np.ascontiguousarray(a, np.float64).tobytes() for a, kept in
                         ((peaks, self._peaks), (truth, self._truth)) if kept)
-        self._send_line({"n": int(frames.shape[0]), "bytes": len(data)}, data)
+        self._send_line({"n": int(n), "bytes": len(data)}, data)
 
     def finish(self):
-        """Wait for the movie; True when it was written, else False with :attr:`error` set."""
-        self._frames.close()
+        """Wait for the drawing; True when all of it was done (:attr:`panels` lists the panels
+        drawn), else False with :attr:`error` set."""
         self._send_line({"end": True})
         try:
             self._proc.stdin.close()
@@ -104,12 +123,13 @@ class MovieProcess:
             reply = {"ok": False, "error": f"exit code {rc}" + (f": {log.splitlines()[-1]}" if log else "")}
         if not reply.get("ok"):
             self.error = self.error or reply.get("error") or "failed"
+        self.panels = [(int(t), float(sec)) for t, sec in reply.get("panels", ())]
         return bool(reply.get("ok")) and self.error is None
 
     def abort(self):
         """The run failed or was interrupted: end the worker (it kills its encoder, its partial
         file removed) and wait for it."""
-        for stream in (self._proc.stdin, self._proc.stdout, self._frames):
+        for stream in (self._proc.stdin, self._proc.stdout):
             try:
                 stream.close()
             except OSError:
@@ -178,12 +198,11 @@ def read_raw(path, dtype, frame_shape, start, count):
 
 
 def _chunks(stream, head):
-    """The chunks of the run as ``(frames, output, peaks, truth)``, until its end message."""
+    """The chunks of the run as ``(t, n, peaks, truth)`` (its first frame, its length, its rows),
+    until its end message."""
     import queue
     import threading
 
-    H, W = head["frame_shape"]
-    h, w = head["output_shape"]
     inbox = queue.Queue()
     threading.Thread(target=_messages, args=(stream, inbox), daemon=True).start()
     t = 0
@@ -196,13 +215,44 @@ def _chunks(stream, head):
         if msg.get("end"):
             return
         n = int(msg["n"])
-        frames = read_raw(head["frames_path"], np.uint8, (H, W), t, n)
-        output = read_raw(head["output_path"], head["dtype"], (h, w), t, n)
         rows = np.frombuffer(data, np.float64).reshape(-1, n, 2) if data else None
-        peaks = rows[0] if head["peaks"] else None
-        truth = rows[-1] if head["truth"] else None
+        yield t, n, rows[0] if head["peaks"] else None, rows[-1] if head["truth"] else None
         t += n
+
+
+def _frames(head, t, n):
+    """Clip frames ``t .. t + n - 1`` and their outputs, from the run's raw files."""
+    return (read_raw(head["frames_path"], np.uint8, head["frame_shape"], t, n),
+            read_raw(head["output_path"], head["dtype"], head["output_shape"], t, n))
+
+
+def _movie(head, chunks):
+    for t, n, peaks, truth in chunks:
+        frames, output = _frames(head, t, n)
         yield frames, output, peaks, truth
+
+
+def _panels(head, chunks):
+    """Draw the panels of ``head["panels"]`` as their frames come; ``[[t, seconds], ...]``."""
+    import time
+
+    from emdfx import pictures
+
+    wanted = {int(t): path for t, path in head["panels"]}
+    rows = {"peaks": [], "truth": []}
+    drawn = []
+    for t0, n, peaks, truth in chunks:
+        for name, part in (("peaks", peaks), ("truth", truth)):
+            if part is not None:
+                rows[name].append(part)
+        for t in sorted(set(wanted) & set(range(t0, t0 + n))):
+            start = time.perf_counter()
+            frame, output = _frames(head, t, 1)
+            track = np.concatenate(rows["truth"]) if rows["truth"] else None
+            pictures.estmd_run_panel(wanted[t], frame[0], output[0], t, np.concatenate(rows["peaks"]), track,
+                                     scale=head["scale"], title=head["title"])
+            drawn.append([t, time.perf_counter() - start])
+    return drawn
 
 
 def main():
@@ -211,10 +261,13 @@ def main():
     stream = sys.stdin.buffer
     head = json.loads(stream.readline())
     chunks = _chunks(stream, head)
-
     try:
-        pictures.write_mp4(head["path"], pictures.estmd_movie_chunks(chunks, head["scale"]), head["fps"])
-        reply = {"ok": True}
+        if head.get("movie"):
+            pictures.write_mp4(head["movie"], pictures.estmd_movie_chunks(_movie(head, chunks), head["scale"]),
+                               head["fps"])
+            reply = {"ok": True}
+        else:
+            reply = {"ok": True, "panels": _panels(head, chunks)}
     except (OSError, RuntimeError, ValueError, StopIteration) as exc:
         reply = {"ok": False, "error": pictures._one_line(exc)}
         try:

@@ -5,6 +5,7 @@ frame counts that are unknown or wrong up front, progress lines."""
 import contextlib
 import json
 import os
+import re
 import tracemalloc
 
 import numpy as np
@@ -175,6 +176,29 @@ class _Liar(ClipReader):
     def chunks(self, size):
         for a in range(0, self._frames.shape[0], size):
             yield self._frames[a:a + size]
+
+
+@pytest.mark.parametrize("claimed", [5, 40])
+def test_panels_drawn_during_the_pass_for_a_wrong_frame_count(tmp_path, clips, claimed, capsys):
+    # --jobs 2: the ESTMD panels of the frames chosen from the container's count are drawn in a
+    # process of their own during the pass; when the count was wrong, those of the frames chosen
+    # at the end are drawn here and the others removed: the panels of --jobs 1, byte for byte.
+    _, frames = clips["estmd"]
+    outs = {}
+    for jobs in (1, 2):
+        run = open_model("estmd", "fixed", names=("output",))
+        outs[jobs] = tmp_path / f"j{jobs}"
+        paths, _, T = run_cmd.stream_run(str(outs[jobs]), "estmd", _Liar(frames, claimed), run, chunk=3, panels=3,
+                                         threads=jobs)
+        assert [os.path.basename(p) for p in paths["panels"]] == ["panel_0002.png", "panel_0007.png", "panel_0012.png"]
+    assert sorted(os.listdir(outs[1])) == sorted(os.listdir(outs[2]))
+    for name in os.listdir(outs[1]):
+        if name.endswith((".png", ".mp4")):
+            assert (outs[1] / name).read_bytes() == (outs[2] / name).read_bytes(), name
+    # Guessed from 5 frames: 0, 2, 4 (frame 2 kept, 0 and 4 removed); from 40: 6, 20, 33 (none kept).
+    err = capsys.readouterr().err
+    assert bool(re.search(r"^panel 1/3: panel_0002\.png \([\d.]+ s, during the pass\)$", err, re.M)) == (claimed == 5)
+    assert err.count("during the pass") == (claimed == 5)
 
 
 @pytest.mark.parametrize("claimed", [None, 5, 40])
@@ -433,6 +457,14 @@ def test_the_movie_process_writes_the_same_mp4(tmp_path, clips, monkeypatch, tru
         return init(self, *a, **k)
 
     monkeypatch.setattr(movie_worker.MovieProcess, "__init__", spy)
+    tracks = []
+    build = run_cmd.truth_track
+
+    def counted(*a, **k):
+        tracks.append(a[2])
+        return build(*a, **k)
+
+    monkeypatch.setattr(run_cmd, "truth_track", counted)
     extra = ["--save", "output", "--dtype", "float64"]
     if truth:
         track = np.full((frames.shape[0], 2), np.nan)
@@ -444,7 +476,9 @@ def test_the_movie_process_writes_the_same_mp4(tmp_path, clips, monkeypatch, tru
         outs[jobs] = tmp_path / f"j{jobs}"
         assert cli.main(["run", "estmd", str(path), "--out", str(outs[jobs]), "--model", "fixed", "--jobs", str(jobs),
                          "--chunk", "3", "--panels", "2"] + extra) == 0
-    assert started == [1]   # at --jobs 2 only
+    assert started == [1, 1]   # at --jobs 2 only: the movie's and the panels' processes
+    # The truth track built once per run, for the known frame count (not once per chunk).
+    assert tracks == ([frames.shape[0]] * 2 if truth else [])
     assert (outs[1] / "animation.mp4").read_bytes() == (outs[2] / "animation.mp4").read_bytes()
     assert sorted(os.listdir(outs[1])) == sorted(os.listdir(outs[2]))
     for name in os.listdir(outs[1]):
@@ -473,9 +507,15 @@ def test_a_failed_movie_process_falls_back_to_drawing_here(tmp_path, clips, monk
     for jobs in (1, 2):
         outs[jobs] = tmp_path / f"j{jobs}"
         assert cli.main(["run", "estmd", str(path), "--out", str(outs[jobs]), "--model", "fixed", "--jobs", str(jobs),
-                         "--chunk", "3", "--panels", "0"]) == 0
-    assert "the drawing process failed (a failure for the test); drawing it here" in capsys.readouterr().err
-    assert (outs[1] / "animation.mp4").read_bytes() == (outs[2] / "animation.mp4").read_bytes()
+                         "--chunk", "3", "--panels", "2"]) == 0
+    err = capsys.readouterr().err
+    assert "animation: the drawing process failed (a failure for the test); drawing it here" in err
+    assert "panels: the drawing process failed (a failure for the test); drawing them here" in err
+    assert sorted(os.listdir(outs[1])) == sorted(os.listdir(outs[2]))
+    for name in os.listdir(outs[1]):
+        if name.endswith((".png", ".mp4")):
+            assert (outs[1] / name).read_bytes() == (outs[2] / name).read_bytes(), name
+    assert _movie_workers() == []
 
 
 def test_an_interrupted_run_stops_the_movie_process(tmp_path, clips, monkeypatch):
@@ -483,7 +523,7 @@ def test_an_interrupted_run_stops_the_movie_process(tmp_path, clips, monkeypatch
     path, _ = clips["estmd"]
     interrupt_the_model(monkeypatch, [], at_chunk=4)
     argv = ["run", "estmd", str(path), "--out", str(tmp_path / "out"), "--model", "fixed", "--jobs", "2",
-            "--chunk", "2", "--panels", "0"]
+            "--chunk", "2", "--panels", "3"]   # the movie's and the panels' processes
     assert cli.main(argv) == 130
     assert os.listdir(tmp_path) == []
     assert _movie_workers() == []

@@ -34,8 +34,9 @@ models' kernels run their row bands on ``N`` threads, the saving of a chunk runs
 beside the model's next chunk (the kernels' parallel regions release the GIL), and the deflate
 in ``N`` threads (zlib releases it too); the clip is read a chunk ahead in a thread (the decoder
 and the grey kernel leave the GIL); the ESTMD animation is drawn and encoded in a process of its
-own as the chunks come (:mod:`emdfx.movie_worker`; its drawing holds the GIL), the panels
-meanwhile in the main thread; the pixelEMD animation's frames are drawn in ``N`` threads after
+own as the chunks come, and the ESTMD panels of the frames chosen from the frame count known up
+front in another (:mod:`emdfx.movie_worker`; the drawing holds the GIL; a panel whose frame the
+count got wrong is drawn after the pass); the pixelEMD animation's frames are drawn in ``N`` threads after
 the pass and the panels beside it. At most two chunks are in flight (one in the model, one being
 saved), and the results are the same bytes for every ``N``. The pictures need the clip-wide
 maximum of the outputs (the pixelEMD's colour scales; the ESTMD's movie needs none), known only
@@ -635,7 +636,8 @@ class _Ahead:
 
 
 #: ``--jobs > 1``: the ESTMD animation drawn and encoded in a process of its own during the model's
-#: pass (:mod:`emdfx.movie_worker`); False draws it after the pass in threads of this process.
+#: pass, and the ESTMD panels in another (:mod:`emdfx.movie_worker`); False draws them after the
+#: pass in this process.
 MOVIE_PROCESS = True
 
 #: Seconds :meth:`_Ahead.close` waits for its thread.
@@ -748,6 +750,17 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
     # The ESTMD's output peak is always kept; the pixelEMD's (of d) to be scored against a truth.
     peaked = pipeline == pipelines.ESTMD.name or truth is not None
 
+    track = []
+
+    def truth_rows(t0, n):
+        """Rows ``t0 .. t0 + n - 1`` of the truth track during the pass. A callable truth is
+        built once, for the frame count known up front (again, twice as long, only when the
+        container's count was short): a track's rows do not depend on the clip's length."""
+        if not track or (callable(truth) and track[0].shape[0] < t0 + n):
+            length = max(t0 + n, known or 0, 2 * track[0].shape[0] if track else 0)
+            track[:] = [np.asarray(truth(length) if callable(truth) else truth, dtype=np.float64)]
+        return track[0][t0:t0 + n]
+
     def shown(name):
         """The array of ``npz`` the pictures read the displayed output ``name`` from: the saved
         one, or a float32 copy ``.name`` kept for the pictures alone."""
@@ -787,24 +800,36 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 npz.append("peak", peak)
             t0 = counted["frames"]
             counted["frames"] += n
-            if movie is not None:
-                rows = None
-                if truth is not None:   # a truth track's rows do not depend on the clip's length
-                    rows = np.asarray(truth(t0 + n) if callable(truth) else truth, dtype=np.float64)[t0:t0 + n]
-                movie.add(frames[:n], npz.raw_file(shown("output")), peak, rows)
+            if drawing:   # the drawing processes read the chunk's frames and outputs from the raw files
+                drawing["frames"].write(np.ascontiguousarray(frames[:n], np.uint8).data)
+                drawing["frames"].flush()
+                npz.raw_file(shown("output")).flush()
+                rows = None if truth is None else truth_rows(t0, n)
+                for worker in (movie, panel_worker):
+                    if worker is not None:
+                        worker.add(n, peak, rows)
 
+    title = f"{'pixelEMD' if pipeline == pipelines.PIXEL_EMD.name else 'ESTMD'} ({model_run.model} model)"
     with atomic_dir(out) as stage:
         npz = NpzStream(os.path.join(stage, ".parts"), threads=deflate_threads)
-        movie = None
-        if MOVIE_PROCESS and overlap and animate and pipeline == pipelines.ESTMD.name \
+        movie = panel_worker = None
+        drawing = {}
+        if MOVIE_PROCESS and overlap and (animate or wanted) and pipeline == pipelines.ESTMD.name \
                 and not getattr(model_run, "whole_clip", False):
             # --jobs > 1: the ESTMD movie drawn and encoded in a process of its own as the chunks
-            # come (its drawing is GIL-bound; emdfx.movie_worker), the same frames and bytes.
+            # come, and the panels chosen up front in another (both GIL-bound; emdfx.movie_worker),
+            # the same frames and bytes.
             from ..movie_worker import MovieProcess
 
-            movie = MovieProcess(os.path.join(stage, "animation.mp4"), fps, (H, W), (H // k, W // k),
-                                 np.dtype(dtype) if "output" in save else np.float32, k, peaked, truth is not None,
-                                 os.path.join(npz.folder, "movie_frames.raw"), npz.raw_path(shown("output")))
+            frames_path = os.path.join(npz.folder, "movie_frames.raw")
+            drawing["frames"] = open(frames_path, "wb")
+            common = ((H, W), (H // k, W // k), np.dtype(dtype) if "output" in save else np.float32, k, peaked,
+                      truth is not None, frames_path, npz.raw_path(shown("output")))
+            if animate:
+                movie = MovieProcess(os.path.join(stage, "animation.mp4"), fps, *common)
+            if wanted:
+                panel_worker = MovieProcess(None, fps, *common, title=title,
+                                            panels=[(t, os.path.join(stage, _panel_name(t))) for t in sorted(wanted)])
         try:
             bar = Progress(f"{pipeline} ({model_run.model})", reader.n_frames, enabled=progress)
             t_in = 0
@@ -848,7 +873,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             peaks = npz.read("peak") if peaked else None
             maxima = {name: summary.maximum(name) for name in display if name in summary.peak}
             if callable(truth):
-                truth = truth(T)
+                truth = truth_rows(0, T)
             preset = getattr(model_run.params, "preset", "streaming")
             if truth is not None:
                 truth = np.asarray(truth, dtype=np.float64)
@@ -862,27 +887,36 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             stop_panels = threading.Event()
 
             def draw_panels():
+                nonlocal panel_worker
+                drawn = {}
+                if panel_worker is not None:   # drawn during the pass: the frames chosen up front
+                    done = panel_worker.finish()   # (interrupted here: aborted at the end of stream_run)
+                    worker, panel_worker = panel_worker, None
+                    if done:
+                        drawn = dict(worker.panels)
+                    else:
+                        note(f"panels: the drawing process failed ({worker.error}); drawing them here")
+                    for t in set(drawn) - set(chosen):   # the container's frame count was wrong
+                        os.remove(os.path.join(stage, _panel_name(t)))
                 for i, t in enumerate(chosen, 1):
                     if stop_panels.is_set():
                         return
-                    draw_panel(i, t)
+                    if t in drawn:
+                        written["panels"].append(_panel_name(t))
+                        note(f"panel {i}/{len(chosen)}: {_panel_name(t)} ({drawn[t]:.1f} s, during the pass)")
+                    else:
+                        draw_panel(i, t)
 
             def draw_panel(i, t):
-                name = f"panel_{t:04d}.png"
+                name = _panel_name(t)
                 t_panel = time.perf_counter()
-                title = f"{'pixelEMD' if pipeline == pipelines.PIXEL_EMD.name else 'ESTMD'} ({model_run.model} model)"
                 if pipeline == pipelines.PIXEL_EMD.name:
                     pictures.pixel_emd_panel(os.path.join(stage, name), captured[t], view("c", t, t + 1)[0],
                                              view("d", t, t + 1)[0], view("dh", t, t + 1)[0], view("dv", t, t + 1)[0],
                                              t=t, preset=preset, title=title)   # c, d on the frame's robust scale
                 else:
-                    pk = None if np.isnan(peaks[t, 0]) else np.asarray(peaks[t])
-                    tr = None if truth is None or not np.all(np.isfinite(truth[t])) else truth[t]
-                    # On the frame's own log scale: the output is sparse and its peak varies by
-                    # orders of magnitude between frames, so a clip-wide scale often shows nothing.
-                    pictures.estmd_panel(os.path.join(stage, name), captured[t], view("output", t, t + 1)[0],
-                                         t=t, peak=pk, truth=tr, track=None if truth is None else truth[:t + 1],
-                                         scale=k, title=title)
+                    pictures.estmd_run_panel(os.path.join(stage, name), captured[t], view("output", t, t + 1)[0], t,
+                                             peaks, truth, scale=k, title=title)
                 written["panels"].append(name)
                 note(f"panel {i}/{len(chosen)}: {name} ({time.perf_counter() - t_panel:.1f} s)")
 
@@ -943,8 +977,11 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             note(f"wrote result.npz ({os.path.getsize(os.path.join(stage, 'result.npz')) / 2 ** 20:.1f} MiB, "
                  f"{time.perf_counter() - t_npz:.1f} s)")
         finally:
-            if movie is not None:   # failed or interrupted before the movie was finished
-                movie.abort()
+            for worker in (movie, panel_worker):
+                if worker is not None:   # failed or interrupted before its drawing was finished
+                    worker.abort()
+            if drawing:
+                drawing["frames"].close()
             npz.close()
     final = os.path.abspath(out)
     paths = {
@@ -954,6 +991,10 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
         "summary": os.path.join(final, "summary.txt"),
     }
     return paths, lines, T
+
+
+def _panel_name(t):
+    return f"panel_{t:04d}.png"
 
 
 class _Computed:
