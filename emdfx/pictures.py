@@ -120,8 +120,18 @@ def _lut(name):
 def jet(values, vmin=0.0, vmax=1.0, cmap="jet"):
     """Map values to uint8 RGB with matplotlib's 256-entry colormap (clipped to [vmin, vmax])."""
     span = (vmax - vmin) or 1.0
-    idx = np.clip((np.asarray(values, dtype=np.float64) - vmin) / span, 0.0, 1.0)
-    return _lut(cmap)[np.rint(idx * 255.0).astype(np.intp)]
+    values = np.asarray(values, dtype=np.float64)
+    lut = _lut(cmap)
+    if not span > 0:
+        return lut[np.rint(np.clip((values - vmin) / span, 0.0, 1.0) * 255.0).astype(np.intp)]
+    # Values at or below vmin are the map's first colour; only the others are looked up (the
+    # pixelEMD's c and d are above zero at 2 % of a real clip's pixels).
+    out = np.empty(values.shape + (3,), np.uint8)
+    out[...] = lut[0]
+    at = np.flatnonzero(~(values <= vmin).reshape(-1))
+    idx = np.clip((values.reshape(-1)[at] - vmin) / span, 0.0, 1.0)
+    out.reshape(-1, 3)[at] = lut[np.rint(idx * 255.0).astype(np.intp)]
+    return out
 
 
 def log_scale(values, vmax=None, decades=DECADES):
@@ -210,12 +220,16 @@ def flow_colours(u, v, max_mag=None):
     zero, full colour at ``max_mag``), and 0.75 of the full colour beyond it. ``max_mag``
     defaults to :func:`flow_scale`. Returns uint8 RGB of shape ``u.shape + (3,)``.
     """
-    u = np.asarray(u, np.float64)
-    v = np.asarray(v, np.float64)
+    u, v = np.broadcast_arrays(np.asarray(u, np.float64), np.asarray(v, np.float64))
     if max_mag is None:
         max_mag = flow_scale(u, v)
     max_mag = float(max_mag) if max_mag and max_mag > 0 else 1.0
-    u, v = u / max_mag, v / max_mag
+    # Only the moving pixels are coloured (a real clip's flow tile moves at 5-10 % of them: the
+    # whole frame took 23 of the pixelEMD movie's 40 ms a frame); at the others the rule below
+    # gives white whatever the signs of the zeros (radius 0: 1 - 0 x (1 - colour) = 1).
+    out = np.full(u.shape + (3,), 255, np.uint8)
+    moving = np.flatnonzero(((u != 0) | (v != 0)).reshape(-1))
+    u, v = u.reshape(-1)[moving] / max_mag, v.reshape(-1)[moving] / max_mag
     wheel = flow_wheel()
     n = wheel.shape[0]
     rad = np.hypot(u, v)
@@ -227,7 +241,8 @@ def flow_colours(u, v, max_mag=None):
     col = (1.0 - f) * wheel[k0] + f * wheel[k1]
     inside = (rad <= 1.0)[..., None]
     col = np.where(inside, 1.0 - np.minimum(rad, 1.0)[..., None] * (1.0 - col), col * 0.75)
-    return np.floor(255.0 * col).astype(np.uint8)
+    out.reshape(-1, 3)[moving] = np.floor(255.0 * col).astype(np.uint8)
+    return out
 
 
 def flow_box(shape):

@@ -279,6 +279,45 @@ def test_log_colours_are_the_log_scales_colours_to_the_bit(dtype):
         np.testing.assert_array_equal(got, want)
 
 
+def _whole_frame_flow_colours(u, v, max_mag):
+    """flow_colours's rule on every pixel (the code before it coloured the moving ones only)."""
+    u, v = np.asarray(u, np.float64) / max_mag, np.asarray(v, np.float64) / max_mag
+    wheel = pictures.flow_wheel()
+    n = wheel.shape[0]
+    rad = np.hypot(u, v)
+    fk = (np.arctan2(-v, -u) / np.pi + 1.0) / 2.0 * (n - 1)
+    k0 = np.floor(fk).astype(np.intp)
+    k1 = np.where(k0 + 1 == n, 0, k0 + 1)
+    f = (fk - k0)[..., None]
+    col = (1.0 - f) * wheel[k0] + f * wheel[k1]
+    col = np.where((rad <= 1.0)[..., None], 1.0 - np.minimum(rad, 1.0)[..., None] * (1.0 - col), col * 0.75)
+    return np.floor(255.0 * col).astype(np.uint8)
+
+
+def test_sparse_flow_colours_and_jet_are_the_whole_frame_rule_to_the_bit():
+    # The pixelEMD movie's flow, c and d tiles, coloured at the moving / nonzero pixels only,
+    # against the rule on every pixel: sparse motion of both signs, signed zeros, motion beyond
+    # the scale, all-zero frames.
+    rng = np.random.default_rng(5)
+    for t in range(12):
+        shape = (27, 38)
+        u = np.where(rng.random(shape) < 0.1, rng.normal(0, 2, shape), 0.0)
+        v = np.where(rng.random(shape) < 0.1, rng.normal(0, 2, shape), 0.0)
+        if t % 3 == 1:
+            u[::2] = -0.0
+            v[:, ::3] *= -1.0
+        if t == 5:
+            u[:], v[:] = 0.0, -0.0
+        m = 1.5 if t % 2 else pictures.flow_scale(u, v)
+        np.testing.assert_array_equal(pictures.flow_colours(u, v, m if t % 2 else None),
+                                      _whole_frame_flow_colours(u, v, m))
+        c = np.where(rng.random(shape) < 0.03, rng.uniform(-0.5, 3.0, shape), 0.0)
+        for lo, hi in ((0.0, 2.0), (0.0, 0.0), (-1.0, 1.0), (1.0, 0.5)):
+            span = (hi - lo) or 1.0
+            want = pictures._lut("jet")[np.rint(np.clip((c - lo) / span, 0.0, 1.0) * 255.0).astype(np.intp)]
+            np.testing.assert_array_equal(pictures.jet(c, lo, hi), want)
+
+
 def test_log_scale():
     s, below = pictures.log_scale(np.array([1e-9, 1e-10, 1e-12, 1e-13, 0.0]))
     np.testing.assert_allclose(s, [1.0, 2 / 3, 0.0, 0.0, 0.0], atol=1e-12)
