@@ -1,5 +1,5 @@
-"""The ESTMD animation and panels drawn in processes of their own, during the model's pass
-(``emdfx run estmd --jobs N > 1``).
+"""The ESTMD animation and the panels drawn in processes of their own, during the model's pass
+(``emdfx run --jobs N > 1``).
 
 The ESTMD movie's drawing is many small numpy calls, and the panels are matplotlib figures
 (0.6 s each), all held by the GIL: threads beside the model gain nothing from them
@@ -11,12 +11,13 @@ overlap the model's first chunks) and is told of each chunk as it is saved. A mo
 every frame with :func:`emdfx.pictures.estmd_movie_chunks` and pipes it to its own libx264 encoder
 (:func:`emdfx.pictures.write_mp4`): the same frames, in the same order, into the same encoder
 command as ``--jobs 1`` draws after the pass, so the same MP4 bytes. A panel worker draws the
-panels it is given with :func:`emdfx.pictures.estmd_run_panel` as their frames come, the same
-call as the run's, so the same PNG bytes.
+panels it is given (the ESTMD's or the pixelEMD's: each on its frame's own scale) with
+:func:`emdfx.pictures.run_panel` as their frames come, the same call as the run's, so the same
+PNG bytes.
 
 The protocol on the worker's stdin: one JSON line (``movie``: the MP4's path and ``fps``, or
-``panels``: ``[[t, path], ...]`` and ``title``; frame and output shape, output dtype,
-subsampling, whether peaks and a truth come, the two raw files), then per chunk a JSON line
+``panels``: ``[[t, path], ...]``, ``title`` and ``preset``; frame and output shape, the
+displayed outputs' raw files and dtypes, subsampling, whether peaks and a truth come, the two raw files), then per chunk a JSON line
 ``{"n": n, "bytes": b}`` followed by ``b`` bytes of the chunk's peaks and truth rows (float64),
 and ``{"end": true}``; the frames and the outputs the worker reads from the raw files the run
 writes (:func:`read_raw`), as far as the messages said (the run never waits for the drawing).
@@ -48,24 +49,27 @@ class MovieProcess:
     fps : float
     frame_shape, output_shape : tuple of int
         ``(H, W)`` of a clip frame and ``(h, w)`` of an output frame.
-    output_dtype : numpy dtype
-        Of the output's raw file.
+    outputs : dict of str -> (str, numpy dtype)
+        The displayed outputs (the ESTMD's ``output``; the pixelEMD's ``c, d, dh, dv``): the raw
+        file each is appended to by the run, and its dtype.
     scale : int
         The receptor subsampling.
     peaks, truth : bool
         Whether :meth:`add` sends peaks and truth rows.
-    frames_path, output_path : str
-        The raw files of the clip's frames and of the output, written by the run, read here as
-        far as :meth:`add` has said; so the run never waits for the drawing (the worker reads
+    frames_path : str
+        The raw file of the clip's frames, written by the run. It and the outputs' are read here
+        as far as :meth:`add` has said; so the run never waits for the drawing (the worker reads
         its messages in a thread of its own, and they are a few bytes a frame).
     panels : sequence of (int, str), optional
         The panels to draw: frame index and PNG path.
     title : str, optional
         The panels' title.
+    preset : str
+        The pixelEMD's preset (its panels' direction words).
     """
 
-    def __init__(self, movie, fps, frame_shape, output_shape, output_dtype, scale, peaks, truth,
-                 frames_path, output_path, panels=(), title=None):
+    def __init__(self, movie, fps, frame_shape, output_shape, outputs, scale, peaks, truth, frames_path,
+                 panels=(), title=None, preset="streaming"):
         import emdfx
 
         env = dict(os.environ)
@@ -82,10 +86,11 @@ class MovieProcess:
         self.panels = []
         self._send_line({"movie": None if movie is None else os.path.abspath(movie), "fps": float(fps),
                          "panels": [[int(t), os.path.abspath(path)] for t, path in panels], "title": title,
-                         "frame_shape": list(frame_shape), "output_shape": list(output_shape),
-                         "dtype": np.dtype(output_dtype).str, "scale": int(scale), "peaks": self._peaks,
-                         "truth": self._truth, "frames_path": os.path.abspath(frames_path),
-                         "output_path": os.path.abspath(output_path)})
+                         "preset": preset, "frame_shape": list(frame_shape), "output_shape": list(output_shape),
+                         "outputs": {name: [os.path.abspath(path), np.dtype(dt).str]
+                                     for name, (path, dt) in outputs.items()},
+                         "scale": int(scale), "peaks": self._peaks, "truth": self._truth,
+                         "frames_path": os.path.abspath(frames_path)})
 
     def _send_line(self, obj, data=b""):
         if self.error is not None:
@@ -221,15 +226,15 @@ def _chunks(stream, head):
 
 
 def _frames(head, t, n):
-    """Clip frames ``t .. t + n - 1`` and their outputs, from the run's raw files."""
+    """Clip frames ``t .. t + n - 1`` and their outputs (name -> frames), from the run's raw files."""
     return (read_raw(head["frames_path"], np.uint8, head["frame_shape"], t, n),
-            read_raw(head["output_path"], head["dtype"], head["output_shape"], t, n))
+            {name: read_raw(path, dt, head["output_shape"], t, n) for name, (path, dt) in head["outputs"].items()})
 
 
 def _movie(head, chunks):
     for t, n, peaks, truth in chunks:
-        frames, output = _frames(head, t, n)
-        yield frames, output, peaks, truth
+        frames, outputs = _frames(head, t, n)
+        yield frames, outputs["output"], peaks, truth
 
 
 def _panels(head, chunks):
@@ -247,10 +252,10 @@ def _panels(head, chunks):
                 rows[name].append(part)
         for t in sorted(set(wanted) & set(range(t0, t0 + n))):
             start = time.perf_counter()
-            frame, output = _frames(head, t, 1)
-            track = np.concatenate(rows["truth"]) if rows["truth"] else None
-            pictures.estmd_run_panel(wanted[t], frame[0], output[0], t, np.concatenate(rows["peaks"]), track,
-                                     scale=head["scale"], title=head["title"])
+            frame, outputs = _frames(head, t, 1)
+            peaks_so_far, track = (np.concatenate(rows[name]) if rows[name] else None for name in ("peaks", "truth"))
+            pictures.run_panel(wanted[t], frame[0], {name: a[0] for name, a in outputs.items()}, t, peaks=peaks_so_far,
+                               truth=track, scale=head["scale"], title=head["title"], preset=head["preset"])
             drawn.append([t, time.perf_counter() - start])
     return drawn
 

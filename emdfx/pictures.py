@@ -43,7 +43,7 @@ from emdfx_base.errors import ParameterError
 
 __all__ = [
     "select_frames", "parse_panel_frames", "jet", "log_scale", "log_colours", "robust_max", "ROBUST_PERCENTILE", "flow_box", "local_mean", "flow_wheel", "flow_colours", "flow_scale",
-    "estmd_figure", "estmd_panel", "estmd_run_panel", "pixel_emd_figure", "pixel_emd_panel", "save_figure",
+    "estmd_figure", "estmd_panel", "estmd_run_panel", "run_panel", "pixel_emd_figure", "pixel_emd_panel", "save_figure",
     "pixel_emd_movie", "estmd_movie", "estmd_movie_chunks", "animation", "write_mp4", "PANEL_DPI", "PANEL_WIDTH", "DECADES",
     "PEAK_COLOUR", "TRUTH_COLOUR", "OUTPUT_CMAP", "OUTPUT_UNITS", "MAX_SIDE", "CAPTION_ROWS",
 ]
@@ -522,6 +522,22 @@ def estmd_run_panel(path, frame, output, t, peaks, truth=None, *, scale=1, title
     # magnitude between frames, so a clip-wide scale often shows nothing.
     return estmd_panel(path, frame, output, t=t, peak=pk, truth=tr, track=None if truth is None else truth[:t + 1],
                        scale=scale, title=title)
+
+
+def run_panel(path, frame, outputs, t, *, peaks=None, truth=None, scale=1, title=None, preset="streaming"):
+    """Write the panel of frame ``t`` of a run at ``path``: :func:`estmd_run_panel` when
+    ``outputs`` holds the ESTMD's ``output``, else :func:`pixel_emd_panel` of its ``c, d, dh, dv``
+    (on the frame's robust scale); returns ``path``.
+
+    ``outputs`` maps each name to the output frame ``t``; ``peaks, truth, scale`` as
+    :func:`estmd_run_panel` (the ESTMD's), ``preset`` the pixelEMD's. ``emdfx run`` and its
+    drawing process (:mod:`emdfx.movie_worker`) draw every panel with this, so the same PNG bytes
+    wherever it is drawn.
+    """
+    if "output" in outputs:
+        return estmd_run_panel(path, frame, outputs["output"], t, peaks, truth, scale=scale, title=title)
+    return pixel_emd_panel(path, frame, outputs["c"], outputs["d"], outputs["dh"], outputs["dv"], t=t, preset=preset,
+                           title=title)
 
 
 def _direction_words(u, v):

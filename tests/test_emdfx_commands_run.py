@@ -312,16 +312,18 @@ def test_any_jobs_gives_the_same_result_and_summary(tmp_path, clips, pipeline, m
                 np.testing.assert_array_equal(data[name], ref[name], err_msg=f"--jobs {jobs}: {name}")
 
 
-@pytest.mark.parametrize("pipeline", ["estmd", "pixel-emd"])
-def test_any_jobs_gives_the_same_pictures(tmp_path, clips, pipeline):
-    # --jobs 2 reads the clip ahead in a thread, draws the animation's frames in a thread and the
-    # panels in another beside the animation: the same panel PNGs, the same files and arrays.
+@pytest.mark.parametrize("pipeline,chunk", [("estmd", 4), ("pixel-emd", 4), ("pixel-emd", 1)])
+def test_any_jobs_gives_the_same_pictures(tmp_path, clips, pipeline, chunk):
+    # --jobs 2 reads the clip ahead in a thread, draws the panels in a process of their own during
+    # the pass (the pixelEMD's outputs a frame behind its input: with chunks of 1 its first chunk
+    # has none) and the animation's frames in threads after it (the ESTMD's in a process during
+    # it): the same panel PNGs, the same files and arrays.
     path, _ = clips[pipeline]
     outs = {}
     for jobs in (1, 2):
         outs[jobs] = tmp_path / f"j{jobs}"
         assert cli.main(["run", pipeline, str(path), "--out", str(outs[jobs]), "--model", "fixed", "--jobs", str(jobs),
-                         "--chunk", "4", "--panels", "3"]) == 0
+                         "--chunk", str(chunk), "--panels", "3"]) == 0
     names = sorted(os.listdir(outs[1]))
     assert names == sorted(os.listdir(outs[2])) and len([n for n in names if n.startswith("panel_")]) == 3
     assert "animation.mp4" in names

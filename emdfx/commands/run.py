@@ -781,10 +781,13 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
 
     def save_chunk(frames, arrays):
         """Everything a chunk's outputs go to: result.npz's parts, the summary, the checks (and,
-        at ``--jobs > 1``, the ESTMD animation's drawing process)."""
+        at ``--jobs > 1``, the drawing processes)."""
         if save_frames:
             npz.append("frames", frames, readable=False)
         n = arrays[model_run.names[0]].shape[0]
+        if drawing:   # the drawing processes read the clip's frames and the outputs from the raw files
+            drawing["frames"].write(np.ascontiguousarray(frames, np.uint8).data)   # (the outputs may lag)
+            drawing["frames"].flush()
         if n:
             for name in save:
                 a = arrays[name]
@@ -800,35 +803,37 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
                 npz.append("peak", peak)
             t0 = counted["frames"]
             counted["frames"] += n
-            if drawing:   # the drawing processes read the chunk's frames and outputs from the raw files
-                drawing["frames"].write(np.ascontiguousarray(frames[:n], np.uint8).data)
-                drawing["frames"].flush()
-                npz.raw_file(shown("output")).flush()
+            if drawing:
+                for name in display:
+                    npz.raw_file(shown(name)).flush()
                 rows = None if truth is None else truth_rows(t0, n)
                 for worker in (movie, panel_worker):
                     if worker is not None:
                         worker.add(n, peak, rows)
 
     title = f"{'pixelEMD' if pipeline == pipelines.PIXEL_EMD.name else 'ESTMD'} ({model_run.model} model)"
+    preset = getattr(model_run.params, "preset", "streaming")
     with atomic_dir(out) as stage:
         npz = NpzStream(os.path.join(stage, ".parts"), threads=deflate_threads)
         movie = panel_worker = None
         drawing = {}
-        if MOVIE_PROCESS and overlap and (animate or wanted) and pipeline == pipelines.ESTMD.name \
-                and not getattr(model_run, "whole_clip", False):
+        estmd = pipeline == pipelines.ESTMD.name
+        if MOVIE_PROCESS and overlap and ((animate and estmd) or wanted) and not getattr(model_run, "whole_clip", False):
             # --jobs > 1: the ESTMD movie drawn and encoded in a process of its own as the chunks
-            # come, and the panels chosen up front in another (both GIL-bound; emdfx.movie_worker),
-            # the same frames and bytes.
+            # come, and the panels chosen up front in another (GIL-bound drawing; emdfx.movie_worker),
+            # the same frames and bytes. (The pixelEMD movie's colour scales are the clip's maxima,
+            # known only after the pass; its panels' are each frame's own.)
             from ..movie_worker import MovieProcess
 
             frames_path = os.path.join(npz.folder, "movie_frames.raw")
             drawing["frames"] = open(frames_path, "wb")
-            common = ((H, W), (H // k, W // k), np.dtype(dtype) if "output" in save else np.float32, k, peaked,
-                      truth is not None, frames_path, npz.raw_path(shown("output")))
-            if animate:
+            outputs = {name: (npz.raw_path(shown(name)), np.dtype(dtype) if name in save else np.float32)
+                       for name in display}
+            common = ((H, W), (H // k, W // k), outputs, k, peaked, truth is not None, frames_path)
+            if animate and estmd:
                 movie = MovieProcess(os.path.join(stage, "animation.mp4"), fps, *common)
             if wanted:
-                panel_worker = MovieProcess(None, fps, *common, title=title,
+                panel_worker = MovieProcess(None, fps, *common, title=title, preset=preset,
                                             panels=[(t, os.path.join(stage, _panel_name(t))) for t in sorted(wanted)])
         try:
             bar = Progress(f"{pipeline} ({model_run.model})", reader.n_frames, enabled=progress)
@@ -874,7 +879,6 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             maxima = {name: summary.maximum(name) for name in display if name in summary.peak}
             if callable(truth):
                 truth = truth_rows(0, T)
-            preset = getattr(model_run.params, "preset", "streaming")
             if truth is not None:
                 truth = np.asarray(truth, dtype=np.float64)
             missing = set(chosen) - set(captured)
@@ -910,13 +914,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             def draw_panel(i, t):
                 name = _panel_name(t)
                 t_panel = time.perf_counter()
-                if pipeline == pipelines.PIXEL_EMD.name:
-                    pictures.pixel_emd_panel(os.path.join(stage, name), captured[t], view("c", t, t + 1)[0],
-                                             view("d", t, t + 1)[0], view("dh", t, t + 1)[0], view("dv", t, t + 1)[0],
-                                             t=t, preset=preset, title=title)   # c, d on the frame's robust scale
-                else:
-                    pictures.estmd_run_panel(os.path.join(stage, name), captured[t], view("output", t, t + 1)[0], t,
-                                             peaks, truth, scale=k, title=title)
+                pictures.run_panel(os.path.join(stage, name), captured[t], {n: view(n, t, t + 1)[0] for n in display}, t,
+                                   peaks=peaks, truth=truth, scale=k, title=title, preset=preset)
                 written["panels"].append(name)
                 note(f"panel {i}/{len(chosen)}: {name} ({time.perf_counter() - t_panel:.1f} s)")
 
