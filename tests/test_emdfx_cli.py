@@ -301,12 +301,15 @@ NOT_IMPORTED_BY_RUN = ("amaranth", "hdl", "fpga", "studies", "dask", "distribute
 @pytest.mark.parametrize("argv, pictured", [
     (["estmd", "--model", "fixed", "--no-animation", "--panels", "0"], False),
     (["pixel-emd", "--model", "fixed", "--no-animation", "--panels", "0"], False),
-    (["estmd", "--model", "fixed"], True),
-    (["pixel-emd"], True),
+    (["estmd", "--model", "fixed", "--jobs", "1"], True),
+    (["pixel-emd", "--jobs", "1"], True),
+    # --jobs 2: the ESTMD movie and panels are drawn in processes of their own (emdfx.movie_worker)
+    (["estmd", "--model", "fixed", "--jobs", "2"], False),
 ])
 def test_run_imports_only_what_it_needs(tmp_path, target_clip, argv, pictured):
     """A fresh process: ``emdfx run`` builds only its own parser, so the other commands' modules
-    (and Amaranth, the studies, Dask behind them) are never loaded; matplotlib only for pictures."""
+    (and Amaranth, the studies, Dask behind them) are never loaded; matplotlib only for pictures
+    drawn in the process itself."""
     path, _ = target_clip
     code = ("import json, sys\n"
             "from emdfx import cli\n"

@@ -639,6 +639,9 @@ class _Ahead:
 #: pass, and the ESTMD panels in another (:mod:`emdfx.movie_worker`); False draws them after the
 #: pass in this process.
 MOVIE_PROCESS = True
+#: With :data:`MOVIE_PROCESS`: the panels drawn during the pass in a process of their own; False
+#: draws them after the pass in this process.
+PANEL_PROCESS = True
 
 #: Seconds :meth:`_Ahead.close` waits for its thread.
 CLOSE_TIMEOUT = 10.0
@@ -818,7 +821,8 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
         movie = panel_worker = None
         drawing = {}
         estmd = pipeline == pipelines.ESTMD.name
-        if MOVIE_PROCESS and overlap and ((animate and estmd) or wanted) and not getattr(model_run, "whole_clip", False):
+        if MOVIE_PROCESS and overlap and ((animate and estmd) or (wanted and PANEL_PROCESS)) \
+                and not getattr(model_run, "whole_clip", False):
             # --jobs > 1: the ESTMD movie drawn and encoded in a process of its own as the chunks
             # come, and the panels chosen up front in another (GIL-bound drawing; emdfx.movie_worker),
             # the same frames and bytes. (The pixelEMD movie's colour scales are the clip's maxima,
@@ -832,7 +836,7 @@ def stream_run(out, pipeline, reader, model_run, *, save=None, save_frames=False
             common = ((H, W), (H // k, W // k), outputs, k, peaked, truth is not None, frames_path)
             if animate and estmd:
                 movie = MovieProcess(os.path.join(stage, "animation.mp4"), fps, *common)
-            if wanted:
+            if wanted and PANEL_PROCESS:
                 panel_worker = MovieProcess(None, fps, *common, title=title, preset=preset,
                                             panels=[(t, os.path.join(stage, _panel_name(t))) for t in sorted(wanted)])
         try:
