@@ -42,9 +42,9 @@ from emdfx_base.atomic import atomic_path
 from emdfx_base.errors import ParameterError
 
 __all__ = [
-    "select_frames", "parse_panel_frames", "jet", "log_scale", "robust_max", "ROBUST_PERCENTILE", "flow_box", "local_mean", "flow_wheel", "flow_colours", "flow_scale",
-    "estmd_figure", "estmd_panel", "pixel_emd_figure", "pixel_emd_panel", "save_figure",
-    "pixel_emd_movie", "estmd_movie", "animation", "PANEL_DPI", "PANEL_WIDTH", "DECADES",
+    "select_frames", "parse_panel_frames", "jet", "log_scale", "log_colours", "robust_max", "ROBUST_PERCENTILE", "flow_box", "local_mean", "flow_wheel", "flow_colours", "flow_scale",
+    "estmd_figure", "estmd_panel", "estmd_run_panel", "run_panel", "pixel_emd_figure", "pixel_emd_panel", "save_figure",
+    "pixel_emd_movie", "estmd_movie", "estmd_movie_chunks", "animation", "write_mp4", "PANEL_DPI", "PANEL_WIDTH", "DECADES",
     "PEAK_COLOUR", "TRUTH_COLOUR", "OUTPUT_CMAP", "OUTPUT_UNITS", "MAX_SIDE", "CAPTION_ROWS",
 ]
 
@@ -120,8 +120,18 @@ def _lut(name):
 def jet(values, vmin=0.0, vmax=1.0, cmap="jet"):
     """Map values to uint8 RGB with matplotlib's 256-entry colormap (clipped to [vmin, vmax])."""
     span = (vmax - vmin) or 1.0
-    idx = np.clip((np.asarray(values, dtype=np.float64) - vmin) / span, 0.0, 1.0)
-    return _lut(cmap)[np.rint(idx * 255.0).astype(np.intp)]
+    values = np.asarray(values, dtype=np.float64)
+    lut = _lut(cmap)
+    if not span > 0:
+        return lut[np.rint(np.clip((values - vmin) / span, 0.0, 1.0) * 255.0).astype(np.intp)]
+    # Values at or below vmin are the map's first colour; only the others are looked up (the
+    # pixelEMD's c and d are above zero at 2 % of a real clip's pixels).
+    out = np.empty(values.shape + (3,), np.uint8)
+    out[...] = lut[0]
+    at = np.flatnonzero(~(values <= vmin).reshape(-1))
+    idx = np.clip((values.reshape(-1)[at] - vmin) / span, 0.0, 1.0)
+    out.reshape(-1, 3)[at] = lut[np.rint(idx * 255.0).astype(np.intp)]
+    return out
 
 
 def log_scale(values, vmax=None, decades=DECADES):
@@ -136,6 +146,29 @@ def log_scale(values, vmax=None, decades=DECADES):
         s = (np.log10(np.maximum(v, 0.0) / top) + decades) / decades
     below = ~(s > 0)
     return np.clip(np.nan_to_num(s, nan=0.0, neginf=0.0), 0.0, 1.0), below
+
+
+def log_colours(values, lut, decades=DECADES):
+    """``lut[rint(255 s)]`` of ``s, below = log_scale(values, decades=decades)``, black where
+    ``below``: the movie's ESTMD tile, ``(..., 3)`` uint8.
+
+    Computed at the positive values only (the rest are black whatever the scale): an ESTMD output
+    is mostly zeros (98.7 % of the real 480x270 clip's), and on the whole frame the colour
+    look-up and the blackening of the zeros were 5 of the movie's 6.3 ms a frame. Each value's
+    scale is the same expression of the same two numbers as :func:`log_scale`'s, so the same
+    colours (``tests/test_emdfx_pictures.py`` checks them against :func:`log_scale`'s rule).
+    """
+    v = np.asarray(values, dtype=np.float64)
+    rgb = np.zeros(v.shape + (3,), np.uint8)
+    top = float(v.max()) if v.size else 0.0
+    if not top > 0:
+        return rgb
+    flat = v.reshape(-1)
+    at = np.flatnonzero(flat > 0)
+    s = (np.log10(flat[at] / top) + decades) / decades
+    lit = s > 0
+    rgb.reshape(-1, 3)[at[lit]] = lut[np.rint(np.minimum(s[lit], 1.0) * 255.0).astype(np.intp)]
+    return rgb
 
 
 # --- the optic-flow colour wheel ---------------------------------------------------------------
@@ -187,12 +220,16 @@ def flow_colours(u, v, max_mag=None):
     zero, full colour at ``max_mag``), and 0.75 of the full colour beyond it. ``max_mag``
     defaults to :func:`flow_scale`. Returns uint8 RGB of shape ``u.shape + (3,)``.
     """
-    u = np.asarray(u, np.float64)
-    v = np.asarray(v, np.float64)
+    u, v = np.broadcast_arrays(np.asarray(u, np.float64), np.asarray(v, np.float64))
     if max_mag is None:
         max_mag = flow_scale(u, v)
     max_mag = float(max_mag) if max_mag and max_mag > 0 else 1.0
-    u, v = u / max_mag, v / max_mag
+    # Only the moving pixels are coloured (a real clip's flow tile moves at 5-10 % of them: the
+    # whole frame took 23 of the pixelEMD movie's 40 ms a frame); at the others the rule below
+    # gives white whatever the signs of the zeros (radius 0: 1 - 0 x (1 - colour) = 1).
+    out = np.full(u.shape + (3,), 255, np.uint8)
+    moving = np.flatnonzero(((u != 0) | (v != 0)).reshape(-1))
+    u, v = u.reshape(-1)[moving] / max_mag, v.reshape(-1)[moving] / max_mag
     wheel = flow_wheel()
     n = wheel.shape[0]
     rad = np.hypot(u, v)
@@ -204,7 +241,8 @@ def flow_colours(u, v, max_mag=None):
     col = (1.0 - f) * wheel[k0] + f * wheel[k1]
     inside = (rad <= 1.0)[..., None]
     col = np.where(inside, 1.0 - np.minimum(rad, 1.0)[..., None] * (1.0 - col), col * 0.75)
-    return np.floor(255.0 * col).astype(np.uint8)
+    out.reshape(-1, 3)[moving] = np.floor(255.0 * col).astype(np.uint8)
+    return out
 
 
 def flow_box(shape):
@@ -457,6 +495,49 @@ def estmd_panel(path, frame, output, *, t=None, peak=None, truth=None, track=Non
     with MATPLOTLIB_LOCK:
         fig, _ = estmd_figure(frame, output, t=t, peak=peak, truth=truth, track=track, scale=scale, title=title)
         return save_figure(fig, path)
+
+
+def estmd_run_panel(path, frame, output, t, peaks, truth=None, *, scale=1, title=None):
+    """Write the :func:`estmd_panel` of frame ``t`` of a run at ``path``; returns ``path``.
+
+    Parameters
+    ----------
+    path : str
+    frame, output : ndarray
+        Clip frame ``t`` (``(H, W)`` uint8) and its output frame.
+    t : int
+        The frame's index in the run.
+    peaks, truth : ndarray (T, 2) or None
+        The run's output peaks and truth track so far (at least ``t + 1`` rows): a NaN peak is no
+        peak, a non-finite truth row no target; the track drawn is the truth up to ``t``.
+    scale, title
+        As :func:`estmd_panel`.
+
+    ``emdfx run`` and its drawing process (:mod:`emdfx.movie_worker`) both draw a panel with
+    this, so the same PNG bytes wherever it is drawn.
+    """
+    pk = None if np.isnan(peaks[t, 0]) else np.asarray(peaks[t])
+    tr = None if truth is None or not np.all(np.isfinite(truth[t])) else truth[t]
+    # On the frame's own log scale: the output is sparse and its peak varies by orders of
+    # magnitude between frames, so a clip-wide scale often shows nothing.
+    return estmd_panel(path, frame, output, t=t, peak=pk, truth=tr, track=None if truth is None else truth[:t + 1],
+                       scale=scale, title=title)
+
+
+def run_panel(path, frame, outputs, t, *, peaks=None, truth=None, scale=1, title=None, preset="streaming"):
+    """Write the panel of frame ``t`` of a run at ``path``: :func:`estmd_run_panel` when
+    ``outputs`` holds the ESTMD's ``output``, else :func:`pixel_emd_panel` of its ``c, d, dh, dv``
+    (on the frame's robust scale); returns ``path``.
+
+    ``outputs`` maps each name to the output frame ``t``; ``peaks, truth, scale`` as
+    :func:`estmd_run_panel` (the ESTMD's), ``preset`` the pixelEMD's. ``emdfx run`` and its
+    drawing process (:mod:`emdfx.movie_worker`) draw every panel with this, so the same PNG bytes
+    wherever it is drawn.
+    """
+    if "output" in outputs:
+        return estmd_run_panel(path, frame, outputs["output"], t, peaks, truth, scale=scale, title=title)
+    return pixel_emd_panel(path, frame, outputs["c"], outputs["d"], outputs["dh"], outputs["dv"], t=t, preset=preset,
+                           title=title)
 
 
 def _direction_words(u, v):
@@ -734,9 +815,7 @@ def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None
                          cmap=OUTPUT_CMAP, ends=(f"max/1e{decades}", "max"))]
     for t in range(frames.shape[0]):
         left = _zoom(_grey_rgb(frames[t]), k)
-        s, below = log_scale(output[t], decades=decades)
-        rgb = lut[np.rint(s * 255.0).astype(np.intp)]
-        rgb[below] = 0
+        rgb = log_colours(output[t], lut, decades)
         right = _zoom(_zoom(rgb, int(scale)), k)
         if right.shape[:2] != left.shape[:2]:   # frames not a multiple of the subsampling
             pad = ((0, left.shape[0] - right.shape[0]), (0, left.shape[1] - right.shape[1]), (0, 0))
@@ -747,6 +826,24 @@ def estmd_movie(frames, output, *, peaks=None, truth=None, scale=1, out_max=None
             if peaks is not None and _finite(peaks[t]):
                 _draw_ring(img, (peaks[t][0] + 0.5) * k - 0.5, (peaks[t][1] + 0.5) * k - 0.5, PEAK_COLOUR, 1.6 * r)
         yield _with_captions([left, right], captions)
+
+
+def estmd_movie_chunks(chunks, scale=1):
+    """Yield the :func:`estmd_movie` frames of a clip given chunk by chunk.
+
+    Parameters
+    ----------
+    chunks : iterable of tuple
+        ``(frames, output, peaks, truth)`` per chunk, in clip order: ``(n, H, W)`` uint8 frames,
+        ``(n, h, w)`` outputs, and ``(n, 2)`` peak and truth rows or ``None``.
+    scale : int
+        The receptor subsampling (the output's pixel is ``scale`` input pixels a side).
+
+    Each frame is drawn from its own chunk's inputs alone (the output on the frame's own log
+    scale), so the chunking does not change the frames.
+    """
+    for frames, output, peaks, truth in chunks:
+        yield from estmd_movie(frames, output, peaks=peaks, truth=truth, scale=scale)
 
 
 #: Largest side of an animation frame in pixels (H.264 levels and players stop at 4096, GIF at
@@ -774,7 +871,35 @@ def _fit(img):
 X264_PRESET = "veryfast"
 
 
-def _write_mp4(path, frames, fps):
+def write_mp4(path, frames, fps):
+    """Encode RGB frames as an H.264 MP4 at ``path`` with the ffmpeg of ``imageio-ffmpeg``.
+
+    Every caller that writes an animation goes through this one encoder command (libx264,
+    :data:`X264_PRESET`, ``-crf 18``, yuv420p), so the same frames give the same file's bytes
+    whichever process pipes them in (``emdfx run``'s drawing process, :mod:`emdfx.movie_worker`,
+    or the run itself).
+
+    Parameters
+    ----------
+    path : str
+        Target file, written atomically (:func:`emdfx_base.atomic.atomic_path`).
+    frames : iterable of ndarray (h, w, 3) uint8
+        The frames, consumed one at a time; each is fitted with :func:`_fit` (decimated to at
+        most :data:`MAX_SIDE` a side, padded to even sides).
+    fps : float
+        Playback rate.
+
+    Raises
+    ------
+    StopIteration
+        ``frames`` is empty.
+    ValueError
+        A frame's shape differs from the first's.
+    RuntimeError
+        ffmpeg failed (the end of its log in the message).
+    OSError
+        ffmpeg could not be started or its pipe broke.
+    """
     import imageio_ffmpeg
 
     frames = iter(frames)
@@ -839,7 +964,7 @@ def animation(path, frames, fps):
     source = frames if callable(frames) else (lambda: iter(frames))
     fps = float(fps) if fps and fps > 0 else 30.0
     try:
-        _write_mp4(path, source(), fps)
+        write_mp4(path, source(), fps)
         return path
     except (OSError, RuntimeError, ValueError, StopIteration) as exc:
         gif = os.path.splitext(path)[0] + ".gif"
