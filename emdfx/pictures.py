@@ -155,19 +155,18 @@ def log_colours(values, lut, decades=DECADES):
     Computed at the positive values only (the rest are black whatever the scale): an ESTMD output
     is mostly zeros (98.7 % of the real 480x270 clip's), and on the whole frame the colour
     look-up and the blackening of the zeros were 5 of the movie's 6.3 ms a frame. Each value's
-    scale is the same expression of the same two numbers as :func:`log_scale`'s, so the same
-    colours (``tests/test_emdfx_pictures.py`` checks them against :func:`log_scale`'s rule).
+    scale is :func:`log_scale`'s against the whole frame's maximum, so the same colours
+    (``tests/test_emdfx_pictures.py`` checks them against :func:`log_scale` on the whole frame).
     """
     v = np.asarray(values, dtype=np.float64)
     rgb = np.zeros(v.shape + (3,), np.uint8)
     top = float(v.max()) if v.size else 0.0
     if not top > 0:
         return rgb
-    flat = v.reshape(-1)
-    at = np.flatnonzero(flat > 0)
-    s = (np.log10(flat[at] / top) + decades) / decades
-    lit = s > 0
-    rgb.reshape(-1, 3)[at[lit]] = lut[np.rint(np.minimum(s[lit], 1.0) * 255.0).astype(np.intp)]
+    at = np.flatnonzero(v.reshape(-1) > 0)
+    s, below = log_scale(v.reshape(-1)[at], vmax=top, decades=decades)
+    lit = at[~below]
+    rgb.reshape(-1, 3)[lit] = lut[np.rint(s[~below] * 255.0).astype(np.intp)]
     return rgb
 
 
