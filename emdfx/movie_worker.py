@@ -70,16 +70,11 @@ class MovieProcess:
 
     def __init__(self, movie, fps, frame_shape, output_shape, outputs, scale, peaks, truth, frames_path,
                  panels=(), title=None, preset="streaming"):
-        import emdfx
+        from .child import spawn_python
 
-        env = dict(os.environ)
-        # The worker imports this very emdfx (an editable tree, a PYTHONPATH one), not one that
-        # the current folder happens to hold (-P).
-        root = os.path.dirname(os.path.dirname(os.path.abspath(emdfx.__file__)))
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self._log = tempfile.TemporaryFile()
-        self._proc = subprocess.Popen([sys.executable, "-P", "-m", "emdfx.movie_worker"], stdin=subprocess.PIPE,
-                                      stdout=subprocess.PIPE, stderr=self._log, env=env)
+        self._proc = spawn_python(["-m", "emdfx.movie_worker"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  stderr=self._log)
         self._peaks, self._truth = bool(peaks), bool(truth)
         self.error = None
         #: ``[[t, seconds], ...]``: the panels drawn (after :meth:`finish`).

@@ -285,12 +285,9 @@ def _start_estmd_compile():
     """The :data:`_COMPILE_ESTMD` process (its output discarded), importing this demo's own ``fixedpoint``."""
     import subprocess
 
-    import fixedpoint
-    root = os.path.dirname(os.path.dirname(os.path.abspath(fixedpoint.__file__)))
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
-    # -P: not the working directory first (a checkout there would be imported instead of the install).
-    return subprocess.Popen([sys.executable, "-P", "-c", _COMPILE_ESTMD], env=env, stdin=subprocess.DEVNULL,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    from ..child import spawn_python
+    return spawn_python(["-c", _COMPILE_ESTMD], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                        stderr=subprocess.DEVNULL)
 
 
 def _stop(proc):
